@@ -1,0 +1,26 @@
+"""energyfn: transient stability of mixed GFL/GFM inverter grids by a local energy function.
+
+Public API (everything else is internal)::
+
+    case  = energyfn.load_case("ieee14_mixed").variant("case1")
+    model = energyfn.build_model(case)
+    sep   = energyfn.find_sep(model)
+"""
+
+from __future__ import annotations
+
+from .case import Case, load_case
+from .equilibria import Equilibrium, find_sep
+from .errors import (CaseError, ConvergenceError, EnergyfnError, NetworkError, NumericalError,
+                     ParameterError, UnstableEquilibriumError)
+from .faults import BusFault, LineOutage, SlackVoltageSag
+from .model import Model, build_model
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Case", "load_case", "Model", "build_model", "Equilibrium", "find_sep",
+    "SlackVoltageSag", "BusFault", "LineOutage",
+    "EnergyfnError", "CaseError", "NetworkError", "ParameterError", "ConvergenceError",
+    "UnstableEquilibriumError", "NumericalError",
+]

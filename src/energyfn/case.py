@@ -1,0 +1,534 @@
+"""Case files: a TOML description of inverters, slack and faults over a MATPOWER network.
+
+``load_case(path_or_name)`` reads and validates everything into frozen dataclasses in per
+unit on the case's system base. Parameter overrides (variants, ``--set key=value``) return
+new cases; nothing is mutated. The file format is documented in ``docs/case-format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import CaseError, ParameterError
+from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
+
+BUNDLED_CASES = ("ieee14_mixed",)
+
+
+# --------------------------------------------------------------------------------------
+# data classes
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NetworkData:
+    """MATPOWER bus/branch data in per unit on ``base_mva`` (as in the file)."""
+
+    source: str
+    base_mva: float
+    bus: np.ndarray            # bus numbers (int)
+    Pd: np.ndarray             # MW
+    Qd: np.ndarray             # MVAr
+    Gs: np.ndarray             # MW at V = 1
+    Bs: np.ndarray             # MVAr at V = 1
+    f_bus: np.ndarray          # branch from-bus numbers
+    t_bus: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+    b: np.ndarray
+    tap: np.ndarray            # 0 in the file means 1
+    shift_deg: np.ndarray
+    status: np.ndarray         # 1 in service
+    gen_bus: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    gen_Pg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gen_Qg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def n_bus(self) -> int:
+        return int(self.bus.size)
+
+    def index(self, bus: int) -> int:
+        hits = np.flatnonzero(self.bus == bus)
+        if hits.size == 0:
+            raise KeyError(bus)
+        return int(hits[0])
+
+
+@dataclass(frozen=True)
+class Base:
+    S_base: float = 100.0
+    f: float = 60.0
+    omega_b: float = 2 * math.pi * 60.0
+
+
+@dataclass(frozen=True)
+class Slack:
+    bus: int
+    U: float = 1.0
+
+
+@dataclass(frozen=True)
+class GFL:
+    name: str
+    bus: int
+    P: float
+    Q: float
+    KP: float
+    KI: float
+
+
+@dataclass(frozen=True)
+class GFM:
+    name: str
+    bus: int
+    P: float
+    U: float
+    J: float
+    D: float
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    description: str
+    params: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validated case. Use :meth:`variant` and :meth:`with_params` to derive others."""
+
+    name: str
+    description: str
+    file: str
+    network: NetworkData
+    base: Base
+    slack: Slack
+    gfl: tuple[GFL, ...]
+    gfm: tuple[GFM, ...]
+    variants: Mapping[str, Variant]
+    faults: Mapping[str, Fault]
+    variant_name: str = "base"
+    default_variant: str | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.gfl)
+
+    @property
+    def m(self) -> int:
+        return len(self.gfm)
+
+    def variant(self, name: str) -> "Case":
+        if name not in self.variants:
+            raise CaseError(f"unknown variant; known: {sorted(self.variants)}",
+                            file=self.file, field="variants", value=name)
+        out = self.with_params(self.variants[name].params, _source=f"variants.{name}.params")
+        return replace(out, variant_name=name)
+
+    def with_params(self, params: Mapping[str, Any], _source: str = "params") -> "Case":
+        """A copy with parameters overridden; keys like ``gfm.D`` (list) or ``gfl2.KI``."""
+        gfl = [dict(g.__dict__) for g in self.gfl]
+        gfm = [dict(g.__dict__) for g in self.gfm]
+        slack = dict(self.slack.__dict__)
+        for key, value in params.items():
+            _apply_param(key, value, gfl, gfm, slack, self.file, _source)
+        new = replace(self, gfl=tuple(GFL(**g) for g in gfl), gfm=tuple(GFM(**g) for g in gfm),
+                      slack=Slack(**slack))
+        _validate_devices(new)
+        return new
+
+    def param_values(self) -> dict[str, float]:
+        """Every inverter-level parameter as ``{'gfl1.KP': ..., 'gfm2.D': ..., 'slack.U': ...}``."""
+        out: dict[str, float] = {}
+        for i, g in enumerate(self.gfl, 1):
+            for a in GFL_PARAMS:
+                out[f"gfl{i}.{a}"] = getattr(g, a)
+        for i, g in enumerate(self.gfm, 1):
+            for a in GFM_PARAMS:
+                out[f"gfm{i}.{a}"] = getattr(g, a)
+        out["slack.U"] = self.slack.U
+        return out
+
+
+GFL_PARAMS = ("P", "Q", "KP", "KI")
+GFM_PARAMS = ("P", "U", "J", "D")
+_KEY = re.compile(r"^(gfl|gfm)(\d*)\.(\w+)$|^slack\.U$")
+
+
+def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
+    """Expand a parameter key into ``(kind, index0, attribute)`` triples.
+
+    ``gfm.D`` gives one triple per GFM in file order; ``gfm2.D`` one triple; ``slack.U``
+    gives ``('slack', 0, 'U')``.
+    """
+    k = key.strip()
+    mt = _KEY.match(k)
+    if not mt:
+        raise ParameterError(f"unknown parameter key {key!r}; expected gfl.P|Q|KP|KI, "
+                             f"gfm.P|U|J|D (optionally numbered, e.g. gfm2.D) or slack.U")
+    if k == "slack.U":
+        return [("slack", 0, "U")]
+    kind, num, attr = mt.group(1), mt.group(2), mt.group(3)
+    allowed = GFL_PARAMS if kind == "gfl" else GFM_PARAMS
+    if attr not in allowed:
+        raise ParameterError(f"unknown attribute {attr!r} in {key!r}; {kind} has {allowed}")
+    count = n if kind == "gfl" else m
+    if num:
+        i = int(num)
+        if not 1 <= i <= count:
+            raise ParameterError(f"{key!r}: there are {count} {kind.upper()} inverters")
+        return [(kind, i - 1, attr)]
+    return [(kind, i, attr) for i in range(count)]
+
+
+def _apply_param(key, value, gfl, gfm, slack, file, source):
+    try:
+        targets = parse_param_key(key, len(gfl), len(gfm))
+    except ParameterError as exc:
+        raise CaseError(str(exc), file=file, field=source, value=key) from None
+    if isinstance(value, (list, tuple)):
+        vals = list(value)
+        if len(vals) != len(targets):
+            raise CaseError(f"{key} expects {len(targets)} values", file=file,
+                            field=f"{source}.{key}", value=value)
+    else:
+        vals = [value] * len(targets)
+    for (kind, i, attr), v in zip(targets, vals):
+        v = _as_float(v, file, f"{source}.{key}")
+        if kind == "slack":
+            slack["U"] = v
+        elif kind == "gfl":
+            gfl[i][attr] = v
+        else:
+            gfm[i][attr] = v
+
+
+def _as_float(v, file, fieldname) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+        if isinstance(v, str):
+            try:
+                v = float(v)
+            except ValueError:
+                raise CaseError("not a number", file=file, field=fieldname, value=v) from None
+        else:
+            raise CaseError("not a number", file=file, field=fieldname, value=v)
+    v = float(v)
+    if not math.isfinite(v):
+        raise CaseError("not a finite number", file=file, field=fieldname, value=v)
+    return v
+
+
+# --------------------------------------------------------------------------------------
+# MATPOWER
+# --------------------------------------------------------------------------------------
+def read_matpower(path: str | Path) -> NetworkData:
+    """Read a MATPOWER ``.m`` case with ``matpowercaseframes`` and check it."""
+    p = Path(path)
+    src = str(p)
+    if not p.is_file():
+        raise CaseError("MATPOWER file not found", file=src)
+    try:
+        import warnings
+
+        from matpowercaseframes import CaseFrames
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")      # pandas deprecation noise inside the reader
+            cf = CaseFrames(str(p))
+        base = float(cf.baseMVA)
+        bus = np.asarray(cf.bus.values, dtype=float)
+        branch = np.asarray(cf.branch.values, dtype=float)
+        gen = np.asarray(cf.gen.values, dtype=float) if getattr(cf, "gen", None) is not None \
+            else np.zeros((0, 10))
+    except CaseError:
+        raise
+    except Exception as exc:  # the reader raises many kinds on malformed text
+        raise CaseError(f"cannot parse MATPOWER data: {type(exc).__name__}: {exc}",
+                        file=src) from None
+    if bus.ndim != 2 or bus.shape[1] < 13:
+        raise CaseError("bus matrix must have at least 13 columns", file=src, field="mpc.bus",
+                        value=bus.shape)
+    if branch.ndim != 2 or branch.shape[1] < 11:
+        raise CaseError("branch matrix must have at least 11 columns", file=src,
+                        field="mpc.branch", value=branch.shape)
+    if not np.all(np.isfinite(bus[:, :13])) or not np.all(np.isfinite(branch[:, :11])):
+        raise CaseError("non-finite number in bus or branch data", file=src)
+    if not (base > 0 and math.isfinite(base)):
+        raise CaseError("baseMVA must be positive", file=src, field="mpc.baseMVA", value=base)
+    nums = bus[:, 0]
+    if np.any(nums != np.round(nums)):
+        raise CaseError("bus numbers must be integers", file=src, field="mpc.bus", value=nums)
+    nums = nums.astype(int)
+    uniq, counts = np.unique(nums, return_counts=True)
+    if np.any(counts > 1):
+        raise CaseError("duplicate bus number", file=src, field="mpc.bus",
+                        value=int(uniq[counts > 1][0]))
+    known = set(nums.tolist())
+    for col, name in ((0, "F_BUS"), (1, "T_BUS")):
+        for k, b in enumerate(branch[:, col].astype(int)):
+            if b not in known:
+                raise CaseError(f"branch {k + 1} refers to unknown bus", file=src,
+                                field=f"mpc.branch.{name}", value=int(b))
+    z = branch[:, 2] + 1j * branch[:, 3]
+    on = branch[:, 10] > 0
+    if np.any((np.abs(z) == 0) & on):
+        k = int(np.flatnonzero((np.abs(z) == 0) & on)[0])
+        raise CaseError(f"branch {k + 1} has zero impedance", file=src, field="mpc.branch",
+                        value=(int(branch[k, 0]), int(branch[k, 1])))
+    return NetworkData(
+        source=src, base_mva=base, bus=nums,
+        Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),
+        f_bus=branch[:, 0].astype(int), t_bus=branch[:, 1].astype(int),
+        r=branch[:, 2].copy(), x=branch[:, 3].copy(), b=branch[:, 4].copy(),
+        tap=branch[:, 8].copy(), shift_deg=branch[:, 9].copy(), status=branch[:, 10].astype(int),
+        gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
+        gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
+        gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# TOML
+# --------------------------------------------------------------------------------------
+def bundled_dir() -> Path:
+    """Directory of the bundled case files (package data, or the repo's models/)."""
+    try:
+        d = Path(str(resources.files("energyfn") / "models"))
+        if d.is_dir():
+            return d
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parents[2] / "models"
+
+
+def resolve_case_path(path_or_name: str | Path) -> Path:
+    p = Path(path_or_name)
+    if p.is_file():
+        return p
+    name = str(path_or_name)
+    if name in BUNDLED_CASES or (p.suffix == "" and (bundled_dir() / f"{name}.toml").is_file()):
+        return bundled_dir() / f"{name}.toml"
+    raise CaseError(f"no such case file, and not a bundled case name (bundled: "
+                    f"{', '.join(BUNDLED_CASES)})", file=str(path_or_name))
+
+
+def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
+    """Load and validate a TOML case (path, or a bundled name such as ``ieee14_mixed``).
+
+    Without ``variant`` the file's ``default_variant`` (if any) is *not* applied: the
+    parameters are those written in the device tables.
+    """
+    path = resolve_case_path(path_or_name)
+    file = str(path)
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"malformed TOML: {exc}", file=file) from None
+    except OSError as exc:
+        raise CaseError(f"cannot read: {exc}", file=file) from None
+
+    meta = _table(doc, "case", file)
+    net_file = _get(meta, "network", str, file, "case.network")
+    net_path = (path.parent / net_file)
+    network = read_matpower(net_path)
+
+    base_t = doc.get("base", {})
+    if not isinstance(base_t, dict):
+        raise CaseError("must be a table", file=file, field="base", value=base_t)
+    S_base = _as_float(base_t.get("S_base", network.base_mva), file, "base.S_base")
+    f = _as_float(base_t.get("f", 60.0), file, "base.f")
+    if S_base <= 0:
+        raise CaseError("must be positive", file=file, field="base.S_base", value=S_base)
+    if f <= 0:
+        raise CaseError("must be positive", file=file, field="base.f", value=f)
+    omega_b = _as_float(base_t.get("omega_b", 2 * math.pi * f), file, "base.omega_b")
+    if omega_b <= 0:
+        raise CaseError("must be positive", file=file, field="base.omega_b", value=omega_b)
+    base = Base(S_base=S_base, f=f, omega_b=omega_b)
+
+    sl = _table(doc, "slack", file)
+    slack = Slack(bus=_get_int(sl, "bus", file, "slack.bus"),
+                  U=_as_float(sl.get("U", 1.0), file, "slack.U"))
+
+    gfl = tuple(_read_gfl(t, k, file) for k, t in enumerate(_array(doc, "gfl", file)))
+    gfm = tuple(_read_gfm(t, k, file) for k, t in enumerate(_array(doc, "gfm", file)))
+
+    variants = {}
+    for vname, vt in (doc.get("variants") or {}).items():
+        if not isinstance(vt, dict):
+            raise CaseError("must be a table", file=file, field=f"variants.{vname}", value=vt)
+        params = vt.get("params", {})
+        if not isinstance(params, dict):
+            raise CaseError("must be a table", file=file, field=f"variants.{vname}.params",
+                            value=params)
+        variants[vname] = Variant(vname, str(vt.get("description", "")), dict(params))
+
+    faults = {}
+    for fname, ft in (doc.get("faults") or {}).items():
+        faults[fname] = _read_fault(fname, ft, file, network)
+
+    case = Case(name=str(meta.get("name", path.stem)), description=str(meta.get("description", "")),
+                file=file, network=network, base=base, slack=slack, gfl=gfl, gfm=gfm,
+                variants=variants, faults=faults,
+                default_variant=meta.get("default_variant"))
+    _validate_devices(case)
+    for vname in variants:  # check every variant applies cleanly now, not at first use
+        case.variant(vname)
+    if case.default_variant is not None and case.default_variant not in variants:
+        raise CaseError("default_variant is not a defined variant", file=file,
+                        field="case.default_variant", value=case.default_variant)
+    if variant is not None:
+        case = case.variant(variant)
+    return case
+
+
+def _table(doc, name, file) -> dict:
+    t = doc.get(name)
+    if t is None:
+        raise CaseError("missing table", file=file, field=name)
+    if not isinstance(t, dict):
+        raise CaseError("must be a table", file=file, field=name, value=t)
+    return t
+
+
+def _array(doc, name, file) -> list:
+    t = doc.get(name, [])
+    if not isinstance(t, list) or not all(isinstance(x, dict) for x in t):
+        raise CaseError("must be an array of tables ([[%s]])" % name, file=file, field=name)
+    return t
+
+
+def _get(t, key, typ, file, fieldname):
+    if key not in t:
+        raise CaseError("missing field", file=file, field=fieldname)
+    v = t[key]
+    if not isinstance(v, typ):
+        raise CaseError(f"must be {typ.__name__}", file=file, field=fieldname, value=v)
+    return v
+
+
+def _get_int(t, key, file, fieldname) -> int:
+    if key not in t:
+        raise CaseError("missing field", file=file, field=fieldname)
+    v = t[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise CaseError("must be an integer bus number", file=file, field=fieldname, value=v)
+    return int(v)
+
+
+def _num(t, key, file, fieldname, default=None) -> float:
+    if key not in t:
+        if default is None:
+            raise CaseError("missing field", file=file, field=fieldname)
+        return default
+    return _as_float(t[key], file, fieldname)
+
+
+def _read_gfl(t, k, file) -> GFL:
+    w = f"gfl[{k}]"
+    return GFL(name=str(t.get("name", f"GFL{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
+               P=_num(t, "P", file, f"{w}.P"), Q=_num(t, "Q", file, f"{w}.Q"),
+               KP=_num(t, "KP", file, f"{w}.KP"), KI=_num(t, "KI", file, f"{w}.KI"))
+
+
+def _read_gfm(t, k, file) -> GFM:
+    w = f"gfm[{k}]"
+    has_vsg = "J" in t or "D" in t
+    has_droop = "kp" in t or "wc" in t
+    if has_vsg and has_droop:
+        raise CaseError("give either J, D (VSG) or kp, wc (droop), not both", file=file, field=w)
+    if has_droop:
+        kp = _num(t, "kp", file, f"{w}.kp")
+        wc = _num(t, "wc", file, f"{w}.wc")
+        if kp <= 0:
+            raise CaseError("droop gain must be positive", file=file, field=f"{w}.kp", value=kp)
+        if wc <= 0:
+            raise CaseError("filter cut-off must be positive", file=file, field=f"{w}.wc",
+                            value=wc)
+        J, D = 1.0 / (kp * wc), 1.0 / kp     # 1/J = kp*wc, D/J = wc (paper Sec. II)
+    else:
+        J, D = _num(t, "J", file, f"{w}.J"), _num(t, "D", file, f"{w}.D")
+    return GFM(name=str(t.get("name", f"GFM{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
+               P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D)
+
+
+def _read_fault(name, t, file, network) -> Fault:
+    w = f"faults.{name}"
+    if not isinstance(t, dict):
+        raise CaseError("must be a table", file=file, field=w, value=t)
+    typ = t.get("type")
+    if typ == "slack_voltage":
+        return SlackVoltageSag(U_fault=_num(t, "U_fault", file, f"{w}.U_fault", 0.0), name=name)
+    if typ == "bus":
+        bus = _get_int(t, "bus", file, f"{w}.bus")
+        if bus not in set(network.bus.tolist()):
+            raise CaseError("unknown bus", file=file, field=f"{w}.bus", value=bus)
+        zf = t.get("z_f", [0.0, 0.0])
+        if isinstance(zf, (int, float)) and not isinstance(zf, bool):
+            zf = [0.0, zf]
+        if not (isinstance(zf, list) and len(zf) == 2):
+            raise CaseError("z_f must be [r, x]", file=file, field=f"{w}.z_f", value=zf)
+        r = _as_float(zf[0], file, f"{w}.z_f")
+        x = _as_float(zf[1], file, f"{w}.z_f")
+        if r < 0:
+            raise CaseError("fault resistance must be >= 0", file=file, field=f"{w}.z_f", value=zf)
+        return BusFault(bus=bus, z_f=complex(r, x), name=name)
+    if typ == "line_outage":
+        fb = _get_int(t, "from_bus", file, f"{w}.from_bus")
+        tb = _get_int(t, "to_bus", file, f"{w}.to_bus")
+        match = ((network.f_bus == fb) & (network.t_bus == tb)) | \
+                ((network.f_bus == tb) & (network.t_bus == fb))
+        if not np.any(match & (network.status > 0)):
+            raise CaseError("no in-service branch between these buses", file=file, field=w,
+                            value=(fb, tb))
+        return LineOutage(from_bus=fb, to_bus=tb, name=name)
+    raise CaseError("unknown fault type; use slack_voltage, bus or line_outage", file=file,
+                    field=f"{w}.type", value=typ)
+
+
+def _validate_devices(case: Case) -> None:
+    file = case.file
+    known = set(case.network.bus.tolist())
+    if case.slack.bus not in known:
+        raise CaseError("unknown bus", file=file, field="slack.bus", value=case.slack.bus)
+    if case.n + case.m < 1:
+        raise CaseError("the case needs at least one GFL or GFM inverter", file=file,
+                        field="gfl/gfm")
+    seen: dict[int, str] = {case.slack.bus: "slack"}
+    for kind, devs in (("gfl", case.gfl), ("gfm", case.gfm)):
+        for k, d in enumerate(devs):
+            w = f"{kind}[{k}]"
+            if d.bus not in known:
+                raise CaseError("unknown bus", file=file, field=f"{w}.bus", value=d.bus)
+            if d.bus in seen:
+                what = "the slack bus" if seen[d.bus] == "slack" else seen[d.bus]
+                raise CaseError(f"bus already holds {what}", file=file, field=f"{w}.bus",
+                                value=d.bus)
+            seen[d.bus] = f"{kind}[{k}] ({d.name})"
+    for k, g in enumerate(case.gfl):
+        if g.KI <= 0:
+            raise CaseError("PLL integral gain K_I must be positive", file=file,
+                            field=f"gfl[{k}].KI", value=g.KI)
+        if g.KP < 0:
+            raise CaseError("PLL proportional gain K_P must be >= 0", file=file,
+                            field=f"gfl[{k}].KP", value=g.KP)
+    for k, g in enumerate(case.gfm):
+        if g.J <= 0:
+            raise CaseError("virtual inertia J must be positive", file=file,
+                            field=f"gfm[{k}].J", value=g.J)
+        if g.D < 0:
+            raise CaseError("damping D must be >= 0", file=file, field=f"gfm[{k}].D", value=g.D)
+        if g.U <= 0:
+            raise CaseError("voltage reference U must be positive", file=file,
+                            field=f"gfm[{k}].U", value=g.U)
+    if case.slack.U < 0:
+        raise CaseError("slack voltage must be >= 0", file=file, field="slack.U",
+                        value=case.slack.U)

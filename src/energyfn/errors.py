@@ -1,0 +1,64 @@
+"""Exceptions raised by energyfn.
+
+Every error a user can provoke with bad input derives from :class:`EnergyfnError`,
+so callers can catch one class. Messages name the file, the field and the value.
+"""
+
+from __future__ import annotations
+
+
+class EnergyfnError(Exception):
+    """Base class of all energyfn errors."""
+
+
+class CaseError(EnergyfnError, ValueError):
+    """A case file (TOML or MATPOWER) is malformed or inconsistent.
+
+    ``file`` and ``field`` say where; ``value`` what was found.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, field: str | None = None,
+                 value: object = None):
+        where = []
+        if file:
+            where.append(f"{file}")
+        if field:
+            where.append(f"field '{field}'")
+        prefix = ": ".join(where)
+        text = f"{prefix}: {message}" if prefix else message
+        if value is not None:
+            text += f" (got {value!r})"
+        super().__init__(text)
+        self.file = file
+        self.field = field
+        self.value = value
+
+
+class NetworkError(EnergyfnError):
+    """The network cannot be reduced (island without source, singular Y_beta, ...)."""
+
+
+class ParameterError(EnergyfnError, ValueError):
+    """A parameter key or value given by the user is invalid."""
+
+
+class ConvergenceError(EnergyfnError):
+    """A Newton solve or optimisation did not converge."""
+
+    def __init__(self, message: str, *, residual: float | None = None,
+                 iterations: int | None = None):
+        super().__init__(message)
+        self.residual = residual
+        self.iterations = iterations
+
+
+class UnstableEquilibriumError(EnergyfnError):
+    """An equilibrium was found but it is not small-signal stable."""
+
+    def __init__(self, message: str, *, equilibrium=None):
+        super().__init__(message)
+        self.equilibrium = equilibrium
+
+
+class NumericalError(EnergyfnError):
+    """A computation produced NaN or Inf."""

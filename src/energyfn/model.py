@@ -1,0 +1,316 @@
+"""The CasADi model of the Kron-reduced mixed GFL/GFM system (paper eqs. 10-20).
+
+States ``x = [delta_L (n), delta_M (m), omega_L (n), omega_M (m)]`` (omega = per-unit
+frequency deviation, delta' = omega_b * omega). Inputs of every Function:
+
+* ``x``     the state,
+* ``p``     the Table I parameters ``[gfl P, Q, KP, KI | gfm P, U, J, D | slack U]``,
+* ``iref``  the GFL current references ``[I_d (n), I_q (n)]`` (fixed by the SEP, NOTES),
+* ``net``   the reduced network matrices of eq. (11), flattened (``ReducedNetwork.vector``).
+
+Everything is symbolic in all four, so one build serves every parameter value and every
+network variant (pre-fault, fault-on, post-fault). The dynamics are written in phasor /
+matrix form (O(n) trig calls, dense matrix products); the paper's expanded scalar terms
+(eqs. 12, 14-19) are built separately for the energy analysis and for tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .case import GFL_PARAMS, GFM_PARAMS, Case, parse_param_key
+from .errors import ParameterError
+from .network import ReducedNetwork, network_vector_size, reduce
+
+
+# --------------------------------------------------------------------------------------
+# small complex helpers on (re, im) pairs of MX
+# --------------------------------------------------------------------------------------
+def _cmatvec(A, x):
+    (Ar, Ai), (xr, xi) = A, x
+    return (ca.mtimes(Ar, xr) - ca.mtimes(Ai, xi), ca.mtimes(Ar, xi) + ca.mtimes(Ai, xr))
+
+
+def _cscale(A, s):
+    """Complex column vector A times a real or complex scalar/vector s (elementwise)."""
+    (Ar, Ai) = A
+    if isinstance(s, tuple):
+        sr, si = s
+        return (Ar * sr - Ai * si, Ar * si + Ai * sr)
+    return (Ar * s, Ai * s)
+
+
+def _cadd(*terms):
+    return (sum(t[0] for t in terms[1:]) + terms[0][0], sum(t[1] for t in terms[1:]) + terms[0][1])
+
+
+def _cneg(a):
+    return (-a[0], -a[1])
+
+
+def unpack_network(net, n: int, m: int) -> dict[str, tuple]:
+    """Split the flattened network vector into (re, im) pairs of matrices (column-major)."""
+    shapes = [("Z", n, n), ("K_LM", n, m), ("K_Lg", n, 1), ("K_ML", m, n), ("Y_Mt", m, m),
+              ("Y_Mgt", m, 1)]
+    out, k = {}, 0
+    for name, r, c in shapes:
+        pr = ca.reshape(net[k:k + r * c], r, c)
+        k += r * c
+        pi = ca.reshape(net[k:k + r * c], r, c)
+        k += r * c
+        out[name] = (pr, pi)
+    return out
+
+
+@dataclass(frozen=True)
+class Symbols:
+    """The symbolic inputs and central expressions, shared with the energy module."""
+
+    x: ca.MX
+    p: ca.MX
+    iref: ca.MX
+    net: ca.MX
+    xdot: ca.MX
+    u_d: ca.MX
+    u_q: ca.MX
+    P_M: ca.MX
+    parts: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Model:
+    """Immutable model of one case; its CasADi Functions are built once by :func:`build_model`."""
+
+    case: Case
+    n: int
+    m: int
+    omega_b: float
+    state_names: tuple[str, ...]
+    param_names: tuple[str, ...]
+    p0: np.ndarray
+    network: ReducedNetwork
+    net0: np.ndarray
+    sym: Symbols
+    f: ca.Function            # (x, p, iref, net) -> xdot
+    jac_x: ca.Function        # (x, p, iref, net) -> df/dx
+    jac_p: ca.Function        # (x, p, iref, net) -> df/dp
+    outputs: ca.Function      # (x, p, iref, net) -> u_d, u_q, |u_L|, P_M, i_M (re, im), u_L (re, im)
+    expanded: ca.Function     # (x, p, iref, net) -> the paper's terms (12, 14-19)
+    sep_residual: ca.Function  # (z, p, net) -> r, dr/dz with z = [delta, I_d, I_q]
+
+    @property
+    def N(self) -> int:
+        return self.n + self.m
+
+    @property
+    def nx(self) -> int:
+        return 2 * (self.n + self.m)
+
+    # slices of x
+    @property
+    def sl_dL(self):
+        return slice(0, self.n)
+
+    @property
+    def sl_dM(self):
+        return slice(self.n, self.N)
+
+    @property
+    def sl_wL(self):
+        return slice(self.N, self.N + self.n)
+
+    @property
+    def sl_wM(self):
+        return slice(self.N + self.n, self.nx)
+
+    def param_index(self, key: str) -> list[int]:
+        """Indices into ``p`` of a key such as ``gfm.D``, ``gfl2.KI`` or ``slack.U``."""
+        out = []
+        for kind, i, attr in parse_param_key(key, self.n, self.m):
+            name = "slack.U" if kind == "slack" else f"{kind}{i + 1}.{attr}"
+            out.append(self.param_names.index(name))
+        return out
+
+    def params(self, overrides: dict | None = None) -> np.ndarray:
+        """The nominal parameter vector, with optional ``{key: value or list}`` overrides."""
+        p = self.p0.copy()
+        for key, val in (overrides or {}).items():
+            idx = self.param_index(key)
+            vals = np.broadcast_to(np.asarray(val, dtype=float), (len(idx),)) \
+                if np.ndim(val) == 0 else np.asarray(val, dtype=float)
+            if vals.shape != (len(idx),):
+                raise ParameterError(f"{key} expects {len(idx)} values, got {val!r}")
+            p[idx] = vals
+        return p
+
+    def network_vector(self, fault=None) -> np.ndarray:
+        """Flattened reduced network of the case with ``fault`` applied (None: pre-fault)."""
+        return reduce(self.case, fault).vector()
+
+    def eval_f(self, x, p=None, iref=None, net=None) -> np.ndarray:
+        return np.asarray(self.f(x, self.p0 if p is None else p, iref,
+                                 self.net0 if net is None else net)).ravel()
+
+
+def _param_names(n: int, m: int) -> tuple[str, ...]:
+    names = [f"gfl{i + 1}.{a}" for a in GFL_PARAMS for i in range(n)]
+    names += [f"gfm{i + 1}.{a}" for a in GFM_PARAMS for i in range(m)]
+    return tuple(names + ["slack.U"])
+
+
+def _state_names(n: int, m: int) -> tuple[str, ...]:
+    return tuple([f"delta_L{i + 1}" for i in range(n)] + [f"delta_M{i + 1}" for i in range(m)]
+                 + [f"omega_L{i + 1}" for i in range(n)] + [f"omega_M{i + 1}" for i in range(m)])
+
+
+def _p_from_case(case: Case) -> np.ndarray:
+    vals = case.param_values()
+    return np.array([vals[k] for k in _param_names(case.n, case.m)], dtype=float)
+
+
+def split_params(p, n: int, m: int) -> dict:
+    k = 0
+    out = {}
+    for name, cnt in (("P_L", n), ("Q_L", n), ("KP", n), ("KI", n), ("P_M", m), ("U_M", m),
+                      ("J", m), ("D", m), ("U_g", 1)):
+        out[name] = p[k:k + cnt]
+        k += cnt
+    return out
+
+
+def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b):
+    """u_L, u_d, u_q, du_q/dt and the GFM current/power in phasor (matrix) form."""
+    cL, sL = ca.cos(dL), ca.sin(dL)
+    cM, sM = ca.cos(dM), ca.sin(dM)
+    U, Ug = pp["U_M"], pp["U_g"]
+    iL = (Id * cL - Iq * sL, Id * sL + Iq * cL)              # I e^{j delta_L}
+    uM = (U * cM, U * sM)                                     # U e^{j delta_M}
+    # u_L = Z i_L - K_LM u_M - K_Lg u_g                        (eq. 10 text / 11a)
+    uL = _cadd(_cmatvec(nt["Z"], iL), _cneg(_cmatvec(nt["K_LM"], uM)),
+               _cneg(_cscale(nt["K_Lg"], Ug)))
+    u_d = cL * uL[0] + sL * uL[1]
+    u_q = cL * uL[1] - sL * uL[0]
+    # d/dt u_L with d/dt e^{j delta} = j delta' e^{j delta} (U_g piecewise constant)
+    dL_dot, dM_dot = omega_b * wL, omega_b * wM
+    jiL = (-iL[1] * dL_dot, iL[0] * dL_dot)
+    juM = (-uM[1] * dM_dot, uM[0] * dM_dot)
+    duL = _cadd(_cmatvec(nt["Z"], jiL), _cneg(_cmatvec(nt["K_LM"], juM)))
+    du_q = -dL_dot * u_d + (cL * duL[1] - sL * duL[0])
+    # i_M = K_ML i_L + Y_M~ u_M + Y_Mg~ u_g                    (eq. 11b)
+    iM = _cadd(_cmatvec(nt["K_ML"], iL), _cmatvec(nt["Y_Mt"], uM), _cscale(nt["Y_Mgt"], Ug))
+    i_Md = cM * iM[0] + sM * iM[1]
+    i_Mq = cM * iM[1] - sM * iM[0]
+    P_M = U * i_Md
+    return dict(uL=uL, u_d=u_d, u_q=u_q, du_q=du_q, iM=iM, i_Md=i_Md, i_Mq=i_Mq, P_M=P_M)
+
+
+def expanded_terms(dL, dM, pp, Id, Iq, nt) -> dict:
+    """The paper's expanded terms, eqs. (12)-(19), as matrices over (i, j).
+
+    Built from the scalar formulas of the paper (vectorised with outer products), kept apart
+    from the phasor model so that each checks the other.
+    """
+    n = dL.shape[0]
+    m = dM.shape[0]
+    R, X = nt["Z"]
+    KLMr, KLMi = nt["K_LM"]
+    KLgr, KLgi = nt["K_Lg"]
+    KMLr, KMLi = nt["K_ML"]
+    Gm, Bm = nt["Y_Mt"]
+    Gmg, Bmg = nt["Y_Mgt"]
+    U, Ug = pp["U_M"], pp["U_g"]
+    cL, sL, cM, sM = ca.cos(dL), ca.sin(dL), ca.cos(dM), ca.sin(dM)
+    # cos/sin of differences via outer products: cos(a_i - b_j) = c_i c_j + s_i s_j
+    def cdiff(ca_, sa_, cb, sb):
+        return ca.mtimes(ca_, cb.T) + ca.mtimes(sa_, sb.T), ca.mtimes(sa_, cb.T) - ca.mtimes(ca_, sb.T)
+    cLL, sLL = cdiff(cL, sL, cL, sL)
+    cLM, sLM = cdiff(cL, sL, cM, sM)
+    cMM, sMM = cdiff(cM, sM, cM, sM)
+    cML, sML = cdiff(cM, sM, cL, sL)
+    offL = 1 - ca.DM.eye(n)
+    offM = 1 - ca.DM.eye(m)
+    IdR = ca.repmat(Id.T, n, 1)
+    IqR = ca.repmat(Iq.T, n, 1)
+    A = R * IqR + X * IdR                                        # (15a)
+    B = R * IdR - X * IqR
+    Um_row = ca.repmat(U.T, n, 1)
+    gL = ca.diag(X) * Id + ca.diag(R) * Iq - Ug * (KLgi * cL - KLgr * sL)     # (16a)
+    gLL = (B * sLL - A * cLL) * offL
+    gLM = Um_row * (KLMi * cLM - KLMr * sLM)
+    dLs = -Ug * (KLgi * sL + KLgr * cL)                          # (16b)
+    dLL = (A * sLL + B * cLL) * offL
+    dLM = -Um_row * (KLMi * sLM + KLMr * cLM)
+    D_L = ca.diag(dLs + ca.sum2(dLL) + ca.sum2(dLM)) - dLL       # (19c)
+    IdRm = ca.repmat(Id.T, m, 1)
+    IqRm = ca.repmat(Iq.T, m, 1)
+    a = KMLr * IdRm - KMLi * IqRm                                # (15b)
+    b = KMLi * IdRm + KMLr * IqRm
+    Ui_col_n = ca.repmat(U, 1, n)
+    gM = pp["P_M"] - ca.diag(Gm) * U ** 2 - U * Ug * (Gmg * cM + Bmg * sM)   # (18)
+    gMM = ca.mtimes(U, U.T) * (Gm * cMM + Bm * sMM) * offM
+    gML = Ui_col_n * (a * cML + b * sML)
+    return dict(g_L=gL, g_LL=gLL, g_LM=gLM, d_L=dLs, d_LL=dLL, d_LM=dLM, D_L=D_L, D_LM=dLM,
+                g_M=gM, g_MM=gMM, g_ML=gML, A=A, B=B, a=a, b=b)
+
+
+EXPANDED_NAMES = ("g_L", "g_LL", "g_LM", "d_L", "d_LL", "d_LM", "D_L", "D_LM", "g_M", "g_MM",
+                  "g_ML", "A", "B", "a", "b")
+
+
+def build_model(case: Case) -> Model:
+    """Build the CasADi model of ``case`` (any n >= 0 GFL and m >= 0 GFM, n + m >= 1)."""
+    n, m = case.n, case.m
+    N = n + m
+    ob = float(case.base.omega_b)
+    x = ca.MX.sym("x", 2 * N)
+    p = ca.MX.sym("p", 4 * n + 4 * m + 1)
+    iref = ca.MX.sym("iref", 2 * n)
+    net = ca.MX.sym("net", network_vector_size(n, m))
+    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
+    dL, dM, wL, wM = col(x[0:n], n), col(x[n:N], m), col(x[N:N + n], n), col(x[N + n:2 * N], m)
+    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
+    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
+    nt = unpack_network(net, n, m)
+    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob)
+    wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
+    wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
+    xdot = ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
+
+    ins = [x, p, iref, net]
+    names = ["x", "p", "iref", "net"]
+    f = ca.Function("f", ins, [xdot], names, ["xdot"])
+    jac_x = ca.Function("jac_x", ins, [ca.jacobian(xdot, x)], names, ["dfdx"])
+    jac_p = ca.Function("jac_p", ins, [ca.jacobian(xdot, p)], names, ["dfdp"])
+    u_abs = ca.sqrt(ph["u_d"] ** 2 + ph["u_q"] ** 2)
+    outputs = ca.Function("outputs", ins,
+                          [ph["u_d"], ph["u_q"], u_abs, ph["P_M"], ph["iM"][0], ph["iM"][1],
+                           ph["uL"][0], ph["uL"][1], ph["du_q"]], names,
+                          ["u_d", "u_q", "u_abs", "P_M", "i_M_re", "i_M_im", "u_L_re",
+                           "u_L_im", "du_q"])
+    ex = expanded_terms(dL, dM, pp, Id, Iq, nt)
+    expanded = ca.Function("expanded", ins, [ex[k] for k in EXPANDED_NAMES], names,
+                           list(EXPANDED_NAMES))
+
+    # SEP with the GFL current fixed point: z = [delta (N), I_d (n), I_q (n)]
+    z = ca.MX.sym("z", N + 2 * n)
+    xz = ca.vertcat(z[0:N], ca.DM.zeros(N))
+    izr = z[N:N + 2 * n]
+    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731  (empty slices keep a column shape)
+    ph_z = _phasor_equations(col(xz[0:n], n), col(xz[n:N], m), col(xz[N:N + n], n),
+                             col(xz[N + n:], m), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
+    uabs_z = ca.sqrt(ph_z["u_d"] ** 2 + ph_z["u_q"] ** 2)
+    r = ca.vertcat(ph_z["u_q"], pp["P_M"] - ph_z["P_M"],
+                   col(izr[0:n], n) * uabs_z - pp["P_L"], col(izr[n:], n) * uabs_z + pp["Q_L"])
+    sep_residual = ca.Function("sep_residual", [z, p, net], [r, ca.jacobian(r, z)],
+                               ["z", "p", "net"], ["r", "drdz"])
+
+    network = reduce(case)
+    sym = Symbols(x=x, p=p, iref=iref, net=net, xdot=xdot, u_d=ph["u_d"], u_q=ph["u_q"],
+                  P_M=ph["P_M"], parts=dict(nt=nt, pp=pp, expanded=ex, phasor=ph))
+    return Model(case=case, n=n, m=m, omega_b=ob, state_names=_state_names(n, m),
+                 param_names=_param_names(n, m), p0=_p_from_case(case), network=network,
+                 net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
+                 outputs=outputs, expanded=expanded, sep_residual=sep_residual)

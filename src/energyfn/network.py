@@ -1,0 +1,208 @@
+"""Network: Y-bus, fault variants and Kron reduction (paper eqs. 1-3 and 11). NumPy/SciPy only.
+
+Buses are ordered as in the MATPOWER file. The retained ("alpha") buses are the GFL buses in
+file order, then the GFM buses, then the slack bus, so the reduced matrix partitions as in
+eq. (3): ``[[Y_L, Y_LM, Y_Lg], [Y_ML, Y_M, Y_Mg], [Y_gL, Y_gM, Y_g]]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from .case import Case
+from .errors import NetworkError
+from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
+
+
+@dataclass(frozen=True)
+class FullNetwork:
+    """The full bus admittance matrix (loads and shunts included) on the case's S_base."""
+
+    Y: sp.csc_matrix            # complex, n_bus x n_bus
+    bus: np.ndarray             # bus numbers, row order of Y
+    alpha: np.ndarray           # indices of retained buses: GFL..., GFM..., slack
+    grounded: np.ndarray        # indices of buses held at zero voltage (bolted faults)
+    n: int
+    m: int
+
+    @property
+    def beta(self) -> np.ndarray:
+        drop = set(self.alpha.tolist()) | set(self.grounded.tolist())
+        return np.array([i for i in range(self.Y.shape[0]) if i not in drop], dtype=int)
+
+
+@dataclass(frozen=True)
+class ReducedNetwork:
+    """Kron-reduced network and the derived matrices of eq. (11) (all complex)."""
+
+    Y_new: np.ndarray           # (n+m+1) square
+    n: int
+    m: int
+    Z: np.ndarray               # Y_L^{-1}                       n x n
+    K_LM: np.ndarray            # Y_L^{-1} Y_LM                  n x m
+    K_Lg: np.ndarray            # Y_L^{-1} Y_Lg                  n
+    K_ML: np.ndarray            # Y_ML Y_L^{-1}                  m x n
+    Y_Mt: np.ndarray            # Y_M - Y_ML Y_L^{-1} Y_LM       m x m
+    Y_Mgt: np.ndarray           # Y_Mg - Y_ML Y_L^{-1} Y_Lg      m
+
+    def blocks(self) -> dict[str, np.ndarray]:
+        n, m = self.n, self.m
+        Y = self.Y_new
+        L, M, g = slice(0, n), slice(n, n + m), n + m
+        return {"Y_L": Y[L, L], "Y_LM": Y[L, M], "Y_Lg": Y[L, g], "Y_ML": Y[M, L],
+                "Y_M": Y[M, M], "Y_Mg": Y[M, g], "Y_gL": Y[g, L], "Y_gM": Y[g, M], "Y_g": Y[g, g]}
+
+    def vector(self) -> np.ndarray:
+        """Flattened real vector in the layout expected by :mod:`energyfn.model`."""
+        return pack_network(self.Z, self.K_LM, self.K_Lg, self.K_ML, self.Y_Mt, self.Y_Mgt)
+
+
+def network_vector_size(n: int, m: int) -> int:
+    return 2 * (n * n + n * m + n + m * n + m * m + m)
+
+
+def pack_network(Z, K_LM, K_Lg, K_ML, Y_Mt, Y_Mgt) -> np.ndarray:
+    parts = []
+    for A in (Z, K_LM, K_Lg, K_ML, Y_Mt, Y_Mgt):
+        A = np.asarray(A, dtype=complex)
+        parts.append(A.real.flatten(order="F"))
+        parts.append(A.imag.flatten(order="F"))
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+# --------------------------------------------------------------------------------------
+def build_ybus(case: Case, fault: Fault | None = None) -> FullNetwork:
+    """Y-bus of the case with constant-impedance loads, optionally with a fault applied.
+
+    Branch model as MATPOWER: series y_s, total charging b split b/2 at both ends, off-
+    nominal tap and phase shift on the from side. Loads y = (P_d - jQ_d)/S_base at |V| = 1.
+    """
+    net = case.network
+    nb = net.n_bus
+    idx = {int(b): k for k, b in enumerate(net.bus)}
+    scale = net.base_mva / case.base.S_base      # impedance data are on baseMVA
+    status = net.status.copy()
+    grounded: list[int] = []
+    extra_shunt = np.zeros(nb, dtype=complex)
+
+    if isinstance(fault, LineOutage):
+        match = ((net.f_bus == fault.from_bus) & (net.t_bus == fault.to_bus)) | \
+                ((net.f_bus == fault.to_bus) & (net.t_bus == fault.from_bus))
+        if not np.any(match & (status > 0)):
+            raise NetworkError(f"line outage {fault.from_bus}-{fault.to_bus}: no in-service "
+                               f"branch between these buses")
+        status = np.where(match, 0, status)
+    elif isinstance(fault, BusFault):
+        if fault.bus not in idx:
+            raise NetworkError(f"bus fault: unknown bus {fault.bus}")
+        k = idx[fault.bus]
+        if fault.z_f == 0:
+            grounded.append(k)
+        else:
+            extra_shunt[k] += 1.0 / complex(fault.z_f)
+
+    on = status > 0
+    f = np.array([idx[int(b)] for b in net.f_bus[on]], dtype=int)
+    t = np.array([idx[int(b)] for b in net.t_bus[on]], dtype=int)
+    ys = 1.0 / (net.r[on] + 1j * net.x[on])
+    bc = net.b[on]
+    tap = np.where(net.tap[on] == 0, 1.0, net.tap[on]) * np.exp(1j * np.deg2rad(net.shift_deg[on]))
+    Ytt = ys + 1j * bc / 2
+    Yff = Ytt / (tap * np.conj(tap))
+    Yft = -ys / np.conj(tap)
+    Ytf = -ys / tap
+    rows = np.concatenate([f, f, t, t])
+    cols = np.concatenate([f, t, f, t])
+    vals = np.concatenate([Yff, Yft, Ytf, Ytt]) * scale
+    Y = sp.coo_matrix((vals, (rows, cols)), shape=(nb, nb)).tocsc()
+    shunt = (net.Gs + 1j * net.Bs) / case.base.S_base + (net.Pd - 1j * net.Qd) / case.base.S_base
+    Y = (Y + sp.diags(shunt + extra_shunt)).tocsc()
+
+    alpha = np.array([idx[g.bus] for g in case.gfl] + [idx[g.bus] for g in case.gfm]
+                     + [idx[case.slack.bus]], dtype=int)
+    gr = np.array(grounded, dtype=int)
+    if gr.size and np.isin(gr, alpha).any():
+        which = int(net.bus[gr[0]])
+        raise NetworkError(f"bolted fault (z_f = 0) at bus {which}, which holds an inverter or "
+                           f"the slack: give a non-zero z_f, or use a slack-voltage fault")
+    full = FullNetwork(Y=Y, bus=net.bus.copy(), alpha=alpha, grounded=gr, n=case.n, m=case.m)
+    _check_islands(full, on, f, t, case)
+    return full
+
+
+def _check_islands(full: FullNetwork, on, f, t, case: Case) -> None:
+    nb = full.Y.shape[0]
+    A = sp.coo_matrix((np.ones(f.size), (f, t)), shape=(nb, nb))
+    ncomp, labels = csgraph.connected_components(A, directed=False)
+    sources = set(full.alpha.tolist()) | set(full.grounded.tolist())
+    for c in range(ncomp):
+        members = np.flatnonzero(labels == c)
+        if not sources.intersection(members.tolist()):
+            buses = [int(full.bus[i]) for i in members]
+            raise NetworkError(f"{case.network.source}: island without source (no inverter, "
+                               f"slack or fault) at buses {buses}: Y_beta would be singular")
+
+
+def kron_reduce(full: FullNetwork) -> np.ndarray:
+    """Y_new = Y_aa - Y_ab Y_bb^{-1} Y_ba (eq. 2), grounded buses eliminated at zero voltage."""
+    a, b = full.alpha, full.beta
+    Y = full.Y
+    Yaa = Y[a][:, a].toarray()
+    if b.size == 0:
+        return Yaa
+    Yab = Y[a][:, b].toarray()
+    Yba = Y[b][:, a].toarray()
+    Ybb = Y[b][:, b].tocsc()
+    try:
+        lu = spla.splu(Ybb)
+        X = lu.solve(Yba)
+    except RuntimeError as exc:
+        raise NetworkError(f"Y_beta is singular ({exc}): check for an island without source "
+                           f"or a zero-impedance loop") from None
+    if not np.all(np.isfinite(X)):
+        raise NetworkError("Y_beta is singular: the Kron reduction produced non-finite values")
+    return Yaa - Yab @ X
+
+
+def derived_matrices(Y_new: np.ndarray, n: int, m: int) -> ReducedNetwork:
+    """The matrices of eq. (11) from the partitioned reduced admittance."""
+    L, M, g = slice(0, n), slice(n, n + m), n + m
+    Y_L, Y_LM, Y_Lg = Y_new[L, L], Y_new[L, M], Y_new[L, g]
+    Y_ML, Y_M, Y_Mg = Y_new[M, L], Y_new[M, M], Y_new[M, g]
+    if n:
+        cond = np.linalg.cond(Y_L)
+        if not np.isfinite(cond) or cond > 1e14:
+            raise NetworkError(f"Y_L (GFL block of the reduced network) is singular "
+                               f"(condition number {cond:.3g})")
+        Z = np.linalg.inv(Y_L)
+    else:
+        Z = np.zeros((0, 0), dtype=complex)
+    K_LM = Z @ Y_LM
+    K_Lg = Z @ Y_Lg
+    K_ML = Y_ML @ Z
+    Y_Mt = Y_M - K_ML @ Y_LM
+    Y_Mgt = Y_Mg - K_ML @ Y_Lg
+    return ReducedNetwork(Y_new=Y_new, n=n, m=m, Z=Z, K_LM=K_LM, K_Lg=K_Lg, K_ML=K_ML,
+                          Y_Mt=Y_Mt, Y_Mgt=Y_Mgt)
+
+
+def reduce(case: Case, fault: Fault | None = None) -> ReducedNetwork:
+    """Reduced network of the case; with ``fault``, the fault-on network.
+
+    A slack-voltage sag does not change the network (it changes U_g), so it reduces as the
+    pre-fault network.
+    """
+    if isinstance(fault, SlackVoltageSag):
+        fault = None
+    full = build_ybus(case, fault)
+    return derived_matrices(kron_reduce(full), case.n, case.m)
+
+
+def post_fault_fault(fault: Fault | None) -> Fault | None:
+    """The network change that persists after clearing (only a line outage stays out)."""
+    return fault if isinstance(fault, LineOutage) else None

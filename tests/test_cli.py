@@ -1,0 +1,52 @@
+"""The command line, run in-process with typer's runner and once as a real subprocess."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from typer.testing import CliRunner
+
+import energyfn
+from energyfn.cli import app
+
+runner = CliRunner()
+
+
+def test_sep_json_shape_and_values():
+    r = runner.invoke(app, ["sep", "ieee14_mixed", "--variant", "case1", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert set(d) == {"case", "variant", "states", "currents", "eigenvalues", "stable"}
+    assert d["case"] == "ieee14_mixed" and d["variant"] == "case1" and d["stable"] is True
+    assert list(d["states"]) == ["delta_L1", "delta_L2", "delta_M1", "delta_M2", "omega_L1",
+                                 "omega_L2", "omega_M1", "omega_M2"]
+    assert list(d["currents"]) == ["I_L1_d", "I_L1_q", "I_L2_d", "I_L2_q"]
+    sep = energyfn.find_sep(energyfn.build_model(energyfn.load_case("ieee14_mixed", "case1")))
+    assert np.allclose(list(d["states"].values()), sep.x)
+    assert len(d["eigenvalues"]) == 8 and all(len(e) == 2 for e in d["eigenvalues"])
+
+
+def test_set_override_changes_result():
+    a = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "--json"]).output)
+    b = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "--set", "gfm.P=1.0,1.0",
+                                       "--json"]).output)
+    c = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "-v", "case2", "--json"]).output)
+    assert a["states"] != b["states"]
+    assert np.allclose(list(b["states"].values()), list(c["states"].values()))
+
+
+def test_errors_are_clean():
+    r = runner.invoke(app, ["sep", "no_such_case"])
+    assert r.exit_code == 2 and "no_such_case" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["sep", "ieee14_mixed", "--set", "gfm.D=-1"])
+    assert r.exit_code == 2 and "gfm[0].D" in r.output
+    r = runner.invoke(app, ["sep", "ieee14_mixed", "--variant", "case9"])
+    assert r.exit_code == 2 and "case9" in r.output
+
+
+def test_console_script_table():
+    r = subprocess.run([sys.executable, "-m", "energyfn.cli", "sep", "ieee14_mixed"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "delta_M2" in r.stdout and "small-signal stable" in r.stdout

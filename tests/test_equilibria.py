@@ -1,0 +1,64 @@
+"""SEP: the paper's Table II, a single GFM against the infinite bus in closed form, errors."""
+
+import numpy as np
+import pytest
+
+import energyfn
+from helpers import write_case
+
+# Table II of the paper (delta_L1, delta_L2, delta_M1, delta_M2); NOTES: within ~0.1 rad
+TABLE_II = {"case1": (-0.0593, -0.0271, -0.1401, -0.1659),
+            "case2": (-0.0153, 0.0703, 0.0116, -0.0533),
+            "case3": (-0.0870, -0.1517, -0.1894, -0.2033)}
+
+
+@pytest.mark.parametrize("variant", sorted(TABLE_II))
+def test_table_II_sep(variant):
+    model = energyfn.build_model(energyfn.load_case("ieee14_mixed").variant(variant))
+    sep = energyfn.find_sep(model)
+    assert sep.stable and sep.residual < 1e-10
+    assert np.max(np.abs(sep.delta - np.array(TABLE_II[variant]))) < 0.1
+    assert np.allclose(sep.x[model.N:], 0)
+    # the GFL fixed point: each GFL delivers its P_ref and Q_ref at its own |u_L|
+    out = model.outputs(sep.x, model.p0, sep.iref, model.net0)
+    u_abs = np.asarray(out[2]).ravel()
+    Id, Iq = sep.iref[:2], sep.iref[2:]
+    assert np.allclose(Id * u_abs, [g.P for g in model.case.gfl], atol=1e-12)
+    assert np.allclose(-Iq * u_abs, [g.Q for g in model.case.gfl], atol=1e-12)
+    # spectrum of NOTES: PLL modes about -40 +- 80j, GFM modes about -1.3 +- 35j
+    assert np.sum(np.abs(sep.eigenvalues.real + 1.34) < 0.1) == 4
+
+
+def test_single_gfm_against_infinite_bus_closed_form(tmp_path):
+    case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,)))
+    model = energyfn.build_model(case)
+    sep = energyfn.find_sep(model)
+    rn = model.network
+    G, Gg, Bg = rn.Y_Mt[0, 0].real, rn.Y_Mgt[0].real, rn.Y_Mgt[0].imag
+    g = case.gfm[0]
+    # P = G U^2 + U Ug |Yg| cos(delta - phi), phi = atan2(Bg, Gg); stable branch dP/ddelta > 0
+    phi = np.arctan2(Bg, Gg)
+    c = (g.P - G * g.U**2) / (g.U * case.slack.U * np.hypot(Gg, Bg))
+    delta = phi - np.arccos(c)
+    delta = (delta + np.pi) % (2 * np.pi) - np.pi
+    assert abs(sep.delta[0] - delta) < 1e-10
+    # the swing mode in closed form: J s^2 + D s + omega_b K = 0, K = dP/ddelta
+    K = g.U * case.slack.U * np.hypot(Gg, Bg) * np.sin(phi - delta)
+    s = np.roots([g.J, g.D, model.omega_b * K])
+    assert np.allclose(np.sort_complex(sep.eigenvalues), np.sort_complex(s), atol=1e-8)
+
+
+def test_nonconverged_sep_is_reported(model1):
+    p = model1.params({"gfm.P": [30.0, 30.0]})
+    with pytest.raises(energyfn.ConvergenceError) as ei:
+        energyfn.find_sep(model1, p=p)
+    assert "residual" in str(ei.value) and ei.value.residual is not None
+
+
+def test_unstable_equilibrium_is_reported(model1, sep1):
+    x0 = sep1.x.copy()
+    x0[3] = -2.7                     # near the GFM2-flip UEP of the paper's Table II
+    with pytest.raises(energyfn.UnstableEquilibriumError) as ei:
+        energyfn.find_sep(model1, x0=x0)
+    eq = ei.value.equilibrium
+    assert eq.type >= 1 and eq.residual < 1e-10
