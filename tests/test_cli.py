@@ -50,3 +50,26 @@ def test_console_script_table():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "delta_M2" in r.stdout and "small-signal stable" in r.stdout
+
+
+def test_vcr_json_keys():
+    r = runner.invoke(app, ["vcr", "ieee14_mixed", "--variant", "case1", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    for k in ("V_cr", "criterion", "V_uep", "uep", "uep_type", "V_boundary", "boundary_point",
+              "active", "equilibria"):
+        assert k in d
+    assert d["criterion"] == "uep" and d["V_cr"] == d["V_uep"] and d["uep_type"] == 1
+    assert d["active"] == "boundary" and d["V_boundary"] < d["V_uep"]
+    assert set(d["equilibria"][0]) == {"states", "type", "V", "in_omega", "lambda_min"}
+    r = runner.invoke(app, ["vcr", "ieee14_mixed", "--criterion", "min", "--json"])
+    d2 = json.loads(r.output)
+    assert d2["V_cr"] == d2["V_boundary"]
+
+
+def test_ueps_exhaustive_json():
+    r = runner.invoke(app, ["ueps", "ieee14_mixed", "--exhaustive", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert len(d["equilibria"]) == 16
+    assert d["selected"]["type"] == 1 and d["selected"]["in_omega"]

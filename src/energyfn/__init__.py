@@ -15,11 +15,15 @@ from .errors import (CaseError, ConvergenceError, EnergyfnError, NetworkError, N
                      ParameterError, UnstableEquilibriumError)
 from .faults import BusFault, LineOutage, SlackVoltageSag
 from .model import Model, build_model
+from .energy import EnergyFunction, energy_function, stability_index
+from .critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Case", "load_case", "Model", "build_model", "Equilibrium", "find_sep",
+    "EnergyFunction", "energy_function", "stability_index", "CriticalEnergy",
+    "critical_energy", "find_equilibria", "closest_uep",
     "SlackVoltageSag", "BusFault", "LineOutage",
     "EnergyfnError", "CaseError", "NetworkError", "ParameterError", "ConvergenceError",
     "UnstableEquilibriumError", "NumericalError",

@@ -93,6 +93,71 @@ def sep(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
     print_sep(c, eq)
 
 
+@app.command()
+def ueps(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+         exhaustive: bool = typer.Option(False, "--exhaustive",
+                                         help="Add a Sobol multistart over [-pi, pi)^N."),
+         json_out: bool = JsonOpt) -> None:
+    """Equilibria around the SEP: type, energy V, lambda_min of the Omega matrix."""
+    from .errors import EnergyfnError
+
+    try:
+        from .critical import closest_uep, find_equilibria
+        from .model import build_model
+        from .equilibria import find_sep
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        s = find_sep(model)
+        eqs = find_equilibria(model, s, exhaustive=exhaustive)
+        sel = closest_uep(eqs, s)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json({"case": c.name, "variant": c.variant_name,
+                    "selected": sel.as_dict() if sel else None,
+                    "equilibria": [q.as_dict() for q in eqs]})
+        return
+    from .report import print_equilibria
+
+    print_equilibria(c, eqs, sel)
+
+
+@app.command()
+def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+        variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        criterion: str = typer.Option("uep", "--criterion",
+                                      help="uep (closest-UEP candidate, the paper's tables) "
+                                           "or min (eq. 39 literally: the lower candidate)."),
+        exhaustive: bool = typer.Option(False, "--exhaustive"),
+        json_out: bool = JsonOpt) -> None:
+    """Critical energy V_cr: the UEP candidate and the dOmega candidate, both reported."""
+    from .errors import EnergyfnError
+
+    try:
+        from .critical import critical_energy
+        from .equilibria import find_sep
+        from .model import build_model
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        s = find_sep(model)
+        ce = critical_energy(model, s, criterion=criterion, exhaustive=exhaustive)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        d = ce.to_dict(model.state_names)
+        d = {"case": c.name, "variant": c.variant_name, **d}
+        _emit_json(d)
+        return
+    from .report import print_vcr
+
+    print_vcr(c, ce)
+
+
 def main() -> None:  # pragma: no cover - entry point for python -m
     app()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+import casadi as ca
 import numpy as np
 
 from .errors import ConvergenceError, NumericalError, UnstableEquilibriumError
@@ -58,9 +59,14 @@ class Equilibrium:
 
 
 def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.ndarray, *,
-           tol: float = 1e-12, max_iter: int = 50) -> tuple[np.ndarray, float, int, bool]:
-    """Damped Newton with backtracking on ||r||_2. Returns (z, ||r||_inf, iterations, ok)."""
+           tol: float = 1e-12, max_iter: int = 50, max_backtracks: int = 10
+           ) -> tuple[np.ndarray, float, int, bool]:
+    """Damped Newton with backtracking on ||r||_2. Returns (z, ||r||_inf, iterations, ok).
+
+    Gives up after three iterations in which the line search found no decrease.
+    """
     z = np.array(z0, dtype=float)
+    stalls = 0
     r, J = fun(z)
     nr = np.linalg.norm(r)
     it = 0
@@ -74,13 +80,17 @@ def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.nd
         except np.linalg.LinAlgError:
             dz = np.linalg.lstsq(J, -r, rcond=None)[0]
         t = 1.0
-        while True:
+        for _ in range(max_backtracks):
             zn = z + t * dz
             rn, Jn = fun(zn)
             nn = np.linalg.norm(rn)
-            if np.isfinite(nn) and (nn < (1 - 1e-4 * t) * nr or t < 1e-4):
+            if np.isfinite(nn) and nn < (1 - 1e-4 * t) * nr:
                 break
             t *= 0.5
+        else:
+            stalls += 1
+            if stalls >= 3 or not np.isfinite(nn):
+                return z, float(np.max(np.abs(r))), it, False
         z, r, J, nr = zn, rn, Jn, nn
     ok = bool(np.all(np.isfinite(r)) and np.max(np.abs(r)) < tol)
     return z, float(np.max(np.abs(r))), it, ok
@@ -110,9 +120,10 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
     pl = p[0:n]
     ql = p[n:2 * n]
     z0 = np.concatenate([np.zeros(N) if x0 is None else np.asarray(x0)[:N], pl, -ql])
+    p_dm, net_dm = ca.DM(p), ca.DM(net)
 
     def fun(z):
-        r, J = model.sep_residual(z, p, net)
+        r, J = model.sep_residual(z, p_dm, net_dm)
         return np.asarray(r).ravel(), np.asarray(J)
 
     z, res, it, ok = newton(fun, z0, tol=tol, max_iter=max_iter)
@@ -144,14 +155,102 @@ def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
     net = model.net0 if net is None else net
     N = model.N
 
+    args = (ca.DM(p), ca.DM(iref), ca.DM(net))
+
     def fun(d):
-        x = np.concatenate([d, np.zeros(N)])
-        fx = np.asarray(model.f(x, p, iref, net)).ravel()[N:]
-        J = np.asarray(model.jac_x(x, p, iref, net))[N:, :N]
-        return fx, J
+        r, J = model.eq_residual(d, *args)
+        return np.asarray(r).ravel(), np.asarray(J)
 
     d, res, it, ok = newton(fun, delta0, tol=tol, max_iter=max_iter)
     if not ok:
         return None
     x = np.concatenate([d, np.zeros(N)])
     return _analyse(model, x, iref, p, net, res, it)
+
+
+# --------------------------------------------------------------------------------------
+# UEP search
+# --------------------------------------------------------------------------------------
+def wrap(a):
+    """Angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _pair_indices(N: int, candidates=None):
+    idx = range(N) if candidates is None else sorted(set(candidates))
+    idx = list(idx)
+    return [(a, b) for k, a in enumerate(idx) for b in idx[k + 1:]]
+
+
+def structured_seeds(model: Model, sep: Equilibrium, V_delta=None, hess_V=None,
+                     pair_candidates=None) -> list[np.ndarray]:
+    """Seeds that stay polynomial in N = n + m.
+
+    Single flips delta_i -> pi - delta_i and delta_i -> delta_i + pi (2N), pairs of flips
+    (all pairs, or pairs among ``pair_candidates``), and, when ``V_delta`` and its Hessian ``hess_V`` are given, the ridge
+    of V along +-e_i and +-(Hessian
+    eigenvectors of V at the SEP) (4N rays, the first maximum of V along each ray).
+    """
+    ds = sep.delta
+    N = ds.size
+    seeds = []
+    for i in range(N):
+        for flip in (np.pi - ds[i], ds[i] + np.pi):
+            s = ds.copy()
+            s[i] = flip
+            seeds.append(s)
+    for i, j in _pair_indices(N, pair_candidates):
+        s = ds.copy()
+        s[i], s[j] = np.pi - ds[i], np.pi - ds[j]
+        seeds.append(s)
+    if V_delta is not None and hess_V is not None:
+        H = np.asarray(hess_V(ds))
+        _, vecs = np.linalg.eigh((H + H.T) / 2)
+        dirs = list(np.eye(N)) + list(vecs.T)
+        ts = np.linspace(0.05, 2 * np.pi, 64)
+        for d in dirs:
+            for sgn in (1.0, -1.0):
+                vals = [V_delta(ds + sgn * t * d) for t in ts]
+                for k in range(1, len(ts) - 1):
+                    if vals[k] >= vals[k - 1] and vals[k] >= vals[k + 1]:
+                        seeds.append(ds + sgn * ts[k] * d)
+                        break
+    return seeds
+
+
+def exhaustive_seeds(model: Model, sep: Equilibrium, count: int | None = None,
+                     seed: int = 0) -> list[np.ndarray]:
+    """Sobol multistart over [-pi, pi)^N (for small systems)."""
+    from scipy.stats import qmc
+
+    N = sep.delta.size
+    count = count or min(4096, 32 * 2 ** N)
+    pts = qmc.Sobol(N, scramble=True, seed=seed).random(count)
+    return list(-np.pi + 2 * np.pi * pts)
+
+
+def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *,
+                      tol: float = 1e-11, found: list[Equilibrium] | None = None
+                      ) -> list[Equilibrium]:
+    """Newton from every seed (fixed GFL currents, SEP network); distinct modulo 2 pi.
+
+    Each equilibrium is returned in its copy nearest the SEP (delta^s + wrap(delta - delta^s)).
+    The SEP itself is the first element. ``found`` continues an earlier search.
+    """
+    found = list(found) if found else [sep]
+    keys = [wrap(e.delta) for e in found]
+    for s in seeds:
+        eq = solve_equilibrium(model, s, sep.iref, sep.p, sep.net, tol=tol)
+        if eq is None:
+            continue
+        d = sep.delta + wrap(eq.delta - sep.delta)
+        w = wrap(d)
+        if any(np.max(np.abs(wrap(w - k))) < 1e-6 for k in keys):
+            continue
+        keys.append(w)
+        x = np.concatenate([d, np.zeros(d.size)])
+        found.append(Equilibrium(x=x, iref=eq.iref, p=eq.p, net=eq.net,
+                                 state_names=eq.state_names, residual=eq.residual,
+                                 iterations=eq.iterations, eigenvalues=eq.eigenvalues,
+                                 type=eq.type))
+    return found

@@ -100,6 +100,7 @@ class Model:
     outputs: ca.Function      # (x, p, iref, net) -> u_d, u_q, |u_L|, P_M, i_M (re, im), u_L (re, im)
     expanded: ca.Function     # (x, p, iref, net) -> the paper's terms (12, 14-19)
     sep_residual: ca.Function  # (z, p, net) -> r, dr/dz with z = [delta, I_d, I_q]
+    eq_residual: ca.Function   # (delta, p, iref, net) -> [u_q; P_ref - P_M], its Jacobian
 
     @property
     def N(self) -> int:
@@ -307,10 +308,19 @@ def build_model(case: Case) -> Model:
     sep_residual = ca.Function("sep_residual", [z, p, net], [r, ca.jacobian(r, z)],
                                ["z", "p", "net"], ["r", "drdz"])
 
+    # equilibria with fixed GFL currents (UEP search): r(delta) = [u_q; P_ref - P_M]
+    dd = ca.MX.sym("delta", N)
+    ph_d = _phasor_equations(col(dd[0:n], n), col(dd[n:N], m), ca.DM.zeros(n, 1),
+                             ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
+    r_d = ca.vertcat(ph_d["u_q"], pp["P_M"] - ph_d["P_M"])
+    eq_residual = ca.Function("eq_residual", [dd, p, iref, net], [r_d, ca.jacobian(r_d, dd)],
+                              ["delta", "p", "iref", "net"], ["r", "drdd"])
+
     network = reduce(case)
     sym = Symbols(x=x, p=p, iref=iref, net=net, xdot=xdot, u_d=ph["u_d"], u_q=ph["u_q"],
                   P_M=ph["P_M"], parts=dict(nt=nt, pp=pp, expanded=ex, phasor=ph))
     return Model(case=case, n=n, m=m, omega_b=ob, state_names=_state_names(n, m),
                  param_names=_param_names(n, m), p0=_p_from_case(case), network=network,
                  net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
-                 outputs=outputs, expanded=expanded, sep_residual=sep_residual)
+                 outputs=outputs, expanded=expanded, sep_residual=sep_residual,
+                 eq_residual=eq_residual)

@@ -28,3 +28,43 @@ def print_sep(case, eq) -> None:
     for lam, z in sorted(zip(eq.eigenvalues, eq.damping_ratios), key=lambda q: q[0].real):
         t.add_row(f"{lam.real:+.4f} {lam.imag:+.4f}j", f"{z:.4f}", f"{abs(lam.imag) / 2 / np.pi:.3f}")
     con.print(t)
+
+
+def print_equilibria(case, eqs, selected) -> None:
+    from rich.table import Table
+
+    con = _console()
+    N = len(eqs[0].eq.state_names) // 2 if eqs else 0
+    names = eqs[0].eq.state_names[:N] if eqs else ()
+    t = Table(*[k.replace("delta_", "δ") for k in names], "type", "V", "λmin(M)", "in Ω", "",
+              title=f"{case.name} / {case.variant_name}: {len(eqs)} equilibria")
+    for q in eqs:
+        mark = "selected UEP" if selected is not None and q is selected else (
+            "SEP" if q.type == 0 else "")
+        lam = "inf" if not np.isfinite(q.lambda_min) else f"{q.lambda_min:+.3f}"
+        t.add_row(*[f"{v:+.4f}" for v in q.delta], str(q.type), f"{q.V:.4f}", lam,
+                  "yes" if q.in_omega else "no", mark)
+    con.print(t)
+
+
+def print_vcr(case, ce) -> None:
+    from rich.table import Table
+
+    con = _console()
+    t = Table("quantity", "value", title=f"{case.name} / {case.variant_name}: critical energy")
+    fmt = lambda v: "n/a" if v is None else f"{v:.4f}"  # noqa: E731
+    t.add_row("V_cr", fmt(ce.value))
+    t.add_row("criterion", ce.criterion)
+    t.add_row("V_uep (closest UEP candidate)", fmt(ce.V_uep))
+    if ce.uep is not None:
+        t.add_row("UEP angles", ", ".join(f"{v:+.4f}" for v in ce.uep.delta))
+        t.add_row("UEP type", str(ce.uep.type))
+    t.add_row("V_boundary (min over dOmega)", fmt(ce.V_boundary))
+    if ce.boundary_point is not None:
+        t.add_row("boundary point", ", ".join(f"{v:+.4f}" for v in ce.boundary_point))
+    if ce.boundary is not None:
+        t.add_row("boundary certificate", ce.boundary.certificate)
+    t.add_row("active (lower) candidate", str(ce.active))
+    con.print(t)
+    for m in ce.messages:
+        con.print(f"[yellow]note:[/yellow] {m}")

@@ -1,0 +1,317 @@
+"""Critical energy V_cr (eqs. 39-40), the closest UEP, the boundary of Omega, and mu (41).
+
+NOTES 6-7: eq. (39) cannot be applied literally (min over all of dOmega is -inf because V
+has linear terms and Omega repeats every 2 pi). energyfn restricts dOmega to the connected
+component of Omega containing the SEP, inside a box of +-pi around it, and always reports
+both candidates: the UEP candidate (``criterion="uep"``, what the paper's tables use, the
+default) and the boundary candidate; ``criterion="min"`` takes the lower of the two.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .energy import EnergyFunction, energy_function, stability_index
+from .equilibria import (Equilibrium, exhaustive_seeds, search_equilibria, structured_seeds,
+                         wrap)
+from .errors import ParameterError
+from .model import Model
+
+MAX_ALL_PAIRS = 12          # up to this N every pair of flips is seeded
+SELECTION_RULES = ("lowest_type1_in_omega", "lowest_type1", "nearest")
+
+
+@dataclass(frozen=True)
+class EquilibriumInfo:
+    """An equilibrium with its energy data."""
+
+    eq: Equilibrium
+    V: float
+    lambda_min: float
+    in_omega: bool
+
+    @property
+    def type(self) -> int:
+        return self.eq.type
+
+    @property
+    def delta(self) -> np.ndarray:
+        return self.eq.delta
+
+    def as_dict(self) -> dict:
+        return {"states": self.eq.states, "type": int(self.type), "V": float(self.V),
+                "in_omega": bool(self.in_omega), "lambda_min": _finite_or_none(self.lambda_min)}
+
+
+def _finite_or_none(v):
+    return float(v) if v is not None and np.isfinite(v) else None
+
+
+def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
+                    energy: EnergyFunction | None = None, starts: int | None = None,
+                    seed: int = 0) -> list[EquilibriumInfo]:
+    """Every equilibrium found in the angle box around the SEP, with type, V, lambda_min(M).
+
+    ``exhaustive=True`` adds a Sobol multistart over [-pi, pi)^N (small systems); the default
+    structured seeds stay polynomial in N. Sorted by V; the SEP is included (type 0).
+    """
+    E = energy or energy_function(model, sep)
+    N = model.N
+    prior = None
+    if N <= MAX_ALL_PAIRS:
+        seeds = structured_seeds(model, sep, E.V_delta, E.hess_V_delta)
+    else:
+        # two phases keep it polynomial: single flips and rays first, then pairs of flips
+        # among the inverters that the lowest-energy single-flip UEPs move most
+        seeds = structured_seeds(model, sep, E.V_delta, E.hess_V_delta, pair_candidates=[])
+        first_all = search_equilibria(model, sep, seeds)
+        first = sorted((e for e in first_all if e.type == 1), key=lambda e: E.V_delta(e.delta))
+        cand = [int(np.argmax(np.abs(wrap(e.delta - sep.delta)))) for e in first]
+        cand = list(dict.fromkeys(cand))[:MAX_ALL_PAIRS]
+        seeds = structured_seeds(model, sep, pair_candidates=cand)[2 * N:]
+        prior = first_all
+    if exhaustive:
+        seeds += exhaustive_seeds(model, sep, starts, seed)
+    eqs = search_equilibria(model, sep, seeds, found=prior)
+    out = []
+    for e in eqs:
+        lam = E.lambda_min(e.delta)
+        out.append(EquilibriumInfo(eq=e, V=E.V_delta(e.delta), lambda_min=lam, in_omega=lam > 0))
+    return sorted(out, key=lambda q: q.V)
+
+
+def closest_uep(equilibria: list[EquilibriumInfo], sep: Equilibrium,
+                rule: str = "lowest_type1_in_omega") -> EquilibriumInfo | None:
+    """Select the 'closest' UEP (NOTES 7).
+
+    * ``lowest_type1_in_omega`` (default, what the paper used): lowest V among type-1 UEPs
+      inside Omega;
+    * ``lowest_type1``: lowest V among type-1 UEPs;
+    * ``nearest``: smallest angle distance ||wrap(delta - delta^s)|| among UEPs.
+    """
+    if rule not in SELECTION_RULES:
+        raise ParameterError(f"unknown UEP selection rule {rule!r}; use one of {SELECTION_RULES}")
+    ueps = [q for q in equilibria if q.type >= 1]
+    if rule == "lowest_type1_in_omega":
+        cand = [q for q in ueps if q.type == 1 and q.in_omega]
+    elif rule == "lowest_type1":
+        cand = [q for q in ueps if q.type == 1]
+    else:
+        cand = ueps
+        return min(cand, key=lambda q: np.linalg.norm(wrap(q.delta - sep.delta)), default=None)
+    return min(cand, key=lambda q: q.V, default=None)
+
+
+# --------------------------------------------------------------------------------------
+# boundary of Omega
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BoundaryMinimum:
+    value: float | None
+    point: np.ndarray | None
+    certificate: str
+    starts: int
+    solved: int
+    message: str = ""
+
+
+def _ray_boundary(E: EnergyFunction, ds: np.ndarray, d: np.ndarray, tmax: float = np.pi,
+                  samples: int = 48) -> np.ndarray | None:
+    """First point where lambda_min(M) crosses zero along delta^s + t d, t in (0, tmax]."""
+    d = d / np.linalg.norm(d)
+    ts = np.linspace(0, tmax, samples + 1)
+    prev = E.lambda_min(ds)
+    for k in range(1, ts.size):
+        lam = E.lambda_min(ds + ts[k] * d)
+        if lam <= 0 < prev:
+            lo, hi = ts[k - 1], ts[k]
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                if E.lambda_min(ds + mid * d) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+            return ds + lo * d
+        prev = lam
+    return None
+
+
+def _segment_in_omega(E: EnergyFunction, a: np.ndarray, b: np.ndarray, samples: int = 100) -> bool:
+    return all(E.lambda_min(a + t * (b - a)) > 0 for t in np.linspace(0, 1, samples))
+
+
+def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | None = None, *,
+                     n_random: int = 8, n_solve: int = 6, seed: int = 0) -> BoundaryMinimum:
+    """min V(delta, 0) over the boundary of the SEP's component of Omega, |delta - delta^s| <= pi.
+
+    Starts: boundary points found by bisection along rays from the SEP (so they are reached
+    through Omega). Each start is refined by IPOPT on min V s.t. M(delta) v = 0, v'v = 1,
+    box +-pi. An optimum counts only if lambda_min(M) = 0 there (it is on dOmega, not on a
+    surface where another eigenvalue vanishes) and it is connected to the SEP through Omega:
+    by the straight segment ("ray"), or through its start point ("path via start").
+    """
+    n, N = model.n, model.N
+    if n == 0:
+        return BoundaryMinimum(None, None, "no GFL inverter: Omega is the whole space", 0, 0,
+                               "no GFL inverter: Omega is the whole state space, no boundary")
+    E = energy or energy_function(model, sep)
+    ds = sep.delta
+    if E.lambda_min(ds) <= 0:
+        return BoundaryMinimum(None, None, "SEP outside Omega", 0, 0,
+                               "the SEP itself lies outside Omega: no certificate")
+    rng = np.random.default_rng(seed)
+    H = E.hess_V_delta(ds)
+    _, vecs = np.linalg.eigh((H + H.T) / 2)
+    dirs = [s * v for v in list(np.eye(N)) + list(vecs.T) for s in (1, -1)]
+    dirs += list(rng.normal(size=(n_random, N)))
+    starts = []
+    for d in dirs:
+        b = _ray_boundary(E, ds, np.asarray(d, float))
+        if b is not None:
+            starts.append(b)
+    if not starts:
+        return BoundaryMinimum(None, None, "no boundary within +-pi", 0, 0,
+                               "no point of dOmega found within the +-pi box around the SEP")
+    starts.sort(key=E.V_delta)
+
+    # one NLP, parametrised by (ds, p, iref, net), reused for every start
+    dl = ca.MX.sym("delta", N)
+    v = ca.MX.sym("v", n)
+    par = ca.MX.sym("par", N + sep.p.size + sep.iref.size + sep.net.size)
+    k0 = N
+    k1 = k0 + sep.p.size
+    k2 = k1 + sep.iref.size
+    args = (par[:k0], par[k0:k1], par[k1:k2], par[k2:])
+    Vexp = E.fns.V_delta(dl, *args)
+    Mexp = E.fns.M_delta(dl, *args)
+    g = ca.vertcat(ca.mtimes(Mexp, v), ca.dot(v, v) - 1)
+    solver = ca.nlpsol("domega", "ipopt", {"x": ca.vertcat(dl, v), "f": Vexp, "g": g, "p": par},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                        "ipopt.max_iter": 200, "ipopt.tol": 1e-10})
+    pval = np.concatenate([ds, sep.p, sep.iref, sep.net])
+    lbx = np.concatenate([ds - np.pi, -2 * np.ones(n)])
+    ubx = np.concatenate([ds + np.pi, 2 * np.ones(n)])
+    best: tuple[float, np.ndarray, str] | None = None
+    solved = 0
+    for st in starts[:n_solve]:
+        w, V_ = np.linalg.eigh(E.M(st))
+        x0 = np.concatenate([st, V_[:, 0]])
+        sol = solver(x0=x0, p=pval, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        if not solver.stats()["success"]:
+            continue
+        d_opt = np.asarray(sol["x"]).ravel()[:N]
+        lam = np.linalg.eigvalsh(E.M(d_opt))
+        scale = 1 + np.max(np.abs(lam))
+        if abs(lam[0]) > 1e-6 * scale:
+            continue                       # another eigenvalue vanished there: not dOmega
+        inner_opt = ds + (1 - 1e-6) * (d_opt - ds)
+        inner_st = ds + (1 - 1e-6) * (st - ds)
+        if _segment_in_omega(E, ds, inner_opt):
+            cert = "ray"
+        elif _segment_in_omega(E, inner_st, inner_opt):
+            cert = "path via start"
+        else:
+            continue
+        solved += 1
+        val = E.V_delta(d_opt)
+        if best is None or val < best[0]:
+            best = (val, d_opt, cert)
+    if best is None:
+        # fall back to the best ray point itself: on dOmega and reached through Omega
+        st = starts[0]
+        return BoundaryMinimum(E.V_delta(st), st, "ray bisection (no certified NLP optimum)",
+                               len(starts), 0,
+                               "IPOPT gave no certified optimum; reporting the lowest ray point")
+    return BoundaryMinimum(best[0], best[1], f"IPOPT, connected to SEP by {best[2]}",
+                           len(starts), solved)
+
+
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CriticalEnergy:
+    value: float | None
+    criterion: str
+    V_uep: float | None
+    uep: EquilibriumInfo | None
+    V_boundary: float | None
+    boundary_point: np.ndarray | None
+    active: str | None                      # which candidate eq. (39) picks (the lower one)
+    equilibria: list[EquilibriumInfo] = field(default_factory=list)
+    boundary: BoundaryMinimum | None = None
+    messages: tuple[str, ...] = ()
+    sep_lambda_min: float | None = None
+
+    @property
+    def certified(self) -> bool:
+        return self.value is not None
+
+    def to_dict(self, state_names) -> dict:
+        N = len(state_names) // 2
+        names = state_names[:N]
+        return {
+            "V_cr": _finite_or_none(self.value), "criterion": self.criterion,
+            "V_uep": _finite_or_none(self.V_uep),
+            "uep": ({k: float(v) for k, v in zip(names, self.uep.delta)} if self.uep else None),
+            "uep_type": int(self.uep.type) if self.uep else None,
+            "V_boundary": _finite_or_none(self.V_boundary),
+            "boundary_point": ({k: float(v) for k, v in zip(names, self.boundary_point)}
+                               if self.boundary_point is not None else None),
+            "boundary_certificate": self.boundary.certificate if self.boundary else None,
+            "active": self.active,
+            "messages": list(self.messages),
+            "equilibria": [q.as_dict() for q in self.equilibria],
+        }
+
+
+def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
+                    rule: str = "lowest_type1_in_omega", exhaustive: bool = False,
+                    energy: EnergyFunction | None = None,
+                    equilibria: list[EquilibriumInfo] | None = None,
+                    boundary: bool = True) -> CriticalEnergy:
+    """V_cr by the UEP candidate (``"uep"``, default) or eq. (39) literally (``"min"``).
+
+    Both candidates are always computed and reported (unless ``boundary=False``, which skips
+    the dOmega NLP, for sweeps); ``active`` names the lower one.
+    """
+    if criterion not in ("uep", "min"):
+        raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min'")
+    E = energy or energy_function(model, sep)
+    msgs = []
+    lam_sep = E.lambda_min(sep.delta)
+    eqs = equilibria if equilibria is not None else find_equilibria(
+        model, sep, exhaustive=exhaustive, energy=E)
+    uep = closest_uep(eqs, sep, rule)
+    V_uep = uep.V if uep else None
+    if uep is None:
+        msgs.append(f"no UEP satisfies the selection rule '{rule}'")
+    bm = boundary_minimum(model, sep, E) if boundary else None
+    V_b = bm.value if bm else None
+    if bm and bm.message:
+        msgs.append(bm.message)
+    if model.n and lam_sep <= 0:
+        msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no certificate")
+        return CriticalEnergy(None, criterion, V_uep, uep, V_b,
+                              bm.point if bm else None, None, eqs, bm, tuple(msgs), lam_sep)
+    cands = {k: v for k, v in (("uep", V_uep), ("boundary", V_b)) if v is not None}
+    active = min(cands, key=cands.get) if cands else None
+    if criterion == "uep":
+        value = V_uep
+        if value is None and V_b is not None:
+            value = V_b
+            msg = f"no UEP satisfies '{rule}': V_cr falls back to the boundary candidate"
+            msgs.append(msg)
+            warnings.warn(msg, stacklevel=2)
+    else:
+        value = cands[active] if active else None
+    if value is None:
+        msgs.append("no candidate for V_cr: no certificate")
+    return CriticalEnergy(value, criterion, V_uep, uep, V_b, bm.point if bm else None, active,
+                          eqs, bm, tuple(msgs), lam_sep)
+
+
+__all__ = ["critical_energy", "find_equilibria", "closest_uep", "boundary_minimum",
+           "stability_index", "CriticalEnergy", "EquilibriumInfo", "BoundaryMinimum"]

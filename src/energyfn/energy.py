@@ -1,0 +1,291 @@
+"""The local energy function (paper Sec. III, eqs. 21-38) and the damping region Omega.
+
+Every quantity is a CasADi Function of ``(x, ds, p, iref, net)`` with ``ds`` the SEP angles,
+so parameter sensitivities can flow through the SEP. :func:`energy_function` binds them to
+one SEP and offers NumPy-level helpers.
+
+Conventions (NOTES.md): eq. (23) read with ``sin(delta_ML) - sin(delta_ML^s)`` (erratum 2);
+phi_ij = atan2(B_ij, A_ij) (erratum 5); the exact derivative is ``grad V . f`` by AD, the
+paper's (25)+(26) and (32) are provided beside it together with the neglected cross terms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .equilibria import Equilibrium
+from .errors import NumericalError, ParameterError
+from .model import Model, expanded_terms, split_params, unpack_network
+
+
+@dataclass(frozen=True)
+class EnergyFunctions:
+    """CasADi Functions of (x, ds, p, iref, net); build once per model."""
+
+    V: ca.Function             # -> V, V_KL, V_PL, V_KM, V_PM
+    Vdot: ca.Function          # -> exact grad V . f, paper (25)+(26), paper (32), neglected
+    grad_V: ca.Function        # -> dV/dx
+    omega: ca.Function         # -> M(delta) of (36), Gamma (27), Gamma bound (38), D_L, D_LM,
+    #                               GFM damping term (45)
+    V_delta: ca.Function       # (delta, ds, p, iref, net) -> V(delta, 0)
+    M_delta: ca.Function       # (delta, ds, p, iref, net) -> M(delta)
+    hess_V_delta: ca.Function  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
+
+
+def build_energy(model: Model) -> EnergyFunctions:
+    n, m, N, ob = model.n, model.m, model.N, model.omega_b
+    s = model.sym
+    x, p, iref, net = s.x, s.p, s.iref, s.net
+    ds = ca.MX.sym("ds", N)
+    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
+    dL, dM = col(x[0:n], n), col(x[n:N], m)
+    wL, wM = col(x[N:N + n], n), col(x[N + n:], m)
+    dLs, dMs = col(ds[0:n], n), col(ds[n:N], m)
+    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
+    Id, Iq = col(iref[0:n], n), col(iref[n:], n)
+    nt = unpack_network(net, n, m)
+    ex = expanded_terms(dL, dM, pp, Id, Iq, nt)
+    R, X = nt["Z"]
+    KLMr, KLMi = nt["K_LM"]
+    KLgr, KLgi = nt["K_Lg"]
+    Gm, Bm = nt["Y_Mt"]
+    Gmg, Bmg = nt["Y_Mgt"]
+    U, Ug, KI, KP, J, D, PM = pp["U_M"], pp["U_g"], pp["KI"], pp["KP"], pp["J"], pp["D"], pp["P_M"]
+    A, B, a, b = ex["A"], ex["B"], ex["a"], ex["b"]
+
+    def cdiff(x1, x2):
+        """cos and sin of (x1_i - x2_j) as matrices, via outer products."""
+        c1, s1, c2, s2 = ca.cos(x1), ca.sin(x1), ca.cos(x2), ca.sin(x2)
+        return (ca.mtimes(c1, c2.T) + ca.mtimes(s1, s2.T), ca.mtimes(s1, c2.T) - ca.mtimes(c1, s2.T))
+
+    offL = 1 - ca.DM.eye(n)
+    upM = ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0)
+    # kinetic energies (21)
+    V_KL = ca.sum1(ob / (2 * KI) * wL ** 2) if n else ca.MX(0)
+    V_KM = ca.sum1(ob * J / 2 * wM ** 2) if m else ca.MX(0)
+    # V_PL (22)
+    V_PL = ca.MX(0)
+    if n:
+        V_PL += ca.sum1(Ug * (KLgr * (ca.cos(dL) - ca.cos(dLs)) + KLgi * (ca.sin(dL) - ca.sin(dLs)))
+                        - (ca.diag(X) * Id + ca.diag(R) * Iq) * (dL - dLs))
+        cst, sst = cdiff(dL, dLs)          # delta*_LLij = delta_Li - delta_Lj^s
+        css, sss = cdiff(dLs, dLs)
+        V_PL += ca.sum1(ca.sum2((-B * (cst - css) - A * (sst - sss)) * offL))
+        if m:
+            cLM, sLM = cdiff(dL, dM)
+            cLMs, sLMs = cdiff(dLs, dMs)
+            Urow = ca.repmat(U.T, n, 1)
+            V_PL += ca.sum1(ca.sum2(Urow * (KLMr * (cLM - cLMs) + KLMi * (sLM - sLMs))))
+    # V_PM (23), with the erratum sin(delta_ML) - sin(delta_ML^s)
+    V_PM = ca.MX(0)
+    if m:
+        V_PM += ca.sum1(U * Ug * (Gmg * (ca.sin(dM) - ca.sin(dMs)) - Bmg * (ca.cos(dM) - ca.cos(dMs)))
+                        + (U ** 2 * ca.diag(Gm) - PM) * (dM - dMs))
+        cMM, sMM = cdiff(dM, dM)
+        cMMs, sMMs = cdiff(dMs, dMs)
+        UU = ca.mtimes(U, U.T)
+        V_PM -= ca.sum1(ca.sum2(UU * (Gm * (sMM - sMMs) + Bm * (cMM - cMMs)) * upM))
+        if n:
+            cML, sML = cdiff(dM, dL)
+            cMLs, sMLs = cdiff(dMs, dLs)
+            Ucol = ca.repmat(U, 1, n)
+            V_PM += ca.sum1(ca.sum2(Ucol * (-b * (cML - cMLs) + a * (sML - sMLs))))
+    V = V_KL + V_PL + V_KM + V_PM
+
+    # exact derivative along the flow
+    gradV = ca.gradient(V, x)
+    Vdot_exact = ca.dot(gradV, s.xdot)
+    # Gamma (27) in the difference form it comes from: sum_j B (sin d* - sin d) - A (cos d* - cos d)
+    if n:
+        cLL, sLL = cdiff(dL, dL)
+        Gamma = ca.sum2((B * (sst - sLL) - A * (cst - cLL)) * offL)
+    else:
+        Gamma = ca.MX(0, 1)
+    LamL = ob * KP / KI                                                   # (29), diagonal
+    D_L, D_LM = ex["D_L"], ex["D_LM"]
+    # paper (25)
+    dV25 = ca.MX(0)
+    if n:
+        LD = ca.mtimes(ca.diag(LamL), D_L)
+        dV25 = ob * (ca.dot(wL, Gamma) - ca.mtimes(wL.T, ca.mtimes(LD, wL)))
+        if m:
+            dV25 += ob * ca.mtimes(wL.T, ca.mtimes(ca.mtimes(ca.diag(LamL), D_LM), wM))
+    dV26_G = ca.MX(0)
+    dV26_D = ca.MX(0)
+    if m:
+        UU = ca.mtimes(U, U.T)
+        cMM, _ = cdiff(dM, dM)
+        dV26_G = -2 * ob * ca.sum1(ca.sum2(UU * Gm * cMM * upM * ca.repmat(wM, 1, m)))
+        dV26_D = -ob * ca.sum1(D * wM ** 2)
+    Vdot_paper = dV25 + dV26_G + dV26_D                                  # (25) + (26)
+    Vdot_32 = dV25 + dV26_D                                              # (32)
+    neglected = ca.MX(0)
+    if n and m:
+        neglected = -ob * (ca.sum1(ca.mtimes(ex["g_LM"], wM)) + ca.sum1(ca.mtimes(ex["g_ML"], wL)))
+
+    # Omega matrix (36), Gamma bound (38), GFM damping term (45)
+    if n:
+        LDL = ca.mtimes(ca.diag(LamL), D_L)
+        Mmat = LDL + LDL.T
+        if m:
+            LDLM = ca.mtimes(ca.diag(LamL), D_LM)
+            pen = ca.mtimes(ca.mtimes(LDLM, ca.diag(1 / D)), LDLM.T)
+            Mmat = Mmat - pen / 2
+            dsum = ca.sum2(D_LM)
+            gfm_term = 2 * ca.mtimes(ca.diag(LamL), ca.diag(dsum)) - pen / 2
+        else:
+            gfm_term = ca.MX(n, n)
+        Zabs = ca.sqrt(R ** 2 + X ** 2) * offL
+        Iabs = ca.sqrt(Id ** 2 + Iq ** 2)
+        Gb = ca.norm_2(ca.mtimes(Zabs, 2 * Iabs * ca.fabs(ca.sin((dL - dLs) / 2))))
+    else:
+        Mmat = ca.MX(0, 0)
+        gfm_term = ca.MX(0, 0)
+        Gb = ca.MX(0)
+
+    ins = [x, ds, p, iref, net]
+    nm = ["x", "ds", "p", "iref", "net"]
+    Vf = ca.Function("V", ins, [V, V_KL, V_PL, V_KM, V_PM], nm,
+                     ["V", "V_KL", "V_PL", "V_KM", "V_PM"])
+    Vdotf = ca.Function("Vdot", ins, [Vdot_exact, Vdot_paper, Vdot_32, neglected, dV26_G], nm,
+                        ["exact", "paper", "paper32", "neglected", "G_term"])
+    gradf = ca.Function("grad_V", ins, [gradV], nm, ["dVdx"])
+    omegaf = ca.Function("omega", ins, [Mmat, Gamma, Gb, D_L, D_LM, gfm_term], nm,
+                         ["M", "Gamma", "Gamma_bound", "D_L", "D_LM", "gfm_term"])
+    # functions of the angles alone (omega = 0), for equilibria and the dOmega NLP
+    dl = ca.MX.sym("delta", N)
+    x0 = ca.vertcat(dl, ca.DM.zeros(N))
+    V_delta = ca.Function("V_delta", [dl, ds, p, iref, net], [Vf(x0, ds, p, iref, net)[0]],
+                          ["delta", "ds", "p", "iref", "net"], ["V"])
+    Vd = Vf(x0, ds, p, iref, net)[0]
+    hess_V_delta = ca.Function("hess_V_delta", [dl, ds, p, iref, net], [ca.hessian(Vd, dl)[0]],
+                               ["delta", "ds", "p", "iref", "net"], ["H"])
+    M_delta = ca.Function("M_delta", [dl, ds, p, iref, net], [omegaf(x0, ds, p, iref, net)[0]],
+                          ["delta", "ds", "p", "iref", "net"], ["M"])
+    return EnergyFunctions(V=Vf, Vdot=Vdotf, grad_V=gradf, omega=omegaf, V_delta=V_delta,
+                           M_delta=M_delta, hess_V_delta=hess_V_delta)
+
+
+@dataclass(frozen=True)
+class EnergyFunction:
+    """The energy function of one model bound to one SEP (post-fault network and parameters)."""
+
+    model: Model
+    sep: Equilibrium
+    fns: EnergyFunctions
+
+    # ----- bound evaluations ------------------------------------------------------------
+    @cached_property
+    def _bound(self):
+        """(ds, p, iref, net) converted to casadi.DM once (large networks: big speed-up)."""
+        return tuple(ca.DM(v) for v in (self.sep.delta, self.sep.p, self.sep.iref, self.sep.net))
+
+    def _args(self, x):
+        return (np.asarray(x, dtype=float), *self._bound)
+
+    def V(self, x) -> float:
+        return float(self.fns.V(*self._args(x))[0])
+
+    def parts(self, x) -> dict[str, float]:
+        out = self.fns.V(*self._args(x))
+        return {k: float(v) for k, v in zip(("V", "V_KL", "V_PL", "V_KM", "V_PM"), out)}
+
+    def V_delta(self, delta) -> float:
+        return float(self.fns.V_delta(delta, *self._bound))
+
+    def Vdot(self, x) -> dict[str, float]:
+        out = self.fns.Vdot(*self._args(x))
+        return {k: float(v) for k, v in zip(("exact", "paper", "paper32", "neglected",
+                                             "G_term"), out)}
+
+    def hess_V_delta(self, delta) -> np.ndarray:
+        return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+
+    def M(self, delta) -> np.ndarray:
+        return np.asarray(self.fns.M_delta(delta, *self._bound))
+
+    def lambda_min(self, delta) -> float:
+        """Smallest eigenvalue of M(delta); +inf when there is no GFL (Omega is everything)."""
+        if self.model.n == 0:
+            return float("inf")
+        lam = np.linalg.eigvalsh(self.M(delta))
+        if not np.all(np.isfinite(lam)):
+            raise NumericalError("M(delta) has non-finite eigenvalues")
+        return float(lam[0])
+
+    def in_omega(self, delta) -> bool:
+        return self.lambda_min(delta) > 0
+
+    def omega_terms(self, x) -> dict[str, np.ndarray]:
+        out = self.fns.omega(*self._args(x))
+        d = {k: np.asarray(v) for k, v in zip(("M", "Gamma", "Gamma_bound", "D_L", "D_LM",
+                                               "gfm_term"), out)}
+        d["Gamma_bound"] = float(d["Gamma_bound"].item())
+        return d
+
+    def r_max(self, x) -> float:
+        """r_max = 2 ||Gamma|| / lambda_min(M) (37); inf outside Omega."""
+        t = self.omega_terms(x)
+        if self.model.n == 0:
+            return 0.0
+        lam = float(np.linalg.eigvalsh(t["M"])[0])
+        g = float(np.linalg.norm(t["Gamma"]))
+        if g == 0.0:
+            return 0.0
+        return 2 * g / lam if lam > 0 else float("inf")
+
+    def gfm_term_min_eig(self, x) -> float:
+        """Smallest eigenvalue of the symmetric part of the GFM damping term (45)."""
+        T = self.omega_terms(x)["gfm_term"]
+        if T.size == 0:
+            return float("inf")
+        return float(np.linalg.eigvalsh((T + T.T) / 2)[0])
+
+    def pll_ratio_bound(self, delta=None) -> float:
+        """Upper bound on lambda = K_P/K_I from (49) at ``delta`` (default: the SEP).
+
+        With Lambda_L = omega_b * lambda * I (eq. 29), (48) gives
+        lambda < 2 / (omega_b * lambda_max((D_L + D_L^T)^{-1} D_LM D_M^{-1} D_LM^T)).
+        """
+        n, m = self.model.n, self.model.m
+        if n == 0 or m == 0:
+            return float("inf")
+        d = self.sep.delta if delta is None else np.asarray(delta)
+        x = np.concatenate([d, np.zeros(n + m)])
+        t = self.omega_terms(x)
+        DL, DLM = t["D_L"], t["D_LM"]
+        Dm = self.sep.p[4 * n + 3 * m:4 * n + 4 * m]
+        S = DL + DL.T
+        P = DLM @ np.diag(1 / Dm) @ DLM.T
+        import scipy.linalg as sla
+        try:
+            lam = sla.eigh(P, S, eigvals_only=True)
+        except np.linalg.LinAlgError:
+            return float("nan")     # D_L + D_L^T not positive definite: the bound does not apply
+        lmax = float(lam[-1])
+        return 2.0 / (self.model.omega_b * lmax) if lmax > 0 else float("inf")
+
+
+def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None = None
+                    ) -> EnergyFunction:
+    """Energy function of ``model`` around ``sep`` (pass ``fns`` to reuse a build)."""
+    n, m = model.n, model.m
+    if n and m:
+        D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
+        if np.any(D <= 0):
+            raise ParameterError(f"the damping region Omega (36) needs D > 0 for every GFM "
+                                 f"(D_M^-1 enters M); got D = {D.tolist()}")
+    return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model))
+
+
+def stability_index(V_tc: float, V_cr: float) -> float:
+    """mu = (V_cr - V_tc) / V_cr (41)."""
+    if not np.isfinite(V_tc) or not np.isfinite(V_cr):
+        raise NumericalError(f"stability index of non-finite energies V_tc={V_tc}, V_cr={V_cr}")
+    if V_cr <= 0:
+        raise NumericalError(f"V_cr = {V_cr} <= 0: no certificate")
+    return (V_cr - V_tc) / V_cr

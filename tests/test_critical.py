@@ -1,0 +1,98 @@
+"""UEPs, the dOmega minimum and V_cr against the paper's Tables II-III (NOTES 6-7)."""
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.critical import closest_uep, find_equilibria
+from energyfn.energy import energy_function
+from energyfn.equilibria import wrap
+
+TABLE_III_VCR = {"case1": 7.877, "case2": 9.535, "case3": 7.596}
+TABLE_II_UEP = {"case1": (-0.3388, -0.5111, -0.8277, -2.6713),
+                "case2": (-0.2673, -0.1372, -0.4191, -2.6754),
+                "case3": (-0.4039, -0.9801, -1.0559, -2.7227)}
+
+
+def test_exhaustive_finds_all_16_equilibria(model1, sep1):
+    eqs = find_equilibria(model1, sep1, exhaustive=True)
+    assert len(eqs) == 16
+    keys = [wrap(q.delta) for q in eqs]
+    for i in range(16):
+        for j in range(i + 1, 16):
+            assert np.max(np.abs(wrap(keys[i] - keys[j]))) > 1e-6      # distinct modulo 2 pi
+    for q in eqs:
+        r = np.asarray(model1.eq_residual(q.delta, sep1.p, sep1.iref, sep1.net)[0]).ravel()
+        assert np.max(np.abs(r)) < 1e-10
+        f = model1.eval_f(q.eq.x, sep1.p, sep1.iref, sep1.net)
+        assert np.max(np.abs(f)) < 1e-8
+        assert np.max(np.abs(q.delta - sep1.delta)) <= np.pi + 1e-9      # copy nearest the SEP
+    assert sum(q.type == 0 for q in eqs) == 1
+    # NOTES 7: the two lowest-energy UEPs are GFL PLL flips outside Omega
+    ueps = [q for q in eqs if q.type >= 1]
+    assert not ueps[0].in_omega and not ueps[1].in_omega
+
+
+@pytest.mark.parametrize("variant", sorted(TABLE_III_VCR))
+def test_vcr_against_table_III(variant):
+    model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
+    sep = energyfn.find_sep(model)
+    ce = energyfn.critical_energy(model, sep)
+    # the selected UEP is the GFM2 flip, type 1, inside Omega
+    assert ce.uep.type == 1 and ce.uep.in_omega
+    assert abs(ce.uep.delta[3] - (-2.7)) < 0.1
+    assert abs(ce.uep.delta[3] - TABLE_II_UEP[variant][3]) < 0.1
+    assert abs(ce.value - TABLE_III_VCR[variant]) / TABLE_III_VCR[variant] < 0.03
+    # NOTES 6: the boundary candidate is far lower and is the active one of eq. (39)
+    assert ce.V_boundary is not None and ce.V_boundary < ce.V_uep
+    assert ce.active == "boundary"
+    lam = np.linalg.eigvalsh(energy_function(model, sep).M(ce.boundary_point))
+    assert abs(lam[0]) < 1e-6
+    assert np.max(np.abs(ce.boundary_point - sep.delta)) <= np.pi + 1e-9
+    assert ce.boundary.certificate.startswith("IPOPT")
+    ce_min = energyfn.critical_energy(model, sep, "min", equilibria=ce.equilibria)
+    assert ce_min.value == pytest.approx(ce.V_boundary, rel=1e-6)
+
+
+def test_boundary_minimum_is_not_beaten_by_sampling(model1, sep1):
+    """Random boundary points (ray bisection in random directions) never have lower V."""
+    from energyfn.critical import _ray_boundary
+
+    E = energy_function(model1, sep1)
+    with pytest.warns(UserWarning):
+        ce = energyfn.critical_energy(model1, sep1, equilibria=[])
+    rng = np.random.default_rng(7)
+    vals = []
+    for d in rng.normal(size=(60, 4)):
+        b = _ray_boundary(E, sep1.delta, d)
+        if b is not None:
+            vals.append(E.V_delta(b))
+    assert vals and min(vals) >= ce.V_boundary - 1e-6
+
+
+def test_selection_rules(model1, sep1):
+    eqs = find_equilibria(model1, sep1)
+    a = closest_uep(eqs, sep1, "lowest_type1_in_omega")
+    b = closest_uep(eqs, sep1, "lowest_type1")
+    c = closest_uep(eqs, sep1, "nearest")
+    assert a.in_omega and a.type == 1
+    assert b.V <= a.V and not b.in_omega
+    dist = lambda q: np.linalg.norm(wrap(q.delta - sep1.delta))  # noqa: E731
+    assert all(dist(c) <= dist(q) for q in eqs if q.type >= 1)
+    with pytest.raises(energyfn.ParameterError):
+        closest_uep(eqs, sep1, "bogus")
+
+
+def test_no_uep_satisfying_rule_falls_back_with_warning(model1, sep1):
+    eqs = [q for q in find_equilibria(model1, sep1) if not q.in_omega or q.type == 0]
+    with pytest.warns(UserWarning, match="falls back"):
+        ce = energyfn.critical_energy(model1, sep1, equilibria=eqs)
+    assert ce.V_uep is None and ce.value == ce.V_boundary
+
+
+def test_sep_outside_omega_gives_no_certificate(model1):
+    p = model1.params({"gfl.KP": [20.0, 25.0]})               # lambda = 1, far above (49)
+    sep = energyfn.find_sep(model1, p=p, require_stable=False)
+    ce = energyfn.critical_energy(model1, sep)
+    assert ce.value is None and not ce.certified
+    assert any("outside Omega" in m for m in ce.messages)
