@@ -17,6 +17,9 @@ from .faults import BusFault, LineOutage, SlackVoltageSag
 from .model import Model, build_model
 from .energy import EnergyFunction, energy_function, stability_index
 from .critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
+from .simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
+from .cct import CCTResult, critical_clearing_time
+from .assess import Assessment, assess
 
 __version__ = "0.1.0"
 
@@ -24,6 +27,8 @@ __all__ = [
     "Case", "load_case", "Model", "build_model", "Equilibrium", "find_sep",
     "EnergyFunction", "energy_function", "stability_index", "CriticalEnergy",
     "critical_energy", "find_equilibria", "closest_uep",
+    "Outcome", "Simulator", "SimOptions", "Trajectory", "simulate", "CCTResult",
+    "critical_clearing_time", "Assessment", "assess",
     "SlackVoltageSag", "BusFault", "LineOutage",
     "EnergyfnError", "CaseError", "NetworkError", "ParameterError", "ConvergenceError",
     "UnstableEquilibriumError", "NumericalError",

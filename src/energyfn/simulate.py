@@ -1,0 +1,529 @@
+"""Time-domain simulation with CasADi's IDAS, switching exactly at the known fault times.
+
+Two formulations of the same system:
+
+* ``"reduced"``: the Kron-reduced ODE (20), one reduced network per segment (pre-fault,
+  fault-on, post-fault) — the model the energy function speaks of;
+* ``"network"``: the full-network DAE, every non-source bus voltage an algebraic variable,
+  the PLL written with its integrator state xi (omega_L = xi + K_P u_q, xi' = K_I u_q).
+  With ``pll="paper"`` (eq. 10) omega_L is kept continuous at a switch (xi is re-initialised);
+  with ``pll="pi"`` the PI integrator state xi is continuous and omega_L jumps by K_P*du_q.
+
+CasADi's IDAS zero-crossing events are silently ignored in casadi 3.8.2, so nothing relies on
+them: each segment is its own integrator call (time is normalised, the segment length is a
+parameter, so one integrator object serves every segment and every t_c), and an unstable
+run is stopped between chunks once an angle has slipped (|delta - delta^s| > pi).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from enum import Enum
+
+import casadi as ca
+import numpy as np
+
+from .energy import EnergyFunction, energy_function
+from .equilibria import Equilibrium, find_sep, solve_equilibrium
+from .errors import ConvergenceError, NumericalError, ParameterError
+from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
+from .model import Model
+from .network import build_ybus, post_fault_fault, reduce
+
+
+class Outcome(str, Enum):
+    returned_to_sep = "returned_to_sep"
+    other_equilibrium = "other_equilibrium"
+    pole_slip = "pole_slip"
+    sustained_oscillation = "sustained_oscillation"
+    integration_failed = "integration_failed"
+
+
+STABLE_OUTCOMES = (Outcome.returned_to_sep,)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    chunk: float = 0.5              # post-fault integration chunk (s) between slip checks
+    points_per_chunk: int = 100
+    fault_points: int = 50
+    stop_on_slip: bool = True
+    settle_tol: float = 1e-4        # |omega| below which a run counts as settled
+    settle_angle: float = 1e-3      # |delta - delta^s| below which a run counts as settled
+    stop_on_settle: bool = True     # end a run early once a whole chunk has settled
+    max_num_steps: int = 200000
+
+
+# --------------------------------------------------------------------------------------
+# scenario: the segments of a fault
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Scenario:
+    """Parameters and network vectors of the fault-on and post-fault segments."""
+
+    fault: Fault
+    p_fault: np.ndarray
+    net_fault: np.ndarray
+    p_post: np.ndarray
+    net_post: np.ndarray
+    sep_pre: Equilibrium
+    sep_post: Equilibrium
+
+
+def scenario(model: Model, fault: Fault, sep: Equilibrium | None = None) -> Scenario:
+    """The fault as data turned into segment parameters; the post-fault SEP included."""
+    if not isinstance(fault, (SlackVoltageSag, BusFault, LineOutage)):
+        raise ParameterError(f"unknown fault object {fault!r}")
+    sep = sep or find_sep(model)
+    p = sep.p
+    p_fault = p.copy()
+    if isinstance(fault, SlackVoltageSag):
+        if fault.U_fault < 0:
+            raise ParameterError(f"slack voltage during the fault must be >= 0, got {fault.U_fault}")
+        p_fault[-1] = fault.U_fault
+    net_fault = reduce(model.case, fault).vector()
+    post = post_fault_fault(fault)
+    net_post = sep.net if post is None else reduce(model.case, post).vector()
+    if post is None:
+        sep_post = sep
+    else:
+        sp = solve_equilibrium(model, sep.delta, sep.iref, p, net_post)
+        if sp is None:
+            raise ConvergenceError(f"no post-fault equilibrium after {fault}: the post-fault "
+                                   f"network cannot carry the pre-fault operating point")
+        if not sp.stable:
+            raise ConvergenceError(f"the post-fault equilibrium after {fault} is not "
+                                   f"small-signal stable")
+        sep_post = sp
+    return Scenario(fault, p_fault, net_fault, p, net_post, sep, sep_post)
+
+
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Trajectory:
+    t: np.ndarray
+    x: np.ndarray                     # (len(t), nx)
+    state_names: tuple[str, ...]
+    t_clear: float
+    fault: Fault
+    outcome: Outcome
+    status: str                       # "success" | "failed"
+    message: str
+    formulation: str
+    V: np.ndarray | None = None       # energy along the trajectory (post-fault V)
+    lambda_min: np.ndarray | None = None   # Omega margin lambda_min(M(delta(t)))
+    r_max: np.ndarray | None = None
+    omega_L_norm: np.ndarray | None = None
+    i_clear: int = 0                  # index of the first post-fault sample (t = t_c)
+    extra: dict = field(default_factory=dict)
+
+    def state(self, name: str) -> np.ndarray:
+        return self.x[:, self.state_names.index(name)]
+
+    @property
+    def x_clear(self) -> np.ndarray:
+        return self.x[self.i_clear]
+
+    @property
+    def V_clear(self) -> float | None:
+        return None if self.V is None else float(self.V[self.i_clear])
+
+    def to_csv(self, path) -> None:
+        cols = ["t", *self.state_names]
+        data = [self.t, *self.x.T]
+        for name, arr in (("V", self.V), ("lambda_min", self.lambda_min), ("r_max", self.r_max),
+                          ("omega_L_norm", self.omega_L_norm)):
+            if arr is not None:
+                cols.append(name)
+                data.append(arr)
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for row in zip(*data):
+                w.writerow([f"{v:.12g}" for v in row])
+
+
+# --------------------------------------------------------------------------------------
+class Simulator:
+    """Integrators of one model, built once and reused for every segment, t_c and fault."""
+
+    def __init__(self, model: Model, formulation: str = "reduced", pll: str = "paper",
+                 options: SimOptions | None = None):
+        if formulation not in ("reduced", "network"):
+            raise ParameterError(f"formulation must be 'reduced' or 'network', got {formulation!r}")
+        if pll not in ("paper", "pi"):
+            raise ParameterError(f"pll must be 'paper' (eq. 10) or 'pi', got {pll!r}")
+        if formulation == "reduced" and pll == "pi":
+            raise ParameterError("the PI-form PLL is available with formulation='network'")
+        self.model = model
+        self.formulation = formulation
+        self.pll = pll
+        self.opt = options or SimOptions()
+        self._cache: dict = {}
+        if formulation == "network":
+            self._dae = _NetworkDAE(model)
+
+    # reduced ODE ------------------------------------------------------------------
+    def _reduced_integrator(self, K: int):
+        key = ("reduced", K)
+        if key not in self._cache:
+            m = self.model
+            x = m.sym.x
+            npar = 1 + m.p0.size + 2 * m.n + m.net0.size
+            P = ca.MX.sym("P", npar)
+            k1, k2 = 1 + m.p0.size, 1 + m.p0.size + 2 * m.n
+            ode = P[0] * m.f(x, P[1:k1], P[k1:k2], P[k2:])
+            grid = np.linspace(0, 1, K + 1)[1:].tolist()
+            self._cache[key] = ca.integrator(
+                f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
+                {"abstol": self.opt.atol, "reltol": self.opt.rtol,
+                 "max_num_steps": self.opt.max_num_steps})
+        return self._cache[key]
+
+    def integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate one segment of length T from x0 with K output points (reduced ODE)."""
+        F = self._reduced_integrator(K)
+        pv = np.concatenate([[T], p, iref, net])
+        try:
+            xf = np.asarray(F(x0=x0, p=pv)["xf"])
+        except RuntimeError as exc:
+            raise NumericalError(f"IDAS failed: {str(exc).splitlines()[-1]}") from None
+        if not np.all(np.isfinite(xf)):
+            raise NumericalError("IDAS returned non-finite states")
+        return np.linspace(0, T, K + 1)[1:], xf.T
+
+    # whole run ---------------------------------------------------------------------
+    def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
+            energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
+        if not (t_clear >= 0 and np.isfinite(t_clear)):
+            raise ParameterError(f"t_clear must be >= 0, got {t_clear}")
+        if t_end <= t_clear:
+            raise ParameterError(f"t_end ({t_end}) must exceed t_clear ({t_clear})")
+        if self.formulation == "network":
+            return self._dae.run(self, sc, t_clear, t_end, energy, with_energy)
+        m, o = self.model, self.opt
+        iref = sc.sep_pre.iref
+        ts = [np.array([0.0])]
+        xs = [sc.sep_pre.x[None, :]]
+        x = sc.sep_pre.x.copy()
+        status, msg = "success", ""
+        try:
+            if t_clear > 0:
+                tt, xx = self.integrate(x, t_clear, sc.p_fault, iref, sc.net_fault, o.fault_points)
+                ts.append(tt)
+                xs.append(xx)
+                x = xx[-1]
+            i_clear = sum(a.size for a in ts) - 1
+            t0 = t_clear
+            slipped = settled = False
+            while t0 < t_end - 1e-12:
+                T = min(o.chunk, t_end - t0)
+                K = max(2, int(round(o.points_per_chunk * T / o.chunk)))
+                tt, xx = self.integrate(x, T, sc.p_post, iref, sc.net_post, K)
+                ts.append(t0 + tt)
+                xs.append(xx)
+                x = xx[-1]
+                t0 += T
+                if o.stop_on_slip and np.any(np.abs(xx[:, :m.N] - sc.sep_post.delta) > np.pi):
+                    slipped = True
+                    break
+                if o.stop_on_settle and _settled(xx, sc.sep_post, m.N, o):
+                    settled = True
+                    break
+        except NumericalError as exc:
+            status, msg = "failed", str(exc)
+            i_clear = min(sum(a.size for a in ts) - 1, 0)
+            slipped = settled = False
+        t = np.concatenate(ts)
+        X = np.vstack(xs)
+        return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
+                       with_energy, "reduced", settled_early=settled)
+
+
+def _settled(xx, sep, N, o) -> bool:
+    """Every sample of a chunk within settle tolerances of the SEP."""
+    return bool(np.max(np.abs(xx[:, N:])) < o.settle_tol
+                and np.max(np.abs(xx[:, :N] - sep.delta)) < o.settle_angle)
+
+
+def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy, with_energy,
+            formulation, extra=None, settled_early=False) -> Trajectory:
+    m, o = sim.model, sim.opt
+    if status != "success":
+        outcome = Outcome.integration_failed
+    elif settled_early:
+        outcome = Outcome.returned_to_sep
+    else:
+        outcome = classify(m, sc.sep_post, t, X, status, slipped_early, o)
+    V = lam = rmax = wn = None
+    if with_energy and status == "success":
+        E = energy or energy_function(m, sc.sep_post)
+        V, lam, rmax = energy_along(E, X)
+        wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
+    if not msg:
+        msg = {Outcome.returned_to_sep: "returned to the pre-fault SEP",
+               Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
+               Outcome.pole_slip: "an angle slipped by more than pi",
+               Outcome.sustained_oscillation: "no convergence within the horizon",
+               Outcome.integration_failed: "integration failed"}[outcome]
+    return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
+                      outcome=outcome, status=status, message=msg, formulation=formulation,
+                      V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
+                      extra=extra or {})
+
+
+def energy_along(E: EnergyFunction, X: np.ndarray):
+    """V, lambda_min(M) and r_max at every row of X, evaluated in one mapped call each."""
+    K = X.shape[0]
+    b = E._bound
+    Vmap = E.fns.V.map(K)
+    V = np.asarray(Vmap(X.T, *b)[0]).ravel()
+    m = E.model
+    if m.n == 0:
+        return V, np.full(K, np.inf), np.zeros(K)
+    om = E.fns.omega.map(K)
+    Ms, Gs = om(X.T, *b)[:2]
+    Ms = np.asarray(Ms).reshape(m.n, K, m.n, order="F").transpose(1, 0, 2)
+    Gs = np.asarray(Gs)
+    lam = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0]
+    gn = np.linalg.norm(Gs, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rmax = np.where(lam > 0, 2 * gn / lam, np.inf)
+    rmax = np.where(gn == 0, 0.0, rmax)
+    return V, lam, rmax
+
+
+def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: SimOptions) -> Outcome:
+    """Outcome of a run (NOTES pitfalls): slip, return to the SEP, another equilibrium, or none."""
+    if status != "success":
+        return Outcome.integration_failed
+    N = model.N
+    if slipped_early:
+        return Outcome.pole_slip
+    dev = X[:, :N] - sep.delta
+    slipped = bool(np.any(np.abs(dev) > np.pi))
+    T = t[-1] - t[0]
+    w = np.abs(X[:, N:]).max(axis=1)
+    last = t >= t[-1] - 0.2 * T
+    prev = (t >= t[-1] - 0.4 * T) & ~last
+    a_last = w[last].max()
+    a_prev = w[prev].max() if np.any(prev) else np.inf
+    settled = a_last < o.settle_tol
+    decaying = a_last < 0.7 * a_prev
+    if settled or decaying:
+        # converging: to the SEP itself, or to another equilibrium (e.g. a 2 pi shifted copy)
+        if np.all(np.abs(dev[-1]) < 0.5):
+            return Outcome.returned_to_sep
+        return Outcome.other_equilibrium
+    return Outcome.pole_slip if slipped else Outcome.sustained_oscillation
+
+
+# --------------------------------------------------------------------------------------
+# full-network DAE
+# --------------------------------------------------------------------------------------
+class _NetworkDAE:
+    """Full-network DAE: bus voltages algebraic, GFM/slack voltages imposed by the states.
+
+    Differential states s = [delta_L, delta_M, xi_L, omega_M]; algebraic z = [Re u, Im u] at
+    the free buses (all buses but the GFM and slack buses). A grounded bus (bolted fault)
+    keeps its equation slot with u = 0 (a mask parameter), so one integrator serves every
+    network variant; the segment's Y-bus is a parameter.
+    """
+
+    def __init__(self, model: Model):
+        self.model = model
+        case = model.case
+        full = build_ybus(case)
+        nb = full.Y.shape[0]
+        n, m = model.n, model.m
+        self.nb = nb
+        self.gfl_idx = full.alpha[:n]
+        self.gfm_idx = full.alpha[n:n + m]
+        self.sl_idx = full.alpha[-1]
+        fixed = set(self.gfm_idx.tolist()) | {int(self.sl_idx)}
+        self.free = np.array([k for k in range(nb) if k not in fixed], dtype=int)
+        self.fixed = np.array(list(self.gfm_idx) + [int(self.sl_idx)], dtype=int)
+        self.gfl_pos = np.array([int(np.flatnonzero(self.free == k)[0]) for k in self.gfl_idx],
+                                dtype=int)
+        self._cache: dict = {}
+
+    def network_params(self, fault: Fault | None) -> np.ndarray:
+        full = build_ybus(self.model.case, None if isinstance(fault, SlackVoltageSag) else fault)
+        Y = full.Y.toarray()
+        mask = np.zeros(self.nb)
+        mask[full.grounded] = 1.0
+        return np.concatenate([Y.real.ravel(order="F"), Y.imag.ravel(order="F"), mask])
+
+    def _integrator(self, sim: Simulator, K: int):
+        key = K
+        if key in self._cache:
+            return self._cache[key]
+        m = self.model
+        n, M, N, nb = m.n, m.m, m.N, self.nb
+        nf = self.free.size
+        from .model import split_params
+
+        s = ca.MX.sym("s", 2 * N)
+        z = ca.MX.sym("z", 2 * nf)
+        npar = 1 + m.p0.size + 2 * n + 2 * nb * nb + nb
+        P = ca.MX.sym("P", npar)
+        T = P[0]
+        k1 = 1 + m.p0.size
+        p = P[1:k1]
+        iref = P[k1:k1 + 2 * n]
+        k2 = k1 + 2 * n
+        Yr = ca.reshape(P[k2:k2 + nb * nb], nb, nb)
+        Yi = ca.reshape(P[k2 + nb * nb:k2 + 2 * nb * nb], nb, nb)
+        mask = P[k2 + 2 * nb * nb:]
+        pp = split_params(p, n, M)
+        dL, dM, xi, wM = s[0:n], s[n:N], s[N:N + n], s[N + n:]
+        # voltages: free buses from z, GFM and slack from the states
+        ur = ca.MX.zeros(nb, 1)
+        ui = ca.MX.zeros(nb, 1)
+        Pf = ca.DM.zeros(nb, nf)
+        for k, b in enumerate(self.free):
+            Pf[int(b), k] = 1
+        Pg = ca.DM.zeros(nb, M)
+        for k, b in enumerate(self.gfm_idx):
+            Pg[int(b), k] = 1
+        Ps = ca.DM.zeros(nb, 1)
+        Ps[int(self.sl_idx), 0] = 1
+        U = pp["U_M"]
+        ur = ca.mtimes(Pf, z[:nf]) + ca.mtimes(Pg, U * ca.cos(dM)) + Ps * pp["U_g"]
+        ui = ca.mtimes(Pf, z[nf:]) + ca.mtimes(Pg, U * ca.sin(dM))
+        ir = ca.mtimes(Yr, ur) - ca.mtimes(Yi, ui)
+        ii = ca.mtimes(Yr, ui) + ca.mtimes(Yi, ur)
+        # injections at the free buses: GFL currents I e^{j delta_L}, zero elsewhere
+        Id, Iq = iref[0:n], iref[n:]
+        Pl = ca.DM.zeros(nb, n)
+        for k, b in enumerate(self.gfl_idx):
+            Pl[int(b), k] = 1
+        injr = ca.mtimes(Pl, Id * ca.cos(dL) - Iq * ca.sin(dL))
+        inji = ca.mtimes(Pl, Id * ca.sin(dL) + Iq * ca.cos(dL))
+        mf = ca.mtimes(Pf.T, mask)
+        alg_r = (1 - mf) * ca.mtimes(Pf.T, ir - injr) + mf * z[:nf]
+        alg_i = (1 - mf) * ca.mtimes(Pf.T, ii - inji) + mf * z[nf:]
+        uLr = ca.mtimes(Pl.T, ur)
+        uLi = ca.mtimes(Pl.T, ui)
+        u_q = ca.cos(dL) * uLi - ca.sin(dL) * uLr
+        iMr = ca.mtimes(Pg.T, ir)
+        iMi = ca.mtimes(Pg.T, ii)
+        P_M = U * (ca.cos(dM) * iMr + ca.sin(dM) * iMi)
+        wL = xi + pp["KP"] * u_q
+        ob = m.omega_b
+        ode = T * ca.vertcat(ob * wL, ob * wM, pp["KI"] * u_q, (pp["P_M"] - P_M - pp["D"] * wM) / pp["J"])
+        grid = np.linspace(0, 1, K + 1)[1:].tolist()
+        F = ca.integrator(f"G{K}", "idas", {"x": s, "z": z, "p": P, "ode": ode,
+                                            "alg": ca.vertcat(alg_r, alg_i)}, 0.0, grid,
+                          {"abstol": sim.opt.atol, "reltol": sim.opt.rtol,
+                           "max_num_steps": sim.opt.max_num_steps})
+        uq_f = ca.Function("uq", [s, z, P], [u_q])
+        alg_f = ca.Function("alg", [s, z, P], [ca.vertcat(alg_r, alg_i)])
+        alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(ca.vertcat(alg_r, alg_i), z)])
+        self._cache[key] = (F, uq_f, alg_f, alg_jac)
+        return self._cache[key]
+
+    def _consistent_z(self, fns, s, P, z0):
+        _, _, alg_f, alg_jac = fns
+        z = z0.copy()
+        for _ in range(20):
+            r = np.asarray(alg_f(s, z, P)).ravel()
+            if np.max(np.abs(r)) < 1e-13:
+                break
+            z = z - np.linalg.solve(np.asarray(alg_jac(s, z, P)), r)
+        return z
+
+    def run(self, sim: Simulator, sc: Scenario, t_clear, t_end, energy, with_energy):
+        m, o = self.model, sim.opt
+        n, N = m.n, m.N
+        iref = sc.sep_pre.iref
+        Ypre = self.network_params(None)
+        Yfault = self.network_params(sc.fault)
+        Ypost = self.network_params(post_fault_fault(sc.fault))
+        nf = self.free.size
+        KP = sc.p_post[2 * n:3 * n]
+
+        def pvec(T, p, Y):
+            return np.concatenate([[T], p, iref, Y])
+
+        fns_fault = self._integrator(sim, o.fault_points)
+        # initial state: omega_L = 0 at the SEP so xi = -K_P u_q = 0 (u_q = 0)
+        x = sc.sep_pre.x
+        s = np.concatenate([x[:N], x[N:N + n], x[N + n:]])
+        z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
+
+        def to_x(sr, zr, P, fns):
+            uq = np.asarray(fns[1](sr, zr, P)).ravel()
+            return np.concatenate([sr[:N], sr[N:N + n] + KP * uq, sr[N + n:]])
+
+        def switch(s, z_old, P_old, P_new, fns):
+            """At a switch: new consistent z; for the paper's PLL keep omega_L continuous."""
+            w_before = s[N:N + n] + KP * np.asarray(fns[1](s, z_old, P_old)).ravel()
+            z_new = self._consistent_z(fns, s, P_new, z_old)
+            if sim.pll == "paper" and n:
+                uq_new = np.asarray(fns[1](s, z_new, P_new)).ravel()
+                s = s.copy()
+                s[N:N + n] = w_before - KP * uq_new
+            return s, z_new
+
+        ts, xs = [np.array([0.0])], [x[None, :]]
+        status, msg, slipped = "success", "", False
+        i_clear = 0
+        x_minus = None
+        try:
+            P_prev = pvec(1.0, sc.p_post, Ypre)
+            if t_clear > 0:
+                Pf = pvec(t_clear, sc.p_fault, Yfault)
+                s, z = switch(s, z, P_prev, Pf, fns_fault)
+                r = fns_fault[0](x0=s, z0=z, p=Pf)
+                S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
+                ts.append(np.linspace(0, t_clear, o.fault_points + 1)[1:])
+                xs.append(np.array([to_x(S[:, k], Z[:, k], Pf, fns_fault)
+                                    for k in range(S.shape[1])]))
+                s, z, P_prev = S[:, -1], Z[:, -1], Pf
+            i_clear = sum(a.size for a in ts) - 1
+            t0 = t_clear
+            first = True
+            while t0 < t_end - 1e-12:
+                T = min(o.chunk, t_end - t0)
+                K = max(2, int(round(o.points_per_chunk * T / o.chunk)))
+                fns = self._integrator(sim, K)
+                Pp = pvec(T, sc.p_post, Ypost)
+                if first:
+                    s, z = switch(s, z, P_prev, Pp, fns)
+                    # the sample at t_c is the post-switch state (for the PI-form PLL omega_L
+                    # jumps there; the pre-switch state is kept in extra["x_clear_minus"])
+                    x_minus = xs[-1][-1].copy()
+                    xs[-1] = xs[-1].copy()
+                    xs[-1][-1] = to_x(s, z, Pp, fns)
+                    first = False
+                r = fns[0](x0=s, z0=z, p=Pp)
+                S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
+                ts.append(t0 + np.linspace(0, T, K + 1)[1:])
+                xx = np.array([to_x(S[:, k], Z[:, k], Pp, fns) for k in range(S.shape[1])])
+                xs.append(xx)
+                s, z = S[:, -1], Z[:, -1]
+                t0 += T
+                if o.stop_on_slip and np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > np.pi):
+                    slipped = True
+                    break
+        except RuntimeError as exc:
+            status, msg = "failed", f"IDAS failed: {str(exc).splitlines()[-1]}"
+        t = np.concatenate(ts)
+        X = np.vstack(xs)
+        return _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
+                       with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
+                                                      and status == "success" else None})
+
+
+def simulate(model: Model, fault: Fault, t_clear: float, t_end: float = 30.0, *,
+             formulation: str = "reduced", pll: str = "paper", options: SimOptions | None = None,
+             sep: Equilibrium | None = None, with_energy: bool = True,
+             simulator: Simulator | None = None) -> Trajectory:
+    """Simulate ``fault`` applied at t = 0 from the pre-fault SEP and cleared at ``t_clear``."""
+    sim = simulator or Simulator(model, formulation, pll, options)
+    sc = scenario(model, fault, sep)
+    return sim.run(sc, t_clear, t_end, with_energy=with_energy)

@@ -1,0 +1,142 @@
+"""Simulator: reduced ODE vs full-network DAE, exact switching, IDAS vs scipy, the SMIB
+equal-area CCT in closed form, outcomes, and the 14-bus trends of Tables III-IV."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+import energyfn
+from energyfn.cct import cct_simulation, critical_clearing_time
+from energyfn.simulate import Outcome, Simulator, SimOptions, scenario, simulate
+from helpers import write_case
+
+
+@pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault"])
+def test_reduced_ode_equals_full_network_dae(model1, fault):
+    f = model1.case.faults[fault]
+    a = simulate(model1, f, 0.07, t_end=3.0, formulation="reduced")
+    b = simulate(model1, f, 0.07, t_end=3.0, formulation="network")
+    assert a.t.shape == b.t.shape and np.array_equal(a.t, b.t)
+    assert np.max(np.abs(a.x - b.x)) < 1e-5
+    assert a.outcome == b.outcome == Outcome.returned_to_sep
+
+
+def test_pi_pll_jumps_at_the_switch_paper_pll_does_not(model1):
+    f = model1.case.faults["bus4_fault"]
+    paper = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="paper")
+    pi = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="pi")
+    wl = slice(4, 6)
+    assert np.allclose(paper.extra["x_clear_minus"][wl], paper.x_clear[wl], atol=1e-12)
+    jump = pi.x_clear[wl] - pi.extra["x_clear_minus"][wl]
+    assert np.max(np.abs(jump)) > 1e-3
+    # NOTES 9: a few percent on V(t_c), not the verdict
+    assert abs(pi.V_clear - paper.V_clear) / paper.V_clear < 0.1
+    assert pi.outcome == paper.outcome
+
+
+def test_switching_lands_exactly_at_t_clear(model1, sep1):
+    f = model1.case.faults["ug_sag"]
+    tc = 0.0731
+    tr = simulate(model1, f, tc, t_end=1.0)
+    assert tr.t[tr.i_clear] == tc
+    assert np.all(tr.t[:tr.i_clear] < tc) and np.all(tr.t[tr.i_clear + 1:] > tc)
+    # independent fault-on integration with scipy, same right-hand side, U_g = 0
+    p = sep1.p.copy()
+    p[-1] = 0.0
+    ref = solve_ivp(lambda t, x: model1.eval_f(x, p, sep1.iref, sep1.net), (0, tc), sep1.x,
+                    method="Radau", rtol=1e-11, atol=1e-12).y[:, -1]
+    assert np.max(np.abs(tr.x_clear - ref)) < 1e-6
+
+
+def test_idas_matches_scipy_post_fault(model1, sep1):
+    f = model1.case.faults["bus4_fault"]
+    tr = simulate(model1, f, 0.05, t_end=2.0, with_energy=False)
+    k = tr.i_clear
+    x0 = tr.x[k]
+    tt = tr.t[k:] - tr.t[k]
+    ref = solve_ivp(lambda t, x: model1.eval_f(x, sep1.p, sep1.iref, sep1.net), (0, tt[-1]), x0,
+                    method="LSODA", t_eval=tt, rtol=1e-11, atol=1e-12)
+    assert np.max(np.abs(ref.y.T - tr.x[k:])) < 1e-5
+
+
+def test_smib_cct_equals_equal_area_criterion(tmp_path):
+    """Single undamped GFM on the infinite bus, U_g -> 0: closed-form energy balance."""
+    net = tmp_path / "smib.m"
+    net.write_text("function mpc = smib\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
+                   "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 1 0 0 0 0 1 1 0 0 1 1.1 0.9;\n];\n"
+                   "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n];\n"
+                   "mpc.branch = [\n1 2 0.01 0.2 0 0 0 0 0 0 1 -360 360;\n];\n")
+    case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,), network=str(net),
+                                         gfm_kw={"D": 0.0, "P": 0.8}))
+    model = energyfn.build_model(case)
+    sep = energyfn.find_sep(model, require_stable=False)      # D = 0: marginally stable
+    assert np.max(np.abs(sep.eigenvalues.real)) < 1e-9
+    rn = model.network
+    G, Gg, Bg = rn.Y_Mt[0, 0].real, rn.Y_Mgt[0].real, rn.Y_Mgt[0].imag
+    g = case.gfm[0]
+    U, P, J, ob = g.U, g.P, g.J, model.omega_b
+    ds = sep.delta[0]
+    phi = np.arctan2(Bg, Gg)
+    du = 2 * phi - ds
+    du = ds + (du - ds + np.pi) % (2 * np.pi) - np.pi
+
+    def W(d, w):        # post-fault energy, conserved when D = 0
+        return ob * J * w**2 / 2 + (G * U**2 - P) * (d - ds) + U * (
+            Gg * (np.sin(d) - np.sin(ds)) - Bg * (np.cos(d) - np.cos(ds)))
+
+    a = (P - G * U**2) / J          # fault-on: P_e = G U^2, constant acceleration
+
+    def gap(t):
+        return W(ds + ob * a * t**2 / 2, a * t) - W(du, 0.0)
+
+    ts = np.linspace(1e-6, 1.0, 20001)
+    k = int(np.argmax(gap(ts) > 0))                  # first crossing of the energy balance
+    t_eac = brentq(gap, ts[k - 1], ts[k])
+    sim = Simulator(model, options=SimOptions(stop_on_settle=False))
+    sc = scenario(model, energyfn.SlackVoltageSag(0.0), sep)
+    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0, t_start=0.02,
+                                 stable_outcomes=(Outcome.sustained_oscillation,
+                                                  Outcome.returned_to_sep))
+    assert abs(t_sim - t_eac) < 1e-3
+
+
+def test_outcomes_and_csv(model1, tmp_path):
+    f = model1.case.faults["ug_sag"]
+    ok = simulate(model1, f, 0.05)
+    bad = simulate(model1, f, 0.12)
+    assert ok.outcome == Outcome.returned_to_sep
+    assert bad.outcome == Outcome.pole_slip and bad.t[-1] < 30.0     # stopped early
+    assert np.all(np.isfinite(ok.V)) and ok.V[0] == pytest.approx(0.0, abs=1e-12)
+    # V decays back to ~0 after a stable clearing; lambda_min > 0 at the end
+    assert abs(ok.V[-1]) < 1e-3 and ok.lambda_min[-1] > 0
+    path = tmp_path / "traj.csv"
+    ok.to_csv(path)
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    assert np.allclose(data["delta_M2"], ok.state("delta_M2"), rtol=1e-9, atol=1e-12)
+    assert np.allclose(data["V"], ok.V, rtol=1e-9, atol=1e-12)
+
+
+TABLE_III_CCT = {"case1": 0.075, "case2": 0.107, "case3": 0.069}
+
+
+@pytest.mark.parametrize("variant", sorted(TABLE_III_CCT))
+def test_table_III_cct_within_20_percent(variant):
+    model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
+    r = critical_clearing_time(model, "ug_sag", method="both")
+    assert abs(r.cct_simulation - TABLE_III_CCT[variant]) / TABLE_III_CCT[variant] < 0.2
+    assert r.cct_energy < r.cct_simulation              # the energy CCT is conservative
+    assert r.ratio > 0.85
+
+
+def test_table_IV_trends(model1):
+    """CCT grows with D; mu falls as t_c grows (both faults)."""
+    sim = Simulator(model1)
+    for fault in ("ug_sag", "bus4_fault"):
+        ccts = []
+        for D in ([0.3, 0.35], [1.0, 1.5], [3.0, 3.5], [10.0, 10.5]):
+            m = energyfn.build_model(model1.case.with_params({"gfm.D": D}))
+            ccts.append(critical_clearing_time(m, fault, "simulation").cct_simulation)
+        assert all(b > a for a, b in zip(ccts, ccts[1:])), ccts
+        mus = [energyfn.assess(model1, fault, tc).mu for tc in (0.05, 0.06, 0.07, 0.08)]
+        assert all(b < a for a, b in zip(mus, mus[1:])), mus
