@@ -73,3 +73,33 @@ def test_ueps_exhaustive_json():
     d = json.loads(r.output)
     assert len(d["equilibria"]) == 16
     assert d["selected"]["type"] == 1 and d["selected"]["in_omega"]
+
+
+def test_assess_cct_simulate_validate(tmp_path):
+    r = runner.invoke(app, ["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05",
+                            "--simulate", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert set(d) == {"V_tc", "V_cr", "mu", "predicted", "simulated"}
+    assert d["predicted"] == "stable" and d["simulated"] == "returned_to_sep"
+    assert np.isclose(d["mu"], (d["V_cr"] - d["V_tc"]) / d["V_cr"])
+    r = runner.invoke(app, ["cct", "ieee14_mixed", "--fault", "ug_sag", "--json"])
+    d = json.loads(r.output)
+    assert set(d) == {"cct_simulation", "cct_energy", "ratio"}
+    assert 0 < d["cct_energy"] < d["cct_simulation"]
+    assert np.isclose(d["ratio"], d["cct_energy"] / d["cct_simulation"])
+    csv, png = tmp_path / "traj.csv", tmp_path / "fig.png"
+    r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.06",
+                            "--formulation", "network", "--t-end", "2", "--out", str(csv),
+                            "--plot", str(png)])
+    assert r.exit_code == 0, r.output
+    assert csv.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+    r = runner.invoke(app, ["validate", "ieee14_mixed", "--faults", "ug_sag",
+                            "--tc-range", "0.05:0.11:0.03", "--json"])
+    d = json.loads(r.output)
+    assert sum(d["counts"]["ug_sag"]["uep"].values()) == 3
+    assert "false_stable" in d
+    r = runner.invoke(app, ["assess", "ieee14_mixed", "--fault", "nope", "--tc", "0.05"])
+    assert r.exit_code == 2 and "nope" in r.output
+    r = runner.invoke(app, ["validate", "ieee14_mixed", "--faults", "ug_sag", "--tc-range", "1:0:1"])
+    assert r.exit_code == 2 and "tc-range" in r.output

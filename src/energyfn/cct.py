@@ -75,28 +75,38 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
 
 
 def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
-               t_max: float = 5.0, chunk: float = 0.05, points: int = 50) -> float | None:
-    """First t at which V(x_fault(t)) reaches V_cr: one fault-on integration plus a root-find
-    by re-integration from the last grid point before the crossing (no interpolation)."""
+               t_max: float = 5.0, chunk: float = 0.1, points: int = 50) -> float | None:
+    """First t at which V(x_fault(t)) reaches V_cr on the fault-on trajectory.
+
+    One integration per ``chunk`` of dense output (2 ms spacing by default), V evaluated in
+    one mapped call, and the crossing located on the cubic Hermite interpolant built from V
+    and its exact derivative grad V . f_fault at the two bracketing samples.
+    """
     iref = sc.sep_pre.iref
     x = sc.sep_pre.x.copy()
-    t0 = 0.0
     if E.V(x) >= V_cr:
         return 0.0
-    while t0 < t_max:
+    b = E._bound
+    Vmap = E.mapped("V", points + 1)
+    t0 = 0.0
+    while t0 < t_max - 1e-12:
         ts, xs = sim.integrate(x, chunk, sc.p_fault, iref, sc.net_fault, points)
-        Vs = [E.V(xx) for xx in xs]
-        k = next((i for i, v in enumerate(Vs) if v >= V_cr), None)
-        if k is not None:
-            ta = 0.0 if k == 0 else ts[k - 1]
-            xa = x if k == 0 else xs[k - 1]
+        X = np.vstack([x[None, :], xs]).T
+        T = np.concatenate([[0.0], ts])
+        V = np.asarray(Vmap(X, *b)[0]).ravel()
+        k = int(np.argmax(V >= V_cr))
+        if V[k] >= V_cr:
+            dV = [float(np.dot(np.asarray(E.fns.grad_V(X[:, j], *b)).ravel(),
+                               np.asarray(E.model.f(X[:, j], sc.p_fault, iref, sc.net_fault)).ravel()))
+                  for j in (k - 1, k)]
+            h = T[k] - T[k - 1]
+            v0, v1, d0, d1 = V[k - 1], V[k], dV[0] * h, dV[1] * h
 
-            def g(tau):
-                if tau - ta <= 0:
-                    return E.V(xa) - V_cr
-                return E.V(sim.integrate(xa, tau - ta, sc.p_fault, iref, sc.net_fault, 1)[1][-1]) - V_cr
+            def herm(s):
+                return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
+                        + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - V_cr)
 
-            return t0 + brentq(g, ta, ts[k], xtol=1e-9)
+            return t0 + T[k - 1] + h * brentq(herm, 0.0, 1.0, xtol=1e-12)
         x = xs[-1]
         t0 += chunk
     return None

@@ -158,6 +158,188 @@ def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
     print_vcr(c, ce)
 
 
+FaultOpt = typer.Option(..., "--fault", "-f", help="Name of a fault defined in the case file.")
+
+
+def _progress(total: float | None, label: str):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                    TimeElapsedColumn(), transient=True, disable=not sys.stderr.isatty())
+    return prog
+
+
+@app.command()
+def assess(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+           fault: str = FaultOpt,
+           tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
+           simulate: bool = typer.Option(False, "--simulate",
+                                         help="Also simulate and report the outcome."),
+           criterion: str = typer.Option("uep", "--criterion", help="uep or min."),
+           variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+           json_out: bool = JsonOpt) -> None:
+    """Energy verdict after FAULT cleared at t_c: V(t_c), V_cr, mu (and the simulated outcome)."""
+    from .errors import EnergyfnError
+
+    try:
+        from .assess import assess as run
+        from .model import build_model
+
+        c = load(case, variant, set_)
+        a = run(build_model(c), fault, tc, simulate=simulate, criterion=criterion)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json(a.to_dict())
+        return
+    from .report import print_assessment
+
+    print_assessment(c, fault, a)
+
+
+@app.command()
+def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+        fault: str = FaultOpt,
+        method: str = typer.Option("both", "--method", help="simulation, energy or both."),
+        tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
+        criterion: str = typer.Option("uep", "--criterion", help="uep or min (energy CCT)."),
+        variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        json_out: bool = JsonOpt) -> None:
+    """Critical clearing time by simulation (bisection) and by energy, and their ratio."""
+    from .errors import EnergyfnError
+
+    try:
+        from .cct import critical_clearing_time
+        from .model import build_model
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        prog = _progress(None, "CCT")
+        with prog:
+            task = prog.add_task("CCT bisection", total=None, info="")
+            r = critical_clearing_time(model, fault, method, tol=tol, criterion=criterion,
+                                       on_step=lambda tcv, ok: prog.update(
+                                           task, info=f"t_c={tcv:.4f} {'stable' if ok else 'unstable'}"))
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json(r.to_dict())
+        return
+    from .report import print_cct
+
+    print_cct(c, fault, r)
+
+
+@app.command("simulate")
+def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+                 fault: str = FaultOpt,
+                 tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
+                 t_end: float = typer.Option(30.0, "--t-end", help="Horizon (s)."),
+                 formulation: str = typer.Option("reduced", "--formulation",
+                                                 help="reduced (ODE 20) or network (full DAE)."),
+                 pll: str = typer.Option("paper", "--pll", help="paper (eq. 10) or pi."),
+                 out: Optional[str] = typer.Option(None, "--out", help="Write the trajectory CSV."),
+                 plot_path: Optional[str] = typer.Option(None, "--plot", help="Write a PNG figure."),
+                 variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+                 json_out: bool = JsonOpt) -> None:
+    """Time-domain simulation of FAULT cleared at t_c (IDAS, exact switching)."""
+    from .errors import EnergyfnError
+
+    try:
+        from .cct import resolve_fault
+        from .critical import critical_energy
+        from .model import build_model
+        from .simulate import simulate as run
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll)
+        V_cr = None
+        if plot_path:
+            from .plot import plot_trajectories
+
+            V_cr = critical_energy(model, _sep(model)).value
+            plot_trajectories([tr], plot_path, V_cr=V_cr,
+                              title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
+        if out:
+            tr.to_csv(out)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    summary = {"outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
+               "t_end": float(tr.t[-1]), "V_tc": tr.V_clear, "samples": int(tr.t.size),
+               "csv": out, "plot": plot_path}
+    if json_out:
+        _emit_json(summary)
+        return
+    typer.echo(f"{c.name}/{c.variant_name}: {fault} cleared at {tc} s -> {tr.outcome.value} "
+               f"({tr.message}); V(t_c) = {tr.V_clear:.4f}; {tr.t.size} samples to "
+               f"t = {tr.t[-1]:.3f} s" + (f"; CSV {out}" if out else "")
+               + (f"; figure {plot_path}" if plot_path else ""))
+
+
+def _sep(model):
+    from .equilibria import find_sep
+
+    return find_sep(model)
+
+
+@app.command()
+def validate(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+             faults: str = typer.Option(..., "--faults", help="Comma list of fault names."),
+             tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range", help="a:b:step (s)."),
+             variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+             json_out: bool = JsonOpt) -> None:
+    """Energy verdict (mu sign, both criteria) beside the simulated outcome for faults x t_c."""
+    from .errors import EnergyfnError
+
+    try:
+        from .model import build_model
+        from .validate import parse_range, validate as run
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        tcs = parse_range(tc_range)
+        names = [f.strip() for f in faults.split(",") if f.strip()]
+        prog = _progress(None, "validate")
+        with prog:
+            task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
+            v = run(model, names, tcs, on_step=lambda f, tcv: prog.update(
+                task, advance=1, info=f"{f} t_c={tcv:.3f}"))
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json(v.to_dict())
+        return
+    from .report import print_validation
+
+    print_validation(c, v)
+
+
+@app.command()
+def study(which: str = typer.Argument("paper", help="Which study: paper."),
+          out: str = typer.Option("study", "--out", help="Output directory.")) -> None:
+    """Reproduce the paper's Section IV: report.md with tables and PNG figures."""
+    from .errors import EnergyfnError
+
+    if which != "paper":
+        _fail(EnergyfnError(f"unknown study {which!r}; available: paper"))
+    try:
+        from .study import paper_study
+
+        prog = _progress(None, "study")
+        with prog:
+            task = prog.add_task("study", total=None, info="")
+            path = paper_study(out, progress=lambda s: prog.update(task, info=s))
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    typer.echo(f"wrote {path}")
+
+
 def main() -> None:  # pragma: no cover - entry point for python -m
     app()
 

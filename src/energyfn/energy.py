@@ -11,7 +11,7 @@ paper's (25)+(26) and (32) are provided beside it together with the neglected cr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import casadi as ca
@@ -177,6 +177,15 @@ class EnergyFunction:
     model: Model
     sep: Equilibrium
     fns: EnergyFunctions
+    _maps: dict = field(default_factory=dict, compare=False, repr=False)   # memo of map(K)
+
+    def mapped(self, name: str, K: int) -> ca.Function:
+        """``getattr(fns, name).map(K)`` (or the model's ``f``), built once per K."""
+        key = (name, K)
+        if key not in self._maps:
+            fn = self.model.f if name == "f" else getattr(self.fns, name)
+            self._maps[key] = fn.expand().map(K)      # SX: much faster per evaluation
+        return self._maps[key]
 
     # ----- bound evaluations ------------------------------------------------------------
     @cached_property

@@ -68,3 +68,43 @@ def print_vcr(case, ce) -> None:
     con.print(t)
     for m in ce.messages:
         con.print(f"[yellow]note:[/yellow] {m}")
+
+
+def print_assessment(case, fault_name, a) -> None:
+    con = _console()
+    fmt = lambda v: "n/a" if v is None else f"{v:.4f}"  # noqa: E731
+    color = {"stable": "green", "unstable": "red"}.get(a.predicted, "yellow")
+    con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: fault [bold]{fault_name}[/bold] "
+              f"cleared at t_c = {a.t_clear} s")
+    con.print(f"  V(t_c) = {fmt(a.V_tc)}   V_cr = {fmt(a.V_cr)} ({a.criterion})   "
+              f"mu = {fmt(a.mu)}   energy verdict: [{color}]{a.predicted}[/{color}]")
+    if a.simulated is not None:
+        con.print(f"  simulated (IDAS, 30 s): [bold]{a.simulated}[/bold]")
+    for m in a.critical.messages:
+        con.print(f"  [yellow]note:[/yellow] {m}")
+
+
+def print_cct(case, fault_name, r) -> None:
+    con = _console()
+    fmt = lambda v: "n/a" if v is None else f"{v:.4f} s"  # noqa: E731
+    con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: CCT of [bold]{fault_name}[/bold]")
+    con.print(f"  by simulation (bisection): {fmt(r.cct_simulation)}   by energy: "
+              f"{fmt(r.cct_energy)}   ratio energy/simulation: "
+              f"{'n/a' if r.ratio is None else f'{r.ratio:.3f}'}   ({r.simulations} simulations)")
+    if r.message:
+        con.print(f"  [yellow]note:[/yellow] {r.message}")
+
+
+def print_validation(case, v) -> None:
+    from rich.table import Table
+
+    con = _console()
+    t = Table("fault", "criterion", "V_cr", "true stable", "FALSE STABLE", "conservative",
+              "true unstable", title=f"{case.name}/{case.variant_name}: energy verdict vs simulation")
+    for f, byc in v.counts.items():
+        for c, cnt in byc.items():
+            fs = cnt["false_stable"]
+            t.add_row(f, c, "n/a" if v.V_cr[f][c] is None else f"{v.V_cr[f][c]:.4f}",
+                      str(cnt["true_stable"]), f"[bold red]{fs}[/bold red]" if fs else "0",
+                      str(cnt["conservative"]), str(cnt["true_unstable"]))
+    con.print(t)

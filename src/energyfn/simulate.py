@@ -47,7 +47,9 @@ STABLE_OUTCOMES = (Outcome.returned_to_sep,)
 class SimOptions:
     rtol: float = 1e-8
     atol: float = 1e-10
-    chunk: float = 0.5              # post-fault integration chunk (s) between slip checks
+    chunk: float = 0.5              # first post-fault chunk (s); slip checks between chunks
+    chunk_growth: float = 2.0       # later chunks grow geometrically (fewer integrator calls)
+    max_chunk: float = 8.0
     points_per_chunk: int = 100
     fault_points: int = 50
     stop_on_slip: bool = True
@@ -180,7 +182,7 @@ class Simulator:
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
-                 "max_num_steps": self.opt.max_num_steps})
+                 "max_num_steps": self.opt.max_num_steps, "expand": True})
         return self._cache[key]
 
     def integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
@@ -219,9 +221,8 @@ class Simulator:
             i_clear = sum(a.size for a in ts) - 1
             t0 = t_clear
             slipped = settled = False
-            while t0 < t_end - 1e-12:
-                T = min(o.chunk, t_end - t0)
-                K = max(2, int(round(o.points_per_chunk * T / o.chunk)))
+            for T in chunks(t_end - t_clear, o):
+                K = o.points_per_chunk
                 tt, xx = self.integrate(x, T, sc.p_post, iref, sc.net_post, K)
                 ts.append(t0 + tt)
                 xs.append(xx)
@@ -241,6 +242,18 @@ class Simulator:
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "reduced", settled_early=settled)
+
+
+def chunks(total: float, o: SimOptions) -> list[float]:
+    """Post-fault chunk lengths: o.chunk twice, then growing geometrically to o.max_chunk."""
+    out, T, done = [], o.chunk, 0.0
+    while done < total - 1e-12:
+        step = min(T, total - done)
+        out.append(step)
+        done += step
+        if len(out) >= 2:
+            T = min(T * o.chunk_growth, o.max_chunk)
+    return out
 
 
 def _settled(xx, sep, N, o) -> bool:
@@ -279,12 +292,12 @@ def energy_along(E: EnergyFunction, X: np.ndarray):
     """V, lambda_min(M) and r_max at every row of X, evaluated in one mapped call each."""
     K = X.shape[0]
     b = E._bound
-    Vmap = E.fns.V.map(K)
+    Vmap = E.mapped("V", K)
     V = np.asarray(Vmap(X.T, *b)[0]).ravel()
     m = E.model
     if m.n == 0:
         return V, np.full(K, np.inf), np.zeros(K)
-    om = E.fns.omega.map(K)
+    om = E.mapped("omega", K)
     Ms, Gs = om(X.T, *b)[:2]
     Ms = np.asarray(Ms).reshape(m.n, K, m.n, order="F").transpose(1, 0, 2)
     Gs = np.asarray(Gs)
@@ -487,9 +500,8 @@ class _NetworkDAE:
             i_clear = sum(a.size for a in ts) - 1
             t0 = t_clear
             first = True
-            while t0 < t_end - 1e-12:
-                T = min(o.chunk, t_end - t0)
-                K = max(2, int(round(o.points_per_chunk * T / o.chunk)))
+            for T in chunks(t_end - t_clear, o):
+                K = o.points_per_chunk
                 fns = self._integrator(sim, K)
                 Pp = pvec(T, sc.p_post, Ypost)
                 if first:

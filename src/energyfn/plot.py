@@ -1,0 +1,131 @@
+"""Figures (the ``plot`` extra). matplotlib is imported inside the functions, Agg backend."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _plt():
+    try:
+        import matplotlib
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        from .errors import EnergyfnError
+
+        raise EnergyfnError("plotting needs matplotlib: pip install 'energyfn[plot]'") from exc
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _short(name: str) -> str:
+    return name.replace("delta_", "δ").replace("omega_", "ω")
+
+
+def plot_trajectories(trajs, path, labels=None, V_cr=None, title=""):
+    """Phase portraits delta-omega per inverter and V(t) with V_cr dashed (Figs. 7-9)."""
+    plt = _plt()
+    trajs = list(trajs)
+    labels = labels or [f"t_c = {tr.t_clear:.3f} s" for tr in trajs]
+    N = len(trajs[0].state_names) // 2
+    ncol = N + 1
+    fig, axes = plt.subplots(1, ncol, figsize=(3.2 * ncol, 3.2))
+    for tr, lab in zip(trajs, labels):
+        for i in range(N):
+            ax = axes[i]
+            ax.plot(tr.x[:, i], tr.x[:, N + i], lw=0.8, label=lab)
+            ax.set_xlabel(_short(tr.state_names[i]) + " (rad)")
+            ax.set_ylabel(_short(tr.state_names[N + i]) + " (p.u.)")
+        if tr.V is not None:
+            axes[-1].plot(tr.t, tr.V, lw=0.9, label=lab)
+    if V_cr is not None:
+        axes[-1].axhline(V_cr, ls="--", color="brown", label=f"V_cr = {V_cr:.3f}")
+    axes[-1].set_xlabel("t (s)")
+    axes[-1].set_ylabel("V (p.u.)")
+    tmax = max(min(tr.t[-1], 5.0) for tr in trajs)
+    axes[-1].set_xlim(0, tmax)
+    vmax = max(np.nanmax(np.clip(tr.V, None, 3 * (V_cr or 10))) for tr in trajs if tr.V is not None)
+    axes[-1].set_ylim(min(-0.5, axes[-1].get_ylim()[0]), vmax * 1.1)
+    axes[-1].legend(fontsize=7)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_time_series(trajs, path, labels, title=""):
+    """Angles delta(t) of every inverter for several runs (mixed vs all-GFL, Figs. 10-13)."""
+    plt = _plt()
+    trajs = list(trajs)
+    fig, axes = plt.subplots(len(trajs), 1, figsize=(7, 2.6 * len(trajs)), squeeze=False)
+    for ax, tr, lab in zip(axes[:, 0], trajs, labels):
+        N = len(tr.state_names) // 2
+        for i in range(N):
+            ax.plot(tr.t, tr.x[:, i], lw=0.9, label=_short(tr.state_names[i]))
+        ax.set_title(f"{lab}: {tr.outcome.value}", fontsize=9)
+        ax.set_ylabel("angle (rad)")
+        ax.legend(fontsize=7, ncol=N)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_energy(trajs, path, labels, V_cr=None, title=""):
+    """V(t) for several runs with V_cr dashed (Fig. 9, Fig. 13)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for tr, lab in zip(trajs, labels):
+        ax.plot(tr.t, tr.V, lw=0.9, label=f"{lab} ({tr.outcome.value})")
+    if V_cr is not None:
+        ax.axhline(V_cr, ls="--", color="brown", label=f"V_cr = {V_cr:.3f}")
+    ax.set_xlim(0, max(min(tr.t[-1], 5.0) for tr in trajs))
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("V (p.u.)")
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_rmax(trajs, path, labels, title=""):
+    """r_max and ||omega_L|| along post-fault trajectories (Fig. 6)."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(trajs), 1, figsize=(6, 2.4 * len(trajs)), squeeze=False)
+    for ax, tr, lab in zip(axes[:, 0], trajs, labels):
+        k = tr.i_clear
+        t = tr.t[k:]
+        ax.semilogy(t, np.maximum(tr.omega_L_norm[k:], 1e-12), lw=0.9, label="‖ω_L‖₂")
+        r = np.where(np.isfinite(tr.r_max[k:]), tr.r_max[k:], np.nan)
+        ax.semilogy(t, np.maximum(r, 1e-12), lw=0.9, label="r_max")
+        ax.set_xlim(t[0], min(t[-1], 5.0))
+        ax.set_title(lab, fontsize=9)
+        ax.legend(fontsize=7)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_sweep(x, ys: dict, path, xlabel, title=""):
+    """Curves of several quantities against one swept parameter (one axis per quantity)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(ys), figsize=(3.6 * len(ys), 3.2), squeeze=False)
+    for ax, (lab, y) in zip(axes[0], ys.items()):
+        ax.plot(x, y, "o-", ms=3)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
