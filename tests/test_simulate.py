@@ -110,6 +110,14 @@ def test_outcomes_and_csv(model1, tmp_path):
     assert np.all(np.isfinite(ok.V)) and ok.V[0] == pytest.approx(0.0, abs=1e-12)
     # V decays back to ~0 after a stable clearing; lambda_min > 0 at the end
     assert abs(ok.V[-1]) < 1e-3 and ok.lambda_min[-1] > 0
+    # the mapped evaluations along the trajectory equal point-by-point ones
+    from energyfn.energy import energy_function
+
+    E = energy_function(model1, energyfn.find_sep(model1))
+    for k in (0, 10, ok.i_clear, ok.i_clear + 7, len(ok.t) // 2):
+        assert np.isclose(ok.V[k], E.V(ok.x[k]), rtol=1e-10, atol=1e-12)
+        assert np.isclose(ok.lambda_min[k], E.lambda_min(ok.x[k, :4]), rtol=1e-10)
+        assert np.isclose(ok.r_max[k], E.r_max(ok.x[k]), rtol=1e-9, atol=1e-14)
     path = tmp_path / "traj.csv"
     ok.to_csv(path)
     data = np.genfromtxt(path, delimiter=",", names=True)

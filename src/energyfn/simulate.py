@@ -299,7 +299,7 @@ def energy_along(E: EnergyFunction, X: np.ndarray):
         return V, np.full(K, np.inf), np.zeros(K)
     om = E.mapped("omega", K)
     Ms, Gs = om(X.T, *b)[:2]
-    Ms = np.asarray(Ms).reshape(m.n, K, m.n, order="F").transpose(1, 0, 2)
+    Ms = np.asarray(Ms).reshape(m.n, K, m.n).transpose(1, 0, 2)   # horzcat of K blocks
     Gs = np.asarray(Gs)
     lam = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0]
     gn = np.linalg.norm(Gs, axis=0)

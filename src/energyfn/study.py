@@ -198,7 +198,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
             inner = np.mean(tr.omega_L_norm[win][sel] <= tr.r_max[win][sel]) if sel.any() else 0
             frac.append(f"{tc_label(tr)} ({tr.outcome.value}): {100 * np.mean(in_om):.1f} % of "
                         f"the first 3 s after clearing inside Ω; of those samples "
-                        f"{100 * inner:.1f} % have ‖ω_L‖ ≤ r_max (V̇ < 0 not guaranteed)")
+                        f"{100 * inner:.1f} % have ‖ω_L‖ ≤ r_max, where V̇ < 0 is not guaranteed")
         md += ["## Figs. 6-9: trajectories, V(t) and r_max (case 1, U_g sag)", "",
                "![phase portraits and V(t)](fig7_9_phase_and_energy.png)", "",
                "![r_max](fig6_rmax.png)", "", *[f"* {s}" for s in frac], "",
