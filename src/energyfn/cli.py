@@ -340,6 +340,83 @@ def study(which: str = typer.Argument("paper", help="Which study: paper."),
     typer.echo(f"wrote {path}")
 
 
+@app.command("sensitivity")
+def sensitivity_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+                    fault: str = FaultOpt,
+                    tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
+                    params: str = typer.Option("gfm.D,gfl.KP", "--params",
+                                               help="Comma list of parameter keys."),
+                    variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+                    json_out: bool = JsonOpt) -> None:
+    """Exact d mu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp (IFT + IDAS sensitivities)."""
+    from .errors import EnergyfnError
+
+    try:
+        from .model import build_model
+        from .sensitivity import sensitivity
+
+        c = load(case, variant, set_)
+        s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")])
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        d = s.to_dict()
+        _emit_json({"mu": d["mu"], "d_mu": d["d_mu"], "d_V_cr": d["d_V_cr"],
+                    "d_V_tc": d["d_V_tc"], "d_cct_energy": d["d_cct_energy"],
+                    "V_cr": d["V_cr"], "V_tc": d["V_tc"], "cct_energy": d["cct_energy"]})
+        return
+    from .report import print_sensitivity
+
+    print_sensitivity(c, fault, tc, s)
+
+
+@app.command("optimize")
+def optimize_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+                 objective: str = typer.Option(..., "--objective",
+                                               help="max-mu, max-cct, min-damping or max-margin."),
+                 fault: Optional[List[str]] = typer.Option(None, "--fault", "-f",
+                                                           help="Fault name (repeatable)."),
+                 tc: Optional[float] = typer.Option(None, "--tc", help="t_c for mu (s)."),
+                 vary: str = typer.Option("gfm.D", "--vary", help="Comma list of parameter keys."),
+                 bounds: Optional[List[str]] = typer.Option(None, "--bounds",
+                                                            help="key=lo:hi, repeatable."),
+                 constraint: Optional[List[str]] = typer.Option(
+                     None, "--constraint", help="pll-bound or mu>=X, repeatable."),
+                 mu_min: float = typer.Option(0.1, "--mu-min", help="For min-damping."),
+                 no_verify: bool = typer.Option(False, "--no-verify",
+                                                help="Skip the before/after simulations."),
+                 variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+                 json_out: bool = JsonOpt) -> None:
+    """Optimise GFM damping / PLL gains with IPOPT; verified by simulation before/after."""
+    from .errors import EnergyfnError
+
+    try:
+        from .model import build_model
+        from .optimize import optimize, parse_bounds_text
+
+        c = load(case, variant, set_)
+        prog = _progress(None, "optimize")
+        with prog:
+            task = prog.add_task("IPOPT + verification", total=None, info="")
+            r = optimize(build_model(c), objective, vary=[v.strip() for v in vary.split(",")],
+                         bounds=parse_bounds_text(bounds), faults=fault or ["ug_sag"],
+                         t_clear=tc, constraints=constraint or (), mu_min=mu_min,
+                         verify=not no_verify)
+            prog.update(task, info="done")
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        d = r.to_dict()
+        _emit_json({k: d[k] for k in ("status", "objective", "params", "before", "after",
+                                      "iterations", "history", "kkt", "message")})
+        return
+    from .report import print_optimize
+
+    print_optimize(c, objective, r)
+
+
 def main() -> None:  # pragma: no cover - entry point for python -m
     app()
 

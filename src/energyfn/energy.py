@@ -164,7 +164,10 @@ def build_energy(model: Model) -> EnergyFunctions:
     Vd = Vf(x0, ds, p, iref, net)[0]
     hess_V_delta = ca.Function("hess_V_delta", [dl, ds, p, iref, net], [ca.hessian(Vd, dl)[0]],
                                ["delta", "ds", "p", "iref", "net"], ["H"])
-    M_delta = ca.Function("M_delta", [dl, ds, p, iref, net], [omegaf(x0, ds, p, iref, net)[0]],
+    # from a single-output Function: differentiating omegaf would also differentiate the
+    # Gamma bound, a 2-norm that is not differentiable at the SEP (NaN Hessians)
+    M_x = ca.Function("M_x", ins, [Mmat], nm, ["M"])
+    M_delta = ca.Function("M_delta", [dl, ds, p, iref, net], [M_x(x0, ds, p, iref, net)],
                           ["delta", "ds", "p", "iref", "net"], ["M"])
     return EnergyFunctions(V=Vf, Vdot=Vdotf, grad_V=gradf, omega=omegaf, V_delta=V_delta,
                            M_delta=M_delta, hess_V_delta=hess_V_delta)

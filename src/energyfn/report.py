@@ -5,6 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 
+def md_table(header, rows) -> str:
+    """A Markdown table."""
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
 def _console():
     from rich.console import Console
 
@@ -108,3 +115,43 @@ def print_validation(case, v) -> None:
                       str(cnt["true_stable"]), f"[bold red]{fs}[/bold red]" if fs else "0",
                       str(cnt["conservative"]), str(cnt["true_unstable"]))
     con.print(t)
+
+
+def print_sensitivity(case, fault_name, tc, s) -> None:
+    from rich.table import Table
+
+    con = _console()
+    con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: {fault_name} at t_c = {tc} s: "
+              f"mu = {s.mu:.4f}, V_cr = {s.V_cr:.4f}, V(t_c) = {s.V_tc:.4f}, energy CCT = "
+              + ("n/a" if s.cct_energy is None else f"{s.cct_energy:.4f} s"))
+    t = Table("parameter", "d mu/dp", "d V_cr/dp", "d V(t_c)/dp", "d CCT_energy/dp (s)",
+              title="exact sensitivities")
+    f = lambda v: "n/a" if v is None else f"{v:+.6g}"  # noqa: E731
+    for k in s.params:
+        t.add_row(k, f(s.d_mu[k]), f(s.d_V_cr[k]), f(s.d_V_tc[k]), f(s.d_cct_energy[k]))
+    con.print(t)
+
+
+def print_optimize(case, objective, r) -> None:
+    from rich.table import Table
+
+    con = _console()
+    color = "green" if r.success else "red"
+    con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: {objective}: IPOPT "
+              f"[{color}]{r.status}[/{color}] in {r.iterations} iterations, objective "
+              f"{r.objective:.6g}")
+    t = Table("parameter", "optimum", title="optimal parameters")
+    for k, v in r.params.items():
+        t.add_row(k, f"{v:.6g}")
+    con.print(t)
+    if r.before:
+        t = Table("", "mu", "V_cr", "CCT energy (s)", "CCT simulation (s)", "outcome at t_c",
+                  title="verification (independent re-evaluation and simulation)")
+        f = lambda v, d=4: "n/a" if v is None else f"{v:.{d}f}"  # noqa: E731
+        for lab, d in (("before", r.before), ("after", r.after)):
+            first = next(iter(d["faults"].values()), {})
+            t.add_row(lab, f(d.get("mu")), f(d.get("V_cr")), f(d.get("cct_energy")),
+                      f(d.get("cct_simulation")), str(first.get("simulated")))
+        con.print(t)
+    if r.message:
+        con.print(f"[yellow]note:[/yellow] {r.message}")

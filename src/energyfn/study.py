@@ -19,6 +19,7 @@ from .energy import energy_function
 from .equilibria import find_sep
 from .errors import EnergyfnError
 from .model import build_model
+from .report import md_table as _table
 from .simulate import Simulator, SimOptions, scenario
 from .validate import validate
 
@@ -64,10 +65,6 @@ def _f(v, fmt="{:.3f}"):
     return fmt.format(v)
 
 
-def _table(header, rows) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def all_gfl_case(case):

@@ -1,0 +1,450 @@
+"""Optimisation of GFM damping and PLL gains for transient-stability margin (IPOPT).
+
+Formulation: **simultaneous**. The decision vector holds the varied parameters q, the SEP
+unknowns z_s = [delta^s, I_d, I_q] and the selected UEP delta^u (plus the energy CCT t* for
+``max-cct``); the SEP and UEP enter as equality constraints r_sep(z_s, p) = 0 and
+f(delta^u, 0; p, I) = 0, and V(t_c) comes from the fault-on IDAS integration embedded in the
+NLP graph. Why simultaneous rather than nested: CasADi supplies exact first derivatives of
+every piece (including IDAS forward sensitivities), so IPOPT sees one smooth NLP with no inner
+Newton loops whose tolerances would pollute the gradients; the SEP and UEP are kept on their
+branch by boxes of +-0.5 rad around their starting values (an equilibrium constraint alone
+could jump to another root). The Hessian is exact by default (CasADi's second-order
+sensitivities through IDAS): measured on the 14-bus case, L-BFGS stalled at 100 iterations
+with (D1, D2) = (7.4, 14.9) on max-cct while the exact Hessian reached the optimum (20, 20)
+in 10 iterations; ``hessian="limited-memory"`` remains available. Objectives are scaled so
+that 1 % of the starting value is one unit.
+
+After the solve every result is re-evaluated the slow, independent way: a fresh build of the
+case with the optimal parameters, the SEP and UEP re-solved with the default selection rule,
+mu and the energy CCT recomputed, and the simulated CCT (bisection) and the outcome at t_c
+compared before/after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .assess import assess
+from .cct import cct_energy, critical_clearing_time, resolve_fault
+from .critical import critical_energy
+from .energy import build_energy, energy_function
+from .equilibria import find_sep
+from .errors import ConvergenceError, ParameterError
+from .model import Model, build_model
+from .sensitivity import AssessmentGraph, expand_params
+from .simulate import Simulator, scenario
+
+OBJECTIVES = ("max-mu", "max-cct", "min-damping", "max-margin")
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    status: str                 # IPOPT return status
+    success: bool
+    objective: float            # in the objective's natural sign (mu, CCT, cost, margin)
+    params: dict                # inverter-level name -> optimal value
+    before: dict
+    after: dict
+    history: list = field(default_factory=list)   # objective per IPOPT iteration
+    iterations: int = 0
+    kkt: dict = field(default_factory=dict)
+    message: str = ""
+
+    def to_dict(self) -> dict:
+        return {"status": self.status, "objective": self.objective, "params": self.params,
+                "before": self.before, "after": self.after, "iterations": self.iterations,
+                "history": self.history, "kkt": self.kkt, "message": self.message}
+
+
+def _parse_bounds(model: Model, names: list[str], bounds: dict | None) -> tuple[np.ndarray, np.ndarray]:
+    lb = np.full(len(names), -np.inf)
+    ub = np.full(len(names), np.inf)
+    for key, (lo, hi) in (bounds or {}).items():
+        for i in model.param_index(key):
+            nm = model.param_names[i]
+            if nm in names:
+                k = names.index(nm)
+                lb[k], ub[k] = lo, hi
+    # no explicit bounds: one decade around the nominal for gains, +-50 % for set-points
+    p0 = dict(zip(model.param_names, model.p0))
+    for k, nm in enumerate(names):
+        v = abs(p0[nm])
+        attr = nm.split(".")[1]
+        if attr in ("D", "J", "KP", "KI"):
+            lo, hi = (v / 10, v * 10) if v > 0 else (0.0, 1.0)
+        else:
+            lo, hi = p0[nm] - 0.5 * v, p0[nm] + 0.5 * v
+        if not np.isfinite(lb[k]):
+            lb[k] = lo
+        if not np.isfinite(ub[k]):
+            ub[k] = hi
+    return lb, ub
+
+
+def parse_bounds_text(items) -> dict:
+    """``["gfm.D=0.1:20", ...]`` -> ``{"gfm.D": (0.1, 20.0)}``."""
+    out = {}
+    for it in items or []:
+        if "=" not in it or ":" not in it.split("=", 1)[1]:
+            raise ParameterError(f"--bounds expects key=lo:hi, got {it!r}")
+        k, v = it.split("=", 1)
+        lo, hi = v.split(":", 1)
+        try:
+            lo_f, hi_f = float(lo), float(hi)
+        except ValueError:
+            raise ParameterError(f"--bounds {k}: not numbers in {v!r}") from None
+        if not lo_f < hi_f:
+            raise ParameterError(f"--bounds {k}: need lo < hi, got {v!r}")
+        out[k.strip()] = (lo_f, hi_f)
+    return out
+
+
+def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bool = True,
+             sim_tol: float = 1e-3) -> dict:
+    """The independent re-evaluation used for before/after: mu, V_cr, CCTs, margin."""
+    sep = find_sep(model)
+    E = energy_function(model, sep)
+    ce = critical_energy(model, sep, energy=E, boundary=False)
+    out = {"V_cr": ce.value, "lambda_min_sep": E.lambda_min(sep.delta) if model.n else None,
+           "uep": ce.uep.delta.tolist() if ce.uep else None, "faults": {}}
+    sim = Simulator(model)
+    for f in faults:
+        fault = resolve_fault(model, f)
+        name = f if isinstance(f, str) else fault.name
+        d = {}
+        if t_clear is not None:
+            a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce, simulator=sim)
+            d.update(mu=a.mu, V_tc=a.V_tc, simulated=a.simulated)
+        r = critical_clearing_time(model, fault, "both" if with_simulation else "energy",
+                                   ce=ce, sim=sim, tol=sim_tol)
+        d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation)
+        out["faults"][name] = d
+    first = out["faults"][next(iter(out["faults"]))] if out["faults"] else {}
+    out.update(mu=first.get("mu"), cct_energy=first.get("cct_energy"),
+               cct_simulation=first.get("cct_simulation"))
+    return out
+
+
+def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None = None,
+             faults=("ug_sag",), t_clear: float | None = None, constraints=(), *,
+             weights: dict | None = None, mu_min: float = 0.1, margin_eps: float = 1e-3,
+             verify: bool = True, max_iter: int = 100, tol: float = 1e-8,
+             hessian: str = "exact") -> OptimizeResult:
+    """Optimise the parameters ``vary`` for ``objective``; see the module docstring.
+
+    * ``max-mu``: maximise min over faults of mu at ``t_clear``;
+    * ``max-cct``: maximise min over faults of the energy CCT;
+    * ``min-damping``: minimise sum_i w_i q_i (weights, default 1) s.t. mu_f >= mu_min;
+    * ``max-margin``: maximise lambda_min(M(delta^s)) of (36).
+
+    ``bounds`` maps keys to (lo, hi); a varied parameter without bounds gets one decade
+    around its nominal value (D, J, K_P, K_I) or +-50 % (set-points).
+    ``constraints`` may hold ``"pll-bound"`` (keep the SEP inside Omega with margin:
+    M(delta^s) >= margin_eps I, which for a common ratio lambda = K_P/K_I is the bound (49))
+    and ``"mu>=X"`` (mu_f >= X at t_clear for every fault).
+    """
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"unknown objective {objective!r}; use one of {OBJECTIVES}")
+    faults = list(faults or [])
+    if objective in ("max-mu", "min-damping") and t_clear is None:
+        raise ParameterError(f"objective {objective} needs t_clear (--tc)")
+    if objective in ("max-mu", "max-cct", "min-damping") and not faults:
+        raise ParameterError(f"objective {objective} needs at least one fault")
+    cons_mu = []
+    want_pll = False
+    for c in constraints or ():
+        c = c.strip()
+        if c == "pll-bound":
+            want_pll = True
+        elif c.startswith("mu>="):
+            cons_mu.append(float(c[4:]))
+        elif c:
+            raise ParameterError(f"unknown constraint {c!r}; use 'pll-bound' or 'mu>=X'")
+    if (cons_mu or objective == "min-damping") and t_clear is None:
+        raise ParameterError("mu constraints need t_clear (--tc)")
+    if objective == "min-damping":
+        cons_mu.append(mu_min)
+    m = model
+    n, N = m.n, m.N
+    if (want_pll or objective == "max-margin") and n == 0:
+        raise ParameterError("Omega constraints need at least one GFL inverter")
+    names = expand_params(m, vary)
+    idx = [m.param_names.index(k) for k in names]
+    lb_q, ub_q = _parse_bounds(m, names, bounds)
+    q0 = m.p0[idx]
+    if np.any(q0 < lb_q) or np.any(q0 > ub_q):
+        q0 = np.clip(q0, lb_q, ub_q)
+
+    # ------------ starting point: the current SEP and selected UEP ----------------------
+    p_start = m.p0.copy()
+    p_start[idx] = q0
+    sep = find_sep(m, p=p_start)
+    fns = build_energy(m)
+    E = energy_function(m, sep, fns)
+    ce = critical_energy(m, sep, energy=E, boundary=False)
+    if ce.uep is None:
+        raise ConvergenceError("no UEP satisfies the selection rule at the starting point")
+    zs0 = np.concatenate([sep.delta, sep.iref])
+    du0 = ce.uep.delta
+    fault_objs = [resolve_fault(m, f) for f in faults]
+    graphs = [AssessmentGraph(m, f) for f in fault_objs]
+
+    # ------------ NLP -----------------------------------------------------------------------
+    q = ca.MX.sym("q", len(names))
+    zs = ca.MX.sym("zs", zs0.size)
+    du = ca.MX.sym("du", N)
+    S = np.zeros((m.p0.size, len(names)))
+    S[idx, range(len(names))] = 1.0
+    base = m.p0.copy()
+    base[idx] = 0.0
+    p = ca.DM(base) + ca.mtimes(ca.DM(S), q)
+    net = ca.DM(m.net0)
+    w = [q, zs, du]
+    w0 = [q0, zs0, du0]
+    lbw = [lb_q, np.concatenate([zs0[:N] - 0.5, zs0[N:] - 0.5 * np.abs(zs0[N:]) - 0.05]),
+           du0 - 0.5]
+    ubw = [ub_q, np.concatenate([zs0[:N] + 0.5, zs0[N:] + 0.5 * np.abs(zs0[N:]) + 0.05]),
+           du0 + 0.5]
+    g, lbg, ubg = [], [], []
+    r_sep = m.sep_residual(zs, p, net)[0]
+    r_uep = m.eq_residual(du, p, zs[N:], net)[0]
+    g += [r_sep, r_uep]
+    lbg += [np.zeros(r_sep.shape[0]), np.zeros(r_uep.shape[0])]
+    ubg += [np.zeros(r_sep.shape[0]), np.zeros(r_uep.shape[0])]
+    ds, iref = zs[:N], zs[N:]
+    V_cr = fns.V_delta(du, ds, p, iref, net)
+
+    def mu_of(Gr, tc):
+        V_tc = Gr.values(p, zs, du, tc)[1]
+        return (V_cr - V_tc) / V_cr
+
+    for val in cons_mu:
+        for Gr in graphs:
+            g.append(mu_of(Gr, t_clear))
+            lbg.append([val])
+            ubg.append([np.inf])
+
+    def omega_psd(eps):
+        """Symbols for M(delta^s) - s I = L L' with L lower triangular, diag(L) >= 0."""
+        nL = n * (n + 1) // 2
+        Lv = ca.MX.sym("L", nL)
+        Lm = ca.MX.zeros(n, n)
+        k = 0
+        for i in range(n):
+            for j in range(i + 1):
+                Lm[i, j] = Lv[k]
+                k += 1
+        Mmat = fns.M_delta(ds, ds, p, iref, net)
+        return Lv, Lm, Mmat, nL
+
+    obj_sign = -1.0
+    scale = 1.0
+    if want_pll:
+        Lv, Lm, Mmat, nL = omega_psd(margin_eps)
+        Mk = np.asarray(E.M(sep.delta)) - margin_eps * np.eye(n)
+        try:
+            L0 = np.linalg.cholesky(Mk)
+        except np.linalg.LinAlgError:
+            L0 = np.eye(n) * 1e-3
+        w.append(Lv)
+        w0.append(L0[np.tril_indices(n)])
+        lo = np.full(nL, -np.inf)
+        lo[[i * (i + 1) // 2 + i for i in range(n)]] = 0.0
+        lbw.append(lo)
+        ubw.append(np.full(nL, np.inf))
+        g.append(_tril(Mmat - margin_eps * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)))
+        lbg.append(np.zeros(nL))
+        ubg.append(np.zeros(nL))
+
+    if objective == "max-mu":
+        tau = ca.MX.sym("tau")
+        mus0 = [float((ce.value - E.V(_x_tc(Gr, p_start, zs0, du0, t_clear))) / ce.value)
+                for Gr in graphs]
+        w.append(tau)
+        w0.append([min(mus0)])
+        lbw.append([-np.inf])
+        ubw.append([1.0])
+        for Gr in graphs:
+            g.append(mu_of(Gr, t_clear) - tau)
+            lbg.append([0.0])
+            ubg.append([np.inf])
+        scale = 0.01 * max(abs(min(mus0)), 1e-3)      # 1 % of the start value = one unit
+        f_obj = -tau / scale
+    elif objective == "max-cct":
+        tau = ca.MX.sym("tau")
+
+        t_stars = []
+        for Gr, fo in zip(graphs, fault_objs):
+            scf = scenario(m, fo, sep)
+            ts0 = cct_energy(Gr.sim, scf, E, ce.value)
+            if ts0 is None:
+                raise ConvergenceError(f"V never reaches V_cr for {fo}: no energy CCT to maximise")
+            t_stars.append(ts0)
+        tsv = ca.MX.sym("tstar", len(graphs))
+        w += [tsv, tau]
+        w0 += [t_stars, [min(t_stars)]]
+        lbw += [np.zeros(len(graphs)), [0.0]]
+        ubw += [np.full(len(graphs), 5.0), [5.0]]
+        for k, Gr in enumerate(graphs):
+            V_t = Gr.values(p, zs, du, tsv[k])[1]
+            g += [V_t - V_cr, tsv[k] - tau]
+            lbg += [[0.0], [0.0]]
+            ubg += [[0.0], [np.inf]]
+        scale = 0.01 * min(t_stars)                    # 1 % of the start CCT = one unit
+        f_obj = -tau / scale
+    elif objective == "min-damping":
+        wts = np.array([(weights or {}).get(nm, 1.0) for nm in names])
+        scale = 0.01 * max(float(np.dot(wts, q0)), 1e-3)
+        f_obj = ca.dot(ca.DM(wts), q) / scale
+        obj_sign = 1.0
+    else:  # max-margin
+        Lv, Lm, Mmat, nL = omega_psd(0.0)
+        s_var = ca.MX.sym("s")
+        lam0 = E.lambda_min(sep.delta)
+        Mk = np.asarray(E.M(sep.delta)) - (lam0 - 1e-3) * np.eye(n)
+        L0 = np.linalg.cholesky(Mk)
+        w += [Lv, s_var]
+        w0 += [L0[np.tril_indices(n)], [lam0 - 1e-3]]
+        lo = np.full(nL, -np.inf)
+        lo[[i * (i + 1) // 2 + i for i in range(n)]] = 0.0
+        lbw += [lo, [-np.inf]]
+        ubw += [np.full(nL, np.inf), [np.inf]]
+        g.append(_tril(Mmat - s_var * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)))
+        lbg.append(np.zeros(nL))
+        ubg.append(np.zeros(nL))
+        scale = 0.01 * max(abs(lam0), 1e-3)
+        f_obj = -s_var / scale
+
+    W = ca.vertcat(*w)
+    G_all = ca.vertcat(*g)
+    nlp = {"x": W, "f": f_obj, "g": G_all}
+    history: list[float] = []
+    solver = ca.nlpsol("opt", "ipopt", nlp, {
+        "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+        "ipopt.hessian_approximation": hessian, "ipopt.max_iter": max_iter,
+        "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-6})
+    x0 = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in w0])
+    lbx = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in lbw])
+    ubx = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in ubw])
+    x0 = np.clip(x0, lbx, ubx)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx,
+                 lbg=np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in lbg]),
+                 ubg=np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in ubg]))
+    st = solver.stats()
+    history = [obj_sign * scale * float(v) for v in st.get("iterations", {}).get("obj", [])]
+    xopt = np.asarray(sol["x"]).ravel()
+    qopt = xopt[:len(names)]
+    lam_x = np.asarray(sol["lam_x"]).ravel()[:len(names)]
+    params = {nm: float(v) for nm, v in zip(names, qopt)}
+    # first-order conditions as IPOPT reports them, on the varied parameters
+    active = [nm for nm, v, lo, hi in zip(names, qopt, lb_q, ub_q)
+              if np.isclose(v, lo, atol=1e-6) or np.isclose(v, hi, atol=1e-6)]
+    kkt = {"bound_multipliers": {nm: float(v) for nm, v in zip(names, lam_x)},
+           "objective_scale": float(scale),
+           "active_bounds": active,
+           "constraint_violation": float(np.max(np.abs(np.minimum(
+               np.asarray(sol["g"]).ravel() - np.concatenate(
+                   [np.atleast_1d(np.asarray(v, float)).ravel() for v in lbg]), 0)))) if
+           G_all.shape[0] else 0.0}
+    objective_value = obj_sign * scale * float(sol["f"])
+    before = after = {}
+    msg = ""
+    if verify:
+        before = evaluate(m, faults, t_clear)
+        new_case = m.case.with_params(params)
+        after = evaluate(build_model(new_case), faults, t_clear)
+        if after.get("uep") is not None and np.max(np.abs(np.asarray(after["uep"])
+                                                          - xopt[len(names) + zs0.size:
+                                                                 len(names) + zs0.size + N])) > 1e-4:
+            msg = ("the re-solved UEP selected by the default rule differs from the UEP the "
+                   "optimiser tracked: the optimum is reported, but its V_cr is not the "
+                   "re-evaluated one")
+    return OptimizeResult(status=st["return_status"], success=bool(st["success"]),
+                          objective=objective_value, params=params, before=before, after=after,
+                          history=history, iterations=int(st.get("iter_count", len(history))),
+                          kkt=kkt, message=msg)
+
+
+def _tril(A) -> ca.MX:
+    """Lower-triangular entries of a symmetric matrix expression (no redundant equalities)."""
+    n = A.shape[0]
+    return ca.vertcat(*[A[i, j] for i in range(n) for j in range(i + 1)])
+
+
+def _x_tc(Gr: AssessmentGraph, p, zs, du, tc):
+    return np.asarray(Gr.values(p, zs, du, tc)[3]).ravel()
+
+
+def study_section(out) -> list[str]:
+    """Study section: D and lambda sweeps (mu, V_cr, CCT) and one optimisation, before/after."""
+    from . import plot
+    from .case import load_case
+    from .report import md_table as _md_table
+
+    base = load_case("ieee14_mixed").variant("case1")
+    md = ["## Sweeps and optimisation of GFM damping and PLL ratio (case 1)", ""]
+    # D sweep: scale both D's
+    scales = np.array([0.1, 0.25, 0.5, 1.0, 2.0, 3.0, 5.0])
+    D0 = np.array([g.D for g in base.gfm])
+    mus, vcrs, cct_e, cct_s = [], [], [], []
+    for s in scales:
+        mm = build_model(base.with_params({"gfm.D": (s * D0).tolist()}))
+        ev = evaluate(mm, ["ug_sag"], 0.07)
+        mus.append(ev["mu"])
+        vcrs.append(ev["V_cr"])
+        cct_e.append(ev["cct_energy"])
+        cct_s.append(ev["cct_simulation"])
+    none2nan = lambda a: np.array([np.nan if v is None else v for v in a], float)  # noqa: E731
+    plot.plot_sweep(scales * D0[0], {"μ (t_c = 0.07 s)": none2nan(mus), "V_cr": none2nan(vcrs),
+                                     "CCT energy (s)": none2nan(cct_e),
+                                     "CCT simulation (s)": none2nan(cct_s)},
+                    out / "sweep_D.png", "D1 (D2 = 3.5/3 D1)", title="U_g sag: sweep of GFM damping")
+    rows = [[f"{s * D0[0]:.2f}, {s * D0[1]:.2f}", _fmt(a), _fmt(b), _fmt(c, 4), _fmt(d, 4)]
+            for s, a, b, c, d in zip(scales, mus, vcrs, cct_e, cct_s)]
+    md += ["### D sweep (U_g sag, t_c = 0.07 s for μ)", "", _md_table(
+        ["(D1, D2)", "μ", "V_cr", "CCT energy", "CCT simulation"], rows), "",
+        "![D sweep](sweep_D.png)", "",
+        "For small D the GFM2-flip UEP leaves Ω, so the default rule finds no UEP candidate "
+        "and V_cr falls back to the ∂Ω candidate (NOTES 7).", ""]
+    # lambda sweep: common ratio lambda = KP/KI
+    lams = np.array([0.002, 0.005, 0.01, 0.02, 0.05, 0.1])
+    KI = np.array([g.KI for g in base.gfl])
+    rows, lmins, cs = [], [], []
+    for lam in lams:
+        mm = build_model(base.with_params({"gfl.KP": (lam * KI).tolist()}))
+        sep = find_sep(mm, require_stable=False)
+        E = energy_function(mm, sep)
+        lm = E.lambda_min(sep.delta)
+        r = critical_clearing_time(mm, "ug_sag", "simulation")
+        lmins.append(lm)
+        cs.append(r.cct_simulation)
+        rows.append([f"{lam:g}", _fmt(lm), _fmt(E.pll_ratio_bound(), 4), _fmt(r.cct_simulation, 4)])
+    plot.plot_sweep(lams, {"λ_min(M(δ^s))": np.array(lmins), "CCT simulation (s)": none2nan(cs)},
+                    out / "sweep_lambda.png", "λ = K_P/K_I", title="U_g sag: sweep of PLL ratio")
+    md += ["### PLL-ratio sweep (common λ = K_P/K_I)", "",
+           _md_table(["λ", "λ_min(M(δ^s))", "bound (49)", "CCT simulation"], rows), "",
+           "![lambda sweep](sweep_lambda.png)", ""]
+    # one optimisation
+    mdl = build_model(base)
+    res = optimize(mdl, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
+                   faults=["ug_sag"], t_clear=0.07)
+    b, a = res.before, res.after
+    md += ["### Optimisation: maximise the energy CCT of the U_g sag over (D1, D2) ∈ [0.5, 20]²",
+           "", f"IPOPT status `{res.status}` after {res.iterations} iterations; optimum "
+           + ", ".join(f"{k} = {v:.3f}" for k, v in res.params.items()) + ".", "",
+           _md_table(["", "μ (t_c = 0.07 s)", "V_cr", "CCT energy", "CCT simulation",
+                      "outcome at 0.07 s"],
+                     [["before", _fmt(b["mu"]), _fmt(b["V_cr"]), _fmt(b["cct_energy"], 4),
+                       _fmt(b["cct_simulation"], 4), b["faults"]["ug_sag"]["simulated"]],
+                      ["after", _fmt(a["mu"]), _fmt(a["V_cr"]), _fmt(a["cct_energy"], 4),
+                       _fmt(a["cct_simulation"], 4), a["faults"]["ug_sag"]["simulated"]]]), ""]
+    return md
+
+
+def _fmt(v, d=3):
+    return "n/a" if v is None else f"{v:.{d}f}"
+
+

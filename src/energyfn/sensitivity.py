@@ -1,0 +1,168 @@
+"""Exact parameter sensitivities of mu, V_cr, V(t_c) and the energy CCT.
+
+The chain, all in CasADi:
+
+* the SEP z_s = [delta^s, I_d, I_q] follows p by the implicit function theorem on the SEP
+  residual r(z_s, p) = 0 (GFL current fixed point included);
+* the selected UEP delta^u follows p by the IFT on f(delta^u, 0; p, I(p)) = 0;
+* V_cr = V(delta^u, 0; delta^s, p, I) and V(t_c) = V(x(t_c); delta^s, p, I), where x(t_c)
+  comes from the fault-on IDAS integration started at the SEP, differentiated by IDAS
+  forward sensitivities (CasADi differentiates through the integrator);
+* the energy CCT t* solves V(x(t*; p), p) = V_cr(p), so dt*/dp = (dV_cr/dp - dV/dp|t*) / V'(t*).
+
+The same graph serves :mod:`energyfn.optimize` (simultaneous formulation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .cct import cct_energy, resolve_fault
+from .critical import critical_energy
+from .energy import build_energy, energy_function, stability_index
+from .errors import ConvergenceError, ParameterError
+from .faults import Fault, LineOutage, SlackVoltageSag
+from .model import Model
+from .network import reduce
+from .simulate import Simulator, scenario
+
+
+class AssessmentGraph:
+    """Symbolic V_cr, V(t_c) and dV/dt(t_c) as functions of (p, z_s, delta_u, t_c).
+
+    Built once per (model, fault); the fault-on network is numeric, everything else symbolic.
+    """
+
+    def __init__(self, model: Model, fault: Fault, sim: Simulator | None = None):
+        if isinstance(fault, LineOutage):
+            raise ParameterError("sensitivities and optimisation support slack-voltage and bus "
+                                 "faults (a line outage changes the post-fault SEP)")
+        self.model, self.fault = model, fault
+        m = model
+        n, N = m.n, m.N
+        self.sim = sim or Simulator(m)
+        F = self.sim._reduced_integrator(1)
+        self.net_pre = m.net0
+        self.net_fault = reduce(m.case, fault).vector()
+        fns = build_energy(m)
+        self.fns = fns
+        p = ca.MX.sym("p", m.p0.size)
+        zs = ca.MX.sym("zs", N + 2 * n)
+        du = ca.MX.sym("du", N)
+        tc = ca.MX.sym("tc")
+        ds, iref = zs[:N], zs[N:]
+        net = ca.DM(self.net_pre)
+        if isinstance(fault, SlackVoltageSag):
+            pf = ca.vertcat(p[:-1], fault.U_fault)
+        else:
+            pf = p
+        x0 = ca.vertcat(ds, ca.DM.zeros(N))
+        xtc = F(x0=x0, p=ca.vertcat(tc, pf, iref, ca.DM(self.net_fault)))["xf"][:, -1]
+        V_tc = fns.V(xtc, ds, p, iref, net)[0]
+        V_cr = fns.V_delta(du, ds, p, iref, net)
+        dVdt = ca.dot(fns.grad_V(xtc, ds, p, iref, net), m.f(xtc, pf, iref, ca.DM(self.net_fault)))
+        r_sep = m.sep_residual(zs, p, net)[0]
+        r_uep = m.eq_residual(du, p, iref, net)[0]
+        ins = [p, zs, du, tc]
+        names = ["p", "zs", "du", "tc"]
+        w = ca.vertcat(p, zs, du, tc)
+        outs = ca.vertcat(V_cr, V_tc)
+        self.values = ca.Function("values", ins, [V_cr, V_tc, dVdt, xtc], names,
+                                  ["V_cr", "V_tc", "dVdt", "x_tc"])
+        self.jac = ca.Function("jac_values", ins, [ca.jacobian(outs, w)], names, ["J"])
+        self.res_jac = ca.Function("res_jac", ins,
+                                   [ca.jacobian(r_sep, ca.vertcat(p, zs)),
+                                    ca.jacobian(r_uep, ca.vertcat(p, zs, du))], names,
+                                   ["dRsep", "dRuep"])
+        # symbolic handles for the simultaneous optimisation
+        self.sym = dict(p=p, zs=zs, du=du, tc=tc, V_cr=V_cr, V_tc=V_tc, r_sep=r_sep,
+                        r_uep=r_uep, ds=ds, iref=iref)
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    params: tuple[str, ...]
+    mu: float
+    V_cr: float
+    V_tc: float
+    cct_energy: float | None
+    d_mu: dict
+    d_V_cr: dict
+    d_V_tc: dict
+    d_cct_energy: dict
+
+    def to_dict(self) -> dict:
+        return {"mu": self.mu, "V_cr": self.V_cr, "V_tc": self.V_tc,
+                "cct_energy": self.cct_energy, "d_mu": self.d_mu, "d_V_cr": self.d_V_cr,
+                "d_V_tc": self.d_V_tc, "d_cct_energy": self.d_cct_energy}
+
+
+def expand_params(model: Model, params) -> list[str]:
+    """``["gfm.D", "gfl1.KP"]`` -> ``["gfm1.D", "gfm2.D", "gfl1.KP"]`` (inverter-level names)."""
+    out = []
+    for key in params:
+        for i in model.param_index(key):
+            name = model.param_names[i]
+            if name not in out:
+                out.append(name)
+    if not out:
+        raise ParameterError("no parameters to differentiate")
+    return out
+
+
+def total_derivatives(G: AssessmentGraph, p, zs, du, tc) -> dict[str, np.ndarray]:
+    """dV_cr/dp, dV(t_c)/dp (total, through SEP and UEP), dV/dt at t_c, values."""
+    m = G.model
+    n, N, npar = m.n, m.N, m.p0.size
+    nz = zs.size
+    Rsep, Ruep = (np.asarray(a) for a in G.res_jac(p, zs, du, tc))
+    Rs_p, Rs_z = Rsep[:, :npar], Rsep[:, npar:]
+    Ru_p, Ru_z, Ru_d = Ruep[:, :npar], Ruep[:, npar:npar + nz], Ruep[:, npar + nz:]
+    dz = -np.linalg.solve(Rs_z, Rs_p)                         # dz_s/dp
+    dd = -np.linalg.solve(Ru_d, Ru_p + Ru_z @ dz)              # ddelta_u/dp
+    J = np.asarray(G.jac(p, zs, du, tc))                      # 2 x (npar + nz + N + 1)
+    Jp, Jz, Jd, Jt = J[:, :npar], J[:, npar:npar + nz], J[:, npar + nz:npar + nz + N], J[:, -1]
+    tot = Jp + Jz @ dz + Jd @ dd
+    vals = [np.asarray(v, dtype=float) for v in G.values(p, zs, du, tc)]
+    return {"dV_cr": tot[0], "dV_tc": tot[1], "dVdt_tc": vals[2].item(), "V_cr": vals[0].item(),
+            "V_tc": vals[1].item(), "dz": dz, "dd": dd, "dV_tc_dt": float(Jt[1])}
+
+
+def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
+                criterion: str = "uep", graph: AssessmentGraph | None = None) -> Sensitivity:
+    """Exact dmu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp for each named parameter."""
+    if criterion != "uep":
+        raise ParameterError("sensitivities are implemented for criterion='uep' (the UEP "
+                             "candidate); the dOmega candidate is not differentiated")
+    fault = resolve_fault(model, fault)
+    names = expand_params(model, params)
+    idx = [model.param_names.index(k) for k in names]
+    G = graph or AssessmentGraph(model, fault)
+    sc = scenario(model, fault)
+    sep = sc.sep_pre
+    E = energy_function(model, sep, G.fns)
+    ce = critical_energy(model, sep, "uep", energy=E, boundary=False)
+    if ce.uep is None:
+        raise ConvergenceError("no UEP satisfies the selection rule: V_cr has no UEP candidate "
+                               "to differentiate")
+    zs = np.concatenate([sep.delta, sep.iref])
+    du = ce.uep.delta
+    p = sep.p
+    d = total_derivatives(G, p, zs, du, t_clear)
+    V_cr, V_tc = d["V_cr"], d["V_tc"]
+    mu = stability_index(V_tc, V_cr)
+    dmu = (V_tc * d["dV_cr"] - V_cr * d["dV_tc"]) / V_cr**2
+    t_star = cct_energy(G.sim, sc, E, V_cr)
+    if t_star is not None:
+        ds = total_derivatives(G, p, zs, du, t_star)
+        dcct = (ds["dV_cr"] - ds["dV_tc"]) / ds["dVdt_tc"]
+    else:
+        dcct = None
+    pick = lambda v: {k: float(v[i]) for k, i in zip(names, idx)}  # noqa: E731
+    return Sensitivity(params=tuple(names), mu=mu, V_cr=V_cr, V_tc=V_tc, cct_energy=t_star,
+                       d_mu=pick(dmu), d_V_cr=pick(d["dV_cr"]), d_V_tc=pick(d["dV_tc"]),
+                       d_cct_energy=pick(dcct) if dcct is not None else
+                       {k: None for k in names})

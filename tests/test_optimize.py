@@ -1,0 +1,110 @@
+"""Sensitivities vs finite differences of the full recomputation; optimisation KKT checks, a
+brute-force sweep, and simulated verification."""
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.cct import cct_energy
+from energyfn.energy import energy_function
+from energyfn.optimize import optimize
+from energyfn.sensitivity import sensitivity
+from energyfn.simulate import Simulator, scenario
+
+
+def _full(case, fault, tc):
+    """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
+    m = energyfn.build_model(case)
+    a = energyfn.assess(m, fault, tc)
+    sc = scenario(m, m.case.faults[fault])
+    t = cct_energy(Simulator(m), sc, energy_function(m, sc.sep_post), a.V_cr)
+    return np.array([a.mu, a.V_cr, a.V_tc, t])
+
+
+@pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault"])
+def test_sensitivities_match_central_differences(case1, fault):
+    m = energyfn.build_model(case1)
+    keys = ["gfm.D", "gfl.KP", "gfl.KI", "gfm.P", "gfl.Q", "gfm.J"]
+    s = sensitivity(m, fault, 0.07, keys)
+    assert len(s.params) == 12
+    vals = case1.param_values()
+    for k in s.params:
+        h = 1e-5 * max(1.0, abs(vals[k]))
+        fd = (_full(case1.with_params({k: vals[k] + h}), fault, 0.07)
+              - _full(case1.with_params({k: vals[k] - h}), fault, 0.07)) / (2 * h)
+        exact = np.array([s.d_mu[k], s.d_V_cr[k], s.d_V_tc[k], s.d_cct_energy[k]])
+        assert np.allclose(exact, fd, rtol=1e-4, atol=1e-7), (k, exact, fd)
+    # structure: D, K_P, K_I and J move neither the SEP nor the UEP, so not V_cr
+    for k in ("gfm1.D", "gfm2.D", "gfl1.KP", "gfl2.KI", "gfm1.J"):
+        assert s.d_V_cr[k] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_max_cct_over_damping_is_kkt_and_never_worse_in_simulation(model1):
+    r = optimize(model1, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
+                 faults=["ug_sag"], t_clear=0.07)
+    assert r.success and r.status == "Solve_Succeeded"
+    assert set(r.kkt["active_bounds"]) == {"gfm1.D", "gfm2.D"}
+    assert r.params["gfm1.D"] == pytest.approx(20.0, abs=1e-5)
+    # first-order conditions checked independently: at the upper bounds the exact
+    # gradient of the energy CCT points outward (increasing D would still help)
+    opt_case = model1.case.with_params(r.params)
+    s = sensitivity(energyfn.build_model(opt_case), "ug_sag", 0.07, ["gfm.D"])
+    assert s.d_cct_energy["gfm1.D"] > 0 and s.d_cct_energy["gfm2.D"] > 0
+    # IPOPT's bound multipliers (CasADi sign: > 0 at an active upper bound) equal the exact
+    # gradient of the scaled objective: lam = d(CCT)/dD / scale
+    for k in ("gfm1.D", "gfm2.D"):
+        lam = r.kkt["bound_multipliers"][k]
+        assert lam > 0
+        assert lam * r.kkt["objective_scale"] == pytest.approx(s.d_cct_energy[k], rel=1e-3)
+    assert r.objective == pytest.approx(r.after["cct_energy"], rel=1e-6)
+    assert r.after["cct_simulation"] >= r.before["cct_simulation"]
+    assert r.after["mu"] > r.before["mu"]
+    assert r.history[0] == pytest.approx(r.before["cct_energy"], rel=1e-6)
+
+
+def test_one_parameter_min_damping_matches_brute_force(model1):
+    mu_min = 0.3
+    r = optimize(model1, "min-damping", vary=["gfm2.D"], bounds={"gfm2.D": (0.5, 20.0)},
+                 faults=["ug_sag"], t_clear=0.07, mu_min=mu_min, verify=False)
+    assert r.success
+    D_opt = r.params["gfm2.D"]
+    def mu_at(D):                                         # from scratch, no sensitivities
+        m = energyfn.build_model(model1.case.with_params({"gfm2.D": D}))
+        ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
+        return energyfn.assess(m, "ug_sag", 0.07, critical=ce).mu
+
+    coarse = np.linspace(0.5, 20.0, 40)
+    k = int(np.argmax([mu_at(D) >= mu_min for D in coarse]))
+    fine = np.linspace(coarse[k - 1], coarse[k], 51)       # 0.01 spacing
+    D_brute = fine[int(np.argmax([mu_at(D) >= mu_min for D in fine]))]
+    assert D_brute - 0.01 <= D_opt <= D_brute + 1e-9
+    # the constraint is active at the optimum, with a positive multiplier (KKT)
+    s = sensitivity(energyfn.build_model(model1.case.with_params(r.params)), "ug_sag", 0.07,
+                    ["gfm2.D"])
+    assert s.mu == pytest.approx(mu_min, abs=1e-7)
+    assert s.d_mu["gfm2.D"] > 0
+
+
+def test_margin_and_pll_bound(model1):
+    r = optimize(model1, "max-margin", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
+                 verify=False)
+    assert r.success
+    m = energyfn.build_model(model1.case.with_params(r.params))
+    sep = energyfn.find_sep(m)
+    lam = energy_function(m, sep).lambda_min(sep.delta)
+    assert r.objective == pytest.approx(lam, rel=1e-6)
+    # with K_P free up to a large value, the pll-bound constraint keeps the SEP inside Omega
+    r2 = optimize(model1, "max-cct", vary=["gfl.KP"], bounds={"gfl.KP": (0.01, 30.0)},
+                  faults=["ug_sag"], constraints=["pll-bound"], verify=False)
+    m2 = energyfn.build_model(model1.case.with_params(r2.params))
+    sep2 = energyfn.find_sep(m2)
+    assert energy_function(m2, sep2).lambda_min(sep2.delta) >= 1e-3 - 1e-7
+
+
+def test_bad_optimize_input(model1):
+    with pytest.raises(energyfn.ParameterError):
+        optimize(model1, "max-fun")
+    with pytest.raises(energyfn.ParameterError):
+        optimize(model1, "max-mu", faults=["ug_sag"])              # needs t_clear
+    with pytest.raises(energyfn.ParameterError):
+        optimize(model1, "max-cct", constraints=["bogus"])
