@@ -103,3 +103,25 @@ def test_assess_cct_simulate_validate(tmp_path):
     assert r.exit_code == 2 and "nope" in r.output
     r = runner.invoke(app, ["validate", "ieee14_mixed", "--faults", "ug_sag", "--tc-range", "1:0:1"])
     assert r.exit_code == 2 and "tc-range" in r.output
+
+
+def test_sensitivity_and_optimize_json():
+    r = runner.invoke(app, ["sensitivity", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.07",
+                            "--params", "gfm.D,gfl.KP", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    for k in ("mu", "d_mu", "d_V_cr", "d_V_tc", "d_cct_energy"):
+        assert k in d
+    assert list(d["d_mu"]) == ["gfm1.D", "gfm2.D", "gfl1.KP", "gfl2.KP"]
+    r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct", "--fault",
+                            "ug_sag", "--vary", "gfm.D", "--bounds", "gfm.D=0.5:10", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    for k in ("status", "objective", "params", "before", "after"):
+        assert k in d
+    for k in ("mu", "V_cr", "cct_energy", "cct_simulation"):
+        assert k in d["before"] and k in d["after"]
+    assert d["after"]["cct_simulation"] >= d["before"]["cct_simulation"]
+    r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct",
+                            "--bounds", "gfm.D=3"])
+    assert r.exit_code == 2 and "bounds" in r.output

@@ -14,13 +14,14 @@ def test_all_gfl_replacement():
 
 
 def test_paper_study_writes_report_and_figures(tmp_path):
-    path = paper_study(tmp_path, sections=("III", "IV", "compare", "pll", "rmax", "validate"))
+    path = paper_study(tmp_path)
     text = path.read_text()
     for head in ("Tables II-III", "Table IV", "Figs. 6-9", "Figs. 10-11", "Figs. 12-13",
-                 "Validation"):
+                 "Validation", "Sweeps and optimisation", "Optimisation: maximise"):
         assert head in text
     for png in ("fig6_rmax.png", "fig7_9_phase_and_energy.png", "fig10_mixed_vs_allgfl.png",
-                "fig11_mixed_vs_allgfl.png", "fig12_pll_ratio.png", "fig13_pll_energy.png"):
+                "fig11_mixed_vs_allgfl.png", "fig12_pll_ratio.png", "fig13_pll_energy.png",
+                "sweep_D.png", "sweep_lambda.png"):
         assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
     res = json.loads((tmp_path / "results.json").read_text())
     for fault in ("ug_sag", "bus4_fault"):

@@ -20,6 +20,8 @@ from .critical import CriticalEnergy, closest_uep, critical_energy, find_equilib
 from .simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
 from .cct import CCTResult, critical_clearing_time
 from .assess import Assessment, assess
+from .sensitivity import Sensitivity, sensitivity
+from .optimize import OptimizeResult, optimize
 
 __version__ = "0.1.0"
 
@@ -28,7 +30,8 @@ __all__ = [
     "EnergyFunction", "energy_function", "stability_index", "CriticalEnergy",
     "critical_energy", "find_equilibria", "closest_uep",
     "Outcome", "Simulator", "SimOptions", "Trajectory", "simulate", "CCTResult",
-    "critical_clearing_time", "Assessment", "assess",
+    "critical_clearing_time", "Assessment", "assess", "Sensitivity", "sensitivity",
+    "OptimizeResult", "optimize",
     "SlackVoltageSag", "BusFault", "LineOutage",
     "EnergyfnError", "CaseError", "NetworkError", "ParameterError", "ConvergenceError",
     "UnstableEquilibriumError", "NumericalError",

@@ -407,10 +407,11 @@ def study_section(out) -> list[str]:
     md += ["### D sweep (U_g sag, t_c = 0.07 s for μ)", "", _md_table(
         ["(D1, D2)", "μ", "V_cr", "CCT energy", "CCT simulation"], rows), "",
         "![D sweep](sweep_D.png)", "",
-        "For small D the GFM2-flip UEP leaves Ω, so the default rule finds no UEP candidate "
-        "and V_cr falls back to the ∂Ω candidate (NOTES 7).", ""]
+        "n/a: for small D the GFM2-flip UEP leaves Ω, so the default rule (lowest type-1 "
+        "UEP inside Ω) has no UEP candidate; `energyfn vcr` then falls back to the ∂Ω "
+        "candidate with a warning (NOTES 7).", ""]
     # lambda sweep: common ratio lambda = KP/KI
-    lams = np.array([0.002, 0.005, 0.01, 0.02, 0.05, 0.1])
+    lams = np.array([0.002, 0.01, 0.05, 0.1, 0.2, 0.5, 1.0])
     KI = np.array([g.KI for g in base.gfl])
     rows, lmins, cs = [], [], []
     for lam in lams:
@@ -426,7 +427,11 @@ def study_section(out) -> list[str]:
                     out / "sweep_lambda.png", "λ = K_P/K_I", title="U_g sag: sweep of PLL ratio")
     md += ["### PLL-ratio sweep (common λ = K_P/K_I)", "",
            _md_table(["λ", "λ_min(M(δ^s))", "bound (49)", "CCT simulation"], rows), "",
-           "![lambda sweep](sweep_lambda.png)", ""]
+           "![lambda sweep](sweep_lambda.png)", "",
+           "λ_min(M(δ^s)) changes sign at the bound (49): the SEP leaves Ω. In this case the "
+           "simulated CCT barely moves with λ (the exact sensitivity dCCT/dK_P is of order "
+           "1e-4 s per unit), so the PLL ratio acts on the certificate far more than on the "
+           "dynamics.", ""]
     # one optimisation
     mdl = build_model(base)
     res = optimize(mdl, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},

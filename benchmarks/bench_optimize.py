@@ -1,0 +1,58 @@
+"""Optimisation benchmark: IPOPT (exact sensitivities) vs a brute-force grid reaching the same
+objective within 1 %, in the same run. Problem: minimise D1 + D2 subject to mu >= 0.4 for the
+U_g sag cleared at 0.07 s (an interior optimum on a curve). Run: python benchmarks/bench_optimize.py"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import energyfn
+from energyfn.optimize import optimize
+
+MU_MIN, TC = 0.4, 0.07
+
+
+def mu_nested(model, D1, D2):
+    """mu from scratch for one grid point (new SEP, new UEP, fault-on integration)."""
+    m = energyfn.build_model(model.case.with_params({"gfm.D": [D1, D2]}))
+    ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
+    return energyfn.assess(m, "ug_sag", TC, critical=ce).mu
+
+
+def main():
+    model = energyfn.build_model(energyfn.load_case("ieee14_mixed", "case1"))
+    lo, hi = 0.5, 20.0
+    t0 = time.perf_counter()
+    r = optimize(model, "min-damping", vary=["gfm.D"], bounds={"gfm.D": (lo, hi)},
+                 faults=["ug_sag"], t_clear=TC, mu_min=MU_MIN, verify=False)
+    t_opt = time.perf_counter() - t0
+    target = r.objective * 1.01
+    t0 = time.perf_counter()
+    evals, best, N = 0, np.inf, 4
+    cache = {}
+    while best > target and N <= 257:
+        grid = np.linspace(lo, hi, N)
+        for D1 in grid:
+            for D2 in grid:
+                if D1 + D2 >= best:
+                    continue
+                key = (round(D1, 12), round(D2, 12))
+                if key not in cache:
+                    cache[key] = mu_nested(model, D1, D2)
+                    evals += 1
+                if cache[key] >= MU_MIN:
+                    best = min(best, D1 + D2)
+        N = 2 * N - 1
+    t_grid = time.perf_counter() - t0
+    print(f"{'method':34s} {'time s':>9s} {'objective':>10s} {'evaluations':>12s}")
+    print(f"{'IPOPT, exact sensitivities':34s} {t_opt:9.2f} {r.objective:10.4f} "
+          f"{r.iterations:12d}  (iterations; D = {r.params['gfm1.D']:.3f}, {r.params['gfm2.D']:.3f})")
+    print(f"{'brute-force grid (refined)':34s} {t_grid:9.2f} {best:10.4f} {evals:12d}  "
+          f"(last grid {(N + 1) // 2}x{(N + 1) // 2}, within 1 %: {best <= target})")
+    print(f"speed-up: {t_grid / t_opt:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
