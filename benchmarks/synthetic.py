@@ -33,9 +33,9 @@ def write_synthetic(dirpath: Path, n_inv: int, seed: int = 0, gfl_share: float =
             "[slack]", "bus = 1", "U = 1.0", ""]
     buses = list(range(2, nb + 1))
     rng.shuffle(buses)
-    for k, b in enumerate(buses[:n_gfl]):
+    for b in buses[:n_gfl]:
         toml += ["[[gfl]]", f"bus = {b}", "P = 0.1", "Q = 0.02", "KP = 0.2", "KI = 20.0", ""]
-    for k, b in enumerate(buses[n_gfl:]):
+    for b in buses[n_gfl:]:
         toml += ["[[gfm]]", f"bus = {b}", "P = 0.1", "U = 1.02", "J = 1.0", "D = 3.0", ""]
     p = dirpath / "synthetic.toml"
     p.write_text("\n".join(toml))

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.case import read_matpower
 from energyfn.network import build_ybus, derived_matrices, kron_reduce, reduce
 from helpers import MODELS
 

@@ -139,7 +139,6 @@ def test_table_III_cct_within_20_percent(variant):
 
 def test_table_IV_trends(model1):
     """CCT grows with D; mu falls as t_c grows (both faults)."""
-    sim = Simulator(model1)
     for fault in ("ug_sag", "bus4_fault"):
         ccts = []
         for D in ([0.3, 0.35], [1.0, 1.5], [3.0, 3.5], [10.0, 10.5]):

@@ -102,7 +102,7 @@ def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
             h = T[k] - T[k - 1]
             v0, v1, d0, d1 = V[k - 1], V[k], dV[0] * h, dV[1] * h
 
-            def herm(s):
+            def herm(s, v0=v0, v1=v1, d0=d0, d1=d1):
                 return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
                         + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - V_cr)
 

@@ -18,6 +18,16 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path, title=""):
+    """Common figure footer: title, layout, PNG at 110 dpi, close."""
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _short(name: str) -> str:
     return name.replace("delta_", "δ").replace("omega_", "ω")
 
@@ -48,11 +58,7 @@ def plot_trajectories(trajs, path, labels=None, V_cr=None, title=""):
     axes[-1].set_ylim(min(-0.5, axes[-1].get_ylim()[0]), vmax * 1.1)
     axes[-1].legend(fontsize=7)
     axes[0].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_time_series(trajs, path, labels, title=""):
@@ -68,11 +74,7 @@ def plot_time_series(trajs, path, labels, title=""):
         ax.set_ylabel("angle (rad)")
         ax.legend(fontsize=7, ncol=N)
     axes[-1, 0].set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_energy(trajs, path, labels, V_cr=None, title=""):
@@ -87,11 +89,7 @@ def plot_energy(trajs, path, labels, V_cr=None, title=""):
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V (p.u.)")
     ax.legend(fontsize=7)
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_rmax(trajs, path, labels, title=""):
@@ -108,11 +106,7 @@ def plot_rmax(trajs, path, labels, title=""):
         ax.set_title(lab, fontsize=9)
         ax.legend(fontsize=7)
     axes[-1, 0].set_xlabel("t (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)
 
 
 def plot_sweep(x, ys: dict, path, xlabel, title=""):
@@ -124,8 +118,4 @@ def plot_sweep(x, ys: dict, path, xlabel, title=""):
         ax.set_xlabel(xlabel)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, title)

@@ -116,7 +116,7 @@ def expand_params(model: Model, params) -> list[str]:
 def total_derivatives(G: AssessmentGraph, p, zs, du, tc) -> dict[str, np.ndarray]:
     """dV_cr/dp, dV(t_c)/dp (total, through SEP and UEP), dV/dt at t_c, values."""
     m = G.model
-    n, N, npar = m.n, m.N, m.p0.size
+    N, npar = m.N, m.p0.size
     nz = zs.size
     Rsep, Ruep = (np.asarray(a) for a in G.res_jac(p, zs, du, tc))
     Rs_p, Rs_z = Rsep[:, :npar], Rsep[:, npar:]

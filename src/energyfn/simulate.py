@@ -236,7 +236,7 @@ class Simulator:
                     break
         except NumericalError as exc:
             status, msg = "failed", str(exc)
-            i_clear = min(sum(a.size for a in ts) - 1, 0)
+            i_clear = 0
             slipped = settled = False
         t = np.concatenate(ts)
         X = np.vstack(xs)

@@ -187,7 +187,6 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                        title="r_max vs ‖ω_L‖ along post-fault trajectories")
         frac = []
         for tr in trs:
-            k = tr.i_clear
             win = (tr.t >= tr.t_clear) & (tr.t <= tr.t_clear + 3.0)
             in_om = tr.lambda_min[win] > 0
             moving = tr.omega_L_norm[win] > 1e-6
