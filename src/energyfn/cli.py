@@ -22,6 +22,10 @@ JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON.")
 @app.callback()
 def _root() -> None:
     """energyfn command line."""
+    import warnings
+
+    # energyfn's own warnings (e.g. a V_cr fallback) are printed as notes by every command
+    warnings.filterwarnings("ignore", category=UserWarning, module=r"energyfn\..*")
 
 
 def _fail(exc: Exception) -> None:
@@ -240,6 +244,8 @@ def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled
                  formulation: str = typer.Option("reduced", "--formulation",
                                                  help="reduced (ODE 20) or network (full DAE)."),
                  pll: str = typer.Option("paper", "--pll", help="paper (eq. 10) or pi."),
+                 rtol: float = typer.Option(1e-8, "--rtol", help="IDAS relative tolerance."),
+                 atol: float = typer.Option(1e-10, "--atol", help="IDAS absolute tolerance."),
                  out: Optional[str] = typer.Option(None, "--out", help="Write the trajectory CSV."),
                  plot_path: Optional[str] = typer.Option(None, "--plot", help="Write a PNG figure."),
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
@@ -255,7 +261,10 @@ def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled
 
         c = load(case, variant, set_)
         model = build_model(c)
-        tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll)
+        from .simulate import SimOptions
+
+        tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
+                 options=SimOptions(rtol=rtol, atol=atol))
         V_cr = None
         if plot_path:
             from .plot import plot_trajectories
