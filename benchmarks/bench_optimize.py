@@ -16,7 +16,7 @@ MU_MIN, TC = 0.4, 0.07
 
 def mu_nested(model, D1, D2):
     """mu from scratch for one grid point (new SEP, new UEP, fault-on integration)."""
-    m = energyfn.build_model(model.case.with_params({"gfm.D": [D1, D2]}))
+    m = model.with_params({"gfm.D": [D1, D2]})          # same CasADi model, new parameters
     ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
     return energyfn.assess(m, "ug_sag", TC, critical=ce).mu
 

@@ -125,3 +125,14 @@ def test_model_is_parametric(model1, sep1):
     assert np.allclose(diff[-2:], [-(10 - 3) * 0.01 / 1.0, -(10.5 - 3.5) * -0.02 / 1.5])
     assert model1.state_names == ("delta_L1", "delta_L2", "delta_M1", "delta_M2",
                                   "omega_L1", "omega_L2", "omega_M1", "omega_M2")
+
+
+def test_with_params_shares_the_symbolic_model(model1):
+    """A parameter copy reuses the CasADi Functions and equals a fresh build numerically."""
+    m2 = model1.with_params({"gfm.D": [10, 10.5], "gfl.KP": 0.3})
+    assert m2.f is model1.f and m2.memo is model1.memo
+    fresh = energyfn.build_model(model1.case.with_params({"gfm.D": [10, 10.5], "gfl.KP": 0.3}))
+    assert np.array_equal(m2.p0, fresh.p0)
+    s2, s3 = energyfn.find_sep(m2), energyfn.find_sep(fresh)
+    assert np.allclose(s2.x, s3.x) and np.allclose(s2.eigenvalues, s3.eigenvalues)
+    assert model1.p0[model1.param_index("gfm1.D")[0]] == 3.0     # the original is untouched

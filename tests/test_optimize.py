@@ -69,7 +69,7 @@ def test_one_parameter_min_damping_matches_brute_force(model1):
     assert r.success
     D_opt = r.params["gfm2.D"]
     def mu_at(D):                                         # from scratch, no sensitivities
-        m = energyfn.build_model(model1.case.with_params({"gfm2.D": D}))
+        m = model1.with_params({"gfm2.D": D})
         ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
         return energyfn.assess(m, "ug_sag", 0.07, critical=ce).mu
 

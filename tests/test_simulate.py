@@ -142,7 +142,7 @@ def test_table_IV_trends(model1):
     for fault in ("ug_sag", "bus4_fault"):
         ccts = []
         for D in ([0.3, 0.35], [1.0, 1.5], [3.0, 3.5], [10.0, 10.5]):
-            m = energyfn.build_model(model1.case.with_params({"gfm.D": D}))
+            m = model1.with_params({"gfm.D": D})
             ccts.append(critical_clearing_time(m, fault, "simulation").cct_simulation)
         assert all(b > a for a, b in zip(ccts, ccts[1:])), ccts
         mus = [energyfn.assess(model1, fault, tc).mu for tc in (0.05, 0.06, 0.07, 0.08)]

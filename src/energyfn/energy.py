@@ -37,6 +37,13 @@ class EnergyFunctions:
 
 
 def build_energy(model: Model) -> EnergyFunctions:
+    """The energy Functions of ``model``, built once per symbolic model (memoised)."""
+    if "energy" not in model.memo:
+        model.memo["energy"] = _build_energy(model)
+    return model.memo["energy"]
+
+
+def _build_energy(model: Model) -> EnergyFunctions:
     n, m, N, ob = model.n, model.m, model.N, model.omega_b
     s = model.sym
     x, p, iref, net = s.x, s.p, s.iref, s.net

@@ -16,7 +16,7 @@ matrix form (O(n) trig calls, dense matrix products); the paper's expanded scala
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -101,6 +101,9 @@ class Model:
     expanded: ca.Function     # (x, p, iref, net) -> the paper's terms (12, 14-19)
     sep_residual: ca.Function  # (z, p, net) -> r, dr/dz with z = [delta, I_d, I_q]
     eq_residual: ca.Function   # (delta, p, iref, net) -> [u_q; P_ref - P_M], its Jacobian
+    # memo of objects derived from the symbolic model (energy Functions, integrators); shared
+    # by every with_params copy, since parameters are inputs and the structure is the same
+    memo: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def N(self) -> int:
@@ -126,6 +129,11 @@ class Model:
     @property
     def sl_wM(self):
         return slice(self.N + self.n, self.nx)
+
+    def with_params(self, overrides: dict) -> "Model":
+        """The same model (same CasADi Functions, no rebuild) with other nominal parameters."""
+        case = self.case.with_params(overrides)
+        return replace(self, case=case, p0=_p_from_case(case))
 
     def param_index(self, key: str) -> list[int]:
         """Indices into ``p`` of a key such as ``gfm.D``, ``gfl2.KI`` or ``slack.U``."""

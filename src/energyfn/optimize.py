@@ -34,7 +34,7 @@ from .energy import build_energy, energy_function
 from .equilibria import find_sep
 from .errors import ConvergenceError, ParameterError
 from .model import Model, build_model
-from .sensitivity import AssessmentGraph, expand_params
+from .sensitivity import AssessmentGraph, assessment_graph, expand_params
 from .simulate import Simulator, scenario
 
 OBJECTIVES = ("max-mu", "max-cct", "min-damping", "max-margin")
@@ -190,7 +190,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     zs0 = np.concatenate([sep.delta, sep.iref])
     du0 = ce.uep.delta
     fault_objs = [resolve_fault(m, f) for f in faults]
-    graphs = [AssessmentGraph(m, f) for f in fault_objs]
+    graphs = [assessment_graph(m, f) for f in fault_objs]
 
     # ------------ NLP -----------------------------------------------------------------------
     q = ca.MX.sym("q", len(names))
@@ -354,8 +354,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     msg = ""
     if verify:
         before = evaluate(m, faults, t_clear)
-        new_case = m.case.with_params(params)
-        after = evaluate(build_model(new_case), faults, t_clear)
+        after = evaluate(m.with_params(params), faults, t_clear)
         if after.get("uep") is not None and np.max(np.abs(np.asarray(after["uep"])
                                                           - xopt[len(names) + zs0.size:
                                                                  len(names) + zs0.size + N])) > 1e-4:
@@ -385,13 +384,14 @@ def study_section(out) -> list[str]:
     from .report import md_table as _md_table
 
     base = load_case("ieee14_mixed").variant("case1")
+    model = build_model(base)
     md = ["## Sweeps and optimisation of GFM damping and PLL ratio (case 1)", ""]
     # D sweep: scale both D's
     scales = np.array([0.1, 0.25, 0.5, 1.0, 2.0, 3.0, 5.0])
     D0 = np.array([g.D for g in base.gfm])
     mus, vcrs, cct_e, cct_s = [], [], [], []
     for s in scales:
-        mm = build_model(base.with_params({"gfm.D": (s * D0).tolist()}))
+        mm = model.with_params({"gfm.D": (s * D0).tolist()})
         ev = evaluate(mm, ["ug_sag"], 0.07)
         mus.append(ev["mu"])
         vcrs.append(ev["V_cr"])
@@ -415,7 +415,7 @@ def study_section(out) -> list[str]:
     KI = np.array([g.KI for g in base.gfl])
     rows, lmins, cs = [], [], []
     for lam in lams:
-        mm = build_model(base.with_params({"gfl.KP": (lam * KI).tolist()}))
+        mm = model.with_params({"gfl.KP": (lam * KI).tolist()})
         sep = find_sep(mm, require_stable=False)
         E = energy_function(mm, sep)
         lm = E.lambda_min(sep.delta)
@@ -433,8 +433,7 @@ def study_section(out) -> list[str]:
            "1e-4 s per unit), so the PLL ratio acts on the certificate far more than on the "
            "dynamics.", ""]
     # one optimisation
-    mdl = build_model(base)
-    res = optimize(mdl, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
+    res = optimize(model, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
                    faults=["ug_sag"], t_clear=0.07)
     b, a = res.before, res.after
     md += ["### Optimisation: maximise the energy CCT of the U_g sag over (D1, D2) ∈ [0.5, 20]²",

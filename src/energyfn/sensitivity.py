@@ -82,6 +82,14 @@ class AssessmentGraph:
                         r_uep=r_uep, ds=ds, iref=iref)
 
 
+def assessment_graph(model: Model, fault: Fault) -> AssessmentGraph:
+    """The graph of (model, fault), built once per symbolic model (memoised)."""
+    key = ("assessment_graph", fault)
+    if key not in model.memo:
+        model.memo[key] = AssessmentGraph(model, fault)
+    return model.memo[key]
+
+
 @dataclass(frozen=True)
 class Sensitivity:
     params: tuple[str, ...]
@@ -140,7 +148,7 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     fault = resolve_fault(model, fault)
     names = expand_params(model, params)
     idx = [model.param_names.index(k) for k in names]
-    G = graph or AssessmentGraph(model, fault)
+    G = graph or assessment_graph(model, fault)
     sc = scenario(model, fault)
     sep = sc.sep_pre
     E = energy_function(model, sep, G.fns)

@@ -164,9 +164,15 @@ class Simulator:
         self.formulation = formulation
         self.pll = pll
         self.opt = options or SimOptions()
-        self._cache: dict = {}
+        # integrators live in the model's memo: every Simulator (and every with_params copy)
+        # with the same options reuses them
+        o = self.opt
+        self._cache = model.memo.setdefault(("integrators", o.rtol, o.atol, o.max_num_steps), {})
         if formulation == "network":
-            self._dae = _NetworkDAE(model)
+            key = ("network_dae", o.rtol, o.atol, o.max_num_steps)
+            if key not in model.memo:
+                model.memo[key] = _NetworkDAE(model)
+            self._dae = model.memo[key]
 
     # reduced ODE ------------------------------------------------------------------
     def _reduced_integrator(self, K: int):

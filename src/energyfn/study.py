@@ -141,12 +141,13 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                "and V_cr falls back to the ∂Ω candidate. The column μ (fixed V_cr) uses the "
                "D-independent UEP value of case 1, as the paper's header does.", ""]
         case1 = base.variant("case1")
-        V_fixed = critical_energy(build_model(case1), find_sep(build_model(case1))).V_uep
+        model1 = build_model(case1)
+        V_fixed = critical_energy(model1, find_sep(model1)).V_uep
         for fname, table in TABLE_IV.items():
             rows, cctrows = [], []
             for D, prow in table.items():
                 say(f"Table IV: {fname}, D = {D}")
-                model = build_model(case1.with_params({"gfm.D": list(D)}))
+                model = model1.with_params({"gfm.D": list(D)})
                 sep = find_sep(model)
                 ce = critical_energy(model, sep)
                 sim = Simulator(model)
@@ -207,9 +208,10 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         md += ["## Figs. 10-11: mixed vs all-GFL system, U_g sag, t_c = 0.10 s", ""]
         rows = []
         opts = SimOptions(stop_on_slip=False, stop_on_settle=False)
+        model_c1 = build_model(base.variant("case1"))
+        agl = build_model(all_gfl_case(base.variant("case1")))
         for D in ((3.0, 3.5), (20.0, 25.0)):
-            mixed = build_model(base.variant("case1").with_params({"gfm.D": list(D)}))
-            agl = build_model(all_gfl_case(base.variant("case1")))
+            mixed = model_c1.with_params({"gfm.D": list(D)})
             trs = []
             for mdl in (mixed, agl):
                 sim = Simulator(mdl, options=opts)
@@ -240,8 +242,9 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         md += ["## Figs. 12-13: PLL ratio λ = K_P/K_I, U_g sag, t_c = 0.075 s", ""]
         rows, trs, labs = [], [], []
         case1 = base.variant("case1")
+        model_c1 = build_model(case1)
         for lam, KP in ((0.01, [0.2, 0.25]), (1.0, [20.0, 25.0])):
-            model = build_model(case1.with_params({"gfl.KP": KP}))
+            model = model_c1.with_params({"gfl.KP": KP})
             sep = find_sep(model, require_stable=False)
             E = energy_function(model, sep)
             sim = Simulator(model)
@@ -253,7 +256,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                          "yes" if sep.stable else "no", _f(tr.V_clear), tr.outcome.value])
         plot.plot_time_series(trs, out / "fig12_pll_ratio.png", labs,
                               title="U_g sag, t_c = 0.075 s: PLL ratio")
-        ce = critical_energy(build_model(case1), find_sep(build_model(case1)))
+        ce = critical_energy(model_c1, find_sep(model_c1))
         plot.plot_energy(trs, out / "fig13_pll_energy.png", labs, V_cr=ce.value,
                          title="V(t) for two PLL ratios")
         md += [_table(["λ", "λ_min(M(δ^s))", "bound (49) on λ", "small-signal stable",
