@@ -12,9 +12,10 @@ from energyfn.simulate import Outcome, Simulator, SimOptions, scenario, simulate
 from helpers import write_case
 
 
-@pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault"])
+@pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault", energyfn.BusFault(9, 0.02 + 0.1j),
+                                   energyfn.LineOutage(2, 4)], ids=str)
 def test_reduced_ode_equals_full_network_dae(model1, fault):
-    f = model1.case.faults[fault]
+    f = model1.case.faults[fault] if isinstance(fault, str) else fault
     a = simulate(model1, f, 0.07, t_end=3.0, formulation="reduced")
     b = simulate(model1, f, 0.07, t_end=3.0, formulation="network")
     assert a.t.shape == b.t.shape and np.array_equal(a.t, b.t)
