@@ -136,3 +136,22 @@ def test_with_params_shares_the_symbolic_model(model1):
     s2, s3 = energyfn.find_sep(m2), energyfn.find_sep(fresh)
     assert np.allclose(s2.x, s3.x) and np.allclose(s2.eigenvalues, s3.eigenvalues)
     assert model1.p0[model1.param_index("gfm1.D")[0]] == 3.0     # the original is untouched
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-np.pi, np.pi), min_size=4, max_size=4),
+       st.lists(st.floats(-0.2, 0.2), min_size=4, max_size=4))
+def test_property_phasor_equals_expanded(model1, sep1, angles, omegas):
+    """For any state: (12a), (12b) and (14) equal the phasor model to machine precision."""
+    x = np.array(angles + omegas)
+    out = model1.outputs(x, model1.p0, sep1.iref, model1.net0)
+    u_q, P_M, du_q = (np.asarray(out[k]).ravel() for k in (1, 3, 8))
+    ex = [np.asarray(v) for v in model1.expanded(x, model1.p0, sep1.iref, model1.net0)]
+    g_L, g_LL, g_LM, _, _, _, D_L, D_LM, g_M, g_MM, g_ML = ex[:11]
+    assert np.allclose(u_q, g_L.ravel() - g_LL.sum(1) - g_LM.sum(1), atol=1e-12)
+    assert np.allclose(model1.p0[8:10] - P_M, g_M.ravel() - g_MM.sum(1) - g_ML.sum(1), atol=1e-12)
+    assert np.allclose(du_q, -model1.omega_b * (D_L @ x[4:6] - D_LM @ x[6:8]), atol=1e-9)
