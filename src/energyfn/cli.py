@@ -165,7 +165,8 @@ def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
 FaultOpt = typer.Option(..., "--fault", "-f", help="Name of a fault defined in the case file.")
 
 
-def _progress(total: float | None, label: str):
+def _progress():
+    """A transient rich progress display on stderr (disabled when stderr is not a TTY)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
@@ -219,7 +220,7 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
 
         c = load(case, variant, set_)
         model = build_model(c)
-        prog = _progress(None, "CCT")
+        prog = _progress()
         with prog:
             task = prog.add_task("CCT bisection", total=None, info="")
             r = critical_clearing_time(model, fault, method, tol=tol, criterion=criterion,
@@ -312,7 +313,7 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
         model = build_model(c)
         tcs = parse_range(tc_range)
         names = [f.strip() for f in faults.split(",") if f.strip()]
-        prog = _progress(None, "validate")
+        prog = _progress()
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
             v = run(model, names, tcs, on_step=lambda f, tcv: prog.update(
@@ -339,7 +340,7 @@ def study(which: str = typer.Argument("paper", help="Which study: paper."),
     try:
         from .study import paper_study
 
-        prog = _progress(None, "study")
+        prog = _progress()
         with prog:
             task = prog.add_task("study", total=None, info="")
             path = paper_study(out, progress=lambda s: prog.update(task, info=s))
@@ -405,7 +406,7 @@ def optimize_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled
         from .optimize import optimize, parse_bounds_text
 
         c = load(case, variant, set_)
-        prog = _progress(None, "optimize")
+        prog = _progress()
         with prog:
             task = prog.add_task("IPOPT + verification", total=None, info="")
             r = optimize(build_model(c), objective, vary=[v.strip() for v in vary.split(",")],

@@ -227,7 +227,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
             lbg.append([val])
             ubg.append([np.inf])
 
-    def omega_psd(eps):
+    def omega_psd():
         """Symbols for M(delta^s) - s I = L L' with L lower triangular, diag(L) >= 0."""
         nL = n * (n + 1) // 2
         Lv = ca.MX.sym("L", nL)
@@ -243,7 +243,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     obj_sign = -1.0
     scale = 1.0
     if want_pll:
-        Lv, Lm, Mmat, nL = omega_psd(margin_eps)
+        Lv, Lm, Mmat, nL = omega_psd()
         Mk = np.asarray(E.M(sep.delta)) - margin_eps * np.eye(n)
         try:
             L0 = np.linalg.cholesky(Mk)
@@ -301,7 +301,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
         f_obj = ca.dot(ca.DM(wts), q) / scale
         obj_sign = 1.0
     else:  # max-margin
-        Lv, Lm, Mmat, nL = omega_psd(0.0)
+        Lv, Lm, Mmat, nL = omega_psd()
         s_var = ca.MX.sym("s")
         lam0 = E.lambda_min(sep.delta)
         Mk = np.asarray(E.M(sep.delta)) - (lam0 - 1e-3) * np.eye(n)
