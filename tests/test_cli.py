@@ -80,13 +80,20 @@ def test_assess_cct_simulate_validate(tmp_path):
                             "--simulate", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
-    assert set(d) == {"V_tc", "V_cr", "mu", "predicted", "simulated"}
+    for k in ("case", "variant", "overrides", "fault", "t_clear", "criterion", "certified",
+              "V_tc", "V_max", "V_cr", "mu", "t_exit", "exit_reason", "energy_verdict",
+              "predicted", "basis", "confirmation", "simulated", "messages", "candidates"):
+        assert k in d, k
     assert d["predicted"] == "stable" and d["simulated"] == "returned_to_sep"
+    assert d["confirmation"]["certified"] is True and d["t_clear"] == 0.05
     assert np.isclose(d["mu"], (d["V_cr"] - d["V_tc"]) / d["V_cr"])
+    assert d["V_max"] >= d["V_tc"] and d["t_exit"] > 0.05
     r = runner.invoke(app, ["cct", "ieee14_mixed", "--fault", "ug_sag", "--json"])
     d = json.loads(r.output)
-    assert set(d) == {"cct_simulation", "cct_energy", "ratio"}
-    assert 0 < d["cct_energy"] < d["cct_simulation"]
+    for k in ("cct_simulation", "cct_energy", "cct_confirmed", "ratio", "criterion", "V_cr",
+              "V_cr_source", "exit_reason", "certified", "messages"):
+        assert k in d, k
+    assert 0 < d["cct_confirmed"] <= d["cct_energy"] < d["cct_simulation"]
     assert np.isclose(d["ratio"], d["cct_energy"] / d["cct_simulation"])
     csv, png = tmp_path / "traj.csv", tmp_path / "fig.png"
     r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.06",
@@ -98,6 +105,7 @@ def test_assess_cct_simulate_validate(tmp_path):
                             "--tc-range", "0.05:0.11:0.03", "--json"])
     d = json.loads(r.output)
     assert sum(d["counts"]["ug_sag"]["uep"].values()) == 3
+    assert set(d["counts"]["ug_sag"]) == {"cuep", "uep", "min", "cuep+confirm"}
     assert "false_stable" in d
     r = runner.invoke(app, ["assess", "ieee14_mixed", "--fault", "nope", "--tc", "0.05"])
     assert r.exit_code == 2 and "nope" in r.output

@@ -15,7 +15,7 @@ from energyfn.simulate import Simulator, scenario
 def _full(case, fault, tc):
     """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
     m = energyfn.build_model(case)
-    a = energyfn.assess(m, fault, tc)
+    a = energyfn.assess(m, fault, tc, criterion="uep", confirm_mode="never")
     sc = scenario(m, m.case.faults[fault])
     t = cct_energy(Simulator(m), sc, energy_function(m, sc.sep_post), a.V_cr)
     return np.array([a.mu, a.V_cr, a.V_tc, t])
@@ -71,7 +71,8 @@ def test_one_parameter_min_damping_matches_brute_force(model1):
     def mu_at(D):                                         # from scratch, no sensitivities
         m = model1.with_params({"gfm2.D": D})
         ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
-        return energyfn.assess(m, "ug_sag", 0.07, critical=ce).mu
+        return energyfn.assess(m, "ug_sag", 0.07, critical=ce, criterion="uep",
+                               confirm_mode="never").mu
 
     coarse = np.linspace(0.5, 20.0, 40)
     k = int(np.argmax([mu_at(D) >= mu_min for D in coarse]))

@@ -134,8 +134,13 @@ def test_table_III_cct_within_20_percent(variant):
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
     r = critical_clearing_time(model, "ug_sag", method="both")
     assert abs(r.cct_simulation - TABLE_III_CCT[variant]) / TABLE_III_CCT[variant] < 0.2
-    assert r.cct_energy < r.cct_simulation              # the energy CCT is conservative
-    assert r.ratio > 0.85
+    # the default (controlling UEP) energy CCT is within a few percent of the simulated one,
+    # either side; the confirmed CCT (certified post-fault simulation) is never above it
+    assert 0.85 < r.ratio < 1.05
+    assert 0.85 * r.cct_simulation < r.cct_confirmed <= r.cct_simulation
+    # the closest-UEP CCT of the paper's tables is conservative here
+    u = critical_clearing_time(model, "ug_sag", method="energy", criterion="uep")
+    assert 0.85 * r.cct_simulation < u.cct_energy < r.cct_simulation
 
 
 def test_table_IV_trends(model1):

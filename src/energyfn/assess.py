@@ -1,5 +1,6 @@
-"""One-call transient stability assessment: V(t_c), V_cr, mu, verdict, and optionally the
-simulated outcome beside it."""
+"""One-call transient stability assessment: the energy verdict by first exit (V(t_c),
+max V over [0, t_c], the exit time), optionally confirmed by a post-fault simulation that
+reaches a certified neighbourhood of the SEP, and optionally the full simulated outcome."""
 
 from __future__ import annotations
 
@@ -9,61 +10,121 @@ import numpy as np
 
 from .case import Case
 from .cct import resolve_fault
-from .critical import CriticalEnergy, critical_energy
+from .critical import CriticalEnergy
 from .energy import energy_function, stability_index
-from .errors import NumericalError
+from .errors import NumericalError, ParameterError
 from .faults import Fault
 from .model import Model, build_model
 from .simulate import Simulator, Trajectory, scenario
+from .verdict import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
+                      local_certificate)
+
+CONFIRM_MODES = ("auto", "always", "never")
 
 
 @dataclass(frozen=True)
 class Assessment:
     V_tc: float
+    V_max: float                      # max V(x_f(t)) over [0, t_c]
     V_cr: float | None
-    mu: float | None
-    predicted: str                    # "stable" | "unstable" | "uncertified"
-    simulated: str | None             # an Outcome value, or None without --simulate
+    mu: float | None                  # (V_cr - V(t_c)) / V_cr, eq. (41)
+    energy_verdict: str               # "stable" | "unstable" | "uncertified" (energy alone)
+    predicted: str                    # the verdict: energy, confirmed where asked
+    basis: str                        # "energy" | "energy + certified simulation" | ...
+    simulated: str | None             # an Outcome value, or None without simulate
     t_clear: float
     fault: Fault
     criterion: str
+    source: str | None                # which candidate V_cr is (cuep, uep, boundary)
+    t_exit: float | None              # energy CCT: first exit of the fault-on trajectory
+    exit_reason: str | None
     critical: CriticalEnergy
+    analysis: FaultAnalysis
+    confirmation: Confirmation | None = None
     trajectory: Trajectory | None = None
+    messages: tuple[str, ...] = ()
+
+    @property
+    def certified(self) -> bool:
+        return self.V_cr is not None
 
     def to_dict(self) -> dict:
-        return {"V_tc": self.V_tc, "V_cr": self.V_cr, "mu": self.mu,
-                "predicted": self.predicted, "simulated": self.simulated}
+        return {"t_clear": self.t_clear, "criterion": self.criterion, "V_cr_source": self.source,
+                "certified": self.certified, "V_tc": self.V_tc, "V_max": self.V_max,
+                "V_cr": self.V_cr, "mu": self.mu, "t_exit": self.t_exit,
+                "exit_reason": self.exit_reason, "energy_verdict": self.energy_verdict,
+                "predicted": self.predicted, "basis": self.basis,
+                "confirmation": None if self.confirmation is None else {
+                    "certified": self.confirmation.certified, "t": float(self.confirmation.t),
+                    "message": self.confirmation.message},
+                "simulated": self.simulated, "messages": list(self.messages)}
+
+
+def _check_tc(t_clear) -> float:
+    try:
+        t = float(t_clear)
+    except (TypeError, ValueError):
+        raise ParameterError(f"t_clear must be a number, got {t_clear!r}") from None
+    if not (np.isfinite(t) and t >= 0):
+        raise ParameterError(f"t_clear must be finite and >= 0, got {t_clear!r}")
+    return t
 
 
 def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
-           simulate: bool = False, *, criterion: str = "uep", t_end: float = 30.0,
-           critical: CriticalEnergy | None = None, simulator: Simulator | None = None
-           ) -> Assessment:
-    """Energy verdict for ``fault`` cleared at ``t_clear`` (mu > 0: stable), optionally checked
-    by a time-domain simulation."""
+           simulate: bool = False, *, criterion: str = DEFAULT_CRITERION,
+           confirm_mode: str = "auto", t_end: float = 30.0,
+           critical: CriticalEnergy | None = None, simulator: Simulator | None = None,
+           analysis: FaultAnalysis | None = None) -> Assessment:
+    """Verdict for ``fault`` cleared at ``t_clear``.
+
+    The energy verdict is "stable" iff the fault-on trajectory has not left the estimate of
+    the region of attraction by t_c (V < V_cr, inside Omega, no angle turned by pi, on all of
+    [0, t_c]). Every energy criterion is a heuristic for this model (V is not a Lyapunov
+    function: docs/method.md C11), so ``confirm_mode="auto"`` (default) confirms each
+    energy-stable verdict by a post-fault simulation that must reach the certified
+    neighbourhood of the SEP; "never" gives the energy verdict alone, "always" also runs the
+    confirmation where the energy says unstable. ``simulate`` adds the full IDAS run.
+    """
+    if confirm_mode not in CONFIRM_MODES:
+        raise ParameterError(f"confirm must be one of {CONFIRM_MODES}, got {confirm_mode!r}")
+    t_clear = _check_tc(t_clear)
     model = case_or_model if isinstance(case_or_model, Model) else build_model(case_or_model)
     fault = resolve_fault(model, fault)
-    sc = scenario(model, fault)
-    E = energy_function(model, sc.sep_post)
-    ce = critical or critical_energy(model, sc.sep_post, criterion, energy=E)
     sim = simulator or Simulator(model)
-    traj = None
-    if simulate:
-        traj = sim.run(sc, t_clear, t_end, energy=E)
-        x_tc = traj.x_clear
-        outcome = traj.outcome.value
-    else:
-        x_tc = sc.sep_pre.x if t_clear == 0 else sim.integrate(
-            sc.sep_pre.x, t_clear, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
-        outcome = None
+    if analysis is None:
+        sc = scenario(model, fault)
+        E = energy_function(model, sc.sep_post)
+        analysis = analyse_fault(sim, sc, E, criterion, t_max=max(2.0, 1.5 * t_clear),
+                                 critical=critical)
+    sc, E, fa = analysis.scenario, analysis.energy, analysis
+    x_tc = fa.fault_on.state_at(sim, sc, t_clear) if t_clear <= fa.fault_on.t[-1] else \
+        sim.integrate(fa.fault_on.x[-1], t_clear - fa.fault_on.t[-1], sc.p_fault,
+                      sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
     V_tc = E.V(x_tc)
     if not np.isfinite(V_tc):
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
-    if ce.value is None:
-        mu, verdict = None, "uncertified"
-    else:
-        mu = stability_index(V_tc, ce.value)
-        verdict = "stable" if mu > 0 else "unstable"
-    return Assessment(V_tc=V_tc, V_cr=ce.value, mu=mu, predicted=verdict, simulated=outcome,
-                      t_clear=t_clear, fault=fault, criterion=ce.criterion, critical=ce,
-                      trajectory=traj)
+    V_max = max(fa.V_max(t_clear), V_tc)
+    mu = stability_index(V_tc, fa.V_cr) if fa.certified else None
+    ev = fa.predicted(t_clear)
+    predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
+    if confirm_mode == "always" or (confirm_mode == "auto" and ev == "stable"):
+        conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post))
+        if conf.certified:
+            predicted, basis = "stable", "certified post-fault simulation"
+        elif conf.certified is False:
+            predicted, basis = "unstable", "post-fault simulation (slip)"
+        else:
+            predicted, basis = "uncertified", "post-fault simulation undecided"
+    traj = None
+    outcome = None
+    if simulate:
+        traj = sim.run(sc, t_clear, t_end, energy=E)
+        outcome = traj.outcome.value
+    msgs = list(fa.messages) + ([conf.message] if conf else [])
+    ex = fa.exit
+    return Assessment(V_tc=V_tc, V_max=V_max, V_cr=fa.V_cr, mu=mu, energy_verdict=ev,
+                      predicted=predicted, basis=basis, simulated=outcome, t_clear=t_clear,
+                      fault=fault, criterion=fa.criterion, source=fa.source,
+                      t_exit=None if ex is None else ex.t,
+                      exit_reason=None if ex is None else ex.reason, critical=fa.critical,
+                      analysis=fa, confirmation=conf, trajectory=traj, messages=tuple(msgs))

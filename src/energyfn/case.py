@@ -20,7 +20,7 @@ import numpy as np
 from .errors import CaseError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 
-BUNDLED_CASES = ("ieee14_mixed",)
+BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_mixed")
 
 
 # --------------------------------------------------------------------------------------
@@ -480,18 +480,31 @@ def _read_fault(name, t, file, network) -> Fault:
         x = _as_float(zf[1], file, f"{w}.z_f")
         if r < 0:
             raise CaseError("fault resistance must be >= 0", file=file, field=f"{w}.z_f", value=zf)
-        return BusFault(bus=bus, z_f=complex(r, x), name=name)
+        trip = None
+        if "trip" in t:
+            tr = t["trip"]
+            if not (isinstance(tr, list) and len(tr) == 2
+                    and all(isinstance(v, int) and not isinstance(v, bool) for v in tr)):
+                raise CaseError("trip must be [from_bus, to_bus]", file=file,
+                                field=f"{w}.trip", value=tr)
+            _check_branch(network, tr[0], tr[1], file, f"{w}.trip")
+            trip = (tr[0], tr[1])
+        return BusFault(bus=bus, z_f=complex(r, x), name=name, trip=trip)
     if typ == "line_outage":
         fb = _get_int(t, "from_bus", file, f"{w}.from_bus")
         tb = _get_int(t, "to_bus", file, f"{w}.to_bus")
-        match = ((network.f_bus == fb) & (network.t_bus == tb)) | \
-                ((network.f_bus == tb) & (network.t_bus == fb))
-        if not np.any(match & (network.status > 0)):
-            raise CaseError("no in-service branch between these buses", file=file, field=w,
-                            value=(fb, tb))
+        _check_branch(network, fb, tb, file, w)
         return LineOutage(from_bus=fb, to_bus=tb, name=name)
     raise CaseError("unknown fault type; use slack_voltage, bus or line_outage", file=file,
                     field=f"{w}.type", value=typ)
+
+
+def _check_branch(network, fb, tb, file, fieldname) -> None:
+    match = ((network.f_bus == fb) & (network.t_bus == tb)) | \
+            ((network.f_bus == tb) & (network.t_bus == fb))
+    if not np.any(match & (network.status > 0)):
+        raise CaseError("no in-service branch between these buses", file=file, field=fieldname,
+                        value=(fb, tb))
 
 
 def _validate_devices(case: Case) -> None:

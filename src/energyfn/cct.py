@@ -19,15 +19,28 @@ from .simulate import STABLE_OUTCOMES, Scenario, Simulator, SimOptions, scenario
 @dataclass(frozen=True)
 class CCTResult:
     cct_simulation: float | None
-    cct_energy: float | None
+    cct_energy: float | None        # first exit of the fault-on trajectory (energy alone)
     ratio: float | None             # cct_energy / cct_simulation (< 1: conservative)
     V_cr: float | None
     simulations: int
     message: str = ""
+    criterion: str = ""
+    V_cr_source: str | None = None  # cuep | uep | boundary
+    exit_reason: str | None = None  # V_cr | omega | slip | none
+    cct_confirmed: float | None = None   # largest t_c <= cct_energy confirmed by a
+    #                                      post-fault simulation into the certified ellipsoid
+    messages: tuple[str, ...] = ()
+
+    @property
+    def certified(self) -> bool:
+        return self.V_cr is not None
 
     def to_dict(self) -> dict:
         return {"cct_simulation": self.cct_simulation, "cct_energy": self.cct_energy,
-                "ratio": self.ratio}
+                "cct_confirmed": self.cct_confirmed, "ratio": self.ratio,
+                "criterion": self.criterion, "certified": self.certified, "V_cr": self.V_cr,
+                "V_cr_source": self.V_cr_source, "exit_reason": self.exit_reason,
+                "simulations": self.simulations, "messages": list(self.messages)}
 
 
 def resolve_fault(model: Model, fault: Fault | str) -> Fault:
@@ -112,32 +125,71 @@ def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
     return None
 
 
+def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
+    """The largest t_c <= the energy CCT whose post-fault run reaches the certified
+    ellipsoid (bisection on confirmations below the energy CCT, to ``tol``)."""
+    from .verdict import confirm, local_certificate
+
+    t_hi = fa.cct_energy
+    if t_hi is None:
+        return None
+    cert = local_certificate(sim.model, fa.scenario.sep_post)
+
+    def ok(tc):
+        return bool(confirm(sim, fa.scenario, fa.fault_on.state_at(sim, fa.scenario, tc),
+                            cert).certified)
+
+    t = max(t_hi - tol, 0.0)
+    if ok(t):
+        return t
+    lo, hi = 0.0, t
+    if not ok(lo):
+        return None
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
 def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both", *,
-                           tol: float = 1e-3, t_end: float = 30.0, criterion: str = "uep",
+                           tol: float = 1e-3, t_end: float = 30.0,
+                           criterion: str | None = None, confirm: bool = True,
                            options: SimOptions | None = None, sim: Simulator | None = None,
                            ce: CriticalEnergy | None = None,
                            on_step: Callable[[float, bool], None] | None = None) -> CCTResult:
-    """CCT by ``"simulation"``, ``"energy"`` or ``"both"`` (with their ratio)."""
+    """CCT by ``"simulation"``, ``"energy"`` or ``"both"`` (with their ratio).
+
+    The energy CCT is the first exit of the fault-on trajectory (docs/method.md C10) with
+    V_cr by ``criterion`` (default: the fault's controlling UEP); with ``confirm`` the
+    largest t_c below it that a certified post-fault simulation confirms is reported too.
+    """
+    from .verdict import DEFAULT_CRITERION, analyse_fault
+
     if method not in ("simulation", "energy", "both"):
         raise ParameterError(f"method must be simulation, energy or both, got {method!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise ParameterError(f"tol must be a finite number > 0, got {tol!r}")
+    criterion = criterion or DEFAULT_CRITERION
     fault = resolve_fault(model, fault)
     sim = sim or Simulator(model, options=options)
     sc = scenario(model, fault)
-    c_sim = c_en = V_cr = None
+    c_sim = c_en = c_conf = V_cr = source = reason = None
     n_sim, msgs = 0, []
     if method in ("energy", "both"):
         E = energy_function(model, sc.sep_post)
-        ce = ce or critical_energy(model, sc.sep_post, criterion, energy=E)
-        V_cr = ce.value
-        if V_cr is None:
-            msgs.append("no certified V_cr: " + "; ".join(ce.messages))
-        else:
-            c_en = cct_energy(sim, sc, E, V_cr)
-            if c_en is None:
-                msgs.append("V never reaches V_cr on the fault-on trajectory")
+        fa = analyse_fault(sim, sc, E, criterion, critical=ce)
+        V_cr, source, c_en = fa.V_cr, fa.source, fa.cct_energy
+        reason = fa.exit.reason if fa.exit else None
+        msgs += list(fa.messages)
+        if confirm and c_en is not None:
+            c_conf = cct_confirmed(sim, fa, tol=tol)
+            if c_conf is None:
+                msgs.append("no clearing time below the energy CCT is confirmed by a "
+                            "certified post-fault simulation")
     if method in ("simulation", "both"):
         c_sim, n_sim, m = cct_simulation(sim, sc, tol=tol, t_end=t_end, on_step=on_step)
         if m:
             msgs.append(m)
     ratio = c_en / c_sim if (c_en is not None and c_sim) else None
-    return CCTResult(c_sim, c_en, ratio, V_cr, n_sim, "; ".join(msgs))
+    return CCTResult(c_sim, c_en, ratio, V_cr, n_sim, "; ".join(msgs), criterion, source,
+                     reason, c_conf, tuple(msgs))

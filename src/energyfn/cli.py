@@ -180,10 +180,15 @@ def assess(case: str = typer.Argument(..., help="Case TOML path or bundled name.
            tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
            simulate: bool = typer.Option(False, "--simulate",
                                          help="Also simulate and report the outcome."),
-           criterion: str = typer.Option("uep", "--criterion", help="uep or min."),
+           criterion: str = typer.Option("cuep", "--criterion",
+                                         help="cuep (the fault's controlling UEP, default), "
+                                              "uep (closest UEP inside Omega) or min (eq. 39)."),
+           confirm: str = typer.Option("auto", "--confirm",
+                                       help="auto (confirm energy-stable verdicts by a "
+                                            "certified post-fault simulation), always, never."),
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
            json_out: bool = JsonOpt) -> None:
-    """Energy verdict after FAULT cleared at t_c: V(t_c), V_cr, mu (and the simulated outcome)."""
+    """Verdict after FAULT cleared at t_c: first exit, V(t_c), V_cr, mu, confirmation."""
     from .errors import EnergyfnError
 
     try:
@@ -191,12 +196,16 @@ def assess(case: str = typer.Argument(..., help="Case TOML path or bundled name.
         from .model import build_model
 
         c = load(case, variant, set_)
-        a = run(build_model(c), fault, tc, simulate=simulate, criterion=criterion)
+        a = run(build_model(c), fault, tc, simulate=simulate, criterion=criterion,
+                confirm_mode=confirm)
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
-        _emit_json(a.to_dict())
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "fault": fault, **a.to_dict(),
+                    "candidates": {"V_uep": a.critical.V_uep, "V_boundary": a.critical.V_boundary,
+                                   "V_cuep": a.analysis.cuep.V if a.analysis.cuep else None}})
         return
     from .report import print_assessment
 
@@ -208,7 +217,8 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         fault: str = FaultOpt,
         method: str = typer.Option("both", "--method", help="simulation, energy or both."),
         tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
-        criterion: str = typer.Option("uep", "--criterion", help="uep or min (energy CCT)."),
+        criterion: str = typer.Option("cuep", "--criterion",
+                                      help="cuep (default), uep or min (energy CCT)."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         json_out: bool = JsonOpt) -> None:
     """Critical clearing time by simulation (bisection) and by energy, and their ratio."""
@@ -230,7 +240,8 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         _fail(exc)
         return
     if json_out:
-        _emit_json(r.to_dict())
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "fault": fault, **r.to_dict()})
         return
     from .report import print_cct
 
@@ -299,10 +310,14 @@ def _sep(model):
 @app.command()
 def validate(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
              faults: str = typer.Option(..., "--faults", help="Comma list of fault names."),
-             tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range", help="a:b:step (s)."),
+             tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range",
+                                          help="a:b:step or a comma list of t_c (s)."),
+             criteria: str = typer.Option("cuep,uep,min", "--criteria",
+                                          help="Comma list of criteria (cuep, uep, min)."),
              variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
              json_out: bool = JsonOpt) -> None:
-    """Energy verdict (mu sign, both criteria) beside the simulated outcome for faults x t_c."""
+    """Every criterion's verdict (first exit) and the default confirmed verdict beside the
+    simulated outcome, for faults x t_c: counts and energy CCT / simulated CCT."""
     from .errors import EnergyfnError
 
     try:
@@ -316,7 +331,8 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
         prog = _progress()
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
-            v = run(model, names, tcs, on_step=lambda f, tcv: prog.update(
+            crits = [x.strip() for x in criteria.split(",") if x.strip()]
+            v = run(model, names, tcs, criteria=crits, on_step=lambda f, tcv: prog.update(
                 task, advance=1, info=f"{f} t_c={tcv:.3f}"))
     except EnergyfnError as exc:
         _fail(exc)

@@ -16,8 +16,8 @@ import casadi as ca
 import numpy as np
 
 from .energy import EnergyFunction, energy_function, stability_index
-from .equilibria import (Equilibrium, exhaustive_seeds, search_equilibria, structured_seeds,
-                         wrap)
+from .equilibria import (Equilibrium, coherent_seeds, exhaustive_seeds, search_equilibria,
+                         structured_seeds, wrap)
 from .errors import ParameterError
 from .model import Model
 
@@ -53,11 +53,14 @@ def _finite_or_none(v):
 
 def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
                     energy: EnergyFunction | None = None, starts: int | None = None,
-                    seed: int = 0) -> list[EquilibriumInfo]:
+                    seed: int = 0, extra_seeds: list | None = None) -> list[EquilibriumInfo]:
     """Every equilibrium found in the angle box around the SEP, with type, V, lambda_min(M).
 
-    ``exhaustive=True`` adds a Sobol multistart over [-pi, pi)^N (small systems); the default
-    structured seeds stay polynomial in N. Sorted by V; the SEP is included (type 0).
+    The default seeds stay polynomial in N: single and pair flips, ridge points of V along
+    coordinate and Hessian-eigenvector rays, and coherent shifts (all angles, and groups
+    from the slowest modes, moved together; docs/method.md). ``extra_seeds`` (e.g. points of
+    a fault-on trajectory) are added; ``exhaustive=True`` adds a Sobol multistart over
+    [-pi, pi)^N (small systems). Sorted by V; the SEP is included (type 0).
     """
     E = energy or energy_function(model, sep)
     N = model.N
@@ -74,6 +77,8 @@ def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
         cand = list(dict.fromkeys(cand))[:MAX_ALL_PAIRS]
         seeds = structured_seeds(model, sep, pair_candidates=cand)[2 * N:]
         prior = first_all
+    seeds += coherent_seeds(model, sep)
+    seeds += list(extra_seeds or [])
     if exhaustive:
         seeds += exhaustive_seeds(model, sep, starts, seed)
     eqs = search_equilibria(model, sep, seeds, found=prior)
@@ -278,7 +283,19 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
     the dOmega NLP, for sweeps); ``active`` names the lower one.
     """
     if criterion not in ("uep", "min"):
-        raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min'")
+        raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
+                             f"fault-dependent 'cuep' needs a fault: energyfn.analyse_fault)")
+    key = ("critical_energy", sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(),
+           sep.net.tobytes(), criterion, rule, exhaustive, boundary)
+    if equilibria is None and key in model.memo:
+        return model.memo[key]          # one V_cr per post-fault network and parameters
+    out = _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria, boundary)
+    if equilibria is None:
+        model.memo[key] = out
+    return out
+
+
+def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria, boundary):
     E = energy or energy_function(model, sep)
     msgs = []
     lam_sep = E.lambda_min(sep.delta)
@@ -309,6 +326,10 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
         value = cands[active] if active else None
     if value is None:
         msgs.append("no candidate for V_cr: no certificate")
+    elif value <= 0:
+        msgs.append(f"V_cr = {value:.4g} <= 0 certifies nothing (V dips below 0 near the "
+                    f"SEP, docs/method.md C4): uncertified")
+        value = None
     return CriticalEnergy(value, criterion, V_uep, uep, V_b, bm.point if bm else None, active,
                           eqs, bm, tuple(msgs), lam_sep)
 

@@ -149,8 +149,12 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
 
 def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
                       p: np.ndarray | None = None, net: np.ndarray | None = None, *,
-                      tol: float = 1e-11, max_iter: int = 40) -> Equilibrium | None:
-    """Newton on f(delta, 0) = 0 with fixed GFL currents; None if it does not converge."""
+                      tol: float = 1e-11, max_iter: int = 40, analyse: bool = True
+                      ) -> Equilibrium | np.ndarray | None:
+    """Newton on f(delta, 0) = 0 with fixed GFL currents; None if it does not converge.
+
+    With ``analyse=False`` only the angles are returned (no Jacobian eigenvalues: the UEP
+    search classifies each distinct equilibrium once, after removing duplicates)."""
     p = model.p0 if p is None else p
     net = model.net0 if net is None else net
     N = model.N
@@ -164,6 +168,8 @@ def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
     d, res, it, ok = newton(fun, delta0, tol=tol, max_iter=max_iter)
     if not ok:
         return None
+    if not analyse:
+        return d
     x = np.concatenate([d, np.zeros(N)])
     return _analyse(model, x, iref, p, net, res, it)
 
@@ -240,17 +246,40 @@ def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *
     found = list(found) if found else [sep]
     keys = [wrap(e.delta) for e in found]
     for s in seeds:
-        eq = solve_equilibrium(model, s, sep.iref, sep.p, sep.net, tol=tol)
-        if eq is None:
+        d = solve_equilibrium(model, s, sep.iref, sep.p, sep.net, tol=tol, analyse=False)
+        if d is None:
             continue
-        d = sep.delta + wrap(eq.delta - sep.delta)
+        d = sep.delta + wrap(d - sep.delta)
         w = wrap(d)
         if any(np.max(np.abs(wrap(w - k))) < 1e-6 for k in keys):
             continue
         keys.append(w)
         x = np.concatenate([d, np.zeros(d.size)])
-        found.append(Equilibrium(x=x, iref=eq.iref, p=eq.p, net=eq.net,
-                                 state_names=eq.state_names, residual=eq.residual,
-                                 iterations=eq.iterations, eigenvalues=eq.eigenvalues,
-                                 type=eq.type))
+        res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
+        found.append(_analyse(model, x, sep.iref, sep.p, sep.net, res, 0))
     return found
+
+
+def coherent_seeds(model: Model, sep: Equilibrium, count: int = 12,
+                   groups: int = 3) -> list[np.ndarray]:
+    """Seeds for coherent motion: all angles shifted together against the infinite bus,
+    delta^s + t (1, ..., 1), and groups of inverters shifted together, the groups being the
+    sign patterns of the angle parts of the slowest electromechanical modes of the SEP
+    linearisation (``groups`` modes). O(count * groups) seeds, independent of N otherwise.
+    """
+    ds = sep.delta
+    N = ds.size
+    ts = np.linspace(0, 2 * np.pi, count + 2)[1:-1]
+    patterns = [np.ones(N)]
+    lam, vec = np.linalg.eig(np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net)))
+    osc = [k for k in np.argsort(np.abs(lam)) if lam[k].imag >= 0 and abs(lam[k]) > 1e-9]
+    for k in osc[:groups]:
+        v = vec[:N, k]
+        v = np.real(v * np.exp(-1j * np.angle(v[np.argmax(np.abs(v))])))
+        if np.max(np.abs(v)) == 0:
+            continue
+        g = (v > 0.3 * np.max(np.abs(v))).astype(float)
+        if 0 < g.sum() < N:
+            patterns += [g, 1.0 - g]
+    uniq = {tuple(p) for p in patterns}
+    return [ds + t * np.asarray(p) for p in uniq for t in ts]

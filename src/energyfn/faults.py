@@ -25,12 +25,15 @@ class SlackVoltageSag:
 class BusFault:
     """Three-phase short circuit at original bus ``bus`` through ``z_f`` (complex p.u.).
 
-    ``z_f = 0`` is a bolted fault, handled exactly by grounding the bus.
+    ``z_f = 0`` is a bolted fault, handled exactly by grounding the bus. With ``trip =
+    (from_bus, to_bus)`` the fault is cleared by tripping that branch (fault-and-trip): the
+    post-fault network lacks it and has its own SEP.
     """
 
     bus: int
     z_f: complex = 0j
     name: str = "bus_fault"
+    trip: tuple[int, int] | None = None
 
     kind = "bus"
 

@@ -135,6 +135,16 @@ class Model:
         case = self.case.with_params(overrides)
         return replace(self, case=case, p0=_p_from_case(case))
 
+    def with_case(self, case: Case) -> "Model":
+        """The same CasADi Functions for another case of the same structure (same numbers of
+        GFL and GFM inverters): e.g. scaled loads or another network. No rebuild."""
+        if (case.n, case.m, case.base.omega_b) != (self.n, self.m, self.omega_b):
+            raise ParameterError(f"with_case needs {self.n} GFL, {self.m} GFM and omega_b = "
+                                 f"{self.omega_b}; got {case.n}, {case.m}, {case.base.omega_b}")
+        network = reduce(case)
+        return replace(self, case=case, p0=_p_from_case(case), network=network,
+                       net0=network.vector())
+
     def param_index(self, key: str) -> list[int]:
         """Indices into ``p`` of a key such as ``gfm.D``, ``gfl2.KI`` or ``slack.U``."""
         out = []

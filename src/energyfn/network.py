@@ -204,5 +204,8 @@ def reduce(case: Case, fault: Fault | None = None) -> ReducedNetwork:
 
 
 def post_fault_fault(fault: Fault | None) -> Fault | None:
-    """The network change that persists after clearing (only a line outage stays out)."""
+    """The network change that persists after clearing: a line outage stays out, and a
+    fault-and-trip leaves its tripped branch out."""
+    if isinstance(fault, BusFault) and fault.trip is not None:
+        return LineOutage(*fault.trip, name=f"{fault.name}:trip")
     return fault if isinstance(fault, LineOutage) else None

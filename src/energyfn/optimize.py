@@ -104,11 +104,15 @@ def parse_bounds_text(items) -> dict:
 
 def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bool = True,
              sim_tol: float = 1e-3) -> dict:
-    """The independent re-evaluation used for before/after: mu, V_cr, CCTs, margin."""
+    """The independent re-evaluation used for before/after: mu, V_cr, CCTs, margin.
+
+    It uses the criterion the optimisation differentiates, ``uep`` (the closest UEP: a
+    smooth function of the parameters; the controlling UEP may jump between UEPs), energy
+    verdicts alone (no confirmation), and says so in ``criterion``."""
     sep = find_sep(model)
     E = energy_function(model, sep)
     ce = critical_energy(model, sep, energy=E, boundary=False)
-    out = {"V_cr": ce.value, "lambda_min_sep": E.lambda_min(sep.delta) if model.n else None,
+    out = {"criterion": "uep", "V_cr": ce.value, "lambda_min_sep": E.lambda_min(sep.delta) if model.n else None,
            "uep": ce.uep.delta.tolist() if ce.uep else None, "faults": {}}
     sim = Simulator(model)
     for f in faults:
@@ -116,10 +120,11 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
         name = f if isinstance(f, str) else fault.name
         d = {}
         if t_clear is not None:
-            a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce, simulator=sim)
+            a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce, simulator=sim,
+                       criterion="uep", confirm_mode="never")
             d.update(mu=a.mu, V_tc=a.V_tc, simulated=a.simulated)
         r = critical_clearing_time(model, fault, "both" if with_simulation else "energy",
-                                   ce=ce, sim=sim, tol=sim_tol)
+                                   ce=ce, sim=sim, tol=sim_tol, criterion="uep", confirm=False)
         d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation)
         out["faults"][name] = d
     first = out["faults"][next(iter(out["faults"]))] if out["faults"] else {}

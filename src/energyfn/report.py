@@ -13,9 +13,13 @@ def md_table(header, rows) -> str:
 
 
 def _console():
+    """A rich console; when stdout is not a terminal (a pipe, a file) lines are never wrapped
+    or cut, so grep and column tools see whole rows."""
+    import sys
+
     from rich.console import Console
 
-    return Console()
+    return Console() if sys.stdout.isatty() else Console(width=400, soft_wrap=True)
 
 
 def print_sep(case, eq) -> None:
@@ -83,38 +87,57 @@ def print_assessment(case, fault_name, a) -> None:
     color = {"stable": "green", "unstable": "red"}.get(a.predicted, "yellow")
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: fault [bold]{fault_name}[/bold] "
               f"cleared at t_c = {a.t_clear} s")
-    con.print(f"  V(t_c) = {fmt(a.V_tc)}   V_cr = {fmt(a.V_cr)} ({a.criterion})   "
-              f"mu = {fmt(a.mu)}   energy verdict: [{color}]{a.predicted}[/{color}]")
+    src = f"{a.criterion}, {a.source}" if a.source and a.source != a.criterion else a.criterion
+    con.print(f"  V(t_c) = {fmt(a.V_tc)}   max V on [0, t_c] = {fmt(a.V_max)}   "
+              f"V_cr = {fmt(a.V_cr)} ({src})   mu = {fmt(a.mu)}", soft_wrap=True)
+    ex = "none found" if a.t_exit is None else f"{a.t_exit:.4f} s ({a.exit_reason})"
+    con.print(f"  first exit (energy CCT): {ex}   energy verdict: {a.energy_verdict}",
+              soft_wrap=True)
+    con.print(f"  verdict: [{color}]{a.predicted}[/{color}]   basis: {a.basis}", soft_wrap=True)
     if a.simulated is not None:
-        con.print(f"  simulated (IDAS, 30 s): [bold]{a.simulated}[/bold]")
-    for m in a.critical.messages:
-        con.print(f"  [yellow]note:[/yellow] {m}")
+        con.print(f"  simulated (IDAS, 30 s): [bold]{a.simulated}[/bold]", soft_wrap=True)
+    for m in a.messages:
+        con.print(f"  [yellow]note:[/yellow] {m}", soft_wrap=True)
 
 
 def print_cct(case, fault_name, r) -> None:
     con = _console()
     fmt = lambda v: "n/a" if v is None else f"{v:.4f} s"  # noqa: E731
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: CCT of [bold]{fault_name}[/bold]")
-    con.print(f"  by simulation (bisection): {fmt(r.cct_simulation)}   by energy: "
-              f"{fmt(r.cct_energy)}   ratio energy/simulation: "
-              f"{'n/a' if r.ratio is None else f'{r.ratio:.3f}'}   ({r.simulations} simulations)")
-    if r.message:
-        con.print(f"  [yellow]note:[/yellow] {r.message}")
+    con.print(f"  by simulation (bisection): {fmt(r.cct_simulation)}   ({r.simulations} "
+              f"simulations)", soft_wrap=True)
+    if r.criterion:
+        vc = "n/a (uncertified)" if r.V_cr is None else f"{r.V_cr:.4f} ({r.V_cr_source})"
+        con.print(f"  by energy ({r.criterion}, first exit: {r.exit_reason}): "
+                  f"{fmt(r.cct_energy)}   V_cr = {vc}   confirmed: {fmt(r.cct_confirmed)}   "
+                  f"ratio energy/simulation: {'n/a' if r.ratio is None else f'{r.ratio:.3f}'}",
+                  soft_wrap=True)
+    for m in r.messages:
+        con.print(f"  [yellow]note:[/yellow] {m}", soft_wrap=True)
 
 
 def print_validation(case, v) -> None:
     from rich.table import Table
 
     con = _console()
-    t = Table("fault", "criterion", "V_cr", "true stable", "FALSE STABLE", "conservative",
-              "true unstable", title=f"{case.name}/{case.variant_name}: energy verdict vs simulation")
+    t = Table("fault", "verdict", "V_cr", "true stable", "FALSE STABLE", "conservative",
+              "true unstable", "uncertified", "energy/sim CCT",
+              title=f"{case.name}/{case.variant_name}: verdicts vs simulation")
     for f, byc in v.counts.items():
+        sim = v.cct.get(f, {}).get("simulation")
         for c, cnt in byc.items():
             fs = cnt["false_stable"]
-            t.add_row(f, c, "n/a" if v.V_cr[f][c] is None else f"{v.V_cr[f][c]:.4f}",
-                      str(cnt["true_stable"]), f"[bold red]{fs}[/bold red]" if fs else "0",
-                      str(cnt["conservative"]), str(cnt["true_unstable"]))
+            vc = v.V_cr[f].get(c.split("+")[0])
+            ce = v.cct.get(f, {}).get(c)
+            t.add_row(f, c, "n/a" if vc is None else f"{vc:.4f}", str(cnt["true_stable"]),
+                      f"[bold red]{fs}[/bold red]" if fs else "0", str(cnt["conservative"]),
+                      str(cnt["true_unstable"]), str(cnt["uncertified"]),
+                      f"{ce / sim:.3f}" if (ce is not None and sim) else "n/a")
     con.print(t)
+    for f, d in v.messages.items():
+        for c, msgs in d.items():
+            for m in msgs:
+                con.print(f"[yellow]note:[/yellow] {f}/{c}: {m}", soft_wrap=True)
 
 
 def print_sensitivity(case, fault_name, tc, s) -> None:

@@ -53,6 +53,9 @@ class SimOptions:
     points_per_chunk: int = 100
     fault_points: int = 50
     stop_on_slip: bool = True
+    slip_angle: float = 2 * np.pi   # |delta - delta^s| beyond which a run has slipped a pole
+    #                                 (a swing past pi that turns back is not a slip)
+    extend: float = 4.0             # a run still decaying at t_end goes on up to extend*t_end
     settle_tol: float = 1e-4        # |omega| below which a run counts as settled
     settle_angle: float = 1e-3      # |delta - delta^s| below which a run counts as settled
     stop_on_settle: bool = True     # end a run early once a whole chunk has settled
@@ -225,21 +228,16 @@ class Simulator:
                 xs.append(xx)
                 x = xx[-1]
             i_clear = sum(a.size for a in ts) - 1
-            t0 = t_clear
-            slipped = settled = False
-            for T in chunks(t_end - t_clear, o):
-                K = o.points_per_chunk
-                tt, xx = self.integrate(x, T, sc.p_post, iref, sc.net_post, K)
-                ts.append(t0 + tt)
-                xs.append(xx)
-                x = xx[-1]
-                t0 += T
-                if o.stop_on_slip and np.any(np.abs(xx[:, :m.N] - sc.sep_post.delta) > np.pi):
-                    slipped = True
-                    break
-                if o.stop_on_settle and _settled(xx, sc.sep_post, m.N, o):
-                    settled = True
-                    break
+            state = {"x": x}
+
+            def step(T):
+                tt, xx = self.integrate(state["x"], T, sc.p_post, iref, sc.net_post,
+                                        o.points_per_chunk)
+                state["x"] = xx[-1]
+                return tt, xx
+
+            slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post,
+                                               m.N)
         except NumericalError as exc:
             status, msg = "failed", str(exc)
             i_clear = 0
@@ -248,6 +246,36 @@ class Simulator:
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "reduced", settled_early=settled)
+
+
+def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
+                    sep: Equilibrium, N: int) -> tuple[bool, bool]:
+    """Post-fault chunks from t_c to t_end (appending to ts, xs), stopping early on a slip or
+    once settled; a run still decaying at t_end goes on up to o.extend * t_end (slow modes,
+    small damping). ``step(T)`` integrates one chunk of length T. Returns (slipped, settled)."""
+    t0 = t_clear
+    slipped = settled = False
+    for T in chunks(t_end - t_clear, o):
+        tt, xx = step(T)
+        ts.append(t0 + tt)
+        xs.append(xx)
+        t0 += T
+        slipped = o.stop_on_slip and _slipped(xx, sep, N, o)
+        settled = not slipped and o.stop_on_settle and _settled(xx, sep, N, o)
+        if slipped or settled:
+            return slipped, settled
+    while t0 < o.extend * t_end - 1e-9 and _decaying(np.concatenate(ts), np.vstack(xs), N,
+                                                     t_clear):
+        T = min(o.max_chunk, o.extend * t_end - t0)
+        tt, xx = step(T)
+        ts.append(t0 + tt)
+        xs.append(xx)
+        t0 += T
+        slipped = o.stop_on_slip and _slipped(xx, sep, N, o)
+        settled = not slipped and o.stop_on_settle and _settled(xx, sep, N, o)
+        if slipped or settled:
+            break
+    return slipped, settled
 
 
 def chunks(total: float, o: SimOptions) -> list[float]:
@@ -260,6 +288,22 @@ def chunks(total: float, o: SimOptions) -> list[float]:
         if len(out) >= 2:
             T = min(T * o.chunk_growth, o.max_chunk)
     return out
+
+
+def _slipped(xx, sep, N, o) -> bool:
+    return bool(np.any(np.abs(xx[:, :N] - sep.delta) > o.slip_angle))
+
+
+def _decaying(t, X, N, t_clear, ratio: float = 0.98) -> bool:
+    """The peak |omega| of the last fifth of the post-fault run is below ``ratio`` times the
+    peak of the fifth before it (a slow but real decay, not a sustained oscillation)."""
+    post = t >= t_clear
+    t, X = t[post], X[post]
+    T = t[-1] - t[0]
+    w = np.abs(X[:, N:]).max(axis=1)
+    last = t >= t[-1] - 0.2 * T
+    prev = (t >= t[-1] - 0.4 * T) & ~last
+    return bool(np.any(prev) and w[last].max() < ratio * w[prev].max())
 
 
 def _settled(xx, sep, N, o) -> bool:
@@ -285,7 +329,7 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
     if not msg:
         msg = {Outcome.returned_to_sep: "returned to the pre-fault SEP",
                Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
-               Outcome.pole_slip: "an angle slipped by more than pi",
+               Outcome.pole_slip: "an angle slipped by more than the slip angle (2 pi)",
                Outcome.sustained_oscillation: "no convergence within the horizon",
                Outcome.integration_failed: "integration failed"}[outcome]
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
@@ -294,8 +338,9 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                       extra=extra or {})
 
 
-def energy_along(E: EnergyFunction, X: np.ndarray):
-    """V, lambda_min(M) and r_max at every row of X, evaluated in one mapped call each."""
+def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
+    """V, lambda_min(M) and r_max (None unless ``with_rmax``) at every row of X, evaluated in
+    one mapped call each."""
     K = X.shape[0]
     b = E._bound
     Vmap = E.mapped("V", K)
@@ -308,6 +353,8 @@ def energy_along(E: EnergyFunction, X: np.ndarray):
     Ms = np.asarray(Ms).reshape(m.n, K, m.n).transpose(1, 0, 2)   # horzcat of K blocks
     Gs = np.asarray(Gs)
     lam = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0]
+    if not with_rmax:
+        return V, lam, None
     gn = np.linalg.norm(Gs, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         rmax = np.where(lam > 0, 2 * gn / lam, np.inf)
@@ -323,15 +370,10 @@ def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: Sim
     if slipped_early:
         return Outcome.pole_slip
     dev = X[:, :N] - sep.delta
-    slipped = bool(np.any(np.abs(dev) > np.pi))
-    T = t[-1] - t[0]
-    w = np.abs(X[:, N:]).max(axis=1)
-    last = t >= t[-1] - 0.2 * T
-    prev = (t >= t[-1] - 0.4 * T) & ~last
-    a_last = w[last].max()
-    a_prev = w[prev].max() if np.any(prev) else np.inf
-    settled = a_last < o.settle_tol
-    decaying = a_last < 0.7 * a_prev
+    slipped = bool(np.any(np.abs(dev) > o.slip_angle))
+    w_end = np.abs(X[t >= t[-1] - 0.2 * (t[-1] - t[0]), N:]).max()
+    settled = w_end < o.settle_tol
+    decaying = _decaying(t, X, N, t[0])
     if settled or decaying:
         # converging: to the SEP itself, or to another equilibrium (e.g. a 2 pi shifted copy)
         if np.all(np.abs(dev[-1]) < 0.5):
@@ -489,7 +531,7 @@ class _NetworkDAE:
             return s, z_new
 
         ts, xs = [np.array([0.0])], [x[None, :]]
-        status, msg, slipped = "success", "", False
+        status, msg, slipped, settled = "success", "", False, False
         i_clear = 0
         x_minus = None
         try:
@@ -504,37 +546,36 @@ class _NetworkDAE:
                                     for k in range(S.shape[1])]))
                 s, z, P_prev = S[:, -1], Z[:, -1], Pf
             i_clear = sum(a.size for a in ts) - 1
-            t0 = t_clear
-            first = True
-            for T in chunks(t_end - t_clear, o):
+            st = {"s": s, "z": z, "first": True}
+
+            def step(T):
                 K = o.points_per_chunk
                 fns = self._integrator(sim, K)
                 Pp = pvec(T, sc.p_post, Ypost)
-                if first:
-                    s, z = switch(s, z, P_prev, Pp, fns)
+                if st["first"]:
+                    st["s"], st["z"] = switch(st["s"], st["z"], P_prev, Pp, fns)
                     # the sample at t_c is the post-switch state (for the PI-form PLL omega_L
                     # jumps there; the pre-switch state is kept in extra["x_clear_minus"])
-                    x_minus = xs[-1][-1].copy()
+                    st["x_minus"] = xs[-1][-1].copy()
                     xs[-1] = xs[-1].copy()
-                    xs[-1][-1] = to_x(s, z, Pp, fns)
-                    first = False
-                r = fns[0](x0=s, z0=z, p=Pp)
+                    xs[-1][-1] = to_x(st["s"], st["z"], Pp, fns)
+                    st["first"] = False
+                r = fns[0](x0=st["s"], z0=st["z"], p=Pp)
                 S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
-                ts.append(t0 + np.linspace(0, T, K + 1)[1:])
-                xx = np.array([to_x(S[:, k], Z[:, k], Pp, fns) for k in range(S.shape[1])])
-                xs.append(xx)
-                s, z = S[:, -1], Z[:, -1]
-                t0 += T
-                if o.stop_on_slip and np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > np.pi):
-                    slipped = True
-                    break
+                st["s"], st["z"] = S[:, -1], Z[:, -1]
+                return (np.linspace(0, T, K + 1)[1:],
+                        np.array([to_x(S[:, k], Z[:, k], Pp, fns) for k in range(S.shape[1])]))
+
+            slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post, N)
+            x_minus = st.get("x_minus")
         except RuntimeError as exc:
             status, msg = "failed", f"IDAS failed: {str(exc).splitlines()[-1]}"
         t = np.concatenate(ts)
         X = np.vstack(xs)
         return _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
-                                                      and status == "success" else None})
+                                                      and status == "success" else None},
+                       settled_early=settled)
 
 
 def simulate(model: Model, fault: Fault, t_clear: float, t_end: float = 30.0, *,

@@ -103,12 +103,13 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
             model = build_model(base.variant(v))
             sep = find_sep(model)
             ce = critical_energy(model, sep)
-            cct = critical_clearing_time(model, "ug_sag", "both", ce=ce)
+            cct = critical_clearing_time(model, "ug_sag", "both", ce=ce, criterion="uep")
             rows2.append([v, ", ".join(f"{d:+.4f}" for d in sep.delta),
                           ", ".join(f"{d:+.4f}" for d in ce.uep.delta) if ce.uep else "n/a"])
             sim = Simulator(model)
             for tc, Vp, sp in TABLE_III[v]["rows"]:
-                a = assess(model, "ug_sag", tc, simulate=True, critical=ce, simulator=sim)
+                a = assess(model, "ug_sag", tc, simulate=True, critical=ce, simulator=sim,
+                           criterion="uep")
                 rows3.append([v, f"{tc:.3f}", f"{Vp:.3f}", _f(a.V_tc), f"{TABLE_III[v]['V_cr']:.3f}",
                               _f(a.V_cr), _f(a.mu), sp, a.simulated])
             rows_cct.append([v, f"{TABLE_III[v]['cct']:.3f}", _f(cct.cct_simulation, "{:.4f}"),
@@ -152,10 +153,12 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                 ce = critical_energy(model, sep)
                 sim = Simulator(model)
                 for tc, Vp, mup, sp in prow:
-                    a = assess(model, fname, tc, simulate=True, critical=ce, simulator=sim)
+                    a = assess(model, fname, tc, simulate=True, critical=ce, simulator=sim,
+                               criterion="uep")
                     rows.append([f"{D}", f"{tc:.3f}", _f(Vp), _f(a.V_tc), _f(mup), _f(a.mu),
                                  _f((V_fixed - a.V_tc) / V_fixed), _f(ce.value), sp, a.simulated])
-                cct = critical_clearing_time(model, fname, "both", ce=ce, sim=sim)
+                cct = critical_clearing_time(model, fname, "both", ce=ce, sim=sim,
+                                             criterion="uep")
                 cctrows.append([f"{D}", f"{prow[2][0]:.3f}", _f(cct.cct_simulation, "{:.4f}"),
                                 _f(cct.cct_energy, "{:.4f}")])
                 results.setdefault("table_iv", {}).setdefault(fname, {})[str(D)] = {
@@ -268,20 +271,28 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
 
     # ---------------- validation ------------------------------------------------------------
     if "validate" in sections:
-        say("Validation: μ vs simulation")
+        say("Validation: verdicts vs simulation")
         model = build_model(base.variant("case1"))
         tcs = np.round(np.arange(0.02, 0.1401, 0.005), 4)
         val = validate(model, ["ug_sag", "bus4_fault"], tcs)
         rows = []
         for f, byc in val.counts.items():
             for c, cnt in byc.items():
-                rows.append([f, c, f"{val.V_cr[f][c]:.4f}" if val.V_cr[f][c] else "n/a",
+                vc = val.V_cr[f].get(c.split("+")[0])
+                ce_f = val.cct[f].get(c)
+                rows.append([f, c, f"{vc:.4f}" if vc else "n/a",
                              cnt["true_stable"], f"**{cnt['false_stable']}**", cnt["conservative"],
-                             cnt["true_unstable"]])
-        md += ["## Validation: energy verdict vs simulation (case 1)", "",
-               f"t_c from {tcs[0]:.3f} to {tcs[-1]:.3f} s in 5 ms steps.", "",
-               _table(["fault", "criterion", "V_cr", "true stable", "FALSE STABLE",
-                       "conservative", "true unstable"], rows), ""]
+                             cnt["true_unstable"], cnt["uncertified"],
+                             _f(ce_f / val.cct[f]["simulation"]) if ce_f and
+                             val.cct[f]["simulation"] else "n/a"])
+        md += ["## Validation: verdicts vs simulation (case 1)", "",
+               f"t_c from {tcs[0]:.3f} to {tcs[-1]:.3f} s in 5 ms steps. Every criterion gives "
+               f"its verdict by the first exit of the fault-on trajectory (docs/method.md C10); "
+               f"`cuep+confirm` is the default verdict (each energy-stable point confirmed by a "
+               f"post-fault simulation into the certified ellipsoid, C11).", "",
+               _table(["fault", "verdict", "V_cr", "true stable", "FALSE STABLE",
+                       "conservative", "true unstable", "uncertified", "energy/sim CCT"], rows),
+               ""]
         results["validation"] = val.counts
 
     if "optimize" in sections:

@@ -1,4 +1,11 @@
-"""Validation of the energy verdict against time-domain simulation over faults x t_c."""
+"""Validation of the energy verdict against time-domain simulation over faults x t_c.
+
+Every criterion gives its verdict by first exit from one dense fault-on trajectory per fault
+(docs/method.md C10); the default verdict (``DEFAULT_VERDICT``: the default criterion with
+each energy-stable point confirmed by a certified post-fault simulation) is counted beside
+them. A criterion without a certificate counts its points as uncertified: it never aborts
+the run.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +14,16 @@ from typing import Callable
 
 import numpy as np
 
-from .cct import resolve_fault
-from .critical import critical_energy
-from .energy import energy_function, stability_index
+from .cct import cct_simulation, resolve_fault
+from .energy import energy_function
+from .errors import EnergyfnError, ParameterError
 from .model import Model
 from .simulate import STABLE_OUTCOMES, Outcome, Simulator, scenario
+from .verdict import CRITERIA, DEFAULT_CRITERION, confirm, analyse_fault, local_certificate
 
-CRITERIA = ("uep", "min")
+DEFAULT_VERDICT = f"{DEFAULT_CRITERION}+confirm"
 COUNT_KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
+MAX_POINTS = 100_000
 
 
 @dataclass(frozen=True)
@@ -22,7 +31,7 @@ class ValidationRow:
     fault: str
     t_clear: float
     V_tc: float
-    mu: dict                    # criterion -> mu (None if uncertified)
+    verdict: dict               # criterion -> "stable" | "unstable" | "uncertified"
     outcome: Outcome
 
     @property
@@ -33,65 +42,121 @@ class ValidationRow:
 @dataclass(frozen=True)
 class Validation:
     rows: list[ValidationRow]
-    V_cr: dict                  # fault -> {criterion: value}
+    V_cr: dict                  # fault -> {criterion: value or None}
     counts: dict = field(default_factory=dict)   # fault -> criterion -> key -> int
+    cct: dict = field(default_factory=dict)      # fault -> {"simulation": .., criterion: ..}
+    messages: dict = field(default_factory=dict)  # fault -> {criterion: [messages]}
+
+    @property
+    def criteria(self) -> list[str]:
+        return list(next(iter(self.counts.values()))) if self.counts else []
+
+    def totals(self) -> dict:
+        out = {c: {k: 0 for k in COUNT_KEYS} for c in self.criteria}
+        for per in self.counts.values():
+            for c, d in per.items():
+                for k, v in d.items():
+                    out[c][k] += v
+        return out
+
+    def ratios(self) -> dict:
+        """criterion -> list of energy CCT / simulated CCT over the faults (where both exist)."""
+        out = {}
+        for f, d in self.cct.items():
+            s = d.get("simulation")
+            for c, v in d.items():
+                if c != "simulation" and v is not None and s:
+                    out.setdefault(c, []).append(v / s)
+        return out
 
     def to_dict(self) -> dict:
-        return {"V_cr": self.V_cr, "counts": self.counts,
-                "false_stable": {f: {c: self.counts[f][c]["false_stable"] for c in CRITERIA}
+        return {"criteria": self.criteria, "default": DEFAULT_VERDICT, "V_cr": self.V_cr,
+                "counts": self.counts, "totals": self.totals(), "cct": self.cct,
+                "ratios": self.ratios(), "messages": self.messages,
+                "false_stable": {f: {c: self.counts[f][c]["false_stable"] for c in self.counts[f]}
                                  for f in self.counts},
                 "rows": [{"fault": r.fault, "t_clear": r.t_clear, "V_tc": r.V_tc,
-                          "mu": r.mu, "simulated": r.outcome.value} for r in self.rows]}
+                          "verdict": r.verdict, "simulated": r.outcome.value} for r in self.rows]}
 
 
-def _category(mu, stable) -> str:
-    if mu is None:
+def category(verdict: str, stable: bool) -> str:
+    if verdict == "uncertified":
         return "uncertified"
-    if mu > 0:
+    if verdict == "stable":
         return "true_stable" if stable else "false_stable"
     return "conservative" if stable else "true_unstable"
 
 
-def validate(model: Model, faults, tc_values, *, t_end: float = 30.0,
+def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 30.0,
+             with_cct: bool = True,
              on_step: Callable[[str, float], None] | None = None) -> Validation:
-    """For each fault and t_c: mu by both criteria beside the simulated outcome, with counts."""
+    """For each fault and t_c: the verdict of every criterion (and of the default, confirmed
+    verdict) beside the simulated outcome, with counts; with ``with_cct`` also the energy
+    CCT of every criterion beside the simulated CCT."""
+    crits = list(criteria or CRITERIA)
+    for c in crits:
+        if c not in CRITERIA:
+            raise ParameterError(f"unknown criterion {c!r}; use any of {CRITERIA}")
+    tcs = [float(t) for t in tc_values]
+    if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
+        raise ParameterError(f"t_c values must be finite and >= 0, got {tc_values!r}")
+    if len(tcs) * len(faults) > MAX_POINTS:
+        raise ParameterError(f"{len(tcs) * len(faults)} points exceed the limit of {MAX_POINTS}")
     sim = Simulator(model)
-    rows, vcr, counts = [], {}, {}
+    rows, vcr, counts, ccts, notes = [], {}, {}, {}, {}
+    labels = crits + [DEFAULT_VERDICT]
     for f in faults:
         fault = resolve_fault(model, f)
         name = f if isinstance(f, str) else getattr(fault, "name", str(fault))
         sc = scenario(model, fault)
         E = energy_function(model, sc.sep_post)
-        ce = critical_energy(model, sc.sep_post, "uep", energy=E)
-        cands = [v for v in (ce.V_uep, ce.V_boundary) if v is not None]
-        vals = {"uep": ce.value,                         # eq. (39) literally takes the lower:
-                "min": min(cands) if cands and ce.value is not None else None}
-        vcr[name] = vals
-        counts[name] = {c: {k: 0 for k in COUNT_KEYS} for c in CRITERIA}
-        for tc in tc_values:
-            tr = sim.run(sc, float(tc), t_end, with_energy=False)
-            V_tc = E.V(tr.x_clear)
-            mus = {c: (stability_index(V_tc, vals[c]) if vals[c] else None) for c in CRITERIA}
-            row = ValidationRow(name, float(tc), V_tc, mus, tr.outcome)
+        fas = {}
+        for c in set(crits) | {DEFAULT_CRITERION}:
+            fas[c] = analyse_fault(sim, sc, E, c, t_max=max(2.0, 1.5 * max(tcs)))
+        vcr[name] = {c: fas[c].V_cr for c in crits}
+        notes[name] = {c: list(fas[c].messages) for c in crits}
+        counts[name] = {c: {k: 0 for k in COUNT_KEYS} for c in labels}
+        cert = None
+        for tc in tcs:
+            tr = sim.run(sc, tc, t_end, with_energy=False)
+            x_tc = tr.x_clear
+            verdicts = {c: fas[c].predicted(tc) for c in crits}
+            ev = fas[DEFAULT_CRITERION].predicted(tc)
+            if ev == "stable":
+                cert = cert or local_certificate(model, sc.sep_post)
+                cf = confirm(sim, sc, x_tc, cert)
+                ev = "stable" if cf.certified else ("unstable" if cf.certified is False
+                                                    else "uncertified")
+            verdicts[DEFAULT_VERDICT] = ev
+            row = ValidationRow(name, tc, E.V(x_tc), verdicts, tr.outcome)
             rows.append(row)
-            for c in CRITERIA:
-                counts[name][c][_category(mus[c], row.stable)] += 1
+            for c in labels:
+                counts[name][c][category(verdicts[c], row.stable)] += 1
             if on_step:
-                on_step(name, float(tc))
-    return Validation(rows, vcr, counts)
+                on_step(name, tc)
+        if with_cct:
+            try:
+                c_sim = cct_simulation(sim, sc, t_end=t_end)[0]
+            except EnergyfnError:
+                c_sim = None
+            ccts[name] = {"simulation": c_sim, **{c: fas[c].cct_energy for c in crits}}
+    return Validation(rows, vcr, counts, ccts, notes)
 
 
 def parse_range(text: str) -> np.ndarray:
-    """'a:b:step' (inclusive of b within rounding) or a comma list."""
-    from .errors import ParameterError
-
+    """'a:b:step' (inclusive of b within rounding) or a comma list; at most MAX_POINTS."""
     try:
         if ":" in text:
             a, b, s = (float(v) for v in text.split(":"))
-            if s <= 0 or b < a:
+            if not all(np.isfinite([a, b, s])) or s <= 0 or b < a or a < 0:
                 raise ValueError
+            if (b - a) / s > MAX_POINTS:
+                raise ParameterError(f"--tc-range {text!r} gives more than {MAX_POINTS} points")
             return np.round(np.arange(a, b + s / 2, s), 10)
-        return np.array([float(v) for v in text.split(",") if v.strip()])
+        vals = np.array([float(v) for v in text.split(",") if v.strip()])
+        if vals.size == 0 or not np.all(np.isfinite(vals)) or np.any(vals < 0):
+            raise ValueError
+        return vals
     except ValueError:
-        raise ParameterError(f"--tc-range expects a:b:step with step > 0 and b >= a, or a "
-                             f"comma list; got {text!r}") from None
+        raise ParameterError(f"--tc-range expects a:b:step with 0 <= a <= b and step > 0, or a "
+                             f"comma list of t_c >= 0; got {text!r}") from None

@@ -1,0 +1,240 @@
+"""Soundness audit: false-stable verdicts over random scenarios, per criterion.
+
+For each bundled case (IEEE 14-bus of the paper, IEEE 9- and 39-bus with inverters) draw
+random scenarios with a fixed seed: controller gains (K_P, K_I, J, D) x U(0.5, 2), dispatch
+(P of every inverter) x U(0.7, 1.3), loads x U(0.7, 1.3), and a fault drawn from: slack
+voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (fault at a
+line end cleared by tripping the line). For each scenario the simulated CCT (bisection,
+1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT are simulated
+(30 s, extended while still decaying) as the reference. Every energy criterion gives its
+verdict by first exit; the default verdict (criterion cuep, confirm=auto) confirms each
+energy-stable verdict by a post-fault simulation that must reach the certified ellipsoid.
+Each false stable is re-simulated at rtol 1e-10 before it is counted.
+
+    python benchmarks/audit_soundness.py [--scenarios 14=400,9=300,39=300] [--workers 2]
+
+Prints the counts per case and criterion, the energy CCT / simulated CCT distribution and
+the throughput.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import replace
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_mixed"}
+MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
+ABS_TC = (0.05, 0.2, 0.5, 1.0)
+VERDICTS = ("cuep", "uep", "min", "default")
+KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
+
+_W: dict = {}
+
+
+def _worker_model(case_name):
+    import energyfn
+
+    if case_name not in _W:
+        _W[case_name] = energyfn.build_model(energyfn.load_case(case_name))
+    return _W[case_name]
+
+
+def draw(case_name: str, k: int, seed: int):
+    """Scenario k of a case: (overrides, load scale, fault) from its own random stream."""
+    from energyfn.faults import BusFault, SlackVoltageSag
+
+    model = _worker_model(case_name)
+    rng = np.random.default_rng([seed, k, int(case_name.split("ieee")[1].split("_")[0])])
+    n, m = model.n, model.m
+    over = {}
+    for key, cnt, lo, hi in (("gfl.KP", n, 0.5, 2), ("gfl.KI", n, 0.5, 2), ("gfm.J", m, 0.5, 2),
+                             ("gfm.D", m, 0.5, 2), ("gfl.P", n, 0.7, 1.3), ("gfm.P", m, 0.7, 1.3)):
+        if cnt:
+            idx = model.param_index(key)
+            over[key] = list(model.p0[idx] * rng.uniform(lo, hi, cnt))
+    load = float(rng.uniform(0.7, 1.3))
+    net = model.case.network
+    kind = rng.choice(["sag", "bolted", "impedance", "trip"], p=[0.2, 0.3, 0.2, 0.3])
+    buses = [b for b in net.bus.tolist() if b != model.case.slack.bus]
+    if kind == "sag":
+        fault = SlackVoltageSag(U_fault=float(rng.choice([0.0, 0.2])), name="sag")
+    elif kind == "bolted":
+        fault = BusFault(bus=int(rng.choice(buses)), name="bolted")
+    elif kind == "impedance":
+        fault = BusFault(bus=int(rng.choice(buses)), z_f=complex(rng.uniform(0, 0.02),
+                         rng.uniform(0.005, 0.05)), name="impedance")
+    else:
+        br = int(rng.integers(net.f_bus.size))
+        fb, tb = int(net.f_bus[br]), int(net.t_bus[br])
+        fault = BusFault(bus=fb if rng.random() < 0.5 else tb, trip=(fb, tb), name="trip")
+    return over, load, fault
+
+
+def run_scenario(args):
+    case_name, k, seed = args
+    from energyfn.energy import energy_function
+    from energyfn.errors import EnergyfnError
+    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
+    from energyfn.cct import cct_simulation
+    from energyfn.verdict import analyse_fault, confirm, local_certificate
+
+    warnings.simplefilter("ignore")
+    base = _worker_model(case_name)
+    over, load, fault = draw(case_name, k, seed)
+    net = base.case.network
+    case = replace(base.case, network=replace(net, Pd=net.Pd * load, Qd=net.Qd * load))
+    t0 = time.perf_counter()
+    try:
+        model = base.with_case(case).with_params(over)
+        sim = Simulator(model)
+        sc = scenario(model, fault)
+        E = energy_function(model, sc.sep_post)
+        cct, _, _ = cct_simulation(sim, sc, tol=1e-3, t_max=2.0)
+    except EnergyfnError as exc:
+        return {"case": case_name, "k": k, "skipped": f"{type(exc).__name__}: {exc}"[:120]}
+    if cct is not None and cct <= 0.0:
+        return {"case": case_name, "k": k, "skipped": "unstable for every t_c"}
+    t_sim = time.perf_counter() - t0
+    # stable up to 2 s (a remote fault): audited at absolute clearing times, no CCT ratio
+    tcs = [cct * f for f in MULTS] if cct is not None else list(ABS_TC)
+    ref = [sim.run(sc, tc, 30.0, with_energy=False).outcome in STABLE_OUTCOMES for tc in tcs]
+    t1 = time.perf_counter()
+    out = {"case": case_name, "k": k, "fault": repr(fault), "load": load, "cct": cct,
+           "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
+    cert = None
+    for crit in ("cuep", "uep", "min"):
+        try:
+            fa = analyse_fault(sim, sc, E, crit, t_max=max(2.0, 4.5 * (cct or 0)))
+        except EnergyfnError as exc:
+            out["verdicts"][crit] = ["uncertified"] * len(tcs)
+            out["cct_energy"][crit] = None
+            out.setdefault("errors", []).append(f"{crit}: {exc}"[:120])
+            continue
+        out["verdicts"][crit] = [fa.predicted(tc) for tc in tcs]
+        out["cct_energy"][crit] = fa.cct_energy if fa.certified else None
+        if crit == "cuep":
+            dv = []
+            for tc, ev in zip(tcs, out["verdicts"]["cuep"]):
+                if ev != "stable":
+                    dv.append(ev)
+                    continue
+                cert = cert or local_certificate(model, sc.sep_post)
+                c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert)
+                dv.append("stable" if c.certified else
+                          ("unstable" if c.certified is False else "uncertified"))
+            out["verdicts"]["default"] = dv
+    t2 = time.perf_counter()
+    # every false stable re-checked with a tighter integration before it is counted
+    fine = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
+    for crit, vs in out["verdicts"].items():
+        for i, (v, r) in enumerate(zip(vs, ref)):
+            if v == "stable" and not r:
+                again = fine.run(sc, tcs[i], 60.0, with_energy=False).outcome
+                if again in STABLE_OUTCOMES:
+                    ref[i] = True       # the reference itself was wrong: corrected
+                    out["corrected"] = out.get("corrected", 0) + 1
+                else:
+                    out["examples"].append({"criterion": crit, "t_c": tcs[i], "cct": cct,
+                                            "fault": repr(fault), "outcome": again.value,
+                                            "over": over, "load": load})
+    out["time"] = {"cct_sim": t_sim, "reference": t1 - t0 - t_sim, "energy": t2 - t1}
+    return out
+
+
+def category(v, stable):
+    if v == "uncertified":
+        return "uncertified"
+    if v == "stable":
+        return "true_stable" if stable else "false_stable"
+    return "conservative" if stable else "true_unstable"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", default="14=400,9=300,39=300",
+                    help="scenarios per case, e.g. 14=400,9=300,39=300")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=20261213)
+    a = ap.parse_args(argv)
+    plan = []
+    for item in a.scenarios.split(","):
+        key, cnt = item.split("=")
+        plan += [(CASES[key], k, a.seed) for k in range(int(cnt))]
+    t0 = time.perf_counter()
+    if a.workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(a.workers) as pool:
+            results = pool.map(run_scenario, plan, chunksize=4)
+    else:
+        results = [run_scenario(p) for p in plan]
+    wall = time.perf_counter() - t0
+    report(results, wall, a)
+
+
+def report(results, wall, a):
+    done = [r for r in results if "skipped" not in r]
+    skipped = [r for r in results if "skipped" in r]
+    print(f"# Soundness audit (seed {a.seed}, {len(results)} scenarios drawn, {len(done)} "
+          f"audited ({sum(bool(r['cct']) for r in done)} with a finite simulated CCT), {sum(len(r['tc']) for r in done)} (scenario, t_c) "
+          f"points; {a.workers} workers, {wall:.0f} s wall)\n")
+    reasons = {}
+    for r in skipped:
+        reasons[r["skipped"].split(":")[0]] = reasons.get(r["skipped"].split(":")[0], 0) + 1
+    if reasons:
+        print("skipped: " + ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items())) + "\n")
+    print("| case | verdict | " + " | ".join(KEYS) + " |")
+    print("|---|---|" + "---|" * len(KEYS))
+    for case in list(CASES.values()) + ["all"]:
+        rs = [r for r in done if case in ("all", r["case"])]
+        if not rs:
+            continue
+        for v in VERDICTS:
+            c = {k: 0 for k in KEYS}
+            for r in rs:
+                for vv, st in zip(r["verdicts"].get(v, []), r["ref"]):
+                    c[category(vv, st)] += 1
+            label = "default (cuep + confirm)" if v == "default" else f"{v} (energy only)"
+            print(f"| {case} | {label} | " + " | ".join(
+                f"**{c[k]}**" if k == "false_stable" else str(c[k]) for k in KEYS) + " |")
+    print("\n| case | criterion | certified scenarios | energy CCT / simulated CCT: p10 | median "
+          "| p90 | max |")
+    print("|---|---|---|---|---|---|---|")
+    for case in list(CASES.values()) + ["all"]:
+        rs = [r for r in done if case in ("all", r["case"])]
+        for crit in ("cuep", "uep", "min"):
+            q = np.array([r["cct_energy"][crit] / r["cct"] for r in rs
+                          if r["cct"] and r["cct_energy"].get(crit) is not None])
+            if q.size:
+                p = np.percentile(q, [10, 50, 90])
+                print(f"| {case} | {crit} | {q.size}/{sum(bool(r['cct']) for r in rs)} | {p[0]:.3f} | {p[1]:.3f} | "
+                      f"{p[2]:.3f} | {q.max():.3f} |")
+    corr = sum(r.get("corrected", 0) for r in done)
+    print(f"\nreference outcomes corrected by the rtol 1e-10, 60 s re-run: {corr}")
+    tt = {k: sum(r["time"][k] for r in done) for k in ("cct_sim", "reference", "energy")}
+    npts = sum(len(r["tc"]) for r in done)
+    print(f"throughput (CPU s summed over workers): simulated CCT {tt['cct_sim']:.1f} s, "
+          f"reference runs {tt['reference']:.1f} s ({npts / max(tt['reference'], 1e-9):.0f} "
+          f"points/s), all energy criteria + confirmation {tt['energy']:.1f} s "
+          f"({npts / max(tt['energy'], 1e-9):.0f} points/s)")
+    ex = [e for r in done for e in r["examples"]]
+    if ex:
+        print("\nfalse stable examples (first 15):")
+        for e in ex[:15]:
+            print(f"  {e['criterion']}: {e['fault']} t_c={e['t_c']:.4f} (CCT {e['cct']:.4f}) "
+                  f"-> {e['outcome']}, load x{e['load']:.2f}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,476 @@
+"""The stability verdict: first exit of the fault-on trajectory, the controlling UEP, and a
+certified neighbourhood of the post-fault SEP that turns a post-fault simulation into a proof.
+
+* **First exit** (docs/method.md, convention C10). The estimate of the region of attraction
+  is the connected component of {V < V_cr} that contains the SEP, intersected with the SEP's
+  component of Omega. A continuous fault-on trajectory is inside it at t_c only if it never
+  left it on [0, t_c]: V(x_f(t)) < V_cr, lambda_min(M(delta_f(t))) > 0 and no angle has
+  turned by pi, for every t <= t_c. So "predicted stable at t_c" <=> t_c < t_exit, and the
+  energy CCT is t_exit. V(t_c) alone can be far below V_cr after a slip (V has linear terms).
+* **Controlling UEP** (``criterion="cuep"``, C14): the exit point of the fault-on trajectory
+  (first maximum of the potential energy V(delta_f(t), 0)), the reduced angle flow of the
+  post-fault system from there to its point of minimum mismatch, then Newton to the UEP.
+* **Local certificate** (C11). V is not a Lyapunov function of this model: the exact dV/dt
+  is positive on a large part of {V < V_cr} (measured: 43 % of random points of the bundled
+  case). A quadratic Lyapunov function y'Py of the linearisation at the post-fault SEP,
+  with the level c where its *exact* nonlinear derivative 2 y'P f(x_s + y) first turns
+  non-negative (rays plus an IPOPT refinement, then a safety factor), gives an ellipsoid
+  that is forward invariant and inside the region of attraction. A post-fault simulation
+  that reaches it has proved stability; ``confirm`` runs exactly that, and stops there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+from scipy.optimize import brentq
+
+from .critical import CriticalEnergy, critical_energy
+from .energy import EnergyFunction
+from .equilibria import Equilibrium, solve_equilibrium, wrap
+from .errors import NumericalError
+from .model import Model
+from .simulate import Scenario, Simulator, energy_along
+
+
+# --------------------------------------------------------------------------------------
+# dense fault-on trajectory and its first exit
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FaultOn:
+    """The fault-on trajectory sampled densely, with the post-fault energy data along it."""
+
+    t: np.ndarray
+    x: np.ndarray                   # (len(t), nx)
+    V: np.ndarray                   # post-fault V
+    dV: np.ndarray                  # exact dV/dt along the fault-on flow (grad V . f_fault)
+    lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
+    slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
+
+    def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
+        """x_f(t), integrated exactly from the nearest earlier sample."""
+        k = int(np.searchsorted(self.t, t, side="right") - 1)
+        dt = t - self.t[k]
+        if dt <= 1e-15:
+            return self.x[k].copy()
+        return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
+
+
+def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
+             chunk: float = 0.1, points: int = 100, stop_slip: float = np.pi,
+             stop_V: float | None = None) -> FaultOn:
+    """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
+
+    Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``:
+    nothing after the first exit changes a verdict.
+    """
+    iref = sc.sep_pre.iref
+    x = sc.sep_pre.x.copy()
+    ts, xs = [np.array([0.0])], [x[None, :]]
+    t0 = 0.0
+    N = sim.model.N
+    ds = sc.sep_post.delta
+    Vmap = E.mapped("V", points)
+    while t0 < t_max - 1e-12:
+        T = min(chunk, t_max - t0)
+        tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
+        ts.append(t0 + tt)
+        xs.append(xx)
+        x = xx[-1]
+        t0 += T
+        if np.max(np.abs(xx[:, :N] - ds)) > stop_slip:
+            if stop_V is None or np.max(np.asarray(Vmap(xx.T, *E._bound)[0])) >= stop_V:
+                break
+    t = np.concatenate(ts)
+    X = np.vstack(xs)
+    V, lam, _ = energy_along(E, X, with_rmax=False)
+    K = X.shape[0]
+    b = E._bound
+    G = np.asarray(E.mapped("grad_V", K)(X.T, *b))
+    F = np.asarray(E.mapped("f", K)(X.T, sc.p_fault, iref, sc.net_fault))
+    dV = np.sum(G * F, axis=0)
+    slip = np.max(np.abs(X[:, :N] - ds), axis=1)
+    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(dV))):
+        raise NumericalError("V or dV/dt along the fault-on trajectory is not finite")
+    return FaultOn(t, X, V, dV, lam, slip)
+
+
+@dataclass(frozen=True)
+class Exit:
+    """First exit of the fault-on trajectory from the certified estimate."""
+
+    t: float | None                 # None: no exit up to the end of the trajectory
+    reason: str                     # "V_cr" | "omega" | "slip" | "none"
+    t_end: float                    # how far the trajectory was searched
+
+    @property
+    def message(self) -> str:
+        return {"V_cr": "V reaches V_cr on the fault-on trajectory",
+                "omega": "the fault-on trajectory leaves the damping region Omega",
+                "slip": "an angle turns by pi during the fault",
+                "none": f"the fault-on trajectory stays inside up to {self.t_end:.3g} s"
+                }[self.reason]
+
+
+def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
+               slip: float = np.pi) -> Exit:
+    """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
+    trajectory leaves Omega / turns an angle by ``slip`` (the last sample before, 1 ms)."""
+    t = fo.t
+    cands = []
+    k = _first(fo.V >= V_cr)
+    if k is not None:
+        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
+    if require_omega:
+        k = _first(fo.lambda_min <= 0)
+        if k is not None:
+            cands.append((t[max(k - 1, 0)], "omega"))
+    k = _first(fo.slip > slip)
+    if k is not None:
+        cands.append((t[max(k - 1, 0)], "slip"))
+    if not cands:
+        return Exit(None, "none", float(t[-1]))
+    tx, why = min(cands)
+    return Exit(float(tx), why, float(t[-1]))
+
+
+def _first(mask: np.ndarray) -> int | None:
+    k = int(np.argmax(mask))
+    return k if mask[k] else None
+
+
+def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
+    h = fo.t[k] - fo.t[k - 1]
+    v0, v1 = fo.V[k - 1], fo.V[k]
+    d0, d1 = fo.dV[k - 1] * h, fo.dV[k] * h
+
+    def herm(s):
+        return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
+                + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - level)
+
+    if herm(0.0) * herm(1.0) > 0:
+        return float(fo.t[k - 1])
+    return float(fo.t[k - 1] + h * brentq(herm, 0.0, 1.0, xtol=1e-12))
+
+
+# --------------------------------------------------------------------------------------
+# controlling UEP
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControllingUEP:
+    eq: Equilibrium | None
+    V: float | None
+    t_exit_point: float | None      # time of the exit point on the fault-on trajectory
+    message: str = ""
+
+
+FLOW_POINTS = 200
+
+
+def _angle_flow(model: Model):
+    """CVODES integrator of the reduced angle flow d(delta)/ds = omega_b [K_P u_q; dP/D]
+    of the post-fault system (the overdamped limit of (10) and (13): the same equilibria),
+    with FLOW_POINTS outputs, and the mapped mismatch norm. Built once per symbolic model."""
+    key = "angle_flow"
+    if key not in model.memo:
+        n, m, N = model.n, model.m, model.N
+        d = ca.MX.sym("d", N)
+        npar = model.p0.size + 2 * n + model.net0.size
+        P = ca.MX.sym("P", npar + 1)
+        p = P[1:1 + model.p0.size]
+        iref = P[1 + model.p0.size:1 + model.p0.size + 2 * n]
+        net = P[1 + model.p0.size + 2 * n:]
+        r = model.eq_residual(d, p, iref, net)[0]
+        KP = p[2 * n:3 * n]
+        D = p[4 * n + 3 * m:4 * n + 4 * m]
+        scale = ca.vertcat(KP, 1 / D) if n and m else (KP if n else 1 / D)
+        ode = P[0] * model.omega_b * scale * r
+        grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
+        F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
+                          {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000})
+        rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
+        model.memo[key] = (F, rn)
+    return model.memo[key]
+
+
+def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
+    F, rn = _angle_flow(model)
+    pv = np.concatenate([[span], sep.p, sep.iref, sep.net])
+    try:
+        D = np.asarray(F(x0=d0, p=pv)["xf"])
+    except RuntimeError:
+        return None, None
+    return D, np.asarray(rn(D, pv)).ravel()
+
+
+def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) -> bool:
+    """The reduced angle flow from d0 ends at the SEP itself (not a 2 pi copy)."""
+    D, _ = _flow(model, sep, d0, span)
+    return D is not None and bool(np.max(np.abs(D[:, -1] - sep.delta)) < 0.1)
+
+
+def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
+                    tol: float = 1e-4, span: float = 0.5) -> ControllingUEP:
+    """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14).
+
+    1. exit point: the first time the fault-on angles leave the basin of the SEP of the
+       reduced angle flow (post-fault), found on the samples and refined by bisection;
+    2. from the last point inside and the first point outside, the reduced flow runs close
+       to the stable manifold of the controlling UEP: its point of minimum mismatch
+       ||r(delta)|| (the minimum gradient point) is taken from each;
+    3. Newton from those points; the first that converges to an equilibrium with at least
+       one unstable mode is the controlling UEP.
+    """
+    model = sim.model
+    N = model.N
+    sep = sc.sep_post
+    idx = list(range(0, fo.t.size, 5)) + [fo.t.size - 1]
+    prev = None
+    for k in idx:
+        if not _returns(model, sep, fo.x[k, :N]):
+            break
+        prev = k
+    else:
+        return ControllingUEP(None, None, None, "the fault-on trajectory never leaves the "
+                              "basin of the reduced angle flow (no exit point)")
+    if prev is None:
+        return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
+                              "the post-fault reduced angle flow")
+    # bisection on the fault-on trajectory between the samples prev (inside) and k (outside)
+    ta, tb = fo.t[prev], fo.t[k]
+    da, db = fo.x[prev, :N], fo.x[k, :N]
+    while tb - ta > tol:
+        tm = 0.5 * (ta + tb)
+        dm = fo.state_at(sim, sc, tm)[:N]
+        if _returns(model, sep, dm):
+            ta, da = tm, dm
+        else:
+            tb, db = tm, dm
+    for d0 in (db, da):
+        D, rn = _flow(model, sep, d0, span)
+        if D is None:
+            continue
+        j = next((i for i in range(1, rn.size - 1) if rn[i] <= rn[i - 1] and rn[i] < rn[i + 1]),
+                 int(np.argmin(rn)))
+        eq = solve_equilibrium(model, D[:, j], sep.iref, sep.p, sep.net)
+        if eq is not None and eq.type >= 1:
+            x = np.concatenate([eq.delta, np.zeros(N)])
+            return ControllingUEP(eq, E.V(x), float(ta))
+    return ControllingUEP(None, None, float(ta), "Newton from the minimum gradient point "
+                          "found no UEP")
+
+
+# --------------------------------------------------------------------------------------
+# certified neighbourhood of the SEP and confirmation by simulation
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LocalCertificate:
+    """Ellipsoid {x : (x - x_s)' P (x - x_s) < c} on which the exact derivative of the
+    quadratic Lyapunov function is negative: forward invariant, inside the basin."""
+
+    x_s: np.ndarray
+    P: np.ndarray
+    c: float
+    c_found: float                  # level where 2 y'P f first turned >= 0 (before safety)
+    rays: int
+    info: dict = field(default_factory=dict)
+
+    def contains(self, X: np.ndarray) -> np.ndarray:
+        Y = np.atleast_2d(X) - self.x_s
+        return np.einsum("ki,ij,kj->k", Y, self.P, Y) < self.c
+
+
+def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 400, grid: int = 40,
+                      safety: float = 0.5, seed: int = 0) -> LocalCertificate:
+    """The largest level c (times ``safety``) with 2 y'P f(x_s + y) < 0 on 0 < y'Py <= c.
+
+    P solves A'P + PA = -W (A = df/dx at the SEP, W scales angles and frequencies alike).
+    c is found on ``rays`` random directions (``grid`` levels each, one mapped call), then
+    refined by IPOPT (min y'Py s.t. 2 y'P f >= 0) from the three lowest rays.
+    """
+    key = ("local_certificate", sep.x.tobytes(), sep.p.tobytes(), sep.net.tobytes())
+    if key in model.memo:
+        return model.memo[key]
+    N, nx = model.N, model.nx
+    A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
+    xs = sep.x
+    # weight: frequencies move ~1/omega_b of the angles
+    w = np.concatenate([np.ones(N), np.full(N, model.omega_b ** 2 * 1e-2)])
+    P = solve_continuous_lyapunov(A.T, -np.diag(w))
+    P = (P + P.T) / 2
+    if np.linalg.eigvalsh(P)[0] <= 0:
+        raise NumericalError("the Lyapunov equation at the SEP gave no positive definite P "
+                             "(is the SEP stable?)")
+    L = np.linalg.cholesky(P)
+    rng = np.random.default_rng(seed)
+    U = rng.normal(size=(rays, nx))
+    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    Dirs = np.linalg.solve(L.T, U.T).T                    # y'Py = 1 on every direction
+    # largest radius: the angle box of +-pi
+    rmax = np.pi / np.max(np.abs(Dirs[:, :N]), axis=1)
+    s = np.linspace(0, 1, grid + 1)[1:] ** 2              # dense near the SEP
+    T = rmax[:, None] * s[None, :]
+    Y = (Dirs[:, None, :] * T[:, :, None]).reshape(-1, nx)
+    Fm = model.memo.setdefault(("f_map", Y.shape[0]), model.f.expand().map(Y.shape[0]))
+    F = np.asarray(Fm((xs + Y).T, sep.p, sep.iref, sep.net)).T
+    dVP = 2 * np.einsum("ki,ij,kj->k", Y, P, F).reshape(rays, grid)
+    bad = dVP >= 0
+    t_ray = np.where(bad.any(axis=1), T[np.arange(rays), np.argmax(bad, axis=1)], rmax)
+    c_rays = float(np.min(t_ray) ** 2)
+    c_nlp = _refine_level(model, sep, P, Dirs[np.argsort(t_ray)[:3]] *
+                          np.sort(t_ray)[:3, None], c_rays)
+    c_found = min(c_rays, c_nlp)
+    cert = LocalCertificate(xs.copy(), P, safety * c_found, c_found, rays,
+                            {"c_rays": c_rays, "c_nlp": c_nlp})
+    model.memo[key] = cert
+    return cert
+
+
+def _refine_level(model, sep, P, starts, c_rays) -> float:
+    nx = model.nx
+    y = ca.MX.sym("y", nx)
+    Pm = ca.DM(P)
+    f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
+    q = ca.mtimes([y.T, Pm, y])
+    g = ca.vertcat(2 * ca.mtimes([y.T, Pm, f]), q)
+    S = ca.nlpsol("lyap_level", "ipopt", {"x": y, "f": q, "g": g},
+                  {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                   "ipopt.max_iter": 100, "ipopt.tol": 1e-9})
+    best = np.inf
+    for y0 in starts:
+        sol = S(x0=y0, lbg=[0, 1e-4 * c_rays], ubg=[np.inf, np.inf])
+        if not S.stats()["success"]:
+            continue
+        yv = np.asarray(sol["x"]).ravel()
+        Fy = model.eval_f(sep.x + yv, sep.p, sep.iref, sep.net)
+        if 2 * yv @ P @ Fy >= -1e-9:               # a real point where the derivative >= 0
+            best = min(best, float(yv @ P @ yv))
+    return best
+
+
+@dataclass(frozen=True)
+class Confirmation:
+    certified: bool | None          # True: reached the certified ellipsoid; False: slipped;
+    #                                 None: neither within the horizon
+    t: float                        # post-fault time when decided (or the horizon)
+    message: str
+
+
+def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate, *,
+            horizon: float = 20.0, chunk: float = 0.25, points: int = 25) -> Confirmation:
+    """Post-fault simulation from ``x0`` until it enters the certified ellipsoid (stable, a
+    proof), an angle slips by 2 pi (unstable), or ``horizon`` passes (undecided)."""
+    N = sim.model.N
+    iref = sc.sep_pre.iref
+    x = np.asarray(x0, float)
+    if cert.contains(x)[0]:
+        return Confirmation(True, 0.0, "x(t_c) lies in the certified neighbourhood of the SEP")
+    t0 = 0.0
+    while t0 < horizon - 1e-12:
+        T = min(chunk, horizon - t0)
+        try:
+            tt, xx = sim.integrate(x, T, sc.p_post, iref, sc.net_post, points)
+        except NumericalError as exc:
+            return Confirmation(None, t0, f"post-fault integration failed: {exc}")
+        inside = cert.contains(xx)
+        if inside.any():
+            k = int(np.argmax(inside))
+            return Confirmation(True, t0 + tt[k], "the post-fault trajectory reaches the "
+                                "certified neighbourhood of the SEP")
+        if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
+            return Confirmation(False, t0 + tt[-1], "an angle slips by 2 pi after clearing")
+        x = xx[-1]
+        t0 += T
+        chunk = min(2 * chunk, 2.0)
+    return Confirmation(None, horizon, f"no decision within {horizon:g} s after clearing")
+
+
+# --------------------------------------------------------------------------------------
+# one fault, every t_c: the energy analysis shared by assess, cct, validate
+# --------------------------------------------------------------------------------------
+CRITERIA = ("cuep", "uep", "min")
+DEFAULT_CRITERION = "cuep"
+
+
+@dataclass(frozen=True)
+class FaultAnalysis:
+    """Energy analysis of one fault: V_cr by ``criterion``, the dense fault-on trajectory and
+    its first exit. ``predicted(t_c)`` is the energy verdict for every clearing time."""
+
+    fault: object
+    scenario: Scenario
+    energy: EnergyFunction
+    criterion: str
+    V_cr: float | None              # None: uncertified (see messages)
+    source: str | None              # which candidate V_cr is: "cuep", "uep" or "boundary"
+    critical: CriticalEnergy        # the fault-independent candidates, always reported
+    cuep: ControllingUEP | None
+    fault_on: FaultOn
+    exit: Exit | None
+    messages: tuple[str, ...] = ()
+
+    @property
+    def certified(self) -> bool:
+        return self.V_cr is not None
+
+    @property
+    def cct_energy(self) -> float | None:
+        """The energy CCT t_exit; None when uncertified or when no exit was found."""
+        return self.exit.t if self.exit is not None else None
+
+    def predicted(self, t_clear: float) -> str:
+        if not self.certified:
+            return "uncertified"
+        if self.exit.t is None:
+            return "stable" if t_clear <= self.exit.t_end else "uncertified"
+        return "stable" if t_clear < self.exit.t else "unstable"
+
+    def V_max(self, t_clear: float) -> float:
+        """max V(x_f(t)) over the samples of [0, t_c]."""
+        return float(np.max(self.fault_on.V[self.fault_on.t <= t_clear + 1e-12]))
+
+
+def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
+                  criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
+                  critical: CriticalEnergy | None = None) -> FaultAnalysis:
+    """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, falling back to the closest
+    UEP with a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
+    the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate."""
+    if criterion not in CRITERIA:
+        from .errors import ParameterError
+        raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
+    model = sim.model
+    ce = critical or critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
+                                     energy=E)
+    msgs = list(ce.messages)
+    fo = fault_on(sim, sc, E, t_max, stop_V=None if criterion == "cuep" else ce.value)
+    cu = None
+    V_cr, source = ce.value, ce.active if criterion == "min" else (
+        "uep" if ce.V_uep is not None else "boundary")
+    if criterion == "cuep":
+        cu = controlling_uep(sim, sc, E, fo)
+        if cu.V is not None and cu.V > 0:
+            V_cr, source = cu.V, "cuep"
+        else:
+            msgs.append(f"no controlling UEP ({cu.message or 'V(CUEP) <= 0'}): V_cr falls back "
+                        f"to the closest-UEP candidate")
+    if model.n and ce.sep_lambda_min is not None and ce.sep_lambda_min <= 0:
+        V_cr = None
+    if V_cr is not None and V_cr <= 0:
+        msgs.append(f"V_cr = {V_cr:.4g} <= 0 certifies nothing: uncertified")
+        V_cr = None
+    if V_cr is None:
+        source = None
+        if not any("uncertified" in m or "no certificate" in m for m in msgs):
+            msgs.append("no positive V_cr: uncertified")
+    ex = first_exit(fo, V_cr) if V_cr is not None else None
+    if ex is not None and ex.reason == "none":
+        msgs.append(ex.message)
+    return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs))
+
+
+__all__ = ["FaultAnalysis", "analyse_fault", "CRITERIA", "DEFAULT_CRITERION", "FaultOn", "fault_on", "Exit", "first_exit", "ControllingUEP", "controlling_uep",
+           "LocalCertificate", "local_certificate", "Confirmation", "confirm", "wrap"]
