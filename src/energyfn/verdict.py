@@ -171,7 +171,7 @@ FLOW_POINTS = 200
 
 
 def _angle_flow(model: Model):
-    """CVODES integrator of the reduced angle flow d(delta)/ds = omega_b [K_P u_q; dP/D]
+    """CVODES integrator of the reduced angle flow d(delta)/ds = omega_b [K_P u_q; dP/(D+J)]
     of the post-fault system (the overdamped limit of (10) and (13): the same equilibria),
     with FLOW_POINTS outputs, and the mapped mismatch norm. Built once per symbolic model."""
     key = "angle_flow"
@@ -185,8 +185,12 @@ def _angle_flow(model: Model):
         net = P[1 + model.p0.size + 2 * n:]
         r = model.eq_residual(d, p, iref, net)[0]
         KP = p[2 * n:3 * n]
+        J = p[4 * n + 2 * m:4 * n + 3 * m]
         D = p[4 * n + 3 * m:4 * n + 4 * m]
-        scale = ca.vertcat(KP, 1 / D) if n and m else (KP if n else 1 / D)
+        # 1/(D + J): the overdamped 1/D where D dominates, finite for D = 0 (any positive
+        # diagonal scaling keeps the equilibria)
+        sM = 1 / (D + J)
+        scale = ca.vertcat(KP, sM) if n and m else (KP if n else sM)
         ode = P[0] * model.omega_b * scale * r
         grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
@@ -249,13 +253,16 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
             ta, da = tm, dm
         else:
             tb, db = tm, dm
+    starts = []
     for d0 in (db, da):
         D, rn = _flow(model, sep, d0, span)
-        if D is None:
-            continue
-        j = next((i for i in range(1, rn.size - 1) if rn[i] <= rn[i - 1] and rn[i] < rn[i + 1]),
-                 int(np.argmin(rn)))
-        eq = solve_equilibrium(model, D[:, j], sep.iref, sep.p, sep.net)
+        if D is not None:
+            j = next((i for i in range(1, rn.size - 1)
+                      if rn[i] <= rn[i - 1] and rn[i] < rn[i + 1]), int(np.argmin(rn)))
+            starts.append(D[:, j])
+    starts += [db, da]          # one-dimensional stable manifolds: the exit point itself
+    for d0 in starts:
+        eq = solve_equilibrium(model, d0, sep.iref, sep.p, sep.net)
         if eq is not None and eq.type >= 1:
             x = np.concatenate([eq.delta, np.zeros(N)])
             return ControllingUEP(eq, E.V(x), float(ta))
@@ -283,13 +290,15 @@ class LocalCertificate:
         return np.einsum("ki,ij,kj->k", Y, self.P, Y) < self.c
 
 
-def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 400, grid: int = 40,
+def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid: int = 30,
                       safety: float = 0.5, seed: int = 0) -> LocalCertificate:
     """The largest level c (times ``safety``) with 2 y'P f(x_s + y) < 0 on 0 < y'Py <= c.
 
     P solves A'P + PA = -W (A = df/dx at the SEP, W scales angles and frequencies alike).
-    c is found on ``rays`` random directions (``grid`` levels each, one mapped call), then
-    refined by IPOPT (min y'Py s.t. 2 y'P f >= 0) from the three lowest rays.
+    A first c is found on ``rays`` random directions (``grid`` levels each, one mapped call);
+    then IPOPT maximises (2 y'P f)/(y'Py) over {0 < y'Py <= c} from the four best samples,
+    and every point with a non-negative derivative shrinks c below its level, until the
+    maximum found is negative (at most 20 rounds; else c = 0: nothing is certified).
     """
     key = ("local_certificate", sep.x.tobytes(), sep.p.tobytes(), sep.net.tobytes())
     if key in model.memo:
@@ -314,41 +323,79 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 400, grid: 
     s = np.linspace(0, 1, grid + 1)[1:] ** 2              # dense near the SEP
     T = rmax[:, None] * s[None, :]
     Y = (Dirs[:, None, :] * T[:, :, None]).reshape(-1, nx)
-    Fm = model.memo.setdefault(("f_map", Y.shape[0]), model.f.expand().map(Y.shape[0]))
-    F = np.asarray(Fm((xs + Y).T, sep.p, sep.iref, sep.net)).T
+    F = np.asarray(_f_map(model, Y.shape[0])((xs + Y).T, sep.p, sep.iref, sep.net)).T
     dVP = 2 * np.einsum("ki,ij,kj->k", Y, P, F).reshape(rays, grid)
     bad = dVP >= 0
     t_ray = np.where(bad.any(axis=1), T[np.arange(rays), np.argmax(bad, axis=1)], rmax)
     c_rays = float(np.min(t_ray) ** 2)
-    c_nlp = _refine_level(model, sep, P, Dirs[np.argsort(t_ray)[:3]] *
-                          np.sort(t_ray)[:3, None], c_rays)
-    c_found = min(c_rays, c_nlp)
-    cert = LocalCertificate(xs.copy(), P, safety * c_found, c_found, rays,
-                            {"c_rays": c_rays, "c_nlp": c_nlp})
+    # refine: the largest c with max over {0 < q <= c} of (2 y'P f)/q below zero, by IPOPT
+    # from the best samples; a point with a non-negative derivative found at level s shrinks
+    # c below s, until the maximum is negative
+    ratio = (dVP / T ** 2).ravel()
+    lev = (T ** 2).ravel()
+    U_s = np.repeat(U, grid, axis=0)
+    solve = _ratio_nlp(model, sep, P, L)
+    Linv_T = np.linalg.inv(L.T)
+
+    def first_bad_level(u, s_hi):
+        """Smallest level on the ray through u where the derivative is >= 0 (scan)."""
+        lv = np.linspace(0, s_hi, 201)[1:]
+        Yr = np.sqrt(lv)[:, None] * (Linv_T @ u)[None, :]
+        Fr = np.asarray(_f_map(model, 200)((xs + Yr).T, sep.p, sep.iref, sep.net)).T
+        h = 2 * np.einsum("ki,ij,kj->k", Yr, P, Fr)
+        k = _first(h >= 0)
+        return lv[k] if k is not None else s_hi
+
+    c, worst, rounds = c_rays, -np.inf, 0
+    for rounds in range(1, 21):
+        inside = np.flatnonzero(lev <= c)
+        top = inside[np.argsort(ratio[inside])[-4:]]
+        worst, bad_pt = -np.inf, None
+        for k in top:
+            r, s_k, u_k = solve(U_s[k], min(lev[k], c), c)
+            if r is not None and r > worst:
+                worst, bad_pt = r, (s_k, u_k)
+        if worst < 0 or bad_pt is None:
+            break
+        c = 0.95 * min(first_bad_level(bad_pt[1] / np.linalg.norm(bad_pt[1]), bad_pt[0]), c)
+    else:
+        c = 0.0                 # no level certified: confirmations stay undecided
+    cert = LocalCertificate(xs.copy(), P, safety * c, c, rays,
+                            {"c_rays": c_rays, "max_ratio": worst, "rounds": rounds})
     model.memo[key] = cert
     return cert
 
 
-def _refine_level(model, sep, P, starts, c_rays) -> float:
+def _f_map(model: Model, K: int) -> ca.Function:
+    key = ("f_map", K)
+    if key not in model.memo:
+        model.memo[key] = model.f.expand().map(K)
+    return model.memo[key]
+
+
+def _ratio_nlp(model, sep, P, L):
+    """max (2 y'P f(x_s + y)) / (y'Py) over y = sqrt(s) L^-T u, u'u = 1, s in (0, c]."""
     nx = model.nx
-    y = ca.MX.sym("y", nx)
-    Pm = ca.DM(P)
+    u = ca.MX.sym("u", nx)
+    sv = ca.MX.sym("s")
+    Linv_T = ca.DM(np.linalg.inv(L.T))
+    y = ca.sqrt(sv) * ca.mtimes(Linv_T, u)
     f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
-    q = ca.mtimes([y.T, Pm, y])
-    g = ca.vertcat(2 * ca.mtimes([y.T, Pm, f]), q)
-    S = ca.nlpsol("lyap_level", "ipopt", {"x": y, "f": q, "g": g},
+    h = 2 * ca.mtimes([y.T, ca.DM(P), f]) / sv
+    S = ca.nlpsol("lyap_ratio", "ipopt", {"x": ca.vertcat(u, sv), "f": -h,
+                                          "g": ca.dot(u, u) - 1},
                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                   "ipopt.max_iter": 100, "ipopt.tol": 1e-9})
-    best = np.inf
-    for y0 in starts:
-        sol = S(x0=y0, lbg=[0, 1e-4 * c_rays], ubg=[np.inf, np.inf])
-        if not S.stats()["success"]:
-            continue
-        yv = np.asarray(sol["x"]).ravel()
-        Fy = model.eval_f(sep.x + yv, sep.p, sep.iref, sep.net)
-        if 2 * yv @ P @ Fy >= -1e-9:               # a real point where the derivative >= 0
-            best = min(best, float(yv @ P @ yv))
-    return best
+                   "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": True})
+
+    def solve(u0, s0, c):
+        sol = S(x0=np.concatenate([u0, [s0]]), lbx=np.concatenate([-2 * np.ones(nx), [1e-9 * c]]),
+                ubx=np.concatenate([2 * np.ones(nx), [c]]), lbg=0, ubg=0)
+        if S.stats()["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            return None, None
+        z = np.asarray(sol["x"]).ravel()
+        return -float(sol["f"]), float(z[-1]), z[:-1]
+
+    return solve
 
 
 @dataclass(frozen=True)

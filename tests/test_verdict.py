@@ -1,0 +1,204 @@
+"""The verdict: first exit vs an independent scipy trajectory, the SMIB equal-area CCT, the
+controlling UEP, the certified ellipsoid checked by independent sampling, the confirmation
+against long simulations, long faults, uncertified criteria, and the reference's slip rule."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+import energyfn
+from energyfn.energy import energy_function
+from energyfn.simulate import Outcome, SimOptions, Simulator, classify, scenario
+from energyfn.validate import validate
+from energyfn.verdict import (analyse_fault, confirm, first_exit, local_certificate)
+from helpers import write_case
+
+
+@pytest.fixture(scope="module")
+def sag(model1):
+    sim = Simulator(model1)
+    sc = scenario(model1, model1.case.faults["ug_sag"])
+    return sim, sc, energy_function(model1, sc.sep_post)
+
+
+def test_first_exit_equals_independent_crossing(model1, sag):
+    """t_exit with the Hermite root equals the V = V_cr crossing of a scipy (Radau)
+    fault-on trajectory, V evaluated point by point."""
+    sim, sc, E = sag
+    fa = analyse_fault(sim, sc, E, "uep")
+    assert fa.exit.reason == "V_cr"
+    p, iref, net = sc.p_fault, sc.sep_pre.iref, sc.net_fault
+    sol = solve_ivp(lambda t, x: model1.eval_f(x, p, iref, net), (0, 0.12), sc.sep_pre.x,
+                    method="Radau", rtol=1e-11, atol=1e-12, dense_output=True)
+    t_ref = brentq(lambda t: E.V(sol.sol(t)) - fa.V_cr, 0.01, 0.12, xtol=1e-12)
+    assert fa.cct_energy == pytest.approx(t_ref, abs=2e-6)
+    # V rises monotonically on [0, t_exit] here, so max V on [0, t_c] is V(t_c) before it
+    a = energyfn.assess(model1, "ug_sag", 0.06, criterion="uep", analysis=fa)
+    assert a.V_max == pytest.approx(a.V_tc, rel=1e-9)
+
+
+def test_long_fault_is_unstable_although_V_tc_is_low(model1):
+    """Bundled case, sag cleared at 0.28 s: V(t_c) < 0 after the slip (mu > 0 by eq. 41),
+    yet the trajectory left the estimate long before: unstable, and the simulation agrees."""
+    for crit in ("cuep", "uep", "min"):
+        a = energyfn.assess(model1, "ug_sag", 0.28, simulate=True, criterion=crit)
+        assert a.V_tc < 0 and a.mu > 1                       # what the old verdict used
+        assert a.V_max > a.V_cr and a.t_exit < 0.1
+        assert a.predicted == "unstable" and a.simulated == "pole_slip"
+
+
+def test_validate_wide_range_has_no_false_stable(model1):
+    v = validate(model1, ["ug_sag", "bus4_fault"], np.arange(0.02, 0.301, 0.02), with_cct=False)
+    for f, per in v.counts.items():
+        for c, cnt in per.items():
+            assert cnt["false_stable"] == 0, (f, c, cnt)
+            assert sum(cnt.values()) == 15
+
+
+def test_smib_first_exit_equals_equal_area_cct(tmp_path):
+    """Single undamped GFM on the infinite bus (V is the exact swing energy): the controlling
+    UEP is the closed-form UEP 2 phi - delta_s and the first-exit CCT equals the equal-area
+    CCT computed independently from the energy balance."""
+    net = tmp_path / "smib.m"
+    net.write_text("function mpc = smib\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
+                   "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 1 0 0 0 0 1 1 0 0 1 1.1 0.9;\n];\n"
+                   "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n];\n"
+                   "mpc.branch = [\n1 2 0.01 0.2 0 0 0 0 0 0 1 -360 360;\n];\n")
+    case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,), network=str(net),
+                                         gfm_kw={"D": 0.0, "P": 0.8}))
+    model = energyfn.build_model(case)
+    sep = energyfn.find_sep(model, require_stable=False)
+    rn = model.network
+    G, Gg, Bg = rn.Y_Mt[0, 0].real, rn.Y_Mgt[0].real, rn.Y_Mgt[0].imag
+    g = case.gfm[0]
+    U, P, J, ob = g.U, g.P, g.J, model.omega_b
+    ds = sep.delta[0]
+    du = 2 * np.arctan2(Bg, Gg) - ds
+    du = ds + (du - ds + np.pi) % (2 * np.pi) - np.pi
+
+    def W(d, w):
+        return ob * J * w**2 / 2 + (G * U**2 - P) * (d - ds) + U * (
+            Gg * (np.sin(d) - np.sin(ds)) - Bg * (np.cos(d) - np.cos(ds)))
+
+    a = (P - G * U**2) / J
+    def gap(t):
+        return W(ds + ob * a * t**2 / 2, a * t) - W(du, 0.0)
+
+    ts = np.linspace(1e-6, 1.0, 20001)
+    k = int(np.argmax(gap(ts) > 0))                  # first crossing of the energy balance
+    t_eac = brentq(gap, ts[k - 1], ts[k])
+    sim = Simulator(model)
+    sc = scenario(model, energyfn.SlackVoltageSag(0.0), sep)
+    fa = analyse_fault(sim, sc, energy_function(model, sep), "cuep")
+    assert fa.source == "cuep" and fa.cuep.eq.delta[0] == pytest.approx(du, abs=1e-9)
+    assert fa.V_cr == pytest.approx(W(du, 0.0), rel=1e-9)
+    assert fa.cct_energy == pytest.approx(t_eac, abs=1e-5)
+
+
+def test_controlling_uep_is_an_equilibrium_on_the_exit_side(model1, sag):
+    sim, sc, E = sag
+    fa = analyse_fault(sim, sc, E, "cuep")
+    eq = fa.cuep.eq
+    assert eq.type == 1 and eq.residual < 1e-9
+    # the independent residual of the model at the CUEP is zero
+    assert np.max(np.abs(model1.eval_f(eq.x, eq.p, eq.iref, eq.net))) < 1e-8
+    # it is the GFM2 flip (up to a 2 pi copy of a GFL angle), as the closest UEP
+    assert abs(eq.delta[3] - fa.critical.uep.delta[3]) < 1e-6
+    assert fa.V_cr == pytest.approx(E.V(eq.x))
+
+
+@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed"])
+def test_local_certificate_holds_on_independent_samples(name):
+    """On 20,000 random points of the certified ellipsoid (independent of the rays used to
+    build it) the exact derivative of y'Py along f is negative."""
+    model = energyfn.build_model(energyfn.load_case(name))
+    sep = energyfn.find_sep(model)
+    cert = local_certificate(model, sep)
+    assert cert.c > 0 and cert.c <= cert.c_found
+    rng = np.random.default_rng(7)
+    L = np.linalg.cholesky(cert.P)
+    U = rng.normal(size=(20000, model.nx))
+    U *= (rng.random((20000, 1)) ** (1 / model.nx)) / np.linalg.norm(U, axis=1, keepdims=True)
+    Y = np.linalg.solve(L.T, U.T).T * np.sqrt(cert.c)
+    assert np.all(np.einsum("ki,ij,kj->k", Y, cert.P, Y) <= cert.c * (1 + 1e-12))
+    dV = [2 * y @ cert.P @ model.eval_f(sep.x + y, sep.p, sep.iref, sep.net) for y in Y]
+    assert max(dV) < 0
+
+
+def test_confirmation_agrees_with_long_simulation(model1, sag):
+    sim, sc, E = sag
+    cert = local_certificate(model1, sc.sep_post)
+    fa = analyse_fault(sim, sc, E, "uep")
+    for tc, expect in ((0.05, True), (0.08, True), (0.095, False)):
+        c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert)
+        ref = sim.run(sc, tc, 30.0, with_energy=False).outcome
+        assert c.certified is expect
+        assert (ref == Outcome.returned_to_sep) is expect
+
+
+def test_uncertified_criterion_does_not_abort_validate():
+    """IEEE 39-bus with 9 inverters: the dOmega candidate is negative, so `min` is
+    uncertified; validate still counts every point and the default verdict has none false."""
+    model = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    v = validate(model, ["bus16_fault"], [0.01, 0.02, 0.03, 0.04, 0.06], with_cct=False)
+    per = v.counts["bus16_fault"]
+    assert per["min"]["uncertified"] == 5 and v.V_cr["bus16_fault"]["min"] is None
+    assert any("uncertified" in m for m in v.messages["bus16_fault"]["min"])
+    for c in ("cuep", "cuep+confirm"):
+        assert per[c]["false_stable"] == 0 and per[c]["uncertified"] == 0
+    r = energyfn.critical_clearing_time(model, "bus16_fault", "energy", criterion="min")
+    assert r.cct_energy is None and not r.certified and r.messages
+
+
+def test_slip_rule_keeps_a_swing_past_pi_that_returns():
+    """A swing to 3.16 rad that decays back to the SEP is not a pole slip (slip angle 2 pi);
+    a run that keeps turning is."""
+    class M:
+        N = 1
+
+    class S:
+        delta = np.array([0.0])
+
+    t = np.linspace(0, 30, 3001)
+    d = 3.16 * np.exp(-0.3 * t) * np.cos(5 * t)
+    w = np.gradient(d, t) / (120 * np.pi)
+    X = np.column_stack([d, w])
+    o = SimOptions()
+    assert classify(M, S, t, X, "success", False, o) == Outcome.returned_to_sep
+    X2 = np.column_stack([0.5 * t, np.full_like(t, 0.5 / (120 * np.pi))])
+    assert classify(M, S, t, X2, "success", False, o) == Outcome.pole_slip
+
+
+def test_fault_and_trip_post_fault_sep_satisfies_the_tripped_network(model1):
+    """Fault at bus 4 cleared by tripping 4-5: at the post-fault SEP, direct phasor arithmetic
+    on the unreduced tripped network gives P_M = P_ref at the GFMs and u_q = 0 at the GFLs."""
+    from energyfn.network import build_ybus
+
+    f = energyfn.BusFault(4, trip=(4, 5))
+    sc = scenario(model1, f)
+    sp = sc.sep_post
+    assert np.max(np.abs(sp.delta - sc.sep_pre.delta)) > 1e-4     # the SEP moved
+    full = build_ybus(model1.case, energyfn.LineOutage(4, 5))
+    Y = full.Y.toarray()
+    n, m = model1.n, model1.m
+    a, b = full.alpha, full.beta
+    u = np.zeros(Y.shape[0], complex)
+    U = sp.p[4 * n + m:4 * n + 2 * m]
+    u[a[n:n + m]] = U * np.exp(1j * sp.delta[n:])
+    u[a[-1]] = sp.p[-1]
+    iL = (sp.iref[:n] + 1j * sp.iref[n:]) * np.exp(1j * sp.delta[:n])
+    # unknown voltages: GFL buses and the eliminated buses; injections iL and 0
+    free = np.concatenate([a[:n], b])
+    known = np.concatenate([a[n:n + m], [a[-1]]])
+    inj = np.concatenate([iL, np.zeros(b.size)])
+    u[free] = np.linalg.solve(Y[np.ix_(free, free)], inj - Y[np.ix_(free, known)] @ u[known])
+    i = Y @ u
+    P_M = (u[a[n:n + m]] * np.conj(i[a[n:n + m]])).real
+    uq = (u[a[:n]] * np.exp(-1j * sp.delta[:n])).imag
+    assert np.allclose(P_M, sp.p[4 * n:4 * n + m], atol=1e-9)
+    assert np.allclose(uq, 0, atol=1e-9)
+    sim = Simulator(model1)
+    tr = sim.run(sc, 0.05, 10.0, with_energy=False)
+    assert tr.outcome == Outcome.returned_to_sep
+    assert np.allclose(tr.x[-1, :n + m], sp.delta, atol=1e-3)
