@@ -5,7 +5,8 @@ random scenarios with a fixed seed: controller gains (K_P, K_I, J, D) x U(0.5, 2
 (P of every inverter) x U(0.7, 1.3), loads x U(0.7, 1.3), and a fault drawn from: slack
 voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (fault at a
 line end cleared by tripping the line). For each scenario the simulated CCT (bisection,
-1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT are simulated
+1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
+log-uniform draws in [0.5, 4] x CCT are simulated
 (30 s, extended while still decaying) as the reference. Every energy criterion gives its
 verdict by first exit; the default verdict (criterion cuep, confirm=auto) confirms each
 energy-stable verdict by a post-fault simulation that must reach the certified ellipsoid.
@@ -107,7 +108,9 @@ def run_scenario(args):
         return {"case": case_name, "k": k, "skipped": "unstable for every t_c"}
     t_sim = time.perf_counter() - t0
     # stable up to 2 s (a remote fault): audited at absolute clearing times, no CCT ratio
-    tcs = [cct * f for f in MULTS] if cct is not None else list(ABS_TC)
+    rng = np.random.default_rng([seed, k, 7])
+    extra = np.exp(rng.uniform(np.log(0.5), np.log(4.0), 3))       # log-uniform in [0.5, 4]
+    tcs = [cct * f for f in (*MULTS, *extra)] if cct is not None else list(ABS_TC)
     ref = [sim.run(sc, tc, 30.0, with_energy=False).outcome in STABLE_OUTCOMES for tc in tcs]
     t1 = time.perf_counter()
     out = {"case": case_name, "k": k, "fault": repr(fault), "load": load, "cct": cct,
@@ -220,6 +223,12 @@ def report(results, wall, a):
                 p = np.percentile(q, [10, 50, 90])
                 print(f"| {case} | {crit} | {q.size}/{sum(bool(r['cct']) for r in rs)} | {p[0]:.3f} | {p[1]:.3f} | "
                       f"{p[2]:.3f} | {q.max():.3f} |")
+    print("\nscenarios whose energy CCT exceeds the simulated CCT by more than the 1 ms "
+          "bisection tolerance (energy alone is optimistic there, for some t_c):")
+    for crit in ("cuep", "uep", "min"):
+        bad = [r for r in done if r["cct"] and r["cct_energy"].get(crit) is not None
+               and r["cct_energy"][crit] > r["cct"] + 1e-3]
+        print(f"  {crit}: {len(bad)} of {sum(bool(r['cct']) for r in done)}")
     corr = sum(r.get("corrected", 0) for r in done)
     print(f"\nreference outcomes corrected by the rtol 1e-10, 60 s re-run: {corr}")
     tt = {k: sum(r["time"][k] for r in done) for k in ("cct_sim", "reference", "energy")}

@@ -374,26 +374,30 @@ def _f_map(model: Model, K: int) -> ca.Function:
 
 
 def _ratio_nlp(model, sep, P, L):
-    """max (2 y'P f(x_s + y)) / (y'Py) over y = sqrt(s) L^-T u, u'u = 1, s in (0, c]."""
+    """max (2 y'P f(x_s + y)) / (y'Py) over y = t L^-T u, u'u = 1, t in (0, sqrt(c)]."""
     nx = model.nx
     u = ca.MX.sym("u", nx)
-    sv = ca.MX.sym("s")
+    t = ca.MX.sym("t")
     Linv_T = ca.DM(np.linalg.inv(L.T))
-    y = ca.sqrt(sv) * ca.mtimes(Linv_T, u)
+    y = t * ca.mtimes(Linv_T, u)
     f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
-    h = 2 * ca.mtimes([y.T, ca.DM(P), f]) / sv
-    S = ca.nlpsol("lyap_ratio", "ipopt", {"x": ca.vertcat(u, sv), "f": -h,
+    h = 2 * ca.mtimes([ca.mtimes(Linv_T, u).T, ca.DM(P), f]) / t
+    S = ca.nlpsol("lyap_ratio", "ipopt", {"x": ca.vertcat(u, t), "f": -h,
                                           "g": ca.dot(u, u) - 1},
                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                   "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": True})
+                   "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": True,
+                   "show_eval_warnings": False})
 
     def solve(u0, s0, c):
-        sol = S(x0=np.concatenate([u0, [s0]]), lbx=np.concatenate([-2 * np.ones(nx), [1e-9 * c]]),
-                ubx=np.concatenate([2 * np.ones(nx), [c]]), lbg=0, ubg=0)
+        """(ratio, level, u) at IPOPT's optimum from (u0, s0), or Nones."""
+        rc = np.sqrt(c)
+        sol = S(x0=np.concatenate([u0, [np.sqrt(s0)]]),
+                lbx=np.concatenate([-2 * np.ones(nx), [1e-6 * rc]]),
+                ubx=np.concatenate([2 * np.ones(nx), [rc]]), lbg=0, ubg=0)
         if S.stats()["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-            return None, None
+            return None, None, None
         z = np.asarray(sol["x"]).ravel()
-        return -float(sol["f"]), float(z[-1]), z[:-1]
+        return -float(sol["f"]), float(z[-1]) ** 2, z[:-1]
 
     return solve
 
