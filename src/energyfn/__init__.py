@@ -18,8 +18,11 @@ from .model import Model, build_model
 from .energy import EnergyFunction, energy_function, stability_index
 from .critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
 from .simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
+from .verdict import (CRITERIA, DEFAULT_CRITERION, FaultAnalysis, LocalCertificate,
+                      analyse_fault, confirm, local_certificate)
 from .cct import CCTResult, critical_clearing_time
 from .assess import Assessment, assess
+from .validate import Validation, validate
 from .sensitivity import Sensitivity, sensitivity
 from .optimize import OptimizeResult, optimize
 
@@ -30,6 +33,8 @@ __all__ = [
     "EnergyFunction", "energy_function", "stability_index", "CriticalEnergy",
     "critical_energy", "find_equilibria", "closest_uep",
     "Outcome", "Simulator", "SimOptions", "Trajectory", "simulate", "CCTResult",
+    "CRITERIA", "DEFAULT_CRITERION", "FaultAnalysis", "analyse_fault", "LocalCertificate",
+    "local_certificate", "confirm", "Validation", "validate",
     "critical_clearing_time", "Assessment", "assess", "Sensitivity", "sensitivity",
     "OptimizeResult", "optimize",
     "SlackVoltageSag", "BusFault", "LineOutage",

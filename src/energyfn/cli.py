@@ -133,33 +133,65 @@ def ueps(case: str = typer.Argument(..., help="Case TOML path or bundled name.")
 def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         criterion: str = typer.Option("uep", "--criterion",
-                                      help="uep (closest-UEP candidate, the paper's tables) "
-                                           "or min (eq. 39 literally: the lower candidate)."),
-        exhaustive: bool = typer.Option(False, "--exhaustive"),
+                                      help="uep (closest-UEP candidate, the paper's tables), "
+                                           "min (eq. 39 literally: the lower candidate) or "
+                                           "cuep (the controlling UEP of --fault)."),
+        fault: Optional[str] = typer.Option(None, "--fault", "-f",
+                                            help="A fault of the case: adds its controlling "
+                                                 "UEP (criterion cuep)."),
+        exhaustive: bool = typer.Option(False, "--exhaustive",
+                                        help="Add a Sobol multistart to the UEP search "
+                                             "(small systems)."),
         json_out: bool = JsonOpt) -> None:
-    """Critical energy V_cr: the UEP candidate and the dOmega candidate, both reported."""
-    from .errors import EnergyfnError
+    """Critical energy V_cr: the UEP and dOmega candidates (and the fault's controlling UEP)."""
+    from .errors import EnergyfnError, ParameterError
 
     try:
+        from .cct import resolve_fault
         from .critical import critical_energy
+        from .energy import energy_function
         from .equilibria import find_sep
         from .model import build_model
+        from .simulate import Simulator, scenario
+        from .verdict import analyse_fault
 
         c = load(case, variant, set_)
         model = build_model(c)
-        s = find_sep(model)
-        ce = critical_energy(model, s, criterion=criterion, exhaustive=exhaustive)
+        fa = None
+        if criterion == "cuep" or fault:
+            if not fault:
+                raise ParameterError("criterion cuep needs --fault (the controlling UEP is "
+                                     "the UEP of one fault)")
+            sc = scenario(model, resolve_fault(model, fault))
+            E = energy_function(model, sc.sep_post)
+            ce = critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
+                                 exhaustive=exhaustive, energy=E)
+            fa = analyse_fault(Simulator(model), sc, E, criterion, critical=ce)
+        else:
+            ce = critical_energy(model, find_sep(model), criterion=criterion,
+                                 exhaustive=exhaustive)
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         d = ce.to_dict(model.state_names)
-        d = {"case": c.name, "variant": c.variant_name, **d}
+        d = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_), **d}
+        if fa is not None:
+            N = model.N
+            cu = fa.cuep
+            d.update(fault=fault, criterion=criterion, V_cr=fa.V_cr, V_cr_source=fa.source,
+                     certified=fa.certified, messages=list(fa.messages),
+                     V_cuep=cu.V if cu else None,
+                     cuep=({k: float(v) for k, v in zip(model.state_names[:N], cu.eq.delta)}
+                           if cu and cu.eq is not None else None),
+                     cuep_type=int(cu.eq.type) if cu and cu.eq is not None else None)
+        else:
+            d["certified"] = ce.value is not None
         _emit_json(d)
         return
     from .report import print_vcr
 
-    print_vcr(c, ce)
+    print_vcr(c, ce, fa)
 
 
 FaultOpt = typer.Option(..., "--fault", "-f", help="Name of a fault defined in the case file.")

@@ -1,6 +1,6 @@
 """Critical energy V_cr (eqs. 39-40), the closest UEP, the boundary of Omega, and mu (41).
 
-NOTES 6-7: eq. (39) cannot be applied literally (min over all of dOmega is -inf because V
+docs/method.md C7-C8: eq. (39) cannot be applied literally (min over all of dOmega is -inf because V
 has linear terms and Omega repeats every 2 pi). energyfn restricts dOmega to the connected
 component of Omega containing the SEP, inside a box of +-pi around it, and always reports
 both candidates: the UEP candidate (``criterion="uep"``, what the paper's tables use, the
@@ -91,7 +91,7 @@ def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
 
 def closest_uep(equilibria: list[EquilibriumInfo], sep: Equilibrium,
                 rule: str = "lowest_type1_in_omega") -> EquilibriumInfo | None:
-    """Select the 'closest' UEP (NOTES 7).
+    """Select the 'closest' UEP (docs/method.md C8).
 
     * ``lowest_type1_in_omega`` (default, what the paper used): lowest V among type-1 UEPs
       inside Omega;

@@ -4,8 +4,8 @@ Every quantity is a CasADi Function of ``(x, ds, p, iref, net)`` with ``ds`` the
 so parameter sensitivities can flow through the SEP. :func:`energy_function` binds them to
 one SEP and offers NumPy-level helpers.
 
-Conventions (NOTES.md): eq. (23) read with ``sin(delta_ML) - sin(delta_ML^s)`` (erratum 2);
-phi_ij = atan2(B_ij, A_ij) (erratum 5); the exact derivative is ``grad V . f`` by AD, the
+Conventions (docs/method.md): eq. (23) read with ``sin(delta_ML) - sin(delta_ML^s)`` (C2);
+phi_ij = atan2(B_ij, A_ij) (C6); the exact derivative is ``grad V . f`` by AD, the
 paper's (25)+(26) and (32) are provided beside it together with the neglected cross terms.
 """
 
@@ -87,7 +87,7 @@ def _build_energy(model: Model) -> EnergyFunctions:
             cLMs, sLMs = cdiff(dLs, dMs)
             Urow = ca.repmat(U.T, n, 1)
             V_PL += ca.sum1(ca.sum2(Urow * (KLMr * (cLM - cLMs) + KLMi * (sLM - sLMs))))
-    # V_PM (23), with the erratum sin(delta_ML) - sin(delta_ML^s)
+    # V_PM (23), read with sin(delta_ML) - sin(delta_ML^s) (docs/method.md C2)
     V_PM = ca.MX(0)
     if m:
         V_PM += ca.sum1(U * Ug * (Gmg * (ca.sin(dM) - ca.sin(dMs)) - Bmg * (ca.cos(dM) - ca.cos(dMs)))

@@ -5,7 +5,7 @@ frequency deviation, delta' = omega_b * omega). Inputs of every Function:
 
 * ``x``     the state,
 * ``p``     the Table I parameters ``[gfl P, Q, KP, KI | gfm P, U, J, D | slack U]``,
-* ``iref``  the GFL current references ``[I_d (n), I_q (n)]`` (fixed by the SEP, NOTES),
+* ``iref``  the GFL current references ``[I_d (n), I_q (n)]`` (fixed by the SEP, docs/method.md C3),
 * ``net``   the reduced network matrices of eq. (11), flattened (``ReducedNetwork.vector``).
 
 Everything is symbolic in all four, so one build serves every parameter value and every

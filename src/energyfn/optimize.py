@@ -414,7 +414,7 @@ def study_section(out) -> list[str]:
         "![D sweep](sweep_D.png)", "",
         "n/a: for small D the GFM2-flip UEP leaves Ω, so the default rule (lowest type-1 "
         "UEP inside Ω) has no UEP candidate; `energyfn vcr` then falls back to the ∂Ω "
-        "candidate with a warning (NOTES 7).", ""]
+        "candidate with a warning (docs/method.md C8).", ""]
     # lambda sweep: common ratio lambda = KP/KI
     lams = np.array([0.002, 0.01, 0.05, 0.1, 0.2, 0.5, 1.0])
     KI = np.array([g.KI for g in base.gfl])

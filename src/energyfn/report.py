@@ -58,13 +58,13 @@ def print_equilibria(case, eqs, selected) -> None:
     con.print(t)
 
 
-def print_vcr(case, ce) -> None:
+def print_vcr(case, ce, fa=None) -> None:
     from rich.table import Table
 
     con = _console()
     t = Table("quantity", "value", title=f"{case.name} / {case.variant_name}: critical energy")
     fmt = lambda v: "n/a" if v is None else f"{v:.4f}"  # noqa: E731
-    t.add_row("V_cr", fmt(ce.value))
+    t.add_row("V_cr (fault-independent criterion)", fmt(ce.value))
     t.add_row("criterion", ce.criterion)
     t.add_row("V_uep (closest UEP candidate)", fmt(ce.V_uep))
     if ce.uep is not None:
@@ -76,9 +76,22 @@ def print_vcr(case, ce) -> None:
     if ce.boundary is not None:
         t.add_row("boundary certificate", ce.boundary.certificate)
     t.add_row("active (lower) candidate", str(ce.active))
+    if fa is not None:
+        cu = fa.cuep
+        t.add_row("V_cuep (controlling UEP of the fault)", fmt(cu.V if cu else None))
+        if cu is not None and cu.eq is not None:
+            t.add_row("CUEP angles", ", ".join(f"{v:+.4f}" for v in cu.eq.delta))
+            t.add_row("CUEP type", str(cu.eq.type))
+        t.add_row(f"V_cr for the fault ({fa.criterion})", fmt(fa.V_cr))
     con.print(t)
-    for m in ce.messages:
-        con.print(f"[yellow]note:[/yellow] {m}")
+    if ce.value is None and fa is None:
+        con.print("[yellow]note:[/yellow] uncertified: no positive V_cr for this criterion")
+    elif ce.active == "boundary" and ce.criterion == "uep" and fa is None:
+        con.print("[yellow]note:[/yellow] the dOmega candidate is lower than the UEP candidate; "
+                  "criterion 'uep' uses the UEP candidate as the paper's tables do, "
+                  "'min' would use the lower one (docs/method.md C7)", soft_wrap=True)
+    for m in (fa.messages if fa is not None else ce.messages):
+        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
 
 
 def print_assessment(case, fault_name, a) -> None:

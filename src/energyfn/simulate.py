@@ -363,7 +363,7 @@ def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
 
 
 def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: SimOptions) -> Outcome:
-    """Outcome of a run (NOTES pitfalls): slip, return to the SEP, another equilibrium, or none."""
+    """Outcome of a run (docs/method.md, Simulation): slip, return to the SEP, another equilibrium, or none."""
     if status != "success":
         return Outcome.integration_failed
     N = model.N

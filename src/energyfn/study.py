@@ -23,7 +23,7 @@ from .report import md_table as _table
 from .simulate import Simulator, SimOptions, scenario
 from .validate import validate
 
-# --- the paper's published numbers (Tables II-IV); '*' marks NOTES 8 errata ---------------
+# --- the paper's published numbers (Tables II-IV); '*' marks table errata (docs/method.md) ---------------
 TABLE_III = {
     "case1": {"V_cr": 7.877, "cct": 0.075, "cct_energy": 0.074,
               "rows": [(0.074, 7.709, "Stable"), (0.075, 7.945, "Critical"), (0.076, 8.182, "Unstable")]},
@@ -86,8 +86,8 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
     say = progress or (lambda s: None)
     t_start = time.perf_counter()
     md = ["# energyfn: the paper's IEEE 14-bus study reproduced", "",
-          "Bundled case `ieee14_mixed` (NOTES.md conventions). The paper's numbers are printed "
-          "beside ours. NOTES.md: with the published case14 data the paper's numbers are close "
+          "Bundled case `ieee14_mixed` (docs/method.md conventions). The paper's numbers are printed "
+          "beside ours. docs/method.md: with the published case14 data the paper's numbers are close "
           "but not exact (SEPs within ~0.1 rad, V_cr within a few %, CCTs within ~20 %); the "
           "trends are what must hold. Outcomes are from the reduced-ODE IDAS simulation "
           "(30 s horizon); the criterion is `uep` (closest UEP inside Ω) unless stated.", ""]
@@ -131,7 +131,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                        "CCT ours (energy)", "ratio energy/sim", "V_boundary (∂Ω)", "eq. (39) active"],
                       rows_cct), "",
                "The ∂Ω candidate (min of V over the boundary of the SEP's component of Ω) is "
-               "about 0.9, far below the UEP candidate (NOTES 6); `criterion=min` would use it.", ""]
+               "about 0.9, far below the UEP candidate (docs/method.md C7); `criterion=min` would use it.", ""]
 
     # ---------------- Table IV ------------------------------------------------------------
     if "IV" in sections:
@@ -169,7 +169,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                    "",
                    _table(["(D1, D2)", "paper 'critical' t_c", "CCT ours (sim)", "CCT ours (energy)"],
                           cctrows), ""]
-        md += ["`*`: NOTES 8 errata (μ = 0.138 contradicts V = 5.331; the short-circuit "
+        md += ["`*`: table errata (docs/method.md) (μ = 0.138 contradicts V = 5.331; the short-circuit "
                "D = (10, 10.5), t_c = 0.070 row repeats the D = (3, 3.5) row).", ""]
 
     # ---------------- phase portraits, V(t), r_max (Figs. 6-9) ----------------------------
