@@ -96,3 +96,39 @@ def test_sep_outside_omega_gives_no_certificate(model1):
     ce = energyfn.critical_energy(model1, sep)
     assert ce.value is None and not ce.certified
     assert any("outside Omega" in m for m in ce.messages)
+
+
+@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed"])
+def test_default_search_finds_every_type1_uep_in_omega_of_a_multistart(name):
+    """The default (polynomial) seeds find every type-1 UEP inside Omega that a 3,000-start
+    uniform multistart over the +-pi box finds."""
+    from energyfn.equilibria import search_equilibria
+
+    m = energyfn.build_model(energyfn.load_case(name))
+    s = energyfn.find_sep(m)
+    E = energy_function(m, s)
+    eqs = find_equilibria(m, s, energy=E)
+    rng = np.random.default_rng(3)
+    ms = search_equilibria(m, s, list(s.delta + rng.uniform(-np.pi, np.pi, (3000, m.N))))
+    want = [q.delta for q in ms if q.type == 1 and E.lambda_min(q.delta) > 0]
+    have = [q.delta for q in eqs if q.type == 1 and q.in_omega]
+    for d in want:
+        assert any(np.max(np.abs(wrap(d - h))) < 1e-6 for h in have), d
+
+
+def test_coherent_seed_reaches_a_coherent_uep():
+    """39-bus case: the default search finds the type-1 UEP inside Omega in which every angle
+    turned by 2.4-3.3 rad together, in its coherent copy (one common turn, not split into
+    +pi and -pi parts), and it is the closest UEP: its V is the lowest of the type-1 UEPs in
+    Omega, below the split copy's V computed independently."""
+    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    s = energyfn.find_sep(m)
+    E = energy_function(m, s)
+    eqs = find_equilibria(m, s, energy=E)
+    coherent = [q for q in eqs if q.type == 1 and q.in_omega and np.all(q.delta - s.delta > 1.5)]
+    assert len(coherent) == 1
+    q = coherent[0]
+    assert closest_uep(eqs, s) is q
+    split = s.delta + wrap(q.delta - s.delta)              # per-angle nearest copy
+    assert np.any(np.abs(split - q.delta) > 6)             # the copies differ
+    assert E.V_delta(split) > q.V + 10

@@ -249,7 +249,7 @@ def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *
         d = solve_equilibrium(model, s, sep.iref, sep.p, sep.net, tol=tol, analyse=False)
         if d is None:
             continue
-        d = sep.delta + wrap(d - sep.delta)
+        d = nearest_copy(d, sep.delta)
         w = wrap(d)
         if any(np.max(np.abs(wrap(w - k))) < 1e-6 for k in keys):
             continue
@@ -258,6 +258,20 @@ def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *
         res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
         found.append(_analyse(model, x, sep.iref, sep.p, sep.net, res, 0))
     return found
+
+
+def nearest_copy(d: np.ndarray, ds: np.ndarray, coherence: float = 0.9) -> np.ndarray:
+    """The copy of equilibrium angles ``d`` (modulo 2 pi) to analyse: each angle within pi of
+    the SEP's, except for a coherent equilibrium (every angle turned by about the same
+    amount c, |c| > pi/2, mean resultant length > ``coherence``), whose angles are taken
+    within pi of delta^s + c: a common turn near pi stays one turn rather than being split
+    into +pi and -pi parts (V is not 2 pi-periodic, so the copy changes V; docs/method.md C8)."""
+    dev = wrap(d - ds)
+    z = np.mean(np.exp(1j * dev))
+    c = float(np.angle(z))
+    if dev.size > 1 and abs(z) > coherence and abs(c) > np.pi / 2:
+        return ds + c + wrap(dev - c)
+    return ds + dev
 
 
 def coherent_seeds(model: Model, sep: Equilibrium, count: int = 12,
