@@ -251,6 +251,9 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
         criterion: str = typer.Option("cuep", "--criterion",
                                       help="cuep (default), uep or min (energy CCT)."),
+        confirm: bool = typer.Option(True, "--confirm/--no-confirm",
+                                     help="Also the largest t_c below the energy CCT confirmed "
+                                          "by a certified post-fault simulation."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         json_out: bool = JsonOpt) -> None:
     """Critical clearing time by simulation (bisection) and by energy, and their ratio."""
@@ -266,6 +269,7 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         with prog:
             task = prog.add_task("CCT bisection", total=None, info="")
             r = critical_clearing_time(model, fault, method, tol=tol, criterion=criterion,
+                                       confirm=confirm,
                                        on_step=lambda tcv, ok: prog.update(
                                            task, info=f"t_c={tcv:.4f} {'stable' if ok else 'unstable'}"))
     except EnergyfnError as exc:
@@ -375,6 +379,41 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
     from .report import print_validation
 
     print_validation(c, v)
+
+
+@app.command()
+def check(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+          variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+          points: int = typer.Option(100, "--points", min=1, max=100000,
+                                     help="Number of check points (SEP, UEPs, trajectory, "
+                                          "random states)."),
+          fault: Optional[str] = typer.Option(None, "--fault", "-f",
+                                              help="Also check points of this fault's "
+                                                   "trajectory (default: the first fault)."),
+          json_out: bool = JsonOpt) -> None:
+    """SymPy derivation of the expanded model, V and V-dot checked against CasADi."""
+    from .errors import EnergyfnError
+
+    try:
+        from .checks import check as run
+        from .model import build_model
+
+        c = load(case, variant, set_)
+        model = build_model(c)
+        fname = fault or (next(iter(c.faults)) if c.faults else None)
+        r = run(model, points=points, fault=fname)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "fault": fname, **r.to_dict()})
+    else:
+        from .report import print_check
+
+        print_check(c, r)
+    if not r.passed:
+        raise typer.Exit(code=1)
 
 
 @app.command()

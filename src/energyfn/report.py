@@ -191,3 +191,19 @@ def print_optimize(case, objective, r) -> None:
         con.print(t)
     if r.message:
         con.print(f"[yellow]note:[/yellow] {r.message}")
+
+
+def print_check(case, r) -> None:
+    from rich.table import Table
+
+    con = _console()
+    t = Table("quantity", "points", "max abs error", "max rel error", "pass",
+              title=f"{case.name}/{case.variant_name}: SymPy (expanded formulas) vs CasADi")
+    for row in r.rows:
+        t.add_row(row.quantity, str(row.points), f"{row.max_abs:.3e}", f"{row.max_rel:.3e}",
+                  "[green]yes[/green]" if row.passed else "[bold red]NO[/bold red]")
+    con.print(t)
+    con.print(f"SymPy build {r.seconds['sympy build']:.2f} s, evaluation "
+              f"{r.seconds['evaluate']:.2f} s; " + ("all within tolerance" if r.passed
+                                                    else "[bold red]CHECK FAILED[/bold red]"),
+              soft_wrap=True)
