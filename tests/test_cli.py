@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 import energyfn
@@ -17,7 +18,7 @@ def test_sep_json_shape_and_values():
     r = runner.invoke(app, ["sep", "ieee14_mixed", "--variant", "case1", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
-    assert set(d) == {"case", "variant", "states", "currents", "eigenvalues", "stable"}
+    assert set(d) == {"case", "variant", "overrides", "states", "currents", "eigenvalues", "stable"}
     assert d["case"] == "ieee14_mixed" and d["variant"] == "case1" and d["stable"] is True
     assert list(d["states"]) == ["delta_L1", "delta_L2", "delta_M1", "delta_M2", "omega_L1",
                                  "omega_L2", "omega_M1", "omega_M2"]
@@ -31,7 +32,7 @@ def test_set_override_changes_result():
     a = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "--json"]).output)
     b = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "--set", "gfm.P=1.0,1.0",
                                        "--json"]).output)
-    c = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "-v", "case2", "--json"]).output)
+    c = json.loads(runner.invoke(app, ["sep", "ieee14_mixed", "--variant", "case2", "--json"]).output)
     assert a["states"] != b["states"]
     assert np.allclose(list(b["states"].values()), list(c["states"].values()))
 
@@ -133,3 +134,77 @@ def test_sensitivity_and_optimize_json():
     r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct",
                             "--bounds", "gfm.D=3"])
     assert r.exit_code == 2 and "bounds" in r.output
+
+
+def test_version_help_cases_info():
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0 and "energyfn" in r.output and "casadi" in r.output
+    r = runner.invoke(app, ["-h"])
+    assert r.exit_code == 0 and "cases" in r.output and "--verbose" in r.output
+    r = runner.invoke(app, ["cases", "--json"])
+    d = json.loads(r.output)
+    names = {c["name"]: c for c in d}
+    assert {"ieee14_mixed", "ieee9_mixed", "ieee39_mixed"} <= set(names)
+    assert (names["ieee39_mixed"]["n_gfl"], names["ieee39_mixed"]["n_gfm"]) == (4, 5)
+    r = runner.invoke(app, ["info", "ieee14_mixed", "--json"])
+    d = json.loads(r.output)
+    keys = {p["key"]: p for p in d["parameters"]}
+    assert keys["gfm2.D"]["value"] == 3.5 and keys["gfm2.D"]["bus"] == 3
+    assert {f["name"] for f in d["faults"]} == {"ug_sag", "bus4_fault"}
+    assert set(d["variants"]) == {"case1", "case2", "case3"}
+
+
+def test_python_dash_m_and_piped_output_does_not_wrap():
+    import subprocess
+    import sys
+
+    env = {"COLUMNS": "80", "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-m", "energyfn", "validate", "ieee14_mixed",
+                          "--faults", "ug_sag", "--tc-range", "0.05,0.2"],
+                         capture_output=True, text=True, env=env, check=True).stdout
+    assert "conservative" in out and "…" not in out
+    row = [ln for ln in out.splitlines() if "cuep+confirm" in ln]
+    assert row and "ug_sag" in row[0]          # one whole row per line
+    out = subprocess.run([sys.executable, "-m", "energyfn", "assess", "ieee14_mixed", "--fault",
+                          "ug_sag", "--tc", "0.07"], capture_output=True, text=True, env=env,
+                         check=True).stdout
+    assert any("verdict: stable" in ln for ln in out.splitlines())
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "-0.1"], "t_clear"),
+    (["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "nan"], "t_clear"),
+    (["cct", "ieee14_mixed", "--fault", "ug_sag", "--tol", "0"], "tol"),
+    (["cct", "ieee14_mixed", "--fault", "ug_sag", "--tol", "-1"], "tol"),
+    (["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--t-end", "nan"], "t_end"),
+    (["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--rtol", "-1"], "rtol"),
+    (["validate", "ieee14_mixed", "--faults", "ug_sag", "--tc-range", "0:1:1e-10"], "100000"),
+    (["sep", "ieee14_mixed", "--set", "gfm.D=3_0"], "not a number"),
+    (["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--criterion", "xx"],
+     "criterion"),
+])
+def test_bad_input_gets_a_named_error(argv, needle):
+    r = runner.invoke(app, argv)
+    assert r.exit_code == 2, r.output
+    assert needle in r.output and "Traceback" not in r.output
+
+
+def test_bad_case_files_get_named_errors(tmp_path):
+    from helpers import MODELS
+
+    text = (MODELS / "ieee14_mixed.toml").read_text().replace(
+        'network = "case14.m"', f'network = "{MODELS / "case14.m"}"')
+    quoted = tmp_path / "quoted.toml"
+    quoted.write_text(text.replace("D = 3.0", 'D = "3_0"', 1))
+    r = runner.invoke(app, ["sep", str(quoted)])
+    assert r.exit_code == 2 and "gfm[0].D" in r.output and "3_0" in r.output
+    notm = tmp_path / "notm.toml"
+    notm.write_text(text.replace(f'network = "{MODELS / "case14.m"}"', 'network = "/etc/passwd"'))
+    r = runner.invoke(app, ["sep", str(notm)])
+    assert r.exit_code == 2 and "not a MATPOWER case file" in r.output
+    import energyfn
+
+    m = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
+    with pytest.raises(energyfn.NetworkError, match="GFL2"):
+        energyfn.simulate(m, energyfn.LineOutage(7, 8), 0.05)
+    assert energyfn.simulate(m, "ug_sag", 0.05, 2.0).outcome == energyfn.Outcome.returned_to_sep

@@ -210,13 +210,27 @@ def _apply_param(key, value, gfl, gfm, slack, file, source):
             gfm[i][attr] = v
 
 
+_NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+
+
+def parse_number(text: str) -> float:
+    """A plain decimal number (no underscores, no 'nan'/'inf', no hex): ValueError if not."""
+    t = text.strip()
+    if not _NUMBER.match(t):
+        raise ValueError(text)
+    return float(t)
+
+
 def _as_float(v, file, fieldname) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
         if isinstance(v, str):
             try:
-                v = float(v)
+                v = parse_number(v)       # a string from --set; TOML numbers arrive as numbers
             except ValueError:
                 raise CaseError("not a number", file=file, field=fieldname, value=v) from None
+            if file and str(file).endswith(".toml"):
+                raise CaseError("a number must not be quoted in TOML", file=file,
+                                field=fieldname, value=v)
         else:
             raise CaseError("not a number", file=file, field=fieldname, value=v)
     v = float(v)
@@ -234,6 +248,13 @@ def read_matpower(path: str | Path) -> NetworkData:
     src = str(p)
     if not p.is_file():
         raise CaseError("MATPOWER file not found", file=src)
+    try:
+        head = p.read_text(errors="replace")
+    except OSError as exc:
+        raise CaseError(f"cannot read MATPOWER file: {exc}", file=src) from None
+    if "mpc.bus" not in head or "mpc.branch" not in head:
+        raise CaseError("not a MATPOWER case file (no 'mpc.bus' and 'mpc.branch' matrices)",
+                        file=src)
     try:
         import warnings
 

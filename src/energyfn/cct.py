@@ -13,7 +13,8 @@ from .energy import EnergyFunction, energy_function
 from .errors import ParameterError
 from .faults import Fault
 from .model import Model
-from .simulate import STABLE_OUTCOMES, Scenario, Simulator, SimOptions, scenario
+from .simulate import (STABLE_OUTCOMES, Scenario, Simulator, SimOptions, resolve_fault,
+                       scenario)
 
 
 @dataclass(frozen=True)
@@ -41,16 +42,6 @@ class CCTResult:
                 "criterion": self.criterion, "certified": self.certified, "V_cr": self.V_cr,
                 "V_cr_source": self.V_cr_source, "exit_reason": self.exit_reason,
                 "simulations": self.simulations, "messages": list(self.messages)}
-
-
-def resolve_fault(model: Model, fault: Fault | str) -> Fault:
-    if isinstance(fault, str):
-        faults = model.case.faults
-        if fault not in faults:
-            raise ParameterError(f"{model.case.file}: unknown fault {fault!r}; the case "
-                                 f"defines {sorted(faults)}")
-        return faults[fault]
-    return fault
 
 
 def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: float = 30.0,

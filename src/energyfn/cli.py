@@ -8,24 +8,49 @@ from typing import List, Optional
 
 import typer
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True,
+                  context_settings={"help_option_names": ["-h", "--help"]},
+                  rich_markup_mode=None,
                   help="Transient stability of mixed GFL/GFM inverter grids by a local "
                        "energy function. CASE is a TOML path or a bundled case name "
-                       "(ieee14_mixed).")
+                       "(energyfn cases lists them).")
 
-VariantOpt = typer.Option(None, "--variant", "-v", help="Named variant of the case (e.g. case2).")
+VariantOpt = typer.Option(None, "--variant", help="Named variant of the case (e.g. case2).")
 SetOpt = typer.Option(None, "--set", "-s",
                       help="Parameter override key=value, repeatable (gfm.D=10,10.5; gfl2.KI=30).")
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON.")
 
 
+def _version(value: bool) -> None:
+    if value:
+        import casadi
+        import numpy
+
+        from . import __version__
+
+        typer.echo(f"energyfn {__version__} (casadi {casadi.__version__}, numpy "
+                   f"{numpy.__version__}, python {sys.version.split()[0]})")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the versions and exit."),
+          verbose: bool = typer.Option(False, "--verbose", "-v",
+                                       help="Also show energyfn's warnings as they happen."),
+          quiet: bool = typer.Option(False, "--quiet", "-q",
+                                     help="No progress display.")) -> None:
     """energyfn command line."""
     import warnings
 
-    # energyfn's own warnings (e.g. a V_cr fallback) are printed as notes by every command
-    warnings.filterwarnings("ignore", category=UserWarning, module=r"energyfn\..*")
+    STATE["quiet"] = quiet
+    STATE["verbose"] = verbose
+    if not verbose:
+        # energyfn's own warnings (e.g. a V_cr fallback) are printed as notes by every command
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"energyfn\..*")
+
+
+STATE = {"quiet": False, "verbose": False}
 
 
 def _fail(exc: Exception) -> None:
@@ -34,6 +59,7 @@ def _fail(exc: Exception) -> None:
 
 
 def parse_sets(sets: Optional[List[str]]) -> dict:
+    from .case import parse_number
     from .errors import ParameterError
 
     out = {}
@@ -43,7 +69,7 @@ def parse_sets(sets: Optional[List[str]]) -> dict:
         k, v = s.split("=", 1)
         parts = [x for x in v.replace(";", ",").split(",") if x.strip()]
         try:
-            vals = [float(x) for x in parts]
+            vals = [parse_number(x) for x in parts]
         except ValueError:
             raise ParameterError(f"--set {k}: not a number in {v!r}") from None
         if not vals:
@@ -70,6 +96,46 @@ def _emit_json(obj) -> None:
 
 
 @app.command()
+def cases(json_out: bool = JsonOpt) -> None:
+    """List the bundled cases: devices, buses, faults and variants."""
+    from .case import BUNDLED_CASES, load_case
+
+    rows = []
+    for name in BUNDLED_CASES:
+        c = load_case(name)
+        rows.append({"name": name, "description": c.description, "n_gfl": c.n, "n_gfm": c.m,
+                     "n_sg": 0, "buses": int(c.network.n_bus), "faults": sorted(c.faults),
+                     "variants": sorted(c.variants)})
+    if json_out:
+        _emit_json(rows)
+        return
+    from .report import print_cases
+
+    print_cases(rows)
+
+
+@app.command()
+def info(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+         json_out: bool = JsonOpt) -> None:
+    """Devices with buses, parameters with values and units, variants and faults of a case."""
+    from .errors import EnergyfnError
+
+    try:
+        c = load(case, variant, set_)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    from .report import case_info, print_info
+
+    d = case_info(c)
+    if json_out:
+        _emit_json(d)
+        return
+    print_info(d)
+
+
+@app.command()
 def sep(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         json_out: bool = JsonOpt) -> None:
@@ -87,7 +153,8 @@ def sep(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
         _fail(exc)
         return
     if json_out:
-        _emit_json({"case": c.name, "variant": c.variant_name, "states": eq.states,
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "states": eq.states,
                     "currents": eq.currents,
                     "eigenvalues": [[float(l.real), float(l.imag)] for l in eq.eigenvalues],
                     "stable": eq.stable})
@@ -120,8 +187,8 @@ def ueps(case: str = typer.Argument(..., help="Case TOML path or bundled name.")
         _fail(exc)
         return
     if json_out:
-        _emit_json({"case": c.name, "variant": c.variant_name,
-                    "selected": sel.as_dict() if sel else None,
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "exhaustive": exhaustive, "selected": sel.as_dict() if sel else None,
                     "equilibria": [q.as_dict() for q in eqs]})
         return
     from .report import print_equilibria
@@ -202,7 +269,8 @@ def _progress():
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                    TimeElapsedColumn(), transient=True, disable=not sys.stderr.isatty())
+                    TimeElapsedColumn(), transient=True,
+                    disable=STATE["quiet"] or not sys.stderr.isatty())
     return prog
 
 
@@ -325,7 +393,9 @@ def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled
     except EnergyfnError as exc:
         _fail(exc)
         return
-    summary = {"outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
+    summary = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+               "fault": fault, "t_clear": tc, "formulation": formulation, "pll": pll,
+               "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
                "t_end": float(tr.t[-1]), "V_tc": tr.V_clear, "samples": int(tr.t.size),
                "csv": out, "plot": plot_path}
     if json_out:
@@ -374,7 +444,8 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
         _fail(exc)
         return
     if json_out:
-        _emit_json(v.to_dict())
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "faults": names, "t_clear": [float(t) for t in tcs], **v.to_dict()})
         return
     from .report import print_validation
 

@@ -140,12 +140,18 @@ def _check_islands(full: FullNetwork, on, f, t, case: Case) -> None:
     A = sp.coo_matrix((np.ones(f.size), (f, t)), shape=(nb, nb))
     ncomp, labels = csgraph.connected_components(A, directed=False)
     sources = set(full.alpha.tolist()) | set(full.grounded.tolist())
+    slack = int(full.alpha[-1])
     for c in range(ncomp):
         members = np.flatnonzero(labels == c)
+        buses = [int(full.bus[i]) for i in members]
         if not sources.intersection(members.tolist()):
-            buses = [int(full.bus[i]) for i in members]
             raise NetworkError(f"{case.network.source}: island without source (no inverter, "
                                f"slack or fault) at buses {buses}: Y_beta would be singular")
+        if slack not in members and not set(full.grounded.tolist()).intersection(members):
+            devs = [d.name for d in (*case.gfl, *case.gfm) if d.bus in buses]
+            raise NetworkError(f"{case.network.source}: buses {buses} (with {', '.join(devs)}) "
+                               f"form an island cut off from the infinite bus at bus "
+                               f"{int(full.bus[slack])} (a radial branch tripped?)")
 
 
 def kron_reduce(full: FullNetwork) -> np.ndarray:

@@ -207,3 +207,73 @@ def print_check(case, r) -> None:
               f"{r.seconds['evaluate']:.2f} s; " + ("all within tolerance" if r.passed
                                                     else "[bold red]CHECK FAILED[/bold red]"),
               soft_wrap=True)
+
+
+UNITS = {"P": "p.u. (system base)", "Q": "p.u.", "KP": "p.u. (PLL proportional gain)",
+         "KI": "1/s (PLL integral gain)", "U": "p.u.", "J": "s (virtual inertia)",
+         "D": "p.u. (damping)"}
+
+
+def case_info(c) -> dict:
+    """Everything a user needs to address a case from the command line (no formatting)."""
+    params = []
+    for kind, devs in (("gfl", c.gfl), ("gfm", c.gfm)):
+        for k, d in enumerate(devs):
+            for attr in (("P", "Q", "KP", "KI") if kind == "gfl" else ("P", "U", "J", "D")):
+                params.append({"key": f"{kind}{k + 1}.{attr}", "device": d.name, "bus": d.bus,
+                               "value": getattr(d, attr), "unit": UNITS[attr]})
+    params.append({"key": "slack.U", "device": "slack", "bus": c.slack.bus, "value": c.slack.U,
+                   "unit": "p.u."})
+    faults = []
+    for name, f in c.faults.items():
+        d = {"name": name, "type": type(f).__name__}
+        d.update({k: (str(v) if isinstance(v, complex) else v) for k, v in f.__dict__.items()
+                  if k != "name"})
+        faults.append(d)
+    return {"case": c.name, "variant": c.variant_name, "file": c.file,
+            "description": c.description, "network": c.network.source,
+            "buses": int(c.network.n_bus), "branches": int(c.network.f_bus.size),
+            "S_base": c.base.S_base, "f": c.base.f,
+            "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus} for d in c.gfl]
+                        + [{"kind": "GFM", "name": d.name, "bus": d.bus} for d in c.gfm]
+                        + [{"kind": "slack", "name": "infinite bus", "bus": c.slack.bus}]),
+            "parameters": params, "faults": faults,
+            "variants": {k: {"description": v.description, "params": dict(v.params)}
+                         for k, v in c.variants.items()},
+            "contingency_lists": ["bus-faults (every bus)", "line-trips (fault-and-trip)"]}
+
+
+def print_cases(rows) -> None:
+    from rich.table import Table
+
+    con = _console()
+    t = Table("case", "GFL", "GFM", "SG", "buses", "faults", "variants", "description",
+              title="Bundled cases")
+    for r in rows:
+        t.add_row(r["name"], str(r["n_gfl"]), str(r["n_gfm"]), str(r["n_sg"]), str(r["buses"]),
+                  ", ".join(r["faults"]), ", ".join(r["variants"]) or "-", r["description"])
+    con.print(t)
+
+
+def print_info(d) -> None:
+    from rich.table import Table
+
+    con = _console()
+    con.print(f"[bold]{d['case']}[/bold] / {d['variant']}: {d['description']}", soft_wrap=True)
+    con.print(f"  file {d['file']}; network {d['network']} ({d['buses']} buses, "
+              f"{d['branches']} branches); S_base {d['S_base']} MVA, f {d['f']} Hz",
+              soft_wrap=True)
+    t = Table("key (--set)", "device", "bus", "value", "unit", title="Parameters")
+    for p in d["parameters"]:
+        t.add_row(p["key"], p["device"], str(p["bus"]), f"{p['value']:g}", p["unit"])
+    con.print(t)
+    t = Table("fault (--fault)", "type", "data", title="Faults")
+    for f in d["faults"]:
+        t.add_row(f["name"], f["type"], ", ".join(f"{k}={v}" for k, v in f.items()
+                                                  if k not in ("name", "type")))
+    con.print(t)
+    if d["variants"]:
+        t = Table("variant (--variant)", "description", "overrides", title="Variants")
+        for k, v in d["variants"].items():
+            t.add_row(k, v["description"], ", ".join(f"{a}={b}" for a, b in v["params"].items()))
+        con.print(t)

@@ -61,6 +61,18 @@ class SimOptions:
     stop_on_settle: bool = True     # end a run early once a whole chunk has settled
     max_num_steps: int = 200000
 
+    def __post_init__(self):
+        for k in ("rtol", "atol", "chunk", "max_chunk", "settle_tol", "settle_angle",
+                  "slip_angle"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ParameterError(f"SimOptions.{k} must be a finite number > 0, got {v!r}")
+        if not (self.chunk_growth >= 1 and self.extend >= 1):
+            raise ParameterError("SimOptions.chunk_growth and .extend must be >= 1")
+        for k in ("points_per_chunk", "fault_points", "max_num_steps"):
+            if int(getattr(self, k)) < 1:
+                raise ParameterError(f"SimOptions.{k} must be >= 1")
+
 
 # --------------------------------------------------------------------------------------
 # scenario: the segments of a fault
@@ -78,8 +90,21 @@ class Scenario:
     sep_post: Equilibrium
 
 
-def scenario(model: Model, fault: Fault, sep: Equilibrium | None = None) -> Scenario:
-    """The fault as data turned into segment parameters; the post-fault SEP included."""
+def resolve_fault(model: Model, fault: Fault | str) -> Fault:
+    """A fault object, or the name of one of the case's faults."""
+    if isinstance(fault, str):
+        faults = model.case.faults
+        if fault not in faults:
+            raise ParameterError(f"{model.case.file}: unknown fault {fault!r}; the case "
+                                 f"defines {sorted(faults)}")
+        return faults[fault]
+    return fault
+
+
+def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -> Scenario:
+    """The fault (an object or a case fault's name) turned into segment parameters; the
+    post-fault SEP included."""
+    fault = resolve_fault(model, fault)
     if not isinstance(fault, (SlackVoltageSag, BusFault, LineOutage)):
         raise ParameterError(f"unknown fault object {fault!r}")
     sep = sep or find_sep(model)
@@ -210,9 +235,9 @@ class Simulator:
     def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
             energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
         if not (t_clear >= 0 and np.isfinite(t_clear)):
-            raise ParameterError(f"t_clear must be >= 0, got {t_clear}")
-        if t_end <= t_clear:
-            raise ParameterError(f"t_end ({t_end}) must exceed t_clear ({t_clear})")
+            raise ParameterError(f"t_clear must be finite and >= 0, got {t_clear}")
+        if not (np.isfinite(t_end) and t_end > t_clear):
+            raise ParameterError(f"t_end ({t_end}) must be finite and exceed t_clear ({t_clear})")
         if self.formulation == "network":
             return self._dae.run(self, sc, t_clear, t_end, energy, with_energy)
         m, o = self.model, self.opt
@@ -578,7 +603,7 @@ class _NetworkDAE:
                        settled_early=settled)
 
 
-def simulate(model: Model, fault: Fault, t_clear: float, t_end: float = 30.0, *,
+def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30.0, *,
              formulation: str = "reduced", pll: str = "paper", options: SimOptions | None = None,
              sep: Equilibrium | None = None, with_energy: bool = True,
              simulator: Simulator | None = None) -> Trajectory:

@@ -157,6 +157,8 @@ def parse_range(text: str) -> np.ndarray:
         if vals.size == 0 or not np.all(np.isfinite(vals)) or np.any(vals < 0):
             raise ValueError
         return vals
-    except ValueError:
+    except ValueError as exc:
+        if isinstance(exc, ParameterError):
+            raise
         raise ParameterError(f"--tc-range expects a:b:step with 0 <= a <= b and step > 0, or a "
                              f"comma list of t_c >= 0; got {text!r}") from None
