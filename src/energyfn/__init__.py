@@ -23,6 +23,7 @@ from .verdict import (CRITERIA, DEFAULT_CRITERION, FaultAnalysis, LocalCertifica
 from .cct import CCTResult, critical_clearing_time
 from .assess import Assessment, assess
 from .validate import Validation, validate
+from .screen import Contingency, ResultTable, ScreenResult, assess_many, contingency_list, screen
 from .sensitivity import Sensitivity, sensitivity
 from .optimize import OptimizeResult, optimize
 
@@ -34,7 +35,8 @@ __all__ = [
     "critical_energy", "find_equilibria", "closest_uep",
     "Outcome", "Simulator", "SimOptions", "Trajectory", "simulate", "CCTResult",
     "CRITERIA", "DEFAULT_CRITERION", "FaultAnalysis", "analyse_fault", "LocalCertificate",
-    "local_certificate", "confirm", "Validation", "validate",
+    "local_certificate", "confirm", "Validation", "validate", "assess_many", "screen",
+    "contingency_list", "Contingency", "ResultTable", "ScreenResult",
     "critical_clearing_time", "Assessment", "assess", "Sensitivity", "sensitivity",
     "OptimizeResult", "optimize",
     "SlackVoltageSag", "BusFault", "LineOutage",

@@ -453,6 +453,71 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
 
 
 @app.command()
+def screen(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+           contingencies: str = typer.Option("bus-faults", "--contingencies",
+                                             help="bus-faults, line-trips (fault-and-trip at "
+                                                  "both ends of every line) or fault names."),
+           tc: Optional[float] = typer.Option(None, "--tc",
+                                              help="Clearing time (s): rank by mu at t_c."),
+           cct_mode: bool = typer.Option(False, "--cct", help="Rank by the energy CCT."),
+           confirm: int = typer.Option(0, "--confirm", min=0,
+                                       help="Simulate the N least secure (and every "
+                                            "uncertified) contingency."),
+           workers: int = typer.Option(1, "--workers", min=1,
+                                       help="Dask LocalCluster workers (1: in-process)."),
+           scheduler: Optional[str] = typer.Option(None, "--scheduler",
+                                                   help="Address of an existing dask "
+                                                        "scheduler (tcp://host:port)."),
+           out: str = typer.Option(..., "--out", help="Output folder (results.sqlite, "
+                                                      "ranking.csv, margins.png)."),
+           resume: bool = typer.Option(False, "--resume", help="Continue a stored screen."),
+           criterion: str = typer.Option("cuep", "--criterion", help="cuep, uep or min."),
+           variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+           json_out: bool = JsonOpt) -> None:
+    """Screen a contingency list: energy margins ranked, the least secure simulated."""
+    from .errors import EnergyfnError, ParameterError
+
+    try:
+        if (tc is None) == (not cct_mode):
+            raise ParameterError("give exactly one of --tc T or --cct")
+        if workers > 1 or scheduler:
+            try:
+                import dask.distributed  # noqa: F401
+            except ImportError:
+                raise ParameterError("--workers/--scheduler need the distributed extra: "
+                                     "pip install 'energyfn[distributed]'") from None
+        from .screen import screen as run
+
+        c = load(case, variant, set_)
+        prog = _progress()
+        with prog:
+            task = prog.add_task("screening", total=None, info="")
+            r = run(c, contingencies, out, t_clear=tc, criterion=criterion, confirm=confirm,
+                    workers=workers, scheduler=scheduler, resume=resume,
+                    on_progress=lambda ph, k, n: prog.update(task, completed=k, total=n,
+                                                             info=ph))
+        try:
+            from .plot import plot_margins
+
+            plot_margins(r.ranking, f"{out}/margins.png",
+                         title=f"{c.name}/{c.variant_name}: {contingencies}"
+                               + (f", t_c = {tc} s" if tc is not None else ", energy CCT"))
+        except EnergyfnError as exc:      # no matplotlib: everything else is written
+            typer.echo(f"note: no figure ({exc})", err=True)
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    if json_out:
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "contingencies": contingencies, "t_clear": tc, "criterion": criterion,
+                    **r.to_dict()})
+        return
+    from .report import print_screen
+
+    print_screen(c, r, tc)
+
+
+@app.command()
 def check(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
           variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
           points: int = typer.Option(100, "--points", min=1, max=100000,

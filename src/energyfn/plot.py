@@ -119,3 +119,31 @@ def plot_sweep(x, ys: dict, path, xlabel, title=""):
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     return _save(plt, fig, path, title)
+
+
+def plot_margins(table, path, title=""):
+    """Horizontal bars of the screening margins, least secure at the top; uncertified rows
+    drawn as hatched 'no certificate' bars."""
+    plt = _plt()
+    rows = list(table.rows)
+    names = [r["contingency"] for r in rows]
+    vals = [r["margin"] for r in rows]
+    finite = [v for v in vals if v is not None and np.isfinite(v)]
+    lo = min(finite + [0.0])
+    hi = max(finite + [1.0])
+    fig, ax = plt.subplots(figsize=(7, 0.28 * len(rows) + 1.2))
+    y = np.arange(len(rows))[::-1]
+    for yi, r, v in zip(y, rows, vals):
+        if v is None:
+            ax.barh(yi, lo if lo < 0 else -0.1, color="white", edgecolor="grey", hatch="//")
+            ax.text(0, yi, " no certificate", va="center", fontsize=7, color="grey")
+        elif not np.isfinite(v):
+            ax.barh(yi, hi, color="tab:green", alpha=0.35)
+            ax.text(hi, yi, " no exit", va="center", fontsize=7, color="grey")
+        else:
+            ax.barh(yi, v, color="tab:red" if r["predicted"] == "unstable" else "tab:green")
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(y)
+    ax.set_yticklabels(names, fontsize=7)
+    ax.set_xlabel("margin: (t_exit − t_c)/t_c at t_c, or the energy CCT (s)")
+    return _save(plt, fig, path, title)

@@ -277,3 +277,26 @@ def print_info(d) -> None:
         for k, v in d["variants"].items():
             t.add_row(k, v["description"], ", ".join(f"{a}={b}" for a, b in v["params"].items()))
         con.print(t)
+
+
+def print_screen(case, r, tc) -> None:
+    from rich.table import Table
+
+    con = _console()
+    key = "(t_exit - t_c)/t_c" if tc is not None else "energy CCT (s)"
+    t = Table("rank", "contingency", key, "mu", "energy verdict", "V_cr", "exit", "simulated",
+              "note",
+              title=f"{case.name}/{case.variant_name}: contingencies, least secure first")
+    for row in r.ranking.rows:
+        m = row["margin"]
+        sim = row["simulated"] or (f"CCT {row['cct_simulation']:.4f} s"
+                                   if row.get("cct_simulation") else "")
+        ms = "n/a" if m is None else ("no exit" if m == float("inf") else f"{m:.4f}")
+        t.add_row(str(row["rank"]), row["contingency"], ms,
+                  "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
+                  str(row["exit_reason"] or ""), sim, row["error"] or "")
+    con.print(t)
+    con.print(f"{r.computed} computed now, {r.confirmed} simulated; store {r.out}/results.sqlite,"
+              f" ranking {r.out}/ranking.csv", soft_wrap=True)
+    for m in r.skipped:
+        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)

@@ -231,9 +231,10 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
     model = sim.model
     N = model.N
     sep = sc.sep_post
-    idx = list(range(0, fo.t.size, 5)) + [fo.t.size - 1]
+    # coarse pass every 50 samples (50 ms), then the samples in between, every 5
+    coarse = list(range(0, fo.t.size, 50)) + [fo.t.size - 1]
     prev = None
-    for k in idx:
+    for k in coarse:
         if not _returns(model, sep, fo.x[k, :N]):
             break
         prev = k
@@ -243,6 +244,11 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
     if prev is None:
         return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
                               "the post-fault reduced angle flow")
+    for j in range(prev + 5, k, 5):
+        if not _returns(model, sep, fo.x[j, :N]):
+            k = j
+            break
+        prev = j
     # bisection on the fault-on trajectory between the samples prev (inside) and k (outside)
     ta, tb = fo.t[prev], fo.t[k]
     da, db = fo.x[prev, :N], fo.x[k, :N]

@@ -1,0 +1,434 @@
+"""Batch assessment and contingency screening.
+
+* :func:`assess_many`: every t_c of every fault from one dense fault-on trajectory per fault
+  (V_cr once per post-fault network: ``critical_energy`` is memoised on the model),
+  simulations only where asked. Returns a :class:`ResultTable`.
+* :func:`contingency_list`: every bus fault, every fault-and-trip (a fault at one end of a
+  line cleared by tripping it; lines whose trip islands a bus are reported and skipped), or
+  named faults of the case.
+* :func:`screen`: every contingency assessed by energy (the verdict at t_c, or the energy
+  CCT), ranked by margin, the N least secure and every uncertified one confirmed by
+  simulation; in-process, or in parallel on Dask (a LocalCluster of K workers, or an
+  existing scheduler). Rows are written one by one to an SQLite store in the output folder,
+  so an interrupted screen resumes (``resume=True``) without recomputing or duplicating
+  anything. Each worker builds the model once; results do not depend on the number of
+  workers or the order of completion.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .errors import EnergyfnError, ParameterError
+from .faults import BusFault, Fault
+from .model import Model
+
+
+# --------------------------------------------------------------------------------------
+# a small table
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ResultTable:
+    """Rows of plain values (one dict per row), with ``to_pandas`` and ``to_csv``."""
+
+    rows: tuple[dict, ...]
+    columns: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def column(self, name: str) -> list:
+        return [r.get(name) for r in self.rows]
+
+    def to_pandas(self):
+        try:
+            import pandas as pd
+        except ImportError as exc:   # pragma: no cover - pandas is optional
+            raise ParameterError("to_pandas needs pandas (pip install pandas)") from exc
+        return pd.DataFrame(list(self.rows), columns=list(self.columns))
+
+    def to_csv(self, path) -> None:
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow(["" if r.get(c) is None else
+                            (repr(r[c]) if isinstance(r[c], float) else r[c])
+                            for c in self.columns])
+
+
+ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "V_cr", "V_cr_source", "V_tc", "V_max",
+                  "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
+                  "simulated")
+
+
+def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
+                criterion: str | None = None, confirm_mode: str = "auto",
+                simulate: bool = False, t_end: float = 30.0) -> ResultTable:
+    """``assess`` for every fault x t_c, sharing one fault-on trajectory per fault."""
+    from .assess import assess
+    from .energy import energy_function
+    from .simulate import Simulator, resolve_fault, scenario
+    from .verdict import DEFAULT_CRITERION, analyse_fault
+
+    tcs = [float(t) for t in tc_values]
+    if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
+        raise ParameterError(f"t_c values must be finite and >= 0, got {tcs!r}")
+    sim = Simulator(model)
+    rows = []
+    for f in faults:
+        fault = resolve_fault(model, f)
+        name = f if isinstance(f, str) else fault.name
+        sc = scenario(model, fault)
+        E = energy_function(model, sc.sep_post)
+        fa = analyse_fault(sim, sc, E, criterion or DEFAULT_CRITERION,
+                           t_max=max(2.0, 1.5 * max(tcs)))
+        for tc in tcs:
+            a = assess(model, fault, tc, simulate, confirm_mode=confirm_mode, t_end=t_end,
+                       simulator=sim, analysis=fa)
+            d = a.to_dict()
+            rows.append({"fault": name, "t_clear": tc, "criterion": a.criterion,
+                         "V_cr": a.V_cr, "V_cr_source": a.source, "V_tc": a.V_tc,
+                         "V_max": a.V_max, "mu": a.mu, "t_exit": a.t_exit,
+                         "exit_reason": a.exit_reason, "energy_verdict": a.energy_verdict,
+                         "predicted": d["predicted"], "basis": a.basis,
+                         "simulated": a.simulated})
+    return ResultTable(tuple(rows), ASSESS_COLUMNS)
+
+
+# --------------------------------------------------------------------------------------
+# contingencies
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Contingency:
+    name: str
+    fault: Fault
+
+
+DEVICE_ZF = 0.01j     # a bolted fault cannot ground an inverter's own terminal
+
+
+def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contingency], list[str]]:
+    """``bus-faults`` | ``line-trips`` | comma list of the case's fault names.
+
+    Faults are bolted (``z_f``), except at a bus that holds an inverter, where z_f = j0.01
+    p.u. (a bolted fault there would short the inverter's own terminal). Returns the
+    contingencies and notes (trips that island a bus are skipped, device buses noted)."""
+    from .network import build_ybus
+    from .faults import LineOutage
+    from .errors import NetworkError
+
+    net = case.network
+    dev = {d.bus for d in (*case.gfl, *case.gfm)}
+
+    def zf(bus):
+        return DEVICE_ZF if (bus in dev and z_f == 0) else z_f
+
+    if spec == "bus-faults":
+        notes = [f"bus {b} holds an inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
+                 for b in sorted(dev) if z_f == 0]
+        return [Contingency(f"bus{b}", BusFault(int(b), zf(int(b)), name=f"bus{b}"))
+                for b in net.bus.tolist() if int(b) != case.slack.bus], notes
+    if spec == "line-trips":
+        out, skipped, seen = [], [], set()
+        for k in range(net.f_bus.size):
+            if net.status[k] <= 0:
+                continue
+            fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
+            if (fb, tb) in seen:
+                continue
+            seen.add((fb, tb))
+            try:
+                build_ybus(case, LineOutage(fb, tb))
+            except NetworkError as exc:
+                skipped.append(f"line {fb}-{tb} skipped: {exc}")
+                continue
+            for bus, end in ((fb, "from"), (tb, "to")):
+                if bus == case.slack.bus:
+                    continue
+                nm = f"fault{bus}_trip{fb}-{tb}"
+                out.append(Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb))))
+        return out, skipped
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    unknown = [n for n in names if n not in case.faults]
+    if unknown or not names:
+        raise ParameterError(f"--contingencies: use bus-faults, line-trips or fault names of "
+                             f"the case ({sorted(case.faults)}); unknown: {unknown or spec!r}")
+    return [Contingency(n, case.faults[n]) for n in names], []
+
+
+# --------------------------------------------------------------------------------------
+# the work of one contingency (runs in a worker)
+# --------------------------------------------------------------------------------------
+_MODELS: dict = {}          # per-process cache: each worker builds a case's model once
+
+
+def _model_for(case) -> Model:
+    from .model import build_model
+
+    key = (case.file, case.variant_name, repr(case.param_values()))
+    if key not in _MODELS:
+        _MODELS.clear()
+        _MODELS[key] = build_model(case)
+    return _MODELS[key]
+
+
+def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -> dict:
+    """Energy assessment of one contingency: the verdict at t_clear, or the energy CCT."""
+    import time
+
+    from threadpoolctl import threadpool_limits
+
+    from .energy import energy_function
+    from .simulate import Simulator, scenario
+    from .verdict import analyse_fault
+
+    t0 = time.perf_counter()
+    row = {"key": cont.name, "contingency": cont.name, "fault": repr(cont.fault),
+           "t_clear": t_clear, "criterion": criterion}
+    with threadpool_limits(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model)
+            sc = scenario(model, cont.fault)
+            E = energy_function(model, sc.sep_post)
+            fa = analyse_fault(sim, sc, E, criterion,
+                               t_max=max(2.0, 1.5 * (t_clear or 0.0)))
+            row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
+                       cct_energy=fa.cct_energy, exit_reason=fa.exit.reason if fa.exit else None,
+                       messages="; ".join(fa.messages))
+            if t_clear is not None:
+                from .assess import assess
+
+                a = assess(model, cont.fault, t_clear, confirm_mode="never", simulator=sim,
+                           analysis=fa)
+                row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
+                           energy_verdict=a.energy_verdict)
+            row["error"] = None
+        except EnergyfnError as exc:
+            row.update(certified=False, error=f"{type(exc).__name__}: {exc}")
+    row["seconds_energy"] = time.perf_counter() - t0
+    return row
+
+
+def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
+    """Simulation of one contingency: the outcome at t_clear, or the simulated CCT."""
+    import time
+
+    from threadpoolctl import threadpool_limits
+
+    from .cct import cct_simulation
+    from .simulate import Simulator, scenario
+
+    t0 = time.perf_counter()
+    out = {}
+    with threadpool_limits(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model)
+            sc = scenario(model, cont.fault)
+            if t_clear is not None:
+                out["simulated"] = sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value
+            else:
+                out["cct_simulation"] = cct_simulation(sim, sc)[0]
+        except EnergyfnError as exc:
+            out["simulated_error"] = f"{type(exc).__name__}: {exc}"
+    out["seconds_simulation"] = time.perf_counter() - t0
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# the store
+# --------------------------------------------------------------------------------------
+class Store:
+    """One row per contingency in SQLite (``results.sqlite`` in the output folder); every
+    row is committed as it arrives."""
+
+    def __init__(self, folder: Path, meta: dict, resume: bool):
+        folder.mkdir(parents=True, exist_ok=True)
+        self.path = folder / "results.sqlite"
+        if self.path.exists() and not resume:
+            raise ParameterError(f"{self.path} exists: pass --resume to continue that screen, "
+                                 f"or choose another --out")
+        self.db = sqlite3.connect(self.path)
+        self.db.execute("CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT)")
+        self.db.execute("CREATE TABLE IF NOT EXISTS results (key TEXT PRIMARY KEY, row TEXT)")
+        self.db.execute("CREATE TABLE IF NOT EXISTS confirm (key TEXT PRIMARY KEY, row TEXT)")
+        old = dict(self.db.execute("SELECT k, v FROM meta").fetchall())
+        mj = json.dumps(meta, sort_keys=True)
+        if old and old.get("meta") != mj:
+            raise ParameterError(f"{self.path} holds a screen with other inputs ({old.get('meta')}); "
+                                 f"choose another --out")
+        self.db.execute("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
+        self.db.commit()
+
+    def done(self, table: str = "results") -> dict:
+        return {k: json.loads(v) for k, v in
+                self.db.execute(f"SELECT key, row FROM {table}").fetchall()}
+
+    def put(self, key: str, row: dict, table: str = "results") -> None:
+        self.db.execute(f"INSERT OR IGNORE INTO {table} VALUES (?, ?)",
+                        (key, json.dumps(row, default=_jsonable)))
+        self.db.commit()
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return str(v)
+
+
+# --------------------------------------------------------------------------------------
+# the screen
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScreenResult:
+    ranking: ResultTable
+    skipped: tuple[str, ...]
+    out: Path
+    computed: int                    # rows computed in this call (0 on a complete resume)
+    confirmed: int
+    messages: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_dict(self) -> dict:
+        return {"out": str(self.out), "computed": self.computed, "confirmed": self.confirmed,
+                "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
+
+
+RANK_COLUMNS = ("rank", "contingency", "margin", "predicted", "V_cr", "V_cr_source", "mu",
+                "V_tc", "cct_energy", "exit_reason", "simulated", "cct_simulation", "error",
+                "seconds_energy", "seconds_simulation", "fault")
+
+
+def _margin(r: dict, t_clear) -> float:
+    """Larger is more secure; -inf when uncertified. With t_c: the relative time margin to
+    the first exit, (t_exit - t_c) / t_c (> 0 stable, < 0 unstable; +inf: no exit found);
+    without: the energy CCT itself."""
+    if r.get("error") or not r.get("certified"):
+        return -np.inf
+    t_exit = r.get("cct_energy")
+    if t_clear is None:
+        return float(t_exit) if t_exit is not None else np.inf
+    if t_exit is None:
+        return np.inf
+    return (float(t_exit) - t_clear) / t_clear if t_clear > 0 else np.inf
+
+
+def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
+    """Run ``fn(*task)`` for every task; ``on_result(task, result)`` in the calling process,
+    as results arrive. In-process for one worker, else on Dask."""
+    if not tasks:
+        return
+    if workers <= 1 and scheduler is None:
+        for t in tasks:
+            on_result(t, fn(*t))
+        return
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    client = Client(scheduler if scheduler is not None else cluster)
+    try:
+        groups = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
+        futs = {client.submit(_run_chunk, fn, g, pure=False, retries=2): g for g in groups}
+        for fut in as_completed(futs):
+            for t, res in zip(futs[fut], fut.result()):
+                on_result(t, res)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_chunk(fn, group):
+    return [fn(*t) for t in group]
+
+
+def screen(case, contingencies, out, *, t_clear: float | None = None,
+           criterion: str | None = None, confirm: int = 0, workers: int = 1,
+           scheduler: str | None = None, resume: bool = False,
+           on_progress: Callable[[str, int, int], None] | None = None,
+           stop_after: int | None = None) -> ScreenResult:
+    """Screen ``contingencies`` (a spec string for :func:`contingency_list`, or a list of
+    :class:`Contingency`) of ``case``: the energy verdict at ``t_clear`` (or the energy CCT
+    when None), ranked by margin, the ``confirm`` least secure and every uncertified one
+    simulated. ``stop_after`` interrupts after that many new rows (tests of resume)."""
+    from .verdict import DEFAULT_CRITERION
+
+    criterion = criterion or DEFAULT_CRITERION
+    if t_clear is not None and not (np.isfinite(t_clear) and t_clear >= 0):
+        raise ParameterError(f"--tc must be finite and >= 0, got {t_clear}")
+    if workers < 1 or confirm < 0:
+        raise ParameterError("--workers must be >= 1 and --confirm >= 0")
+    skipped: list[str] = []
+    if isinstance(contingencies, str):
+        conts, skipped = contingency_list(case, contingencies)
+        spec = contingencies
+    else:
+        conts = list(contingencies)
+        spec = ",".join(c.name for c in conts)
+    meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
+            "contingencies": spec, "t_clear": t_clear, "criterion": criterion}
+    store = Store(Path(out), meta, resume)
+    try:
+        done = store.done()
+        todo = [(case, c, t_clear, criterion) for c in conts if c.name not in done]
+        count = {"n": 0}
+
+        def got(task, row):
+            store.put(task[1].name, row)
+            count["n"] += 1
+            if on_progress:
+                on_progress("energy", len(done) + count["n"], len(conts))
+            if stop_after is not None and count["n"] >= stop_after:
+                raise KeyboardInterrupt("stop_after")
+
+        _run(screen_one, todo, workers, scheduler, got)
+        rows = store.done()
+        order = sorted(conts, key=lambda c: (_margin(rows[c.name], t_clear), c.name))
+        # confirmation: the N least secure and every uncertified one
+        pick = [c for c in order if _margin(rows[c.name], t_clear) == -np.inf]
+        pick += [c for c in order if c not in pick][:confirm]
+        cdone = store.done("confirm")
+        ctodo = [(case, c, t_clear) for c in pick if c.name not in cdone]
+        cnt2 = {"n": 0}
+
+        def got2(task, res):
+            store.put(task[1].name, res, "confirm")
+            cnt2["n"] += 1
+            if on_progress:
+                on_progress("simulation", len(cdone) + cnt2["n"], len(pick))
+
+        _run(confirm_one, ctodo, workers, scheduler, got2)
+        cdone = store.done("confirm")
+    finally:
+        store.close()
+    ranking = []
+    for k, c in enumerate(order):
+        r = dict(rows[c.name])
+        r.update(cdone.get(c.name, {}))
+        m = _margin(r, t_clear)
+        if t_clear is not None:
+            pred = ("uncertified" if m == -np.inf else r.get("energy_verdict"))
+        else:
+            pred = "uncertified" if m == -np.inf else "certified"
+        r.update(rank=k + 1, margin=None if m == -np.inf else m, predicted=pred)
+        ranking.append({col: r.get(col) for col in RANK_COLUMNS})
+    table = ResultTable(tuple(ranking), RANK_COLUMNS)
+    table.to_csv(Path(out) / "ranking.csv")
+    return ScreenResult(table, tuple(skipped), Path(out), count["n"], len(cdone))

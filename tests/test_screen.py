@@ -1,0 +1,82 @@
+"""Batch assessment and contingency screening: assess_many vs per-point assess, resume after
+an interruption, 1 vs 2 Dask workers, the V_cr cache."""
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.screen import assess_many, contingency_list, screen
+
+
+def test_assess_many_equals_per_point_assess(model1):
+    tcs = [0.03, 0.06, 0.075, 0.09, 0.2]
+    t = assess_many(model1, ["ug_sag", "bus4_fault"], tcs)
+    assert len(t) == 10
+    for row in t:
+        a = energyfn.assess(model1, row["fault"], row["t_clear"])      # from scratch
+        for k in ("V_tc", "V_max", "V_cr", "t_exit"):
+            assert row[k] == pytest.approx(getattr(a, k), rel=1e-9, abs=1e-12), k
+        assert (row["mu"] is None) == (a.mu is None)
+        if a.mu is not None:
+            assert row["mu"] == pytest.approx(a.mu, rel=1e-9, abs=1e-12)
+        assert row["predicted"] == a.predicted and row["basis"] == a.basis
+    df = t.to_pandas()
+    assert list(df.columns)[:3] == ["fault", "t_clear", "criterion"] and len(df) == 10
+
+
+def test_vcr_cache_is_keyed_by_parameters(model1, sep1):
+    ce1 = energyfn.critical_energy(model1, sep1)
+    assert energyfn.critical_energy(model1, sep1) is ce1            # same network, params
+    m2 = model1.with_params({"gfm.P": [0.6, 0.6]})
+    ce2 = energyfn.critical_energy(m2, energyfn.find_sep(m2))
+    assert ce2 is not ce1 and abs(ce2.V_uep - ce1.V_uep) > 1e-3
+
+
+def test_contingency_lists(case1):
+    bus, notes = contingency_list(case1, "bus-faults")
+    assert len(bus) == 13 and all(c.fault.bus != 1 for c in bus)
+    assert {c.fault.bus for c in bus if c.fault.z_f != 0} == {2, 3, 6, 8}    # device buses
+    trips, skipped = contingency_list(case1, "line-trips")
+    assert any("7-8" in s and "GFL2" in s for s in skipped)                 # radial: skipped
+    assert all(c.fault.trip is not None for c in trips)
+    named, _ = contingency_list(case1, "ug_sag,bus4_fault")
+    assert [c.name for c in named] == ["ug_sag", "bus4_fault"]
+    with pytest.raises(energyfn.ParameterError):
+        contingency_list(case1, "nope")
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if not k.startswith("seconds")} for r in rows]
+
+
+def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
+    ref = screen(case1, "bus-faults", tmp_path / "ref", t_clear=0.07, confirm=1)
+    with pytest.raises(KeyboardInterrupt):
+        screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, stop_after=4)
+    with pytest.raises(energyfn.ParameterError, match="resume"):
+        screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1)
+    again = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
+    assert again.computed == 9                                  # only what was missing
+    assert _strip(again.ranking.rows) == _strip(ref.ranking.rows)
+    done = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
+    assert done.computed == 0 and len(done.ranking) == 13
+    import sqlite3
+
+    n = sqlite3.connect(tmp_path / "cut" / "results.sqlite").execute(
+        "SELECT COUNT(*) FROM results").fetchone()[0]
+    assert n == 13                                              # no duplicate rows
+    # the ranking is by margin, least secure first; the unstable ones were simulated
+    m = [r["margin"] for r in ref.ranking.rows]
+    assert all(a <= b for a, b in zip(m, m[1:]))
+    first = ref.ranking.rows[0]
+    assert first["predicted"] == "unstable" and first["simulated"] == "pole_slip"
+    assert (tmp_path / "ref" / "ranking.csv").read_text().count("\n") == 14
+
+
+def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path):
+    pytest.importorskip("dask.distributed")
+    conts, _ = contingency_list(case1, "bus-faults")
+    conts = conts[:6]
+    a = screen(case1, conts, tmp_path / "w1", t_clear=0.07)
+    b = screen(case1, conts, tmp_path / "w2", t_clear=0.07, workers=2)
+    assert _strip(a.ranking.rows) == _strip(b.ranking.rows)
