@@ -25,8 +25,9 @@ def test_reduced_ode_equals_full_network_dae(model1, fault):
 
 def test_pi_pll_jumps_at_the_switch_paper_pll_does_not(model1):
     f = model1.case.faults["bus4_fault"]
-    paper = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="paper")
-    pi = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="pi")
+    paper = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="paper",
+                     with_energy=True)
+    pi = simulate(model1, f, 0.07, t_end=1.0, formulation="network", pll="pi", with_energy=True)
     wl = slice(4, 6)
     assert np.allclose(paper.extra["x_clear_minus"][wl], paper.x_clear[wl], atol=1e-12)
     jump = pi.x_clear[wl] - pi.extra["x_clear_minus"][wl]
@@ -104,8 +105,9 @@ def test_smib_cct_equals_equal_area_criterion(tmp_path):
 
 def test_outcomes_and_csv(model1, tmp_path):
     f = model1.case.faults["ug_sag"]
-    ok = simulate(model1, f, 0.05)
+    ok = simulate(model1, f, 0.05, with_energy=True)
     bad = simulate(model1, f, 0.12)
+    assert bad.V is None                                  # energy only when asked
     assert ok.outcome == Outcome.returned_to_sep
     assert bad.outcome == Outcome.pole_slip and bad.t[-1] < 30.0     # stopped early
     assert np.all(np.isfinite(ok.V)) and ok.V[0] == pytest.approx(0.0, abs=1e-12)

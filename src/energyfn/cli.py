@@ -380,6 +380,7 @@ def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled
         from .simulate import SimOptions
 
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
+                 with_energy=True,
                  options=SimOptions(rtol=rtol, atol=atol))
         V_cr = None
         if plot_path:

@@ -41,6 +41,7 @@ class Outcome(str, Enum):
 
 
 STABLE_OUTCOMES = (Outcome.returned_to_sep,)
+EXPAND_MAX_N = 50           # expand the reduced ODE to SX for IDAS up to this many inverters
 
 
 @dataclass(frozen=True)
@@ -216,7 +217,9 @@ class Simulator:
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
-                 "max_num_steps": self.opt.max_num_steps, "expand": True})
+                 "max_num_steps": self.opt.max_num_steps,
+                 # SX expansion pays at small N; at 200 inverters it built 12.7x slower
+                 "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
 
     def integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
@@ -605,9 +608,12 @@ class _NetworkDAE:
 
 def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30.0, *,
              formulation: str = "reduced", pll: str = "paper", options: SimOptions | None = None,
-             sep: Equilibrium | None = None, with_energy: bool = True,
+             sep: Equilibrium | None = None, with_energy: bool = False,
              simulator: Simulator | None = None) -> Trajectory:
-    """Simulate ``fault`` applied at t = 0 from the pre-fault SEP and cleared at ``t_clear``."""
+    """Simulate ``fault`` applied at t = 0 from the pre-fault SEP and cleared at ``t_clear``.
+
+    ``with_energy=True`` adds V, lambda_min(M) and r_max along the trajectory (costly on
+    large systems: only when asked)."""
     sim = simulator or Simulator(model, formulation, pll, options)
     sc = scenario(model, fault, sep)
     return sim.run(sc, t_clear, t_end, with_energy=with_energy)

@@ -1,0 +1,76 @@
+"""Screening benchmark: contingencies per second for 1 and 2 workers, energy screening
+against simulation screening of the same list (what a user would otherwise run: the
+simulated CCT by bisection, or one 30 s simulation per contingency at t_c).
+
+    python benchmarks/bench_screen.py [--case ieee14_mixed] [--contingencies line-trips]
+
+Every row is timed from a cold start of the call (cluster start-up, model builds and V_cr
+included); the energy screen of the same list is also timed warm (second call in-process,
+V_cr memoised per post-fault network).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import energyfn
+from energyfn.cct import cct_simulation
+from energyfn.screen import contingency_list, screen
+from energyfn.simulate import Simulator, scenario
+
+
+def sim_screen(case, conts, t_clear):
+    model = energyfn.build_model(case)
+    sim = Simulator(model)
+    out = []
+    for c in conts:
+        sc = scenario(model, c.fault)
+        if t_clear is None:
+            out.append(cct_simulation(sim, sc)[0])
+        else:
+            out.append(sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", default="ieee14_mixed")
+    ap.add_argument("--contingencies", default="line-trips")
+    a = ap.parse_args(argv)
+    case = energyfn.load_case(a.case)
+    if case.default_variant:
+        case = case.variant(case.default_variant)
+    conts, _ = contingency_list(case, a.contingencies)
+    rows = []
+    tmp = Path(tempfile.mkdtemp())
+    for mode, tc in (("t_c = 0.07 s", 0.07), ("CCT", None)):
+        for w in (1, 2):
+            d = tmp / f"{mode[:3]}{w}"
+            t0 = time.perf_counter()
+            screen(case, conts, d, t_clear=tc, workers=w)
+            t = time.perf_counter() - t0
+            rows.append((f"energy screen, {mode}, {w} worker(s), cold", t, len(conts)))
+        shutil.rmtree(tmp / "warm", ignore_errors=True)
+        t0 = time.perf_counter()
+        screen(case, conts, tmp / "warm", t_clear=tc)       # models/V_cr of this process
+        rows.append((f"energy screen, {mode}, 1 worker, warm", time.perf_counter() - t0,
+                     len(conts)))
+        shutil.rmtree(tmp / "warm", ignore_errors=True)
+        t0 = time.perf_counter()
+        sim_screen(case, conts, tc)
+        rows.append((f"simulation screen, {mode}, 1 process", time.perf_counter() - t0,
+                     len(conts)))
+    shutil.rmtree(tmp, ignore_errors=True)
+    print(f"# {a.case}, {a.contingencies}: {len(conts)} contingencies\n")
+    print("| task | time (s) | contingencies/s |")
+    print("|---|---|---|")
+    for lab, t, n in rows:
+        print(f"| {lab} | {t:.2f} | {n / t:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
