@@ -208,3 +208,28 @@ def test_bad_case_files_get_named_errors(tmp_path):
     with pytest.raises(energyfn.NetworkError, match="GFL2"):
         energyfn.simulate(m, energyfn.LineOutage(7, 8), 0.05)
     assert energyfn.simulate(m, "ug_sag", 0.05, 2.0).outcome == energyfn.Outcome.returned_to_sep
+
+
+def _documented_keys(command):
+    """The key list of ``command`` in docs/cli.md (the line '`command` — keys: ...')."""
+    import re
+    from helpers import MODELS
+
+    text = (MODELS.parent / "docs" / "cli.md").read_text()
+    m = re.search(rf"^`{command}` — keys: (.*?)\.\n", text, re.S | re.M)
+    return set(re.findall(r"`(\w+)`", m.group(1)))
+
+
+@pytest.mark.parametrize("argv,command", [
+    (["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.06", "--json"], "assess"),
+    (["cct", "ieee9_mixed", "--fault", "bus7_fault", "--json"], "cct"),
+    (["validate", "ieee9_mixed", "--faults", "bus7_fault", "--tc-range", "0.05,0.2",
+      "--json"], "validate"),
+    (["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--t-end", "1",
+      "--json"], "simulate"),
+    (["check", "ieee9_mixed", "--points", "5", "--json"], "check"),
+])
+def test_json_keys_are_the_documented_ones(argv, command):
+    r = runner.invoke(app, argv)
+    assert r.exit_code == 0, r.output
+    assert set(json.loads(r.output)) == _documented_keys(command)

@@ -15,8 +15,9 @@ app = typer.Typer(add_completion=True, no_args_is_help=True,
                        "energy function. CASE is a TOML path or a bundled case name "
                        "(energyfn cases lists them).")
 
-VariantOpt = typer.Option(None, "--variant", help="Named variant of the case (e.g. case2).")
-SetOpt = typer.Option(None, "--set", "-s",
+VariantOpt = typer.Option(None, "--variant", metavar="NAME",
+                          help="Named variant of the case (e.g. case2).")
+SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
                       help="Parameter override key=value, repeatable (gfm.D=10,10.5; gfl2.KI=30).")
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON.")
 
@@ -115,7 +116,7 @@ def cases(json_out: bool = JsonOpt) -> None:
 
 
 @app.command()
-def info(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def info(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
          variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
          json_out: bool = JsonOpt) -> None:
     """Devices with buses, parameters with values and units, variants and faults of a case."""
@@ -136,7 +137,7 @@ def info(case: str = typer.Argument(..., help="Case TOML path or bundled name.")
 
 
 @app.command()
-def sep(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def sep(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         json_out: bool = JsonOpt) -> None:
     """Pre-fault stable equilibrium point (SEP) and its small-signal spectrum."""
@@ -165,7 +166,7 @@ def sep(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
 
 
 @app.command()
-def ueps(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def ueps(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
          variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
          exhaustive: bool = typer.Option(False, "--exhaustive",
                                          help="Add a Sobol multistart over [-pi, pi)^N."),
@@ -197,7 +198,7 @@ def ueps(case: str = typer.Argument(..., help="Case TOML path or bundled name.")
 
 
 @app.command()
-def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         criterion: str = typer.Option("uep", "--criterion",
                                       help="uep (closest-UEP candidate, the paper's tables), "
@@ -261,7 +262,8 @@ def vcr(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
     print_vcr(c, ce, fa)
 
 
-FaultOpt = typer.Option(..., "--fault", "-f", help="Name of a fault defined in the case file.")
+FaultOpt = typer.Option(..., "--fault", "-f", metavar="NAME",
+                        help="Name of a fault defined in the case file.")
 
 
 def _progress():
@@ -275,7 +277,7 @@ def _progress():
 
 
 @app.command()
-def assess(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
            fault: str = FaultOpt,
            tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
            simulate: bool = typer.Option(False, "--simulate",
@@ -313,7 +315,7 @@ def assess(case: str = typer.Argument(..., help="Case TOML path or bundled name.
 
 
 @app.command()
-def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
         fault: str = FaultOpt,
         method: str = typer.Option("both", "--method", help="simulation, energy or both."),
         tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
@@ -353,7 +355,7 @@ def cct(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
 
 
 @app.command("simulate")
-def simulate_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
                  fault: str = FaultOpt,
                  tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
                  t_end: float = typer.Option(30.0, "--t-end", help="Horizon (s)."),
@@ -415,7 +417,7 @@ def _sep(model):
 
 
 @app.command()
-def validate(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
              faults: str = typer.Option(..., "--faults", help="Comma list of fault names."),
              tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range",
                                           help="a:b:step or a comma list of t_c (s)."),
@@ -454,7 +456,7 @@ def validate(case: str = typer.Argument(..., help="Case TOML path or bundled nam
 
 
 @app.command()
-def screen(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
            contingencies: str = typer.Option("bus-faults", "--contingencies",
                                              help="bus-faults, line-trips (fault-and-trip at "
                                                   "both ends of every line) or fault names."),
@@ -519,7 +521,7 @@ def screen(case: str = typer.Argument(..., help="Case TOML path or bundled name.
 
 
 @app.command()
-def check(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def check(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
           variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
           points: int = typer.Option(100, "--points", min=1, max=100000,
                                      help="Number of check points (SEP, UEPs, trajectory, "
@@ -575,7 +577,7 @@ def study(which: str = typer.Argument("paper", help="Which study: paper."),
 
 
 @app.command("sensitivity")
-def sensitivity_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
                     fault: str = FaultOpt,
                     tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
                     params: str = typer.Option("gfm.D,gfl.KP", "--params",
@@ -606,7 +608,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., help="Case TOML path or bund
 
 
 @app.command("optimize")
-def optimize_cmd(case: str = typer.Argument(..., help="Case TOML path or bundled name."),
+def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
                  objective: str = typer.Option(..., "--objective",
                                                help="max-mu, max-cct, min-damping or max-margin."),
                  fault: Optional[List[str]] = typer.Option(None, "--fault", "-f",
