@@ -564,6 +564,10 @@ def study(which: str = typer.Argument("paper", help="Which study: paper."),
     if which != "paper":
         _fail(EnergyfnError(f"unknown study {which!r}; available: paper"))
     try:
+        import matplotlib  # noqa: F401  (checked before any work starts)
+    except ImportError:
+        _fail(EnergyfnError("study paper draws figures: pip install 'energyfn[plot]'"))
+    try:
         from .study import paper_study
 
         prog = _progress()
