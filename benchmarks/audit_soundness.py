@@ -155,6 +155,34 @@ def run_scenario(args):
     return out
 
 
+def vdot_sign(case_name: str, samples: int = 4000, seed: int = 0) -> dict:
+    """Fraction of random states of {V < V_cr} ∩ Omega (V_cr: the closest UEP, else the
+    boundary candidate) where the exact dV/dt > 0
+    (and where the paper's approximate one is): V is not a Lyapunov function there."""
+    import energyfn
+    from energyfn.energy import energy_function
+
+    m = energyfn.build_model(energyfn.load_case(case_name))
+    s = energyfn.find_sep(m)
+    E = energy_function(m, s)
+    ce = energyfn.critical_energy(m, s)
+    V_cr = ce.V_uep if ce.V_uep is not None else ce.value
+    rng = np.random.default_rng(seed)
+    N = m.N
+    inside = pos = pos_paper = 0
+    for _ in range(samples):
+        y = np.concatenate([rng.normal(size=N), 0.02 * rng.normal(size=N)]) * rng.uniform()
+        x = s.x + y
+        if E.V(x) >= V_cr or not E.in_omega(x[:N]):
+            continue
+        inside += 1
+        d = E.Vdot(x)
+        pos += d["exact"] > 0
+        pos_paper += d["paper"] > 0
+    return {"case": case_name, "V_cr": V_cr, "inside": inside, "exact_pos": pos,
+            "paper_pos": pos_paper}
+
+
 def category(v, stable):
     if v == "uncertified":
         return "uncertified"
@@ -184,6 +212,12 @@ def main(argv=None):
         results = [run_scenario(p) for p in plan]
     wall = time.perf_counter() - t0
     report(results, wall, a)
+    print("\nexact dV/dt > 0 inside {V < V_cr(uep)} ∩ Omega (random states, nominal case):")
+    for key in sorted({p[0] for p in plan}):
+        d = vdot_sign(key)
+        print(f"  {d['case']}: {d['exact_pos']} of {d['inside']} points "
+              f"({100 * d['exact_pos'] / max(d['inside'], 1):.0f} %); the paper's "
+              f"approximate V-dot > 0 at {d['paper_pos']}")
 
 
 def report(results, wall, a):
