@@ -26,3 +26,16 @@ def write_case(tmp_path: Path, gfl_buses=(), gfm_buses=(), slack_bus=1, extra=""
     p = tmp_path / "adhoc.toml"
     p.write_text("\n".join(lines) + "\n" + extra)
     return p
+
+
+SMIB_M = ("function mpc = smib\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
+          "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 1 0 0 0 0 1 1 0 0 1 1.1 0.9;\n];\n"
+          "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n];\n"
+          "mpc.branch = [\n1 2 0.01 0.2 0 0 0 0 0 0 1 -360 360;\n];\n")
+
+
+def write_smib(tmp_path: Path, **gfm_kw) -> Path:
+    """One GFM on bus 2 of a two-bus network (r + jx = 0.01 + j0.2), infinite bus at bus 1."""
+    net = tmp_path / "smib.m"
+    net.write_text(SMIB_M)
+    return write_case(tmp_path, gfm_buses=(2,), network=str(net), gfm_kw=gfm_kw)

@@ -9,7 +9,7 @@ from scipy.optimize import brentq
 import energyfn
 from energyfn.cct import cct_simulation, critical_clearing_time
 from energyfn.simulate import Outcome, Simulator, SimOptions, scenario, simulate
-from helpers import write_case
+from helpers import write_case, write_smib
 
 
 @pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault", energyfn.BusFault(9, 0.02 + 0.1j),
@@ -64,13 +64,7 @@ def test_idas_matches_scipy_post_fault(model1, sep1):
 
 def test_smib_cct_equals_equal_area_criterion(tmp_path):
     """Single undamped GFM on the infinite bus, U_g -> 0: closed-form energy balance."""
-    net = tmp_path / "smib.m"
-    net.write_text("function mpc = smib\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
-                   "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 1 0 0 0 0 1 1 0 0 1 1.1 0.9;\n];\n"
-                   "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n];\n"
-                   "mpc.branch = [\n1 2 0.01 0.2 0 0 0 0 0 0 1 -360 360;\n];\n")
-    case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,), network=str(net),
-                                         gfm_kw={"D": 0.0, "P": 0.8}))
+    case = energyfn.load_case(write_smib(tmp_path, D=0.0, P=0.8))
     model = energyfn.build_model(case)
     sep = energyfn.find_sep(model, require_stable=False)      # D = 0: marginally stable
     assert np.max(np.abs(sep.eigenvalues.real)) < 1e-9

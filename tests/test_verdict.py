@@ -12,7 +12,7 @@ from energyfn.energy import energy_function
 from energyfn.simulate import Outcome, SimOptions, Simulator, classify, scenario
 from energyfn.validate import validate
 from energyfn.verdict import (analyse_fault, confirm, first_exit, local_certificate)
-from helpers import write_case
+from helpers import write_smib
 
 
 @pytest.fixture(scope="module")
@@ -60,13 +60,7 @@ def test_smib_first_exit_equals_equal_area_cct(tmp_path):
     """Single undamped GFM on the infinite bus (V is the exact swing energy): the controlling
     UEP is the closed-form UEP 2 phi - delta_s and the first-exit CCT equals the equal-area
     CCT computed independently from the energy balance."""
-    net = tmp_path / "smib.m"
-    net.write_text("function mpc = smib\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
-                   "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 1 0 0 0 0 1 1 0 0 1 1.1 0.9;\n];\n"
-                   "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n];\n"
-                   "mpc.branch = [\n1 2 0.01 0.2 0 0 0 0 0 0 1 -360 360;\n];\n")
-    case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,), network=str(net),
-                                         gfm_kw={"D": 0.0, "P": 0.8}))
+    case = energyfn.load_case(write_smib(tmp_path, D=0.0, P=0.8))
     model = energyfn.build_model(case)
     sep = energyfn.find_sep(model, require_stable=False)
     rn = model.network

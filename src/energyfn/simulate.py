@@ -282,27 +282,25 @@ def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: S
     once settled; a run still decaying at t_end goes on up to o.extend * t_end (slow modes,
     small damping). ``step(T)`` integrates one chunk of length T. Returns (slipped, settled)."""
     t0 = t_clear
-    slipped = settled = False
-    for T in chunks(t_end - t_clear, o):
+
+    def advance(T):
+        """One chunk; True once the run has slipped or settled."""
+        nonlocal t0
         tt, xx = step(T)
         ts.append(t0 + tt)
         xs.append(xx)
         t0 += T
-        slipped = o.stop_on_slip and _slipped(xx, sep, N, o)
-        settled = not slipped and o.stop_on_settle and _settled(xx, sep, N, o)
+        slip = bool(o.stop_on_slip and _slipped(xx, sep, N, o))
+        return slip, bool(not slip and o.stop_on_settle and _settled(xx, sep, N, o))
+
+    for T in chunks(t_end - t_clear, o):
+        slipped, settled = advance(T)
         if slipped or settled:
             return slipped, settled
-    while t0 < o.extend * t_end - 1e-9 and _decaying(np.concatenate(ts), np.vstack(xs), N,
-                                                     t_clear):
-        T = min(o.max_chunk, o.extend * t_end - t0)
-        tt, xx = step(T)
-        ts.append(t0 + tt)
-        xs.append(xx)
-        t0 += T
-        slipped = o.stop_on_slip and _slipped(xx, sep, N, o)
-        settled = not slipped and o.stop_on_settle and _settled(xx, sep, N, o)
-        if slipped or settled:
-            break
+    slipped = settled = False
+    while not (slipped or settled) and t0 < o.extend * t_end - 1e-9 and \
+            _decaying(np.concatenate(ts), np.vstack(xs), N, t_clear):
+        slipped, settled = advance(min(o.max_chunk, o.extend * t_end - t0))
     return slipped, settled
 
 
