@@ -1,7 +1,6 @@
 """Batch assessment and contingency screening: assess_many vs per-point assess, resume after
 an interruption, 1 vs 2 Dask workers, the V_cr cache."""
 
-import numpy as np
 import pytest
 
 import energyfn

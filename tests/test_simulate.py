@@ -9,7 +9,7 @@ from scipy.optimize import brentq
 import energyfn
 from energyfn.cct import cct_simulation, critical_clearing_time
 from energyfn.simulate import Outcome, Simulator, SimOptions, scenario, simulate
-from helpers import write_case, write_smib
+from helpers import write_smib
 
 
 @pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault", energyfn.BusFault(9, 0.02 + 0.1j),

@@ -11,7 +11,7 @@ import energyfn
 from energyfn.energy import energy_function
 from energyfn.simulate import Outcome, SimOptions, Simulator, classify, scenario
 from energyfn.validate import validate
-from energyfn.verdict import (analyse_fault, confirm, first_exit, local_certificate)
+from energyfn.verdict import analyse_fault, confirm, local_certificate
 from helpers import write_smib
 
 

@@ -8,7 +8,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import brentq
 
-from .critical import CriticalEnergy, critical_energy
+from .critical import CriticalEnergy
 from .energy import EnergyFunction, energy_function
 from .errors import ParameterError
 from .faults import Fault
