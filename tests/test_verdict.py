@@ -98,7 +98,8 @@ def test_controlling_uep_is_an_equilibrium_on_the_exit_side(model1, sag):
     # the independent residual of the model at the CUEP is zero
     assert np.max(np.abs(model1.eval_f(eq.x, eq.p, eq.iref, eq.net))) < 1e-8
     # it is the GFM2 flip (up to a 2 pi copy of a GFL angle), as the closest UEP
-    assert abs(eq.delta[3] - fa.critical.uep.delta[3]) < 1e-6
+    uep = energyfn.critical_energy(model1, sc.sep_post).uep
+    assert abs(eq.delta[3] - uep.delta[3]) < 1e-6
     assert fa.V_cr == pytest.approx(E.V(eq.x))
 
 

@@ -306,8 +306,10 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
                     "fault": fault, **a.to_dict(),
-                    "candidates": {"V_uep": a.critical.V_uep, "V_boundary": a.critical.V_boundary,
-                                   "V_cuep": a.analysis.cuep.V if a.analysis.cuep else None}})
+                    "candidates": {
+                        "V_uep": a.critical.V_uep if a.critical else None,
+                        "V_boundary": a.critical.V_boundary if a.critical else None,
+                        "V_cuep": a.analysis.cuep.V if a.analysis.cuep else None}})
         return
     from .report import print_assessment
 

@@ -276,11 +276,12 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
                     rule: str = "lowest_type1_in_omega", exhaustive: bool = False,
                     energy: EnergyFunction | None = None,
                     equilibria: list[EquilibriumInfo] | None = None,
-                    boundary: bool = True) -> CriticalEnergy:
+                    boundary: bool | None = True) -> CriticalEnergy:
     """V_cr by the UEP candidate (``"uep"``, default) or eq. (39) literally (``"min"``).
 
-    Both candidates are always computed and reported (unless ``boundary=False``, which skips
-    the dOmega NLP, for sweeps); ``active`` names the lower one.
+    Both candidates are computed and reported; ``boundary=False`` skips the dOmega NLP (for
+    sweeps), ``boundary=None`` computes it only where it is used (criterion ``min``, or no
+    UEP candidate to take); ``active`` names the lower one.
     """
     if criterion not in ("uep", "min"):
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
@@ -305,6 +306,8 @@ def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria
     V_uep = uep.V if uep else None
     if uep is None:
         msgs.append(f"no UEP satisfies the selection rule '{rule}'")
+    if boundary is None:
+        boundary = criterion == "min" or uep is None
     bm = boundary_minimum(model, sep, E) if boundary else None
     V_b = bm.value if bm else None
     if bm and bm.message:

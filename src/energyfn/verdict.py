@@ -463,7 +463,8 @@ class FaultAnalysis:
     criterion: str
     V_cr: float | None              # None: uncertified (see messages)
     source: str | None              # which candidate V_cr is: "cuep", "uep" or "boundary"
-    critical: CriticalEnergy        # the fault-independent candidates, always reported
+    critical: CriticalEnergy | None  # the fault-independent candidates (None: not needed,
+    #                                  the controlling UEP was found)
     cuep: ControllingUEP | None
     fault_on: FaultOn
     exit: Exit | None
@@ -500,21 +501,37 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         from .errors import ParameterError
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
     model = sim.model
-    ce = critical or critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
-                                     energy=E)
-    msgs = list(ce.messages)
-    fo = fault_on(sim, sc, E, t_max, stop_V=None if criterion == "cuep" else ce.value)
-    cu = None
-    V_cr, source = ce.value, ce.active if criterion == "min" else (
-        "uep" if ce.V_uep is not None else "boundary")
+    msgs: list[str] = []
+
+    def fixed():
+        """The fault-independent candidates (dOmega only where it is used)."""
+        return critical or critical_energy(model, sc.sep_post,
+                                           "min" if criterion == "min" else "uep", energy=E,
+                                           boundary=None)
+
+    ce = cu = None
     if criterion == "cuep":
+        fo = fault_on(sim, sc, E, t_max)
         cu = controlling_uep(sim, sc, E, fo)
         if cu.V is not None and cu.V > 0:
             V_cr, source = cu.V, "cuep"
+            ce = critical
         else:
+            ce = fixed()
+            msgs += list(ce.messages)
             msgs.append(f"no controlling UEP ({cu.message or 'V(CUEP) <= 0'}): V_cr falls back "
                         f"to the closest-UEP candidate")
-    if model.n and ce.sep_lambda_min is not None and ce.sep_lambda_min <= 0:
+            V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
+    else:
+        ce = fixed()
+        msgs += list(ce.messages)
+        fo = fault_on(sim, sc, E, t_max, stop_V=ce.value)
+        V_cr, source = ce.value, ce.active if criterion == "min" else (
+            "uep" if ce.V_uep is not None else "boundary")
+    if model.n and E.lambda_min(sc.sep_post.delta) <= 0:
+        if not any("outside Omega" in m for m in msgs):
+            msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no "
+                        "certificate")
         V_cr = None
     if V_cr is not None and V_cr <= 0:
         msgs.append(f"V_cr = {V_cr:.4g} <= 0 certifies nothing: uncertified")
