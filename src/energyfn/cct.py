@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .critical import CriticalEnergy
 from .energy import EnergyFunction, energy_function
@@ -79,41 +78,15 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
 
 
 def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
-               t_max: float = 5.0, chunk: float = 0.1, points: int = 50) -> float | None:
-    """First t at which V(x_fault(t)) reaches V_cr on the fault-on trajectory.
+               t_max: float = 5.0) -> float | None:
+    """First t at which V(x_fault(t)) reaches V_cr on the fault-on trajectory (V alone: the
+    quantity the sensitivities differentiate; the verdict's first exit also watches Omega
+    and the angles, docs/method.md C10). Dense output, cubic Hermite root with the exact
+    dV/dt; None if V stays below V_cr up to ``t_max``."""
+    from .verdict import fault_on, first_exit
 
-    One integration per ``chunk`` of dense output (2 ms spacing by default), V evaluated in
-    one mapped call, and the crossing located on the cubic Hermite interpolant built from V
-    and its exact derivative grad V . f_fault at the two bracketing samples.
-    """
-    iref = sc.sep_pre.iref
-    x = sc.sep_pre.x.copy()
-    if E.V(x) >= V_cr:
-        return 0.0
-    b = E._bound
-    Vmap = E.mapped("V", points + 1)
-    t0 = 0.0
-    while t0 < t_max - 1e-12:
-        ts, xs = sim.integrate(x, chunk, sc.p_fault, iref, sc.net_fault, points)
-        X = np.vstack([x[None, :], xs]).T
-        T = np.concatenate([[0.0], ts])
-        V = np.asarray(Vmap(X, *b)[0]).ravel()
-        k = int(np.argmax(V >= V_cr))
-        if V[k] >= V_cr:
-            dV = [float(np.dot(np.asarray(E.fns.grad_V(X[:, j], *b)).ravel(),
-                               np.asarray(E.model.f(X[:, j], sc.p_fault, iref, sc.net_fault)).ravel()))
-                  for j in (k - 1, k)]
-            h = T[k] - T[k - 1]
-            v0, v1, d0, d1 = V[k - 1], V[k], dV[0] * h, dV[1] * h
-
-            def herm(s, v0=v0, v1=v1, d0=d0, d1=d1):
-                return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
-                        + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - V_cr)
-
-            return t0 + T[k - 1] + h * brentq(herm, 0.0, 1.0, xtol=1e-12)
-        x = xs[-1]
-        t0 += chunk
-    return None
+    fo = fault_on(sim, sc, E, t_max, stop_slip=np.inf, stop_V=V_cr)
+    return first_exit(fo, V_cr, require_omega=False, slip=np.inf).t
 
 
 def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:

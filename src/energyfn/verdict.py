@@ -64,8 +64,8 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
              stop_V: float | None = None) -> FaultOn:
     """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
 
-    Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``:
-    nothing after the first exit changes a verdict.
+    Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``
+    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict.
     """
     iref = sc.sep_pre.iref
     x = sc.sep_pre.x.copy()
@@ -81,9 +81,10 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         xs.append(xx)
         x = xx[-1]
         t0 += T
-        if np.max(np.abs(xx[:, :N] - ds)) > stop_slip:
-            if stop_V is None or np.max(np.asarray(Vmap(xx.T, *E._bound)[0])) >= stop_V:
-                break
+        turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
+        reached = stop_V is None or np.max(np.asarray(Vmap(xx.T, *E._bound)[0])) >= stop_V
+        if turned and reached:
+            break
     t = np.concatenate(ts)
     X = np.vstack(xs)
     V, lam, _ = energy_along(E, X, with_rmax=False)
