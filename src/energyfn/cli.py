@@ -377,22 +377,33 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .cct import resolve_fault
         from .critical import critical_energy
         from .model import build_model
+        from .simulate import Simulator, scenario
         from .simulate import simulate as run
 
         c = load(case, variant, set_)
         model = build_model(c)
         from .simulate import SimOptions
 
+        opts = SimOptions(rtol=rtol, atol=atol,
+                          points_per_chunk=1000 if plot_path else 100)   # 0.5 ms for figures
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
-                 with_energy=True,
-                 options=SimOptions(rtol=rtol, atol=atol))
+                 with_energy=True, options=opts)
         V_cr = None
         if plot_path:
+            from .energy import energy_function
             from .plot import plot_trajectories
+            from .verdict import analyse_fault
 
-            V_cr = critical_energy(model, _sep(model)).value
-            plot_trajectories([tr], plot_path, V_cr=V_cr,
-                              title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
+            sc = scenario(model, resolve_fault(model, fault))
+            E = energy_function(model, sc.sep_post)
+            ce = critical_energy(model, sc.sep_post, energy=E)
+            fa = analyse_fault(Simulator(model), sc, E, "cuep", critical=ce)
+            cands = {"V_cr (cuep)": fa.V_cr, "V_uep": ce.V_uep, "V_boundary": ce.V_boundary}
+            V_cr = fa.V_cr
+            uep = fa.cuep.eq.delta if fa.cuep and fa.cuep.eq is not None else (
+                ce.uep.delta if ce.uep else None)
+            plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
+                              uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
         if out:
             tr.to_csv(out)
     except EnergyfnError as exc:

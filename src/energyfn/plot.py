@@ -32,32 +32,59 @@ def _short(name: str) -> str:
     return name.replace("delta_", "δ").replace("omega_", "ω")
 
 
-def plot_trajectories(trajs, path, labels=None, V_cr=None, title=""):
-    """Phase portraits delta-omega per inverter and V(t) with V_cr dashed (Figs. 7-9)."""
+def plot_trajectories(trajs, path, labels=None, V_cr=None, title="", *, candidates=None,
+                      sep=None, uep=None):
+    """Phase portraits delta-omega per inverter and V(t) (Figs. 7-9).
+
+    Marks the clearing time (dotted line and a dot on each curve), the SEP (x) and a UEP (+)
+    in the phase planes, every V_cr candidate given in ``candidates`` ({label: value}, or
+    ``V_cr`` alone) as dashed lines; a run that slipped is clipped so that the stable runs
+    keep the axes (its angles beyond 2 pi are cut, the clip is said in the legend)."""
     plt = _plt()
     trajs = list(trajs)
     labels = labels or [f"t_c = {tr.t_clear:.3f} s" for tr in trajs]
     N = len(trajs[0].state_names) // 2
     ncol = N + 1
     fig, axes = plt.subplots(1, ncol, figsize=(3.2 * ncol, 3.2))
+    ref = sep if sep is not None else trajs[0].x[0, :N]
+    shown = []                      # V on the drawn (clipped) part of each run
     for tr, lab in zip(trajs, labels):
+        keep = np.all(np.abs(tr.x[:, :N] - ref) < 2 * np.pi, axis=1)
+        cut = not np.all(keep)
+        stop = int(np.argmin(keep)) if cut else tr.t.size
+        lab2 = lab + (" (clipped at 2π)" if cut else "")
+        k = tr.i_clear
         for i in range(N):
             ax = axes[i]
-            ax.plot(tr.x[:, i], tr.x[:, N + i], lw=0.8, label=lab)
+            line, = ax.plot(tr.x[:stop, i], tr.x[:stop, N + i], lw=0.8, label=lab2)
+            if k < stop:
+                ax.plot(tr.x[k, i], tr.x[k, N + i], "o", ms=3, color=line.get_color())
             ax.set_xlabel(_short(tr.state_names[i]) + " (rad)")
             ax.set_ylabel(_short(tr.state_names[N + i]) + " (p.u.)")
         if tr.V is not None:
-            axes[-1].plot(tr.t, tr.V, lw=0.9, label=lab)
-    if V_cr is not None:
-        axes[-1].axhline(V_cr, ls="--", color="brown", label=f"V_cr = {V_cr:.3f}")
+            axes[-1].plot(tr.t[:stop], tr.V[:stop], lw=0.9, label=lab2)
+            axes[-1].axvline(tr.t_clear, ls=":", lw=0.7, color="grey")
+            shown.append((cut, tr.V[:max(stop, 1)]))
+    for i in range(N):
+        axes[i].plot(ref[i], 0.0, "kx", ms=6, label="SEP" if i == 0 else None)
+        if uep is not None:
+            axes[i].plot(uep[i], 0.0, "k+", ms=8, label="UEP" if i == 0 else None)
+    cands = dict(candidates or ({} if V_cr is None else {"V_cr": V_cr}))
+    for (lab, v), ls in zip(cands.items(), ("--", "-.", ":")):
+        if v is not None:
+            axes[-1].axhline(v, ls=ls, color="brown", lw=0.9, label=f"{lab} = {v:.3f}")
     axes[-1].set_xlabel("t (s)")
     axes[-1].set_ylabel("V (p.u.)")
     tmax = max(min(tr.t[-1], 5.0) for tr in trajs)
     axes[-1].set_xlim(0, tmax)
-    vmax = max(np.nanmax(np.clip(tr.V, None, 3 * (V_cr or 10))) for tr in trajs if tr.V is not None)
-    axes[-1].set_ylim(min(-0.5, axes[-1].get_ylim()[0]), vmax * 1.1)
-    axes[-1].legend(fontsize=7)
-    axes[0].legend(fontsize=7)
+    Vs = [v for cut, v in shown if not cut] or [v for _, v in shown]
+    if Vs:
+        top = max([np.nanmax(v) for v in Vs] + [v for v in cands.values() if v is not None])
+        low = min([np.nanmin(v) for v in Vs] + [0.0])
+        pad = 0.08 * (top - low + 1e-9)
+        axes[-1].set_ylim(low - pad, top + pad)
+    axes[-1].legend(fontsize=6)
+    axes[0].legend(fontsize=6)
     return _save(plt, fig, path, title)
 
 
