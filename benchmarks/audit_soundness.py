@@ -8,8 +8,9 @@ line end cleared by tripping the line). For each scenario the simulated CCT (bis
 1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
 log-uniform draws in [0.5, 4] x CCT are simulated
 (30 s, extended while still decaying) as the reference. Every energy criterion gives its
-verdict by first exit; the default verdict (criterion cuep, confirm=auto) confirms each
-energy-stable verdict by a post-fault simulation that must reach the certified ellipsoid.
+verdict by first exit; the confirmed verdicts (criterion cuep or pebs, confirm=auto) confirm
+each energy-stable verdict by a post-fault simulation that must reach the certified
+ellipsoid.
 Each false stable is re-simulated at rtol 1e-10 before it is counted.
 
     python benchmarks/audit_soundness.py [--scenarios 14=400,9=300,39=300] [--workers 2]
@@ -37,7 +38,7 @@ import numpy as np  # noqa: E402
 CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_mixed"}
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
-VERDICTS = ("cuep", "uep", "min", "default")
+VERDICTS = ("cuep", "pebs", "uep", "min", "cuep+confirm", "pebs+confirm")
 KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
 
 _W: dict = {}
@@ -116,7 +117,7 @@ def run_scenario(args):
     out = {"case": case_name, "k": k, "fault": repr(fault), "load": load, "cct": cct,
            "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
     cert = None
-    for crit in ("cuep", "uep", "min"):
+    for crit in ("cuep", "pebs", "uep", "min"):
         try:
             fa = analyse_fault(sim, sc, E, crit, t_max=max(2.0, 4.5 * (cct or 0)))
         except EnergyfnError as exc:
@@ -126,9 +127,9 @@ def run_scenario(args):
             continue
         out["verdicts"][crit] = [fa.predicted(tc) for tc in tcs]
         out["cct_energy"][crit] = fa.cct_energy if fa.certified else None
-        if crit == "cuep":
+        if crit in ("cuep", "pebs"):
             dv = []
-            for tc, ev in zip(tcs, out["verdicts"]["cuep"]):
+            for tc, ev in zip(tcs, out["verdicts"][crit]):
                 if ev != "stable":
                     dv.append(ev)
                     continue
@@ -136,7 +137,7 @@ def run_scenario(args):
                 c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert)
                 dv.append("stable" if c.certified else
                           ("unstable" if c.certified is False else "uncertified"))
-            out["verdicts"]["default"] = dv
+            out["verdicts"][f"{crit}+confirm"] = dv
     t2 = time.perf_counter()
     # every false stable re-checked with a tighter integration before it is counted
     fine = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
@@ -242,7 +243,7 @@ def report(results, wall, a):
             for r in rs:
                 for vv, st in zip(r["verdicts"].get(v, []), r["ref"]):
                     c[category(vv, st)] += 1
-            label = "default (cuep + confirm)" if v == "default" else f"{v} (energy only)"
+            label = f"{v} (confirmed)" if "+" in v else f"{v} (energy only)"
             print(f"| {case} | {label} | " + " | ".join(
                 f"**{c[k]}**" if k == "false_stable" else str(c[k]) for k in KEYS) + " |")
     print("\n| case | criterion | certified scenarios | energy CCT / simulated CCT: p10 | median "
@@ -250,7 +251,7 @@ def report(results, wall, a):
     print("|---|---|---|---|---|---|---|")
     for case in list(CASES.values()) + ["all"]:
         rs = [r for r in done if case in ("all", r["case"])]
-        for crit in ("cuep", "uep", "min"):
+        for crit in ("cuep", "pebs", "uep", "min"):
             q = np.array([r["cct_energy"][crit] / r["cct"] for r in rs
                           if r["cct"] and r["cct_energy"].get(crit) is not None])
             if q.size:
@@ -259,7 +260,7 @@ def report(results, wall, a):
                       f"{p[2]:.3f} | {q.max():.3f} |")
     print("\nscenarios whose energy CCT exceeds the simulated CCT by more than the 1 ms "
           "bisection tolerance (energy alone is optimistic there, for some t_c):")
-    for crit in ("cuep", "uep", "min"):
+    for crit in ("cuep", "pebs", "uep", "min"):
         bad = [r for r in done if r["cct"] and r["cct_energy"].get(crit) is not None
                and r["cct_energy"][crit] > r["cct"] + 1e-3]
         print(f"  {crit}: {len(bad)} of {sum(bool(r['cct']) for r in done)}")

@@ -166,6 +166,7 @@ class ControllingUEP:
     V: float | None
     t_exit_point: float | None      # time of the exit point on the fault-on trajectory
     message: str = ""
+    V_exit: float | None = None     # potential energy V(delta, 0) at the exit point (PEBS)
 
 
 FLOW_POINTS = 200
@@ -272,9 +273,9 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
         eq = solve_equilibrium(model, d0, sep.iref, sep.p, sep.net)
         if eq is not None and eq.type >= 1:
             x = np.concatenate([eq.delta, np.zeros(N)])
-            return ControllingUEP(eq, E.V(x), float(ta))
+            return ControllingUEP(eq, E.V(x), float(ta), V_exit=E.V_delta(da))
     return ControllingUEP(None, None, float(ta), "Newton from the minimum gradient point "
-                          "found no UEP")
+                          "found no UEP", V_exit=E.V_delta(da))
 
 
 # --------------------------------------------------------------------------------------
@@ -449,7 +450,7 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
 # --------------------------------------------------------------------------------------
 # one fault, every t_c: the energy analysis shared by assess, cct, validate
 # --------------------------------------------------------------------------------------
-CRITERIA = ("cuep", "uep", "min")
+CRITERIA = ("cuep", "pebs", "uep", "min")
 DEFAULT_CRITERION = "cuep"
 
 
@@ -495,8 +496,9 @@ class FaultAnalysis:
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                   criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
                   critical: CriticalEnergy | None = None) -> FaultAnalysis:
-    """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, falling back to the closest
-    UEP with a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
+    """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
+    energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
+    a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
     the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate."""
     if criterion not in CRITERIA:
         from .errors import ParameterError
@@ -511,17 +513,19 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                                            boundary=None)
 
     ce = cu = None
-    if criterion == "cuep":
+    if criterion in ("cuep", "pebs"):
         fo = fault_on(sim, sc, E, t_max)
         cu = controlling_uep(sim, sc, E, fo)
-        if cu.V is not None and cu.V > 0:
-            V_cr, source = cu.V, "cuep"
+        v = cu.V if criterion == "cuep" else cu.V_exit
+        if v is not None and v > 0:
+            V_cr, source = v, criterion
             ce = critical
         else:
             ce = fixed()
             msgs += list(ce.messages)
-            msgs.append(f"no controlling UEP ({cu.message or 'V(CUEP) <= 0'}): V_cr falls back "
-                        f"to the closest-UEP candidate")
+            what = "controlling UEP" if criterion == "cuep" else "exit point"
+            msgs.append(f"no {what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
+                        f"the closest-UEP candidate")
             V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
     else:
         ce = fixed()
