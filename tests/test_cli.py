@@ -106,7 +106,7 @@ def test_assess_cct_simulate_validate(tmp_path):
                             "--tc-range", "0.05:0.11:0.03", "--json"])
     d = json.loads(r.output)
     assert sum(d["counts"]["ug_sag"]["uep"].values()) == 3
-    assert set(d["counts"]["ug_sag"]) == {"cuep", "uep", "min", "cuep+confirm"}
+    assert set(d["counts"]["ug_sag"]) == {"cuep", "pebs", "uep", "min", d["default"]}
     assert "false_stable" in d
     r = runner.invoke(app, ["assess", "ieee14_mixed", "--fault", "nope", "--tc", "0.05"])
     assert r.exit_code == 2 and "nope" in r.output

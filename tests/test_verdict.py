@@ -41,7 +41,7 @@ def test_first_exit_equals_independent_crossing(model1, sag):
 def test_long_fault_is_unstable_although_V_tc_is_low(model1):
     """Bundled case, sag cleared at 0.28 s: V(t_c) < 0 after the slip (mu > 0 by eq. 41),
     yet the trajectory left the estimate long before: unstable, and the simulation agrees."""
-    for crit in ("cuep", "uep", "min"):
+    for crit in ("cuep", "pebs", "uep", "min"):
         a = energyfn.assess(model1, "ug_sag", 0.28, simulate=True, criterion=crit)
         assert a.V_tc < 0 and a.mu > 1                       # what the old verdict used
         assert a.V_max > a.V_cr and a.t_exit < 0.1

@@ -8,6 +8,8 @@ from typing import List, Optional
 
 import typer
 
+from .conventions import CRITERIA, DEFAULT_CRITERION
+
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
                   rich_markup_mode=None,
@@ -226,10 +228,10 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         c = load(case, variant, set_)
         model = build_model(c)
         fa = None
-        if criterion == "cuep" or fault:
+        if criterion in ("cuep", "pebs") or fault:
             if not fault:
-                raise ParameterError("criterion cuep needs --fault (the controlling UEP is "
-                                     "the UEP of one fault)")
+                raise ParameterError(f"criterion {criterion} needs --fault (it depends on "
+                                     f"the fault)")
             sc = scenario(model, resolve_fault(model, fault))
             E = energy_function(model, sc.sep_post)
             ce = critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
@@ -282,9 +284,10 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
            simulate: bool = typer.Option(False, "--simulate",
                                          help="Also simulate and report the outcome."),
-           criterion: str = typer.Option("cuep", "--criterion",
-                                         help="cuep (the fault's controlling UEP, default), "
-                                              "uep (closest UEP inside Omega) or min (eq. 39)."),
+           criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
+                                         help="cuep (the fault's controlling UEP), pebs (the "
+                                              "potential energy at its exit point), uep "
+                                              "(closest UEP inside Omega) or min (eq. 39)."),
            confirm: str = typer.Option("auto", "--confirm",
                                        help="auto (confirm energy-stable verdicts by a "
                                             "certified post-fault simulation), always, never."),
@@ -321,8 +324,8 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         fault: str = FaultOpt,
         method: str = typer.Option("both", "--method", help="simulation, energy or both."),
         tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
-        criterion: str = typer.Option("cuep", "--criterion",
-                                      help="cuep (default), uep or min (energy CCT)."),
+        criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
+                                      help="cuep, pebs, uep or min (energy CCT)."),
         confirm: bool = typer.Option(True, "--confirm/--no-confirm",
                                      help="Also the largest t_c below the energy CCT confirmed "
                                           "by a certified post-fault simulation."),
@@ -397,8 +400,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
             sc = scenario(model, resolve_fault(model, fault))
             E = energy_function(model, sc.sep_post)
             ce = critical_energy(model, sc.sep_post, energy=E)
-            fa = analyse_fault(Simulator(model), sc, E, "cuep", critical=ce)
-            cands = {"V_cr (cuep)": fa.V_cr, "V_uep": ce.V_uep, "V_boundary": ce.V_boundary}
+            fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
+            cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep, "V_boundary": ce.V_boundary}
             V_cr = fa.V_cr
             uep = fa.cuep.eq.delta if fa.cuep and fa.cuep.eq is not None else (
                 ce.uep.delta if ce.uep else None)
@@ -434,8 +437,8 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
              faults: str = typer.Option(..., "--faults", help="Comma list of fault names."),
              tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range",
                                           help="a:b:step or a comma list of t_c (s)."),
-             criteria: str = typer.Option("cuep,uep,min", "--criteria",
-                                          help="Comma list of criteria (cuep, uep, min)."),
+             criteria: str = typer.Option(",".join(CRITERIA), "--criteria",
+                                          help="Comma list of criteria (cuep, pebs, uep, min)."),
              variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
              json_out: bool = JsonOpt) -> None:
     """Every criterion's verdict (first exit) and the default confirmed verdict beside the
@@ -487,7 +490,8 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            out: str = typer.Option(..., "--out", help="Output folder (results.sqlite, "
                                                       "ranking.csv, margins.png)."),
            resume: bool = typer.Option(False, "--resume", help="Continue a stored screen."),
-           criterion: str = typer.Option("cuep", "--criterion", help="cuep, uep or min."),
+           criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
+                                         help="cuep, pebs, uep or min."),
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
            json_out: bool = JsonOpt) -> None:
     """Screen a contingency list: energy margins ranked, the least secure simulated."""

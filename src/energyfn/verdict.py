@@ -28,6 +28,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 from scipy.optimize import brentq
 
+from .conventions import CRITERIA, DEFAULT_CRITERION
 from .critical import CriticalEnergy, critical_energy
 from .energy import EnergyFunction
 from .equilibria import Equilibrium, solve_equilibrium, wrap
@@ -450,8 +451,6 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
 # --------------------------------------------------------------------------------------
 # one fault, every t_c: the energy analysis shared by assess, cct, validate
 # --------------------------------------------------------------------------------------
-CRITERIA = ("cuep", "pebs", "uep", "min")
-DEFAULT_CRITERION = "cuep"
 
 
 @dataclass(frozen=True)
