@@ -88,6 +88,10 @@ def test_smib_first_exit_equals_equal_area_cct(tmp_path):
     assert fa.source == "cuep" and fa.cuep.eq.delta[0] == pytest.approx(du, abs=1e-9)
     assert fa.V_cr == pytest.approx(W(du, 0.0), rel=1e-9)
     assert fa.cct_energy == pytest.approx(t_eac, abs=1e-5)
+    # in one dimension the exit point is the UEP itself: pebs gives the same CCT
+    fp = analyse_fault(sim, sc, energy_function(model, sep), "pebs")
+    assert fp.source == "pebs" and fp.V_cr == pytest.approx(W(du, 0.0), rel=1e-3)
+    assert fp.cct_energy == pytest.approx(t_eac, abs=1e-4)
 
 
 def test_controlling_uep_is_an_equilibrium_on_the_exit_side(model1, sag):
@@ -140,7 +144,9 @@ def test_uncertified_criterion_does_not_abort_validate():
     per = v.counts["bus16_fault"]
     assert per["min"]["uncertified"] == 5 and v.V_cr["bus16_fault"]["min"] is None
     assert any("uncertified" in m for m in v.messages["bus16_fault"]["min"])
-    for c in ("cuep", "cuep+confirm"):
+    from energyfn.validate import DEFAULT_VERDICT
+
+    for c in ("cuep", DEFAULT_VERDICT):
         assert per[c]["false_stable"] == 0 and per[c]["uncertified"] == 0
     r = energyfn.critical_clearing_time(model, "bus16_fault", "energy", criterion="min")
     assert r.cct_energy is None and not r.certified and r.messages

@@ -2,4 +2,4 @@
 
 CRITERIA = ("cuep", "pebs", "uep", "min")
 # chosen by measurement (benchmarks/audit_soundness.py, docs/method.md C16)
-DEFAULT_CRITERION = "cuep"
+DEFAULT_CRITERION = "pebs"

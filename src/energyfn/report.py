@@ -283,8 +283,8 @@ def print_screen(case, r, tc) -> None:
     from rich.table import Table
 
     con = _console()
-    key = "(t_exit - t_c)/t_c" if tc is not None else "energy CCT (s)"
-    t = Table("rank", "contingency", key, "mu", "energy verdict", "V_cr", "exit", "simulated",
+    key = "(t_exit - t_c)/t_c" if tc is not None else "confirmed CCT (s)"
+    t = Table("rank", "contingency", key, "mu", "verdict", "V_cr", "exit", "simulated",
               "note",
               title=f"{case.name}/{case.variant_name}: contingencies, least secure first")
     for row in r.ranking.rows:

@@ -6,8 +6,9 @@
 * :func:`contingency_list`: every bus fault, every fault-and-trip (a fault at one end of a
   line cleared by tripping it; lines whose trip islands a bus are reported and skipped), or
   named faults of the case.
-* :func:`screen`: every contingency assessed by energy (the verdict at t_c, or the energy
-  CCT), ranked by margin, the N least secure and every uncertified one confirmed by
+* :func:`screen`: every contingency assessed by energy (the verdict at t_c, each
+  energy-stable one confirmed by a short certified post-fault run; or the energy CCT and
+  its confirmed value), ranked by margin, the N least secure and every uncertified one confirmed by
   simulation; in-process, or in parallel on Dask (a LocalCluster of K workers, or an
   existing scheduler). Rows are written one by one to an SQLite store in the output folder,
   so an interrupted screen resumes (``resume=True``) without recomputing or duplicating
@@ -210,10 +211,15 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -
             if t_clear is not None:
                 from .assess import assess
 
-                a = assess(model, cont.fault, t_clear, confirm_mode="never", simulator=sim,
+                # every energy-stable verdict confirmed (a short certified post-fault run)
+                a = assess(model, cont.fault, t_clear, confirm_mode="auto", simulator=sim,
                            analysis=fa)
                 row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
-                           energy_verdict=a.energy_verdict)
+                           energy_verdict=a.energy_verdict, verdict=a.predicted)
+            elif fa.cct_energy is not None:
+                from .cct import cct_confirmed
+
+                row["cct_confirmed"] = cct_confirmed(sim, fa)
             row["error"] = None
         except EnergyfnError as exc:
             row.update(certified=False, error=f"{type(exc).__name__}: {exc}")
@@ -308,23 +314,32 @@ class ScreenResult:
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
 
-RANK_COLUMNS = ("rank", "contingency", "margin", "predicted", "V_cr", "V_cr_source", "mu",
-                "V_tc", "cct_energy", "exit_reason", "simulated", "cct_simulation", "error",
-                "seconds_energy", "seconds_simulation", "fault")
+RANK_COLUMNS = ("rank", "contingency", "margin", "predicted", "energy_verdict", "V_cr",
+                "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
+                "simulated", "cct_simulation", "error", "seconds_energy", "seconds_simulation",
+                "fault")
 
 
 def _margin(r: dict, t_clear) -> float:
     """Larger is more secure; -inf when uncertified. With t_c: the relative time margin to
-    the first exit, (t_exit - t_c) / t_c (> 0 stable, < 0 unstable; +inf: no exit found);
-    without: the energy CCT itself."""
+    the first exit, (t_exit - t_c) / t_c (> 0 stable, < 0 unstable; +inf: no exit found),
+    never above 0 when the confirmation found the case unstable; without t_c: the confirmed
+    CCT (the energy CCT where there is no exit)."""
     if r.get("error") or not r.get("certified"):
         return -np.inf
     t_exit = r.get("cct_energy")
     if t_clear is None:
-        return float(t_exit) if t_exit is not None else np.inf
-    if t_exit is None:
-        return np.inf
-    return (float(t_exit) - t_clear) / t_clear if t_clear > 0 else np.inf
+        if t_exit is None:
+            return np.inf
+        c = r.get("cct_confirmed")
+        return float(c) if c is not None else -np.inf
+    m = np.inf if t_exit is None else (
+        (float(t_exit) - t_clear) / t_clear if t_clear > 0 else np.inf)
+    if r.get("verdict") == "unstable":
+        m = min(m, 0.0)
+    elif r.get("verdict") == "uncertified":
+        m = -np.inf
+    return m
 
 
 def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
@@ -424,7 +439,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         r.update(cdone.get(c.name, {}))
         m = _margin(r, t_clear)
         if t_clear is not None:
-            pred = ("uncertified" if m == -np.inf else r.get("energy_verdict"))
+            pred = "uncertified" if m == -np.inf else r.get("verdict")
         else:
             pred = "uncertified" if m == -np.inf else "certified"
         r.update(rank=k + 1, margin=None if m == -np.inf else m, predicted=pred)

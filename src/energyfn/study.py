@@ -288,7 +288,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         md += ["## Validation: verdicts vs simulation (case 1)", "",
                f"t_c from {tcs[0]:.3f} to {tcs[-1]:.3f} s in 5 ms steps. Every criterion gives "
                f"its verdict by the first exit of the fault-on trajectory (docs/method.md C10); "
-               f"`cuep+confirm` is the default verdict (each energy-stable point confirmed by a "
+               f"`pebs+confirm` is the default verdict (each energy-stable point confirmed by a "
                f"post-fault simulation into the certified ellipsoid, C11).", "",
                _table(["fault", "verdict", "V_cr", "true stable", "FALSE STABLE",
                        "conservative", "true unstable", "uncertified", "energy/sim CCT"], rows),
