@@ -163,7 +163,9 @@ def test_python_dash_m_and_piped_output_does_not_wrap():
                           "--faults", "ug_sag", "--tc-range", "0.05,0.2"],
                          capture_output=True, text=True, env=env, check=True).stdout
     assert "conservative" in out and "…" not in out
-    row = [ln for ln in out.splitlines() if "cuep+confirm" in ln]
+    from energyfn.validate import DEFAULT_VERDICT
+
+    row = [ln for ln in out.splitlines() if DEFAULT_VERDICT in ln]
     assert row and "ug_sag" in row[0]          # one whole row per line
     out = subprocess.run([sys.executable, "-m", "energyfn", "assess", "ieee14_mixed", "--fault",
                           "ug_sag", "--tc", "0.07"], capture_output=True, text=True, env=env,
