@@ -97,17 +97,38 @@ def main():
     t_cct_b, c_lsoda = best(lambda: base.cct(), repeat=1)
     t_en, c_en = best(lambda: cct_energy(sim, sc, E, V_cr))
     t_en_b, c_en_b = best(lambda: base.cct_energy(E, V_cr), repeat=1)
+
+    def whole_energy_cct():
+        """What a user waits for: V_cr of the fault (cold) + first exit + confirmation."""
+        from energyfn.cct import critical_clearing_time
+
+        m2 = energyfn.build_model(energyfn.load_case("ieee14_mixed", "case1"))
+        return critical_clearing_time(m2, "ug_sag", "energy")
+
+    t_all, r_all = best(whole_energy_cct, repeat=1)
+    t_all_w, _ = best(lambda: critical_clearing_time_warm(model), repeat=3)
     rows = [
         ("30 s post-fault simulation (t_c = 0.07)", t_idas, t_lsoda, f"max |x_idas - x_lsoda| = {dev:.1e}"),
         ("simulation CCT (bisection to 1 ms)", t_cct, t_cct_b,
          f"CCT {c_idas:.4f} vs {c_lsoda:.4f} s, {nsim} runs"),
-        ("energy CCT (V(x_fault(t)) = V_cr)", t_en, t_en_b, f"{c_en:.5f} vs {c_en_b:.5f} s"),
+        ("energy CCT (V(x_fault(t)) = V_cr) alone", t_en, t_en_b, f"{c_en:.5f} vs {c_en_b:.5f} s"),
     ]
     print(f"{'task':42s} {'energyfn s':>11s} {'LSODA s':>9s} {'speed-up':>9s}  note")
     for lab, a, b, note in rows:
         print(f"{lab:42s} {a:11.4f} {b:9.4f} {b / a:8.1f}x  {note}")
-    print(f"energy CCT vs simulation CCT (energyfn): {t_cct / t_en:.0f}x faster "
-          f"(target >= 50x); simulation vs LSODA target >= 10x")
+    print(f"energy CCT alone vs simulation CCT (energyfn): {t_cct / t_en:.0f}x faster; "
+          f"simulation vs LSODA target >= 10x")
+    print(f"whole energy CCT of the default verdict (new model, V_cr of the fault, first exit, "
+          f"confirmation): first call {t_all:.3f} s, warm {t_all_w:.3f} s, energy CCT "
+          f"{r_all.cct_energy:.4f} s, confirmed {r_all.cct_confirmed:.4f} s; against the "
+          f"simulation CCT ({t_cct:.3f} s): {t_cct / t_all:.2f}x cold, {t_cct / t_all_w:.2f}x "
+          f"warm")
+
+
+def critical_clearing_time_warm(model):
+    from energyfn.cct import critical_clearing_time
+
+    return critical_clearing_time(model, "ug_sag", "energy")
 
 
 if __name__ == "__main__":
