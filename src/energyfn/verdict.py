@@ -550,5 +550,6 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs))
 
 
-__all__ = ["FaultAnalysis", "analyse_fault", "CRITERIA", "DEFAULT_CRITERION", "FaultOn", "fault_on", "Exit", "first_exit", "ControllingUEP", "controlling_uep",
+__all__ = ["FaultAnalysis", "analyse_fault", "CRITERIA", "DEFAULT_CRITERION", "FaultOn",
+           "fault_on", "Exit", "first_exit", "ControllingUEP", "controlling_uep",
            "LocalCertificate", "local_certificate", "Confirmation", "confirm", "wrap"]
