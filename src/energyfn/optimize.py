@@ -428,8 +428,11 @@ def study_section(out) -> list[str]:
         lmins.append(lm)
         cs.append(r.cct_simulation)
         rows.append([f"{lam:g}", _fmt(lm), _fmt(E.pll_ratio_bound(), 4), _fmt(r.cct_simulation, 4)])
+    bound = energy_function(model, find_sep(model)).pll_ratio_bound()
     plot.plot_sweep(lams, {"λ_min(M(δ^s))": np.array(lmins), "CCT simulation (s)": none2nan(cs)},
-                    out / "sweep_lambda.png", "λ = K_P/K_I", title="U_g sag: sweep of PLL ratio")
+                    out / "sweep_lambda.png", "λ = K_P/K_I", title="U_g sag: sweep of PLL ratio",
+                    logx=True, symlog=("λ_min(M(δ^s))",),
+                    vlines={f"bound (49) = {bound:.4f}": bound})
     md += ["### PLL-ratio sweep (common λ = K_P/K_I)", "",
            _md_table(["λ", "λ_min(M(δ^s))", "bound (49)", "CCT simulation"], rows), "",
            "![lambda sweep](sweep_lambda.png)", "",

@@ -104,14 +104,14 @@ def plot_time_series(trajs, path, labels, title=""):
     return _save(plt, fig, path, title)
 
 
-def plot_energy(trajs, path, labels, V_cr=None, title=""):
+def plot_energy(trajs, path, labels, V_cr=None, title="", V_cr_label="V_cr"):
     """V(t) for several runs with V_cr dashed (Fig. 9, Fig. 13)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for tr, lab in zip(trajs, labels):
         ax.plot(tr.t, tr.V, lw=0.9, label=f"{lab} ({tr.outcome.value})")
     if V_cr is not None:
-        ax.axhline(V_cr, ls="--", color="brown", label=f"V_cr = {V_cr:.3f}")
+        ax.axhline(V_cr, ls="--", color="brown", label=f"{V_cr_label} = {V_cr:.3f}")
     ax.set_xlim(0, max(min(tr.t[-1], 5.0) for tr in trajs))
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V (p.u.)")
@@ -136,15 +136,57 @@ def plot_rmax(trajs, path, labels, title=""):
     return _save(plt, fig, path, title)
 
 
-def plot_sweep(x, ys: dict, path, xlabel, title=""):
-    """Curves of several quantities against one swept parameter (one axis per quantity)."""
+def plot_sweep(x, ys: dict, path, xlabel, title="", *, logx=False, symlog=(), vlines=None):
+    """Curves of several quantities against one swept parameter (one axis per quantity).
+
+    Missing values (no certificate) are marked with a grey x at the bottom of the axis and
+    named in the legend, never dropped silently; quantities in ``symlog`` get a symmetric
+    log axis with the zero line; ``vlines`` ({label: x}) are drawn on every axis."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(ys), figsize=(3.6 * len(ys), 3.2), squeeze=False)
+    x = np.asarray(x, float)
+    fig, axes = plt.subplots(1, len(ys), figsize=(3.8 * len(ys), 3.3), squeeze=False)
     for ax, (lab, y) in zip(axes[0], ys.items()):
-        ax.plot(x, y, "o-", ms=3)
+        y = np.asarray(y, float)
+        ok = np.isfinite(y)
+        ax.plot(x[ok], y[ok], "o-", ms=3)
+        if lab in symlog:
+            lin = np.nanmin(np.abs(y[ok][y[ok] != 0])) if np.any(y[ok] != 0) else 1.0
+            ax.set_yscale("symlog", linthresh=lin)
+            ax.axhline(0, color="k", lw=0.7)
+        if (~ok).any():
+            lo = ax.get_ylim()[0]
+            ax.plot(x[~ok], np.full((~ok).sum(), lo), "x", color="grey", ms=7,
+                    label="no certificate", clip_on=False)
+            ax.legend(fontsize=7)
+        for vl, vx in (vlines or {}).items():
+            ax.axvline(vx, ls="--", color="brown", lw=0.8, label=vl)
+            ax.legend(fontsize=7)
+        if logx:
+            ax.set_xscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
+    return _save(plt, fig, path, title)
+
+
+def plot_overlay(trajs, path, labels, title=""):
+    """One panel per inverter, every run overlaid (the paper's Fig. 10 style); angles are
+    wrapped to (-pi, pi] so that runs that keep slipping stay readable."""
+    plt = _plt()
+    trajs = list(trajs)
+    N = min(len(tr.state_names) // 2 for tr in trajs)
+    fig, axes = plt.subplots(N, 1, figsize=(7, 1.9 * N), squeeze=False, sharex=True)
+    for i in range(N):
+        ax = axes[i, 0]
+        for tr, lab in zip(trajs, labels):
+            w = np.angle(np.exp(1j * tr.x[:, i]))
+            ax.plot(tr.t, w, lw=0.8, label=f"{lab}: {_short(tr.state_names[i])} "
+                                            f"({tr.outcome.value})")
+        ax.axvline(trajs[0].t_clear, ls=":", color="grey", lw=0.7)
+        ax.set_ylim(-np.pi, np.pi)
+        ax.set_ylabel(f"inverter {i + 1}\nangle (rad, wrapped)", fontsize=8)
+        ax.legend(fontsize=6, loc="upper right")
+    axes[-1, 0].set_xlabel("t (s)")
     return _save(plt, fig, path, title)
 
 

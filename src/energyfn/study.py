@@ -179,7 +179,8 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         sep = find_sep(model)
         ce = critical_energy(model, sep)
         E = energy_function(model, sep)
-        sim = Simulator(model, options=SimOptions(stop_on_settle=False))
+        # 1 ms post-fault samples: the first swing is drawn smooth
+        sim = Simulator(model, options=SimOptions(stop_on_settle=False, points_per_chunk=500))
         sc = scenario(model, model.case.faults["ug_sag"], sep)
         cct = results.get("case1", {}).get("cct_simulation") or 0.084
         tcs = [0.05, 0.07, round(cct, 3), round(cct + 0.002, 3)]
@@ -227,8 +228,9 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
             ok = [t for t in trs if t is not None]
             labs = [f"mixed (D = {D})", "all-GFL"][:len(ok)]
             tag = "fig10" if D == (3.0, 3.5) else "fig11"
-            plot.plot_time_series(ok, out / f"{tag}_mixed_vs_allgfl.png", labs,
-                                  title=f"U_g sag, t_c = 0.10 s, GFM damping {D}")
+            plot.plot_overlay(ok, out / f"{tag}_mixed_vs_allgfl.png", labs,
+                              title=f"U_g sag, t_c = 0.10 s, GFM damping {D}: inverter by "
+                                    f"inverter, mixed vs all-GFL")
             for lab, tr in zip(labs, ok):
                 slip = np.round((tr.x[-1, :tr.x.shape[1] // 2] - tr.x[0, :tr.x.shape[1] // 2])
                                 / (2 * np.pi)).astype(int)
@@ -261,6 +263,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                               title="U_g sag, t_c = 0.075 s: PLL ratio")
         ce = critical_energy(model_c1, find_sep(model_c1))
         plot.plot_energy(trs, out / "fig13_pll_energy.png", labs, V_cr=ce.value,
+                         V_cr_label="V_cr (λ = 0.01; λ = 1 has no certificate)",
                          title="V(t) for two PLL ratios")
         md += [_table(["λ", "λ_min(M(δ^s))", "bound (49) on λ", "small-signal stable",
                        "V(t_c)", "simulated"], rows), "",
