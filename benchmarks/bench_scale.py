@@ -2,7 +2,7 @@
 (bundled 39-bus) and synthetic meshed grids of 10, 50, 100 (and 200 with --big) inverters.
 
 Per size: model build, SEP, UEP search, dOmega NLP, V_cr (first call, and the memoised
-second call), the energy CCT of a slack-voltage sag by first exit with the controlling UEP
+second call), the energy CCT of a slack-voltage sag by first exit with the default criterion
 (V_cr included: the whole energy method), the confirmation of that CCT, a 10 s simulation
 (first call including the integrator build, and warm), the CCT by simulation (bisection,
 1 ms), and the peak resident memory of the process.
@@ -26,7 +26,7 @@ from energyfn.cct import cct_confirmed, cct_simulation  # noqa: E402
 from energyfn.critical import boundary_minimum, find_equilibria  # noqa: E402
 from energyfn.energy import energy_function  # noqa: E402
 from energyfn.simulate import Simulator, scenario  # noqa: E402
-from energyfn.verdict import analyse_fault  # noqa: E402
+from energyfn.verdict import DEFAULT_CRITERION, analyse_fault  # noqa: E402
 from synthetic import write_synthetic  # noqa: E402
 
 
@@ -56,7 +56,8 @@ def row(label, case):
         def energy_cct():
             sim = Simulator(model)
             sc = scenario(model, fault, sep)
-            return sim, analyse_fault(sim, sc, energy_function(model, sc.sep_post), "cuep")
+            return sim, analyse_fault(sim, sc, energy_function(model, sc.sep_post),
+                                      DEFAULT_CRITERION)
 
         r["energy CCT (all)"], (sim, fa) = clock(energy_cct)
         r["cct_energy"] = fa.cct_energy
