@@ -177,7 +177,13 @@ _MODELS: dict = {}          # per-process cache: each worker builds a case's mod
 def _model_for(case) -> Model:
     from .model import build_model
 
-    key = (case.file, case.variant_name, repr(case.param_values()))
+    import hashlib
+
+    net = case.network
+    h = hashlib.sha1()
+    for arr in (net.Pd, net.Qd, net.Gs, net.Bs, net.r, net.x, net.b, net.tap, net.status):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    key = (case.file, case.variant_name, repr(case.param_values()), h.hexdigest())
     if key not in _MODELS:
         _MODELS.clear()
         _MODELS[key] = build_model(case)
