@@ -20,7 +20,7 @@ import numpy as np
 from .errors import CaseError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 
-BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_mixed")
+BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_mixed", "ieee39_sg")
 
 
 # --------------------------------------------------------------------------------------
@@ -48,6 +48,13 @@ class NetworkData:
     gen_bus: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     gen_Pg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gen_Qg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gen_Vg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gen_mbase: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gen_status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    bus_type: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    bus_Vm: np.ndarray = field(default_factory=lambda: np.zeros(0))     # stored solution
+    bus_Va: np.ndarray = field(default_factory=lambda: np.zeros(0))     # degrees
+    load_Vm: np.ndarray | None = None   # |V| at which loads are constant impedance (None: 1)
 
     @property
     def n_bus(self) -> int:
@@ -85,12 +92,17 @@ class GFL:
 
 @dataclass(frozen=True)
 class GFM:
+    """A grid-forming (VSG) inverter, or a classical machine on its internal bus
+    (``kind="machine"``: J = 2H S_n/S_base, D on the system base, U = |E'|)."""
+
     name: str
     bus: int
     P: float
     U: float
     J: float
     D: float
+    kind: str = "inverter"
+    mbase: float = 0.0          # machine rating S_n (MVA), machines only
 
 
 @dataclass(frozen=True)
@@ -116,6 +128,9 @@ class Case:
     faults: Mapping[str, Fault]
     variant_name: str = "base"
     default_variant: str | None = None
+    # angles [GFL..., GFM..., machines...] of the power-flow operating point (None: no power
+    # flow); the SEP Newton starts there (the operating point, not another equilibrium)
+    init_delta: tuple[float, ...] | None = None
 
     @property
     def n(self) -> int:
@@ -138,7 +153,10 @@ class Case:
         gfm = [dict(g.__dict__) for g in self.gfm]
         slack = dict(self.slack.__dict__)
         for key, value in params.items():
-            _apply_param(key, value, gfl, gfm, slack, self.file, _source)
+            if key.strip().startswith("sg"):
+                _apply_machine_param(key, value, gfm, self.base.S_base, self.file, _source)
+            else:
+                _apply_param(key, value, gfl, gfm, slack, self.file, _source)
         new = replace(self, gfl=tuple(GFL(**g) for g in gfl), gfm=tuple(GFM(**g) for g in gfm),
                       slack=Slack(**slack))
         _validate_devices(new)
@@ -159,7 +177,8 @@ class Case:
 
 GFL_PARAMS = ("P", "Q", "KP", "KI")
 GFM_PARAMS = ("P", "U", "J", "D")
-_KEY = re.compile(r"^(gfl|gfm)(\d*)\.(\w+)$|^slack\.U$")
+_KEY = re.compile(r"^(gfl|gfm|sg)(\d*)\.(\w+)$|^slack\.U$")
+SG_PARAMS = ("H", "D")
 
 
 def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
@@ -208,6 +227,32 @@ def _apply_param(key, value, gfl, gfm, slack, file, source):
             gfl[i][attr] = v
         else:
             gfm[i][attr] = v
+
+
+def _apply_machine_param(key, value, gfm, S_base, file, source):
+    """``sg.H``, ``sg3.D`` (machine base, as in the case file) onto the machines' J and D."""
+    mt = _KEY.match(key.strip())
+    mach = [i for i, g in enumerate(gfm) if g["kind"] == "machine"]
+    if not mt or mt.group(3) not in SG_PARAMS:
+        raise CaseError(f"unknown machine parameter; sg has {SG_PARAMS}", file=file,
+                        field=source, value=key)
+    num, attr = mt.group(2), mt.group(3)
+    if num:
+        if not 1 <= int(num) <= len(mach):
+            raise CaseError(f"there are {len(mach)} machines", file=file, field=source,
+                            value=key)
+        mach = [mach[int(num) - 1]]
+    vals = list(value) if isinstance(value, (list, tuple)) else [value] * len(mach)
+    if len(vals) != len(mach):
+        raise CaseError(f"{key} expects {len(mach)} values", file=file,
+                        field=f"{source}.{key}", value=value)
+    for i, v in zip(mach, vals):
+        v = _as_float(v, file, f"{source}.{key}")
+        g = gfm[i]
+        if attr == "H":
+            g["J"] = 2 * v * g["mbase"] / S_base
+        else:
+            g["D"] = v * g["mbase"] / S_base
 
 
 _NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
@@ -312,6 +357,10 @@ def read_matpower(path: str | Path) -> NetworkData:
         gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
         gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
         gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
+        gen_Vg=gen[:, 5].copy() if gen.size else np.zeros(0),
+        gen_mbase=gen[:, 6].copy() if gen.size else np.zeros(0),
+        gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
+        bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
     )
 
 
@@ -401,6 +450,13 @@ def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
                 variants=variants, faults=faults,
                 default_variant=meta.get("default_variant"))
     _validate_devices(case)
+    if "machines" in doc:
+        from .grid import with_machines      # power flow: lazily, it needs the Y-bus
+
+        spec = doc["machines"]
+        if not isinstance(spec, dict):
+            raise CaseError("must be a table", file=file, field="machines", value=spec)
+        case = with_machines(case, spec)
     for vname in variants:  # check every variant applies cleanly now, not at first use
         case.variant(vname)
     if case.default_variant is not None and case.default_variant not in variants:

@@ -106,8 +106,10 @@ def cases(json_out: bool = JsonOpt) -> None:
     rows = []
     for name in BUNDLED_CASES:
         c = load_case(name)
-        rows.append({"name": name, "description": c.description, "n_gfl": c.n, "n_gfm": c.m,
-                     "n_sg": 0, "buses": int(c.network.n_bus), "faults": sorted(c.faults),
+        n_sg = sum(g.kind == "machine" for g in c.gfm)
+        rows.append({"name": name, "description": c.description, "n_gfl": c.n,
+                     "n_gfm": c.m - n_sg, "n_sg": n_sg,
+                     "buses": int(c.network.n_bus) - n_sg, "faults": sorted(c.faults),
                      "variants": sorted(c.variants)})
     if json_out:
         _emit_json(rows)

@@ -119,6 +119,8 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
     n, N = model.n, model.N
     pl = p[0:n]
     ql = p[n:2 * n]
+    if x0 is None and model.case.init_delta is not None:
+        x0 = np.asarray(model.case.init_delta)       # the power-flow operating point
     z0 = np.concatenate([np.zeros(N) if x0 is None else np.asarray(x0)[:N], pl, -ql])
     p_dm, net_dm = ca.DM(p), ca.DM(net)
 

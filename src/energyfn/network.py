@@ -76,7 +76,7 @@ def pack_network(Z, K_LM, K_Lg, K_ML, Y_Mt, Y_Mgt) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-def build_ybus(case: Case, fault: Fault | None = None) -> FullNetwork:
+def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) -> FullNetwork:
     """Y-bus of the case with constant-impedance loads, optionally with a fault applied.
 
     Branch model as MATPOWER: series y_s, total charging b split b/2 at both ends, off-
@@ -120,7 +120,11 @@ def build_ybus(case: Case, fault: Fault | None = None) -> FullNetwork:
     cols = np.concatenate([f, t, f, t])
     vals = np.concatenate([Yff, Yft, Ytf, Ytt]) * scale
     Y = sp.coo_matrix((vals, (rows, cols)), shape=(nb, nb)).tocsc()
-    shunt = (net.Gs + 1j * net.Bs) / case.base.S_base + (net.Pd - 1j * net.Qd) / case.base.S_base
+    # loads: constant impedance at |V| = 1, or at the power-flow magnitudes (load_Vm)
+    vm2 = 1.0 if net.load_Vm is None else net.load_Vm ** 2
+    shunt = (net.Gs + 1j * net.Bs) / case.base.S_base
+    if loads:
+        shunt = shunt + (net.Pd - 1j * net.Qd) / case.base.S_base / vm2
     Y = (Y + sp.diags(shunt + extra_shunt)).tocsc()
 
     alpha = np.array([idx[g.bus] for g in case.gfl] + [idx[g.bus] for g in case.gfm]

@@ -235,7 +235,8 @@ def case_info(c) -> dict:
             "buses": int(c.network.n_bus), "branches": int(c.network.f_bus.size),
             "S_base": c.base.S_base, "f": c.base.f,
             "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus} for d in c.gfl]
-                        + [{"kind": "GFM", "name": d.name, "bus": d.bus} for d in c.gfm]
+                        + [{"kind": "SG" if d.kind == "machine" else "GFM", "name": d.name,
+                            "bus": d.bus} for d in c.gfm]
                         + [{"kind": "slack", "name": "infinite bus", "bus": c.slack.bus}]),
             "parameters": params, "faults": faults,
             "variants": {k: {"description": v.description, "params": dict(v.params)}

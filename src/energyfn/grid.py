@@ -1,0 +1,152 @@
+"""Synchronous machines beside the inverters, initialised from an AC power flow.
+
+A classical machine (E' constant behind x'_d, 2H dω/dt = P_m - P_e - D ω) is the VSG
+equation (13) with J = 2H S_n/S_base and D on the system base, on an internal node joined
+to its terminal bus by j x'_d (docs/method.md C15). So a machine is a GFM device on a new
+internal bus: the network gains the internal nodes, and the model, the energy function, the
+UEP search, the simulator and the sensitivities take machines without special cases.
+
+The operating point comes from the power flow of the network with the machines at their
+MATPOWER dispatch (P_g, |V| set-point: PV buses), GFM inverters at (P, U) (PV), GFL
+inverters at (P, Q) (PQ), loads at constant power, the slack at (U, 0). Then
+E' = V_t + j x'_d I_g with I_g = conj(S_g / V_t), and the loads become constant impedances
+at the solved voltages (``loads = "powerflow"``, default) or at |V| = 1 (``"unity"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .case import GFM, Case
+from .errors import CaseError
+
+MACHINE_DEFAULTS = {"H": 4.0, "D": 1.0, "xd_p": 0.25}   # H s and D, x'_d p.u. on S_n
+# S_n is the generator's mBase, raised to |S_g| / 0.9 where the data give a smaller rating
+
+
+def machine_generators(case: Case) -> list[int]:
+    """Indices of the in-service MATPOWER generators that become machines: not at the
+    slack bus, not at an inverter bus."""
+    net = case.network
+    inv = {d.bus for d in (*case.gfl, *case.gfm)}
+    return [k for k in range(net.gen_bus.size)
+            if net.gen_status[k] > 0 and int(net.gen_bus[k]) != case.slack.bus
+            and int(net.gen_bus[k]) not in inv]
+
+
+def power_flow(case: Case, machines: list[int]):
+    """The AC power flow of the case: returns (PowerFlow, bus index map)."""
+    from .network import build_ybus
+    from .powerflow import solve_power_flow
+
+    net = case.network
+    Sb = case.base.S_base
+    idx = {int(b): k for k, b in enumerate(net.bus)}
+    Y = build_ybus(replace(case, gfl=(), gfm=()), loads=False).Y.toarray()
+    P = -net.Pd / Sb
+    Q = -net.Qd / Sb
+    Vm = np.ones(net.n_bus)
+    pv = set()
+    for k in machines:
+        b = idx[int(net.gen_bus[k])]
+        P[b] += net.gen_Pg[k] / Sb
+        Vm[b] = net.gen_Vg[k]
+        pv.add(b)
+    for g in case.gfm:
+        b = idx[g.bus]
+        P[b] += g.P
+        Vm[b] = g.U
+        pv.add(b)
+    for g in case.gfl:
+        b = idx[g.bus]
+        P[b] += g.P
+        Q[b] += g.Q
+    sl = idx[case.slack.bus]
+    Vm[sl] = case.slack.U
+    pv.discard(sl)
+    pf = solve_power_flow(Y, sl, np.array(sorted(pv), dtype=int), P, Q, Vm, name=case.file)
+    return pf, idx
+
+
+def with_machines(case: Case, spec: dict) -> Case:
+    """``case`` with every generator of :func:`machine_generators` as a classical machine.
+
+    ``spec``: ``H``, ``D``, ``xd_p`` defaults (machine base), ``override`` a list of tables
+    with ``bus`` and any of those, ``loads`` ("powerflow" | "unity").
+    """
+    file = case.file
+    net = case.network
+    Sb = case.base.S_base
+    gens = machine_generators(case)
+    defaults = dict(MACHINE_DEFAULTS)
+    for k in MACHINE_DEFAULTS:
+        if k in spec:
+            defaults[k] = _pos(spec[k], file, f"machines.{k}", allow_zero=(k == "D"))
+    over = {}
+    for j, t in enumerate(spec.get("override", []) or []):
+        if not isinstance(t, dict) or "bus" not in t:
+            raise CaseError("each override needs a bus", file=file, field=f"machines.override[{j}]")
+        over[int(t["bus"])] = {k: _pos(t[k], file, f"machines.override[{j}].{k}",
+                                       allow_zero=(k == "D")) for k in MACHINE_DEFAULTS if k in t}
+    loads = spec.get("loads", "powerflow")
+    if loads not in ("powerflow", "unity"):
+        raise CaseError("loads must be 'powerflow' or 'unity'", file=file,
+                        field="machines.loads", value=loads)
+    pf, idx = power_flow(case, gens)
+    V = pf.V
+    # machine injections: the bus injection plus the bus load, shared by P at a bus
+    S_bus = pf.S + (net.Pd + 1j * net.Qd) / Sb
+    new_bus, new_br, machines, angles = [], [], [], []
+    next_bus = int(net.bus.max()) + 1
+    for j, k in enumerate(gens):
+        tb = int(net.gen_bus[k])
+        b = idx[tb]
+        same = [q for q in gens if int(net.gen_bus[q]) == tb]
+        Ptot = sum(net.gen_Pg[q] for q in same)
+        share = net.gen_Pg[k] / Ptot if Ptot else 1.0 / len(same)
+        Sg = net.gen_Pg[k] / Sb + 1j * S_bus[b].imag * share
+        d = {**defaults, **over.get(tb, {})}
+        # rating: mBase, but never below the dispatch (|S_g| / 0.9)
+        Sn = max(net.gen_mbase[k], abs(Sg) * Sb / 0.9)
+        xd = d["xd_p"] * Sb / Sn                          # on the system base
+        E = V[b] + 1j * xd * np.conj(Sg / V[b])
+        angles.append(float(np.angle(E)))
+        ib = next_bus + j
+        new_bus.append((ib, abs(V[b]), np.angle(V[b], deg=True)))
+        new_br.append((ib, tb, xd * net.base_mva / Sb))   # branch data are on baseMVA
+        machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(net.gen_Pg[k] / Sb),
+                            U=float(abs(E)), J=float(2 * d["H"] * Sn / Sb),
+                            D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn)))
+    nb_new = len(new_bus)
+    z = np.zeros(nb_new)
+    ext = replace(
+        net, bus=np.concatenate([net.bus, [b for b, _, _ in new_bus]]).astype(int),
+        Pd=np.concatenate([net.Pd, z]), Qd=np.concatenate([net.Qd, z]),
+        Gs=np.concatenate([net.Gs, z]), Bs=np.concatenate([net.Bs, z]),
+        bus_type=np.concatenate([net.bus_type, np.full(nb_new, 2)]).astype(int),
+        bus_Vm=np.concatenate([net.bus_Vm, [v for _, v, _ in new_bus]]),
+        bus_Va=np.concatenate([net.bus_Va, [a for _, _, a in new_bus]]),
+        f_bus=np.concatenate([net.f_bus, [f for f, _, _ in new_br]]).astype(int),
+        t_bus=np.concatenate([net.t_bus, [t for _, t, _ in new_br]]).astype(int),
+        r=np.concatenate([net.r, z]), x=np.concatenate([net.x, [x for _, _, x in new_br]]),
+        b=np.concatenate([net.b, z]), tap=np.concatenate([net.tap, z]),
+        shift_deg=np.concatenate([net.shift_deg, z]),
+        status=np.concatenate([net.status, np.ones(nb_new)]).astype(int),
+        load_Vm=(np.concatenate([np.abs(V), np.ones(nb_new)]) if loads == "powerflow"
+                 else None))
+    init = ([float(np.angle(V[idx[g.bus]])) for g in case.gfl]
+            + [float(np.angle(V[idx[g.bus]])) for g in case.gfm] + angles)
+    return replace(case, network=ext, gfm=tuple(case.gfm) + tuple(machines),
+                   init_delta=tuple(init))
+
+
+def _pos(v, file, fieldname, allow_zero=False) -> float:
+    from .case import _as_float
+
+    x = _as_float(v, file, fieldname)
+    if x < 0 or (x == 0 and not allow_zero):
+        raise CaseError("must be positive", file=file, field=fieldname, value=v)
+    return x
+

@@ -1,0 +1,111 @@
+"""Power flow and synchronous machines: the power flow against MATPOWER's stored solution,
+the SEP at the power-flow operating point, machine powers by direct phasor arithmetic on
+the unreduced network, machine parameter keys."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.case import read_matpower
+from energyfn.grid import machine_generators, power_flow
+from energyfn.network import build_ybus
+from energyfn.powerflow import solve_power_flow
+from helpers import MODELS
+
+
+def test_power_flow_reproduces_the_stored_case39_solution():
+    """Every generator PV at its dispatch, constant-power loads: MATPOWER's solved Vm, Va."""
+    net = read_matpower(MODELS / "case39.m")
+    case = replace(energyfn.load_case("ieee39_mixed"), network=net, gfl=(), gfm=())
+    Y = build_ybus(case, loads=False).Y.toarray()
+    idx = {int(b): k for k, b in enumerate(net.bus)}
+    sl = int(np.flatnonzero(net.bus_type == 3)[0])
+    P, Q, Vm = -net.Pd / 100, -net.Qd / 100, np.ones(net.n_bus)
+    pv = set()
+    for b, pg, vg in zip(net.gen_bus, net.gen_Pg, net.gen_Vg):
+        k = idx[int(b)]
+        P[k] += pg / 100
+        Vm[k] = vg
+        pv.add(k)
+    pv.discard(sl)
+    pf = solve_power_flow(Y, sl, np.array(sorted(pv)), P, Q, Vm)
+    Va = np.rad2deg(np.angle(pf.V)) + net.bus_Va[sl]
+    assert np.max(np.abs(np.abs(pf.V) - net.bus_Vm)) < 1e-6
+    assert np.max(np.abs(Va - net.bus_Va)) < 1e-5
+    # the slack's power equals MATPOWER's generator output there
+    k31 = int(np.flatnonzero(net.gen_bus == 31)[0])
+    assert pf.S[sl].real * 100 + net.Pd[sl] == pytest.approx(net.gen_Pg[k31], abs=1e-3)
+
+
+@pytest.fixture(scope="module")
+def sg39():
+    c = energyfn.load_case("ieee39_sg")
+    return c, energyfn.build_model(c)
+
+
+def test_sep_is_the_power_flow_operating_point(sg39):
+    c, m = sg39
+    assert [g.kind for g in c.gfm].count("machine") == 5
+    sep = energyfn.find_sep(m)
+    assert sep.stable
+    assert np.max(np.abs(sep.delta - np.array(c.init_delta))) < 1e-9
+    # independent: the GFL currents deliver P, Q at the power-flow voltage magnitudes
+    c0 = replace(c, network=read_matpower(MODELS / "case39.m"),
+                 gfm=tuple(g for g in c.gfm if g.kind == "inverter"), init_delta=None)
+    pf, idx = power_flow(c0, machine_generators(c0))
+    for i, g in enumerate(c.gfl):
+        u = abs(pf.V[idx[g.bus]])
+        assert sep.iref[i] * u == pytest.approx(g.P, abs=1e-9)
+        assert -sep.iref[c.n + i] * u == pytest.approx(g.Q, abs=1e-9)
+
+
+def test_machine_powers_equal_phasor_arithmetic_on_the_unreduced_network(sg39):
+    """At random angles: E' at every internal node, U at the GFMs, the slack, GFL currents;
+    solve the full network (loads as impedances at the power-flow voltages) and compare
+    P = Re(V conj(I)) at every GFM and machine with the model's P_M."""
+    c, m = sg39
+    sep = energyfn.find_sep(m)
+    full = build_ybus(c)
+    Y = full.Y.toarray()
+    n, M = m.n, m.m
+    a = full.alpha
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        d = sep.delta + rng.uniform(-0.5, 0.5, m.N)
+        u = np.zeros(Y.shape[0], complex)
+        U = np.array([g.U for g in c.gfm])
+        u[a[n:n + M]] = U * np.exp(1j * d[n:])
+        u[a[-1]] = c.slack.U
+        known = np.concatenate([a[n:n + M], [a[-1]]])
+        free = np.array([k for k in range(Y.shape[0]) if k not in set(known.tolist())])
+        inj = np.zeros(free.size, complex)
+        pos = {k: j for j, k in enumerate(free)}
+        for i in range(n):
+            inj[pos[a[i]]] = (sep.iref[i] + 1j * sep.iref[n + i]) * np.exp(1j * d[i])
+        u[free] = np.linalg.solve(Y[np.ix_(free, free)], inj - Y[np.ix_(free, known)] @ u[known])
+        P_direct = (u[a[n:n + M]] * np.conj((Y @ u)[a[n:n + M]])).real
+        x = np.concatenate([d, np.zeros(m.N)])
+        P_model = np.asarray(m.outputs(x, sep.p, sep.iref, sep.net)[3]).ravel()
+        assert np.allclose(P_model, P_direct, atol=1e-9)
+
+
+def test_machine_parameter_keys(sg39):
+    c, _ = sg39
+    sg = [g for g in c.gfm if g.kind == "machine"]
+    c2 = c.with_params({"sg.H": 6.0, "sg2.D": 2.0})
+    sg2 = [g for g in c2.gfm if g.kind == "machine"]
+    for a, b in zip(sg, sg2):
+        assert b.J == pytest.approx(2 * 6.0 * a.mbase / c.base.S_base)
+    assert sg2[1].D == pytest.approx(2.0 * sg[1].mbase / c.base.S_base)
+    with pytest.raises(energyfn.CaseError):
+        c.with_params({"sg.KP": 1.0})
+
+
+def test_fault_and_trip_on_machines_and_inverters_is_sound(sg39):
+    _, m = sg39
+    r = energyfn.critical_clearing_time(m, "bus16_fault")
+    assert r.cct_confirmed is not None and r.cct_confirmed <= r.cct_simulation
+    a = energyfn.assess(m, "bus26_trip_26_29", 0.1, simulate=True)
+    assert a.predicted != "stable" or a.simulated == "returned_to_sep"
