@@ -109,3 +109,31 @@ def test_fault_and_trip_on_machines_and_inverters_is_sound(sg39):
     assert r.cct_confirmed is not None and r.cct_confirmed <= r.cct_simulation
     a = energyfn.assess(m, "bus26_trip_26_29", 0.1, simulate=True)
     assert a.predicted != "stable" or a.simulated == "returned_to_sep"
+
+
+def test_case_new_and_a_bare_matpower_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    out = tmp_path / "c39.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--gfm", "30,32",
+                                 "--gfl", "33,34", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "2 GFL, 2 GFM, 5 machines" in r.output
+    c = energyfn.load_case(out)
+    assert [g.bus for g in c.gfl] == [33, 34] and c.gfl[0].P == pytest.approx(6.32)
+    assert [g.bus for g in c.gfm if g.kind == "inverter"] == [30, 32]
+    # the same from the bare MATPOWER file, and machines only
+    r = CliRunner().invoke(app, ["sep", str(MODELS / "case39.m"), "--gfm", "30,32", "--gfl",
+                                 "33,34", "--json"])
+    assert r.exit_code == 0, r.output
+    import json
+
+    d = json.loads(r.output)
+    assert d["stable"] and len(d["states"]) == 2 * 9
+    r = CliRunner().invoke(app, ["sep", str(MODELS / "case9.m"), "--json"])
+    assert r.exit_code == 0 and len(json.loads(r.output)["states"]) == 2 * 2   # 2 machines
+    r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--gfm", "31",
+                                 "--out", str(out)])
+    assert r.exit_code == 2 and "slack" in r.output

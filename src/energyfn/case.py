@@ -449,7 +449,7 @@ def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
                 file=file, network=network, base=base, slack=slack, gfl=gfl, gfm=gfm,
                 variants=variants, faults=faults,
                 default_variant=meta.get("default_variant"))
-    _validate_devices(case)
+    _validate_devices(case, machines_follow="machines" in doc)
     if "machines" in doc:
         from .grid import with_machines      # power flow: lazily, it needs the Y-bus
 
@@ -584,14 +584,14 @@ def _check_branch(network, fb, tb, file, fieldname) -> None:
                         value=(fb, tb))
 
 
-def _validate_devices(case: Case) -> None:
+def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:
     file = case.file
     known = set(case.network.bus.tolist())
     if case.slack.bus not in known:
         raise CaseError("unknown bus", file=file, field="slack.bus", value=case.slack.bus)
-    if case.n + case.m < 1:
-        raise CaseError("the case needs at least one GFL or GFM inverter", file=file,
-                        field="gfl/gfm")
+    if case.n + case.m < 1 and not machines_follow:
+        raise CaseError("the case needs at least one GFL or GFM inverter (or machines)",
+                        file=file, field="gfl/gfm")
     seen: dict[int, str] = {case.slack.bus: "slack"}
     for kind, devs in (("gfl", case.gfl), ("gfm", case.gfm)):
         for k, d in enumerate(devs):

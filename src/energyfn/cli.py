@@ -22,6 +22,10 @@ VariantOpt = typer.Option(None, "--variant", metavar="NAME",
 SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
                       help="Parameter override key=value, repeatable (gfm.D=10,10.5; gfl2.KI=30).")
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON.")
+GfmOpt = typer.Option("", "--gfm", metavar="BUSES",
+                      help="With a bare MATPOWER CASE (.m): GFM inverter buses, e.g. 30,32.")
+GflOpt = typer.Option("", "--gfl", metavar="BUSES",
+                      help="With a bare MATPOWER CASE (.m): GFL inverter buses.")
 
 
 def _version(value: bool) -> None:
@@ -81,17 +85,75 @@ def parse_sets(sets: Optional[List[str]]) -> dict:
     return out
 
 
-def load(case: str, variant: Optional[str], sets: Optional[List[str]]):
-    """Load a case for the CLI: the named variant (or the file's default), then overrides."""
+def load(case: str, variant: Optional[str], sets: Optional[List[str]], gfm: str = "",
+         gfl: str = ""):
+    """Load a case for the CLI: the named variant (or the file's default), then overrides.
+
+    A bare MATPOWER file (``.m``) is turned into a case with inverters at ``--gfm/--gfl``
+    and machines elsewhere, as ``energyfn case new`` would write it."""
     from .case import load_case
 
-    c = load_case(case)
+    if case.endswith(".m"):
+        import tempfile
+        from pathlib import Path
+
+        from .grid import case_toml
+
+        text = case_toml(case, _buses(gfm), _buses(gfl))
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / (Path(case).stem + "_mixed.toml")
+            p.write_text(text)
+            c = load_case(p)
+    else:
+        c = load_case(case)
     name = variant or c.default_variant
     if name:
         c = c.variant(name)
     if sets:
         c = c.with_params(parse_sets(sets), _source="--set")
     return c
+
+
+def _buses(text: str) -> list[int]:
+    from .errors import ParameterError
+
+    try:
+        return [int(v) for v in text.replace(";", ",").split(",") if v.strip()]
+    except ValueError:
+        raise ParameterError(f"--gfm/--gfl expect comma lists of bus numbers, got {text!r}") \
+            from None
+
+
+case_app = typer.Typer(no_args_is_help=True, help="Write case files.")
+app.add_typer(case_app, name="case")
+
+
+@case_app.command("new")
+def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
+                                           help="A MATPOWER case file."),
+             gfm: str = typer.Option("", "--gfm", help="Comma list of GFM buses."),
+             gfl: str = typer.Option("", "--gfl", help="Comma list of GFL buses."),
+             no_machines: bool = typer.Option(False, "--no-machines",
+                                              help="Drop the other generators."),
+             out: str = typer.Option(..., "--out", help="The TOML file to write.")) -> None:
+    """A complete, commented case file: inverters at the given buses (dispatch from the
+    MATPOWER data), every other generator a classical machine."""
+    from .errors import EnergyfnError
+
+    try:
+        from pathlib import Path
+
+        from .case import load_case
+        from .grid import case_toml
+
+        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines)
+        Path(out).write_text(text)
+        c = load_case(out)                      # it must load, power flow included
+    except EnergyfnError as exc:
+        _fail(exc)
+        return
+    n_sg = sum(g.kind == "machine" for g in c.gfm)
+    typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines")
 
 
 def _emit_json(obj) -> None:
@@ -122,12 +184,13 @@ def cases(json_out: bool = JsonOpt) -> None:
 @app.command()
 def info(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
          variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
          json_out: bool = JsonOpt) -> None:
     """Devices with buses, parameters with values and units, variants and faults of a case."""
     from .errors import EnergyfnError
 
     try:
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
     except EnergyfnError as exc:
         _fail(exc)
         return
@@ -143,6 +206,7 @@ def info(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or
 @app.command()
 def sep(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
         json_out: bool = JsonOpt) -> None:
     """Pre-fault stable equilibrium point (SEP) and its small-signal spectrum."""
     from .errors import EnergyfnError
@@ -151,7 +215,7 @@ def sep(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         from .equilibria import find_sep
         from .model import build_model
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         eq = find_sep(model)
     except EnergyfnError as exc:
@@ -172,6 +236,7 @@ def sep(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
 @app.command()
 def ueps(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
          variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
          exhaustive: bool = typer.Option(False, "--exhaustive",
                                          help="Add a Sobol multistart over [-pi, pi)^N."),
          json_out: bool = JsonOpt) -> None:
@@ -183,7 +248,7 @@ def ueps(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or
         from .model import build_model
         from .equilibria import find_sep
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         s = find_sep(model)
         eqs = find_equilibria(model, s, exhaustive=exhaustive)
@@ -204,6 +269,7 @@ def ueps(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or
 @app.command()
 def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
         criterion: str = typer.Option("uep", "--criterion",
                                       help="uep (closest-UEP candidate, the paper's tables), "
                                            "min (eq. 39 literally: the lower candidate) or "
@@ -227,7 +293,7 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         from .simulate import Simulator, scenario
         from .verdict import analyse_fault
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         fa = None
         if criterion in ("cuep", "pebs") or fault:
@@ -294,6 +360,7 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
                                        help="auto (confirm energy-stable verdicts by a "
                                             "certified post-fault simulation), always, never."),
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
            json_out: bool = JsonOpt) -> None:
     """Verdict after FAULT cleared at t_c: first exit, V(t_c), V_cr, mu, confirmation."""
     from .errors import EnergyfnError
@@ -302,7 +369,7 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         from .assess import assess as run
         from .model import build_model
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         a = run(build_model(c), fault, tc, simulate=simulate, criterion=criterion,
                 confirm_mode=confirm)
     except EnergyfnError as exc:
@@ -332,6 +399,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
                                      help="Also the largest t_c below the energy CCT confirmed "
                                           "by a certified post-fault simulation."),
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
         json_out: bool = JsonOpt) -> None:
     """Critical clearing time by simulation (bisection) and by energy, and their ratio."""
     from .errors import EnergyfnError
@@ -340,7 +408,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         from .cct import critical_clearing_time
         from .model import build_model
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         prog = _progress()
         with prog:
@@ -374,6 +442,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                  out: Optional[str] = typer.Option(None, "--out", help="Write the trajectory CSV."),
                  plot_path: Optional[str] = typer.Option(None, "--plot", help="Write a PNG figure."),
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
                  json_out: bool = JsonOpt) -> None:
     """Time-domain simulation of FAULT cleared at t_c (IDAS, exact switching)."""
     from .errors import EnergyfnError
@@ -385,7 +454,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .simulate import Simulator, scenario
         from .simulate import simulate as run
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         from .simulate import SimOptions
 
@@ -393,7 +462,6 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                           points_per_chunk=1000 if plot_path else 100)   # 0.5 ms for figures
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
                  with_energy=True, options=opts)
-        V_cr = None
         if plot_path:
             from .energy import energy_function
             from .plot import plot_trajectories
@@ -403,8 +471,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
             E = energy_function(model, sc.sep_post)
             ce = critical_energy(model, sc.sep_post, energy=E)
             fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
-            cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep, "V_boundary": ce.V_boundary}
-            V_cr = fa.V_cr
+            cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
+                     "V_boundary": ce.V_boundary}
             uep = fa.cuep.eq.delta if fa.cuep and fa.cuep.eq is not None else (
                 ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
@@ -442,6 +510,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
              criteria: str = typer.Option(",".join(CRITERIA), "--criteria",
                                           help="Comma list of criteria (cuep, pebs, uep, min)."),
              variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
              json_out: bool = JsonOpt) -> None:
     """Every criterion's verdict (first exit) and the default confirmed verdict beside the
     simulated outcome, for faults x t_c: counts and energy CCT / simulated CCT."""
@@ -451,7 +520,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         from .model import build_model
         from .validate import parse_range, validate as run
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         tcs = parse_range(tc_range)
         names = [f.strip() for f in faults.split(",") if f.strip()]
@@ -495,6 +564,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
                                          help="cuep, pebs, uep or min."),
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
            json_out: bool = JsonOpt) -> None:
     """Screen a contingency list: energy margins ranked, the least secure simulated."""
     from .errors import EnergyfnError, ParameterError
@@ -510,7 +580,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
                                      "pip install 'energyfn[distributed]'") from None
         from .screen import screen as run
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         prog = _progress()
         with prog:
             task = prog.add_task("screening", total=None, info="")
@@ -542,6 +612,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
 @app.command()
 def check(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or bundled name."),
           variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
           points: int = typer.Option(100, "--points", min=1, max=100000,
                                      help="Number of check points (SEP, UEPs, trajectory, "
                                           "random states)."),
@@ -556,7 +627,7 @@ def check(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path o
         from .checks import check as run
         from .model import build_model
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         fname = fault or (next(iter(c.faults)) if c.faults else None)
         r = run(model, points=points, fault=fname)
@@ -606,6 +677,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
                     params: str = typer.Option("gfm.D,gfl.KP", "--params",
                                                help="Comma list of parameter keys."),
                     variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
                     json_out: bool = JsonOpt) -> None:
     """Exact d mu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp (IFT + IDAS sensitivities)."""
     from .errors import EnergyfnError
@@ -614,7 +686,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         from .model import build_model
         from .sensitivity import sensitivity
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")])
     except EnergyfnError as exc:
         _fail(exc)
@@ -646,6 +718,7 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                  no_verify: bool = typer.Option(False, "--no-verify",
                                                 help="Skip the before/after simulations."),
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
+        gfm: str = GfmOpt, gfl: str = GflOpt,
                  json_out: bool = JsonOpt) -> None:
     """Optimise GFM damping / PLL gains with IPOPT; verified by simulation before/after."""
     from .errors import EnergyfnError
@@ -654,7 +727,7 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .model import build_model
         from .optimize import optimize, parse_bounds_text
 
-        c = load(case, variant, set_)
+        c = load(case, variant, set_, gfm, gfl)
         prog = _progress()
         with prog:
             task = prog.add_task("IPOPT + verification", total=None, info="")

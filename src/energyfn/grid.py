@@ -138,6 +138,9 @@ def with_machines(case: Case, spec: dict) -> Case:
                  else None))
     init = ([float(np.angle(V[idx[g.bus]])) for g in case.gfl]
             + [float(np.angle(V[idx[g.bus]])) for g in case.gfm] + angles)
+    if not case.gfl and not case.gfm and not machines:
+        raise CaseError("no inverter and no machine: nothing to assess", file=file,
+                        field="machines")
     return replace(case, network=ext, gfm=tuple(case.gfm) + tuple(machines),
                    init_delta=tuple(init))
 
@@ -150,3 +153,65 @@ def _pos(v, file, fieldname, allow_zero=False) -> float:
         raise CaseError("must be positive", file=file, field=fieldname, value=v)
     return x
 
+
+
+def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
+              machines: bool = True, slack: int | None = None) -> str:
+    """A complete, commented case file for a MATPOWER network: inverters at the given buses
+    with P, Q, U from the generator dispatch (the paper's gains), every other generator a
+    classical machine (``machines``), faults at every inverter's neighbourhood left to the
+    user (a slack-voltage sag is included)."""
+    from pathlib import Path
+
+    from .case import read_matpower
+
+    net = read_matpower(network)
+    buses = set(net.bus.tolist())
+    sl = slack if slack is not None else int(net.bus[np.flatnonzero(net.bus_type == 3)[0]])
+    for b in (*gfm, *gfl):
+        if b not in buses:
+            raise CaseError("unknown bus", file=str(network), field="--gfm/--gfl", value=b)
+        if b == sl:
+            raise CaseError("the slack bus cannot hold an inverter", file=str(network),
+                            field="--gfm/--gfl", value=b)
+    if set(gfm) & set(gfl):
+        raise CaseError("a bus cannot hold a GFM and a GFL", file=str(network),
+                        field="--gfm/--gfl", value=sorted(set(gfm) & set(gfl)))
+    Sb = net.base_mva
+    vs = float(net.gen_Vg[net.gen_bus == sl][0]) if np.any(net.gen_bus == sl) else 1.0
+
+    def dispatch(b):
+        on = (net.gen_bus == b) & (net.gen_status > 0)
+        P = float(net.gen_Pg[on].sum()) / Sb
+        Q = float(net.gen_Qg[on].sum()) / Sb
+        V = float(net.gen_Vg[on][0]) if on.any() else 1.0
+        return P, Q, V, bool(on.any())
+
+    nm = name or Path(network).stem + "_mixed"
+    out = [f"# {nm}: MATPOWER network {Path(network).name} with {len(gfm)} GFM and {len(gfl)} "
+           f"GFL inverters", "# written by 'energyfn case new'; P, Q, U are the MATPOWER "
+           "dispatch at each bus (buses without a generator get P = Q = 0, U = 1).",
+           "# Gains: the PLL gains of the paper's Table I; VSG J = 1 s and D = 3 per p.u. of "
+           "P (at least 0.1).", "", "[case]", f'name = "{nm}"',
+           f'description = "{Path(network).name}: GFM at {list(gfm)}, GFL at {list(gfl)}"',
+           f'network = "{Path(network).resolve()}"', "", "[base]", f"S_base = {Sb:g}",
+           "f = 60.0", "", "[slack]                          # the infinite source",
+           f"bus = {sl}", f"U = {vs:g}", ""]
+    for k, b in enumerate(gfl):
+        P, Q, V, has = dispatch(b)
+        out += ["[[gfl]]", f'name = "GFL{k + 1}"', f"bus = {b}",
+                f"P = {P:.6g}{'' if has else '                        # no generator here'}",
+                f"Q = {Q:.6g}", "KP = 0.2", "KI = 20.0", ""]
+    for k, b in enumerate(gfm):
+        P, Q, V, has = dispatch(b)
+        s = max(abs(P), 0.1)
+        out += ["[[gfm]]", f'name = "GFM{k + 1}"', f"bus = {b}", f"P = {P:.6g}", f"U = {V:.6g}",
+                f"J = {s:.6g}", f"D = {3 * s:.6g}", ""]
+    if machines:
+        out += ["[machines]                       # every other generator: classical model",
+                "H = 4.0                          # s, on the machine's mBase",
+                "D = 1.0", "xd_p = 0.25", 'loads = "powerflow"', ""]
+    out += ["[faults.ug_sag]", 'type = "slack_voltage"',
+            'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',
+            "U_fault = 0.0", ""]
+    return "\n".join(out)
