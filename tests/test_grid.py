@@ -137,3 +137,32 @@ def test_case_new_and_a_bare_matpower_file(tmp_path):
     r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--gfm", "31",
                                  "--out", str(out)])
     assert r.exit_code == 2 and "slack" in r.output
+
+
+@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed", "ieee39_mixed", "ieee39_sg",
+                                  "ieee118_mixed"])
+def test_every_bundled_case_loads_with_a_stable_sep(name):
+    c = energyfn.load_case(name)
+    m = energyfn.build_model(c)
+    sep = energyfn.find_sep(m)
+    assert sep.stable
+    if c.init_delta is not None:                       # power-flow initialised
+        assert np.max(np.abs(sep.delta - np.array(c.init_delta))) < 1e-8
+    if m.N <= 9:
+        r = energyfn.critical_clearing_time(m, "ug_sag", "simulation")
+        assert r.cct_simulation is not None and 0 < r.cct_simulation < 2
+
+
+def test_stock_case300_with_gfm_inverters_has_a_stable_sep(tmp_path):
+    """Stock MATPOWER case300, loads untouched: the six largest machines replaced by GFM
+    inverters, the other 62 generators classical machines."""
+    from energyfn.grid import case_toml
+
+    p = tmp_path / "c300.toml"
+    p.write_text(case_toml(str(MODELS / "case300.m"), [191, 119, 7130, 7003, 186, 187], []))
+    c = energyfn.load_case(p)
+    net = read_matpower(MODELS / "case300.m")
+    assert np.array_equal(c.network.Pd[:net.n_bus], net.Pd)         # loads untouched
+    m = energyfn.build_model(c)
+    sep = energyfn.find_sep(m)
+    assert sep.stable and m.m == 68

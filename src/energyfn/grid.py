@@ -66,7 +66,14 @@ def power_flow(case: Case, machines: list[int]):
     sl = idx[case.slack.bus]
     Vm[sl] = case.slack.U
     pv.discard(sl)
-    pf = solve_power_flow(Y, sl, np.array(sorted(pv), dtype=int), P, Q, Vm, name=case.file)
+    pvs = np.array(sorted(pv), dtype=int)
+    # start from the solution stored in the MATPOWER file where there is one, else flat
+    stored = net.bus_Vm.size == net.n_bus and np.any(net.bus_Va != 0)
+    if stored:
+        pq = np.setdiff1d(np.arange(net.n_bus), np.append(pvs, sl))
+        Vm[pq] = net.bus_Vm[pq]
+    Va0 = np.deg2rad(net.bus_Va - net.bus_Va[sl]) if stored else None
+    pf = solve_power_flow(Y, sl, pvs, P, Q, Vm, name=case.file, Va0=Va0)
     return pf, idx
 
 

@@ -26,7 +26,7 @@ class PowerFlow:
 
 def solve_power_flow(Y: np.ndarray, slack: int, pv: np.ndarray, P: np.ndarray, Q: np.ndarray,
                      Vm: np.ndarray, *, tol: float = 1e-10, max_iter: int = 30,
-                     name: str = "") -> PowerFlow:
+                     name: str = "", Va0: np.ndarray | None = None) -> PowerFlow:
     """Newton-Raphson power flow.
 
     ``Y`` dense complex (nb x nb), ``slack`` index, ``pv`` indices; ``P``, ``Q`` the specified
@@ -38,7 +38,7 @@ def solve_power_flow(Y: np.ndarray, slack: int, pv: np.ndarray, P: np.ndarray, Q
     pq = np.array([k for k in range(nb) if k != slack and k not in set(pv.tolist())], dtype=int)
     pvpq = np.concatenate([pv, pq])
     Vm = np.asarray(Vm, float).copy()
-    Va = np.zeros(nb)
+    Va = np.zeros(nb) if Va0 is None else np.asarray(Va0, float).copy()
     V = Vm * np.exp(1j * Va)
     Ssp = P + 1j * Q
     mis = np.inf
