@@ -81,8 +81,8 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     the region of attraction by t_c (V < V_cr, inside Omega, no angle turned by pi, on all of
     [0, t_c]). Every energy criterion is a heuristic for this model (V is not a Lyapunov
     function: docs/method.md C11), so ``confirm_mode="auto"`` (default) confirms each
-    energy-stable verdict by a post-fault simulation that must reach the certified
-    neighbourhood of the SEP; "never" gives the energy verdict alone, "always" also runs the
+    energy-stable (or uncertified) verdict by a post-fault simulation that must reach the
+    certified neighbourhood of the SEP; "never" gives the energy verdict alone, "always" also runs the
     confirmation where the energy says unstable. ``simulate`` adds the full IDAS run.
     """
     if confirm_mode not in CONFIRM_MODES:
@@ -107,7 +107,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     mu = stability_index(V_tc, fa.V_cr) if fa.certified else None
     ev = fa.predicted(t_clear)
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
-    if confirm_mode == "always" or (confirm_mode == "auto" and ev == "stable"):
+    if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
         conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post))
         if conf.certified:
             predicted, basis = "stable", "certified post-fault simulation"

@@ -122,7 +122,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
             x_tc = tr.x_clear
             verdicts = {c: fas[c].predicted(tc) for c in crits}
             ev = fas[DEFAULT_CRITERION].predicted(tc)
-            if ev == "stable":
+            if ev != "unstable":
                 cert = cert or local_certificate(model, sc.sep_post)
                 cf = confirm(sim, sc, x_tc, cert)
                 ev = "stable" if cf.certified else ("unstable" if cf.certified is False
