@@ -166,3 +166,35 @@ def test_stock_case300_with_gfm_inverters_has_a_stable_sep(tmp_path):
     m = energyfn.build_model(c)
     sep = energyfn.find_sep(m)
     assert sep.stable and m.m == 68
+
+
+def test_power_flow_equals_pypower_with_inverters_and_machines():
+    """ieee39_sg's operating point (machines PV at their dispatch, GFMs PV at (P, U), GFLs as
+    PQ injections, constant-power loads) against pypower's Newton power flow."""
+    pypower = pytest.importorskip("pypower.api")
+    c = energyfn.load_case("ieee39_sg")
+    c0 = replace(c, network=read_matpower(MODELS / "case39.m"),
+                 gfm=tuple(g for g in c.gfm if g.kind == "inverter"), init_delta=None)
+    pf, idx = power_flow(c0, machine_generators(c0))
+    ppc = pypower.case39()
+    bus, gen = ppc["bus"], ppc["gen"]
+    inv = {g.bus: g for g in (*c0.gfl, *c0.gfm)}
+    for k in range(gen.shape[0]):
+        b = int(gen[k, 0])
+        if b in inv and b in {g.bus for g in c0.gfl}:
+            g = inv[b]
+            gen[k, 7] = 0                                  # the GFL replaces the machine:
+            r = int(np.flatnonzero(bus[:, 0] == b)[0])     # a PQ injection at its bus
+            bus[r, 1] = 1
+            bus[r, 2] -= 100 * g.P
+            bus[r, 3] -= 100 * g.Q
+        elif b in inv:
+            gen[k, 1], gen[k, 5] = 100 * inv[b].P, inv[b].U
+    res, ok = pypower.runpf(ppc, pypower.ppoption(VERBOSE=0, OUT_ALL=0, PF_TOL=1e-12))
+    assert ok
+    rb = res["bus"]
+    for r in range(rb.shape[0]):
+        v = pf.V[idx[int(rb[r, 0])]]
+        assert abs(v) == pytest.approx(rb[r, 7], abs=1e-6)
+        assert np.rad2deg(np.angle(v)) + c0.network.bus_Va[idx[31]] == pytest.approx(
+            rb[r, 8], abs=1e-5)
