@@ -197,14 +197,19 @@ def _angle_flow(model: Model):
         ode = P[0] * model.omega_b * scale * r
         grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
-                          {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000})
+                          {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
+                           "expand": model.N <= 50})
         rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
-        model.memo[key] = (F, rn)
+        # the basin test needs only the end point (one output, looser tolerances)
+        F1 = ca.integrator("angle_flow_end", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0,
+                           [1.0], {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
+                                  "expand": model.N <= 50})
+        model.memo[key] = (F, rn, F1)
     return model.memo[key]
 
 
 def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
-    F, rn = _angle_flow(model)
+    F, rn, _ = _angle_flow(model)
     pv = np.concatenate([[span], sep.p, sep.iref, sep.net])
     try:
         D = np.asarray(F(x0=d0, p=pv)["xf"])
@@ -215,8 +220,12 @@ def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
 
 def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) -> bool:
     """The reduced angle flow from d0 ends at the SEP itself (not a 2 pi copy)."""
-    D, _ = _flow(model, sep, d0, span)
-    return D is not None and bool(np.max(np.abs(D[:, -1] - sep.delta)) < 0.1)
+    F1 = _angle_flow(model)[2]
+    try:
+        end = np.asarray(F1(x0=d0, p=np.concatenate([[span], sep.p, sep.iref, sep.net]))["xf"])
+    except RuntimeError:
+        return False
+    return bool(np.max(np.abs(end[:, -1] - sep.delta)) < 0.1)
 
 
 def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
