@@ -198,3 +198,32 @@ def test_power_flow_equals_pypower_with_inverters_and_machines():
         assert abs(v) == pytest.approx(rb[r, 7], abs=1e-6)
         assert np.rad2deg(np.angle(v)) + c0.network.bus_Va[idx[31]] == pytest.approx(
             rb[r, 8], abs=1e-5)
+
+
+def test_dyr_machine_data(tmp_path):
+    """GENCLS, GENROU and GENSAL records set H, D (and X'd) per bus; the TOML override wins."""
+    from helpers import MODELS as M
+
+    (tmp_path / "c39.dyr").write_text(
+        "35 'GENCLS' 1 5.5 2.0 /\n"
+        "36 'GENROU' 1  7.0 0.03 0.7 0.05  4.5 1.5  1.8 1.7 0.3 0.55 0.25 0.2 0.1 0.4 /\n"
+        "37 'GENSAL' 1  5.0 0.05 0.1  3.5 0.0  1.1 0.7 0.28 0.2 0.15 0.1 0.3 /\n"
+        "38 'IEEET1' 1 0 400 0.04 7.3 -7.3 1 0.8 0 0.03 1 0 0 0 0 /\n")
+    text = (M / "ieee39_sg.toml").read_text().replace('network = "case39.m"',
+                                                       f'network = "{M / "case39.m"}"')
+    text = text.replace('loads = "powerflow"', 'loads = "powerflow"\ndyr = "c39.dyr"')
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    c = energyfn.load_case(p)
+    sg = {g.name: g for g in c.gfm if g.kind == "machine"}       # SG1..SG5 at buses 35..39
+    assert sg["SG1"].J == pytest.approx(2 * 5.5 * sg["SG1"].mbase / 100)
+    assert sg["SG1"].D == pytest.approx(2.0 * sg["SG1"].mbase / 100)
+    assert sg["SG2"].J == pytest.approx(2 * 4.5 * sg["SG2"].mbase / 100)
+    assert sg["SG3"].J == pytest.approx(2 * 3.5 * sg["SG3"].mbase / 100) and sg["SG3"].D == 0
+    assert sg["SG5"].J == pytest.approx(2 * 50.0 * sg["SG5"].mbase / 100)   # override, bus 39
+    # X'd of the GENROU record (0.3) moves that machine's internal EMF against the default
+    ref = {g.name: g for g in energyfn.load_case("ieee39_sg").gfm if g.kind == "machine"}
+    assert sg["SG2"].U != pytest.approx(ref["SG2"].U, abs=1e-6)
+    (tmp_path / "c39.dyr").write_text("35 'GENCLS' 1 x 2.0 /\n")
+    with pytest.raises(energyfn.CaseError, match="GENCLS"):
+        energyfn.load_case(p)

@@ -77,11 +77,48 @@ def power_flow(case: Case, machines: list[int]):
     return pf, idx
 
 
+DYR_MODELS = {   # record -> positions (after IBUS, 'MODEL', ID) of H, D and X'd
+    "GENCLS": (0, 1, None),
+    "GENROU": (4, 5, 8),
+    "GENSAL": (3, 4, 7),
+}
+
+
+def read_dyr(path) -> dict[int, dict]:
+    """Machine data from a PSS/E ``.dyr`` file: GENCLS (H, D), GENROU and GENSAL reduced to
+    the classical model (H, D, X'd), per unit on the machine base, keyed by bus. Other
+    records are ignored; a malformed record raises a CaseError naming it."""
+    from pathlib import Path
+
+    text = Path(path).read_text(errors="replace")
+    out: dict[int, dict] = {}
+    for k, rec in enumerate(text.split("/")):
+        tok = rec.replace(",", " ").split()
+        if len(tok) < 3:
+            continue
+        model = tok[1].strip("'\"").upper()
+        if model not in DYR_MODELS:
+            continue
+        iH, iD, iX = DYR_MODELS[model]
+        try:
+            bus = int(tok[0])
+            vals = [float(v) for v in tok[3:]]
+            d = {"H": vals[iH], "D": vals[iD]}
+            if iX is not None:
+                d["xd_p"] = vals[iX]
+        except (ValueError, IndexError):
+            raise CaseError(f"malformed {model} record number {k + 1}", file=str(path),
+                            field="dyr", value=" ".join(tok)[:80]) from None
+        out[bus] = d
+    return out
+
+
 def with_machines(case: Case, spec: dict) -> Case:
     """``case`` with every generator of :func:`machine_generators` as a classical machine.
 
-    ``spec``: ``H``, ``D``, ``xd_p`` defaults (machine base), ``override`` a list of tables
-    with ``bus`` and any of those, ``loads`` ("powerflow" | "unity").
+    ``spec``: ``H``, ``D``, ``xd_p`` defaults (machine base), ``dyr`` a PSS/E dynamic-data
+    file (GENCLS, GENROU, GENSAL per bus), ``override`` a list of tables with ``bus`` and any
+    of those (applied last), ``loads`` ("powerflow" | "unity").
     """
     file = case.file
     net = case.network
@@ -92,11 +129,22 @@ def with_machines(case: Case, spec: dict) -> Case:
         if k in spec:
             defaults[k] = _pos(spec[k], file, f"machines.{k}", allow_zero=(k == "D"))
     over = {}
+    if "dyr" in spec:
+        from pathlib import Path
+
+        dyr = Path(file).parent / str(spec["dyr"])
+        if not dyr.is_file():
+            raise CaseError("dyr file not found", file=file, field="machines.dyr",
+                            value=str(spec["dyr"]))
+        for b, d in read_dyr(dyr).items():
+            over[b] = {k: _pos(v, str(dyr), f"{b}.{k}", allow_zero=(k == "D"))
+                       for k, v in d.items()}
     for j, t in enumerate(spec.get("override", []) or []):
         if not isinstance(t, dict) or "bus" not in t:
             raise CaseError("each override needs a bus", file=file, field=f"machines.override[{j}]")
-        over[int(t["bus"])] = {k: _pos(t[k], file, f"machines.override[{j}].{k}",
-                                       allow_zero=(k == "D")) for k in MACHINE_DEFAULTS if k in t}
+        over.setdefault(int(t["bus"]), {}).update(
+            {k: _pos(t[k], file, f"machines.override[{j}].{k}", allow_zero=(k == "D"))
+             for k in MACHINE_DEFAULTS if k in t})
     loads = spec.get("loads", "powerflow")
     if loads not in ("powerflow", "unity"):
         raise CaseError("loads must be 'powerflow' or 'unity'", file=file,
