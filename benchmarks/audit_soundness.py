@@ -130,7 +130,7 @@ def run_scenario(args):
         if crit in ("cuep", "pebs"):
             dv = []
             for tc, ev in zip(tcs, out["verdicts"][crit]):
-                if ev != "stable":
+                if ev == "unstable":            # as assess(confirm_mode="auto")
                     dv.append(ev)
                     continue
                 cert = cert or local_certificate(model, sc.sep_post)
