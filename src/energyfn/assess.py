@@ -38,7 +38,7 @@ class Assessment:
     source: str | None                # which candidate V_cr is (cuep, uep, boundary)
     t_exit: float | None              # energy CCT: first exit of the fault-on trajectory
     exit_reason: str | None
-    critical: CriticalEnergy
+    critical: CriticalEnergy | None   # None: the fault's criterion needed no UEP search
     analysis: FaultAnalysis
     confirmation: Confirmation | None = None
     trajectory: Trajectory | None = None

@@ -34,7 +34,7 @@ from .energy import EnergyFunction
 from .equilibria import Equilibrium, solve_equilibrium, wrap
 from .errors import NumericalError
 from .model import Model
-from .simulate import Scenario, Simulator, energy_along
+from .simulate import EXPAND_MAX_N, Scenario, Simulator, energy_along
 
 
 # --------------------------------------------------------------------------------------
@@ -198,12 +198,12 @@ def _angle_flow(model: Model):
         grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
                           {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
-                           "expand": model.N <= 50})
+                           "expand": model.N <= EXPAND_MAX_N})
         rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
         # the basin test needs only the end point (one output, looser tolerances)
         F1 = ca.integrator("angle_flow_end", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0,
                            [1.0], {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
-                                  "expand": model.N <= 50})
+                                  "expand": model.N <= EXPAND_MAX_N})
         model.memo[key] = (F, rn, F1)
     return model.memo[key]
 
