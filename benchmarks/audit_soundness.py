@@ -35,7 +35,7 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_mixed"}
+CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_inverters"}
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
 VERDICTS = ("cuep", "pebs", "uep", "min", "cuep+confirm", "pebs+confirm")

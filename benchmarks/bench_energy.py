@@ -79,7 +79,7 @@ def main():
     rows.append(("14-bus V_cr total, first call", t, f"V_cr = {ce.value:.4f} (target < 1 s)"))
     t, ce = timed(lambda: energyfn.critical_energy(model, sep))
     rows.append(("14-bus V_cr, cached (same network, params)", t, "memo hit"))
-    rows += multistart_rows("ieee39_mixed", 20000)
+    rows += multistart_rows("ieee39_inverters", 20000)
     with tempfile.TemporaryDirectory() as d:
         for N in (10, 50):
             m = energyfn.build_model(energyfn.load_case(write_synthetic(Path(d) / f"s{N}", N)))

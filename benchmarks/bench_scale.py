@@ -80,7 +80,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s] + ([200] if a.big else [])
     rows = [row("ieee14_mixed (4)", energyfn.load_case("ieee14_mixed", "case1")),
-            row("ieee39_mixed (9)", energyfn.load_case("ieee39_mixed"))]
+            row("ieee39_inverters (9)", energyfn.load_case("ieee39_inverters"))]
     with tempfile.TemporaryDirectory() as d:
         for N in sizes:
             rows.append(row(f"synthetic ({N})", energyfn.load_case(

@@ -144,8 +144,8 @@ def test_version_help_cases_info():
     r = runner.invoke(app, ["cases", "--json"])
     d = json.loads(r.output)
     names = {c["name"]: c for c in d}
-    assert {"ieee14_mixed", "ieee9_mixed", "ieee39_mixed"} <= set(names)
-    assert (names["ieee39_mixed"]["n_gfl"], names["ieee39_mixed"]["n_gfm"]) == (4, 5)
+    assert {"ieee14_mixed", "ieee9_mixed", "ieee39_inverters"} <= set(names)
+    assert (names["ieee39_inverters"]["n_gfl"], names["ieee39_inverters"]["n_gfm"]) == (4, 5)
     r = runner.invoke(app, ["info", "ieee14_mixed", "--json"])
     d = json.loads(r.output)
     keys = {p["key"]: p for p in d["parameters"]}

@@ -37,7 +37,7 @@ def test_exhaustive_finds_all_16_equilibria(model1, sep1):
 def test_vcr_against_table_III(variant):
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
     sep = energyfn.find_sep(model)
-    ce = energyfn.critical_energy(model, sep)
+    ce = energyfn.critical_energy(model, sep, boundary=True)
     # the selected UEP is the GFM2 flip, type 1, inside Omega
     assert ce.uep.type == 1 and ce.uep.in_omega
     assert abs(ce.uep.delta[3] - (-2.7)) < 0.1
@@ -55,8 +55,19 @@ def test_vcr_against_table_III(variant):
 
 
 def test_boundary_minimum_is_not_beaten_by_sampling(model1, sep1):
-    """Random boundary points (ray bisection in random directions) never have lower V."""
-    from energyfn.critical import _ray_boundary
+    """Random boundary points (a scalar ray bisection written here, independent of the
+    batched one in energyfn) never have lower V."""
+
+    def ray_boundary(E, ds, d, samples=200):
+        d = d / np.linalg.norm(d)
+        ts = np.linspace(0, np.pi, samples + 1)
+        for a, b in zip(ts[:-1], ts[1:]):
+            if E.lambda_min(ds + b * d) <= 0:
+                for _ in range(50):
+                    c = 0.5 * (a + b)
+                    a, b = (c, b) if E.lambda_min(ds + c * d) > 0 else (a, c)
+                return ds + a * d
+        return None
 
     E = energy_function(model1, sep1)
     with pytest.warns(UserWarning):
@@ -64,7 +75,7 @@ def test_boundary_minimum_is_not_beaten_by_sampling(model1, sep1):
     rng = np.random.default_rng(7)
     vals = []
     for d in rng.normal(size=(60, 4)):
-        b = _ray_boundary(E, sep1.delta, d)
+        b = ray_boundary(E, sep1.delta, d)
         if b is not None:
             vals.append(E.V_delta(b))
     assert vals and min(vals) >= ce.V_boundary - 1e-6
@@ -121,7 +132,7 @@ def test_coherent_seed_reaches_a_coherent_uep():
     turned by 2.4-3.3 rad together, in its coherent copy (one common turn, not split into
     +pi and -pi parts), and it is the closest UEP: its V is the lowest of the type-1 UEPs in
     Omega, below the split copy's V computed independently."""
-    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    m = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
     s = energyfn.find_sep(m)
     E = energy_function(m, s)
     eqs = find_equilibria(m, s, energy=E)
@@ -132,3 +143,18 @@ def test_coherent_seed_reaches_a_coherent_uep():
     split = s.delta + wrap(q.delta - s.delta)              # per-angle nearest copy
     assert np.any(np.abs(split - q.delta) > 6)             # the copies differ
     assert E.V_delta(split) > q.V + 10
+
+
+def test_lazy_classification_selects_the_same_uep(model1, sep1, monkeypatch):
+    """Above CLASSIFY_ALL_N inverters only the equilibria the selection rule examines are
+    classified; the selected UEP is the one full classification selects."""
+    import energyfn.critical as cr
+
+    full = cr.find_equilibria(model1, sep1)
+    want = cr.closest_uep(full, sep1)
+    monkeypatch.setattr(cr, "CLASSIFY_ALL_N", 0)
+    lazy = cr.find_equilibria(model1, sep1, rule="lowest_type1_in_omega")
+    got = cr.closest_uep(lazy, sep1)
+    assert np.allclose(got.delta, want.delta) and got.type == want.type == 1
+    assert any(q.type == -1 for q in lazy)                   # some were left unclassified
+    assert all(q.type == f.type for q, f in zip(lazy, full) if q.type >= 0)

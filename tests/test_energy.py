@@ -172,7 +172,7 @@ def test_single_gfm_energy_is_the_classical_swing_energy(tmp_path):
     du = 2 * phi - sep.delta[0]
     du = sep.delta[0] + (du - sep.delta[0] + np.pi) % (2 * np.pi) - np.pi
     Vcr_closed = quad(lambda s: Pe(s) - g.P, sep.delta[0], du)[0]
-    ce = energyfn.critical_energy(model, sep)
+    ce = energyfn.critical_energy(model, sep, boundary=True)
     assert ce.uep is not None and ce.uep.type == 1
     assert abs(ce.uep.delta[0] - du) < 1e-9
     assert np.isclose(ce.value, Vcr_closed, rtol=1e-9)
@@ -185,3 +185,15 @@ def test_stability_index():
     assert np.isclose(stability_index(7.709, 7.877), (7.877 - 7.709) / 7.877)
     with pytest.raises(energyfn.NumericalError):
         stability_index(float("nan"), 7.0)
+
+
+def test_differenced_hessian_equals_the_symbolic_one(model1, sep1):
+    """Above HESSIAN_MAX_N inverters the Hessian of V(delta, 0) is differenced from the
+    exact gradient; on the bundled case it equals the AD Hessian."""
+    from dataclasses import replace as dc_replace
+
+    E = energy_function(model1, sep1)
+    E_fd = dc_replace(E, fns=dc_replace(E.fns, hess_V_delta=None), _maps={})
+    for d in (sep1.delta, sep1.delta + np.array([0.3, -0.2, 0.5, 1.0])):
+        H, H_fd = E.hess_V_delta(d), E_fd.hess_V_delta(d)
+        assert np.max(np.abs(H - H_fd)) < 1e-6 * (1 + np.max(np.abs(H)))

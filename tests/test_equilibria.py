@@ -62,3 +62,42 @@ def test_unstable_equilibrium_is_reported(model1, sep1):
         energyfn.find_sep(model1, x0=x0)
     eq = ei.value.equilibrium
     assert eq.type >= 1 and eq.residual < 1e-10
+
+
+def test_batched_newton_equals_the_scalar_one(model1, sep1):
+    """newton_many (all seeds in one mapped call per step, the solve inside CasADi) takes
+    the same damped steps as newton() seed by seed: same convergence, same points."""
+    from energyfn.equilibria import (equilibrium_residuals, newton, newton_many,
+                                     structured_seeds)
+
+    seeds = np.array(structured_seeds(model1, sep1))
+    seeds = np.vstack([seeds, sep1.delta + np.random.default_rng(3).uniform(-3, 3, (40, 4))])
+    Z, ok = newton_many(equilibrium_residuals(model1, sep1), seeds, tol=1e-11, max_iter=20,
+                        max_backtracks=4)
+
+    def fun(d):
+        r, J = model1.eq_residual(d, sep1.p, sep1.iref, sep1.net)
+        return np.asarray(r).ravel(), np.asarray(J)
+
+    agree = 0
+    for s, z, o in zip(seeds, Z, ok):
+        zs, _, _, os_ = newton(fun, s, tol=1e-11, max_iter=20, max_backtracks=4)
+        if o and os_:
+            assert np.max(np.abs(z - zs)) < 1e-8
+            agree += 1
+        else:
+            assert o == os_
+    assert agree > 20
+
+
+def test_batch_eval_equals_pointwise_calls(model1, sep1):
+    """Mapped evaluation in chunks (padded last chunk) equals one call per point."""
+    from energyfn.model import batch_eval
+
+    D = sep1.delta + np.random.default_rng(1).normal(size=(23, 4))     # 16 + 4 + 3 padded
+    r, J = batch_eval(model1.memo, model1.eq_residual, D, sep1.p, sep1.iref, sep1.net)
+    assert r.shape == (23, 4, 1) and J.shape == (23, 4, 4)
+    for k in range(23):
+        r1, J1 = model1.eq_residual(D[k], sep1.p, sep1.iref, sep1.net)
+        assert np.array_equal(r[k, :, 0], np.asarray(r1).ravel())
+        assert np.array_equal(J[k], np.asarray(J1))

@@ -18,7 +18,7 @@ from helpers import MODELS
 def test_power_flow_reproduces_the_stored_case39_solution():
     """Every generator PV at its dispatch, constant-power loads: MATPOWER's solved Vm, Va."""
     net = read_matpower(MODELS / "case39.m")
-    case = replace(energyfn.load_case("ieee39_mixed"), network=net, gfl=(), gfm=())
+    case = replace(energyfn.load_case("ieee39_inverters"), network=net, gfl=(), gfm=())
     Y = build_ybus(case, loads=False).Y.toarray()
     idx = {int(b): k for k, b in enumerate(net.bus)}
     sl = int(np.flatnonzero(net.bus_type == 3)[0])
@@ -41,7 +41,7 @@ def test_power_flow_reproduces_the_stored_case39_solution():
 
 @pytest.fixture(scope="module")
 def sg39():
-    c = energyfn.load_case("ieee39_sg")
+    c = energyfn.load_case("ieee39_mixed")
     return c, energyfn.build_model(c)
 
 
@@ -139,7 +139,7 @@ def test_case_new_and_a_bare_matpower_file(tmp_path):
     assert r.exit_code == 2 and "slack" in r.output
 
 
-@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed", "ieee39_mixed", "ieee39_sg",
+@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed",
                                   "ieee118_mixed"])
 def test_every_bundled_case_loads_with_a_stable_sep(name):
     c = energyfn.load_case(name)
@@ -169,10 +169,10 @@ def test_stock_case300_with_gfm_inverters_has_a_stable_sep(tmp_path):
 
 
 def test_power_flow_equals_pypower_with_inverters_and_machines():
-    """ieee39_sg's operating point (machines PV at their dispatch, GFMs PV at (P, U), GFLs as
+    """ieee39_mixed's operating point (machines PV at their dispatch, GFMs PV at (P, U), GFLs as
     PQ injections, constant-power loads) against pypower's Newton power flow."""
     pypower = pytest.importorskip("pypower.api")
-    c = energyfn.load_case("ieee39_sg")
+    c = energyfn.load_case("ieee39_mixed")
     c0 = replace(c, network=read_matpower(MODELS / "case39.m"),
                  gfm=tuple(g for g in c.gfm if g.kind == "inverter"), init_delta=None)
     pf, idx = power_flow(c0, machine_generators(c0))
@@ -209,7 +209,7 @@ def test_dyr_machine_data(tmp_path):
         "36 'GENROU' 1  7.0 0.03 0.7 0.05  4.5 1.5  1.8 1.7 0.3 0.55 0.25 0.2 0.1 0.4 /\n"
         "37 'GENSAL' 1  5.0 0.05 0.1  3.5 0.0  1.1 0.7 0.28 0.2 0.15 0.1 0.3 /\n"
         "38 'IEEET1' 1 0 400 0.04 7.3 -7.3 1 0.8 0 0.03 1 0 0 0 0 /\n")
-    text = (M / "ieee39_sg.toml").read_text().replace('network = "case39.m"',
+    text = (M / "ieee39_mixed.toml").read_text().replace('network = "case39.m"',
                                                        f'network = "{M / "case39.m"}"')
     text = text.replace('loads = "powerflow"', 'loads = "powerflow"\ndyr = "c39.dyr"')
     p = tmp_path / "c.toml"
@@ -222,7 +222,7 @@ def test_dyr_machine_data(tmp_path):
     assert sg["SG3"].J == pytest.approx(2 * 3.5 * sg["SG3"].mbase / 100) and sg["SG3"].D == 0
     assert sg["SG5"].J == pytest.approx(2 * 50.0 * sg["SG5"].mbase / 100)   # override, bus 39
     # X'd of the GENROU record (0.3) moves that machine's internal EMF against the default
-    ref = {g.name: g for g in energyfn.load_case("ieee39_sg").gfm if g.kind == "machine"}
+    ref = {g.name: g for g in energyfn.load_case("ieee39_mixed").gfm if g.kind == "machine"}
     assert sg["SG2"].U != pytest.approx(ref["SG2"].U, abs=1e-6)
     (tmp_path / "c39.dyr").write_text("35 'GENCLS' 1 x 2.0 /\n")
     with pytest.raises(energyfn.CaseError, match="GENCLS"):

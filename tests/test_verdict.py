@@ -139,7 +139,7 @@ def test_confirmation_agrees_with_long_simulation(model1, sag):
 def test_uncertified_criterion_does_not_abort_validate():
     """IEEE 39-bus with 9 inverters: the dOmega candidate is negative, so `min` is
     uncertified; validate still counts every point and the default verdict has none false."""
-    model = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    model = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
     v = validate(model, ["bus16_fault"], [0.01, 0.02, 0.03, 0.04, 0.06], with_cct=False)
     per = v.counts["bus16_fault"]
     assert per["min"]["uncertified"] == 5 and v.V_cr["bus16_fault"]["min"] is None

@@ -303,11 +303,11 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
             sc = scenario(model, resolve_fault(model, fault))
             E = energy_function(model, sc.sep_post)
             ce = critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
-                                 exhaustive=exhaustive, energy=E)
+                                 exhaustive=exhaustive, energy=E, boundary=True)
             fa = analyse_fault(Simulator(model), sc, E, criterion, critical=ce)
         else:
             ce = critical_energy(model, find_sep(model), criterion=criterion,
-                                 exhaustive=exhaustive)
+                                 exhaustive=exhaustive, boundary=True)
     except EnergyfnError as exc:
         _fail(exc)
         return
@@ -469,7 +469,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
 
             sc = scenario(model, resolve_fault(model, fault))
             E = energy_function(model, sc.sep_post)
-            ce = critical_energy(model, sc.sep_post, energy=E)
+            ce = critical_energy(model, sc.sep_post, energy=E, boundary=True)
             fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
             cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
                      "V_boundary": ce.V_boundary}

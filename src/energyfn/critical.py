@@ -10,18 +10,19 @@ default) and the boundary candidate; ``criterion="min"`` takes the lower of the 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
 from .energy import EnergyFunction, energy_function, stability_index
-from .equilibria import (Equilibrium, coherent_seeds, exhaustive_seeds, search_equilibria,
-                         structured_seeds, wrap)
+from .equilibria import (Equilibrium, coherent_seeds, equilibrium_at, exhaustive_seeds,
+                         search_equilibria, structured_seeds, wrap)
 from .errors import ParameterError
 from .model import Model
 
 MAX_ALL_PAIRS = 12          # up to this N every pair of flips is seeded
+CLASSIFY_ALL_N = 60         # up to this N every equilibrium found is classified
 SELECTION_RULES = ("lowest_type1_in_omega", "lowest_type1", "nearest")
 
 
@@ -43,7 +44,8 @@ class EquilibriumInfo:
         return self.eq.delta
 
     def as_dict(self) -> dict:
-        return {"states": self.eq.states, "type": int(self.type), "V": float(self.V),
+        return {"states": self.eq.states, "type": int(self.type) if self.type >= 0 else None,
+                "V": float(self.V),
                 "in_omega": bool(self.in_omega), "lambda_min": _finite_or_none(self.lambda_min)}
 
 
@@ -53,7 +55,8 @@ def _finite_or_none(v):
 
 def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
                     energy: EnergyFunction | None = None, starts: int | None = None,
-                    seed: int = 0, extra_seeds: list | None = None) -> list[EquilibriumInfo]:
+                    seed: int = 0, extra_seeds: list | None = None,
+                    rule: str | None = None) -> list[EquilibriumInfo]:
     """Every equilibrium found in the angle box around the SEP, with type, V, lambda_min(M).
 
     The default seeds stay polynomial in N: single and pair flips, ridge points of V along
@@ -61,32 +64,58 @@ def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
     from the slowest modes, moved together; docs/method.md). ``extra_seeds`` (e.g. points of
     a fault-on trajectory) are added; ``exhaustive=True`` adds a Sobol multistart over
     [-pi, pi)^N (small systems). Sorted by V; the SEP is included (type 0).
+
+    Up to ``CLASSIFY_ALL_N`` inverters every equilibrium is classified (eigenvalues of its
+    Jacobian). Above, with a selection ``rule`` given, only those the rule needs are (in
+    the rule's order, up to the first that qualifies); the others carry ``type = -1``.
     """
     E = energy or energy_function(model, sep)
     N = model.N
+    classify = N <= CLASSIFY_ALL_N or rule is None
     prior = None
     if N <= MAX_ALL_PAIRS:
-        seeds = structured_seeds(model, sep, E.V_delta, E.hess_V_delta)
+        seeds = structured_seeds(model, sep, E.V_delta_many, E.hess_V_delta)
     else:
         # two phases keep it polynomial: single flips and rays first, then pairs of flips
-        # among the inverters that the lowest-energy single-flip UEPs move most
-        seeds = structured_seeds(model, sep, E.V_delta, E.hess_V_delta, pair_candidates=[])
-        first_all = search_equilibria(model, sep, seeds)
-        first = sorted((e for e in first_all if e.type == 1), key=lambda e: E.V_delta(e.delta))
-        cand = [int(np.argmax(np.abs(wrap(e.delta - sep.delta)))) for e in first]
+        # among the inverters that the lowest-energy single-flip equilibria move most
+        seeds = structured_seeds(model, sep, E.V_delta_many, E.hess_V_delta,
+                                 pair_candidates=[])
+        prior = search_equilibria(model, sep, seeds, classify=False)
+        Vp = E.V_delta_many(np.array([e.delta for e in prior]))
+        cand = [int(np.argmax(np.abs(wrap(prior[k].delta - sep.delta))))
+                for k in np.argsort(Vp) if k > 0]
         cand = list(dict.fromkeys(cand))[:MAX_ALL_PAIRS]
         seeds = structured_seeds(model, sep, pair_candidates=cand)[2 * N:]
-        prior = first_all
     seeds += coherent_seeds(model, sep)
     seeds += list(extra_seeds or [])
     if exhaustive:
         seeds += exhaustive_seeds(model, sep, starts, seed)
-    eqs = search_equilibria(model, sep, seeds, found=prior)
-    out = []
-    for e in eqs:
-        lam = E.lambda_min(e.delta)
-        out.append(EquilibriumInfo(eq=e, V=E.V_delta(e.delta), lambda_min=lam, in_omega=lam > 0))
-    return sorted(out, key=lambda q: q.V)
+    eqs = search_equilibria(model, sep, seeds, found=prior, classify=False)
+    D = np.array([e.delta for e in eqs])
+    V, lam = E.V_delta_many(D), E.lambda_min_many(D)
+    out = sorted((EquilibriumInfo(eq=e, V=float(v), lambda_min=float(la), in_omega=bool(la > 0))
+                  for e, v, la in zip(eqs, V, lam)), key=lambda q: q.V)
+    order = range(len(out)) if classify else _rule_order(out, sep, rule)
+    for k in order:
+        q = out[k]
+        if q.eq.type < 0:
+            out[k] = replace(q, eq=equilibrium_at(model, sep, q.delta))
+        if not classify and _qualifies(out[k], rule):
+            break
+    return out
+
+
+def _rule_order(out: list[EquilibriumInfo], sep: Equilibrium, rule: str) -> list[int]:
+    """Indices of ``out`` in the order a selection rule examines them."""
+    if rule == "nearest":
+        return sorted(range(len(out)), key=lambda k: np.linalg.norm(wrap(out[k].delta - sep.delta)))
+    if rule == "lowest_type1_in_omega":
+        return [k for k in range(len(out)) if out[k].in_omega]
+    return list(range(len(out)))
+
+
+def _qualifies(q: EquilibriumInfo, rule: str) -> bool:
+    return q.type >= 1 if rule == "nearest" else q.type == 1
 
 
 def closest_uep(equilibria: list[EquilibriumInfo], sep: Equilibrium,
@@ -100,7 +129,7 @@ def closest_uep(equilibria: list[EquilibriumInfo], sep: Equilibrium,
     """
     if rule not in SELECTION_RULES:
         raise ParameterError(f"unknown UEP selection rule {rule!r}; use one of {SELECTION_RULES}")
-    ueps = [q for q in equilibria if q.type >= 1]
+    ueps = [q for q in equilibria if q.type >= 1]          # type -1: not classified
     if rule == "lowest_type1_in_omega":
         cand = [q for q in ueps if q.type == 1 and q.in_omega]
     elif rule == "lowest_type1":
@@ -124,29 +153,59 @@ class BoundaryMinimum:
     message: str = ""
 
 
-def _ray_boundary(E: EnergyFunction, ds: np.ndarray, d: np.ndarray, tmax: float = np.pi,
-                  samples: int = 48) -> np.ndarray | None:
-    """First point where lambda_min(M) crosses zero along delta^s + t d, t in (0, tmax]."""
-    d = d / np.linalg.norm(d)
-    ts = np.linspace(0, tmax, samples + 1)
-    prev = E.lambda_min(ds)
-    for k in range(1, ts.size):
-        lam = E.lambda_min(ds + ts[k] * d)
-        if lam <= 0 < prev:
-            lo, hi = ts[k - 1], ts[k]
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                if E.lambda_min(ds + mid * d) > 0:
-                    lo = mid
-                else:
-                    hi = mid
-            return ds + lo * d
-        prev = lam
-    return None
+def _ray_boundaries(E: EnergyFunction, ds: np.ndarray, dirs: np.ndarray, tmax: float = np.pi,
+                    samples: int = 48, iters: int = 40) -> list[np.ndarray]:
+    """For each ray delta^s + t d, t in (0, tmax], the first point where lambda_min(M)
+    crosses zero (sampling, then bisection to ~tmax/samples/2^iters), for all rays at once."""
+    D = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    N = ds.size
+    ts = np.linspace(0, tmax, samples + 1)[1:]
+    lam = E.lambda_min_many((ds + ts[None, :, None] * D[:, None, :]).reshape(-1, N))
+    outside = lam.reshape(len(D), ts.size) <= 0
+    hit = np.flatnonzero(outside.any(axis=1))
+    if hit.size == 0:
+        return []
+    k = np.argmax(outside[hit], axis=1)
+    hi = ts[k]
+    lo = np.where(k > 0, ts[np.maximum(k - 1, 0)], 0.0)
+    Dh = D[hit]
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        inside = E.lambda_min_many(ds + mid[:, None] * Dh) > 0
+        lo = np.where(inside, mid, lo)
+        hi = np.where(inside, hi, mid)
+    return list(ds + lo[:, None] * Dh)
 
 
 def _segment_in_omega(E: EnergyFunction, a: np.ndarray, b: np.ndarray, samples: int = 100) -> bool:
-    return all(E.lambda_min(a + t * (b - a)) > 0 for t in np.linspace(0, 1, samples))
+    t = np.linspace(0, 1, samples)[:, None]
+    return bool(np.all(E.lambda_min_many(a + t * (b - a)) > 0))
+
+
+def _boundary_nlp(model: Model, E: EnergyFunction) -> ca.Function:
+    """min V(delta, 0) s.t. M(delta) v = 0, v'v = 1, parametrised by (ds, p, iref, net):
+    built once per model and reused for every start, SEP and parameter set. Exact Hessians
+    up to MAX_ALL_PAIRS inverters; above, IPOPT's limited-memory approximation (at 50
+    inverters: solver built in 0.26 s instead of 0.75 s, each solve 4x faster)."""
+    if "domega_nlp" in model.memo:
+        return model.memo["domega_nlp"]
+    n, N = model.n, model.N
+    dl = ca.MX.sym("delta", N)
+    v = ca.MX.sym("v", n)
+    sz = [N, model.sym.p.numel(), model.sym.iref.numel(), model.sym.net.numel()]
+    par = ca.MX.sym("par", sum(sz))
+    cut = np.cumsum([0] + sz)
+    args = [par[int(a):int(b)] for a, b in zip(cut[:-1], cut[1:])]
+    Vexp = E.fns.V_delta(dl, *args)
+    Mexp = E.fns.M_delta(dl, *args)
+    g = ca.vertcat(ca.mtimes(Mexp, v), ca.dot(v, v) - 1)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": 200, "ipopt.tol": 1e-10}
+    if N > MAX_ALL_PAIRS:
+        opts["ipopt.hessian_approximation"] = "limited-memory"
+    model.memo["domega_nlp"] = ca.nlpsol("domega", "ipopt", {"x": ca.vertcat(dl, v), "f": Vexp,
+                                                            "g": g, "p": par}, opts)
+    return model.memo["domega_nlp"]
 
 
 def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | None = None, *,
@@ -173,30 +232,14 @@ def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | No
     _, vecs = np.linalg.eigh((H + H.T) / 2)
     dirs = [s * v for v in list(np.eye(N)) + list(vecs.T) for s in (1, -1)]
     dirs += list(rng.normal(size=(n_random, N)))
-    starts = []
-    for d in dirs:
-        b = _ray_boundary(E, ds, np.asarray(d, float))
-        if b is not None:
-            starts.append(b)
+    starts = _ray_boundaries(E, ds, np.asarray(dirs, float))
     if not starts:
         return BoundaryMinimum(None, None, "no boundary within +-pi", 0, 0,
                                "no point of dOmega found within the +-pi box around the SEP")
-    starts.sort(key=E.V_delta)
+    Vs = E.V_delta_many(np.asarray(starts))
+    starts = [starts[k] for k in np.argsort(Vs, kind="stable")]
 
-    # one NLP, parametrised by (ds, p, iref, net), reused for every start
-    dl = ca.MX.sym("delta", N)
-    v = ca.MX.sym("v", n)
-    par = ca.MX.sym("par", N + sep.p.size + sep.iref.size + sep.net.size)
-    k0 = N
-    k1 = k0 + sep.p.size
-    k2 = k1 + sep.iref.size
-    args = (par[:k0], par[k0:k1], par[k1:k2], par[k2:])
-    Vexp = E.fns.V_delta(dl, *args)
-    Mexp = E.fns.M_delta(dl, *args)
-    g = ca.vertcat(ca.mtimes(Mexp, v), ca.dot(v, v) - 1)
-    solver = ca.nlpsol("domega", "ipopt", {"x": ca.vertcat(dl, v), "f": Vexp, "g": g, "p": par},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.max_iter": 200, "ipopt.tol": 1e-10})
+    solver = _boundary_nlp(model, E)
     pval = np.concatenate([ds, sep.p, sep.iref, sep.net])
     lbx = np.concatenate([ds - np.pi, -2 * np.ones(n)])
     ubx = np.concatenate([ds + np.pi, 2 * np.ones(n)])
@@ -276,12 +319,13 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
                     rule: str = "lowest_type1_in_omega", exhaustive: bool = False,
                     energy: EnergyFunction | None = None,
                     equilibria: list[EquilibriumInfo] | None = None,
-                    boundary: bool | None = True) -> CriticalEnergy:
+                    boundary: bool | None = None) -> CriticalEnergy:
     """V_cr by the UEP candidate (``"uep"``, default) or eq. (39) literally (``"min"``).
 
-    Both candidates are computed and reported; ``boundary=False`` skips the dOmega NLP (for
-    sweeps), ``boundary=None`` computes it only where it is used (criterion ``min``, or no
-    UEP candidate to take); ``active`` names the lower one.
+    ``boundary=None`` (default) computes the dOmega candidate only where it is used
+    (criterion ``min``, or no UEP candidate to take); ``boundary=True`` always computes it,
+    so both candidates are reported (``energyfn vcr``, the paper study); ``boundary=False``
+    never does. ``active`` names the lower candidate.
     """
     if criterion not in ("uep", "min"):
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
@@ -301,7 +345,7 @@ def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria
     msgs = []
     lam_sep = E.lambda_min(sep.delta)
     eqs = equilibria if equilibria is not None else find_equilibria(
-        model, sep, exhaustive=exhaustive, energy=E)
+        model, sep, exhaustive=exhaustive, energy=E, rule=rule)
     uep = closest_uep(eqs, sep, rule)
     V_uep = uep.V if uep else None
     if uep is None:

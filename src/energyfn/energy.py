@@ -19,7 +19,9 @@ import numpy as np
 
 from .equilibria import Equilibrium
 from .errors import NumericalError, ParameterError
-from .model import Model, expanded_terms, split_params, unpack_network
+from .model import Model, batch_eval, expanded_terms, split_params, unpack_network
+
+HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
 
 
 @dataclass(frozen=True)
@@ -33,7 +35,8 @@ class EnergyFunctions:
     #                               GFM damping term (45)
     V_delta: ca.Function       # (delta, ds, p, iref, net) -> V(delta, 0)
     M_delta: ca.Function       # (delta, ds, p, iref, net) -> M(delta)
-    hess_V_delta: ca.Function  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
+    hess_V_delta: ca.Function | None  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
+    #                                   (None above HESSIAN_MAX_N inverters)
 
 
 def build_energy(model: Model) -> EnergyFunctions:
@@ -169,8 +172,11 @@ def _build_energy(model: Model) -> EnergyFunctions:
     V_delta = ca.Function("V_delta", [dl, ds, p, iref, net], [Vf(x0, ds, p, iref, net)[0]],
                           ["delta", "ds", "p", "iref", "net"], ["V"])
     Vd = Vf(x0, ds, p, iref, net)[0]
-    hess_V_delta = ca.Function("hess_V_delta", [dl, ds, p, iref, net], [ca.hessian(Vd, dl)[0]],
-                               ["delta", "ds", "p", "iref", "net"], ["H"])
+    # built now only while small: the symbolic Hessian took 5.6 s at 200 inverters; larger
+    # models difference the gradient instead (EnergyFunction.hess_V_delta)
+    hess_V_delta = (ca.Function("hess_V_delta", [dl, ds, p, iref, net],
+                                [ca.hessian(Vd, dl)[0]], ["delta", "ds", "p", "iref", "net"],
+                                ["H"]) if N <= HESSIAN_MAX_N else None)
     # from a single-output Function: differentiating omegaf would also differentiate the
     # Gamma bound, a 2-norm that is not differentiable at the SEP (NaN Hessians)
     M_x = ca.Function("M_x", ins, [Mmat], nm, ["M"])
@@ -222,7 +228,20 @@ class EnergyFunction:
                                              "G_term"), out)}
 
     def hess_V_delta(self, delta) -> np.ndarray:
-        return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+        """d2V/ddelta2 at omega = 0: by AD up to HESSIAN_MAX_N inverters, above by central
+        differences of the exact gradient (2N points, one batched call; error ~1e-8)."""
+        if self.fns.hess_V_delta is not None:
+            return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+        N = self.model.N
+        h = 1e-5
+        d = np.asarray(delta, float)
+        X = np.zeros((2 * N, 2 * N))
+        X[:, :N] = d
+        X[:N, :N] += h * np.eye(N)
+        X[N:, :N] -= h * np.eye(N)
+        G = batch_eval(self.model.memo, self.fns.grad_V, X, *self._bound)[0][:, :N, 0]
+        H = (G[:N] - G[N:]) / (2 * h)
+        return (H + H.T) / 2
 
     def M(self, delta) -> np.ndarray:
         return np.asarray(self.fns.M_delta(delta, *self._bound))
@@ -235,6 +254,24 @@ class EnergyFunction:
         if not np.all(np.isfinite(lam)):
             raise NumericalError("M(delta) has non-finite eigenvalues")
         return float(lam[0])
+
+    # ----- batched evaluations (one mapped call per chunk of points) ---------------------
+    def _many(self, name: str, deltas) -> np.ndarray:
+        return batch_eval(self.model.memo, getattr(self.fns, name), deltas, *self._bound)[0]
+
+    def V_delta_many(self, deltas) -> np.ndarray:
+        """V(delta_k, 0) for every row of ``deltas``."""
+        return self._many("V_delta", deltas)[:, 0, 0]
+
+    def lambda_min_many(self, deltas) -> np.ndarray:
+        """lambda_min(M(delta_k)) for every row of ``deltas`` (+inf without GFL)."""
+        deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+        if self.model.n == 0:
+            return np.full(deltas.shape[0], np.inf)
+        lam = np.linalg.eigvalsh(self._many("M_delta", deltas))[:, 0]
+        if not np.all(np.isfinite(lam)):
+            raise NumericalError("M(delta) has non-finite eigenvalues")
+        return lam
 
     def in_omega(self, delta) -> bool:
         return self.lambda_min(delta) > 0

@@ -12,7 +12,10 @@ import casadi as ca
 import numpy as np
 
 from .errors import ConvergenceError, NumericalError, UnstableEquilibriumError
-from .model import Model
+from .model import Model, batch_eval
+
+MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
+SOFT_RAYS = 16              # above, along this many softest Hessian eigenvectors
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,52 @@ def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.nd
         z, r, J, nr = zn, rn, Jn, nn
     ok = bool(np.all(np.isfinite(r)) and np.max(np.abs(r)) < tol)
     return z, float(np.max(np.abs(r))), it, ok
+
+
+def newton_many(step: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], Z0: np.ndarray, *,
+                tol: float = 1e-12, max_iter: int = 50, max_backtracks: int = 10
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`newton` for many starts at once. ``step`` maps a (K, N) array of points to
+    their residuals r and Newton steps -J^-1 r, both (K, N), in one batched call (the
+    solve happens inside CasADi, so only 2N numbers per point come back). The same damped
+    iteration per start: backtracking on ||r||_2, three stalls end a start. Returns
+    (Z, converged)."""
+    Z = np.array(Z0, dtype=float)
+    K = Z.shape[0]
+    R, DZ = step(Z)
+    nr = np.linalg.norm(R, axis=1)
+    ok = np.zeros(K, bool)
+    live = np.ones(K, bool)
+    stalls = np.zeros(K, int)
+    for _ in range(max_iter + 1):
+        live &= np.all(np.isfinite(R), axis=1) & np.all(np.isfinite(DZ), axis=1)
+        conv = live & (np.max(np.abs(R), axis=1) < tol)
+        ok |= conv
+        live &= ~conv
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            break
+        dz = DZ[idx]
+        t = np.ones(idx.size)
+        pending = np.ones(idx.size, bool)
+        for b in range(max_backtracks):
+            sel = np.flatnonzero(pending)
+            trial = Z[idx[sel]] + t[sel, None] * dz[sel]
+            Rt, Dt = step(trial)
+            nt = np.linalg.norm(Rt, axis=1)
+            acc = np.isfinite(nt) & (nt < (1 - 1e-4 * t[sel]) * nr[idx[sel]])
+            last = ~acc & (b == max_backtracks - 1)
+            take = acc | last                   # like newton(): keep the last trial
+            g = idx[sel[take]]
+            Z[g], R[g], DZ[g], nr[g] = trial[take], Rt[take], Dt[take], nt[take]
+            bad = idx[sel[last]]
+            stalls[bad] += 1
+            live[bad[(stalls[bad] >= 3) | ~np.isfinite(nr[bad])]] = False
+            pending[sel[acc]] = False
+            t[sel[~acc]] *= 0.5
+            if not pending.any():
+                break
+    return Z, ok
 
 
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
@@ -195,9 +244,10 @@ def structured_seeds(model: Model, sep: Equilibrium, V_delta=None, hess_V=None,
     """Seeds that stay polynomial in N = n + m.
 
     Single flips delta_i -> pi - delta_i and delta_i -> delta_i + pi (2N), pairs of flips
-    (all pairs, or pairs among ``pair_candidates``), and, when ``V_delta`` and its Hessian ``hess_V`` are given, the ridge
-    of V along +-e_i and +-(Hessian
-    eigenvectors of V at the SEP) (4N rays, the first maximum of V along each ray).
+    (all pairs, or pairs among ``pair_candidates``), and, when ``V_delta`` (batched: rows of
+    angles to values) and its Hessian ``hess_V`` are given, the ridge of V along +-e_i and
+    +-(Hessian eigenvectors of V at the SEP) (4N rays, the first maximum of V along each;
+    above ``MAX_RAY_N`` inverters the ``SOFT_RAYS`` softest eigenvectors only).
     """
     ds = sep.delta
     N = ds.size
@@ -214,15 +264,17 @@ def structured_seeds(model: Model, sep: Equilibrium, V_delta=None, hess_V=None,
     if V_delta is not None and hess_V is not None:
         H = np.asarray(hess_V(ds))
         _, vecs = np.linalg.eigh((H + H.T) / 2)
-        dirs = list(np.eye(N)) + list(vecs.T)
-        ts = np.linspace(0.05, 2 * np.pi, 64)
-        for d in dirs:
-            for sgn in (1.0, -1.0):
-                vals = [V_delta(ds + sgn * t * d) for t in ts]
-                for k in range(1, len(ts) - 1):
-                    if vals[k] >= vals[k - 1] and vals[k] >= vals[k + 1]:
-                        seeds.append(ds + sgn * ts[k] * d)
-                        break
+        # large systems: the single flips already seed the coordinate directions, so rays
+        # go along the softest Hessian eigenvectors only (800 rays were 36 s of 112 s at
+        # 200 inverters)
+        base = list(np.eye(N)) + list(vecs.T) if N <= MAX_RAY_N else list(vecs.T[:SOFT_RAYS])
+        dirs = np.array([sgn * d for d in base for sgn in (1.0, -1.0)])
+        ts = np.linspace(0.05, 2 * np.pi, 64 if N <= 12 else 32)
+        pts = ds + ts[None, :, None] * dirs[:, None, :]          # (rays, t, N)
+        vals = np.asarray(V_delta(pts.reshape(-1, N))).reshape(len(dirs), ts.size)
+        ridge = (vals[:, 1:-1] >= vals[:, :-2]) & (vals[:, 1:-1] >= vals[:, 2:])
+        for r in np.flatnonzero(ridge.any(axis=1)):
+            seeds.append(pts[r, 1 + int(np.argmax(ridge[r]))])
     return seeds
 
 
@@ -238,28 +290,64 @@ def exhaustive_seeds(model: Model, sep: Equilibrium, count: int | None = None,
 
 
 def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *,
-                      tol: float = 1e-11, found: list[Equilibrium] | None = None
-                      ) -> list[Equilibrium]:
+                      tol: float = 1e-11, found: list[Equilibrium] | None = None,
+                      classify: bool = True) -> list[Equilibrium]:
     """Newton from every seed (fixed GFL currents, SEP network); distinct modulo 2 pi.
 
-    Each equilibrium is returned in its copy nearest the SEP (delta^s + wrap(delta - delta^s)).
-    The SEP itself is the first element. ``found`` continues an earlier search.
+    All seeds are iterated together (:func:`newton_many`, one mapped residual and Jacobian
+    evaluation per step). Each equilibrium is returned in its copy nearest the SEP
+    (delta^s + wrap(delta - delta^s)). The SEP itself is the first element. ``found``
+    continues an earlier search. Each distinct equilibrium is classified once (eigenvalues
+    of the Jacobian); ``classify=False`` leaves that to the caller (``type = -1``).
     """
     found = list(found) if found else [sep]
     keys = [wrap(e.delta) for e in found]
-    for s in seeds:
-        d = solve_equilibrium(model, s, sep.iref, sep.p, sep.net, tol=tol, analyse=False)
-        if d is None:
-            continue
+    if not len(seeds):
+        return found
+    # measured at 50 inverters: 20 iterations and 4 backtracks find as many equilibria as
+    # 40 and 10, with a third of the evaluations (seeds far from any equilibrium stop early)
+    D, conv = newton_many(equilibrium_residuals(model, sep), np.asarray(seeds, float),
+                          tol=tol, max_iter=20, max_backtracks=4)
+    for d in D[conv]:
         d = nearest_copy(d, sep.delta)
         w = wrap(d)
         if any(np.max(np.abs(wrap(w - k))) < 1e-6 for k in keys):
             continue
         keys.append(w)
-        x = np.concatenate([d, np.zeros(d.size)])
-        res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
-        found.append(_analyse(model, x, sep.iref, sep.p, sep.net, res, 0))
+        found.append(equilibrium_at(model, sep, d, classify))
     return found
+
+
+def equilibrium_residuals(model: Model, sep: Equilibrium):
+    """Batched residuals [u_q; P_ref - P_M] and Newton steps at the SEP's currents and
+    network, for :func:`newton_many`."""
+    if "eq_step" not in model.memo:
+        N = model.N
+        d = ca.MX.sym("delta", N)
+        p, i, net = (ca.MX.sym(k, *sz) for k, sz in (("p", model.sym.p.shape),
+                                                     ("iref", model.sym.iref.shape),
+                                                     ("net", model.sym.net.shape)))
+        r, J = model.eq_residual(d, p, i, net)
+        model.memo["eq_step"] = ca.Function("eq_step", [d, p, i, net],
+                                            [r, -ca.solve(J, r, "lapacklu", {})])
+    fn = model.memo["eq_step"]
+    p, iref, net = ca.DM(sep.p), ca.DM(sep.iref), ca.DM(sep.net)
+
+    def step(D):
+        r, dz = batch_eval(model.memo, fn, D, p, iref, net)
+        return r[:, :, 0], dz[:, :, 0]
+    return step
+
+
+def equilibrium_at(model: Model, sep: Equilibrium, d: np.ndarray, classify: bool = True
+                   ) -> Equilibrium:
+    """The Equilibrium record of converged angles ``d`` (classified unless told not to)."""
+    x = np.concatenate([d, np.zeros(d.size)])
+    res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
+    if classify:
+        return _analyse(model, x, sep.iref, sep.p, sep.net, res, 0)
+    return Equilibrium(x=x, iref=sep.iref, p=sep.p, net=sep.net, state_names=model.state_names,
+                       residual=res, iterations=0, eigenvalues=np.zeros(0), type=-1)
 
 
 def nearest_copy(d: np.ndarray, ds: np.ndarray, coherence: float = 0.9) -> np.ndarray:

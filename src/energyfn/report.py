@@ -53,7 +53,7 @@ def print_equilibria(case, eqs, selected) -> None:
         mark = "selected UEP" if selected is not None and q is selected else (
             "SEP" if q.type == 0 else "")
         lam = "inf" if not np.isfinite(q.lambda_min) else f"{q.lambda_min:+.3f}"
-        t.add_row(*[f"{v:+.4f}" for v in q.delta], str(q.type), f"{q.V:.4f}", lam,
+        t.add_row(*[f"{v:+.4f}" for v in q.delta], str(q.type) if q.type >= 0 else "-", f"{q.V:.4f}", lam,
                   "yes" if q.in_omega else "no", mark)
     con.print(t)
 

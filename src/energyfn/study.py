@@ -102,7 +102,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         for v in ("case1", "case2", "case3"):
             model = build_model(base.variant(v))
             sep = find_sep(model)
-            ce = critical_energy(model, sep)
+            ce = critical_energy(model, sep, boundary=True)
             cct = critical_clearing_time(model, "ug_sag", "both", ce=ce, criterion="uep")
             rows2.append([v, ", ".join(f"{d:+.4f}" for d in sep.delta),
                           ", ".join(f"{d:+.4f}" for d in ce.uep.delta) if ce.uep else "n/a"])
@@ -143,14 +143,14 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                "D-independent UEP value of case 1, as the paper's header does.", ""]
         case1 = base.variant("case1")
         model1 = build_model(case1)
-        V_fixed = critical_energy(model1, find_sep(model1)).V_uep
+        V_fixed = critical_energy(model1, find_sep(model1), boundary=True).V_uep
         for fname, table in TABLE_IV.items():
             rows, cctrows = [], []
             for D, prow in table.items():
                 say(f"Table IV: {fname}, D = {D}")
                 model = model1.with_params({"gfm.D": list(D)})
                 sep = find_sep(model)
-                ce = critical_energy(model, sep)
+                ce = critical_energy(model, sep, boundary=True)
                 sim = Simulator(model)
                 for tc, Vp, mup, sp in prow:
                     a = assess(model, fname, tc, simulate=True, critical=ce, simulator=sim,
@@ -177,7 +177,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
         say("Figs. 6-9: trajectories, V(t), r_max")
         model = build_model(base.variant("case1"))
         sep = find_sep(model)
-        ce = critical_energy(model, sep)
+        ce = critical_energy(model, sep, boundary=True)
         E = energy_function(model, sep)
         # 1 ms post-fault samples: the first swing is drawn smooth
         sim = Simulator(model, options=SimOptions(stop_on_settle=False, points_per_chunk=500))
@@ -261,7 +261,7 @@ def paper_study(out: str | Path, progress: Callable[[str], None] | None = None,
                          "yes" if sep.stable else "no", _f(tr.V_clear), tr.outcome.value])
         plot.plot_time_series(trs, out / "fig12_pll_ratio.png", labs,
                               title="U_g sag, t_c = 0.075 s: PLL ratio")
-        ce = critical_energy(model_c1, find_sep(model_c1))
+        ce = critical_energy(model_c1, find_sep(model_c1), boundary=True)
         plot.plot_energy(trs, out / "fig13_pll_energy.png", labs, V_cr=ce.value,
                          V_cr_label="V_cr (λ = 0.01; λ = 1 has no certificate)",
                          title="V(t) for two PLL ratios")

@@ -434,10 +434,11 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     """Post-fault simulation from ``x0`` until it enters the certified ellipsoid (stable, a
     proof), an angle slips by 2 pi (unstable), or ``horizon`` passes (undecided). The
     default horizon is six time constants of the slowest mode of the post-fault SEP, at
-    least 20 s and at most 300 s (lightly damped machines decay slowly)."""
+    least 20 s and at most 600 s (lightly damped machines decay slowly: the slowest mode of
+    ieee39_mixed has sigma = 0.0106 1/s, so six time constants are 566 s)."""
     if horizon is None:
         sigma = -float(np.max(sc.sep_post.eigenvalues.real))
-        horizon = float(np.clip(6.0 / sigma, 20.0, 300.0)) if sigma > 0 else 20.0
+        horizon = float(np.clip(6.0 / sigma, 20.0, 600.0)) if sigma > 0 else 20.0
     N = sim.model.N
     iref = sc.sep_pre.iref
     x = np.asarray(x0, float)
