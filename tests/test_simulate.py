@@ -149,3 +149,31 @@ def test_table_IV_trends(model1):
         assert all(b > a for a, b in zip(ccts, ccts[1:])), ccts
         mus = [energyfn.assess(model1, fault, tc).mu for tc in (0.05, 0.06, 0.07, 0.08)]
         assert all(b < a for a, b in zip(mus, mus[1:])), mus
+
+
+def test_tolerances_follow_size_unless_given():
+    from energyfn.simulate import TIGHT_TOL_MAX_N, SimOptions, resolve_tolerances
+
+    small = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N)
+    big = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N + 1)
+    assert (small.rtol, small.atol) == (1e-8, 1e-10) and (big.rtol, big.atol) == (1e-6, 1e-8)
+    given = resolve_tolerances(SimOptions(rtol=1e-9, atol=1e-11), 500)
+    assert (given.rtol, given.atol) == (1e-9, 1e-11)
+
+
+def test_inlined_mx_ode_equals_the_sx_expansion(monkeypatch):
+    """The MX integrator used above EXPAND_MAX_N inverters (ODE inlined, symbolic Jacobian)
+    gives the trajectory of the SX-expanded one used below."""
+    import importlib
+
+    S = importlib.import_module("energyfn.simulate")   # the package re-exports simulate()
+
+    case = energyfn.load_case("ieee14_mixed", "case1")
+    runs = []
+    for limit in (100, 0):
+        monkeypatch.setattr(S, "EXPAND_MAX_N", limit)
+        m = energyfn.build_model(case)
+        sc = S.scenario(m, energyfn.SlackVoltageSag(0.0))
+        runs.append(S.Simulator(m).run(sc, 0.07, 5.0, with_energy=False))
+    a, b = runs
+    assert a.t.shape == b.t.shape and np.max(np.abs(a.x - b.x)) < 1e-6

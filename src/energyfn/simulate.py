@@ -18,7 +18,7 @@ run is stopped between chunks once an angle has slipped (|delta - delta^s| > pi)
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import casadi as ca
@@ -41,13 +41,16 @@ class Outcome(str, Enum):
 
 
 STABLE_OUTCOMES = (Outcome.returned_to_sep,)
-EXPAND_MAX_N = 50           # expand the reduced ODE to SX for IDAS up to this many inverters
+EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this many inverters:
+#                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
+#                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
+TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
 
 
 @dataclass(frozen=True)
 class SimOptions:
-    rtol: float = 1e-8
-    atol: float = 1e-10
+    rtol: float | None = None       # None: 1e-8 up to TIGHT_TOL_MAX_N inverters, else 1e-6
+    atol: float | None = None       # None: 1e-10 up to TIGHT_TOL_MAX_N inverters, else 1e-8
     chunk: float = 0.5              # first post-fault chunk (s); slip checks between chunks
     chunk_growth: float = 2.0       # later chunks grow geometrically (fewer integrator calls)
     max_chunk: float = 8.0
@@ -66,6 +69,8 @@ class SimOptions:
         for k in ("rtol", "atol", "chunk", "max_chunk", "settle_tol", "settle_angle",
                   "slip_angle"):
             v = getattr(self, k)
+            if v is None and k in ("rtol", "atol"):
+                continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ParameterError(f"SimOptions.{k} must be a finite number > 0, got {v!r}")
         if not (self.chunk_growth >= 1 and self.extend >= 1):
@@ -73,6 +78,16 @@ class SimOptions:
         for k in ("points_per_chunk", "fault_points", "max_num_steps"):
             if int(getattr(self, k)) < 1:
                 raise ParameterError(f"SimOptions.{k} must be >= 1")
+
+
+def resolve_tolerances(o: SimOptions, N: int) -> SimOptions:
+    """Fill tolerances left at None: IDAS rtol/atol 1e-8/1e-10 up to TIGHT_TOL_MAX_N
+    inverters (the reference of the soundness audit), 1e-6/1e-8 above. Measured at 200
+    inverters on a 2 s post-fault segment: 6,025 steps at 1e-8, 2,682 at 1e-6, states
+    within 1.4e-5 of each other (docs/method.md C13)."""
+    tight = N <= TIGHT_TOL_MAX_N
+    return replace(o, rtol=o.rtol if o.rtol is not None else (1e-8 if tight else 1e-6),
+                   atol=o.atol if o.atol is not None else (1e-10 if tight else 1e-8))
 
 
 # --------------------------------------------------------------------------------------
@@ -192,7 +207,7 @@ class Simulator:
         self.model = model
         self.formulation = formulation
         self.pll = pll
-        self.opt = options or SimOptions()
+        self.opt = resolve_tolerances(options or SimOptions(), model.N)
         # integrators live in the model's memo: every Simulator (and every with_params copy)
         # with the same options reuses them
         o = self.opt
@@ -212,13 +227,15 @@ class Simulator:
             npar = 1 + m.p0.size + 2 * m.n + m.net0.size
             P = ca.MX.sym("P", npar)
             k1, k2 = 1 + m.p0.size, 1 + m.p0.size + 2 * m.n
-            ode = P[0] * m.f(x, P[1:k1], P[k1:k2], P[k2:])
+            # inlined, not a call node: IDAS's Jacobian is then the symbolic one (4 ms at
+            # 200 inverters) instead of 400 AD sweeps through the call (250 ms); 10 s
+            # simulation at 200 inverters 38 s -> see benchmarks/bench_scale.py
+            ode = P[0] * m.f.call([x, P[1:k1], P[k1:k2], P[k2:]], True, False)[0]
             grid = np.linspace(0, 1, K + 1)[1:].tolist()
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
                  "max_num_steps": self.opt.max_num_steps,
-                 # SX expansion pays at small N; at 200 inverters it built 12.7x slower
                  "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
 

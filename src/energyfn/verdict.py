@@ -186,7 +186,7 @@ def _angle_flow(model: Model):
         p = P[1:1 + model.p0.size]
         iref = P[1 + model.p0.size:1 + model.p0.size + 2 * n]
         net = P[1 + model.p0.size + 2 * n:]
-        r = model.eq_residual(d, p, iref, net)[0]
+        r = model.eq_residual.call([d, p, iref, net], True, False)[0]     # inlined
         KP = p[2 * n:3 * n]
         J = p[4 * n + 2 * m:4 * n + 3 * m]
         D = p[4 * n + 3 * m:4 * n + 4 * m]
