@@ -193,7 +193,7 @@ def test_differenced_hessian_equals_the_symbolic_one(model1, sep1):
     from dataclasses import replace as dc_replace
 
     E = energy_function(model1, sep1)
-    E_fd = dc_replace(E, fns=dc_replace(E.fns, hess_V_delta=None), _maps={})
+    E_fd = dc_replace(E, fns=dc_replace(E.fns, hess_V_delta=None))
     for d in (sep1.delta, sep1.delta + np.array([0.3, -0.2, 0.5, 1.0])):
         H, H_fd = E.hess_V_delta(d), E_fd.hess_V_delta(d)
         assert np.max(np.abs(H - H_fd)) < 1e-6 * (1 + np.max(np.abs(H)))

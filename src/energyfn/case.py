@@ -20,7 +20,8 @@ import numpy as np
 from .errors import CaseError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 
-BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed")
+BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed",
+                 "activsg2000_mixed")
 
 
 # --------------------------------------------------------------------------------------

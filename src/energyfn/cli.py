@@ -437,8 +437,12 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                  formulation: str = typer.Option("reduced", "--formulation",
                                                  help="reduced (ODE 20) or network (full DAE)."),
                  pll: str = typer.Option("paper", "--pll", help="paper (eq. 10) or pi."),
-                 rtol: float = typer.Option(1e-8, "--rtol", help="IDAS relative tolerance."),
-                 atol: float = typer.Option(1e-10, "--atol", help="IDAS absolute tolerance."),
+                 rtol: Optional[float] = typer.Option(
+                     None, "--rtol", help="IDAS relative tolerance [default: 1e-8 up to 50 "
+                     "inverters, 1e-6 above]."),
+                 atol: Optional[float] = typer.Option(
+                     None, "--atol", help="IDAS absolute tolerance [default: 1e-10 up to 50 "
+                     "inverters, 1e-8 above]."),
                  out: Optional[str] = typer.Option(None, "--out", help="Write the trajectory CSV."),
                  plot_path: Optional[str] = typer.Option(None, "--plot", help="Write a PNG figure."),
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,

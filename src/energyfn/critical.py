@@ -16,8 +16,8 @@ import casadi as ca
 import numpy as np
 
 from .energy import EnergyFunction, energy_function, stability_index
-from .equilibria import (Equilibrium, coherent_seeds, equilibrium_at, exhaustive_seeds,
-                         search_equilibria, structured_seeds, wrap)
+from .equilibria import (MAX_RAY_N, SOFT_RAYS, Equilibrium, coherent_seeds, equilibrium_at,
+                         exhaustive_seeds, search_equilibria, structured_seeds, wrap)
 from .errors import ParameterError
 from .model import Model
 
@@ -230,9 +230,14 @@ def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | No
     rng = np.random.default_rng(seed)
     H = E.hess_V_delta(ds)
     _, vecs = np.linalg.eigh((H + H.T) / 2)
-    dirs = [s * v for v in list(np.eye(N)) + list(vecs.T) for s in (1, -1)]
+    # above MAX_RAY_N inverters: coordinate rays and the 16 softest eigenvectors only, and a
+    # coarser scan (at 100 inverters 408 rays x 88 evaluations of M took 60 s)
+    small = N <= MAX_RAY_N
+    base = list(np.eye(N)) + (list(vecs.T) if small else list(vecs.T[:SOFT_RAYS]))
+    dirs = [s * v for v in base for s in (1, -1)]
     dirs += list(rng.normal(size=(n_random, N)))
-    starts = _ray_boundaries(E, ds, np.asarray(dirs, float))
+    starts = _ray_boundaries(E, ds, np.asarray(dirs, float), samples=48 if small else 24,
+                             iters=40 if small else 30)
     if not starts:
         return BoundaryMinimum(None, None, "no boundary within +-pi", 0, 0,
                                "no point of dOmega found within the +-pi box around the SEP")
@@ -245,7 +250,8 @@ def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | No
     ubx = np.concatenate([ds + np.pi, 2 * np.ones(n)])
     best: tuple[float, np.ndarray, str] | None = None
     solved = 0
-    for st in starts[:n_solve]:
+    # the NLP dominates at scale (8 s per start at 100 inverters): two starts there
+    for st in starts[:n_solve if N <= MAX_RAY_N else min(n_solve, 2)]:
         w, V_ = np.linalg.eigh(E.M(st))
         x0 = np.concatenate([st, V_[:, 0]])
         sol = solver(x0=x0, p=pval, lbx=lbx, ubx=ubx, lbg=0, ubg=0)

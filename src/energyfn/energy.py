@@ -11,7 +11,7 @@ paper's (25)+(26) and (32) are provided beside it together with the neglected cr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
@@ -19,7 +19,7 @@ import numpy as np
 
 from .equilibria import Equilibrium
 from .errors import NumericalError, ParameterError
-from .model import Model, batch_eval, expanded_terms, split_params, unpack_network
+from .model import Model, expanded_terms, split_params, unpack_network
 
 HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
 
@@ -193,15 +193,6 @@ class EnergyFunction:
     model: Model
     sep: Equilibrium
     fns: EnergyFunctions
-    _maps: dict = field(default_factory=dict, compare=False, repr=False)   # memo of map(K)
-
-    def mapped(self, name: str, K: int) -> ca.Function:
-        """``getattr(fns, name).map(K)`` (or the model's ``f``), built once per K."""
-        key = (name, K)
-        if key not in self._maps:
-            fn = self.model.f if name == "f" else getattr(self.fns, name)
-            self._maps[key] = fn.expand().map(K)      # SX: much faster per evaluation
-        return self._maps[key]
 
     # ----- bound evaluations ------------------------------------------------------------
     @cached_property
@@ -239,7 +230,7 @@ class EnergyFunction:
         X[:, :N] = d
         X[:N, :N] += h * np.eye(N)
         X[N:, :N] -= h * np.eye(N)
-        G = batch_eval(self.model.memo, self.fns.grad_V, X, *self._bound)[0][:, :N, 0]
+        G = self.model.many(self.fns.grad_V, X, *self._bound)[0][:, :N, 0]
         H = (G[:N] - G[N:]) / (2 * h)
         return (H + H.T) / 2
 
@@ -257,7 +248,7 @@ class EnergyFunction:
 
     # ----- batched evaluations (one mapped call per chunk of points) ---------------------
     def _many(self, name: str, deltas) -> np.ndarray:
-        return batch_eval(self.model.memo, getattr(self.fns, name), deltas, *self._bound)[0]
+        return self.model.many(getattr(self.fns, name), deltas, *self._bound)[0]
 
     def V_delta_many(self, deltas) -> np.ndarray:
         """V(delta_k, 0) for every row of ``deltas``."""

@@ -44,7 +44,7 @@ def power_flow(case: Case, machines: list[int]):
     net = case.network
     Sb = case.base.S_base
     idx = {int(b): k for k, b in enumerate(net.bus)}
-    Y = build_ybus(replace(case, gfl=(), gfm=()), loads=False).Y.toarray()
+    Y = build_ybus(replace(case, gfl=(), gfm=()), loads=False).Y
     P = -net.Pd / Sb
     Q = -net.Qd / Sb
     Vm = np.ones(net.n_bus)

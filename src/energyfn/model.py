@@ -169,6 +169,11 @@ class Model:
         """Flattened reduced network of the case with ``fault`` applied (None: pre-fault)."""
         return reduce(self.case, fault).vector()
 
+    def many(self, fn: ca.Function, X, *consts) -> list[np.ndarray]:
+        """:func:`batch_eval` of ``fn`` at every row of ``X``, SX-expanded while the model is
+        small (``MAP_EXPAND_MAX_N``), MX above (faster there, and cheap to build)."""
+        return batch_eval(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N)
+
     def eval_f(self, x, p=None, iref=None, net=None) -> np.ndarray:
         return np.asarray(self.f(x, self.p0 if p is None else p, iref,
                                  self.net0 if net is None else net)).ravel()
@@ -350,6 +355,7 @@ def build_model(case: Case) -> Model:
 MAP_CHUNK = 64              # points per mapped call (the last chunk is padded); building a
 #                             map costs ~5 ms per point of K at 200 inverters, so K stays small
 MAP_SIZES = (1, 4, 16, 64)  # few distinct map sizes: each costs a build
+MAP_EXPAND_MAX_N = 12       # Model.many expands to SX up to this many inverters
 
 
 def batch_eval(memo: dict, fn: ca.Function, X: np.ndarray, *consts, expand: bool = False,

@@ -3,15 +3,19 @@ initialises machines and, where a case asks for it, loads and inverter set-point
 
 Bus types: the slack (|V|, angle 0), PV buses (P and |V| given: machines, grid-forming
 inverters), PQ buses (P, Q given: loads, grid-following inverters). Loads are constant
-power during the solve. Pure NumPy, dense Jacobian (the bundled cases have at most a few
-hundred buses).
+power during the solve. Sparse Jacobian and LU (SciPy), as in MATPOWER's newtonpf: the
+bundled ACTIVSg2000 case has 2,000 buses.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceError
 
@@ -29,13 +33,14 @@ def solve_power_flow(Y: np.ndarray, slack: int, pv: np.ndarray, P: np.ndarray, Q
                      name: str = "", Va0: np.ndarray | None = None) -> PowerFlow:
     """Newton-Raphson power flow.
 
-    ``Y`` dense complex (nb x nb), ``slack`` index, ``pv`` indices; ``P``, ``Q`` the specified
+    ``Y`` complex (nb x nb, dense or scipy.sparse), ``slack`` index, ``pv`` indices; ``P``, ``Q`` the specified
     injections (p.u., Q ignored at PV and slack buses), ``Vm`` the magnitudes at PV and slack
     buses (ignored at PQ buses, where it is the start value).
     """
     nb = Y.shape[0]
+    Y = sp.csr_matrix(Y)
     pv = np.asarray(pv, dtype=int)
-    pq = np.array([k for k in range(nb) if k != slack and k not in set(pv.tolist())], dtype=int)
+    pq = np.setdiff1d(np.arange(nb), np.append(pv, slack)).astype(int)
     pvpq = np.concatenate([pv, pq])
     Vm = np.asarray(Vm, float).copy()
     Va = np.zeros(nb) if Va0 is None else np.asarray(Va0, float).copy()
@@ -50,16 +55,20 @@ def solve_power_flow(Y: np.ndarray, slack: int, pv: np.ndarray, P: np.ndarray, Q
         mis = float(np.max(np.abs(F))) if F.size else 0.0
         if mis < tol:
             return PowerFlow(V, S, it - 1, mis)
-        # dS/dVa and dS/dVm (MATPOWER's dSbus_dV, dense)
-        diagV, diagI = np.diag(V), np.diag(I)
-        diagVn = np.diag(V / np.abs(V))
-        dS_dVa = 1j * diagV @ np.conj(diagI - Y @ diagV)
-        dS_dVm = diagV @ np.conj(Y @ diagVn) + np.conj(diagI) @ diagVn
-        J = np.block([[dS_dVa.real[np.ix_(pvpq, pvpq)], dS_dVm.real[np.ix_(pvpq, pq)]],
-                      [dS_dVa.imag[np.ix_(pq, pvpq)], dS_dVm.imag[np.ix_(pq, pq)]]])
-        try:
-            dx = np.linalg.solve(J, -F)
-        except np.linalg.LinAlgError:
+        # dS/dVa and dS/dVm (MATPOWER's dSbus_dV), sparse: ACTIVSg2000 has 2,000 buses
+        diagV, diagI = sp.diags(V), sp.diags(I)
+        diagVn = sp.diags(V / np.abs(V))
+        dS_dVa = (1j * diagV @ (diagI - Y @ diagV).conj()).tocsr()
+        dS_dVm = (diagV @ (Y @ diagVn).conj() + diagI.conj() @ diagVn).tocsr()
+        J = sp.bmat([[dS_dVa.real[pvpq][:, pvpq], dS_dVm.real[pvpq][:, pq]],
+                     [dS_dVa.imag[pq][:, pvpq], dS_dVm.imag[pq][:, pq]]], format="csc")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", spla.MatrixRankWarning)
+            try:
+                dx = spla.spsolve(J, -F)
+            except spla.MatrixRankWarning:
+                break
+        if not np.all(np.isfinite(dx)):
             break
         Va[pvpq] += dx[:pvpq.size]
         Vm[pq] += dx[pvpq.size:]

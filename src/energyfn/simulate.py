@@ -382,19 +382,16 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
 
 
 def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
-    """V, lambda_min(M) and r_max (None unless ``with_rmax``) at every row of X, evaluated in
-    one mapped call each."""
+    """V, lambda_min(M) and r_max (None unless ``with_rmax``) at every row of X, evaluated by
+    mapped calls (Model.many)."""
     K = X.shape[0]
     b = E._bound
-    Vmap = E.mapped("V", K)
-    V = np.asarray(Vmap(X.T, *b)[0]).ravel()
     m = E.model
+    V = m.many(E.fns.V, X, *b)[0][:, 0, 0]
     if m.n == 0:
         return V, np.full(K, np.inf), np.zeros(K)
-    om = E.mapped("omega", K)
-    Ms, Gs = om(X.T, *b)[:2]
-    Ms = np.asarray(Ms).reshape(m.n, K, m.n).transpose(1, 0, 2)   # horzcat of K blocks
-    Gs = np.asarray(Gs)
+    Ms, Gs = m.many(E.fns.omega, X, *b)[:2]
+    Gs = Gs[:, :, 0].T
     lam = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0]
     if not with_rmax:
         return V, lam, None

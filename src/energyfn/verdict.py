@@ -74,7 +74,6 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
-    Vmap = E.mapped("V", points)
     while t0 < t_max - 1e-12:
         T = min(chunk, t_max - t0)
         tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
@@ -83,7 +82,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         x = xx[-1]
         t0 += T
         turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
-        reached = stop_V is None or np.max(np.asarray(Vmap(xx.T, *E._bound)[0])) >= stop_V
+        reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
         if turned and reached:
             break
     t = np.concatenate(ts)
@@ -91,9 +90,10 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     V, lam, _ = energy_along(E, X, with_rmax=False)
     K = X.shape[0]
     b = E._bound
-    G = np.asarray(E.mapped("grad_V", K)(X.T, *b))
-    F = np.asarray(E.mapped("f", K)(X.T, sc.p_fault, iref, sc.net_fault))
-    dV = np.sum(G * F, axis=0)
+    model = sim.model
+    G = model.many(E.fns.grad_V, X, *b)[0][:, :, 0]
+    F = model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0]
+    dV = np.sum(G * F, axis=1)
     slip = np.max(np.abs(X[:, :N] - ds), axis=1)
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(dV))):
         raise NumericalError("V or dV/dt along the fault-on trajectory is not finite")
@@ -308,12 +308,13 @@ class LocalCertificate:
         return np.einsum("ki,ij,kj->k", Y, self.P, Y) < self.c
 
 
-def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid: int = 30,
-                      safety: float = 0.5, seed: int = 0) -> LocalCertificate:
+def local_certificate(model: Model, sep: Equilibrium, *, rays: int | None = None,
+                      grid: int = 30, safety: float = 0.5, seed: int = 0) -> LocalCertificate:
     """The largest level c (times ``safety``) with 2 y'P f(x_s + y) < 0 on 0 < y'Py <= c.
 
     P solves A'P + PA = -W (A = df/dx at the SEP, W scales angles and frequencies alike).
-    A first c is found on ``rays`` random directions (``grid`` levels each, one mapped call);
+    A first c is found on ``rays`` random directions (default 1,000, or 200 above 50
+    inverters: only a start, the NLP below decides; ``grid`` levels each, mapped calls);
     then IPOPT maximises (2 y'P f)/(y'Py) over {0 < y'Py <= c} from the four best samples,
     and every point with a non-negative derivative shrinks c below its level, until the
     maximum found is negative (at most 20 rounds; else c = 0: nothing is certified).
@@ -322,6 +323,7 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid:
     if key in model.memo:
         return model.memo[key]
     N, nx = model.N, model.nx
+    rays = rays or (1000 if N <= 50 else 200)
     A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
     xs = sep.x
     # weight: frequencies move ~1/omega_b of the angles
@@ -341,7 +343,7 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid:
     s = np.linspace(0, 1, grid + 1)[1:] ** 2              # dense near the SEP
     T = rmax[:, None] * s[None, :]
     Y = (Dirs[:, None, :] * T[:, :, None]).reshape(-1, nx)
-    F = np.asarray(_f_map(model, Y.shape[0])((xs + Y).T, sep.p, sep.iref, sep.net)).T
+    F = model.many(model.f, xs + Y, sep.p, sep.iref, sep.net)[0][:, :, 0]
     dVP = 2 * np.einsum("ki,ij,kj->k", Y, P, F).reshape(rays, grid)
     bad = dVP >= 0
     t_ray = np.where(bad.any(axis=1), T[np.arange(rays), np.argmax(bad, axis=1)], rmax)
@@ -359,7 +361,7 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid:
         """Smallest level on the ray through u where the derivative is >= 0 (scan)."""
         lv = np.linspace(0, s_hi, 201)[1:]
         Yr = np.sqrt(lv)[:, None] * (Linv_T @ u)[None, :]
-        Fr = np.asarray(_f_map(model, 200)((xs + Yr).T, sep.p, sep.iref, sep.net)).T
+        Fr = model.many(model.f, xs + Yr, sep.p, sep.iref, sep.net)[0][:, :, 0]
         h = 2 * np.einsum("ki,ij,kj->k", Yr, P, Fr)
         k = _first(h >= 0)
         return lv[k] if k is not None else s_hi
@@ -382,13 +384,6 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int = 1000, grid:
                             {"c_rays": c_rays, "max_ratio": worst, "rounds": rounds})
     model.memo[key] = cert
     return cert
-
-
-def _f_map(model: Model, K: int) -> ca.Function:
-    key = ("f_map", K)
-    if key not in model.memo:
-        model.memo[key] = model.f.expand().map(K)
-    return model.memo[key]
 
 
 def _ratio_nlp(model, sep, P, L):
