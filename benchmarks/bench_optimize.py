@@ -18,10 +18,12 @@ MU_MIN, TC = 0.4, 0.07
 
 
 def mu_nested(model, D1, D2):
-    """mu from scratch for one grid point (new SEP, new UEP, fault-on integration)."""
+    """mu from scratch for one point (new SEP, new closest UEP, fault-on integration): the
+    mu that optimize() constrains (criterion "uep", energy alone)."""
     m = model.with_params({"gfm.D": [D1, D2]})          # same CasADi model, new parameters
     ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
-    return energyfn.assess(m, "ug_sag", TC, critical=ce).mu
+    return energyfn.assess(m, "ug_sag", TC, criterion="uep", confirm_mode="never",
+                           critical=ce).mu
 
 
 def main():
