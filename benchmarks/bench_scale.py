@@ -1,9 +1,12 @@
-"""Scale benchmark: every step a user waits for, over n + m = 4 (bundled 14-bus), 9
-(bundled 39-bus) and synthetic meshed grids of 10, 50, 100 (and 200 with --big) inverters.
+"""Scale benchmark: every step a user waits for, over the bundled real networks (14-bus: 4
+inverters; 39-bus inverters only: 9; 39-bus with machines: 9 devices; 118-bus: 53 devices;
+with --big ACTIVSg2000: 393 devices) and synthetic meshed grids of 10, 50, 100 (and 200
+with --big) inverters.
 
-Per size: model build, SEP, UEP search, dOmega NLP, V_cr (first call, and the memoised
-second call), the energy CCT of a slack-voltage sag by first exit with the default criterion
-(V_cr included: the whole energy method), the confirmation of that CCT, a 10 s simulation
+Per size: model build, SEP, UEP search, dOmega NLP, V_cr by the closest UEP (first call,
+and a call with every Function already built, as for a new SEP), the energy CCT of a
+slack-voltage sag by first exit with the default criterion (pebs: its V_cr, the exit
+point, included: the whole energy method), the confirmation of that CCT, a 10 s simulation
 (first call including the integrator build, and warm), the CCT by simulation (bisection,
 1 ms), and the peak resident memory of the process.
 
@@ -49,6 +52,8 @@ def row(label, case):
         r["dOmega"], _ = clock(lambda: boundary_minimum(model, sep, E))
         model.memo.clear()
         r["V_cr cold"], _ = clock(lambda: energyfn.critical_energy(model, sep))
+        for k in [k for k in model.memo if isinstance(k, tuple) and k[0] == "critical_energy"]:
+            del model.memo[k]                  # functions and maps stay built: a new SEP
         r["V_cr warm"], _ = clock(lambda: energyfn.critical_energy(model, sep))
         model.memo.clear()
         fault = energyfn.SlackVoltageSag(0.0)
@@ -79,12 +84,18 @@ def main(argv=None):
     ap.add_argument("--big", action="store_true", help="also 200 inverters")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s] + ([200] if a.big else [])
-    rows = [row("ieee14_mixed (4)", energyfn.load_case("ieee14_mixed", "case1")),
-            row("ieee39_inverters (9)", energyfn.load_case("ieee39_inverters"))]
+    real = [("ieee14_mixed", "case1"), ("ieee39_inverters", None), ("ieee39_mixed", None),
+            ("ieee118_mixed", None)] + ([("activsg2000_mixed", None)] if a.big else [])
+    rows = []
+    for name, variant in real:
+        case = energyfn.load_case(name, variant)
+        rows.append(row(f"{name} ({case.n + case.m})", case))
+        print(rows[-1], file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory() as d:
         for N in sizes:
             rows.append(row(f"synthetic ({N})", energyfn.load_case(
                 write_synthetic(Path(d) / f"s{N}", N))))
+            print(rows[-1], file=sys.stderr, flush=True)
     cols = ["build", "SEP", "UEP search", "dOmega", "V_cr cold", "V_cr warm",
             "energy CCT (all)", "confirm CCT", "sim 10 s cold", "sim 10 s warm",
             "CCT by simulation"]

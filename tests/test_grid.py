@@ -139,8 +139,7 @@ def test_case_new_and_a_bare_matpower_file(tmp_path):
     assert r.exit_code == 2 and "slack" in r.output
 
 
-@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed",
-                                  "ieee118_mixed"])
+@pytest.mark.parametrize("name", list(energyfn.case.BUNDLED_CASES))
 def test_every_bundled_case_loads_with_a_stable_sep(name):
     c = energyfn.load_case(name)
     m = energyfn.build_model(c)
@@ -148,7 +147,7 @@ def test_every_bundled_case_loads_with_a_stable_sep(name):
     assert sep.stable
     if c.init_delta is not None:                       # power-flow initialised
         assert np.max(np.abs(sep.delta - np.array(c.init_delta))) < 1e-8
-    if m.N <= 9:
+    if m.N <= 60:                 # the 393-device ACTIVSg2000 case: benchmarks/bench_scale.py
         r = energyfn.critical_clearing_time(m, "ug_sag", "simulation")
         assert r.cct_simulation is not None and 0 < r.cct_simulation < 2
 
@@ -227,3 +226,75 @@ def test_dyr_machine_data(tmp_path):
     (tmp_path / "c39.dyr").write_text("35 'GENCLS' 1 x 2.0 /\n")
     with pytest.raises(energyfn.CaseError, match="GENCLS"):
         energyfn.load_case(p)
+
+
+SMIB_SG = ("function mpc = smib_sg\nmpc.version = '2';\nmpc.baseMVA = 100;\n"
+           "mpc.bus = [\n1 3 0 0 0 0 1 1 0 0 1 1.1 0.9;\n2 2 0 0 0 0 1 1 0 0 1 1.1 0.9;\n{b3}];\n"
+           "mpc.gen = [\n1 0 0 0 0 1 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n{g2}];\n"
+           "mpc.branch = [\n1 2 0 0.2 0 0 0 0 0 0 1 -360 360;\n{br}];\n")
+
+
+def _smib_machine(tmp_path, H=3.0, D=0.0, xd=0.25, Pg=50.0):
+    net = tmp_path / "smib_sg.m"
+    net.write_text(SMIB_SG.format(b3="", g2=f"2 {Pg} 0 0 0 1.0 100 1 0 0 0 0 0 0 0 0 0 0 0 0 0;\n",
+                                  br=""))
+    p = tmp_path / "smib_sg.toml"
+    p.write_text(f'[case]\nname = "smib_sg"\nnetwork = "{net}"\n\n[slack]\nbus = 1\nU = 1.0\n\n'
+                 f'[machines]\nH = {H}\nD = {D}\nxd_p = {xd}\n\n[faults.ug_sag]\n'
+                 f'type = "slack_voltage"\nU_fault = 0.0\n')
+    return energyfn.load_case(p)
+
+
+def test_single_machine_reproduces_the_equal_area_cct(tmp_path):
+    """A classical machine (H = 3 s, x'_d = 0.25, D = 1e-4: D = 0 leaves the SEP on the
+    imaginary axis) behind a lossless line on the infinite bus: the energy CCT of a
+    slack-voltage collapse (first exit) equals the equal-area CCT computed here from E'
+    (phasor arithmetic on the hand-solved power flow)."""
+    c = _smib_machine(tmp_path, D=1e-4)
+    m = energyfn.build_model(c)
+    assert (m.n, m.m) == (0, 1)
+    Pm, J, ob = 0.5, 2 * 3.0 * 100 / 100, 2 * np.pi * c.base.f
+    # power flow by hand: |V2| = 1, P = 0.5 over x = 0.2 -> angle, then E' = V + j x'_d I
+    th = np.arcsin(Pm * 0.2 / 1.0)
+    V2 = np.exp(1j * th)
+    I = (V2 - 1.0) / (1j * 0.2)
+    E = V2 + 1j * 0.25 * I
+    X = 0.45
+    Pmax = abs(E) / X
+    d0 = np.angle(E)
+    dmax = np.pi - d0
+    dcr = np.arccos(Pm * (dmax - d0) / Pmax + np.cos(dmax))
+    t_eac = np.sqrt(2 * J * (dcr - d0) / (ob * Pm))          # P_e = 0 while U_g = 0
+    sep = energyfn.find_sep(m)
+    assert sep.delta[0] == pytest.approx(d0, abs=1e-9)
+    for crit in ("pebs", "cuep"):             # first exit, V_cr at the exit point / CUEP
+        r = energyfn.critical_clearing_time(m, "ug_sag", "energy", criterion=crit,
+                                            confirm=False)
+        assert r.cct_energy == pytest.approx(t_eac, abs=1e-4)
+    # the simulated CCT is only defined with damping (D = 1e-4 never settles): with D = 2
+    # the machine survives somewhat longer faults than the undamped equal-area bound
+    m2 = energyfn.build_model(_smib_machine(tmp_path, D=2.0))
+    r2 = energyfn.critical_clearing_time(m2, "ug_sag", "simulation")
+    assert t_eac < r2.cct_simulation < 1.2 * t_eac
+
+
+def test_machine_equals_a_gfm_behind_its_transient_reactance(tmp_path):
+    """The same machine written by hand as a GFM inverter on an extra bus joined to the
+    terminal bus by j x'_d (J = 2H S_n/S_base, U = |E'|, P = P_g): same SEP, same
+    trajectory after a sag (so machines need no special case anywhere)."""
+    c = _smib_machine(tmp_path, D=1.5)
+    m = energyfn.build_model(c)
+    sg = c.gfm[0]
+    net = tmp_path / "smib_gfm.m"
+    net.write_text(SMIB_SG.format(b3="3 2 0 0 0 0 1 1 0 0 1 1.1 0.9;\n", g2="",
+                                  br="2 3 0 0.25 0 0 0 0 0 0 1 -360 360;\n"))
+    p = tmp_path / "smib_gfm.toml"
+    p.write_text(f'[case]\nname = "smib_gfm"\nnetwork = "{net}"\n\n[slack]\nbus = 1\nU = 1.0\n\n'
+                 f'[[gfm]]\nbus = 3\nP = {sg.P}\nU = {sg.U}\nJ = {sg.J}\nD = {sg.D}\n\n'
+                 f'[faults.ug_sag]\ntype = "slack_voltage"\nU_fault = 0.0\n')
+    m2 = energyfn.build_model(energyfn.load_case(p))
+    s1, s2 = energyfn.find_sep(m), energyfn.find_sep(m2)
+    assert np.allclose(s1.x, s2.x, atol=1e-9)
+    a = energyfn.simulate(m, "ug_sag", 0.12, 5.0)
+    b = energyfn.simulate(m2, "ug_sag", 0.12, 5.0)
+    assert a.t.shape == b.t.shape and np.max(np.abs(a.x - b.x)) < 1e-7
