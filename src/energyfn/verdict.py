@@ -387,24 +387,42 @@ def local_certificate(model: Model, sep: Equilibrium, *, rays: int | None = None
 
 
 def _ratio_nlp(model, sep, P, L):
-    """max (2 y'P f(x_s + y)) / (y'Py) over y = t L^-T u, u'u = 1, t in (0, sqrt(c)]."""
+    """max (2 y'P f(x_s + y)) / (y'Py) over y = t L^-T u, u'u = 1, t in (0, sqrt(c)].
+
+    One NLP per model, parametrised by (x_s, L^-T, L^-1 P, p, iref, net), reused for every
+    post-fault network (building it per SEP cost 0.3-0.5 s of each certificate). SX and
+    exact Hessians up to EXPAND_MAX_N inverters; MX and IPOPT's limited-memory Hessian
+    above (the exact Hessian of 2 y'P f is dense in all 2N states)."""
     nx = model.nx
-    u = ca.MX.sym("u", nx)
-    t = ca.MX.sym("t")
-    Linv_T = ca.DM(np.linalg.inv(L.T))
-    y = t * ca.mtimes(Linv_T, u)
-    f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
-    h = 2 * ca.mtimes([ca.mtimes(Linv_T, u).T, ca.DM(P), f]) / t
-    S = ca.nlpsol("lyap_ratio", "ipopt", {"x": ca.vertcat(u, t), "f": -h,
-                                          "g": ca.dot(u, u) - 1},
-                  {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                   "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": True,
-                   "show_eval_warnings": False})
+    if "lyap_ratio_nlp" not in model.memo:
+        u = ca.MX.sym("u", nx)
+        t = ca.MX.sym("t")
+        sz = [nx, nx * nx, nx * nx, model.sym.p.numel(), model.sym.iref.numel(),
+              model.sym.net.numel()]
+        par = ca.MX.sym("par", sum(sz))
+        cut = np.cumsum([0] + sz)
+        xs_, W_, Q_, p_, i_, n_ = [par[int(a):int(b)] for a, b in zip(cut[:-1], cut[1:])]
+        W, Q = ca.reshape(W_, nx, nx), ca.reshape(Q_, nx, nx)
+        f = model.f.call([xs_ + t * ca.mtimes(W, u), p_, i_, n_], True, False)[0]
+        h = 2 * ca.mtimes([u.T, Q, f]) / t
+        small = model.N <= EXPAND_MAX_N
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": small,
+                "show_eval_warnings": False}
+        if not small:
+            opts["ipopt.hessian_approximation"] = "limited-memory"
+        model.memo["lyap_ratio_nlp"] = ca.nlpsol(
+            "lyap_ratio", "ipopt", {"x": ca.vertcat(u, t), "f": -h,
+                                    "g": ca.dot(u, u) - 1, "p": par}, opts)
+    S = model.memo["lyap_ratio_nlp"]
+    W = np.linalg.inv(L.T)
+    pval = np.concatenate([sep.x, W.ravel(order="F"), (W.T @ P).ravel(order="F"), sep.p,
+                           sep.iref, sep.net])
 
     def solve(u0, s0, c):
         """(ratio, level, u) at IPOPT's optimum from (u0, s0), or Nones."""
         rc = np.sqrt(c)
-        sol = S(x0=np.concatenate([u0, [np.sqrt(s0)]]),
+        sol = S(x0=np.concatenate([u0, [np.sqrt(s0)]]), p=pval,
                 lbx=np.concatenate([-2 * np.ones(nx), [1e-6 * rc]]),
                 ubx=np.concatenate([2 * np.ones(nx), [rc]]), lbg=0, ubg=0)
         if S.stats()["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
