@@ -334,7 +334,8 @@ def equilibrium_residuals(model: Model, sep: Equilibrium):
     p, iref, net = ca.DM(sep.p), ca.DM(sep.iref), ca.DM(sep.net)
 
     def step(D):
-        r, dz = batch_eval(model.memo, fn, D, p, iref, net)
+        r, dz = batch_eval(model.memo, fn, D, p, iref, net,
+                           chunk=64 if model.N <= 100 else 16)
         return r[:, :, 0], dz[:, :, 0]
     return step
 

@@ -171,8 +171,10 @@ class Model:
 
     def many(self, fn: ca.Function, X, *consts) -> list[np.ndarray]:
         """:func:`batch_eval` of ``fn`` at every row of ``X``, SX-expanded while the model is
-        small (``MAP_EXPAND_MAX_N``), MX above (faster there, and cheap to build)."""
-        return batch_eval(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N)
+        small (``MAP_EXPAND_MAX_N``), MX above (faster there, and cheap to build); maps of
+        at most 16 points above 100 inverters (a 64-point map took 4.3 s to build at 393)."""
+        return batch_eval(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N,
+                          chunk=MAP_CHUNK if self.N <= 100 else 16)
 
     def eval_f(self, x, p=None, iref=None, net=None) -> np.ndarray:
         return np.asarray(self.f(x, self.p0 if p is None else p, iref,
