@@ -39,22 +39,26 @@ def clock(fn):
     return time.perf_counter() - t0, out
 
 
-def row(label, case):
+def row(label, case, heavy_n=200):
+    """One table row. Above ``heavy_n`` devices the separate UEP-search and dOmega timings
+    and the second V_cr call are skipped (n/a): V_cr cold already contains the search."""
     from threadpoolctl import threadpool_limits
 
     r = {"case": label}
+    na = float("nan")
     with threadpool_limits(1):
         r["build"], model = clock(lambda: energyfn.build_model(case))
         r["SEP"], sep = clock(lambda: energyfn.find_sep(model))
+        light = model.N <= heavy_n
         E = energy_function(model, sep)
-        r["UEP search"], eqs = clock(lambda: find_equilibria(model, sep, energy=E))
-        r["equilibria"] = len(eqs)
-        r["dOmega"], _ = clock(lambda: boundary_minimum(model, sep, E))
+        r["UEP search"] = clock(lambda: find_equilibria(model, sep, energy=E))[0] if light else na
+        r["dOmega"] = clock(lambda: boundary_minimum(model, sep, E))[0] if light else na
         model.memo.clear()
-        r["V_cr cold"], _ = clock(lambda: energyfn.critical_energy(model, sep))
+        r["V_cr cold"], ce = clock(lambda: energyfn.critical_energy(model, sep))
+        r["V_cr (uep)"] = ce.value
         for k in [k for k in model.memo if isinstance(k, tuple) and k[0] == "critical_energy"]:
             del model.memo[k]                  # functions and maps stay built: a new SEP
-        r["V_cr warm"], _ = clock(lambda: energyfn.critical_energy(model, sep))
+        r["V_cr warm"] = clock(lambda: energyfn.critical_energy(model, sep))[0] if light else na
         model.memo.clear()
         fault = energyfn.SlackVoltageSag(0.0)
 
@@ -65,7 +69,7 @@ def row(label, case):
                                       DEFAULT_CRITERION)
 
         r["energy CCT (all)"], (sim, fa) = clock(energy_cct)
-        r["cct_energy"] = fa.cct_energy
+        r["cct_energy"], r["V_cr (pebs)"] = fa.cct_energy, fa.V_cr
         r["confirm CCT"], r["cct_confirmed"] = clock(lambda: cct_confirmed(sim, fa))
         sc = fa.scenario
         model.memo.clear()
@@ -76,6 +80,10 @@ def row(label, case):
         r["cct_simulation"], r["runs"] = c, n
     r["peak MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return r
+
+
+def _num(v, fmt="{:.3f}"):
+    return "n/a" if v is None or v != v else fmt.format(v)
 
 
 def main(argv=None):
@@ -99,15 +107,18 @@ def main(argv=None):
     cols = ["build", "SEP", "UEP search", "dOmega", "V_cr cold", "V_cr warm",
             "energy CCT (all)", "confirm CCT", "sim 10 s cold", "sim 10 s warm",
             "CCT by simulation"]
-    print("| case (inverters) | " + " | ".join(f"{c} (s)" for c in cols)
-          + " | energy CCT / sim CCT | energy (all) vs sim CCT | peak MB |")
-    print("|---|" + "---|" * (len(cols) + 3))
+    print("| case (devices) | " + " | ".join(f"{c} (s)" for c in cols)
+          + " | V_cr uep / pebs | energy CCT, confirmed, simulated (s) | speed-up of the"
+          " energy CCT (all) vs sim CCT | peak MB |")
+    print("|---|" + "---|" * (len(cols) + 4))
     for r in rows:
-        ratio = (f"{r['cct_energy'] / r['cct_simulation']:.3f}"
-                 if r["cct_energy"] and r["cct_simulation"] else "n/a")
         speed = f"{r['CCT by simulation'] / r['energy CCT (all)']:.2f}x"
-        print(f"| {r['case']} | " + " | ".join(f"{r[c]:.3f}" for c in cols)
-              + f" | {ratio} | {speed} | {r['peak MB']:.0f} |")
+        vc = f"{_num(r['V_cr (uep)'], '{:.3g}')} / {_num(r['V_cr (pebs)'], '{:.3g}')}"
+        ccts = (f"{_num(r['cct_energy'])}, {_num(r['cct_confirmed'])}, "
+                f"{_num(r['cct_simulation'])}")
+        print(f"| {r['case']} | " + " | ".join(_num(r[c]) for c in cols)
+              + f" | {vc} | {ccts} | {speed} | {r['peak MB']:.0f} |")
+    print("\nn/a: V_cr uncertified (None), no CCT found, or a step skipped above 200 devices.")
 
 
 if __name__ == "__main__":

@@ -298,3 +298,41 @@ def test_machine_equals_a_gfm_behind_its_transient_reactance(tmp_path):
     a = energyfn.simulate(m, "ug_sag", 0.12, 5.0)
     b = energyfn.simulate(m2, "ug_sag", 0.12, 5.0)
     assert a.t.shape == b.t.shape and np.max(np.abs(a.x - b.x)) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["case118.m", "case300.m", "case_ACTIVSg2000.m"])
+def test_sparse_power_flow_equals_pypower_on_standard_networks(name):
+    """Every in-service generator PV at its dispatch, constant-power loads, no Q limits:
+    the sparse Newton power flow equals pypower's runpf (MATPOWER's algorithm)."""
+    pypower = pytest.importorskip("pypower.api")
+    from matpowercaseframes import CaseFrames
+
+    net = read_matpower(MODELS / name)
+    base = energyfn.load_case("ieee39_inverters")
+    sl = int(np.flatnonzero(net.bus_type == 3)[0])
+    case = replace(base, network=net, gfl=(), gfm=(),
+                   slack=replace(base.slack, bus=int(net.bus[sl])))
+    idx = {int(b): k for k, b in enumerate(net.bus)}
+    P, Q, Vm = -net.Pd / 100, -net.Qd / 100, np.ones(net.n_bus)
+    pv = set()
+    for b, pg, vg, st in zip(net.gen_bus, net.gen_Pg, net.gen_Vg, net.gen_status):
+        if st > 0:
+            k = idx[int(b)]
+            P[k] += pg / 100
+            Vm[k] = vg
+            pv.add(k)
+    Vm[sl] = net.bus_Vm[sl]
+    pv.discard(sl)
+    pf = solve_power_flow(build_ybus(case, loads=False).Y, sl, np.array(sorted(pv)), P, Q, Vm,
+                          Va0=np.deg2rad(net.bus_Va - net.bus_Va[sl]))
+    cf = CaseFrames(str(MODELS / name))
+    num = lambda df, k: df.select_dtypes("number").values[:, :k].astype(float)  # noqa: E731
+    ppc = {"version": "2", "baseMVA": float(cf.baseMVA), "bus": num(cf.bus, 13),
+           "gen": num(cf.gen, 21), "branch": num(cf.branch, 13)}
+    res, ok = pypower.runpf(ppc, pypower.ppoption(VERBOSE=0, OUT_ALL=0, PF_TOL=1e-12,
+                                                  ENFORCE_Q_LIMS=0))
+    assert ok
+    rb = res["bus"]
+    V = pf.V[[idx[int(b)] for b in rb[:, 0]]]
+    assert np.max(np.abs(np.abs(V) - rb[:, 7])) < 1e-6
+    assert np.max(np.abs(np.rad2deg(np.angle(V)) + net.bus_Va[sl] - rb[:, 8])) < 1e-5
