@@ -152,19 +152,21 @@ def test_every_bundled_case_loads_with_a_stable_sep(name):
         assert r.cct_simulation is not None and 0 < r.cct_simulation < 2
 
 
-def test_stock_case300_with_gfm_inverters_has_a_stable_sep(tmp_path):
+def test_stock_case300_with_inverters_has_a_stable_sep(tmp_path):
     """Stock MATPOWER case300, loads untouched: the six largest machines replaced by GFM
-    inverters, the other 62 generators classical machines."""
+    inverters, the next three (700, 696, 623 MW) by GFL inverters, the other 59 generators
+    classical machines."""
     from energyfn.grid import case_toml
 
     p = tmp_path / "c300.toml"
-    p.write_text(case_toml(str(MODELS / "case300.m"), [191, 119, 7130, 7003, 186, 187], []))
+    p.write_text(case_toml(str(MODELS / "case300.m"), [191, 119, 7130, 7003, 186, 187],
+                           [7139, 143, 7002]))
     c = energyfn.load_case(p)
     net = read_matpower(MODELS / "case300.m")
     assert np.array_equal(c.network.Pd[:net.n_bus], net.Pd)         # loads untouched
     m = energyfn.build_model(c)
     sep = energyfn.find_sep(m)
-    assert sep.stable and m.m == 68
+    assert sep.stable and (m.n, m.m) == (3, 65)
 
 
 def test_power_flow_equals_pypower_with_inverters_and_machines():
