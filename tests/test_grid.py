@@ -338,3 +338,25 @@ def test_sparse_power_flow_equals_pypower_on_standard_networks(name):
     V = pf.V[[idx[int(b)] for b in rb[:, 0]]]
     assert np.max(np.abs(np.abs(V) - rb[:, 7])) < 1e-6
     assert np.max(np.abs(np.rad2deg(np.angle(V)) + net.bus_Va[sl] - rb[:, 8])) < 1e-5
+
+
+def test_replace_table_equals_the_written_out_inverters(tmp_path):
+    """``[replace] gfm = [30, 32], gfl = [33, 34]`` (P, Q, U from the dispatch, default
+    gains) gives the bundled ieee39_mixed, whose inverters are written out in full."""
+    import re
+
+    text = (MODELS / "ieee39_mixed.toml").read_text()
+    text = re.sub(r"\[\[(gfl|gfm)\]\]\n(?:[^\[\n][^\n]*\n)*", "", text)
+    text = text.replace('network = "case39.m"', f'network = "{MODELS / "case39.m"}"')
+    text = text.replace("[machines]", "[replace]\ngfm = [30, 32]\ngfl = [33, 34]\n\n[machines]")
+    p = tmp_path / "rep.toml"
+    p.write_text(text)
+    a, b = energyfn.load_case(p), energyfn.load_case("ieee39_mixed")
+    assert [g.bus for g in a.gfl] == [33, 34] and [g.name for g in a.gfl] == ["GFL@33", "GFL@34"]
+    ma, mb = energyfn.build_model(a), energyfn.build_model(b)
+    assert np.allclose(ma.p0, mb.p0, rtol=2e-4)          # the file rounds Q to 4 digits
+    assert np.allclose(energyfn.find_sep(ma).x, energyfn.find_sep(mb).x, atol=1e-4)
+    bad = text.replace("gfl = [33, 34]", "gfl = [33, 14]")
+    p.write_text(bad)
+    with pytest.raises(energyfn.CaseError, match="replace.gfl.*14"):
+        energyfn.load_case(p)

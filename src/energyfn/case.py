@@ -390,6 +390,63 @@ def resolve_case_path(path_or_name: str | Path) -> Path:
                     f"{', '.join(BUNDLED_CASES)})", file=str(path_or_name))
 
 
+def generator_dispatch(net: NetworkData, bus: int) -> tuple[float, float, float, bool]:
+    """(P, Q, |V| set-point, has a generator) of the in-service generators at ``bus``, P and
+    Q in p.u. of the file's baseMVA (0, 0, 1 where there is none)."""
+    on = (net.gen_bus == bus) & (net.gen_status > 0)
+    P = float(net.gen_Pg[on].sum()) / net.base_mva
+    Q = float(net.gen_Qg[on].sum()) / net.base_mva
+    return P, Q, float(net.gen_Vg[on][0]) if on.any() else 1.0, bool(on.any())
+
+
+def inverter_tables(net: NetworkData, gfm=(), gfl=(), named_by_bus: bool = False
+                    ) -> tuple[list[dict], list[dict]]:
+    """[[gfl]] and [[gfm]] tables for inverters replacing the generators at these buses: P,
+    Q, U from the dispatch, the paper's PLL gains, VSG J = 1 s and D = 3 per p.u. of P (at
+    least 0.1). Used by the ``[replace]`` table and ``energyfn case new``."""
+    out_l, out_m = [], []
+    for k, b in enumerate(gfl):
+        P, Q, _, _ = generator_dispatch(net, b)
+        out_l.append({"name": f"GFL@{b}" if named_by_bus else f"GFL{k + 1}", "bus": int(b), "P": P, "Q": Q, "KP": 0.2,
+                      "KI": 20.0})
+    for k, b in enumerate(gfm):
+        P, _, V, _ = generator_dispatch(net, b)
+        sc = max(abs(P), 0.1)
+        out_m.append({"name": f"GFM@{b}" if named_by_bus else f"GFM{k + 1}", "bus": int(b),
+                      "P": P, "U": V, "J": sc,
+                      "D": 3 * sc})
+    return out_l, out_m
+
+
+def _replace_tables(rep, net, slack_bus: int, file: str) -> tuple[list[dict], list[dict]]:
+    """The ``[replace]`` table: ``gfm = [30, 31]``, ``gfl = [32, 33]`` put inverters in
+    place of the generators at those buses (the rest stay machines with ``[machines]``)."""
+    if rep is None:
+        return [], []
+    if not isinstance(rep, dict) or set(rep) - {"gfm", "gfl"}:
+        raise CaseError("must be a table with lists 'gfm' and 'gfl' of bus numbers",
+                        file=file, field="replace", value=rep)
+    lists = {}
+    for kind in ("gfm", "gfl"):
+        v = rep.get(kind, [])
+        if not isinstance(v, list) or not all(isinstance(b, int) for b in v):
+            raise CaseError("must be a list of bus numbers", file=file,
+                            field=f"replace.{kind}", value=v)
+        for b in v:
+            if not generator_dispatch(net, b)[3]:
+                raise CaseError("no in-service generator at this bus to replace", file=file,
+                                field=f"replace.{kind}", value=b)
+            if b == slack_bus:
+                raise CaseError("the slack bus cannot hold an inverter", file=file,
+                                field=f"replace.{kind}", value=b)
+        lists[kind] = v
+    both = sorted(set(lists["gfm"]) & set(lists["gfl"]))
+    if both:
+        raise CaseError("a bus cannot hold a GFM and a GFL", file=file, field="replace",
+                        value=both)
+    return inverter_tables(net, lists["gfm"], lists["gfl"], named_by_bus=True)
+
+
 def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
     """Load and validate a TOML case (path, or a bundled name such as ``ieee14_mixed``).
 
@@ -429,8 +486,11 @@ def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
     slack = Slack(bus=_get_int(sl, "bus", file, "slack.bus"),
                   U=_as_float(sl.get("U", 1.0), file, "slack.U"))
 
-    gfl = tuple(_read_gfl(t, k, file) for k, t in enumerate(_array(doc, "gfl", file)))
-    gfm = tuple(_read_gfm(t, k, file) for k, t in enumerate(_array(doc, "gfm", file)))
+    rep_gfl, rep_gfm = _replace_tables(doc.get("replace"), network, slack.bus, file)
+    gfl_t = _array(doc, "gfl", file) + rep_gfl
+    gfm_t = _array(doc, "gfm", file) + rep_gfm
+    gfl = tuple(_read_gfl(t, k, file) for k, t in enumerate(gfl_t))
+    gfm = tuple(_read_gfm(t, k, file) for k, t in enumerate(gfm_t))
 
     variants = {}
     for vname, vt in (doc.get("variants") or {}).items():

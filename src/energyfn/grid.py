@@ -218,7 +218,7 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
     user (a slack-voltage sag is included)."""
     from pathlib import Path
 
-    from .case import read_matpower
+    from .case import generator_dispatch, inverter_tables, read_matpower
 
     net = read_matpower(network)
     buses = set(net.bus.tolist())
@@ -235,13 +235,6 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
     Sb = net.base_mva
     vs = float(net.gen_Vg[net.gen_bus == sl][0]) if np.any(net.gen_bus == sl) else 1.0
 
-    def dispatch(b):
-        on = (net.gen_bus == b) & (net.gen_status > 0)
-        P = float(net.gen_Pg[on].sum()) / Sb
-        Q = float(net.gen_Qg[on].sum()) / Sb
-        V = float(net.gen_Vg[on][0]) if on.any() else 1.0
-        return P, Q, V, bool(on.any())
-
     nm = name or Path(network).stem + "_mixed"
     out = [f"# {nm}: MATPOWER network {Path(network).name} with {len(gfm)} GFM and {len(gfl)} "
            f"GFL inverters", "# written by 'energyfn case new'; P, Q, U are the MATPOWER "
@@ -252,16 +245,15 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
            f'network = "{Path(network).resolve()}"', "", "[base]", f"S_base = {Sb:g}",
            "f = 60.0", "", "[slack]                          # the infinite source",
            f"bus = {sl}", f"U = {vs:g}", ""]
-    for k, b in enumerate(gfl):
-        P, Q, V, has = dispatch(b)
-        out += ["[[gfl]]", f'name = "GFL{k + 1}"', f"bus = {b}",
-                f"P = {P:.6g}{'' if has else '                        # no generator here'}",
-                f"Q = {Q:.6g}", "KP = 0.2", "KI = 20.0", ""]
-    for k, b in enumerate(gfm):
-        P, Q, V, has = dispatch(b)
-        s = max(abs(P), 0.1)
-        out += ["[[gfm]]", f'name = "GFM{k + 1}"', f"bus = {b}", f"P = {P:.6g}", f"U = {V:.6g}",
-                f"J = {s:.6g}", f"D = {3 * s:.6g}", ""]
+    t_l, t_m = inverter_tables(net, gfm, gfl)
+    for t in t_l:
+        has = generator_dispatch(net, t["bus"])[3]
+        out += ["[[gfl]]", f'name = "{t["name"]}"', f'bus = {t["bus"]}',
+                f"P = {t['P']:.6g}{'' if has else '                        # no generator here'}",
+                f"Q = {t['Q']:.6g}", f"KP = {t['KP']}", f"KI = {t['KI']}", ""]
+    for t in t_m:
+        out += ["[[gfm]]", f'name = "{t["name"]}"', f'bus = {t["bus"]}', f"P = {t['P']:.6g}",
+                f"U = {t['U']:.6g}", f"J = {t['J']:.6g}", f"D = {t['D']:.6g}", ""]
     if machines:
         out += ["[machines]                       # every other generator: classical model",
                 "H = 4.0                          # s, on the machine's mBase",
