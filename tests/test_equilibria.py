@@ -90,12 +90,12 @@ def test_batched_newton_equals_the_scalar_one(model1, sep1):
     assert agree > 20
 
 
-def test_batch_eval_equals_pointwise_calls(model1, sep1):
+def test_evaluate_many_equals_pointwise_calls(model1, sep1):
     """Mapped evaluation in chunks (padded last chunk) equals one call per point."""
-    from energyfn.model import batch_eval
+    from energyfn.model import evaluate_many
 
     D = sep1.delta + np.random.default_rng(1).normal(size=(23, 4))     # 16 + 4 + 3 padded
-    r, J = batch_eval(model1.memo, model1.eq_residual, D, sep1.p, sep1.iref, sep1.net)
+    r, J = evaluate_many(model1.memo, model1.eq_residual, D, sep1.p, sep1.iref, sep1.net)
     assert r.shape == (23, 4, 1) and J.shape == (23, 4, 4)
     for k in range(23):
         r1, J1 = model1.eq_residual(D[k], sep1.p, sep1.iref, sep1.net)

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ConvergenceError, NumericalError, UnstableEquilibriumError
-from .model import Model, batch_eval
+from .model import Model, evaluate_many
 
 MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
 SOFT_RAYS = 16              # above, along this many softest Hessian eigenvectors
@@ -334,7 +334,7 @@ def equilibrium_residuals(model: Model, sep: Equilibrium):
     p, iref, net = ca.DM(sep.p), ca.DM(sep.iref), ca.DM(sep.net)
 
     def step(D):
-        r, dz = batch_eval(model.memo, fn, D, p, iref, net,
+        r, dz = evaluate_many(model.memo, fn, D, p, iref, net,
                            chunk=64 if model.N <= 100 else 16)
         return r[:, :, 0], dz[:, :, 0]
     return step

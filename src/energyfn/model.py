@@ -170,10 +170,10 @@ class Model:
         return reduce(self.case, fault).vector()
 
     def many(self, fn: ca.Function, X, *consts) -> list[np.ndarray]:
-        """:func:`batch_eval` of ``fn`` at every row of ``X``, SX-expanded while the model is
+        """:func:`evaluate_many` of ``fn`` at every row of ``X``, SX-expanded while the model is
         small (``MAP_EXPAND_MAX_N``), MX above (faster there, and cheap to build); maps of
         at most 16 points above 100 inverters (a 64-point map took 4.3 s to build at 393)."""
-        return batch_eval(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N,
+        return evaluate_many(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N,
                           chunk=MAP_CHUNK if self.N <= 100 else 16)
 
     def eval_f(self, x, p=None, iref=None, net=None) -> np.ndarray:
@@ -360,7 +360,7 @@ MAP_SIZES = (1, 4, 16, 64)  # few distinct map sizes: each costs a build
 MAP_EXPAND_MAX_N = 12       # Model.many expands to SX up to this many inverters
 
 
-def batch_eval(memo: dict, fn: ca.Function, X: np.ndarray, *consts, expand: bool = False,
+def evaluate_many(memo: dict, fn: ca.Function, X: np.ndarray, *consts, expand: bool = False,
                chunk: int = MAP_CHUNK) -> list[np.ndarray]:
     """``fn(x_k, *consts)`` for every row ``x_k`` of ``X`` through ``fn.map(K)``.
 
