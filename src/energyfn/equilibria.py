@@ -38,7 +38,8 @@ class Equilibrium:
 
     @property
     def stable(self) -> bool:
-        return bool(np.max(self.eigenvalues.real) < 0)
+        """Small-signal stable (False for an equilibrium left unclassified, type -1)."""
+        return bool(self.eigenvalues.size and np.max(self.eigenvalues.real) < 0)
 
     @property
     def damping_ratios(self) -> np.ndarray:

@@ -88,7 +88,6 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t = np.concatenate(ts)
     X = np.vstack(xs)
     V, lam, _ = energy_along(E, X, with_rmax=False)
-    K = X.shape[0]
     b = E._bound
     model = sim.model
     G = model.many(E.fns.grad_V, X, *b)[0][:, :, 0]
