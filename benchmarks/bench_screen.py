@@ -19,7 +19,7 @@ from pathlib import Path
 
 import energyfn
 from energyfn.cct import cct_simulation
-from energyfn.screen import contingency_list, screen
+from energyfn.screen import _MODELS, contingency_list, screen
 from energyfn.simulate import Simulator, scenario
 
 
@@ -50,11 +50,13 @@ def main(argv=None):
     for mode, tc in (("t_c = 0.07 s", 0.07), ("CCT", None)):
         for w in (1, 2):
             d = tmp / f"{mode[:3]}{w}"
+            _MODELS.clear()           # 1 worker runs in this process: make it cold too
             t0 = time.perf_counter()
             screen(case, conts, d, t_clear=tc, workers=w)
             t = time.perf_counter() - t0
             rows.append((f"energy screen, {mode}, {w} worker(s), cold", t, len(conts)))
         shutil.rmtree(tmp / "warm", ignore_errors=True)
+        screen(case, conts, tmp / "warm0", t_clear=tc)      # warm this process up
         t0 = time.perf_counter()
         screen(case, conts, tmp / "warm", t_clear=tc)       # models/V_cr of this process
         rows.append((f"energy screen, {mode}, 1 worker, warm", time.perf_counter() - t0,
