@@ -56,6 +56,7 @@ def main(argv=None):
             t = time.perf_counter() - t0
             rows.append((f"energy screen, {mode}, {w} worker(s), cold", t, len(conts)))
         shutil.rmtree(tmp / "warm", ignore_errors=True)
+        shutil.rmtree(tmp / "warm0", ignore_errors=True)
         screen(case, conts, tmp / "warm0", t_clear=tc)      # warm this process up
         t0 = time.perf_counter()
         screen(case, conts, tmp / "warm", t_clear=tc)       # models/V_cr of this process
