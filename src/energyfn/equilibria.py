@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ConvergenceError, NumericalError, UnstableEquilibriumError
-from .model import Model, evaluate_many
+from .model import Model
 
 MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
 SOFT_RAYS = 16              # above, along this many softest Hessian eigenvectors
@@ -335,8 +335,7 @@ def equilibrium_residuals(model: Model, sep: Equilibrium):
     p, iref, net = ca.DM(sep.p), ca.DM(sep.iref), ca.DM(sep.net)
 
     def step(D):
-        r, dz = evaluate_many(model.memo, fn, D, p, iref, net,
-                           chunk=64 if model.N <= 100 else 16)
+        r, dz = model.many(fn, D, p, iref, net, expand=False)     # LAPACK LU: MX only
         return r[:, :, 0], dz[:, :, 0]
     return step
 

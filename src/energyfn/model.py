@@ -169,12 +169,16 @@ class Model:
         """Flattened reduced network of the case with ``fault`` applied (None: pre-fault)."""
         return reduce(self.case, fault).vector()
 
-    def many(self, fn: ca.Function, X, *consts) -> list[np.ndarray]:
+    def many(self, fn: ca.Function, X, *consts, expand: bool | None = None
+             ) -> list[np.ndarray]:
         """:func:`evaluate_many` of ``fn`` at every row of ``X``, SX-expanded while the model is
-        small (``MAP_EXPAND_MAX_N``), MX above (faster there, and cheap to build); maps of
-        at most 16 points above 100 inverters (a 64-point map took 4.3 s to build at 393)."""
-        return evaluate_many(self.memo, fn, X, *consts, expand=self.N <= MAP_EXPAND_MAX_N,
-                          chunk=MAP_CHUNK if self.N <= 100 else 16)
+        small (``MAP_EXPAND_MAX_N``; ``expand=False`` for Functions that cannot be expanded),
+        MX above (faster there, and cheap to build); maps of at most 16 points above 100
+        inverters (a 64-point map took 4.3 s to build at 393)."""
+        if expand is None:
+            expand = self.N <= MAP_EXPAND_MAX_N
+        return evaluate_many(self.memo, fn, X, *consts, expand=expand,
+                             chunk=MAP_CHUNK if self.N <= 100 else 16)
 
     def eval_f(self, x, p=None, iref=None, net=None) -> np.ndarray:
         return np.asarray(self.f(x, self.p0 if p is None else p, iref,
@@ -361,14 +365,14 @@ MAP_EXPAND_MAX_N = 12       # Model.many expands to SX up to this many inverters
 
 
 def evaluate_many(memo: dict, fn: ca.Function, X: np.ndarray, *consts, expand: bool = False,
-               chunk: int = MAP_CHUNK) -> list[np.ndarray]:
+                  chunk: int = MAP_CHUNK) -> list[np.ndarray]:
     """``fn(x_k, *consts)`` for every row ``x_k`` of ``X`` through ``fn.map(K)``.
 
     Returns, per output, an array of shape ``(len(X), rows, cols)`` (a column output gives
     ``(len(X), rows, 1)``). Mapped Functions are memoised in ``memo`` by name and K (the
     largest of ``MAP_SIZES`` that fits, so few maps are ever built). The constant inputs
-    are passed once, not repeated K times (a
-    broadcast input would be copied per point: 40 kB of network data each at 50 inverters).
+    are passed once, not repeated K times (a broadcast input would be copied per point:
+    40 kB of network data each at 50 inverters).
     Measured at 50 inverters, the MX map (dense matrix operations) is 2-3x faster per point
     than the SX expansion, so ``expand`` is off by default.
     """
