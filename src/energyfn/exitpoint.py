@@ -1,0 +1,149 @@
+"""The exit point of the fault-on trajectory and the controlling UEP (docs/method.md C14).
+
+The exit point is where the fault-on trajectory leaves the basin of the SEP of the reduced
+angle flow of the post-fault system; the reduced flow from there runs close to the stable
+manifold of the controlling UEP, and Newton from its minimum-gradient point finds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .energy import EnergyFunction
+from .equilibria import Equilibrium, solve_equilibrium
+from .faulton import FaultOn
+from .model import Model
+from .simulate import EXPAND_MAX_N, Scenario, Simulator
+
+@dataclass(frozen=True)
+class ControllingUEP:
+    eq: Equilibrium | None
+    V: float | None
+    t_exit_point: float | None      # time of the exit point on the fault-on trajectory
+    message: str = ""
+    V_exit: float | None = None     # potential energy V(delta, 0) at the exit point (PEBS)
+
+
+FLOW_POINTS = 200
+
+
+def _angle_flow(model: Model):
+    """CVODES integrator of the reduced angle flow d(delta)/ds = omega_b [K_P u_q; dP/(D+J)]
+    of the post-fault system (the overdamped limit of (10) and (13): the same equilibria),
+    with FLOW_POINTS outputs, and the mapped mismatch norm. Built once per symbolic model."""
+    key = "angle_flow"
+    if key not in model.memo:
+        n, m, N = model.n, model.m, model.N
+        d = ca.MX.sym("d", N)
+        npar = model.p0.size + 2 * n + model.net0.size
+        P = ca.MX.sym("P", npar + 1)
+        p = P[1:1 + model.p0.size]
+        iref = P[1 + model.p0.size:1 + model.p0.size + 2 * n]
+        net = P[1 + model.p0.size + 2 * n:]
+        r = model.eq_residual.call([d, p, iref, net], True, False)[0]     # inlined
+        KP = p[2 * n:3 * n]
+        J = p[4 * n + 2 * m:4 * n + 3 * m]
+        D = p[4 * n + 3 * m:4 * n + 4 * m]
+        # 1/(D + J): the overdamped 1/D where D dominates, finite for D = 0 (any positive
+        # diagonal scaling keeps the equilibria)
+        sM = 1 / (D + J)
+        scale = ca.vertcat(KP, sM) if n and m else (KP if n else sM)
+        ode = P[0] * model.omega_b * scale * r
+        grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
+        F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
+                          {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
+                           "expand": model.N <= EXPAND_MAX_N})
+        rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
+        # the basin test needs only the end point (one output, looser tolerances)
+        F1 = ca.integrator("angle_flow_end", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0,
+                           [1.0], {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
+                                  "expand": model.N <= EXPAND_MAX_N})
+        model.memo[key] = (F, rn, F1)
+    return model.memo[key]
+
+
+def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
+    F, rn, _ = _angle_flow(model)
+    pv = np.concatenate([[span], sep.p, sep.iref, sep.net])
+    try:
+        D = np.asarray(F(x0=d0, p=pv)["xf"])
+    except RuntimeError:
+        return None, None
+    return D, np.asarray(rn(D, pv)).ravel()
+
+
+def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) -> bool:
+    """The reduced angle flow from d0 ends at the SEP itself (not a 2 pi copy)."""
+    F1 = _angle_flow(model)[2]
+    try:
+        end = np.asarray(F1(x0=d0, p=np.concatenate([[span], sep.p, sep.iref, sep.net]))["xf"])
+    except RuntimeError:
+        return False
+    return bool(np.max(np.abs(end[:, -1] - sep.delta)) < 0.1)
+
+
+def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
+                    tol: float = 1e-4, span: float = 0.5) -> ControllingUEP:
+    """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14).
+
+    1. exit point: the first time the fault-on angles leave the basin of the SEP of the
+       reduced angle flow (post-fault), found on the samples and refined by bisection;
+    2. from the last point inside and the first point outside, the reduced flow runs close
+       to the stable manifold of the controlling UEP: its point of minimum mismatch
+       ||r(delta)|| (the minimum gradient point) is taken from each;
+    3. Newton from those points; the first that converges to an equilibrium with at least
+       one unstable mode is the controlling UEP.
+    """
+    model = sim.model
+    N = model.N
+    sep = sc.sep_post
+    # coarse pass every 50 samples (50 ms), then the samples in between, every 5
+    coarse = list(range(0, fo.t.size, 50)) + [fo.t.size - 1]
+    prev = None
+    for k in coarse:
+        if not _returns(model, sep, fo.x[k, :N]):
+            break
+        prev = k
+    else:
+        return ControllingUEP(None, None, None, "the fault-on trajectory never leaves the "
+                              "basin of the reduced angle flow (no exit point)")
+    if prev is None:
+        return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
+                              "the post-fault reduced angle flow")
+    for j in range(prev + 5, k, 5):
+        if not _returns(model, sep, fo.x[j, :N]):
+            k = j
+            break
+        prev = j
+    # bisection on the fault-on trajectory between the samples prev (inside) and k (outside)
+    ta, tb = fo.t[prev], fo.t[k]
+    da, db = fo.x[prev, :N], fo.x[k, :N]
+    while tb - ta > tol:
+        tm = 0.5 * (ta + tb)
+        dm = fo.state_at(sim, sc, tm)[:N]
+        if _returns(model, sep, dm):
+            ta, da = tm, dm
+        else:
+            tb, db = tm, dm
+    starts = []
+    for d0 in (db, da):
+        D, rn = _flow(model, sep, d0, span)
+        if D is not None:
+            j = next((i for i in range(1, rn.size - 1)
+                      if rn[i] <= rn[i - 1] and rn[i] < rn[i + 1]), int(np.argmin(rn)))
+            starts.append(D[:, j])
+    starts += [db, da]          # one-dimensional stable manifolds: the exit point itself
+    for d0 in starts:
+        eq = solve_equilibrium(model, d0, sep.iref, sep.p, sep.net)
+        if eq is not None and eq.type >= 1:
+            x = np.concatenate([eq.delta, np.zeros(N)])
+            return ControllingUEP(eq, E.V(x), float(ta), V_exit=E.V_delta(da))
+    return ControllingUEP(None, None, float(ta), "Newton from the minimum gradient point "
+                          "found no UEP", V_exit=E.V_delta(da))
+
+
+
+__all__ = ["ControllingUEP", "controlling_uep"]

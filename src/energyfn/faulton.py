@@ -1,0 +1,140 @@
+"""The dense fault-on trajectory and its first exit from the energy estimate (docs/method.md C10).
+
+The estimate of the region of attraction is the connected component of {V < V_cr} that
+contains the SEP, intersected with the SEP's component of Omega. A continuous fault-on
+trajectory is inside it at t_c only if it never left it on [0, t_c]: V(x_f(t)) < V_cr,
+lambda_min(M(delta_f(t))) > 0 and no angle has turned by pi, for every t <= t_c. So
+"predicted stable at t_c" <=> t_c < t_exit, and the energy CCT is t_exit. V(t_c) alone can
+be far below V_cr after a slip (V has linear terms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .energy import EnergyFunction
+from .errors import NumericalError
+from .simulate import Scenario, Simulator, energy_along
+
+@dataclass(frozen=True)
+class FaultOn:
+    """The fault-on trajectory sampled densely, with the post-fault energy data along it."""
+
+    t: np.ndarray
+    x: np.ndarray                   # (len(t), nx)
+    V: np.ndarray                   # post-fault V
+    dV: np.ndarray                  # exact dV/dt along the fault-on flow (grad V . f_fault)
+    lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
+    slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
+
+    def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
+        """x_f(t), integrated exactly from the nearest earlier sample."""
+        k = int(np.searchsorted(self.t, t, side="right") - 1)
+        dt = t - self.t[k]
+        if dt <= 1e-15:
+            return self.x[k].copy()
+        return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
+
+
+def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
+             chunk: float = 0.1, points: int = 100, stop_slip: float = np.pi,
+             stop_V: float | None = None) -> FaultOn:
+    """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
+
+    Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``
+    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict.
+    """
+    iref = sc.sep_pre.iref
+    x = sc.sep_pre.x.copy()
+    ts, xs = [np.array([0.0])], [x[None, :]]
+    t0 = 0.0
+    N = sim.model.N
+    ds = sc.sep_post.delta
+    while t0 < t_max - 1e-12:
+        T = min(chunk, t_max - t0)
+        tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
+        ts.append(t0 + tt)
+        xs.append(xx)
+        x = xx[-1]
+        t0 += T
+        turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
+        reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
+        if turned and reached:
+            break
+    t = np.concatenate(ts)
+    X = np.vstack(xs)
+    V, lam, _ = energy_along(E, X, with_rmax=False)
+    b = E._bound
+    model = sim.model
+    G = model.many(E.fns.grad_V, X, *b)[0][:, :, 0]
+    F = model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0]
+    dV = np.sum(G * F, axis=1)
+    slip = np.max(np.abs(X[:, :N] - ds), axis=1)
+    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(dV))):
+        raise NumericalError("V or dV/dt along the fault-on trajectory is not finite")
+    return FaultOn(t, X, V, dV, lam, slip)
+
+
+@dataclass(frozen=True)
+class Exit:
+    """First exit of the fault-on trajectory from the certified estimate."""
+
+    t: float | None                 # None: no exit up to the end of the trajectory
+    reason: str                     # "V_cr" | "omega" | "slip" | "none"
+    t_end: float                    # how far the trajectory was searched
+
+    @property
+    def message(self) -> str:
+        return {"V_cr": "V reaches V_cr on the fault-on trajectory",
+                "omega": "the fault-on trajectory leaves the damping region Omega",
+                "slip": "an angle turns by pi during the fault",
+                "none": f"the fault-on trajectory stays inside up to {self.t_end:.3g} s"
+                }[self.reason]
+
+
+def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
+               slip: float = np.pi) -> Exit:
+    """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
+    trajectory leaves Omega / turns an angle by ``slip`` (the last sample before, 1 ms)."""
+    t = fo.t
+    cands = []
+    k = _first(fo.V >= V_cr)
+    if k is not None:
+        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
+    if require_omega:
+        k = _first(fo.lambda_min <= 0)
+        if k is not None:
+            cands.append((t[max(k - 1, 0)], "omega"))
+    k = _first(fo.slip > slip)
+    if k is not None:
+        cands.append((t[max(k - 1, 0)], "slip"))
+    if not cands:
+        return Exit(None, "none", float(t[-1]))
+    tx, why = min(cands)
+    return Exit(float(tx), why, float(t[-1]))
+
+
+def _first(mask: np.ndarray) -> int | None:
+    k = int(np.argmax(mask))
+    return k if mask[k] else None
+
+
+def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
+    h = fo.t[k] - fo.t[k - 1]
+    v0, v1 = fo.V[k - 1], fo.V[k]
+    d0, d1 = fo.dV[k - 1] * h, fo.dV[k] * h
+
+    def herm(s):
+        return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
+                + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - level)
+
+    if herm(0.0) * herm(1.0) > 0:
+        return float(fo.t[k - 1])
+    return float(fo.t[k - 1] + h * brentq(herm, 0.0, 1.0, xtol=1e-12))
+
+
+
+__all__ = ["FaultOn", "fault_on", "Exit", "first_exit"]
