@@ -134,7 +134,7 @@ def run_scenario(args):
                     dv.append(ev)
                     continue
                 cert = cert or local_certificate(model, sc.sep_post)
-                c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert)
+                c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert, t_clear=tc)
                 dv.append("stable" if c.certified else
                           ("unstable" if c.certified is False else "uncertified"))
             out["verdicts"][f"{crit}+confirm"] = dv

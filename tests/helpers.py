@@ -39,3 +39,41 @@ def write_smib(tmp_path: Path, **gfm_kw) -> Path:
     net = tmp_path / "smib.m"
     net.write_text(SMIB_M)
     return write_case(tmp_path, gfm_buses=(2,), network=str(net), gfm_kw=gfm_kw)
+
+
+def attack_certificate(model, sep, cert, *, starts: int = 50, seed: int = 0):
+    """An auditor's attack on a proved ellipsoid: multistart L-BFGS-B maximisations (exact
+    CasADi gradients of the model's own f, not of the certificate's term bound) of
+    h(y) / y'Py, h = 2 y'P f(x_s + y), over 0 < y'Py <= c. Returns (max ratio, y there)."""
+    import casadi as ca
+    import numpy as np
+    from scipy.optimize import minimize
+
+    nx = model.nx
+    W = np.linalg.inv(np.linalg.cholesky(cert.P).T)            # y = s W u/|u| has y'Py = s^2
+    u, s = ca.MX.sym("u", nx), ca.MX.sym("s")
+    y = s * ca.mtimes(ca.DM(W), u) / ca.norm_2(u)
+    f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
+    R = 2 * ca.dot(y, ca.mtimes(ca.DM(cert.P), f)) / s**2
+    z = ca.vertcat(u, s)
+    F = ca.Function("ratio", [z], [-R, -ca.gradient(R, z)])
+    if model.N <= 12:
+        F = F.expand()
+    rc = float(np.sqrt(cert.c))
+    rng = np.random.default_rng(seed)
+    best, arg = -np.inf, None
+    for k in range(starts):
+        z0 = np.append(rng.normal(size=nx), rc * (1.0 if k % 2 == 0 else rng.uniform(0.05, 1)))
+
+        def fun(zz):
+            v, g = F(zz)
+            return float(v), np.asarray(g).ravel()
+
+        res = minimize(fun, z0, jac=True, method="L-BFGS-B",
+                       bounds=[(None, None)] * nx + [(1e-3 * rc, rc)],
+                       options={"maxiter": 300})
+        if -res.fun > best:
+            zz = res.x
+            best = -float(res.fun)
+            arg = zz[-1] * W @ zz[:-1] / np.linalg.norm(zz[:-1])
+    return best, arg

@@ -107,30 +107,12 @@ def test_controlling_uep_is_an_equilibrium_on_the_exit_side(model1, sag):
     assert fa.V_cr == pytest.approx(E.V(eq.x))
 
 
-@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee9_mixed"])
-def test_local_certificate_holds_on_independent_samples(name):
-    """On 20,000 random points of the certified ellipsoid (independent of the rays used to
-    build it) the exact derivative of y'Py along f is negative."""
-    model = energyfn.build_model(energyfn.load_case(name))
-    sep = energyfn.find_sep(model)
-    cert = local_certificate(model, sep)
-    assert cert.c > 0 and cert.c <= cert.c_found
-    rng = np.random.default_rng(7)
-    L = np.linalg.cholesky(cert.P)
-    U = rng.normal(size=(20000, model.nx))
-    U *= (rng.random((20000, 1)) ** (1 / model.nx)) / np.linalg.norm(U, axis=1, keepdims=True)
-    Y = np.linalg.solve(L.T, U.T).T * np.sqrt(cert.c)
-    assert np.all(np.einsum("ki,ij,kj->k", Y, cert.P, Y) <= cert.c * (1 + 1e-12))
-    dV = [2 * y @ cert.P @ model.eval_f(sep.x + y, sep.p, sep.iref, sep.net) for y in Y]
-    assert max(dV) < 0
-
-
 def test_confirmation_agrees_with_long_simulation(model1, sag):
     sim, sc, E = sag
     cert = local_certificate(model1, sc.sep_post)
     fa = analyse_fault(sim, sc, E, "uep")
     for tc, expect in ((0.05, True), (0.08, True), (0.095, False)):
-        c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert)
+        c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert, t_clear=tc)
         ref = sim.run(sc, tc, 30.0, with_energy=False).outcome
         assert c.certified is expect
         assert (ref == Outcome.returned_to_sep) is expect

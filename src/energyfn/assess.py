@@ -108,7 +108,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     ev = fa.predicted(t_clear)
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
     if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
-        conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post))
+        conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
         if conf.certified:
             predicted, basis = "stable", "certified post-fault simulation"
         elif conf.certified is False:

@@ -101,7 +101,7 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
 
     def ok(tc):
         return bool(confirm(sim, fa.scenario, fa.fault_on.state_at(sim, fa.scenario, tc),
-                            cert).certified)
+                            cert, t_clear=tc).certified)
 
     t = max(t_hi - tol, 0.0)
     if ok(t):

@@ -1,163 +1,294 @@
-"""A certified neighbourhood of the post-fault SEP that turns a post-fault simulation into a
+"""A proved neighbourhood of the post-fault SEP that turns a post-fault simulation into a
 proof (docs/method.md C11), and the confirmation that runs that simulation.
+
+The region is the ellipsoid {x : (x - x_s)' P (x - x_s) < c} of a quadratic Lyapunov
+function W(y) = y'Py (y = x - x_s) of the linearisation A = df/dx(x_s), A'P + PA = -Q. Its
+level c comes from a closed-form bound, not from an optimiser: every nonlinear term of the
+model (10), (13) is ``Re`` or ``Im`` of ``C e^{j eta}`` (times a frequency difference w for
+the PLL's du_q/dt), eta an angle difference, so the remainder g(y) = f(x_s + y) - f(x_s) - A y
+is bounded row by row by polynomials in s = sqrt(W):
+
+    |g_r(y)| <= beta_r(s) = R2_r s^2 + R3_r s^3   (or C2_r s^2, whichever is smaller)
+
+using |eta| <= s ||e||_{P^-1} on the ellipsoid, 1 - cos eta <= eta^2/2 and
+|eta - sin eta| <= |eta|^3/6. Then, on W(y) = s^2,
+
+    dW/dt = -y'Qy + 2 y'P (f(x_s) + g(y)) <= -lam s^2 + 2 s || |f(x_s)| + beta(s) ||_|P|
+
+(lam = lambda_min(Q, P), ||b||_|P|^2 = b'|P|b >= max over |g| <= b of g'Pg) and the right
+side is checked negative on a fine geometric grid of s with interval end points (its terms
+are monotone), so no point of the ellipsoid is left unchecked. ``assess`` and ``confirm``
+use exactly the object :func:`local_certificate` returns.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from .equilibria import Equilibrium
 from .errors import NumericalError
-from .faulton import _first
-from .model import Model
-from .simulate import EXPAND_MAX_N, Scenario, Simulator
+from .model import Model, split_params
+from .simulate import Scenario, Simulator
+
+# angle : frequency weights of Q tried; the one with the largest proved volume is kept
+Q_RATIOS = (1.0, 1e1, 1e2, 1e3, 1e4)
+CACHE_SIZE = 64             # certificates kept per model (least recently used dropped)
+
 
 @dataclass(frozen=True)
 class LocalCertificate:
-    """Ellipsoid {x : (x - x_s)' P (x - x_s) < c} on which the exact derivative of the
-    quadratic Lyapunov function is negative: forward invariant, inside the basin."""
+    """Ellipsoid {x : (x - x_s)' P (x - x_s) < c} on which dW/dt < 0 wherever W >= eps:
+    forward invariant, and every trajectory in it ends in {W <= eps} (a ball of radius
+    sqrt(eps / lambda_min(P)) around x_s, ~1e-9 here). ``c = 0``: nothing is proved."""
 
     x_s: np.ndarray
     P: np.ndarray
     c: float
-    c_found: float                  # level where 2 y'P f first turned >= 0 (before safety)
-    rays: int
+    eps: float                      # below this level the bound is not claimed (f(x_s) != 0)
+    status: str                     # "proved" | "uncertified"
+    message: str
     info: dict = field(default_factory=dict)
 
-    def contains(self, X: np.ndarray) -> np.ndarray:
+    @property
+    def proved(self) -> bool:
+        return self.status == "proved" and self.c > 0
+
+    def level(self, X: np.ndarray) -> np.ndarray:
+        """W(x)/c per row of X (inf when nothing is proved)."""
         Y = np.atleast_2d(X) - self.x_s
-        return np.einsum("ki,ij,kj->k", Y, self.P, Y) < self.c
+        w = np.einsum("ki,ij,kj->k", Y, self.P, Y)
+        return w / self.c if self.c > 0 else np.full(w.shape, np.inf)
+
+    def contains(self, X: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """W(x) < (1 - margin)^2 c per row: inside, ``margin`` (relative, in sqrt(W)) to spare."""
+        return self.level(X) < (1.0 - margin) ** 2
 
 
-def local_certificate(model: Model, sep: Equilibrium, *, rays: int | None = None,
-                      grid: int = 30, safety: float = 0.5, seed: int = 0) -> LocalCertificate:
-    """The largest level c (times ``safety``) with 2 y'P f(x_s + y) < 0 on 0 < y'Py <= c.
+# --------------------------------------------------------------------------------------
+# the model's nonlinear terms, exactly: Re / Im (C e^{j eta}) per omega row
+# --------------------------------------------------------------------------------------
+def _network(netv: np.ndarray, n: int, m: int) -> dict[str, np.ndarray]:
+    out, k = {}, 0
+    for name, r, c in (("Z", n, n), ("K_LM", n, m), ("K_Lg", n, 1), ("K_ML", m, n),
+                       ("Y_Mt", m, m), ("Y_Mgt", m, 1)):
+        re = netv[k:k + r * c].reshape((r, c), order="F")
+        im = netv[k + r * c:k + 2 * r * c].reshape((r, c), order="F")
+        out[name] = re + 1j * im
+        k += 2 * r * c
+    return out
 
-    P solves A'P + PA = -W (A = df/dx at the SEP, W scales angles and frequencies alike).
-    A first c is found on ``rays`` random directions (default 1,000, or 200 above 50
-    inverters: only a start, the NLP below decides; ``grid`` levels each, mapped calls);
-    then IPOPT maximises (2 y'P f)/(y'Py) over {0 < y'Py <= c} from the four best samples,
-    and every point with a non-negative derivative shrinks c below its level, until the
-    maximum found is negative (at most 20 rounds; else c = 0: nothing is certified).
-    """
-    key = ("local_certificate", sep.x.tobytes(), sep.p.tobytes(), sep.net.tobytes())
-    if key in model.memo:
-        return model.memo[key]
-    N, nx = model.N, model.nx
-    rays = rays or (1000 if N <= 50 else 200)
-    A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
-    xs = sep.x
-    # weight: frequencies move ~1/omega_b of the angles
-    w = np.concatenate([np.ones(N), np.full(N, model.omega_b ** 2 * 1e-2)])
-    P = solve_continuous_lyapunov(A.T, -np.diag(w))
-    P = (P + P.T) / 2
-    if np.linalg.eigvalsh(P)[0] <= 0:
-        raise NumericalError("the Lyapunov equation at the SEP gave no positive definite P "
-                             "(is the SEP stable?)")
-    L = np.linalg.cholesky(P)
-    rng = np.random.default_rng(seed)
-    U = rng.normal(size=(rays, nx))
-    U /= np.linalg.norm(U, axis=1, keepdims=True)
-    Dirs = np.linalg.solve(L.T, U.T).T                    # y'Py = 1 on every direction
-    # largest radius: the angle box of +-pi
-    rmax = np.pi / np.max(np.abs(Dirs[:, :N]), axis=1)
-    s = np.linspace(0, 1, grid + 1)[1:] ** 2              # dense near the SEP
-    T = rmax[:, None] * s[None, :]
-    Y = (Dirs[:, None, :] * T[:, :, None]).reshape(-1, nx)
-    F = model.many(model.f, xs + Y, sep.p, sep.iref, sep.net)[0][:, :, 0]
-    dVP = 2 * np.einsum("ki,ij,kj->k", Y, P, F).reshape(rays, grid)
-    bad = dVP >= 0
-    t_ray = np.where(bad.any(axis=1), T[np.arange(rays), np.argmax(bad, axis=1)], rmax)
-    c_rays = float(np.min(t_ray) ** 2)
-    # refine: the largest c with max over {0 < q <= c} of (2 y'P f)/q below zero, by IPOPT
-    # from the best samples; a point with a non-negative derivative found at level s shrinks
-    # c below s, until the maximum is negative
-    ratio = (dVP / T ** 2).ravel()
-    lev = (T ** 2).ravel()
-    U_s = np.repeat(U, grid, axis=0)
-    solve = _ratio_nlp(model, sep, P, L)
-    Linv_T = np.linalg.inv(L.T)
 
-    def first_bad_level(u, s_hi):
-        """Smallest level on the ray through u where the derivative is >= 0 (scan)."""
-        lv = np.linspace(0, s_hi, 201)[1:]
-        Yr = np.sqrt(lv)[:, None] * (Linv_T @ u)[None, :]
-        Fr = model.many(model.f, xs + Yr, sep.p, sep.iref, sep.net)[0][:, :, 0]
-        h = 2 * np.einsum("ki,ij,kj->k", Yr, P, Fr)
-        k = _first(h >= 0)
-        return lv[k] if k is not None else s_hi
+def nonlinear_terms(model: Model, x: np.ndarray, p: np.ndarray, iref: np.ndarray,
+                    net: np.ndarray) -> dict[str, np.ndarray]:
+    """Coefficients of the trigonometric terms of f, target by source (the last source is
+    the slack, angle and frequency zero):
 
-    c, worst, rounds = c_rays, -np.inf, 0
-    for rounds in range(1, 21):
-        inside = np.flatnonzero(lev <= c)
-        top = inside[np.argsort(ratio[inside])[-4:]]
-        worst, bad_pt = -np.inf, None
-        for k in top:
-            r, s_k, u_k = solve(U_s[k], min(lev[k], c), c)
-            if r is not None and r > worst:
-                worst, bad_pt = r, (s_k, u_k)
-        if worst < 0 or bad_pt is None:
+    * GFL row i: omega_L' = KI_i Im(sum_s CL_is e^{j eta_is})
+      + KP_i omega_b Re(sum_s CL_is (omega_s - omega_i) e^{j eta_is});
+    * GFM row k: omega_M' = (P_k - Re(sum_s CM_ks e^{j eta_ks}) - D_k omega_k) / J_k,
+
+    eta_ts = delta_s - delta_t. :func:`terms_f` rebuilds f from them (a test checks it equals
+    the CasADi model), so the bound below is a bound of the model's own remainder."""
+    n, m, N = model.n, model.m, model.N
+    nt = _network(np.asarray(net, float), n, m)
+    pp = split_params(np.asarray(p, float), n, m)
+    I = iref[:n] + 1j * iref[n:2 * n]
+    Ug = float(pp["U_g"][0])
+    CL = np.hstack([nt["Z"] * I[None, :], -nt["K_LM"] * pp["U_M"][None, :],
+                    -nt["K_Lg"] * Ug]) if n else np.zeros((0, N + 1), complex)
+    CM = pp["U_M"][:, None] * np.hstack([nt["K_ML"] * I[None, :],
+                                         nt["Y_Mt"] * pp["U_M"][None, :], nt["Y_Mgt"] * Ug]) \
+        if m else np.zeros((0, N + 1), complex)
+    return dict(CL=CL, CM=CM, KI=pp["KI"], KP=pp["KP"], J=pp["J"], D=pp["D"], P_M=pp["P_M"])
+
+
+def _eta(x: np.ndarray, N: int) -> np.ndarray:
+    d = np.append(np.asarray(x, float)[:N], 0.0)          # slack angle 0
+    return d[None, :] - d[:, None]                          # eta[t, s] = delta_s - delta_t
+
+
+def terms_f(model: Model, x: np.ndarray, T: dict) -> np.ndarray:
+    """f(x) rebuilt from :func:`nonlinear_terms` (independent of the CasADi phasor form)."""
+    n, N, ob = model.n, model.N, model.omega_b
+    x = np.asarray(x, float)
+    E = np.exp(1j * _eta(x, N))
+    w = np.append(x[N:], 0.0)
+    wL = (w[None, :] - w[:n, None])
+    dwL = T["KI"] * np.imag(np.sum(T["CL"] * E[:n], axis=1)) \
+        + T["KP"] * ob * np.real(np.sum(T["CL"] * wL * E[:n], axis=1))
+    PM = np.real(np.sum(T["CM"] * E[n:N], axis=1))
+    dwM = (T["P_M"] - PM - T["D"] * x[N + n:]) / T["J"]
+    return np.concatenate([ob * x[N:], dwL, dwM])
+
+
+# --------------------------------------------------------------------------------------
+# the remainder bound and the proved level
+# --------------------------------------------------------------------------------------
+def _directional(Pinv_blk: np.ndarray) -> np.ndarray:
+    """rho[t, s] = max |e_ts' y| over y'Py <= 1, e_ts = e_s - e_t (s = N: the slack, -e_t)."""
+    d = np.diag(Pinv_blk)
+    cross = np.hstack([Pinv_blk, np.zeros((Pinv_blk.shape[0], 1))])
+    r2 = np.append(d, 0.0)[None, :] + d[:, None] - 2 * cross
+    return np.sqrt(np.maximum(r2, 0.0))
+
+
+def _laplacian(Wt: np.ndarray) -> np.ndarray:
+    """sum over (t, s) of Wt[t, s] e_ts e_ts' (N x N; column N is the slack, angle 0)."""
+    N = Wt.shape[0]
+    Wn = Wt[:, :N]
+    K = -(Wn + Wn.T)
+    K[np.diag_indices(N)] += Wt.sum(axis=1) + Wn.sum(axis=0)
+    return K
+
+
+class RemainderBound:
+    """|2 y'P g(y)| <= 2 s y'K(s) y on W(y) = y'Py = s^2, with K(s) >= 0 non-decreasing in s.
+
+    Per term (row r, target t, source s, C e^{j eta_s} = a + jb, |eta| <= s rho, |w| <= s rw):
+    |Im remainder| <= min(|b|/2 + |a| s rho/6, |C|/2) eta^2, |Re| <= min(|a|/2 + |b| s rho/6,
+    |C|/2) eta^2, |w Re(W(e^{j eta} - 1))| <= min(|b| + |a| s rho/2, |C|) |w||eta|, and
+    |w||eta| <= (alpha w^2 + eta^2/alpha)/2; |(Py)_r| <= s sqrt(P_rr) joins them."""
+
+    def __init__(self, model: Model, sep: Equilibrium, P: np.ndarray, Pinv: np.ndarray):
+        n, N = model.n, model.N
+        T = nonlinear_terms(model, sep.x, sep.p, sep.iref, sep.net)
+        Wc = np.concatenate([T["CL"], T["CM"]]) * np.exp(1j * _eta(sep.x, N)[:N])
+        self.a, self.b, self.C = np.abs(Wc.real), np.abs(Wc.imag), np.abs(Wc)
+        self.rho = _directional(Pinv[:N, :N])
+        rw = _directional(Pinv[N:, N:])
+        self.alpha = np.where(rw > 0, self.rho / np.where(rw > 0, rw, 1.0), 0.0)
+        sq = np.sqrt(np.maximum(np.diag(P)[N:], 0.0))[:, None]      # sqrt(P_rr), omega rows
+        self.n, self.N = n, N
+        self.w_im = sq[:n] * np.abs(T["KI"])[:, None]
+        self.w_bil = sq[:n] * np.abs(T["KP"])[:, None] * model.omega_b
+        self.w_re = sq[n:] / np.abs(T["J"])[:, None]
+
+    def K(self, s: float) -> np.ndarray:
+        n, N = self.n, self.N
+        a, b, C, r = self.a, self.b, self.C, self.rho
+        kd = np.zeros_like(a)
+        kw = np.zeros_like(a)
+        L, M = slice(0, n), slice(n, N)
+        kd[L] = self.w_im * np.minimum(b[L] / 2 + a[L] * s * r[L] / 6, C[L] / 2)
+        kb = self.w_bil * np.minimum(b[L] + a[L] * s * r[L] / 2, C[L])
+        al = self.alpha[L]
+        kd[L] += np.where(al > 0, kb / (2 * np.where(al > 0, al, 1.0)), 0.0)
+        kw[L] = kb * al / 2
+        kd[M] = self.w_re * np.minimum(a[M] / 2 + b[M] * s * r[M] / 6, C[M] / 2)
+        K = np.zeros((2 * N, 2 * N))
+        K[:N, :N] = _laplacian(kd)
+        K[N:, N:] = _laplacian(kw)
+        return K
+
+
+def _positive_definite(M: np.ndarray) -> bool:
+    """Cholesky of M - tau I succeeds, tau above Cholesky's backward error: M > 0 then."""
+    tau = M.shape[0] * 1e3 * np.finfo(float).eps * float(np.max(np.abs(M)))
+    try:
+        np.linalg.cholesky(M - tau * np.eye(M.shape[0]))
+        return True
+    except np.linalg.LinAlgError:
+        return False
+
+
+def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: int = 40
+                 ) -> float:
+    """Largest s (bisection in log s) with Q - 2 s K(s) > 0; 0 if none. Since K(s) grows
+    with s, Q - 2 s' K(s') >= Q - 2 s K(s) > 0 for every s' <= s: one check proves the
+    whole ellipsoid, and a bisection step that fails only lowers the level."""
+    ok = lambda s: _positive_definite(Qc - 2 * s * bound.K(s))  # noqa: E731
+    if ok(s_hi):
+        return s_hi
+    lo, hi = s_hi * 1e-12, s_hi
+    if not ok(lo):
+        return 0.0
+    for _ in range(steps):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        if hi / lo < 1.01:
             break
-        c = 0.95 * min(first_bad_level(bad_pt[1] / np.linalg.norm(bad_pt[1]), bad_pt[0]), c)
-    else:
-        c = 0.0                 # no level certified: confirmations stay undecided
-    cert = LocalCertificate(xs.copy(), P, safety * c, c, rays,
-                            {"c_rays": c_rays, "max_ratio": worst, "rounds": rounds})
-    model.memo[key] = cert
+    return float(lo)
+
+
+def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ratio: float):
+    """(log volume, P, eps, c, mu) for Q = diag(1 on angles, ratio on frequencies)."""
+    N = model.N
+    Q = np.diag(np.concatenate([np.ones(N), np.full(N, ratio)]))
+    P = solve_continuous_lyapunov(A.T, -Q)
+    P = (P + P.T) / 2
+    Qc = -(A.T @ P + P @ A)                       # the Q this P really satisfies
+    try:
+        L = np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return None
+    Li = np.linalg.inv(L)
+    bound = RemainderBound(model, sep, P, Li.T @ Li)
+    # beyond this s every angle difference may be pi: far past any useful level
+    s_hi = np.pi / max(float(np.min(bound.rho[bound.rho > 0], initial=np.inf)), 1e-300)
+    s = proved_level(Qc, bound, s_hi)
+    if s <= 0:
+        return None
+    Ms = Li @ (Qc - 2 * s * bound.K(s)) @ Li.T
+    mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0])       # > 0 by the Cholesky test
+    fP = float(np.sqrt(max(f0 @ P @ f0, 0.0)))
+    eps = (2.0 * fP / mu * (1 + 1e-6)) ** 2 if mu > 0 else np.inf
+    c = s * s
+    if not eps < c:
+        return None
+    logvol = 0.5 * model.nx * np.log(c) - float(np.sum(np.log(np.diag(L))))
+    return logvol, P, eps, c, mu
+
+
+def local_certificate(model: Model, sep: Equilibrium, *,
+                      ratios: tuple[float, ...] = Q_RATIOS) -> LocalCertificate:
+    """The proved ellipsoid of the SEP ``sep`` (docs/method.md C11), the largest in volume
+    over the Q weights ``ratios``. Deterministic: no random numbers, no optimiser.
+    Memoised per model on everything it depends on (x, p, iref, net, ratios), LRU-bounded."""
+    key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(),
+           tuple(ratios))
+    cache = model.memo.setdefault("local_certificates", OrderedDict())
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    cert = _build_certificate(model, sep, ratios)
+    cache[key] = cert
+    while len(cache) > CACHE_SIZE:
+        cache.popitem(last=False)
     return cert
 
 
-def _ratio_nlp(model, sep, P, L):
-    """max (2 y'P f(x_s + y)) / (y'Py) over y = t L^-T u, u'u = 1, t in (0, sqrt(c)].
-
-    One NLP per model, parametrised by (x_s, L^-T, L^-1 P, p, iref, net), reused for every
-    post-fault network (building it per SEP cost 0.3-0.5 s of each certificate). SX and
-    exact Hessians up to EXPAND_MAX_N inverters; MX and IPOPT's limited-memory Hessian
-    above (the exact Hessian of 2 y'P f is dense in all 2N states)."""
-    nx = model.nx
-    if "lyap_ratio_nlp" not in model.memo:
-        u = ca.MX.sym("u", nx)
-        t = ca.MX.sym("t")
-        sz = [nx, nx * nx, nx * nx, model.sym.p.numel(), model.sym.iref.numel(),
-              model.sym.net.numel()]
-        par = ca.MX.sym("par", sum(sz))
-        cut = np.cumsum([0] + sz)
-        xs_, W_, Q_, p_, i_, n_ = [par[int(a):int(b)] for a, b in zip(cut[:-1], cut[1:])]
-        W, Q = ca.reshape(W_, nx, nx), ca.reshape(Q_, nx, nx)
-        f = model.f.call([xs_ + t * ca.mtimes(W, u), p_, i_, n_], True, False)[0]
-        h = 2 * ca.mtimes([u.T, Q, f]) / t
-        small = model.N <= EXPAND_MAX_N
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                "ipopt.max_iter": 80, "ipopt.tol": 1e-8, "expand": small,
-                "show_eval_warnings": False}
-        if not small:
-            opts["ipopt.hessian_approximation"] = "limited-memory"
-        model.memo["lyap_ratio_nlp"] = ca.nlpsol(
-            "lyap_ratio", "ipopt", {"x": ca.vertcat(u, t), "f": -h,
-                                    "g": ca.dot(u, u) - 1, "p": par}, opts)
-    S = model.memo["lyap_ratio_nlp"]
-    W = np.linalg.inv(L.T)
-    pval = np.concatenate([sep.x, W.ravel(order="F"), (W.T @ P).ravel(order="F"), sep.p,
-                           sep.iref, sep.net])
-
-    def solve(u0, s0, c):
-        """(ratio, level, u) at IPOPT's optimum from (u0, s0), or Nones."""
-        rc = np.sqrt(c)
-        sol = S(x0=np.concatenate([u0, [np.sqrt(s0)]]), p=pval,
-                lbx=np.concatenate([-2 * np.ones(nx), [1e-6 * rc]]),
-                ubx=np.concatenate([2 * np.ones(nx), [rc]]), lbg=0, ubg=0)
-        if S.stats()["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-            return None, None, None
-        z = np.asarray(sol["x"]).ravel()
-        return -float(sol["f"]), float(z[-1]) ** 2, z[:-1]
-
-    return solve
+def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertificate:
+    A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
+    f0 = model.eval_f(sep.x, sep.p, sep.iref, sep.net)
+    xs, nx = sep.x.copy(), model.nx
+    smax = float(np.max(np.linalg.eigvals(A).real))
+    if not np.all(np.isfinite(A)) or smax >= 0:
+        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
+                                f"the post-fault SEP is not exponentially stable (max Re "
+                                f"lambda = {smax:.3g}): no Lyapunov ellipsoid",
+                                {"sigma": -smax})
+    best = None
+    for r in ratios:
+        cand = _candidate(model, sep, A, f0, r)
+        if cand is not None and (best is None or cand[0] > best[0]):
+            best = cand + (r,)
+    if best is None:
+        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
+                                "the remainder bound leaves no level proved", {"sigma": -smax})
+    logvol, P, eps, c, mu, r = best
+    return LocalCertificate(xs, P, c, eps, "proved",
+                            f"dW/dt < 0 proved on {eps:.2e} <= W <= {c:.4g}",
+                            {"sigma": -smax, "mu": mu, "q_ratio": r,
+                             "log_volume": logvol, "residual": float(np.max(np.abs(f0)))})
 
 
+# --------------------------------------------------------------------------------------
+# confirmation by simulation
+# --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Confirmation:
     certified: bool | None          # True: reached the certified ellipsoid; False: slipped;
@@ -166,40 +297,95 @@ class Confirmation:
     message: str
 
 
+ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
+RECHECK_FACTOR = 100.0      # the re-check runs at tolerances this much tighter
+MAX_RECHECKS = 4
+
+
+def default_horizon(sc: Scenario) -> float:
+    """Six time constants of the slowest mode of the post-fault SEP, clipped to 20-600 s."""
+    sigma = -float(np.max(sc.sep_post.eigenvalues.real))
+    return float(np.clip(6.0 / sigma, 20.0, 600.0)) if sigma > 0 else 20.0
+
+
 def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate, *,
-            horizon: float | None = None, chunk: float = 0.25, points: int = 25
-            ) -> Confirmation:
-    """Post-fault simulation from ``x0`` until it enters the certified ellipsoid (stable, a
-    proof), an angle slips by 2 pi (unstable), or ``horizon`` passes (undecided). The
-    default horizon is six time constants of the slowest mode of the post-fault SEP, at
-    least 20 s and at most 600 s (lightly damped machines decay slowly: the slowest mode of
-    ieee39_mixed has sigma = 0.0106 1/s, so six time constants are 566 s)."""
-    if horizon is None:
-        sigma = -float(np.max(sc.sep_post.eigenvalues.real))
-        horizon = float(np.clip(6.0 / sigma, 20.0, 600.0)) if sigma > 0 else 20.0
+            t_clear: float | None = None, horizon: float | None = None,
+            chunk: float = 0.25, points: int = 25) -> Confirmation:
+    """Post-fault simulation from ``x0`` until it enters the proved ellipsoid (stable, a
+    proof), an angle slips by 2 pi (unstable), or ``horizon`` passes (undecided; default
+    :func:`default_horizon`).
+
+    Integration error is counted: a sample counts as entry only with ``ENTRY_MARGIN`` to
+    spare, and it is re-checked by a run ``RECHECK_FACTOR`` times tighter (from the pre-
+    fault SEP through the fault when ``t_clear`` is given, else from ``x0``); the two runs'
+    difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
+    if the tight point is inside by more than d."""
+    if not cert.proved:
+        return Confirmation(None, 0.0, f"no proved region: {cert.message}")
+    horizon = default_horizon(sc) if horizon is None else horizon
     N = sim.model.N
     iref = sc.sep_pre.iref
     x = np.asarray(x0, float)
-    if cert.contains(x)[0]:
-        return Confirmation(True, 0.0, "x(t_c) lies in the certified neighbourhood of the SEP")
+    tight = None
+    rechecks, need = 0, 1.0 - ENTRY_MARGIN
     t0 = 0.0
-    while t0 < horizon - 1e-12:
+    tt, xx = np.array([0.0]), x[None, :]
+    while True:
+        lv = np.sqrt(cert.level(xx))
+        for k in np.flatnonzero(lv <= need):
+            tight = tight or _tight_rerun(sim, sc, x0, t_clear)
+            ok, d = _recheck(tight, cert, t0 + tt[k], xx[k])
+            if ok:
+                return Confirmation(True, float(t0 + tt[k]), "the post-fault trajectory "
+                                    f"reaches the proved neighbourhood of the SEP (sqrt(W/c) "
+                                    f"= {lv[k]:.3f}, integration error estimate {d:.1e})")
+            rechecks += 1
+            need = min(need, lv[k]) * 0.5       # look deeper next time
+            if rechecks >= MAX_RECHECKS:
+                return Confirmation(None, float(t0 + tt[k]), "entry into the proved region "
+                                    "not confirmed by the tighter re-run")
+            break
+        if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
+            return Confirmation(False, float(t0 + tt[-1]), "an angle slips by 2 pi after "
+                                "clearing")
+        if t0 >= horizon - 1e-12:
+            return Confirmation(None, horizon, f"no decision within {horizon:g} s after "
+                                "clearing")
+        x = xx[-1]
         T = min(chunk, horizon - t0)
         try:
             tt, xx = sim.integrate(x, T, sc.p_post, iref, sc.net_post, points)
         except NumericalError as exc:
             return Confirmation(None, t0, f"post-fault integration failed: {exc}")
-        inside = cert.contains(xx)
-        if inside.any():
-            k = int(np.argmax(inside))
-            return Confirmation(True, t0 + tt[k], "the post-fault trajectory reaches the "
-                                "certified neighbourhood of the SEP")
-        if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
-            return Confirmation(False, t0 + tt[-1], "an angle slips by 2 pi after clearing")
-        x = xx[-1]
+        tt = tt - T
         t0 += T
         chunk = min(2 * chunk, 2.0)
-    return Confirmation(None, horizon, f"no decision within {horizon:g} s after clearing")
 
 
-__all__ = ["LocalCertificate", "local_certificate", "Confirmation", "confirm"]
+def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | None):
+    """A Simulator RECHECK_FACTOR times tighter and the start of its post-fault run."""
+    from dataclasses import replace
+    o = sim.opt
+    ts = Simulator(sim.model, options=replace(o, rtol=o.rtol / RECHECK_FACTOR,
+                                              atol=o.atol / RECHECK_FACTOR))
+    x = np.asarray(x0, float)
+    if t_clear is not None and t_clear > 0:
+        x = ts.integrate(sc.sep_pre.x, t_clear, sc.p_fault, sc.sep_pre.iref, sc.net_fault,
+                         1)[1][-1]
+    return {"sim": ts, "x": x, "t": 0.0, "seg": (sc.p_post, sc.sep_pre.iref, sc.net_post)}
+
+
+def _recheck(tight: dict, cert: LocalCertificate, t: float, x_loose: np.ndarray):
+    """(accepted, d): the tight run advanced to post-fault time t, compared with x_loose."""
+    sim = tight["sim"]
+    if t > tight["t"]:
+        try:
+            tight["x"] = sim.integrate(tight["x"], t - tight["t"], *tight["seg"], 1)[1][-1]
+        except NumericalError:
+            return False, np.inf
+        tight["t"] = t
+    elif t < tight["t"]:
+        return False, np.inf
+    d = float(np.sqrt(max(cert.level((tight["x"] - x_loose + cert.x_s)[None, :])[0], 0.0)))
+    lv = float(np.sqrt(cert.level(tight["x"][None, :])[0]))
+    return lv + d < 1.0, d

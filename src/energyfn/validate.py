@@ -124,7 +124,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
             ev = fas[DEFAULT_CRITERION].predicted(tc)
             if ev != "unstable":
                 cert = cert or local_certificate(model, sc.sep_post)
-                cf = confirm(sim, sc, x_tc, cert)
+                cf = confirm(sim, sc, x_tc, cert, t_clear=tc)
                 ev = "stable" if cf.certified else ("unstable" if cf.certified is False
                                                     else "uncertified")
             verdicts[DEFAULT_VERDICT] = ev
