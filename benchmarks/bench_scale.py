@@ -109,10 +109,15 @@ def main(argv=None):
             "CCT by simulation"]
     print("| case (devices) | " + " | ".join(f"{c} (s)" for c in cols)
           + " | V_cr uep / pebs | energy CCT, confirmed, simulated (s) | speed-up of the"
-          " energy CCT (all) vs sim CCT | peak MB |")
+          " confirmed energy CCT (energy CCT + confirmation) vs sim CCT | peak MB |")
     print("|---|" + "---|" * (len(cols) + 4))
     for r in rows:
-        speed = f"{r['CCT by simulation'] / r['energy CCT (all)']:.2f}x"
+        # the default verdict's CCT is the confirmed one: its time includes the confirmation;
+        # a row whose CCT was not confirmed is decided by simulation and gets no speed-up
+        if r["cct_confirmed"] is None:
+            speed = "uncertified: decided by simulation"
+        else:
+            speed = f"{r['CCT by simulation'] / (r['energy CCT (all)'] + r['confirm CCT']):.2f}x"
         vc = f"{_num(r['V_cr (uep)'], '{:.3g}')} / {_num(r['V_cr (pebs)'], '{:.3g}')}"
         ccts = (f"{_num(r['cct_energy'])}, {_num(r['cct_confirmed'])}, "
                 f"{_num(r['cct_simulation'])}")

@@ -26,14 +26,45 @@ from energyfn.simulate import Simulator, scenario
 def sim_screen(case, conts, t_clear):
     model = energyfn.build_model(case)
     sim = Simulator(model)
-    out = []
+    out = {}
     for c in conts:
         sc = scenario(model, c.fault)
         if t_clear is None:
-            out.append(cct_simulation(sim, sc)[0])
+            out[c.name] = cct_simulation(sim, sc)[0]
         else:
-            out.append(sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value)
+            o = sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value
+            out[c.name] = "stable" if o == "returned_to_sep" else (
+                "unstable" if o == "pole_slip" else "undecided")
     return out
+
+
+def agreement(res, ref, t_clear):
+    """(same, differ, undecided by the energy screen) over the contingencies both ran.
+
+    t_c mode: the energy screen's verdict against the simulated outcome. CCT mode: the
+    confirmed energy CCT must not exceed the simulated CCT (a lower bound, not equal)."""
+    same = differ = undecided = 0
+    for r in res.ranking.rows:
+        name = r["contingency"]
+        if name not in ref:
+            continue
+        if t_clear is not None:
+            v = r.get("predicted")
+            if v not in ("stable", "unstable"):
+                undecided += 1
+            elif v == ref[name]:
+                same += 1
+            else:
+                differ += 1
+        else:
+            c = r.get("cct_confirmed")
+            if c is None:
+                undecided += 1
+            elif ref[name] is None or c <= ref[name] + 1e-3:
+                same += 1
+            else:
+                differ += 1
+    return same, differ, undecided
 
 
 def main(argv=None):
@@ -45,16 +76,17 @@ def main(argv=None):
     if case.default_variant:
         case = case.variant(case.default_variant)
     conts, _ = contingency_list(case, a.contingencies)
-    rows = []
+    rows, last, agree = [], {}, {}
     tmp = Path(tempfile.mkdtemp())
     for mode, tc in (("t_c = 0.07 s", 0.07), ("CCT", None)):
         for w in (1, 2):
             d = tmp / f"{mode[:3]}{w}"
             _MODELS.clear()           # 1 worker runs in this process: make it cold too
             t0 = time.perf_counter()
-            screen(case, conts, d, t_clear=tc, workers=w)
+            res = screen(case, conts, d, t_clear=tc, workers=w)
             t = time.perf_counter() - t0
             rows.append((f"energy screen, {mode}, {w} worker(s), cold", t, len(conts)))
+            last[mode] = res
         shutil.rmtree(tmp / "warm", ignore_errors=True)
         shutil.rmtree(tmp / "warm0", ignore_errors=True)
         screen(case, conts, tmp / "warm0", t_clear=tc)      # warm this process up
@@ -64,15 +96,23 @@ def main(argv=None):
                      len(conts)))
         shutil.rmtree(tmp / "warm", ignore_errors=True)
         t0 = time.perf_counter()
-        sim_screen(case, conts, tc)
+        ref = sim_screen(case, conts, tc)
         rows.append((f"simulation screen, {mode}, 1 process", time.perf_counter() - t0,
                      len(conts)))
+        agree[mode] = agreement(last[mode], ref, tc)
     shutil.rmtree(tmp, ignore_errors=True)
     print(f"# {a.case}, {a.contingencies}: {len(conts)} contingencies\n")
     print("| task | time (s) | contingencies/s |")
     print("|---|---|---|")
     for lab, t, n in rows:
         print(f"| {lab} | {t:.2f} | {n / t:.2f} |")
+    print("\n| mode | same verdict as simulation | different | undecided by the energy screen "
+          "(decided by simulation) |")
+    print("|---|---|---|---|")
+    for mode, (a_, b_, c_) in agree.items():
+        print(f"| {mode} | {a_} | {b_} | {c_} |")
+    print("\nt_c mode: an energy 'unstable' is a first exit before t_c, not a proof of "
+          "instability; CCT mode: 'same' means the confirmed energy CCT <= simulated CCT.")
 
 
 if __name__ == "__main__":
