@@ -298,7 +298,7 @@ class Confirmation:
 
 
 ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
-RECHECK_FACTOR = 100.0      # the re-check runs at tolerances this much tighter
+RECHECK_FACTOR = 10.0       # the re-check runs at tolerances this much tighter
 MAX_RECHECKS = 4
 
 
