@@ -5,11 +5,26 @@ Public API (everything else is internal)::
     case  = energyfn.load_case("ieee14_mixed").variant("case1")
     model = energyfn.build_model(case)
     sep   = energyfn.find_sep(model)
+
+Layers (each module imports only from layers above it in this list, deferred imports too)::
+
+    errors, conventions, faults
+    case          parse + validate TOML / MATPOWER into frozen dataclasses
+    network       Y-bus, faults, Kron reduction;   powerflow
+    grid          machines, power-flow initialisation, load_case
+    model         the CasADi system;  equilibria;  energy;  critical
+    simulate      IDAS runs, scenarios
+    faulton       fault-on trajectory, first exit (C10)
+    exitpoint     exit point / controlling UEP (C14)
+    certificate   proved ellipsoid, confirmation (C11)
+    verdict       analyse_fault: one fault, every t_c
+    cct;  assess, validate, screen, sensitivity;  optimize, study;  report, plot;  cli
 """
 
 from __future__ import annotations
 
-from .case import Case, load_case
+from .case import Case
+from .grid import load_case
 from .equilibria import Equilibrium, find_sep
 from .errors import (CaseError, ConvergenceError, EnergyfnError, NetworkError, NumericalError,
                      ParameterError, UnstableEquilibriumError)

@@ -1,6 +1,6 @@
 """Case files: a TOML description of inverters, slack and faults over a MATPOWER network.
 
-``load_case(path_or_name)`` reads and validates everything into frozen dataclasses in per
+``read_case(path_or_name)`` reads and validates everything into frozen dataclasses in per
 unit on the case's system base. Parameter overrides (variants, ``--set key=value``) return
 new cases; nothing is mutated. The file format is documented in ``docs/case-format.md``.
 """
@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Callable, Any, Mapping
 
 import numpy as np
 
@@ -447,11 +447,14 @@ def _replace_tables(rep, net, slack_bus: int, file: str) -> tuple[list[dict], li
     return inverter_tables(net, lists["gfm"], lists["gfl"], named_by_bus=True)
 
 
-def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
-    """Load and validate a TOML case (path, or a bundled name such as ``ieee14_mixed``).
+def read_case(path_or_name: str | Path, variant: str | None = None, *,
+              machines: Callable[[Case, dict], Case] | None = None) -> Case:
+    """Read and validate a TOML case (path, or a bundled name such as ``ieee14_mixed``).
 
     Without ``variant`` the file's ``default_variant`` (if any) is *not* applied: the
-    parameters are those written in the device tables.
+    parameters are those written in the device tables. A ``[machines]`` table is handed to
+    ``machines(case, spec)`` (the power flow lives above this module:
+    :func:`energyfn.grid.load_case` passes it), so parsing never imports upward.
     """
     path = resolve_case_path(path_or_name)
     file = str(path)
@@ -512,12 +515,13 @@ def load_case(path_or_name: str | Path, variant: str | None = None) -> Case:
                 default_variant=meta.get("default_variant"))
     _validate_devices(case, machines_follow="machines" in doc)
     if "machines" in doc:
-        from .grid import with_machines      # power flow: lazily, it needs the Y-bus
-
         spec = doc["machines"]
         if not isinstance(spec, dict):
             raise CaseError("must be a table", file=file, field="machines", value=spec)
-        case = with_machines(case, spec)
+        if machines is None:
+            raise CaseError("a [machines] table needs the power flow: load the case with "
+                            "energyfn.load_case", file=file, field="machines")
+        case = machines(case, spec)
     for vname in variants:  # check every variant applies cleanly now, not at first use
         case.variant(vname)
     if case.default_variant is not None and case.default_variant not in variants:

@@ -91,7 +91,7 @@ def load(case: str, variant: Optional[str], sets: Optional[List[str]], gfm: str 
 
     A bare MATPOWER file (``.m``) is turned into a case with inverters at ``--gfm/--gfl``
     and machines elsewhere, as ``energyfn case new`` would write it."""
-    from .case import load_case
+    from .grid import load_case
 
     if case.endswith(".m"):
         import tempfile
@@ -143,7 +143,7 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
     try:
         from pathlib import Path
 
-        from .case import load_case
+        from .grid import load_case
         from .grid import case_toml
 
         text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines)
@@ -163,7 +163,8 @@ def _emit_json(obj) -> None:
 @app.command()
 def cases(json_out: bool = JsonOpt) -> None:
     """List the bundled cases: devices, buses, faults and variants."""
-    from .case import BUNDLED_CASES, load_case
+    from .case import BUNDLED_CASES
+    from .grid import load_case
 
     rows = []
     for name in BUNDLED_CASES:

@@ -19,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .case import GFM, Case
+from .case import GFM, Case, read_case
 from .errors import CaseError
 
 MACHINE_DEFAULTS = {"H": 4.0, "D": 1.0, "xd_p": 0.25}   # H s and D, x'_d p.u. on S_n
@@ -262,3 +262,12 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
             'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',
             "U_fault = 0.0", ""]
     return "\n".join(out)
+
+
+def load_case(path_or_name, variant: str | None = None) -> Case:
+    """Load and validate a TOML case (path, or a bundled name such as ``ieee14_mixed``),
+    machines initialised from the AC power flow where the file has a ``[machines]`` table.
+
+    Without ``variant`` the file's ``default_variant`` (if any) is *not* applied: the
+    parameters are those written in the device tables."""
+    return read_case(path_or_name, variant, machines=with_machines)

@@ -385,7 +385,7 @@ def _x_tc(Gr: AssessmentGraph, p, zs, du, tc):
 def study_section(out) -> list[str]:
     """Study section: D and lambda sweeps (mu, V_cr, CCT) and one optimisation, before/after."""
     from . import plot
-    from .case import load_case
+    from .grid import load_case
     from .report import md_table as _md_table
 
     base = load_case("ieee14_mixed").variant("case1")

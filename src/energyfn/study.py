@@ -12,7 +12,8 @@ from typing import Callable
 import numpy as np
 
 from .assess import assess
-from .case import GFL, load_case
+from .case import GFL
+from .grid import load_case
 from .cct import critical_clearing_time
 from .critical import critical_energy
 from .energy import energy_function
