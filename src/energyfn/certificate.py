@@ -32,6 +32,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from .equilibria import Equilibrium
 from .errors import NumericalError
 from .model import Model, split_params
+from .network import unpack_network_vector
 from .simulate import Scenario, Simulator
 
 # angle : frequency weights of Q tried; the one with the largest proved volume is kept
@@ -71,17 +72,6 @@ class LocalCertificate:
 # --------------------------------------------------------------------------------------
 # the model's nonlinear terms, exactly: Re / Im (C e^{j eta}) per omega row
 # --------------------------------------------------------------------------------------
-def _network(netv: np.ndarray, n: int, m: int) -> dict[str, np.ndarray]:
-    out, k = {}, 0
-    for name, r, c in (("Z", n, n), ("K_LM", n, m), ("K_Lg", n, 1), ("K_ML", m, n),
-                       ("Y_Mt", m, m), ("Y_Mgt", m, 1)):
-        re = netv[k:k + r * c].reshape((r, c), order="F")
-        im = netv[k + r * c:k + 2 * r * c].reshape((r, c), order="F")
-        out[name] = re + 1j * im
-        k += 2 * r * c
-    return out
-
-
 def nonlinear_terms(model: Model, x: np.ndarray, p: np.ndarray, iref: np.ndarray,
                     net: np.ndarray) -> dict[str, np.ndarray]:
     """Coefficients of the trigonometric terms of f, target by source (the last source is
@@ -94,7 +84,7 @@ def nonlinear_terms(model: Model, x: np.ndarray, p: np.ndarray, iref: np.ndarray
     eta_ts = delta_s - delta_t. :func:`terms_f` rebuilds f from them (a test checks it equals
     the CasADi model), so the bound below is a bound of the model's own remainder."""
     n, m, N = model.n, model.m, model.N
-    nt = _network(np.asarray(net, float), n, m)
+    nt = unpack_network_vector(np.asarray(net, float), n, m)
     pp = split_params(np.asarray(p, float), n, m)
     I = iref[:n] + 1j * iref[n:2 * n]
     Ug = float(pp["U_g"][0])
@@ -332,7 +322,8 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     tt, xx = np.array([0.0]), x[None, :]
     while True:
         lv = np.sqrt(cert.level(xx))
-        for k in np.flatnonzero(lv <= need):
+        if np.any(lv <= need):
+            k = int(np.argmax(lv <= need))          # the first sample inside with margin
             tight = tight or _tight_rerun(sim, sc, x0, t_clear)
             ok, d = _recheck(tight, cert, t0 + tt[k], xx[k])
             if ok:
@@ -344,7 +335,6 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
             if rechecks >= MAX_RECHECKS:
                 return Confirmation(None, float(t0 + tt[k]), "entry into the proved region "
                                     "not confirmed by the tighter re-run")
-            break
         if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
             return Confirmation(False, float(t0 + tt[-1]), "an angle slips by 2 pi after "
                                 "clearing")

@@ -146,40 +146,4 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
 
 
 
-
-
-def pebs_exit(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
-              tol: float = 1e-5) -> ControllingUEP:
-    """The classical PEBS exit point (docs/method.md C14): the first maximum of the potential
-    energy V_p(t) = V(delta_f(t), 0) along the sustained fault-on trajectory. No basin test:
-    V_p on the 1 ms samples (one mapped call), its derivative grad_delta V . delta' from the
-    exact gradient, the sign change refined by bisection on the exactly integrated state.
-    In one dimension the maximum lies on the UEP's level (the SMIB test)."""
-    N = sim.model.N
-    X0 = fo.x.copy()
-    X0[:, N:] = 0.0
-    G = sim.model.many(E.fns.grad_V, X0, *E._bound)[0][:, :N, 0]
-    dVp = np.sum(G * fo.x[:, N:] * sim.model.omega_b, axis=1)
-    k = next((i for i in range(1, dVp.size) if dVp[i - 1] > 0 and dVp[i] <= 0), None)
-    if k is None:
-        return ControllingUEP(None, None, None, "the potential energy has no maximum on the "
-                              "fault-on trajectory (no exit point)")
-
-    def dvp(t):
-        x = fo.state_at(sim, sc, t)
-        g = np.asarray(E.fns.grad_V(np.concatenate([x[:N], np.zeros(N)]), *E._bound))
-        return float(g.ravel()[:N] @ x[N:]), x
-
-    ta, tb = float(fo.t[k - 1]), float(fo.t[k])
-    xa = fo.x[k - 1]
-    while tb - ta > tol:
-        tm = 0.5 * (ta + tb)
-        d, xm = dvp(tm)
-        if d > 0:
-            ta, xa = tm, xm
-        else:
-            tb = tm
-    return ControllingUEP(None, None, ta, V_exit=E.V_delta(xa[:N]))
-
-
-__all__ = ["ControllingUEP", "controlling_uep", "pebs_exit"]
+__all__ = ["ControllingUEP", "controlling_uep"]

@@ -41,14 +41,11 @@ class FaultOn:
 
 def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
              chunk: float = 0.1, points: int = 100, stop_slip: float = np.pi,
-             stop_V: float | None = None, stop_pebs: bool = False) -> FaultOn:
+             stop_V: float | None = None) -> FaultOn:
     """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
 
     Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``
-    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict. With
-    ``stop_pebs`` it also stops once the potential energy V(delta, 0) has passed its first
-    maximum and V has risen 1 % above that maximum since (the pebs V_cr is reached: the first
-    exit lies before the end).
+    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict.
     """
     iref = sc.sep_pre.iref
     x = sc.sep_pre.x.copy()
@@ -56,7 +53,6 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
-    watch = _PebsWatch(sim, E, x) if stop_pebs else None
     while t0 < t_max - 1e-12:
         T = min(chunk, t_max - t0)
         tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
@@ -67,8 +63,6 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
         reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
         if turned and reached:
-            break
-        if watch is not None and watch.passed(xx):
             break
     t = np.concatenate(ts)
     X = np.vstack(xs)
@@ -121,38 +115,6 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
         return Exit(None, "none", float(t[-1]))
     tx, why = min(cands)
     return Exit(float(tx), why, float(t[-1]))
-
-
-class _PebsWatch:
-    """Incremental test: V(delta, 0) has a first maximum on the samples so far and V has
-    since exceeded it by 1 % (each chunk evaluated once)."""
-
-    def __init__(self, sim: Simulator, E: EnergyFunction, x0: np.ndarray):
-        self.sim, self.E, self.N = sim, E, sim.model.N
-        self.Vp = [self._vp(x0[None, :])]
-        self.k = None
-        self.Vmax = -np.inf
-
-    def _vp(self, X):
-        return self.sim.model.many(self.E.fns.V_delta, X[:, :self.N], *self.E._bound)[0][:, 0, 0]
-
-    def passed(self, xx: np.ndarray) -> bool:
-        if self.k is None:
-            self.Vp.append(self._vp(xx))
-            Vp = np.concatenate(self.Vp)
-            up = (Vp[1:-1] >= Vp[:-2]) & (Vp[1:-1] > Vp[2:])
-            if not up.any():
-                return False
-            self.k = int(np.argmax(up)) + 1
-            self.level = 1.01 * Vp[self.k]
-            if self.level <= 0:
-                return False
-            xx = xx[max(0, self.k - (Vp.size - xx.shape[0])):]
-        if self.level <= 0:
-            return False
-        V = self.sim.model.many(self.E.fns.V, xx, *self.E._bound)[0][:, 0, 0]
-        self.Vmax = max(self.Vmax, float(np.max(V)))
-        return self.Vmax >= self.level
 
 
 def _first(mask: np.ndarray) -> int | None:

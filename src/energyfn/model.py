@@ -23,7 +23,7 @@ import numpy as np
 
 from .case import GFL_PARAMS, GFM_PARAMS, Case, parse_param_key
 from .errors import ParameterError
-from .network import ReducedNetwork, network_vector_size, reduce
+from .network import ReducedNetwork, network_shapes, network_vector_size, reduce
 
 
 # --------------------------------------------------------------------------------------
@@ -53,10 +53,8 @@ def _cneg(a):
 
 def unpack_network(net, n: int, m: int) -> dict[str, tuple]:
     """Split the flattened network vector into (re, im) pairs of matrices (column-major)."""
-    shapes = [("Z", n, n), ("K_LM", n, m), ("K_Lg", n, 1), ("K_ML", m, n), ("Y_Mt", m, m),
-              ("Y_Mgt", m, 1)]
     out, k = {}, 0
-    for name, r, c in shapes:
+    for name, r, c in network_shapes(n, m):
         pr = ca.reshape(net[k:k + r * c], r, c)
         k += r * c
         pi = ca.reshape(net[k:k + r * c], r, c)

@@ -62,8 +62,26 @@ class ReducedNetwork:
         return pack_network(self.Z, self.K_LM, self.K_Lg, self.K_ML, self.Y_Mt, self.Y_Mgt)
 
 
+def network_shapes(n: int, m: int) -> tuple[tuple[str, int, int], ...]:
+    """Name and shape of each block of the flattened network vector, in order (each stored
+    real part then imaginary part, column-major)."""
+    return (("Z", n, n), ("K_LM", n, m), ("K_Lg", n, 1), ("K_ML", m, n), ("Y_Mt", m, m),
+            ("Y_Mgt", m, 1))
+
+
 def network_vector_size(n: int, m: int) -> int:
-    return 2 * (n * n + n * m + n + m * n + m * m + m)
+    return 2 * sum(r * c for _, r, c in network_shapes(n, m))
+
+
+def unpack_network_vector(v: np.ndarray, n: int, m: int) -> dict[str, np.ndarray]:
+    """The complex blocks of a flattened network vector (inverse of :func:`pack_network`)."""
+    out, k = {}, 0
+    for name, r, c in network_shapes(n, m):
+        re = v[k:k + r * c].reshape((r, c), order="F")
+        im = v[k + r * c:k + 2 * r * c].reshape((r, c), order="F")
+        out[name] = re + 1j * im
+        k += 2 * r * c
+    return out
 
 
 def pack_network(Z, K_LM, K_Lg, K_ML, Y_Mt, Y_Mgt) -> np.ndarray:

@@ -20,7 +20,7 @@ from .conventions import CRITERIA, DEFAULT_CRITERION
 from .critical import CriticalEnergy, critical_energy
 from .energy import EnergyFunction
 from .equilibria import wrap
-from .exitpoint import ControllingUEP, controlling_uep, pebs_exit
+from .exitpoint import ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .simulate import Scenario, Simulator
 
@@ -84,15 +84,13 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
 
     ce = cu = None
     if criterion in ("cuep", "pebs"):
-        fo = fault_on(sim, sc, E, t_max, stop_pebs=criterion == "pebs")
-        cu = (controlling_uep if criterion == "cuep" else pebs_exit)(sim, sc, E, fo)
+        fo = fault_on(sim, sc, E, t_max)
+        cu = controlling_uep(sim, sc, E, fo)
         v = cu.V if criterion == "cuep" else cu.V_exit
         if v is not None and v > 0:
             V_cr, source = v, criterion
             ce = critical
         else:
-            if criterion == "pebs" and fo.t[-1] < t_max - 1e-9:
-                fo = fault_on(sim, sc, E, t_max)      # the fallback needs the whole trajectory
             ce = fixed()
             msgs += list(ce.messages)
             what = "controlling UEP" if criterion == "cuep" else "exit point"
