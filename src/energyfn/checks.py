@@ -15,6 +15,8 @@ SymPy is imported here only: ``import energyfn`` stays free of it.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -58,106 +60,139 @@ class CheckReport:
 # --------------------------------------------------------------------------------------
 # the SymPy system
 # --------------------------------------------------------------------------------------
-def sympy_system(model: Model, sep: Equilibrium):
-    """SymPy expressions of the expanded model around ``sep``: returns (x, p, exprs)."""
+def _sympy_data(model: Model, sep: Equilibrium):
+    """Numbers of the reduced network and the SEP as SymPy floats, symbols x and p."""
     import sympy as sp
 
     n, m, N = model.n, model.m, model.N
-    ob = sp.Float(model.omega_b, 30)
     rn = model.network
     num = lambda v: sp.Float(float(v), 17)      # noqa: E731
-    R = [[num(rn.Z[i, j].real) for j in range(n)] for i in range(n)]
-    X = [[num(rn.Z[i, j].imag) for j in range(n)] for i in range(n)]     # omega_g L~
-    KLMr = [[num(rn.K_LM[i, j].real) for j in range(m)] for i in range(n)]
-    KLMi = [[num(rn.K_LM[i, j].imag) for j in range(m)] for i in range(n)]
-    KLgr = [num(rn.K_Lg[i].real) for i in range(n)]
-    KLgi = [num(rn.K_Lg[i].imag) for i in range(n)]
-    KMLr = [[num(rn.K_ML[i, j].real) for j in range(n)] for i in range(m)]
-    KMLi = [[num(rn.K_ML[i, j].imag) for j in range(n)] for i in range(m)]
-    G = [[num(rn.Y_Mt[i, j].real) for j in range(m)] for i in range(m)]
-    B = [[num(rn.Y_Mt[i, j].imag) for j in range(m)] for i in range(m)]
-    Gg = [num(rn.Y_Mgt[i].real) for i in range(m)]
-    Bg = [num(rn.Y_Mgt[i].imag) for i in range(m)]
-    Id = [num(v) for v in sep.iref[:n]]
-    Iq = [num(v) for v in sep.iref[n:]]
-    dsL = [num(v) for v in sep.delta[:n]]
-    dsM = [num(v) for v in sep.delta[n:]]
-
-    x = sp.symbols(f"x0:{2 * N}", real=True)
-    p = sp.symbols(f"p0:{model.p0.size}", real=True)
-    dL, dM = x[:n], x[n:N]
-    wL, wM = x[N:N + n], x[N + n:]
+    mat = lambda M, r, c, part: [[num(getattr(M[i, j], part)) for j in range(c)]  # noqa: E731
+                                 for i in range(r)]
+    vec = lambda v, k, part: [num(getattr(v[i], part)) for i in range(k)]  # noqa: E731
+    S = SimpleNamespace(n=n, m=m, N=N, ob=sp.Float(model.omega_b, 30),
+                        R=mat(rn.Z, n, n, "real"), X=mat(rn.Z, n, n, "imag"),  # omega_g L~
+                        KLMr=mat(rn.K_LM, n, m, "real"), KLMi=mat(rn.K_LM, n, m, "imag"),
+                        KLgr=vec(rn.K_Lg, n, "real"), KLgi=vec(rn.K_Lg, n, "imag"),
+                        KMLr=mat(rn.K_ML, m, n, "real"), KMLi=mat(rn.K_ML, m, n, "imag"),
+                        G=mat(rn.Y_Mt, m, m, "real"), B=mat(rn.Y_Mt, m, m, "imag"),
+                        Gg=vec(rn.Y_Mgt, m, "real"), Bg=vec(rn.Y_Mgt, m, "imag"),
+                        Id=[num(v) for v in sep.iref[:n]], Iq=[num(v) for v in sep.iref[n:]],
+                        dsL=[num(v) for v in sep.delta[:n]], dsM=[num(v) for v in sep.delta[n:]])
+    S.x = sp.symbols(f"x0:{2 * N}", real=True)
+    S.p = sp.symbols(f"p0:{model.p0.size}", real=True)
+    S.dL, S.dM, S.wL, S.wM = S.x[:n], S.x[n:N], S.x[N:N + n], S.x[N + n:]
     k = 0
-    par = {}
     for name, cnt in (("P_L", n), ("Q_L", n), ("KP", n), ("KI", n), ("P_M", m), ("U_M", m),
                       ("J", m), ("D", m), ("U_g", 1)):
-        par[name] = p[k:k + cnt]
+        setattr(S, name, S.p[k:k + cnt])
         k += cnt
-    KP, KI, PM, U, J, D = par["KP"], par["KI"], par["P_M"], par["U_M"], par["J"], par["D"]
-    Ug = par["U_g"][0]
+    S.Ug = S.U_g[0]
+    R, X, Id, Iq, KMLr, KMLi = S.R, S.X, S.Id, S.Iq, S.KMLr, S.KMLi
     # (15a), (15b)
-    A = [[R[i][j] * Iq[j] + X[i][j] * Id[j] for j in range(n)] for i in range(n)]
-    Bc = [[R[i][j] * Id[j] - X[i][j] * Iq[j] for j in range(n)] for i in range(n)]
-    a = [[KMLr[i][j] * Id[j] - KMLi[i][j] * Iq[j] for j in range(n)] for i in range(m)]
-    b = [[KMLi[i][j] * Id[j] + KMLr[i][j] * Iq[j] for j in range(n)] for i in range(m)]
+    S.A = [[R[i][j] * Iq[j] + X[i][j] * Id[j] for j in range(n)] for i in range(n)]
+    S.Bc = [[R[i][j] * Id[j] - X[i][j] * Iq[j] for j in range(n)] for i in range(n)]
+    S.a = [[KMLr[i][j] * Id[j] - KMLi[i][j] * Iq[j] for j in range(n)] for i in range(m)]
+    S.b = [[KMLi[i][j] * Id[j] + KMLr[i][j] * Iq[j] for j in range(n)] for i in range(m)]
+    return S
+
+
+def _sympy_f(S) -> list:
+    """f of (20): u_q (12a), P_M = U i_M^d (12b), the PLL (10) with du_q/dt by the chain rule."""
+    import sympy as sp
+
     cos, sin = sp.cos, sp.sin
-    # (12a) u_q of every GFL
+    n, m, N, ob, dL, dM, U, Ug = S.n, S.m, S.N, S.ob, S.dL, S.dM, S.U_M, S.Ug
     uq = []
     for i in range(n):
-        e = X[i][i] * Id[i] + R[i][i] * Iq[i] - Ug * (KLgi[i] * cos(dL[i]) - KLgr[i] * sin(dL[i]))
-        e += sum(A[i][j] * cos(dL[i] - dL[j]) - Bc[i][j] * sin(dL[i] - dL[j])
+        e = S.X[i][i] * S.Id[i] + S.R[i][i] * S.Iq[i] - Ug * (S.KLgi[i] * cos(dL[i])
+                                                              - S.KLgr[i] * sin(dL[i]))
+        e += sum(S.A[i][j] * cos(dL[i] - dL[j]) - S.Bc[i][j] * sin(dL[i] - dL[j])
                  for j in range(n) if j != i)
-        e -= sum(U[j] * (KLMi[i][j] * cos(dL[i] - dM[j]) - KLMr[i][j] * sin(dL[i] - dM[j]))
+        e -= sum(U[j] * (S.KLMi[i][j] * cos(dL[i] - dM[j]) - S.KLMr[i][j] * sin(dL[i] - dM[j]))
                  for j in range(m))
         uq.append(e)
-    # (12b) i_M^d of every GFM, P_M = U i_M^d
     PMe = []
     for i in range(m):
-        e = G[i][i] * U[i] + Ug * (Gg[i] * cos(dM[i]) + Bg[i] * sin(dM[i]))
-        e += sum(a[i][j] * cos(dM[i] - dL[j]) + b[i][j] * sin(dM[i] - dL[j]) for j in range(n))
-        e += sum(U[j] * (G[i][j] * cos(dM[i] - dM[j]) + B[i][j] * sin(dM[i] - dM[j]))
+        e = S.G[i][i] * U[i] + Ug * (S.Gg[i] * cos(dM[i]) + S.Bg[i] * sin(dM[i]))
+        e += sum(S.a[i][j] * cos(dM[i] - dL[j]) + S.b[i][j] * sin(dM[i] - dL[j])
+                 for j in range(n))
+        e += sum(U[j] * (S.G[i][j] * cos(dM[i] - dM[j]) + S.B[i][j] * sin(dM[i] - dM[j]))
                  for j in range(m) if j != i)
         PMe.append(U[i] * e)
-    # (20): PLL (10) with du_q/dt by the chain rule along delta' = omega_b omega
-    dx = [ob * w for w in list(wL) + list(wM)]
-    duq = [sum(sp.diff(uq[i], x[k]) * dx[k] for k in range(N)) for i in range(n)]
-    f = [ob * w for w in wL] + [ob * w for w in wM]
-    f += [KI[i] * uq[i] + KP[i] * duq[i] for i in range(n)]
-    f += [(PM[i] - PMe[i] - D[i] * wM[i]) / J[i] for i in range(m)]
+    dx = [ob * w for w in list(S.wL) + list(S.wM)]
+    duq = [sum(sp.diff(uq[i], S.x[k]) * dx[k] for k in range(N)) for i in range(n)]
+    f = [ob * w for w in S.wL] + [ob * w for w in S.wM]
+    f += [S.KI[i] * uq[i] + S.KP[i] * duq[i] for i in range(n)]
+    f += [(S.P_M[i] - PMe[i] - S.D[i] * S.wM[i]) / S.J[i] for i in range(m)]
+    return f
 
-    # V (21)-(24), eq. (23) read with sin(delta_ML) - sin(delta_ML^s) (C2)
-    V = sum(ob / (2 * KI[i]) * wL[i] ** 2 for i in range(n))
-    V += sum(ob * J[i] / 2 * wM[i] ** 2 for i in range(m))
+
+def _sympy_V(S):
+    """V (21)-(24), eq. (23) read with sin(delta_ML) - sin(delta_ML^s) (C2)."""
+    import sympy as sp
+
+    cos, sin = sp.cos, sp.sin
+    n, m, ob, dL, dM, dsL, dsM = S.n, S.m, S.ob, S.dL, S.dM, S.dsL, S.dsM
+    U, Ug, A, Bc, a, b = S.U_M, S.Ug, S.A, S.Bc, S.a, S.b
+    V = sum(ob / (2 * S.KI[i]) * S.wL[i] ** 2 for i in range(n))
+    V += sum(ob * S.J[i] / 2 * S.wM[i] ** 2 for i in range(m))
     for i in range(n):
-        V += Ug * (KLgr[i] * (cos(dL[i]) - cos(dsL[i])) + KLgi[i] * (sin(dL[i]) - sin(dsL[i])))
-        V -= (X[i][i] * Id[i] + R[i][i] * Iq[i]) * (dL[i] - dsL[i])
+        V += Ug * (S.KLgr[i] * (cos(dL[i]) - cos(dsL[i])) + S.KLgi[i] * (sin(dL[i]) - sin(dsL[i])))
+        V -= (S.X[i][i] * S.Id[i] + S.R[i][i] * S.Iq[i]) * (dL[i] - dsL[i])
         for j in range(n):
             if j != i:
                 st, ss = dL[i] - dsL[j], dsL[i] - dsL[j]
                 V += -Bc[i][j] * (cos(st) - cos(ss)) - A[i][j] * (sin(st) - sin(ss))
         for j in range(m):
             t, ts = dL[i] - dM[j], dsL[i] - dsM[j]
-            V += U[j] * (KLMr[i][j] * (cos(t) - cos(ts)) + KLMi[i][j] * (sin(t) - sin(ts)))
+            V += U[j] * (S.KLMr[i][j] * (cos(t) - cos(ts)) + S.KLMi[i][j] * (sin(t) - sin(ts)))
     for i in range(m):
-        V += U[i] * Ug * (Gg[i] * (sin(dM[i]) - sin(dsM[i])) - Bg[i] * (cos(dM[i]) - cos(dsM[i])))
-        V += (U[i] ** 2 * G[i][i] - PM[i]) * (dM[i] - dsM[i])
+        V += U[i] * Ug * (S.Gg[i] * (sin(dM[i]) - sin(dsM[i]))
+                          - S.Bg[i] * (cos(dM[i]) - cos(dsM[i])))
+        V += (U[i] ** 2 * S.G[i][i] - S.P_M[i]) * (dM[i] - dsM[i])
         for j in range(i + 1, m):
             t, ts = dM[i] - dM[j], dsM[i] - dsM[j]
-            V -= U[i] * U[j] * (G[i][j] * (sin(t) - sin(ts)) + B[i][j] * (cos(t) - cos(ts)))
+            V -= U[i] * U[j] * (S.G[i][j] * (sin(t) - sin(ts)) + S.B[i][j] * (cos(t) - cos(ts)))
         for j in range(n):
             t, ts = dM[i] - dL[j], dsM[i] - dsL[j]
             V += U[i] * (-b[i][j] * (cos(t) - cos(ts)) + a[i][j] * (sin(t) - sin(ts)))
+    return V
 
-    # (16b), (19c), D_LM, Lambda_L (29), Gamma (27)-(28), the paper's V-dot (25)+(26)
-    dLs = [-Ug * (KLgi[i] * sin(dL[i]) + KLgr[i] * cos(dL[i])) for i in range(n)]
+
+def _sympy_damping(S):
+    """(16b), (19c), D_LM and Lambda_L (29): D_L, D_LM, Lambda and M(delta) of (36)."""
+    import sympy as sp
+
+    cos, sin = sp.cos, sp.sin
+    n, m, dL, dM, U, Ug, A, Bc = S.n, S.m, S.dL, S.dM, S.U_M, S.Ug, S.A, S.Bc
+    dLs = [-Ug * (S.KLgi[i] * sin(dL[i]) + S.KLgr[i] * cos(dL[i])) for i in range(n)]
     dLL = [[A[i][j] * sin(dL[i] - dL[j]) + Bc[i][j] * cos(dL[i] - dL[j]) if j != i else 0
             for j in range(n)] for i in range(n)]
-    dLM = [[-U[j] * (KLMi[i][j] * sin(dL[i] - dM[j]) + KLMr[i][j] * cos(dL[i] - dM[j]))
+    dLM = [[-U[j] * (S.KLMi[i][j] * sin(dL[i] - dM[j]) + S.KLMr[i][j] * cos(dL[i] - dM[j]))
             for j in range(m)] for i in range(n)]
     DL = sp.Matrix(n, n, lambda i, j: dLs[i] + sum(dLL[i]) + sum(dLM[i]) if i == j
                    else -dLL[i][j])
     DLM = sp.Matrix(n, m, lambda i, j: dLM[i][j])
-    Lam = sp.diag(*[ob * KP[i] / KI[i] for i in range(n)]) if n else sp.zeros(0, 0)
+    Lam = sp.diag(*[S.ob * S.KP[i] / S.KI[i] for i in range(n)]) if n else sp.zeros(0, 0)
+    if n:
+        LD = Lam * DL
+        Mm = LD + LD.T
+        if m:
+            LDLM = Lam * DLM
+            Mm = Mm - LDLM * sp.diag(*[1 / S.D[i] for i in range(m)]) * LDLM.T / 2
+    else:
+        Mm = sp.zeros(0, 0)
+    return DL, DLM, Lam, Mm
+
+
+def _sympy_paper_vdot(S, DL, DLM, Lam):
+    """Gamma (27)-(28), the paper's V-dot (25)+(26) and the neglected cross terms (C5)."""
+    import sympy as sp
+
+    cos, sin = sp.cos, sp.sin
+    n, m, ob, dL, dM, dsL, U, A, Bc = S.n, S.m, S.ob, S.dL, S.dM, S.dsL, S.U_M, S.A, S.Bc
+    wL, wM = S.wL, S.wM
     Gam = []
     for i in range(n):
         g = 0
@@ -175,24 +210,28 @@ def sympy_system(model: Model, sep: Equilibrium):
             Vdot_paper += ob * (wLv.T * Lam * DLM * wMv)[0]
     for i in range(m):
         for j in range(i + 1, m):
-            Vdot_paper -= 2 * ob * U[i] * U[j] * G[i][j] * cos(dM[i] - dM[j]) * wM[i]
-        Vdot_paper -= ob * D[i] * wM[i] ** 2
-    # the neglected cross terms (C5), closed form with g_LM (16a) and g_ML (18)
-    gLM = [[U[j] * (KLMi[i][j] * cos(dL[i] - dM[j]) - KLMr[i][j] * sin(dL[i] - dM[j]))
+            Vdot_paper -= 2 * ob * U[i] * U[j] * S.G[i][j] * cos(dM[i] - dM[j]) * wM[i]
+        Vdot_paper -= ob * S.D[i] * wM[i] ** 2
+    # closed form with g_LM (16a) and g_ML (18)
+    gLM = [[U[j] * (S.KLMi[i][j] * cos(dL[i] - dM[j]) - S.KLMr[i][j] * sin(dL[i] - dM[j]))
             for j in range(m)] for i in range(n)]
-    gML = [[U[i] * (a[i][j] * cos(dM[i] - dL[j]) + b[i][j] * sin(dM[i] - dL[j]))
+    gML = [[U[i] * (S.a[i][j] * cos(dM[i] - dL[j]) + S.b[i][j] * sin(dM[i] - dL[j]))
             for j in range(n)] for i in range(m)]
     neglected = -ob * (sum(gLM[i][j] * wM[j] for i in range(n) for j in range(m))
                        + sum(gML[i][j] * wL[j] for i in range(m) for j in range(n)))
-    if n:
-        LD = Lam * DL
-        Mm = LD + LD.T
-        if m:
-            LDLM = Lam * DLM
-            Mm = Mm - LDLM * sp.diag(*[1 / D[i] for i in range(m)]) * LDLM.T / 2
-    else:
-        Mm = sp.zeros(0, 0)
-    fv = sp.Matrix(f)
+    return Vdot_paper, neglected
+
+
+def sympy_system(model: Model, sep: Equilibrium):
+    """SymPy expressions of the expanded model around ``sep``: returns (x, p, exprs)."""
+    import sympy as sp
+
+    S = _sympy_data(model, sep)
+    x, p = S.x, S.p
+    fv = sp.Matrix(_sympy_f(S))
+    V = _sympy_V(S)
+    DL, DLM, Lam, Mm = _sympy_damping(S)
+    Vdot_paper, neglected = _sympy_paper_vdot(S, DL, DLM, Lam)
     xv = sp.Matrix(x)
     gradV = sp.Matrix([sp.diff(V, xi) for xi in x])
     exprs = {"f": fv, "df/dx": fv.jacobian(xv), "df/dp": fv.jacobian(sp.Matrix(p)),

@@ -11,6 +11,7 @@ paper's (25)+(26) and (32) are provided beside it together with the neglected cr
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -46,142 +47,167 @@ def build_energy(model: Model) -> EnergyFunctions:
     return model.memo["energy"]
 
 
-def _build_energy(model: Model) -> EnergyFunctions:
-    n, m, N, ob = model.n, model.m, model.N, model.omega_b
+def _cdiff(x1, x2):
+    """cos and sin of (x1_i - x2_j) as matrices, via outer products."""
+    c1, s1, c2, s2 = ca.cos(x1), ca.sin(x1), ca.cos(x2), ca.sin(x2)
+    return (ca.mtimes(c1, c2.T) + ca.mtimes(s1, s2.T), ca.mtimes(s1, c2.T) - ca.mtimes(c1, s2.T))
+
+
+def _energy_symbols(model: Model) -> SimpleNamespace:
+    """The symbols, parameters, network blocks and expanded terms every part of V uses."""
+    n, m, N = model.n, model.m, model.N
     s = model.sym
     x, p, iref, net = s.x, s.p, s.iref, s.net
     ds = ca.MX.sym("ds", N)
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
-    dL, dM = col(x[0:n], n), col(x[n:N], m)
-    wL, wM = col(x[N:N + n], n), col(x[N + n:], m)
-    dLs, dMs = col(ds[0:n], n), col(ds[n:N], m)
     pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
     Id, Iq = col(iref[0:n], n), col(iref[n:], n)
     nt = unpack_network(net, n, m)
+    dL, dM = col(x[0:n], n), col(x[n:N], m)
     ex = expanded_terms(dL, dM, pp, Id, Iq, nt)
-    R, X = nt["Z"]
-    KLMr, KLMi = nt["K_LM"]
-    KLgr, KLgi = nt["K_Lg"]
-    Gm, Bm = nt["Y_Mt"]
-    Gmg, Bmg = nt["Y_Mgt"]
-    U, Ug, KI, KP, J, D, PM = pp["U_M"], pp["U_g"], pp["KI"], pp["KP"], pp["J"], pp["D"], pp["P_M"]
-    A, B, a, b = ex["A"], ex["B"], ex["a"], ex["b"]
+    return SimpleNamespace(
+        n=n, m=m, N=N, ob=model.omega_b, x=x, p=p, iref=iref, net=net, ds=ds, xdot=s.xdot,
+        dL=dL, dM=dM, wL=col(x[N:N + n], n), wM=col(x[N + n:], m),
+        dLs=col(ds[0:n], n), dMs=col(ds[n:N], m), Id=Id, Iq=Iq, ex=ex,
+        R=nt["Z"][0], X=nt["Z"][1], KLMr=nt["K_LM"][0], KLMi=nt["K_LM"][1],
+        KLgr=nt["K_Lg"][0], KLgi=nt["K_Lg"][1], Gm=nt["Y_Mt"][0], Bm=nt["Y_Mt"][1],
+        Gmg=nt["Y_Mgt"][0], Bmg=nt["Y_Mgt"][1], U=pp["U_M"], Ug=pp["U_g"], KI=pp["KI"],
+        KP=pp["KP"], J=pp["J"], D=pp["D"], PM=pp["P_M"],
+        offL=1 - ca.DM.eye(n), upM=ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0))
 
-    def cdiff(x1, x2):
-        """cos and sin of (x1_i - x2_j) as matrices, via outer products."""
-        c1, s1, c2, s2 = ca.cos(x1), ca.sin(x1), ca.cos(x2), ca.sin(x2)
-        return (ca.mtimes(c1, c2.T) + ca.mtimes(s1, s2.T), ca.mtimes(s1, c2.T) - ca.mtimes(c1, s2.T))
 
-    offL = 1 - ca.DM.eye(n)
-    upM = ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0)
-    # kinetic energies (21)
-    V_KL = ca.sum1(ob / (2 * KI) * wL ** 2) if n else ca.MX(0)
-    V_KM = ca.sum1(ob * J / 2 * wM ** 2) if m else ca.MX(0)
-    # V_PL (22)
-    V_PL = ca.MX(0)
+def _potential_L(S) -> ca.MX:
+    """V_PL, eq. (22)."""
+    if not S.n:
+        return ca.MX(0)
+    dL, dLs = S.dL, S.dLs
+    V = ca.sum1(S.Ug * (S.KLgr * (ca.cos(dL) - ca.cos(dLs)) + S.KLgi * (ca.sin(dL) - ca.sin(dLs)))
+                - (ca.diag(S.X) * S.Id + ca.diag(S.R) * S.Iq) * (dL - dLs))
+    cst, sst = _cdiff(dL, dLs)          # delta*_LLij = delta_Li - delta_Lj^s
+    css, sss = _cdiff(dLs, dLs)
+    A, B = S.ex["A"], S.ex["B"]
+    V += ca.sum1(ca.sum2((-B * (cst - css) - A * (sst - sss)) * S.offL))
+    if S.m:
+        cLM, sLM = _cdiff(dL, S.dM)
+        cLMs, sLMs = _cdiff(dLs, S.dMs)
+        Urow = ca.repmat(S.U.T, S.n, 1)
+        V += ca.sum1(ca.sum2(Urow * (S.KLMr * (cLM - cLMs) + S.KLMi * (sLM - sLMs))))
+    return V
+
+
+def _potential_M(S) -> ca.MX:
+    """V_PM, eq. (23), read with sin(delta_ML) - sin(delta_ML^s) (docs/method.md C2)."""
+    if not S.m:
+        return ca.MX(0)
+    dM, dMs, U = S.dM, S.dMs, S.U
+    V = ca.sum1(U * S.Ug * (S.Gmg * (ca.sin(dM) - ca.sin(dMs)) - S.Bmg * (ca.cos(dM) - ca.cos(dMs)))
+                + (U ** 2 * ca.diag(S.Gm) - S.PM) * (dM - dMs))
+    cMM, sMM = _cdiff(dM, dM)
+    cMMs, sMMs = _cdiff(dMs, dMs)
+    UU = ca.mtimes(U, U.T)
+    V -= ca.sum1(ca.sum2(UU * (S.Gm * (sMM - sMMs) + S.Bm * (cMM - cMMs)) * S.upM))
+    if S.n:
+        cML, sML = _cdiff(dM, S.dL)
+        cMLs, sMLs = _cdiff(dMs, S.dLs)
+        Ucol = ca.repmat(U, 1, S.n)
+        V += ca.sum1(ca.sum2(Ucol * (-S.ex["b"] * (cML - cMLs) + S.ex["a"] * (sML - sMLs))))
+    return V
+
+
+def _paper_vdot(S) -> dict:
+    """Gamma (27) and the paper's V-dot (25)-(26), (32), with the neglected cross terms."""
+    n, m, ob, wL, wM = S.n, S.m, S.ob, S.wL, S.wM
     if n:
-        V_PL += ca.sum1(Ug * (KLgr * (ca.cos(dL) - ca.cos(dLs)) + KLgi * (ca.sin(dL) - ca.sin(dLs)))
-                        - (ca.diag(X) * Id + ca.diag(R) * Iq) * (dL - dLs))
-        cst, sst = cdiff(dL, dLs)          # delta*_LLij = delta_Li - delta_Lj^s
-        css, sss = cdiff(dLs, dLs)
-        V_PL += ca.sum1(ca.sum2((-B * (cst - css) - A * (sst - sss)) * offL))
-        if m:
-            cLM, sLM = cdiff(dL, dM)
-            cLMs, sLMs = cdiff(dLs, dMs)
-            Urow = ca.repmat(U.T, n, 1)
-            V_PL += ca.sum1(ca.sum2(Urow * (KLMr * (cLM - cLMs) + KLMi * (sLM - sLMs))))
-    # V_PM (23), read with sin(delta_ML) - sin(delta_ML^s) (docs/method.md C2)
-    V_PM = ca.MX(0)
-    if m:
-        V_PM += ca.sum1(U * Ug * (Gmg * (ca.sin(dM) - ca.sin(dMs)) - Bmg * (ca.cos(dM) - ca.cos(dMs)))
-                        + (U ** 2 * ca.diag(Gm) - PM) * (dM - dMs))
-        cMM, sMM = cdiff(dM, dM)
-        cMMs, sMMs = cdiff(dMs, dMs)
-        UU = ca.mtimes(U, U.T)
-        V_PM -= ca.sum1(ca.sum2(UU * (Gm * (sMM - sMMs) + Bm * (cMM - cMMs)) * upM))
-        if n:
-            cML, sML = cdiff(dM, dL)
-            cMLs, sMLs = cdiff(dMs, dLs)
-            Ucol = ca.repmat(U, 1, n)
-            V_PM += ca.sum1(ca.sum2(Ucol * (-b * (cML - cMLs) + a * (sML - sMLs))))
-    V = V_KL + V_PL + V_KM + V_PM
-
-    # exact derivative along the flow
-    gradV = ca.gradient(V, x)
-    Vdot_exact = ca.dot(gradV, s.xdot)
-    # Gamma (27) in the difference form it comes from: sum_j B (sin d* - sin d) - A (cos d* - cos d)
-    if n:
-        cLL, sLL = cdiff(dL, dL)
-        Gamma = ca.sum2((B * (sst - sLL) - A * (cst - cLL)) * offL)
+        cst, sst = _cdiff(S.dL, S.dLs)
+        cLL, sLL = _cdiff(S.dL, S.dL)
+        Gamma = ca.sum2((S.ex["B"] * (sst - sLL) - S.ex["A"] * (cst - cLL)) * S.offL)
     else:
         Gamma = ca.MX(0, 1)
-    LamL = ob * KP / KI                                                   # (29), diagonal
-    D_L, D_LM = ex["D_L"], ex["D_LM"]
-    # paper (25)
+    LamL = ob * S.KP / S.KI                                               # (29), diagonal
+    D_L, D_LM = S.ex["D_L"], S.ex["D_LM"]
     dV25 = ca.MX(0)
     if n:
         LD = ca.mtimes(ca.diag(LamL), D_L)
         dV25 = ob * (ca.dot(wL, Gamma) - ca.mtimes(wL.T, ca.mtimes(LD, wL)))
         if m:
             dV25 += ob * ca.mtimes(wL.T, ca.mtimes(ca.mtimes(ca.diag(LamL), D_LM), wM))
-    dV26_G = ca.MX(0)
-    dV26_D = ca.MX(0)
+    dV26_G = dV26_D = ca.MX(0)
     if m:
-        UU = ca.mtimes(U, U.T)
-        cMM, _ = cdiff(dM, dM)
-        dV26_G = -2 * ob * ca.sum1(ca.sum2(UU * Gm * cMM * upM * ca.repmat(wM, 1, m)))
-        dV26_D = -ob * ca.sum1(D * wM ** 2)
-    Vdot_paper = dV25 + dV26_G + dV26_D                                  # (25) + (26)
-    Vdot_32 = dV25 + dV26_D                                              # (32)
+        UU = ca.mtimes(S.U, S.U.T)
+        cMM, _ = _cdiff(S.dM, S.dM)
+        dV26_G = -2 * ob * ca.sum1(ca.sum2(UU * S.Gm * cMM * S.upM * ca.repmat(wM, 1, m)))
+        dV26_D = -ob * ca.sum1(S.D * wM ** 2)
     neglected = ca.MX(0)
     if n and m:
-        neglected = -ob * (ca.sum1(ca.mtimes(ex["g_LM"], wM)) + ca.sum1(ca.mtimes(ex["g_ML"], wL)))
+        neglected = -ob * (ca.sum1(ca.mtimes(S.ex["g_LM"], wM))
+                           + ca.sum1(ca.mtimes(S.ex["g_ML"], wL)))
+    return dict(Gamma=Gamma, LamL=LamL, paper=dV25 + dV26_G + dV26_D, paper32=dV25 + dV26_D,
+                neglected=neglected, G_term=dV26_G)
 
-    # Omega matrix (36), Gamma bound (38), GFM damping term (45)
-    if n:
-        LDL = ca.mtimes(ca.diag(LamL), D_L)
-        Mmat = LDL + LDL.T
-        if m:
-            LDLM = ca.mtimes(ca.diag(LamL), D_LM)
-            pen = ca.mtimes(ca.mtimes(LDLM, ca.diag(1 / D)), LDLM.T)
-            Mmat = Mmat - pen / 2
-            dsum = ca.sum2(D_LM)
-            gfm_term = 2 * ca.mtimes(ca.diag(LamL), ca.diag(dsum)) - pen / 2
-        else:
-            gfm_term = ca.MX(n, n)
-        Zabs = ca.sqrt(R ** 2 + X ** 2) * offL
-        Iabs = ca.sqrt(Id ** 2 + Iq ** 2)
-        Gb = ca.norm_2(ca.mtimes(Zabs, 2 * Iabs * ca.fabs(ca.sin((dL - dLs) / 2))))
+
+def _omega_terms(S, LamL) -> tuple:
+    """The Omega matrix M (36), the Gamma bound (38) and the GFM damping term (45)."""
+    n, m = S.n, S.m
+    if not n:
+        return ca.MX(0, 0), ca.MX(0), ca.MX(0, 0)
+    D_L, D_LM = S.ex["D_L"], S.ex["D_LM"]
+    LDL = ca.mtimes(ca.diag(LamL), D_L)
+    Mmat = LDL + LDL.T
+    if m:
+        LDLM = ca.mtimes(ca.diag(LamL), D_LM)
+        pen = ca.mtimes(ca.mtimes(LDLM, ca.diag(1 / S.D)), LDLM.T)
+        Mmat = Mmat - pen / 2
+        gfm_term = 2 * ca.mtimes(ca.diag(LamL), ca.diag(ca.sum2(D_LM))) - pen / 2
     else:
-        Mmat = ca.MX(0, 0)
-        gfm_term = ca.MX(0, 0)
-        Gb = ca.MX(0)
+        gfm_term = ca.MX(n, n)
+    Zabs = ca.sqrt(S.R ** 2 + S.X ** 2) * S.offL
+    Iabs = ca.sqrt(S.Id ** 2 + S.Iq ** 2)
+    Gb = ca.norm_2(ca.mtimes(Zabs, 2 * Iabs * ca.fabs(ca.sin((S.dL - S.dLs) / 2))))
+    return Mmat, Gb, gfm_term
 
-    ins = [x, ds, p, iref, net]
+
+def _build_energy(model: Model) -> EnergyFunctions:
+    S = _energy_symbols(model)
+    ob = S.ob
+    V_KL = ca.sum1(ob / (2 * S.KI) * S.wL ** 2) if S.n else ca.MX(0)        # (21)
+    V_KM = ca.sum1(ob * S.J / 2 * S.wM ** 2) if S.m else ca.MX(0)
+    V_PL, V_PM = _potential_L(S), _potential_M(S)
+    V = V_KL + V_PL + V_KM + V_PM
+    gradV = ca.gradient(V, S.x)
+    pv = _paper_vdot(S)
+    Mmat, Gb, gfm_term = _omega_terms(S, pv["LamL"])
+    ins = [S.x, S.ds, S.p, S.iref, S.net]
     nm = ["x", "ds", "p", "iref", "net"]
     Vf = ca.Function("V", ins, [V, V_KL, V_PL, V_KM, V_PM], nm,
                      ["V", "V_KL", "V_PL", "V_KM", "V_PM"])
-    Vdotf = ca.Function("Vdot", ins, [Vdot_exact, Vdot_paper, Vdot_32, neglected, dV26_G], nm,
+    Vdotf = ca.Function("Vdot", ins, [ca.dot(gradV, S.xdot), pv["paper"], pv["paper32"],
+                                      pv["neglected"], pv["G_term"]], nm,
                         ["exact", "paper", "paper32", "neglected", "G_term"])
     gradf = ca.Function("grad_V", ins, [gradV], nm, ["dVdx"])
-    omegaf = ca.Function("omega", ins, [Mmat, Gamma, Gb, D_L, D_LM, gfm_term], nm,
+    omegaf = ca.Function("omega", ins, [Mmat, pv["Gamma"], Gb, S.ex["D_L"], S.ex["D_LM"],
+                                        gfm_term], nm,
                          ["M", "Gamma", "Gamma_bound", "D_L", "D_LM", "gfm_term"])
-    # functions of the angles alone (omega = 0), for equilibria and the dOmega NLP
+    return _angle_functions(S, Vf, ca.Function("M_x", ins, [Mmat], nm, ["M"]), gradf, Vdotf,
+                            omegaf)
+
+
+def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf) -> EnergyFunctions:
+    """Functions of the angles alone (omega = 0), for equilibria and the dOmega NLP."""
+    N, ds, p, iref, net = S.N, S.ds, S.p, S.iref, S.net
     dl = ca.MX.sym("delta", N)
     x0 = ca.vertcat(dl, ca.DM.zeros(N))
-    V_delta = ca.Function("V_delta", [dl, ds, p, iref, net], [Vf(x0, ds, p, iref, net)[0]],
-                          ["delta", "ds", "p", "iref", "net"], ["V"])
+    names = ["delta", "ds", "p", "iref", "net"]
     Vd = Vf(x0, ds, p, iref, net)[0]
+    V_delta = ca.Function("V_delta", [dl, ds, p, iref, net], [Vd], names, ["V"])
     # built now only while small: the symbolic Hessian took 5.6 s at 200 inverters; larger
     # models difference the gradient instead (EnergyFunction.hess_V_delta)
     hess_V_delta = (ca.Function("hess_V_delta", [dl, ds, p, iref, net],
-                                [ca.hessian(Vd, dl)[0]], ["delta", "ds", "p", "iref", "net"],
-                                ["H"]) if N <= HESSIAN_MAX_N else None)
-    # from a single-output Function: differentiating omegaf would also differentiate the
+                                [ca.hessian(Vd, dl)[0]], names, ["H"])
+                    if N <= HESSIAN_MAX_N else None)
+    # M from a single-output Function: differentiating omegaf would also differentiate the
     # Gamma bound, a 2-norm that is not differentiable at the SEP (NaN Hessians)
-    M_x = ca.Function("M_x", ins, [Mmat], nm, ["M"])
     M_delta = ca.Function("M_delta", [dl, ds, p, iref, net], [M_x(x0, ds, p, iref, net)],
-                          ["delta", "ds", "p", "iref", "net"], ["M"])
+                          names, ["M"])
     return EnergyFunctions(V=Vf, Vdot=Vdotf, grad_V=gradf, omega=omegaf, V_delta=V_delta,
                            M_delta=M_delta, hess_V_delta=hess_V_delta)
 
