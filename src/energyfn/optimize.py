@@ -22,6 +22,8 @@ compared before/after.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -133,6 +135,196 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
     return out
 
 
+class _NLP:
+    """The decision variables and constraints of the problem, in the order they are added."""
+
+    def __init__(self):
+        self.w, self.w0, self.lbw, self.ubw = [], [], [], []
+        self.g, self.lbg, self.ubg = [], [], []
+
+    def var(self, sym, x0, lo, hi):
+        self.w.append(sym)
+        self.w0.append(x0)
+        self.lbw.append(lo)
+        self.ubw.append(hi)
+        return sym
+
+    def con(self, expr, lo, hi):
+        self.g.append(expr)
+        self.lbg.append(lo)
+        self.ubg.append(hi)
+
+    @staticmethod
+    def flat(vs) -> np.ndarray:
+        return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in vs])
+
+
+def _parse_constraints(objective, constraints, t_clear, mu_min, n) -> tuple[list, bool]:
+    """(mu lower bounds, whether the PLL bound (49) is wanted), validated."""
+    cons_mu, want_pll = [], False
+    for c in constraints or ():
+        c = c.strip()
+        if c == "pll-bound":
+            want_pll = True
+        elif c.startswith("mu>="):
+            cons_mu.append(float(c[4:]))
+        elif c:
+            raise ParameterError(f"unknown constraint {c!r}; use 'pll-bound' or 'mu>=X'")
+    if (cons_mu or objective == "min-damping") and t_clear is None:
+        raise ParameterError("mu constraints need t_clear (--tc)")
+    if objective == "min-damping":
+        cons_mu.append(mu_min)
+    if (want_pll or objective == "max-margin") and n == 0:
+        raise ParameterError("Omega constraints need at least one GFL inverter")
+    return cons_mu, want_pll
+
+
+def _omega_psd(ctx):
+    """Symbols for M(delta^s) - s I = L L' with L lower triangular (diag(L) >= 0: ``lo``)."""
+    n = ctx.m.n
+    nL = n * (n + 1) // 2
+    Lv = ca.MX.sym("L", nL)
+    Lm = ca.MX.zeros(n, n)
+    k = 0
+    for i in range(n):
+        for j in range(i + 1):
+            Lm[i, j] = Lv[k]
+            k += 1
+    Mmat = ctx.fns.M_delta(ctx.ds, ctx.ds, ctx.p, ctx.iref, ctx.net)
+    lo = np.full(nL, -np.inf)
+    lo[[i * (i + 1) // 2 + i for i in range(n)]] = 0.0
+    return Lv, Lm, Mmat, nL, lo
+
+
+def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
+    """The starting SEP and UEP, the parameter, SEP and UEP variables with their residual
+    equalities, and V_cr (the UEP's potential energy): a context and the NLP so far."""
+    N = m.N
+    p_start = m.p0.copy()
+    p_start[idx] = q0
+    sep = find_sep(m, p=p_start)
+    fns = build_energy(m)
+    E = energy_function(m, sep, fns)
+    ce = critical_energy(m, sep, energy=E, boundary=False)
+    if ce.uep is None:
+        raise ConvergenceError("no UEP satisfies the selection rule at the starting point")
+    zs0 = np.concatenate([sep.delta, sep.iref])
+    du0 = ce.uep.delta
+    fault_objs = [resolve_fault(m, f) for f in faults]
+    nlp = _NLP()
+    q = nlp.var(ca.MX.sym("q", len(names)), q0, lb_q, ub_q)
+    zs = nlp.var(ca.MX.sym("zs", zs0.size), zs0,
+                 np.concatenate([zs0[:N] - 0.5, zs0[N:] - 0.5 * np.abs(zs0[N:]) - 0.05]),
+                 np.concatenate([zs0[:N] + 0.5, zs0[N:] + 0.5 * np.abs(zs0[N:]) + 0.05]))
+    du = nlp.var(ca.MX.sym("du", N), du0, du0 - 0.5, du0 + 0.5)
+    S = np.zeros((m.p0.size, len(names)))
+    S[idx, range(len(names))] = 1.0
+    base = m.p0.copy()
+    base[idx] = 0.0
+    p = ca.DM(base) + ca.mtimes(ca.DM(S), q)
+    net = ca.DM(m.net0)
+    r_sep = m.sep_residual(zs, p, net)[0]
+    r_uep = m.eq_residual(du, p, zs[N:], net)[0]
+    for r in (r_sep, r_uep):
+        nlp.con(r, np.zeros(r.shape[0]), np.zeros(r.shape[0]))
+    ds, iref = zs[:N], zs[N:]
+    ctx = SimpleNamespace(m=m, names=names, q=q, q0=q0, zs=zs, zs0=zs0, du=du, du0=du0, p=p,
+                          p_start=p_start, net=net, ds=ds, iref=iref, sep=sep, fns=fns, E=E,
+                          ce=ce, fault_objs=fault_objs,
+                          graphs=[assessment_graph(m, f) for f in fault_objs],
+                          V_cr=fns.V_delta(du, ds, p, iref, net))
+    return ctx, nlp
+
+
+def _mu_of(ctx, Gr, tc):
+    V_tc = Gr.values(ctx.p, ctx.zs, ctx.du, tc)[1]
+    return (ctx.V_cr - V_tc) / ctx.V_cr
+
+
+def _add_pll_bound(ctx, nlp: _NLP, margin_eps: float) -> None:
+    """M(delta^s) >= margin_eps I (for a common K_P/K_I ratio the bound (49))."""
+    n = ctx.m.n
+    Mk = np.asarray(ctx.E.M(ctx.sep.delta)) - margin_eps * np.eye(n)
+    try:
+        L0 = np.linalg.cholesky(Mk)
+    except np.linalg.LinAlgError:
+        L0 = np.eye(n) * 1e-3
+    Lv, Lm, Mmat, nL, lo = _omega_psd(ctx)
+    nlp.var(Lv, L0[np.tril_indices(n)], lo, np.full(nL, np.inf))
+    nlp.con(_tril(Mmat - margin_eps * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)), np.zeros(nL),
+            np.zeros(nL))
+
+
+def _objective(ctx, nlp: _NLP, objective, t_clear, weights) -> tuple:
+    """(f, scale, sign): the scaled objective (1 % of its start value = one unit)."""
+    m, graphs = ctx.m, ctx.graphs
+    if objective == "max-mu":
+        mus0 = [float((ctx.ce.value - ctx.E.V(_x_tc(Gr, ctx.p_start, ctx.zs0, ctx.du0,
+                                                       t_clear))) / ctx.ce.value)
+                for Gr in graphs]
+        tau = nlp.var(ca.MX.sym("tau"), [min(mus0)], [-np.inf], [1.0])
+        for Gr in graphs:
+            nlp.con(_mu_of(ctx, Gr, t_clear) - tau, [0.0], [np.inf])
+        scale = 0.01 * max(abs(min(mus0)), 1e-3)
+        return -tau / scale, scale, -1.0
+    if objective == "max-cct":
+        t_stars = []
+        for Gr, fo in zip(graphs, ctx.fault_objs):
+            ts0 = cct_energy(Gr.sim, scenario(m, fo, ctx.sep), ctx.E, ctx.ce.value)
+            if ts0 is None:
+                raise ConvergenceError(f"V never reaches V_cr for {fo}: no energy CCT to maximise")
+            t_stars.append(ts0)
+        tsv = nlp.var(ca.MX.sym("tstar", len(graphs)), t_stars, np.zeros(len(graphs)),
+                      np.full(len(graphs), 5.0))
+        tau = nlp.var(ca.MX.sym("tau"), [min(t_stars)], [0.0], [5.0])
+        for k, Gr in enumerate(graphs):
+            nlp.con(Gr.values(ctx.p, ctx.zs, ctx.du, tsv[k])[1] - ctx.V_cr, [0.0], [0.0])
+            nlp.con(tsv[k] - tau, [0.0], [np.inf])
+        scale = 0.01 * min(t_stars)
+        return -tau / scale, scale, -1.0
+    if objective == "min-damping":
+        wts = np.array([(weights or {}).get(nm, 1.0) for nm in ctx.names])
+        scale = 0.01 * max(float(np.dot(wts, ctx.q0)), 1e-3)
+        return ca.dot(ca.DM(wts), ctx.q) / scale, scale, 1.0
+    # max-margin
+    n = m.n
+    lam0 = ctx.E.lambda_min(ctx.sep.delta)
+    L0 = np.linalg.cholesky(np.asarray(ctx.E.M(ctx.sep.delta)) - (lam0 - 1e-3) * np.eye(n))
+    Lv, Lm, Mmat, nL, lo = _omega_psd(ctx)
+    nlp.var(Lv, L0[np.tril_indices(n)], lo, np.full(nL, np.inf))
+    s_var = nlp.var(ca.MX.sym("s"), [lam0 - 1e-3], [-np.inf], [np.inf])
+    nlp.con(_tril(Mmat - s_var * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)), np.zeros(nL),
+            np.zeros(nL))
+    scale = 0.01 * max(abs(lam0), 1e-3)
+    return -s_var / scale, scale, -1.0
+
+
+def _solve(nlp: _NLP, f_obj, *, hessian, max_iter, tol):
+    """IPOPT on the assembled problem: (solution, stats, stacked constraints)."""
+    G_all = ca.vertcat(*nlp.g)
+    solver = ca.nlpsol("opt", "ipopt", {"x": ca.vertcat(*nlp.w), "f": f_obj, "g": G_all}, {
+        "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+        "ipopt.hessian_approximation": hessian, "ipopt.max_iter": max_iter,
+        "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-6})
+    lbx, ubx = nlp.flat(nlp.lbw), nlp.flat(nlp.ubw)
+    x0 = np.clip(nlp.flat(nlp.w0), lbx, ubx)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=nlp.flat(nlp.lbg), ubg=nlp.flat(nlp.ubg))
+    return sol, solver.stats(), G_all
+
+
+def _kkt(nlp: _NLP, sol, G_all, names, lb_q, ub_q, scale) -> dict:
+    """First-order conditions as IPOPT reports them, on the varied parameters."""
+    qopt = np.asarray(sol["x"]).ravel()[:len(names)]
+    lam_x = np.asarray(sol["lam_x"]).ravel()[:len(names)]
+    active = [nm for nm, v, lo, hi in zip(names, qopt, lb_q, ub_q)
+              if np.isclose(v, lo, atol=1e-6) or np.isclose(v, hi, atol=1e-6)]
+    viol = float(np.max(np.abs(np.minimum(np.asarray(sol["g"]).ravel() - nlp.flat(nlp.lbg),
+                                          0)))) if G_all.shape[0] else 0.0
+    return {"bound_multipliers": {nm: float(v) for nm, v in zip(names, lam_x)},
+            "objective_scale": float(scale), "active_bounds": active,
+            "constraint_violation": viol}
+
+
 def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None = None,
              faults=("ug_sag",), t_clear: float | None = None, constraints=(), *,
              weights: dict | None = None, mu_min: float = 0.1, margin_eps: float = 1e-3,
@@ -158,218 +350,39 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
         raise ParameterError(f"objective {objective} needs t_clear (--tc)")
     if objective in ("max-mu", "max-cct", "min-damping") and not faults:
         raise ParameterError(f"objective {objective} needs at least one fault")
-    cons_mu = []
-    want_pll = False
-    for c in constraints or ():
-        c = c.strip()
-        if c == "pll-bound":
-            want_pll = True
-        elif c.startswith("mu>="):
-            cons_mu.append(float(c[4:]))
-        elif c:
-            raise ParameterError(f"unknown constraint {c!r}; use 'pll-bound' or 'mu>=X'")
-    if (cons_mu or objective == "min-damping") and t_clear is None:
-        raise ParameterError("mu constraints need t_clear (--tc)")
-    if objective == "min-damping":
-        cons_mu.append(mu_min)
     m = model
-    n, N = m.n, m.N
-    if (want_pll or objective == "max-margin") and n == 0:
-        raise ParameterError("Omega constraints need at least one GFL inverter")
+    cons_mu, want_pll = _parse_constraints(objective, constraints, t_clear, mu_min, m.n)
     names = expand_params(m, vary)
     idx = [m.param_names.index(k) for k in names]
     lb_q, ub_q = _parse_bounds(m, names, bounds)
-    q0 = m.p0[idx]
-    if np.any(q0 < lb_q) or np.any(q0 > ub_q):
-        q0 = np.clip(q0, lb_q, ub_q)
-
-    # ------------ starting point: the current SEP and selected UEP ----------------------
-    p_start = m.p0.copy()
-    p_start[idx] = q0
-    sep = find_sep(m, p=p_start)
-    fns = build_energy(m)
-    E = energy_function(m, sep, fns)
-    ce = critical_energy(m, sep, energy=E, boundary=False)
-    if ce.uep is None:
-        raise ConvergenceError("no UEP satisfies the selection rule at the starting point")
-    zs0 = np.concatenate([sep.delta, sep.iref])
-    du0 = ce.uep.delta
-    fault_objs = [resolve_fault(m, f) for f in faults]
-    graphs = [assessment_graph(m, f) for f in fault_objs]
-
-    # ------------ NLP -----------------------------------------------------------------------
-    q = ca.MX.sym("q", len(names))
-    zs = ca.MX.sym("zs", zs0.size)
-    du = ca.MX.sym("du", N)
-    S = np.zeros((m.p0.size, len(names)))
-    S[idx, range(len(names))] = 1.0
-    base = m.p0.copy()
-    base[idx] = 0.0
-    p = ca.DM(base) + ca.mtimes(ca.DM(S), q)
-    net = ca.DM(m.net0)
-    w = [q, zs, du]
-    w0 = [q0, zs0, du0]
-    lbw = [lb_q, np.concatenate([zs0[:N] - 0.5, zs0[N:] - 0.5 * np.abs(zs0[N:]) - 0.05]),
-           du0 - 0.5]
-    ubw = [ub_q, np.concatenate([zs0[:N] + 0.5, zs0[N:] + 0.5 * np.abs(zs0[N:]) + 0.05]),
-           du0 + 0.5]
-    g, lbg, ubg = [], [], []
-    r_sep = m.sep_residual(zs, p, net)[0]
-    r_uep = m.eq_residual(du, p, zs[N:], net)[0]
-    g += [r_sep, r_uep]
-    lbg += [np.zeros(r_sep.shape[0]), np.zeros(r_uep.shape[0])]
-    ubg += [np.zeros(r_sep.shape[0]), np.zeros(r_uep.shape[0])]
-    ds, iref = zs[:N], zs[N:]
-    V_cr = fns.V_delta(du, ds, p, iref, net)
-
-    def mu_of(Gr, tc):
-        V_tc = Gr.values(p, zs, du, tc)[1]
-        return (V_cr - V_tc) / V_cr
-
+    q0 = np.clip(m.p0[idx], lb_q, ub_q)
+    ctx, nlp = _base_problem(m, names, idx, q0, lb_q, ub_q, faults)
     for val in cons_mu:
-        for Gr in graphs:
-            g.append(mu_of(Gr, t_clear))
-            lbg.append([val])
-            ubg.append([np.inf])
-
-    def omega_psd():
-        """Symbols for M(delta^s) - s I = L L' with L lower triangular, diag(L) >= 0."""
-        nL = n * (n + 1) // 2
-        Lv = ca.MX.sym("L", nL)
-        Lm = ca.MX.zeros(n, n)
-        k = 0
-        for i in range(n):
-            for j in range(i + 1):
-                Lm[i, j] = Lv[k]
-                k += 1
-        Mmat = fns.M_delta(ds, ds, p, iref, net)
-        return Lv, Lm, Mmat, nL
-
-    obj_sign = -1.0
-    scale = 1.0
+        for Gr in ctx.graphs:
+            nlp.con(_mu_of(ctx, Gr, t_clear), [val], [np.inf])
     if want_pll:
-        Lv, Lm, Mmat, nL = omega_psd()
-        Mk = np.asarray(E.M(sep.delta)) - margin_eps * np.eye(n)
-        try:
-            L0 = np.linalg.cholesky(Mk)
-        except np.linalg.LinAlgError:
-            L0 = np.eye(n) * 1e-3
-        w.append(Lv)
-        w0.append(L0[np.tril_indices(n)])
-        lo = np.full(nL, -np.inf)
-        lo[[i * (i + 1) // 2 + i for i in range(n)]] = 0.0
-        lbw.append(lo)
-        ubw.append(np.full(nL, np.inf))
-        g.append(_tril(Mmat - margin_eps * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)))
-        lbg.append(np.zeros(nL))
-        ubg.append(np.zeros(nL))
-
-    if objective == "max-mu":
-        tau = ca.MX.sym("tau")
-        mus0 = [float((ce.value - E.V(_x_tc(Gr, p_start, zs0, du0, t_clear))) / ce.value)
-                for Gr in graphs]
-        w.append(tau)
-        w0.append([min(mus0)])
-        lbw.append([-np.inf])
-        ubw.append([1.0])
-        for Gr in graphs:
-            g.append(mu_of(Gr, t_clear) - tau)
-            lbg.append([0.0])
-            ubg.append([np.inf])
-        scale = 0.01 * max(abs(min(mus0)), 1e-3)      # 1 % of the start value = one unit
-        f_obj = -tau / scale
-    elif objective == "max-cct":
-        tau = ca.MX.sym("tau")
-
-        t_stars = []
-        for Gr, fo in zip(graphs, fault_objs):
-            scf = scenario(m, fo, sep)
-            ts0 = cct_energy(Gr.sim, scf, E, ce.value)
-            if ts0 is None:
-                raise ConvergenceError(f"V never reaches V_cr for {fo}: no energy CCT to maximise")
-            t_stars.append(ts0)
-        tsv = ca.MX.sym("tstar", len(graphs))
-        w += [tsv, tau]
-        w0 += [t_stars, [min(t_stars)]]
-        lbw += [np.zeros(len(graphs)), [0.0]]
-        ubw += [np.full(len(graphs), 5.0), [5.0]]
-        for k, Gr in enumerate(graphs):
-            V_t = Gr.values(p, zs, du, tsv[k])[1]
-            g += [V_t - V_cr, tsv[k] - tau]
-            lbg += [[0.0], [0.0]]
-            ubg += [[0.0], [np.inf]]
-        scale = 0.01 * min(t_stars)                    # 1 % of the start CCT = one unit
-        f_obj = -tau / scale
-    elif objective == "min-damping":
-        wts = np.array([(weights or {}).get(nm, 1.0) for nm in names])
-        scale = 0.01 * max(float(np.dot(wts, q0)), 1e-3)
-        f_obj = ca.dot(ca.DM(wts), q) / scale
-        obj_sign = 1.0
-    else:  # max-margin
-        Lv, Lm, Mmat, nL = omega_psd()
-        s_var = ca.MX.sym("s")
-        lam0 = E.lambda_min(sep.delta)
-        Mk = np.asarray(E.M(sep.delta)) - (lam0 - 1e-3) * np.eye(n)
-        L0 = np.linalg.cholesky(Mk)
-        w += [Lv, s_var]
-        w0 += [L0[np.tril_indices(n)], [lam0 - 1e-3]]
-        lo = np.full(nL, -np.inf)
-        lo[[i * (i + 1) // 2 + i for i in range(n)]] = 0.0
-        lbw += [lo, [-np.inf]]
-        ubw += [np.full(nL, np.inf), [np.inf]]
-        g.append(_tril(Mmat - s_var * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)))
-        lbg.append(np.zeros(nL))
-        ubg.append(np.zeros(nL))
-        scale = 0.01 * max(abs(lam0), 1e-3)
-        f_obj = -s_var / scale
-
-    W = ca.vertcat(*w)
-    G_all = ca.vertcat(*g)
-    nlp = {"x": W, "f": f_obj, "g": G_all}
-    history: list[float] = []
-    solver = ca.nlpsol("opt", "ipopt", nlp, {
-        "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-        "ipopt.hessian_approximation": hessian, "ipopt.max_iter": max_iter,
-        "ipopt.tol": tol, "ipopt.acceptable_tol": 1e-6})
-    x0 = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in w0])
-    lbx = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in lbw])
-    ubx = np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in ubw])
-    x0 = np.clip(x0, lbx, ubx)
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx,
-                 lbg=np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in lbg]),
-                 ubg=np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel() for v in ubg]))
-    st = solver.stats()
+        _add_pll_bound(ctx, nlp, margin_eps)
+    f_obj, scale, obj_sign = _objective(ctx, nlp, objective, t_clear, weights)
+    sol, st, G_all = _solve(nlp, f_obj, hessian=hessian, max_iter=max_iter, tol=tol)
     history = [obj_sign * scale * float(v) for v in st.get("iterations", {}).get("obj", [])]
     xopt = np.asarray(sol["x"]).ravel()
-    qopt = xopt[:len(names)]
-    lam_x = np.asarray(sol["lam_x"]).ravel()[:len(names)]
-    params = {nm: float(v) for nm, v in zip(names, qopt)}
-    # first-order conditions as IPOPT reports them, on the varied parameters
-    active = [nm for nm, v, lo, hi in zip(names, qopt, lb_q, ub_q)
-              if np.isclose(v, lo, atol=1e-6) or np.isclose(v, hi, atol=1e-6)]
-    kkt = {"bound_multipliers": {nm: float(v) for nm, v in zip(names, lam_x)},
-           "objective_scale": float(scale),
-           "active_bounds": active,
-           "constraint_violation": float(np.max(np.abs(np.minimum(
-               np.asarray(sol["g"]).ravel() - np.concatenate(
-                   [np.atleast_1d(np.asarray(v, float)).ravel() for v in lbg]), 0)))) if
-           G_all.shape[0] else 0.0}
-    objective_value = obj_sign * scale * float(sol["f"])
+    params = {nm: float(v) for nm, v in zip(names, xopt[:len(names)])}
     before = after = {}
     msg = ""
     if verify:
         before = evaluate(m, faults, t_clear)
         after = evaluate(m.with_params(params), faults, t_clear)
+        k0 = len(names) + ctx.zs0.size
         if after.get("uep") is not None and np.max(np.abs(np.asarray(after["uep"])
-                                                          - xopt[len(names) + zs0.size:
-                                                                 len(names) + zs0.size + N])) > 1e-4:
+                                                          - xopt[k0:k0 + m.N])) > 1e-4:
             msg = ("the re-solved UEP selected by the default rule differs from the UEP the "
                    "optimiser tracked: the optimum is reported, but its V_cr is not the "
                    "re-evaluated one")
     return OptimizeResult(status=st["return_status"], success=bool(st["success"]),
-                          objective=objective_value, params=params, before=before, after=after,
-                          history=history, iterations=int(st.get("iter_count", len(history))),
-                          kkt=kkt, message=msg)
+                          objective=obj_sign * scale * float(sol["f"]), params=params,
+                          before=before, after=after, history=history,
+                          iterations=int(st.get("iter_count", len(history))),
+                          kkt=_kkt(nlp, sol, G_all, names, lb_q, ub_q, scale), message=msg)
 
 
 def _tril(A) -> ca.MX:
