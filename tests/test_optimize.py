@@ -5,20 +5,18 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.cct import cct_energy
 from energyfn.energy import energy_function
+from energyfn.faults import BusFault
 from energyfn.optimize import optimize
 from energyfn.sensitivity import sensitivity
-from energyfn.simulate import Simulator, scenario
 
 
 def _full(case, fault, tc):
     """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
     m = energyfn.build_model(case)
     a = energyfn.assess(m, fault, tc, criterion="uep", confirm_mode="never")
-    sc = scenario(m, m.case.faults[fault])
-    t = cct_energy(Simulator(m), sc, energy_function(m, sc.sep_post), a.V_cr)
-    return np.array([a.mu, a.V_cr, a.V_tc, t])
+    assert a.exit_reason == "V_cr"          # the first exit is the V crossing here
+    return np.array([a.mu, a.V_cr, a.V_tc, a.t_exit])
 
 
 @pytest.mark.parametrize("fault", ["ug_sag", "bus4_fault"])
@@ -109,3 +107,38 @@ def test_bad_optimize_input(model1):
         optimize(model1, "max-mu", faults=["ug_sag"])              # needs t_clear
     with pytest.raises(energyfn.ParameterError):
         optimize(model1, "max-cct", constraints=["bogus"])
+
+
+TRIP = BusFault(4, trip=(4, 5), name="fault4_trip4-5")
+
+
+def test_trip_sensitivity_is_that_of_the_post_fault_system(model1):
+    """Fault at bus 4 cleared by tripping 4-5: V, V_cr and mu of the post-fault network and
+    SEP, equal to a fresh assess(criterion="uep"); d mu/dp equals a central difference of
+    that assessment (recomputed from scratch: SEPs, post-fault SEP, UEP, trajectory)."""
+    s = sensitivity(model1, TRIP, 0.05, ["gfm.D", "gfl.KP", "gfm.P"])
+    a = energyfn.assess(model1, TRIP, 0.05, criterion="uep", confirm_mode="never")
+    assert s.V_cr == pytest.approx(a.V_cr, rel=1e-8)
+    assert s.mu == pytest.approx(a.mu, rel=1e-6)
+    assert s.cct_energy == a.t_exit
+    vals = model1.case.param_values()
+    for k in s.params:
+        h = 1e-5 * max(1.0, abs(vals[k]))
+        mus = [energyfn.assess(model1.with_params({k: vals[k] + sg * h}), TRIP, 0.05,
+                               criterion="uep", confirm_mode="never").mu for sg in (1, -1)]
+        fd = (mus[0] - mus[1]) / (2 * h)
+        assert s.d_mu[k] == pytest.approx(fd, rel=1e-2, abs=1e-7), (k, s.d_mu[k], fd)
+
+
+def test_max_mu_over_a_trip_is_verified_on_the_post_fault_system(model1):
+    """The optimum of mu over a fault-and-trip, re-evaluated independently (a new model
+    with the optimal parameters, assess on its own post-fault network), is the value the
+    optimiser reports and no worse than the start."""
+    r = optimize(model1, "max-mu", vary=["gfm2.D"], bounds={"gfm2.D": (0.5, 20.0)},
+                 faults=[TRIP], t_clear=0.05)
+    assert r.success
+    fresh = energyfn.build_model(model1.case.with_params(r.params))
+    mu = energyfn.assess(fresh, TRIP, 0.05, criterion="uep", confirm_mode="never").mu
+    assert mu == pytest.approx(r.objective, rel=1e-5)
+    assert r.after["mu"] == pytest.approx(mu, rel=1e-9)
+    assert r.after["mu"] >= r.before["mu"] - 1e-9

@@ -698,9 +698,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         return
     if json_out:
         d = s.to_dict()
-        _emit_json({"mu": d["mu"], "d_mu": d["d_mu"], "d_V_cr": d["d_V_cr"],
-                    "d_V_tc": d["d_V_tc"], "d_cct_energy": d["d_cct_energy"],
-                    "V_cr": d["V_cr"], "V_tc": d["V_tc"], "cct_energy": d["cct_energy"]})
+        _emit_json(d)
         return
     from .report import print_sensitivity
 

@@ -36,6 +36,7 @@ from .energy import build_energy, energy_function
 from .equilibria import find_sep
 from .errors import ConvergenceError, ParameterError
 from .model import Model, build_model
+from .network import post_fault_fault
 from .sensitivity import AssessmentGraph, assessment_graph, expand_params
 from .simulate import Simulator, scenario
 
@@ -121,12 +122,14 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
         fault = resolve_fault(model, f)
         name = f if isinstance(f, str) else fault.name
         d = {}
+        # the pre-fault candidates serve every fault without a trip; a trip has its own
+        ce_f = ce if post_fault_fault(fault) is None else None
         if t_clear is not None:
-            a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce, simulator=sim,
-                       criterion="uep", confirm_mode="never")
+            a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce_f,
+                       simulator=sim, criterion="uep", confirm_mode="never")
             d.update(mu=a.mu, V_tc=a.V_tc, simulated=a.simulated)
         r = critical_clearing_time(model, fault, "both" if with_simulation else "energy",
-                                   ce=ce, sim=sim, tol=sim_tol, criterion="uep", confirm=False)
+                                   ce=ce_f, sim=sim, tol=sim_tol, criterion="uep", confirm=False)
         d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation)
         out["faults"][name] = d
     first = out["faults"][next(iter(out["faults"]))] if out["faults"] else {}
@@ -233,12 +236,41 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
                           ce=ce, fault_objs=fault_objs,
                           graphs=[assessment_graph(m, f) for f in fault_objs],
                           V_cr=fns.V_delta(du, ds, p, iref, net))
+    ctx.post = [_post_fault(ctx, nlp, Gr) for Gr in ctx.graphs]
     return ctx, nlp
 
 
-def _mu_of(ctx, Gr, tc):
-    V_tc = Gr.values(ctx.p, ctx.zs, ctx.du, tc)[1]
-    return (ctx.V_cr - V_tc) / ctx.V_cr
+def _post_fault(ctx, nlp: _NLP, Gr: AssessmentGraph) -> SimpleNamespace:
+    """The post-fault SEP, UEP and V_cr of one fault. Without a trip they are the pre-fault
+    ones (shared by every such fault); a fault-and-trip gets its own post-fault SEP and UEP
+    variables with their residual equalities on the post-fault network."""
+    shared = SimpleNamespace(dpost=ctx.ds, dpost0=ctx.sep.delta, du=ctx.du, du0=ctx.du0,
+                             V_cr=ctx.V_cr, E=ctx.E, ce=ctx.ce,
+                             sc=scenario(ctx.m, Gr.fault, ctx.sep))
+    if not Gr.trip:
+        return shared
+    m, N, sc = ctx.m, ctx.m.N, shared.sc
+    E = energy_function(m, sc.sep_post, ctx.fns)
+    ce = critical_energy(m, sc.sep_post, energy=E, boundary=False)
+    if ce.uep is None:
+        raise ConvergenceError(f"no UEP of the post-fault network of {Gr.fault} satisfies the "
+                               "selection rule at the starting point")
+    d0, u0 = sc.sep_post.delta, ce.uep.delta
+    dpost = nlp.var(ca.MX.sym("dpost", N), d0, d0 - 0.5, d0 + 0.5)
+    du = nlp.var(ca.MX.sym("du_post", N), u0, u0 - 0.5, u0 + 0.5)
+    netp = ca.DM(Gr.net_post)
+    for r in (m.eq_residual(dpost, ctx.p, ctx.iref, netp)[0],
+              m.eq_residual(du, ctx.p, ctx.iref, netp)[0]):
+        nlp.con(r, np.zeros(r.shape[0]), np.zeros(r.shape[0]))
+    return SimpleNamespace(dpost=dpost, dpost0=d0, du=du, du0=u0, E=E, ce=ce, sc=sc,
+                           V_cr=ctx.fns.V_delta(du, dpost, ctx.p, ctx.iref, netp))
+
+
+def _mu_of(ctx, k: int, tc):
+    """mu of fault k at t_c, symbolic (its own post-fault V and V_cr)."""
+    po = ctx.post[k]
+    V_tc = ctx.graphs[k].values(ctx.p, ctx.zs, po.dpost, po.du, tc)[1]
+    return (po.V_cr - V_tc) / po.V_cr
 
 
 def _add_pll_bound(ctx, nlp: _NLP, margin_eps: float) -> None:
@@ -259,26 +291,26 @@ def _objective(ctx, nlp: _NLP, objective, t_clear, weights) -> tuple:
     """(f, scale, sign): the scaled objective (1 % of its start value = one unit)."""
     m, graphs = ctx.m, ctx.graphs
     if objective == "max-mu":
-        mus0 = [float((ctx.ce.value - ctx.E.V(_x_tc(Gr, ctx.p_start, ctx.zs0, ctx.du0,
-                                                       t_clear))) / ctx.ce.value)
-                for Gr in graphs]
+        mus0 = [float((po.ce.value - po.E.V(_x_tc(Gr, ctx.p_start, ctx.zs0, po, t_clear)))
+                      / po.ce.value) for Gr, po in zip(graphs, ctx.post)]
         tau = nlp.var(ca.MX.sym("tau"), [min(mus0)], [-np.inf], [1.0])
-        for Gr in graphs:
-            nlp.con(_mu_of(ctx, Gr, t_clear) - tau, [0.0], [np.inf])
+        for k in range(len(graphs)):
+            nlp.con(_mu_of(ctx, k, t_clear) - tau, [0.0], [np.inf])
         scale = 0.01 * max(abs(min(mus0)), 1e-3)
         return -tau / scale, scale, -1.0
     if objective == "max-cct":
         t_stars = []
-        for Gr, fo in zip(graphs, ctx.fault_objs):
-            ts0 = cct_energy(Gr.sim, scenario(m, fo, ctx.sep), ctx.E, ctx.ce.value)
+        for Gr, fo, po in zip(graphs, ctx.fault_objs, ctx.post):
+            ts0 = cct_energy(Gr.sim, po.sc, po.E, po.ce.value)
             if ts0 is None:
                 raise ConvergenceError(f"V never reaches V_cr for {fo}: no energy CCT to maximise")
             t_stars.append(ts0)
         tsv = nlp.var(ca.MX.sym("tstar", len(graphs)), t_stars, np.zeros(len(graphs)),
                       np.full(len(graphs), 5.0))
         tau = nlp.var(ca.MX.sym("tau"), [min(t_stars)], [0.0], [5.0])
-        for k, Gr in enumerate(graphs):
-            nlp.con(Gr.values(ctx.p, ctx.zs, ctx.du, tsv[k])[1] - ctx.V_cr, [0.0], [0.0])
+        for k, (Gr, po) in enumerate(zip(graphs, ctx.post)):
+            nlp.con(Gr.values(ctx.p, ctx.zs, po.dpost, po.du, tsv[k])[1] - po.V_cr, [0.0],
+                    [0.0])
             nlp.con(tsv[k] - tau, [0.0], [np.inf])
         scale = 0.01 * min(t_stars)
         return -tau / scale, scale, -1.0
@@ -358,8 +390,8 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     q0 = np.clip(m.p0[idx], lb_q, ub_q)
     ctx, nlp = _base_problem(m, names, idx, q0, lb_q, ub_q, faults)
     for val in cons_mu:
-        for Gr in ctx.graphs:
-            nlp.con(_mu_of(ctx, Gr, t_clear), [val], [np.inf])
+        for k in range(len(ctx.graphs)):
+            nlp.con(_mu_of(ctx, k, t_clear), [val], [np.inf])
     if want_pll:
         _add_pll_bound(ctx, nlp, margin_eps)
     f_obj, scale, obj_sign = _objective(ctx, nlp, objective, t_clear, weights)
@@ -391,8 +423,8 @@ def _tril(A) -> ca.MX:
     return ca.vertcat(*[A[i, j] for i in range(n) for j in range(i + 1)])
 
 
-def _x_tc(Gr: AssessmentGraph, p, zs, du, tc):
-    return np.asarray(Gr.values(p, zs, du, tc)[3]).ravel()
+def _x_tc(Gr: AssessmentGraph, p, zs, po, tc):
+    return np.asarray(Gr.values(p, zs, po.dpost0, po.du0, tc)[3]).ravel()
 
 
 def study_section(out) -> list[str]:

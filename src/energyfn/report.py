@@ -166,6 +166,11 @@ def print_sensitivity(case, fault_name, tc, s) -> None:
     for k in s.params:
         t.add_row(k, f(s.d_mu[k]), f(s.d_V_cr[k]), f(s.d_V_tc[k]), f(s.d_cct_energy[k]))
     con.print(t)
+    con.print(f"criterion {s.criterion} (the closest UEP inside Omega, energy alone: the "
+              f"differentiable one); energy CCT = the first exit"
+              + (f" ({s.exit_reason})" if s.exit_reason else ""))
+    if s.message:
+        con.print(f"note: {s.message}")
 
 
 def print_optimize(case, objective, r) -> None:

@@ -20,20 +20,26 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .cct import cct_energy, resolve_fault
+from .cct import resolve_fault
 from .critical import critical_energy
 from .energy import build_energy, energy_function, stability_index
 from .errors import ConvergenceError, ParameterError
 from .faults import Fault, LineOutage, SlackVoltageSag
-from .model import Model
-from .network import reduce
+from .model import Model, lru_memo
+from .network import post_fault_fault, reduce
 from .simulate import Simulator, scenario
+from .verdict import analyse_fault
 
 
 class AssessmentGraph:
-    """Symbolic V_cr, V(t_c) and dV/dt(t_c) as functions of (p, z_s, delta_u, t_c).
+    """Symbolic V_cr, V(t_c) and dV/dt(t_c) as functions of (p, z_s, delta_post, delta_u, t_c).
 
-    Built once per (model, fault); the fault-on network is numeric, everything else symbolic.
+    z_s = [delta^s, I_d, I_q] is the pre-fault SEP (the fault-on run starts there and fixes
+    the GFL currents); delta_post the post-fault SEP's angles, the centre of V, and delta_u
+    the selected UEP, both of the post-fault network. Without a trip the post-fault network
+    is the pre-fault one and delta_post is delta^s (the delta_post input is then unused).
+    Built once per (model, fault, network); the fault-on and post-fault networks are
+    numeric, everything else symbolic.
     """
 
     def __init__(self, model: Model, fault: Fault, sim: Simulator | None = None):
@@ -47,47 +53,53 @@ class AssessmentGraph:
         F = self.sim._reduced_integrator(1)
         self.net_pre = m.net0
         self.net_fault = reduce(m.case, fault).vector()
+        post = post_fault_fault(fault)
+        self.net_post = self.net_pre if post is None else reduce(m.case, post).vector()
+        self.trip = post is not None
         fns = build_energy(m)
         self.fns = fns
         p = ca.MX.sym("p", m.p0.size)
         zs = ca.MX.sym("zs", N + 2 * n)
+        dpost = ca.MX.sym("dpost", N)
         du = ca.MX.sym("du", N)
         tc = ca.MX.sym("tc")
         ds, iref = zs[:N], zs[N:]
-        net = ca.DM(self.net_pre)
-        if isinstance(fault, SlackVoltageSag):
-            pf = ca.vertcat(p[:-1], fault.U_fault)
-        else:
-            pf = p
+        dc = dpost if self.trip else ds                  # the centre of V
+        net, netp = ca.DM(self.net_pre), ca.DM(self.net_post)
+        pf = ca.vertcat(p[:-1], fault.U_fault) if isinstance(fault, SlackVoltageSag) else p
         x0 = ca.vertcat(ds, ca.DM.zeros(N))
         xtc = F(x0=x0, p=ca.vertcat(tc, pf, iref, ca.DM(self.net_fault)))["xf"][:, -1]
-        V_tc = fns.V(xtc, ds, p, iref, net)[0]
-        V_cr = fns.V_delta(du, ds, p, iref, net)
-        dVdt = ca.dot(fns.grad_V(xtc, ds, p, iref, net), m.f(xtc, pf, iref, ca.DM(self.net_fault)))
+        V_tc = fns.V(xtc, dc, p, iref, netp)[0]
+        V_cr = fns.V_delta(du, dc, p, iref, netp)
+        dVdt = ca.dot(fns.grad_V(xtc, dc, p, iref, netp), m.f(xtc, pf, iref, ca.DM(self.net_fault)))
         r_sep = m.sep_residual(zs, p, net)[0]
-        r_uep = m.eq_residual(du, p, iref, net)[0]
-        ins = [p, zs, du, tc]
-        names = ["p", "zs", "du", "tc"]
-        w = ca.vertcat(p, zs, du, tc)
+        r_post = m.eq_residual(dpost, p, iref, netp)[0]
+        r_uep = m.eq_residual(du, p, iref, netp)[0]
+        ins = [p, zs, dpost, du, tc]
+        names = ["p", "zs", "dpost", "du", "tc"]
+        w = ca.vertcat(p, zs, dpost, du, tc)
         outs = ca.vertcat(V_cr, V_tc)
         self.values = ca.Function("values", ins, [V_cr, V_tc, dVdt, xtc], names,
                                   ["V_cr", "V_tc", "dVdt", "x_tc"])
         self.jac = ca.Function("jac_values", ins, [ca.jacobian(outs, w)], names, ["J"])
         self.res_jac = ca.Function("res_jac", ins,
                                    [ca.jacobian(r_sep, ca.vertcat(p, zs)),
+                                    ca.jacobian(r_post, ca.vertcat(p, zs, dpost)),
                                     ca.jacobian(r_uep, ca.vertcat(p, zs, du))], names,
-                                   ["dRsep", "dRuep"])
+                                   ["dRsep", "dRpost", "dRuep"])
         # symbolic handles for the simultaneous optimisation
-        self.sym = dict(p=p, zs=zs, du=du, tc=tc, V_cr=V_cr, V_tc=V_tc, r_sep=r_sep,
-                        r_uep=r_uep, ds=ds, iref=iref)
+        self.sym = dict(p=p, zs=zs, dpost=dpost, du=du, tc=tc, V_cr=V_cr, V_tc=V_tc,
+                        r_sep=r_sep, r_post=r_post, r_uep=r_uep, ds=ds, iref=iref)
+
+
+GRAPH_CACHE_SIZE = 32
 
 
 def assessment_graph(model: Model, fault: Fault) -> AssessmentGraph:
-    """The graph of (model, fault), built once per symbolic model (memoised)."""
-    key = ("assessment_graph", fault)
-    if key not in model.memo:
-        model.memo[key] = AssessmentGraph(model, fault)
-    return model.memo[key]
+    """The graph of (model, fault), memoised on the fault and the network it is built from
+    (``with_case`` copies share the memo: another network is another graph), LRU-bounded."""
+    return lru_memo(model.memo, "assessment_graphs", (fault, model.net0.tobytes()),
+                    lambda: AssessmentGraph(model, fault), GRAPH_CACHE_SIZE)
 
 
 @dataclass(frozen=True)
@@ -101,11 +113,16 @@ class Sensitivity:
     d_V_cr: dict
     d_V_tc: dict
     d_cct_energy: dict
+    criterion: str = "uep"
+    exit_reason: str | None = None          # how the energy CCT (the verdict's first exit) ends
+    message: str = ""
 
     def to_dict(self) -> dict:
-        return {"mu": self.mu, "V_cr": self.V_cr, "V_tc": self.V_tc,
-                "cct_energy": self.cct_energy, "d_mu": self.d_mu, "d_V_cr": self.d_V_cr,
-                "d_V_tc": self.d_V_tc, "d_cct_energy": self.d_cct_energy}
+        return {"criterion": self.criterion, "mu": self.mu, "V_cr": self.V_cr,
+                "V_tc": self.V_tc, "cct_energy": self.cct_energy,
+                "exit_reason": self.exit_reason, "d_mu": self.d_mu, "d_V_cr": self.d_V_cr,
+                "d_V_tc": self.d_V_tc, "d_cct_energy": self.d_cct_energy,
+                "message": self.message}
 
 
 def expand_params(model: Model, params) -> list[str]:
@@ -121,22 +138,26 @@ def expand_params(model: Model, params) -> list[str]:
     return out
 
 
-def total_derivatives(G: AssessmentGraph, p, zs, du, tc) -> dict[str, np.ndarray]:
-    """dV_cr/dp, dV(t_c)/dp (total, through SEP and UEP), dV/dt at t_c, values."""
+def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.ndarray]:
+    """dV_cr/dp, dV(t_c)/dp (total, through the pre-fault SEP, the post-fault SEP and the
+    UEP by the implicit function theorem), dV/dt at t_c, values."""
     m = G.model
     N, npar = m.N, m.p0.size
     nz = zs.size
-    Rsep, Ruep = (np.asarray(a) for a in G.res_jac(p, zs, du, tc))
+    Rsep, Rpost, Ruep = (np.asarray(a) for a in G.res_jac(p, zs, dpost, du, tc))
     Rs_p, Rs_z = Rsep[:, :npar], Rsep[:, npar:]
-    Ru_p, Ru_z, Ru_d = Ruep[:, :npar], Ruep[:, npar:npar + nz], Ruep[:, npar + nz:]
     dz = -np.linalg.solve(Rs_z, Rs_p)                         # dz_s/dp
+    Rq_p, Rq_z, Rq_d = Rpost[:, :npar], Rpost[:, npar:npar + nz], Rpost[:, npar + nz:]
+    dq = -np.linalg.solve(Rq_d, Rq_p + Rq_z @ dz) if G.trip else np.zeros((N, npar))
+    Ru_p, Ru_z, Ru_d = Ruep[:, :npar], Ruep[:, npar:npar + nz], Ruep[:, npar + nz:]
     dd = -np.linalg.solve(Ru_d, Ru_p + Ru_z @ dz)              # ddelta_u/dp
-    J = np.asarray(G.jac(p, zs, du, tc))                      # 2 x (npar + nz + N + 1)
-    Jp, Jz, Jd, Jt = J[:, :npar], J[:, npar:npar + nz], J[:, npar + nz:npar + nz + N], J[:, -1]
-    tot = Jp + Jz @ dz + Jd @ dd
-    vals = [np.asarray(v, dtype=float) for v in G.values(p, zs, du, tc)]
+    J = np.asarray(G.jac(p, zs, dpost, du, tc))               # 2 x (npar + nz + 2N + 1)
+    k = npar + nz
+    Jp, Jz, Jq, Jd, Jt = J[:, :npar], J[:, npar:k], J[:, k:k + N], J[:, k + N:k + 2 * N], J[:, -1]
+    tot = Jp + Jz @ dz + Jq @ dq + Jd @ dd
+    vals = [np.asarray(v, dtype=float) for v in G.values(p, zs, dpost, du, tc)]
     return {"dV_cr": tot[0], "dV_tc": tot[1], "dVdt_tc": vals[2].item(), "V_cr": vals[0].item(),
-            "V_tc": vals[1].item(), "dz": dz, "dd": dd, "dV_tc_dt": float(Jt[1])}
+            "V_tc": vals[1].item(), "dz": dz, "dq": dq, "dd": dd, "dV_tc_dt": float(Jt[1])}
 
 
 def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
@@ -151,26 +172,33 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     G = graph or assessment_graph(model, fault)
     sc = scenario(model, fault)
     sep = sc.sep_pre
-    E = energy_function(model, sep, G.fns)
-    ce = critical_energy(model, sep, "uep", energy=E, boundary=False)
+    E = energy_function(model, sc.sep_post, G.fns)          # V of the post-fault system
+    ce = critical_energy(model, sc.sep_post, "uep", energy=E, boundary=False)
     if ce.uep is None:
         raise ConvergenceError("no UEP satisfies the selection rule: V_cr has no UEP candidate "
                                "to differentiate")
     zs = np.concatenate([sep.delta, sep.iref])
+    dpost = sc.sep_post.delta
     du = ce.uep.delta
     p = sep.p
-    d = total_derivatives(G, p, zs, du, t_clear)
+    d = total_derivatives(G, p, zs, dpost, du, t_clear)
     V_cr, V_tc = d["V_cr"], d["V_tc"]
     mu = stability_index(V_tc, V_cr)
     dmu = (V_tc * d["dV_cr"] - V_cr * d["dV_tc"]) / V_cr**2
-    t_star = cct_energy(G.sim, sc, E, V_cr)
-    if t_star is not None:
-        ds = total_derivatives(G, p, zs, du, t_star)
+    # the energy CCT is the verdict's first exit (docs/method.md C10); where it is the V_cr
+    # crossing, t* solves V(x(t*)) = V_cr and dt*/dp = (dV_cr/dp - dV/dp|t*) / V'(t*); an
+    # exit from Omega or by a slip is the last sample before it (1 ms), not differentiated
+    fa = analyse_fault(G.sim, sc, E, "uep", critical=ce)
+    t_star, why = fa.cct_energy, fa.exit.reason if fa.exit else None
+    dcct, msg = None, ""
+    if why == "V_cr":
+        ds = total_derivatives(G, p, zs, dpost, du, t_star)
         dcct = (ds["dV_cr"] - ds["dV_tc"]) / ds["dVdt_tc"]
-    else:
-        dcct = None
+    elif t_star is not None:
+        msg = (f"the energy CCT ends by {fa.exit.message} (sampled at 1 ms): its derivative "
+               f"is not defined by V and is not reported")
     pick = lambda v: {k: float(v[i]) for k, i in zip(names, idx)}  # noqa: E731
     return Sensitivity(params=tuple(names), mu=mu, V_cr=V_cr, V_tc=V_tc, cct_energy=t_star,
                        d_mu=pick(dmu), d_V_cr=pick(d["dV_cr"]), d_V_tc=pick(d["dV_tc"]),
                        d_cct_energy=pick(dcct) if dcct is not None else
-                       {k: None for k in names})
+                       {k: None for k in names}, exit_reason=why, message=msg)
