@@ -56,8 +56,7 @@ def row(label, case, heavy_n=200):
         model.memo.clear()
         r["V_cr cold"], ce = clock(lambda: energyfn.critical_energy(model, sep))
         r["V_cr (uep)"] = ce.value
-        for k in [k for k in model.memo if isinstance(k, tuple) and k[0] == "critical_energy"]:
-            del model.memo[k]                  # functions and maps stay built: a new SEP
+        model.memo.pop("critical_energy", None)  # functions and maps stay built: a new SEP
         r["V_cr warm"] = clock(lambda: energyfn.critical_energy(model, sep))[0] if light else na
         model.memo.clear()
         fault = energyfn.SlackVoltageSag(0.0)

@@ -23,7 +23,6 @@ use exactly the object :func:`local_certificate` returns.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,7 +30,7 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from .equilibria import Equilibrium
 from .errors import NumericalError
-from .model import Model, split_params
+from .model import Model, lru_memo, split_params
 from .network import unpack_network_vector
 from .simulate import Scenario, Simulator
 
@@ -240,15 +239,8 @@ def local_certificate(model: Model, sep: Equilibrium, *,
     Memoised per model on everything it depends on (x, p, iref, net, ratios), LRU-bounded."""
     key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(),
            tuple(ratios))
-    cache = model.memo.setdefault("local_certificates", OrderedDict())
-    if key in cache:
-        cache.move_to_end(key)
-        return cache[key]
-    cert = _build_certificate(model, sep, ratios)
-    cache[key] = cert
-    while len(cache) > CACHE_SIZE:
-        cache.popitem(last=False)
-    return cert
+    return lru_memo(model.memo, "local_certificates", key,
+                    lambda: _build_certificate(model, sep, ratios), CACHE_SIZE)
 
 
 def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertificate:

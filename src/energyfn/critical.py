@@ -19,7 +19,9 @@ from .energy import EnergyFunction, energy_function, stability_index
 from .equilibria import (MAX_RAY_N, SOFT_RAYS, Equilibrium, coherent_seeds, equilibrium_at,
                          exhaustive_seeds, search_equilibria, structured_seeds, wrap)
 from .errors import ParameterError
-from .model import Model
+from .model import Model, lru_memo
+
+CACHE_SIZE = 64               # V_cr results kept per model (least recently used dropped)
 
 MAX_ALL_PAIRS = 12          # up to this N every pair of flips is seeded
 CLASSIFY_ALL_N = 60         # up to this N every equilibrium found is classified
@@ -298,6 +300,7 @@ class CriticalEnergy:
     boundary: BoundaryMinimum | None = None
     messages: tuple[str, ...] = ()
     sep_lambda_min: float | None = None
+    sep_x: np.ndarray | None = None         # the SEP (state) the candidates belong to
 
     @property
     def certified(self) -> bool:
@@ -336,14 +339,17 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
     if criterion not in ("uep", "min"):
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
                              f"fault-dependent 'cuep' needs a fault: energyfn.analyse_fault)")
-    key = ("critical_energy", sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(),
-           sep.net.tobytes(), criterion, rule, exhaustive, boundary)
-    if equilibria is None and key in model.memo:
-        return model.memo[key]          # one V_cr per post-fault network and parameters
-    out = _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria, boundary)
-    if equilibria is None:
-        model.memo[key] = out
-    return out
+    def build():
+        out = _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria,
+                               boundary)
+        return replace(out, sep_x=sep.x.copy())
+
+    if equilibria is not None:
+        return build()
+    # one V_cr per post-fault network and parameters (LRU-bounded: sweeps make many)
+    key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(), criterion,
+           rule, exhaustive, boundary)
+    return lru_memo(model.memo, "critical_energy", key, build, CACHE_SIZE)
 
 
 def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria, boundary):

@@ -353,6 +353,23 @@ def build_model(case: Case) -> Model:
                  eq_residual=eq_residual)
 
 
+def lru_memo(memo: dict, name: str, key, build, size: int = 64):
+    """``memo[name][key]``, built by ``build()`` on a miss; at most ``size`` entries per
+    name, the least recently used dropped (value-keyed entries must not grow without bound
+    in sweeps and long-lived workers)."""
+    from collections import OrderedDict
+
+    cache = memo.setdefault(name, OrderedDict())
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = build()
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return value
+
+
 # --------------------------------------------------------------------------------------
 # batched evaluation: one mapped CasADi call instead of one Python call per point
 # --------------------------------------------------------------------------------------

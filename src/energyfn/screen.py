@@ -174,16 +174,30 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
 _MODELS: dict = {}          # per-process cache: each worker builds a case's model once
 
 
+def case_key(case) -> str:
+    """A digest of everything a model of ``case`` is built from: every network array (buses,
+    branch endpoints and data, shunts, loads, generators), the base, the slack, every device
+    (bus and parameters) and the variant's parameters."""
+    import dataclasses
+    import hashlib
+
+    h = hashlib.sha256()
+    net = case.network
+    for f in dataclasses.fields(net):
+        v = getattr(net, f.name)
+        h.update(f.name.encode())
+        h.update(np.ascontiguousarray(v).tobytes() if isinstance(v, np.ndarray) else
+                 repr(v).encode())
+    for part in (case.base, case.slack, case.gfl, case.gfm, case.variant_name,
+                 sorted(case.param_values().items())):
+        h.update(repr(part).encode())
+    return h.hexdigest()
+
+
 def _model_for(case) -> Model:
     from .model import build_model
 
-    import hashlib
-
-    net = case.network
-    h = hashlib.sha1()
-    for arr in (net.Pd, net.Qd, net.Gs, net.Bs, net.r, net.x, net.b, net.tap, net.status):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    key = (case.file, case.variant_name, repr(case.param_values()), h.hexdigest())
+    key = case_key(case)
     if key not in _MODELS:
         _MODELS.clear()
         _MODELS[key] = build_model(case)

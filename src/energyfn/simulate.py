@@ -28,7 +28,7 @@ from .energy import EnergyFunction, energy_function
 from .equilibria import Equilibrium, find_sep, solve_equilibrium
 from .errors import ConvergenceError, NumericalError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
-from .model import Model
+from .model import Model, lru_memo
 from .network import build_ybus, post_fault_fault, reduce
 
 
@@ -213,10 +213,10 @@ class Simulator:
         o = self.opt
         self._cache = model.memo.setdefault(("integrators", o.rtol, o.atol, o.max_num_steps), {})
         if formulation == "network":
-            key = ("network_dae", o.rtol, o.atol, o.max_num_steps)
-            if key not in model.memo:
-                model.memo[key] = _NetworkDAE(model)
-            self._dae = model.memo[key]
+            # the DAE holds the case's full network: keyed on it too (with_case copies share
+            # the memo), LRU-bounded
+            key = (o.rtol, o.atol, o.max_num_steps, model.net0.tobytes())
+            self._dae = lru_memo(model.memo, "network_dae", key, lambda: _NetworkDAE(model), 8)
 
     # reduced ODE ------------------------------------------------------------------
     def _reduced_integrator(self, K: int):

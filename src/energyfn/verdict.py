@@ -75,6 +75,11 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
     model = sim.model
     msgs: list[str] = []
+    if critical is not None and critical.sep_x is not None and not np.array_equal(
+            critical.sep_x, sc.sep_post.x):
+        from .errors import ParameterError
+        raise ParameterError("the critical energy passed was computed for another SEP than "
+                             f"the post-fault SEP of {sc.fault} (a fault-and-trip has its own)")
 
     def fixed():
         """The fault-independent candidates (dOmega only where it is used)."""

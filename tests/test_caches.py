@@ -1,0 +1,76 @@
+"""Every cache is keyed on what its value depends on: change one input, get a new value
+(issue: correctness). The certificate's own cache test is in test_certificate.py."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.critical import CACHE_SIZE, critical_energy
+from energyfn.screen import case_key
+from energyfn.sensitivity import assessment_graph
+from energyfn.simulate import SimOptions, Simulator, scenario
+
+
+def _heavier(case, k=1.1):
+    """The same case with every load scaled by k (same devices: with_case applies)."""
+    net = case.network
+    return replace(case, network=replace(net, Pd=net.Pd * k, Qd=net.Qd * k))
+
+
+def test_assessment_graph_is_per_network(model1):
+    """A with_case copy shares the memo; its graph must hold its own fault-on network."""
+    m2 = model1.with_case(_heavier(model1.case))
+    f = model1.case.faults["bus4_fault"]
+    g1, g2 = assessment_graph(model1, f), assessment_graph(m2, f)
+    assert g1 is not g2
+    assert not np.allclose(g1.net_fault, g2.net_fault)
+    assert np.allclose(g2.net_fault, m2.network_vector(f))
+    assert assessment_graph(model1, f) is g1
+
+
+def test_network_dae_is_per_network(model1):
+    """The full-network DAE of a with_case copy simulates that copy's network: its SEP
+    (the reduced model's, independent) is an equilibrium of it."""
+    m2 = model1.with_case(_heavier(model1.case, 1.05))
+    o = SimOptions(stop_on_settle=False)
+    Simulator(model1, "network", options=o)              # fills the shared memo first
+    sim2 = Simulator(m2, "network", options=o)
+    sc = scenario(m2, energyfn.SlackVoltageSag(1.0))      # no disturbance at all
+    tr = sim2.run(sc, 0.0, 2.0, with_energy=False)
+    assert np.max(np.abs(tr.x[-1] - sc.sep_pre.x)) < 1e-6
+
+
+def test_critical_energy_cache_is_keyed_and_bounded(model1, sep1):
+    c0 = critical_energy(model1, sep1, boundary=False)
+    assert critical_energy(model1, sep1, boundary=False) is c0
+    m2 = model1.with_params({"gfm.P": [0.45, 0.55]})
+    c2 = critical_energy(m2, energyfn.find_sep(m2), boundary=False)
+    assert c2 is not c0 and c2.value != pytest.approx(c0.value)
+    assert len(model1.memo["critical_energy"]) <= CACHE_SIZE
+
+
+def test_worker_model_key_sees_every_input(case1):
+    k = case_key(case1)
+    assert case_key(case1) == k
+    moved = replace(case1, gfm=(replace(case1.gfm[0], bus=case1.gfm[0].bus + 1),
+                                *case1.gfm[1:]))
+    slack = replace(case1, slack=replace(case1.slack, bus=2))
+    net = case1.network
+    rewired = replace(case1, network=replace(net, t_bus=net.t_bus[::-1].copy()))
+    keys = {case_key(c) for c in (moved, slack, rewired, _heavier(case1))}
+    assert k not in keys and len(keys) == 4
+
+
+def test_critical_energy_of_another_sep_is_refused(model1, sep1):
+    """A fault-and-trip has its own post-fault SEP: the pre-fault candidates are refused."""
+    from energyfn.energy import energy_function
+    from energyfn.verdict import analyse_fault
+
+    f = energyfn.BusFault(4, trip=(4, 5), name="t")
+    sc = scenario(model1, f, sep1)
+    ce = critical_energy(model1, sep1, boundary=False)
+    with pytest.raises(energyfn.ParameterError, match="another SEP"):
+        analyse_fault(Simulator(model1), sc, energy_function(model1, sc.sep_post), "uep",
+                      critical=ce)
