@@ -152,8 +152,33 @@ def run_scenario(args):
                     out["examples"].append({"criterion": crit, "t_c": tcs[i], "cct": cct,
                                             "fault": repr(fault), "outcome": again.value,
                                             "over": over, "load": load})
-    out["time"] = {"cct_sim": t_sim, "reference": t1 - t0 - t_sim, "energy": t2 - t1}
+    out["independent"] = independent_check(model, sc, tcs, out["verdicts"]["pebs+confirm"],
+                                           cct, fault)
+    out["time"] = {"cct_sim": t_sim, "reference": t1 - t0 - t_sim, "energy": t2 - t1,
+                   "independent": time.perf_counter() - t2}
     return out
+
+
+def independent_check(model, sc, tcs, verdicts, cct, fault):
+    """Every default-stable point re-simulated by another formulation than the verdict's
+    (the full-network DAE: network equations kept, no Kron reduction; the verdict and its
+    confirmation use the reduced ODE). A disagreement within 1 % of the CCT is re-run at
+    rtol 1e-10 before it counts."""
+    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator
+
+    net = Simulator(model, "network")
+    checked, disagree = 0, []
+    for tc, v in zip(tcs, verdicts):
+        if v != "stable":
+            continue
+        checked += 1
+        o = net.run(sc, tc, 30.0, with_energy=False).outcome
+        if o not in STABLE_OUTCOMES and cct is not None and abs(tc - cct) <= 0.01 * cct:
+            fine = Simulator(model, "network", options=SimOptions(rtol=1e-10, atol=1e-12))
+            o = fine.run(sc, tc, 60.0, with_energy=False).outcome
+        if o not in STABLE_OUTCOMES:
+            disagree.append({"t_c": tc, "cct": cct, "fault": repr(fault), "outcome": o.value})
+    return {"checked": checked, "disagree": disagree}
 
 
 def vdot_sign(case_name: str, samples: int = 4000, seed: int = 0) -> dict:
@@ -264,14 +289,23 @@ def report(results, wall, a):
         bad = [r for r in done if r["cct"] and r["cct_energy"].get(crit) is not None
                and r["cct_energy"][crit] > r["cct"] + 1e-3]
         print(f"  {crit}: {len(bad)} of {sum(bool(r['cct']) for r in done)}")
+    ind = [r["independent"] for r in done if "independent" in r]
+    dis = [d for i in ind for d in i["disagree"]]
+    print(f"\nindependent re-check of every default-stable point (pebs+confirm) by the "
+          f"full-network DAE: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
+          f"disagreements")
+    for d in dis:
+        print(f"  {d['fault']} t_c={d['t_c']:.4f} (CCT {d['cct']}) -> {d['outcome']}")
     corr = sum(r.get("corrected", 0) for r in done)
     print(f"\nreference outcomes corrected by the rtol 1e-10, 60 s re-run: {corr}")
-    tt = {k: sum(r["time"][k] for r in done) for k in ("cct_sim", "reference", "energy")}
+    tt = {k: sum(r["time"][k] for r in done) for k in ("cct_sim", "reference", "energy",
+                                                       "independent")}
     npts = sum(len(r["tc"]) for r in done)
     print(f"throughput (CPU s summed over workers): simulated CCT {tt['cct_sim']:.1f} s, "
           f"reference runs {tt['reference']:.1f} s ({npts / max(tt['reference'], 1e-9):.0f} "
           f"points/s), all energy criteria + confirmation {tt['energy']:.1f} s "
-          f"({npts / max(tt['energy'], 1e-9):.0f} points/s)")
+          f"({npts / max(tt['energy'], 1e-9):.0f} points/s), independent re-check "
+          f"{tt['independent']:.1f} s")
     ex = [e for r in done for e in r["examples"]]
     if ex:
         print("\nfalse stable examples (first 15):")

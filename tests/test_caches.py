@@ -74,3 +74,45 @@ def test_critical_energy_of_another_sep_is_refused(model1, sep1):
     with pytest.raises(energyfn.ParameterError, match="another SEP"):
         analyse_fault(Simulator(model1), sc, energy_function(model1, sc.sep_post), "uep",
                       critical=ce)
+
+
+def test_failed_basin_test_is_a_status_not_an_exit(model1, monkeypatch):
+    """A reduced-flow integration that fails is neither 'returns' nor 'leaves': the exit
+    point search stops with status integration_failed, and pebs falls back with the reason."""
+    from energyfn import exitpoint
+    from energyfn.energy import energy_function
+    from energyfn.errors import Status
+    from energyfn.verdict import analyse_fault
+
+    sim = Simulator(model1)
+    sc = scenario(model1, "ug_sag")
+    E = energy_function(model1, sc.sep_post)
+    F, rn, F1 = exitpoint._angle_flow(model1)
+
+    def broken(*a, **k):
+        raise RuntimeError("CVODES: too much work")
+
+    monkeypatch.setitem(model1.memo, "angle_flow", (F, rn, broken))
+    fa = analyse_fault(sim, sc, E, "pebs")
+    assert fa.cuep.status is Status.integration_failed
+    assert any("failed to integrate" in m for m in fa.messages) and fa.source == "uep"
+
+
+def test_uncertified_boundary_minimum_is_never_a_v_cr(model1, sep1, monkeypatch):
+    """dOmega with no certified IPOPT optimum is an upper bound of the minimum: criterion
+    min (eq. 39) is then uncertified instead of optimistic."""
+    from energyfn import critical
+    from energyfn.errors import Status
+
+    real = critical.boundary_minimum
+
+    def no_optimum(model, sep, E, *a, **k):
+        bm = real(model, sep, E, *a, **k)
+        return replace(bm, solved=0)
+
+    monkeypatch.setattr(critical, "boundary_minimum", no_optimum)
+    model1.memo.pop("critical_energy", None)
+    ce = critical.critical_energy(model1, sep1, "min")
+    assert ce.boundary.status is Status.not_converged and ce.value is None
+    assert any("upper bound" in m for m in ce.messages)
+    model1.memo.pop("critical_energy", None)

@@ -18,7 +18,7 @@ import numpy as np
 from .energy import EnergyFunction, energy_function, stability_index
 from .equilibria import (MAX_RAY_N, SOFT_RAYS, Equilibrium, coherent_seeds, equilibrium_at,
                          exhaustive_seeds, search_equilibria, structured_seeds, wrap)
-from .errors import ParameterError
+from .errors import ParameterError, Status
 from .model import Model, lru_memo
 
 CACHE_SIZE = 64               # V_cr results kept per model (least recently used dropped)
@@ -153,6 +153,14 @@ class BoundaryMinimum:
     starts: int
     solved: int
     message: str = ""
+
+    @property
+    def status(self) -> Status:
+        """``ok``: a certified IPOPT optimum; ``not_converged``: only the lowest ray point,
+        an upper bound of min V on dOmega (never used as V_cr: optimistic)."""
+        if self.value is None:
+            return Status.no_candidate
+        return Status.ok if self.solved > 0 else Status.not_converged
 
 
 def _ray_boundaries(E: EnergyFunction, ds: np.ndarray, dirs: np.ndarray, tmax: float = np.pi,
@@ -368,6 +376,11 @@ def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria
     V_b = bm.value if bm else None
     if bm and bm.message:
         msgs.append(bm.message)
+    # an uncertified dOmega value is an upper bound of the minimum: reported, never a V_cr
+    V_b_use = V_b if bm is not None and bm.status is Status.ok else None
+    if bm is not None and bm.status is Status.not_converged:
+        msgs.append("the dOmega candidate is not a certified minimum (an upper bound): it is "
+                    "not used as V_cr")
     if model.n and lam_sep <= 0:
         msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no certificate")
         return CriticalEnergy(None, criterion, V_uep, uep, V_b,
@@ -376,11 +389,13 @@ def _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria
     active = min(cands, key=cands.get) if cands else None
     if criterion == "uep":
         value = V_uep
-        if value is None and V_b is not None:
-            value = V_b
+        if value is None and V_b_use is not None:
+            value = V_b_use
             msg = f"no UEP satisfies '{rule}': V_cr falls back to the boundary candidate"
             msgs.append(msg)
             warnings.warn(msg, stacklevel=2)
+    elif bm is not None and bm.status is Status.not_converged:
+        value = None            # eq. (39) needs the minimum over dOmega, not an upper bound
     else:
         value = cands[active] if active else None
     if value is None:

@@ -82,6 +82,8 @@ def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.nd
         try:
             dz = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
+            # a least-squares step on an exactly singular Jacobian: only the search
+            # direction; a point is returned as converged only by its residual below
             dz = np.linalg.lstsq(J, -r, rcond=None)[0]
         t = 1.0
         for _ in range(max_backtracks):

@@ -6,6 +6,8 @@ so callers can catch one class. Messages name the file, the field and the value.
 
 from __future__ import annotations
 
+from enum import Enum
+
 
 class EnergyfnError(Exception):
     """Base class of all energyfn errors."""
@@ -62,3 +64,14 @@ class UnstableEquilibriumError(EnergyfnError):
 
 class NumericalError(EnergyfnError):
     """A computation produced NaN or Inf."""
+
+
+class Status(str, Enum):
+    """How a computation ended, beside its message (as diffrax's RESULTS): callers filter on
+    it instead of parsing text. ``ok`` is the only status whose value may be used as is."""
+
+    ok = "ok"
+    not_converged = "not_converged"           # an optimiser gave no certified optimum
+    integration_failed = "integration_failed"  # an integrator stopped with an error
+    no_candidate = "no_candidate"             # nothing to compute from (no UEP, no boundary)
+    no_exit_point = "no_exit_point"           # the fault-on trajectory never leaves the basin

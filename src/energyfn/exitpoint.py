@@ -14,6 +14,7 @@ import numpy as np
 
 from .energy import EnergyFunction
 from .equilibria import Equilibrium, solve_equilibrium
+from .errors import Status
 from .faulton import FaultOn
 from .model import Model
 from .simulate import EXPAND_MAX_N, Scenario, Simulator
@@ -25,6 +26,11 @@ class ControllingUEP:
     t_exit_point: float | None      # time of the exit point on the fault-on trajectory
     message: str = ""
     V_exit: float | None = None     # potential energy V(delta, 0) at the exit point (PEBS)
+    status: Status = Status.ok      # integration_failed: a basin test could not decide
+
+
+class _BasinTestFailed(Exception):
+    """The reduced angle flow of a basin test could not be integrated."""
 
 
 FLOW_POINTS = 200
@@ -80,14 +86,28 @@ def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) 
     F1 = _angle_flow(model)[2]
     try:
         end = np.asarray(F1(x0=d0, p=np.concatenate([[span], sep.p, sep.iref, sep.net]))["xf"])
-    except RuntimeError:
-        return False
+    except RuntimeError as exc:
+        # neither "returns" nor "does not return": moving the exit point on a failed
+        # integration would change V_cr silently
+        raise _BasinTestFailed(str(exc).splitlines()[-1]) from None
     return bool(np.max(np.abs(end[:, -1] - sep.delta)) < 0.1)
 
 
 def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
                     tol: float = 1e-4, span: float = 0.5) -> ControllingUEP:
-    """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14).
+    """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14);
+    a basin test that fails to integrate gives ``status=integration_failed``, no V_cr."""
+    try:
+        return _controlling_uep(sim, sc, E, fo, tol=tol, span=span)
+    except _BasinTestFailed as exc:
+        return ControllingUEP(None, None, None, f"the reduced-flow basin test failed to "
+                              f"integrate ({exc}): no exit point",
+                              status=Status.integration_failed)
+
+
+def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
+                     tol: float, span: float) -> ControllingUEP:
+    """The steps of :func:`controlling_uep`:
 
     1. exit point: the first time the fault-on angles leave the basin of the SEP of the
        reduced angle flow (post-fault), found on the samples and refined by bisection;
@@ -109,7 +129,8 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
         prev = k
     else:
         return ControllingUEP(None, None, None, "the fault-on trajectory never leaves the "
-                              "basin of the reduced angle flow (no exit point)")
+                              "basin of the reduced angle flow (no exit point)",
+                              status=Status.no_exit_point)
     if prev is None:
         return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
                               "the post-fault reduced angle flow")
@@ -142,7 +163,7 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
             x = np.concatenate([eq.delta, np.zeros(N)])
             return ControllingUEP(eq, E.V(x), float(ta), V_exit=E.V_delta(da))
     return ControllingUEP(None, None, float(ta), "Newton from the minimum gradient point "
-                          "found no UEP", V_exit=E.V_delta(da))
+                          "found no UEP", V_exit=E.V_delta(da), status=Status.no_candidate)
 
 
 

@@ -237,6 +237,7 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
                           graphs=[assessment_graph(m, f) for f in fault_objs],
                           V_cr=fns.V_delta(du, ds, p, iref, net))
     ctx.post = [_post_fault(ctx, nlp, Gr) for Gr in ctx.graphs]
+    ctx.notes = []
     return ctx, nlp
 
 
@@ -280,7 +281,11 @@ def _add_pll_bound(ctx, nlp: _NLP, margin_eps: float) -> None:
     try:
         L0 = np.linalg.cholesky(Mk)
     except np.linalg.LinAlgError:
+        # only IPOPT's starting value of the factor: the equality M - eps I = L L' is
+        # enforced at the solution whatever the start; said in the result's message
         L0 = np.eye(n) * 1e-3
+        ctx.notes.append("the starting point violates the PLL bound (M(delta^s) - eps I is "
+                         "not positive definite there): IPOPT starts infeasible")
     Lv, Lm, Mmat, nL, lo = _omega_psd(ctx)
     nlp.var(Lv, L0[np.tril_indices(n)], lo, np.full(nL, np.inf))
     nlp.con(_tril(Mmat - margin_eps * ca.DM.eye(n) - ca.mtimes(Lm, Lm.T)), np.zeros(nL),
@@ -410,6 +415,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
             msg = ("the re-solved UEP selected by the default rule differs from the UEP the "
                    "optimiser tracked: the optimum is reported, but its V_cr is not the "
                    "re-evaluated one")
+    msg = "; ".join([*ctx.notes, msg] if msg else ctx.notes)
     return OptimizeResult(status=st["return_status"], success=bool(st["success"]),
                           objective=obj_sign * scale * float(sol["f"]), params=params,
                           before=before, after=after, history=history,

@@ -137,8 +137,9 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
         if with_cct:
             try:
                 c_sim = cct_simulation(sim, sc, t_end=t_end)[0]
-            except EnergyfnError:
+            except EnergyfnError as exc:
                 c_sim = None
+                notes[name]["simulation"] = [f"no simulated CCT: {exc}"]
             ccts[name] = {"simulation": c_sim, **{c: fas[c].cct_energy for c in crits}}
     return Validation(rows, vcr, counts, ccts, notes)
 
