@@ -18,6 +18,9 @@ def test_table_II_sep(variant):
     sep = energyfn.find_sep(model)
     assert sep.stable and sep.residual < 1e-10
     assert np.max(np.abs(sep.delta - np.array(TABLE_II[variant]))) < 0.1
+    # which inverter leads and which lags is the paper's (a 0.1 rad band alone would let
+    # angles swap)
+    assert np.array_equal(np.argsort(sep.delta), np.argsort(TABLE_II[variant]))
     assert np.allclose(sep.x[model.N:], 0)
     # the GFL fixed point: each GFL delivers its P_ref and Q_ref at its own |u_L|
     out = model.outputs(sep.x, model.p0, sep.iref, model.net0)
@@ -101,3 +104,16 @@ def test_evaluate_many_equals_pointwise_calls(model1, sep1):
         r1, J1 = model1.eq_residual(D[k], sep1.p, sep1.iref, sep1.net)
         assert np.array_equal(r[k, :, 0], np.asarray(r1).ravel())
         assert np.array_equal(J[k], np.asarray(J1))
+
+
+def test_table_II_changes_between_variants():
+    """The variants differ only in parameters and dispatch on one network, so the network's
+    discrepancy with the paper's (NOTES: SEPs within ~0.1 rad) is common to all three and
+    cancels in their differences: case2 - case1 and case3 - case1 match the paper's to
+    0.005 rad (10x finer than the band, 50x the paper's printed precision of 1e-4)."""
+    case = energyfn.load_case("ieee14_mixed")
+    d = {v: energyfn.find_sep(energyfn.build_model(case.variant(v))).delta for v in TABLE_II}
+    for v in ("case2", "case3"):
+        ours = d[v] - d["case1"]
+        paper = np.array(TABLE_II[v]) - np.array(TABLE_II["case1"])
+        assert np.max(np.abs(ours - paper)) < 0.005, (v, ours, paper)

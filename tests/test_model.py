@@ -155,3 +155,20 @@ def test_property_phasor_equals_expanded(model1, sep1, angles, omegas):
     assert np.allclose(u_q, g_L.ravel() - g_LL.sum(1) - g_LM.sum(1), atol=1e-12)
     assert np.allclose(model1.p0[8:10] - P_M, g_M.ravel() - g_MM.sum(1) - g_ML.sum(1), atol=1e-12)
     assert np.allclose(du_q, -model1.omega_b * (D_L @ x[4:6] - D_LM @ x[6:8]), atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["ieee14_mixed", "ieee39_mixed"])
+def test_numpy_reference_rhs_equals_the_casadi_model(name):
+    """reference.numpy_rhs (plain NumPy, written from the paper's equations apart from the
+    CasADi phasor form) gives the same f far from the SEP."""
+    from energyfn.reference import numpy_rhs
+
+    model = energyfn.build_model(energyfn.load_case(name))
+    sep = energyfn.find_sep(model)
+    rhs = numpy_rhs(model.network, model.p0, sep.iref, model.omega_b)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x = sep.x + np.concatenate([rng.uniform(-1, 1, model.N), rng.uniform(-0.05, 0.05, model.N)])
+        ref = rhs(0.0, x)
+        f = model.eval_f(x, model.p0, sep.iref, model.net0)
+        assert np.max(np.abs(f - ref)) <= 1e-10 * (1 + np.max(np.abs(ref)))

@@ -1,6 +1,9 @@
 """Batch assessment and contingency screening: assess_many vs per-point assess, resume after
 an interruption, 1 vs 2 Dask workers, the V_cr cache."""
 
+import subprocess
+import sys
+
 import pytest
 
 import energyfn
@@ -54,8 +57,16 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
         screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, stop_after=4)
     with pytest.raises(energyfn.ParameterError, match="resume"):
         screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1)
+    # the resume runs in a fresh process: nothing of this one's models, memos or V_cr
+    code = ("import energyfn; from energyfn.screen import screen; "
+            "c = energyfn.load_case('ieee14_mixed').variant('case1'); "
+            f"r = screen(c, 'bus-faults', {str(tmp_path / 'cut')!r}, t_clear=0.07, confirm=1, "
+            "resume=True); print(r.computed)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[-1] == "9"                                       # only what was missing
     again = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
-    assert again.computed == 9                                  # only what was missing
+    assert again.computed == 0
     assert _strip(again.ranking.rows) == _strip(ref.ranking.rows)
     done = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
     assert done.computed == 0 and len(done.ranking) == 13

@@ -130,9 +130,10 @@ def test_table_III_cct_within_20_percent(variant):
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
     r = critical_clearing_time(model, "ug_sag", method="both")
     assert abs(r.cct_simulation - TABLE_III_CCT[variant]) / TABLE_III_CCT[variant] < 0.2
-    # the default (controlling UEP) energy CCT is within a few percent of the simulated one,
-    # either side; the confirmed CCT (certified post-fault simulation) is never above it
-    assert 0.85 < r.ratio < 1.05
+    # the default (pebs) energy CCT is within 15 % of the simulated one and not above the
+    # simulated CCT's bracket (bisection to 1 ms: the true CCT lies below cct + 1 ms); the
+    # confirmed CCT (proved post-fault simulation) is never above it either
+    assert 0.85 < r.ratio and r.cct_energy <= r.cct_simulation + 1e-3
     assert 0.85 * r.cct_simulation < r.cct_confirmed <= r.cct_simulation
     # the closest-UEP CCT of the paper's tables is conservative here
     u = critical_clearing_time(model, "ug_sag", method="energy", criterion="uep")

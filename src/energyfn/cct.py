@@ -124,7 +124,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
     """CCT by ``"simulation"``, ``"energy"`` or ``"both"`` (with their ratio).
 
     The energy CCT is the first exit of the fault-on trajectory (docs/method.md C10) with
-    V_cr by ``criterion`` (default: the fault's controlling UEP); with ``confirm`` the
+    V_cr by ``criterion`` (default: ``pebs``, docs/method.md C16); with ``confirm`` the
     largest t_c below it that a certified post-fault simulation confirms is reported too.
     """
     from .verdict import DEFAULT_CRITERION, analyse_fault

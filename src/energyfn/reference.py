@@ -1,6 +1,6 @@
 """A plain NumPy right-hand side of the reduced ODE (20), independent of CasADi.
 
-Used as the scipy baseline in benchmarks and as a cross-check in tests. Same conventions
+Used as the scipy baseline in benchmarks and as a cross-check in tests (test_model.py). Same conventions
 as :mod:`energyfn.model`.
 """
 
