@@ -235,3 +235,19 @@ def test_json_keys_are_the_documented_ones(argv, command):
     r = runner.invoke(app, argv)
     assert r.exit_code == 0, r.output
     assert set(json.loads(r.output)) == _documented_keys(command)
+
+
+def test_screen_json_with_no_exit_contingencies(tmp_path):
+    """The README's screen example: contingencies that never exit give margin null with
+    the reason, valid JSON, exit 0; the CSV has the basis column; faults read as text."""
+    r = runner.invoke(app, ["screen", "ieee14_mixed", "--contingencies", "bus-faults",
+                            "--tc", "0.07", "--out", str(tmp_path / "s"), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    rows = d["ranking"]
+    assert any(x["margin"] is None and x["margin_note"] == "no exit" for x in rows)
+    assert all(x["margin"] is None or np.isfinite(x["margin"]) for x in rows)
+    assert all(x["basis"] for x in rows if x["predicted"] in ("stable", "unstable"))
+    assert all("BusFault(" not in x["fault"] for x in rows)
+    head = (tmp_path / "s" / "ranking.csv").read_text().splitlines()[0].split(",")
+    assert "basis" in head and "margin_note" in head

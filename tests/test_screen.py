@@ -4,6 +4,7 @@ an interruption, 1 vs 2 Dask workers, the V_cr cache."""
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import energyfn
@@ -36,8 +37,11 @@ def test_vcr_cache_is_keyed_by_parameters(model1, sep1):
 
 def test_contingency_lists(case1):
     bus, notes = contingency_list(case1, "bus-faults")
-    assert len(bus) == 13 and all(c.fault.bus != 1 for c in bus)
-    assert {c.fault.bus for c in bus if c.fault.z_f != 0} == {2, 3, 6, 8}    # device buses
+    assert len(bus) == 11 and all(c.fault.bus != 1 for c in bus)
+    assert {c.fault.bus for c in bus if c.fault.z_f != 0} == {2, 8}          # GFL buses
+    # the ideal GFM sources hold buses 3 and 6: not assessable, listed apart, never ranked
+    assert {c.fault.bus for c in bus}.isdisjoint({3, 6})
+    assert sum("not assessable" in n for n in notes) == 2
     trips, skipped = contingency_list(case1, "line-trips")
     assert any("7-8" in s and "GFL2" in s for s in skipped)                 # radial: skipped
     assert all(c.fault.trip is not None for c in trips)
@@ -64,23 +68,25 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
             "resume=True); print(r.computed)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out[-1] == "9"                                       # only what was missing
+    assert out[-1] == "7"                                       # only what was missing
     again = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
     assert again.computed == 0
     assert _strip(again.ranking.rows) == _strip(ref.ranking.rows)
     done = screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1, resume=True)
-    assert done.computed == 0 and len(done.ranking) == 13
+    assert done.computed == 0 and len(done.ranking) == 11
     import sqlite3
 
     n = sqlite3.connect(tmp_path / "cut" / "results.sqlite").execute(
         "SELECT COUNT(*) FROM results").fetchone()[0]
-    assert n == 13                                              # no duplicate rows
+    assert n == 11                                              # no duplicate rows
     # the ranking is by margin, least secure first; the unstable ones were simulated
-    m = [r["margin"] for r in ref.ranking.rows]
+    inf = {"no exit": np.inf, "uncertified": -np.inf}
+    m = [r["margin"] if r["margin"] is not None else inf[r["margin_note"]]
+         for r in ref.ranking.rows]
     assert all(a <= b for a, b in zip(m, m[1:]))
     first = ref.ranking.rows[0]
     assert first["predicted"] == "unstable" and first["simulated"] == "pole_slip"
-    assert (tmp_path / "ref" / "ranking.csv").read_text().count("\n") == 14
+    assert (tmp_path / "ref" / "ranking.csv").read_text().count("\n") == 12
 
 
 def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from typing import List, Optional
 
@@ -156,8 +157,25 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
     typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines")
 
 
+def _finite(obj, path: str, found: list):
+    """obj with every non-finite float replaced by null, its path recorded (JSON has no
+    inf or NaN; a value that is not a number must not pass silently either)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        found.append(f"{path}: {obj}")
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v, f"{path}.{k}" if path else str(k), found) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v, f"{path}[{i}]", found) for i, v in enumerate(obj)]
+    return obj
+
+
 def _emit_json(obj) -> None:
-    typer.echo(json.dumps(obj, indent=2, allow_nan=False))
+    found: list[str] = []
+    clean = _finite(obj, "", found)
+    if found and isinstance(clean, dict):
+        clean["non_finite"] = found          # where a value was inf/NaN, written as null
+    typer.echo(json.dumps(clean, indent=2, allow_nan=False))
 
 
 @app.command()

@@ -20,6 +20,9 @@ class SlackVoltageSag:
 
     kind = "slack_voltage"
 
+    def describe(self) -> str:
+        return f"slack voltage drops to {self.U_fault:g} p.u."
+
 
 @dataclass(frozen=True)
 class BusFault:
@@ -37,6 +40,12 @@ class BusFault:
 
     kind = "bus"
 
+    def describe(self) -> str:
+        z = "bolted" if self.z_f == 0 else f"through z_f = {_complex(self.z_f)} p.u."
+        out = f"fault at bus {self.bus}, {z}"
+        return out + (f", cleared by tripping {self.trip[0]}-{self.trip[1]}" if self.trip
+                      else "")
+
 
 @dataclass(frozen=True)
 class LineOutage:
@@ -47,6 +56,16 @@ class LineOutage:
     name: str = "line_outage"
 
     kind = "line_outage"
+
+    def describe(self) -> str:
+        return f"line {self.from_bus}-{self.to_bus} trips"
+
+
+def _complex(z: complex) -> str:
+    z = complex(z)
+    if z.real == 0:
+        return f"j{z.imag:g}"
+    return f"{z.real:g}{'+' if z.imag >= 0 else '-'}j{abs(z.imag):g}"
 
 
 Fault = SlackVoltageSag | BusFault | LineOutage

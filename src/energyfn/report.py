@@ -297,7 +297,7 @@ def print_screen(case, r, tc) -> None:
         m = row["margin"]
         sim = row["simulated"] or (f"CCT {row['cct_simulation']:.4f} s"
                                    if row.get("cct_simulation") else "")
-        ms = "n/a" if m is None else ("no exit" if m == float("inf") else f"{m:.4f}")
+        ms = row.get("margin_note") or "n/a" if m is None else f"{m:.4f}"
         t.add_row(str(row["rank"]), row["contingency"], ms,
                   "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
                   str(row["exit_reason"] or ""), sim, row["error"] or "")

@@ -131,15 +131,24 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
 
     net = case.network
     dev = {d.bus for d in (*case.gfl, *case.gfm)}
+    # an ideal GFM inverter imposes its voltage at its own bus: a fault there changes
+    # nothing in this model (no current limit yet), so it is not assessable, never ranked
+    # (a machine's bus is its internal EMF bus behind x'_d, not a network bus at all)
+    ideal = {g.bus for g in case.gfm}
+    not_assessable = [f"bus {g.bus}: not assessable (" + (
+        "a machine's internal EMF bus behind x'_d" if g.kind == "machine" else
+        "an ideal GFM voltage source holds the bus; a fault there changes nothing without a "
+        "current limit") + ")" for g in sorted(case.gfm, key=lambda g: g.bus)]
 
     def zf(bus):
         return DEVICE_ZF if (bus in dev and z_f == 0) else z_f
 
     if spec == "bus-faults":
-        notes = [f"bus {b} holds an inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
-                 for b in sorted(dev) if z_f == 0]
+        notes = [f"bus {b} holds a GFL inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
+                 for b in sorted(dev - ideal) if z_f == 0] + not_assessable
         return [Contingency(f"bus{b}", BusFault(int(b), zf(int(b)), name=f"bus{b}"))
-                for b in net.bus.tolist() if int(b) != case.slack.bus], notes
+                for b in net.bus.tolist()
+                if int(b) != case.slack.bus and int(b) not in ideal], notes
     if spec == "line-trips":
         out, skipped, seen = [], [], set()
         for k in range(net.f_bus.size):
@@ -155,11 +164,13 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
                 skipped.append(f"line {fb}-{tb} skipped: {exc}")
                 continue
             for bus, end in ((fb, "from"), (tb, "to")):
-                if bus == case.slack.bus:
+                if bus == case.slack.bus or bus in ideal:
                     continue
                 nm = f"fault{bus}_trip{fb}-{tb}"
                 out.append(Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb))))
-        return out, skipped
+        return out, skipped + ([f"no fault at GFM or machine-internal buses {sorted(ideal)}: "
+                                f"not assessable (an ideal voltage source holds the bus)"]
+                               if ideal else [])
     names = [s.strip() for s in spec.split(",") if s.strip()]
     unknown = [n for n in names if n not in case.faults]
     if unknown or not names:
@@ -215,7 +226,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -
     from .verdict import analyse_fault
 
     t0 = time.perf_counter()
-    row = {"key": cont.name, "contingency": cont.name, "fault": repr(cont.fault),
+    row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
            "t_clear": t_clear, "criterion": criterion}
     with threadpool_limits(1):
         try:
@@ -235,7 +246,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -
                 a = assess(model, cont.fault, t_clear, confirm_mode="auto", simulator=sim,
                            analysis=fa)
                 row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
-                           energy_verdict=a.energy_verdict, verdict=a.predicted)
+                           energy_verdict=a.energy_verdict, verdict=a.predicted, basis=a.basis)
             elif fa.cct_energy is not None:
                 from .cct import cct_confirmed
 
@@ -334,7 +345,8 @@ class ScreenResult:
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
 
-RANK_COLUMNS = ("rank", "contingency", "margin", "predicted", "energy_verdict", "V_cr",
+RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "predicted", "basis",
+                "energy_verdict", "V_cr",
                 "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
                 "simulated", "cct_simulation", "error", "seconds_energy", "seconds_simulation",
                 "fault")
@@ -462,7 +474,10 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
             pred = "uncertified" if m == -np.inf else r.get("verdict")
         else:
             pred = "uncertified" if m == -np.inf else "certified"
-        r.update(rank=k + 1, margin=None if m == -np.inf else m, predicted=pred)
+        # a margin is a finite number or null with the reason beside it (JSON has no inf)
+        note = "no exit" if m == np.inf else ("uncertified" if m == -np.inf else None)
+        r.update(rank=k + 1, margin=float(m) if np.isfinite(m) else None, margin_note=note,
+                 predicted=pred)
         ranking.append({col: r.get(col) for col in RANK_COLUMNS})
     table = ResultTable(tuple(ranking), RANK_COLUMNS)
     table.to_csv(Path(out) / "ranking.csv")
