@@ -1,5 +1,5 @@
 """``python -m energyfn``: the command line."""
 
-from .cli import app
+from .cli import main
 
-app(prog_name="energyfn")
+main()

@@ -238,6 +238,9 @@ def _apply_machine_param(key, value, gfm, S_base, file, source):
         raise CaseError(f"unknown machine parameter; sg has {SG_PARAMS}", file=file,
                         field=source, value=key)
     num, attr = mt.group(2), mt.group(3)
+    if not mach:
+        raise CaseError("the case has no synchronous machines", file=file, field=source,
+                        value=key)
     if num:
         if not 1 <= int(num) <= len(mach):
             raise CaseError(f"there are {len(mach)} machines", file=file, field=source,
@@ -309,6 +312,10 @@ def read_matpower(path: str | Path) -> NetworkData:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")      # pandas deprecation noise inside the reader
             cf = CaseFrames(str(p))
+        for part in ("baseMVA", "bus", "branch"):
+            if getattr(cf, part, None) is None:
+                raise CaseError(f"the mpc.{part} data are missing or cut off", file=src,
+                                field=f"mpc.{part}")
         base = float(cf.baseMVA)
         bus = np.asarray(cf.bus.values, dtype=float)
         branch = np.asarray(cf.branch.values, dtype=float)
@@ -316,6 +323,9 @@ def read_matpower(path: str | Path) -> NetworkData:
             else np.zeros((0, 10))
     except CaseError:
         raise
+    except AttributeError:      # the reader's way of saying a matrix never ended
+        raise CaseError("the MATPOWER data are incomplete: a matrix (mpc.bus, mpc.gen or "
+                        "mpc.branch) is missing or cut off", file=src) from None
     except Exception as exc:  # the reader raises many kinds on malformed text
         raise CaseError(f"cannot parse MATPOWER data: {type(exc).__name__}: {exc}",
                         file=src) from None
@@ -337,6 +347,11 @@ def read_matpower(path: str | Path) -> NetworkData:
     if np.any(counts > 1):
         raise CaseError("duplicate bus number", file=src, field="mpc.bus",
                         value=int(uniq[counts > 1][0]))
+    bad_type = [int(b) for b, t in zip(nums, bus[:, 1]) if t not in (1, 2, 3, 4)]
+    if bad_type:
+        raise CaseError("bus type must be 1 (PQ), 2 (PV), 3 (slack) or 4 (isolated)",
+                        file=src, field=f"mpc.bus[{bad_type[0]}].BUS_TYPE",
+                        value=int(bus[list(nums).index(bad_type[0]), 1]))
     known = set(nums.tolist())
     for col, name in ((0, "F_BUS"), (1, "T_BUS")):
         for k, b in enumerate(branch[:, col].astype(int)):
@@ -345,6 +360,12 @@ def read_matpower(path: str | Path) -> NetworkData:
                                 field=f"mpc.branch.{name}", value=int(b))
     z = branch[:, 2] + 1j * branch[:, 3]
     on = branch[:, 10] > 0
+    # a negative x is real data (series compensation, star points of 3-winding
+    # transformers: case300 has one); a negative r is not
+    if np.any((branch[:, 2] < 0) & on):
+        k = int(np.flatnonzero((branch[:, 2] < 0) & on)[0])
+        raise CaseError(f"branch {k + 1} has a negative resistance", file=src,
+                        field=f"mpc.branch[{k + 1}].BR_R", value=float(branch[k, 2]))
     if np.any((np.abs(z) == 0) & on):
         k = int(np.flatnonzero((np.abs(z) == 0) & on)[0])
         raise CaseError(f"branch {k + 1} has zero impedance", file=src, field="mpc.branch",
@@ -466,7 +487,9 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     except OSError as exc:
         raise CaseError(f"cannot read: {exc}", file=file) from None
 
+    check_keys(doc, TOP_KEYS, file, "")
     meta = _table(doc, "case", file)
+    check_keys(meta, CASE_KEYS, file, "case")
     net_file = _get(meta, "network", str, file, "case.network")
     net_path = (path.parent / net_file)
     network = read_matpower(net_path)
@@ -474,6 +497,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     base_t = doc.get("base", {})
     if not isinstance(base_t, dict):
         raise CaseError("must be a table", file=file, field="base", value=base_t)
+    check_keys(base_t, BASE_KEYS, file, "base")
     S_base = _as_float(base_t.get("S_base", network.base_mva), file, "base.S_base")
     f = _as_float(base_t.get("f", 60.0), file, "base.f")
     if S_base <= 0:
@@ -486,6 +510,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     base = Base(S_base=S_base, f=f, omega_b=omega_b)
 
     sl = _table(doc, "slack", file)
+    check_keys(sl, SLACK_KEYS, file, "slack")
     slack = Slack(bus=_get_int(sl, "bus", file, "slack.bus"),
                   U=_as_float(sl.get("U", 1.0), file, "slack.U"))
 
@@ -499,6 +524,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     for vname, vt in (doc.get("variants") or {}).items():
         if not isinstance(vt, dict):
             raise CaseError("must be a table", file=file, field=f"variants.{vname}", value=vt)
+        check_keys(vt, VARIANT_KEYS, file, f"variants.{vname}")
         params = vt.get("params", {})
         if not isinstance(params, dict):
             raise CaseError("must be a table", file=file, field=f"variants.{vname}.params",
@@ -530,6 +556,34 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     if variant is not None:
         case = case.variant(variant)
     return case
+
+
+TOP_KEYS = ("case", "base", "slack", "gfl", "gfm", "replace", "variants", "faults",
+            "machines")
+CASE_KEYS = ("name", "description", "network", "default_variant")
+BASE_KEYS = ("S_base", "f", "omega_b")
+SLACK_KEYS = ("bus", "U")
+GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI")
+GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc")
+VARIANT_KEYS = ("description", "params")
+FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
+              "bus": ("type", "description", "bus", "z_f", "trip"),
+              "line_outage": ("type", "description", "from_bus", "to_bus")}
+MACHINE_KEYS = ("H", "D", "xd_p", "dyr", "override", "loads")
+MACHINE_OVERRIDE_KEYS = ("bus", "H", "D", "xd_p")
+
+
+def check_keys(t: dict, allowed, file: str, where: str) -> None:
+    """Refuse a key the table does not define (a typo must not be ignored), naming the
+    closest valid one."""
+    import difflib
+
+    for key in t:
+        if key not in allowed:
+            near = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.5)
+            hint = f"; did you mean {near[0]!r}?" if near else f"; valid: {', '.join(allowed)}"
+            raise CaseError(f"unknown key{hint}", file=file,
+                            field=f"{where}.{key}" if where else str(key), value=t[key])
 
 
 def _table(doc, name, file) -> dict:
@@ -576,6 +630,7 @@ def _num(t, key, file, fieldname, default=None) -> float:
 
 def _read_gfl(t, k, file) -> GFL:
     w = f"gfl[{k}]"
+    check_keys(t, GFL_KEYS, file, w)
     return GFL(name=str(t.get("name", f"GFL{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
                P=_num(t, "P", file, f"{w}.P"), Q=_num(t, "Q", file, f"{w}.Q"),
                KP=_num(t, "KP", file, f"{w}.KP"), KI=_num(t, "KI", file, f"{w}.KI"))
@@ -583,6 +638,7 @@ def _read_gfl(t, k, file) -> GFL:
 
 def _read_gfm(t, k, file) -> GFM:
     w = f"gfm[{k}]"
+    check_keys(t, GFM_KEYS, file, w)
     has_vsg = "J" in t or "D" in t
     has_droop = "kp" in t or "wc" in t
     if has_vsg and has_droop:
@@ -607,6 +663,8 @@ def _read_fault(name, t, file, network) -> Fault:
     if not isinstance(t, dict):
         raise CaseError("must be a table", file=file, field=w, value=t)
     typ = t.get("type")
+    if typ in FAULT_KEYS:
+        check_keys(t, FAULT_KEYS[typ], file, w)
     if typ == "slack_voltage":
         return SlackVoltageSag(U_fault=_num(t, "U_fault", file, f"{w}.U_fault", 0.0), name=name)
     if typ == "bus":

@@ -92,6 +92,7 @@ def load(case: str, variant: Optional[str], sets: Optional[List[str]], gfm: str 
 
     A bare MATPOWER file (``.m``) is turned into a case with inverters at ``--gfm/--gfl``
     and machines elsewhere, as ``energyfn case new`` would write it."""
+    from .errors import ParameterError
     from .grid import load_case
 
     if case.endswith(".m"):
@@ -106,6 +107,9 @@ def load(case: str, variant: Optional[str], sets: Optional[List[str]], gfm: str 
             p.write_text(text)
             c = load_case(p)
     else:
+        if gfm or gfl:
+            raise ParameterError(f"--gfm/--gfl place inverters on a bare MATPOWER file; "
+                                 f"{case} is a case file (edit its [[gfm]]/[[gfl]] tables)")
         c = load_case(case)
     name = variant or c.default_variant
     if name:
@@ -136,25 +140,41 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
              gfl: str = typer.Option("", "--gfl", help="Comma list of GFL buses."),
              no_machines: bool = typer.Option(False, "--no-machines",
                                               help="Drop the other generators."),
-             out: str = typer.Option(..., "--out", help="The TOML file to write.")) -> None:
+             out: str = typer.Option(..., "--out", help="The TOML file to write."),
+             force: bool = typer.Option(False, "--force", help="Overwrite --out.")) -> None:
     """A complete, commented case file: inverters at the given buses (dispatch from the
     MATPOWER data), every other generator a classical machine."""
-    from .errors import EnergyfnError
+    from .errors import EnergyfnError, ParameterError
 
     try:
+        import tempfile
         from pathlib import Path
 
-        from .grid import load_case
-        from .grid import case_toml
+        from .grid import case_toml, load_case
+
+        from .outputs import writable_file
 
         text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines)
-        Path(out).write_text(text)
-        c = load_case(out)                      # it must load, power flow included
+        dest = writable_file(out)
+        if dest.exists() and not force:
+            raise ParameterError(f"--out {out} exists; pass --force to overwrite it")
+        # it must load (power flow included) before anything is written at --out
+        with tempfile.TemporaryDirectory() as d:
+            trial = Path(d) / dest.name
+            trial.write_text(text)
+            c = load_case(trial)
+        _write_text(dest, text)
     except EnergyfnError as exc:
         _fail(exc)
         return
     n_sg = sum(g.kind == "machine" for g in c.gfm)
     typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines")
+
+
+def _write_text(path, text: str) -> None:
+    from .outputs import write_text
+
+    write_text(path, text)
 
 
 def _finite(obj, path: str, found: list):
@@ -477,12 +497,18 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .simulate import Simulator, scenario
         from .simulate import simulate as run
 
-        c = load(case, variant, set_, gfm, gfl)
-        model = build_model(c)
+        from .outputs import writable_file
         from .simulate import SimOptions
 
+        for path in (out, plot_path):           # before the run, not after it
+            if path:
+                writable_file(path)
+        c = load(case, variant, set_, gfm, gfl)
+        model = build_model(c)
+        # one sampling for the CSV and the figure (0.5 ms in the first chunk), whichever
+        # is asked for: the CSV never depends on --plot
         opts = SimOptions(rtol=rtol, atol=atol,
-                          points_per_chunk=1000 if plot_path else 100)   # 0.5 ms for figures
+                          points_per_chunk=1000 if (plot_path or out) else 100)
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
                  with_energy=True, options=opts)
         if plot_path:
@@ -513,8 +539,9 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     if json_out:
         _emit_json(summary)
         return
+    vtc = "n/a" if tr.V_clear is None else f"{tr.V_clear:.4f}"
     typer.echo(f"{c.name}/{c.variant_name}: {fault} cleared at {tc} s -> {tr.outcome.value} "
-               f"({tr.message}); V(t_c) = {tr.V_clear:.4f}; {tr.t.size} samples to "
+               f"({tr.message}); V(t_c) = {vtc}; {tr.t.size} samples to "
                f"t = {tr.t[-1]:.3f} s" + (f"; CSV {out}" if out else "")
                + (f"; figure {plot_path}" if plot_path else ""))
 
@@ -547,6 +574,11 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         model = build_model(c)
         tcs = parse_range(tc_range)
         names = [f.strip() for f in faults.split(",") if f.strip()]
+        if not names:
+            from .errors import ParameterError
+
+            raise ParameterError(f"--faults: no fault named in {faults!r}; the case defines "
+                                 f"{sorted(c.faults)}")
         prog = _progress()
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
@@ -770,8 +802,41 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     print_optimize(c, objective, r)
 
 
-def main() -> None:  # pragma: no cover - entry point for python -m
-    app()
+def main() -> None:
+    """The ``energyfn`` command: the typer app, with failures to write the output itself
+    (stdout closed, /dev/full) reported as one line and exit status 2."""
+    if sys.stdout is None:                   # started with stdout closed (>&-)
+        _stdout_failed(OSError("standard output is closed"))
+    try:
+        app(prog_name="energyfn")
+    except SystemExit:
+        _flush_or_fail()
+        raise
+    except OSError as exc:
+        _stdout_failed(exc)
+
+
+def _flush_or_fail() -> None:
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, OSError) as exc:
+        _stdout_failed(exc)
+
+
+def _stdout_failed(exc: OSError) -> None:
+    import os
+
+    # stdout is unusable: point it at /dev/null so the interpreter's final flush is quiet
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+    try:
+        sys.stderr.write(f"energyfn: error: cannot write the output: "
+                         f"{getattr(exc, 'strerror', None) or exc}\n")
+    except OSError:
+        pass
+    sys.exit(2)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -44,6 +44,15 @@ class ParameterError(EnergyfnError, ValueError):
     """A parameter key or value given by the user is invalid."""
 
 
+class OutputError(EnergyfnError):
+    """An output file or folder cannot be written (exists as a file, read-only, full disk,
+    name too long): nothing is left half-written."""
+
+    def __init__(self, message: str, *, path: str | None = None):
+        self.path = path
+        super().__init__(f"{path}: {message}" if path else message)
+
+
 class ConvergenceError(EnergyfnError):
     """A Newton solve or optimisation did not converge."""
 

@@ -19,7 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .case import GFM, Case, read_case
+from .case import GFM, MACHINE_KEYS, MACHINE_OVERRIDE_KEYS, Case, check_keys, read_case
 from .errors import CaseError
 
 MACHINE_DEFAULTS = {"H": 4.0, "D": 1.0, "xd_p": 0.25}   # H s and D, x'_d p.u. on S_n
@@ -123,6 +123,7 @@ def with_machines(case: Case, spec: dict) -> Case:
     file = case.file
     net = case.network
     Sb = case.base.S_base
+    check_keys(spec, MACHINE_KEYS, file, "machines")
     gens = machine_generators(case)
     defaults = dict(MACHINE_DEFAULTS)
     for k in MACHINE_DEFAULTS:
@@ -142,6 +143,7 @@ def with_machines(case: Case, spec: dict) -> Case:
     for j, t in enumerate(spec.get("override", []) or []):
         if not isinstance(t, dict) or "bus" not in t:
             raise CaseError("each override needs a bus", file=file, field=f"machines.override[{j}]")
+        check_keys(t, MACHINE_OVERRIDE_KEYS, file, f"machines.override[{j}]")
         over.setdefault(int(t["bus"]), {}).update(
             {k: _pos(t[k], file, f"machines.override[{j}].{k}", allow_zero=(k == "D"))
              for k in MACHINE_DEFAULTS if k in t})
@@ -149,6 +151,12 @@ def with_machines(case: Case, spec: dict) -> Case:
     if loads not in ("powerflow", "unity"):
         raise CaseError("loads must be 'powerflow' or 'unity'", file=file,
                         field="machines.loads", value=loads)
+    terminals = {int(net.gen_bus[k]) for k in gens}
+    for j, t in enumerate(spec.get("override", []) or []):
+        if int(t["bus"]) not in terminals:   # (a .dyr may hold other buses' records)
+            raise CaseError(f"no machine at this bus (machines are the generators at "
+                            f"{sorted(terminals)})", file=file,
+                            field=f"machines.override[{j}].bus", value=t["bus"])
     pf, idx = power_flow(case, gens)
     V = pf.V
     # machine injections: the bus injection plus the bus load, shared by P at a bus
@@ -229,6 +237,9 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
         if b == sl:
             raise CaseError("the slack bus cannot hold an inverter", file=str(network),
                             field="--gfm/--gfl", value=b)
+        if not generator_dispatch(net, b)[3]:
+            raise CaseError("no in-service generator at this bus to replace by an inverter",
+                            file=str(network), field="--gfm/--gfl", value=b)
     if set(gfm) & set(gfl):
         raise CaseError("a bus cannot hold a GFM and a GFL", file=str(network),
                         field="--gfm/--gfl", value=sorted(set(gfm) & set(gfl)))

@@ -66,11 +66,16 @@ def _parse_bounds(model: Model, names: list[str], bounds: dict | None) -> tuple[
     lb = np.full(len(names), -np.inf)
     ub = np.full(len(names), np.inf)
     for key, (lo, hi) in (bounds or {}).items():
+        hit = False
         for i in model.param_index(key):
             nm = model.param_names[i]
             if nm in names:
                 k = names.index(nm)
                 lb[k], ub[k] = lo, hi
+                hit = True
+        if not hit:
+            raise ParameterError(f"--bounds {key}: not a varied parameter (--vary "
+                                 f"{','.join(names)}); a bound on it would be ignored")
     # no explicit bounds: one decade around the nominal for gains, +-50 % for set-points
     p0 = dict(zip(model.param_names, model.p0))
     for k, nm in enumerate(names):
@@ -170,7 +175,11 @@ def _parse_constraints(objective, constraints, t_clear, mu_min, n) -> tuple[list
         if c == "pll-bound":
             want_pll = True
         elif c.startswith("mu>="):
-            cons_mu.append(float(c[4:]))
+            try:
+                cons_mu.append(float(c[4:]))
+            except ValueError:
+                raise ParameterError(f"--constraint {c!r}: 'mu>=' needs a number, got "
+                                     f"{c[4:]!r}") from None
         elif c:
             raise ParameterError(f"unknown constraint {c!r}; use 'pll-bound' or 'mu>=X'")
     if (cons_mu or objective == "min-damping") and t_clear is None:

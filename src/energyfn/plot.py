@@ -23,8 +23,14 @@ def _save(plt, fig, path, title=""):
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        from .errors import OutputError
+
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path=str(path)) from None
+    finally:
+        plt.close(fig)
     return path
 
 

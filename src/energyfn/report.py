@@ -231,9 +231,10 @@ def case_info(c) -> dict:
                    "unit": "p.u."})
     faults = []
     for name, f in c.faults.items():
-        d = {"name": name, "type": type(f).__name__}
-        d.update({k: (str(v) if isinstance(v, complex) else v) for k, v in f.__dict__.items()
-                  if k != "name"})
+        # the TOML's own type names and a sentence, not Python class names or reprs
+        d = {"name": name, "type": f.kind, "description": f.describe()}
+        d.update({k: ([v.real, v.imag] if isinstance(v, complex) else v)
+                  for k, v in f.__dict__.items() if k != "name"})
         faults.append(d)
     return {"case": c.name, "variant": c.variant_name, "file": c.file,
             "description": c.description, "network": c.network.source,
@@ -273,10 +274,9 @@ def print_info(d) -> None:
     for p in d["parameters"]:
         t.add_row(p["key"], p["device"], str(p["bus"]), f"{p['value']:g}", p["unit"])
     con.print(t)
-    t = Table("fault (--fault)", "type", "data", title="Faults")
+    t = Table("fault (--fault)", "type", "what happens", title="Faults")
     for f in d["faults"]:
-        t.add_row(f["name"], f["type"], ", ".join(f"{k}={v}" for k, v in f.items()
-                                                  if k not in ("name", "type")))
+        t.add_row(f["name"], f["type"], f["description"])
     con.print(t)
     if d["variants"]:
         t = Table("variant (--variant)", "description", "overrides", title="Variants")

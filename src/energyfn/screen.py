@@ -59,13 +59,17 @@ class ResultTable:
         return pd.DataFrame(list(self.rows), columns=list(self.columns))
 
     def to_csv(self, path) -> None:
-        with open(path, "w", newline="") as fh:
+        from .outputs import write_atomic
+
+        def write(fh):
             w = csv.writer(fh)
             w.writerow(self.columns)
             for r in self.rows:
                 w.writerow(["" if r.get(c) is None else
                             (repr(r[c]) if isinstance(r[c], float) else r[c])
                             for c in self.columns])
+
+        write_atomic(path, write)
 
 
 ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "V_cr", "V_cr_source", "V_tc", "V_max",
@@ -292,31 +296,59 @@ class Store:
     row is committed as it arrives."""
 
     def __init__(self, folder: Path, meta: dict, resume: bool):
-        folder.mkdir(parents=True, exist_ok=True)
+        from .outputs import writable_dir
+
+        writable_dir(folder)
         self.path = folder / "results.sqlite"
         if self.path.exists() and not resume:
             raise ParameterError(f"{self.path} exists: pass --resume to continue that screen, "
                                  f"or choose another --out")
-        self.db = sqlite3.connect(self.path)
-        self.db.execute("CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT)")
-        self.db.execute("CREATE TABLE IF NOT EXISTS results (key TEXT PRIMARY KEY, row TEXT)")
-        self.db.execute("CREATE TABLE IF NOT EXISTS confirm (key TEXT PRIMARY KEY, row TEXT)")
-        old = dict(self.db.execute("SELECT k, v FROM meta").fetchall())
+        try:
+            self.db = sqlite3.connect(self.path)
+            self.db.execute("CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS results (key TEXT PRIMARY KEY, row TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS confirm (key TEXT PRIMARY KEY, row TEXT)")
+            old = dict(self.db.execute("SELECT k, v FROM meta").fetchall())
+        except sqlite3.Error as exc:
+            raise self._unreadable(exc) from None
         mj = json.dumps(meta, sort_keys=True)
         if old and old.get("meta") != mj:
             raise ParameterError(f"{self.path} holds a screen with other inputs ({old.get('meta')}); "
                                  f"choose another --out")
-        self.db.execute("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
-        self.db.commit()
+        self._write("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
+
+    def _unreadable(self, exc) -> ParameterError:
+        return ParameterError(f"{self.path}: not a readable screen store ({exc}); remove it to "
+                              f"start over, or choose another --out")
+
+    def _write(self, sql: str, args) -> None:
+        from .errors import OutputError
+
+        try:
+            self.db.execute(sql, args)
+            self.db.commit()
+        except sqlite3.DatabaseError as exc:
+            raise self._unreadable(exc) from None
+        except (sqlite3.OperationalError, OSError) as exc:
+            raise OutputError(f"cannot write: {exc}", path=str(self.path)) from None
 
     def done(self, table: str = "results") -> dict:
-        return {k: json.loads(v) for k, v in
-                self.db.execute(f"SELECT key, row FROM {table}").fetchall()}
+        try:
+            rows = self.db.execute(f"SELECT key, row FROM {table}").fetchall()
+        except sqlite3.Error as exc:
+            raise self._unreadable(exc) from None
+        out = {}
+        for k, v in rows:
+            try:
+                out[k] = json.loads(v)
+            except (TypeError, ValueError):
+                raise ParameterError(f"{self.path}: the stored row {k!r} of '{table}' is not "
+                                     f"valid JSON; remove the store to start over") from None
+        return out
 
     def put(self, key: str, row: dict, table: str = "results") -> None:
-        self.db.execute(f"INSERT OR IGNORE INTO {table} VALUES (?, ?)",
-                        (key, json.dumps(row, default=_jsonable)))
-        self.db.commit()
+        self._write(f"INSERT OR IGNORE INTO {table} VALUES (?, ?)",
+                    (key, json.dumps(row, default=_jsonable)))
 
     def close(self) -> None:
         self.db.close()

@@ -175,7 +175,10 @@ class Trajectory:
 
     @property
     def V_clear(self) -> float | None:
-        return None if self.V is None else float(self.V[self.i_clear])
+        """V at t_c; None without energy, or when the run ended (slipped) before t_c."""
+        if self.V is None or self.t[self.i_clear] < self.t_clear - 1e-9:
+            return None
+        return float(self.V[self.i_clear])
 
     def to_csv(self, path) -> None:
         cols = ["t", *self.state_names]
@@ -185,11 +188,15 @@ class Trajectory:
             if arr is not None:
                 cols.append(name)
                 data.append(arr)
-        with open(path, "w", newline="") as fh:
+        from .outputs import write_atomic
+
+        def write(fh):
             w = csv.writer(fh)
             w.writerow(cols)
             for row in zip(*data):
                 w.writerow([f"{v:.12g}" for v in row])
+
+        write_atomic(path, write)
 
 
 # --------------------------------------------------------------------------------------
@@ -251,6 +258,24 @@ class Simulator:
             raise NumericalError("IDAS returned non-finite states")
         return np.linspace(0, T, K + 1)[1:], xf.T
 
+    def _fault_on(self, sc: Scenario, t_clear: float, ts: list, xs: list):
+        """The fault-on segment from the pre-fault SEP (appended to ts, xs): one call for a
+        fault shorter than a post-fault chunk (as always), else in chunks that stop once an
+        angle has slipped (a fault of 1e6 s is one IDAS call no more). Returns (x(t_c) or
+        the last state, slipped)."""
+        o, iref, x = self.opt, sc.sep_pre.iref, sc.sep_pre.x.copy()
+        t0 = 0.0
+        for T in ([t_clear] if t_clear <= o.chunk else chunks(t_clear, o)):
+            if T <= 0:
+                break
+            tt, xx = self.integrate(x, T, sc.p_fault, iref, sc.net_fault, o.fault_points)
+            ts.append(t0 + tt)
+            xs.append(xx)
+            x, t0 = xx[-1], t0 + T
+            if o.stop_on_slip and _slipped(xx, sc.sep_post, self.model.N, o) and t0 < t_clear:
+                return x, True
+        return x, False
+
     # whole run ---------------------------------------------------------------------
     def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
             energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
@@ -267,12 +292,13 @@ class Simulator:
         x = sc.sep_pre.x.copy()
         status, msg = "success", ""
         try:
-            if t_clear > 0:
-                tt, xx = self.integrate(x, t_clear, sc.p_fault, iref, sc.net_fault, o.fault_points)
-                ts.append(tt)
-                xs.append(xx)
-                x = xx[-1]
+            x, slip_on = self._fault_on(sc, t_clear, ts, xs)
             i_clear = sum(a.size for a in ts) - 1
+            if slip_on:
+                return _finish(self, sc, np.concatenate(ts), np.vstack(xs), t_clear, i_clear,
+                               status, "an angle slipped by more than the slip angle during "
+                               f"the fault, before t_c = {t_clear:g} s", True, energy,
+                               with_energy, "reduced")
             state = {"x": x}
 
             def step(T):
@@ -321,16 +347,17 @@ def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: S
     return slipped, settled
 
 
-def chunks(total: float, o: SimOptions) -> list[float]:
-    """Post-fault chunk lengths: o.chunk twice, then growing geometrically to o.max_chunk."""
-    out, T, done = [], o.chunk, 0.0
+def chunks(total: float, o: SimOptions):
+    """Post-fault chunk lengths: o.chunk twice, then growing geometrically to o.max_chunk
+    (a generator: a horizon of 1e9 s costs nothing until it is integrated)."""
+    T, done, k = o.chunk, 0.0, 0
     while done < total - 1e-12:
         step = min(T, total - done)
-        out.append(step)
+        yield step
         done += step
-        if len(out) >= 2:
+        k += 1
+        if k >= 2:
             T = min(T * o.chunk_growth, o.max_chunk)
-    return out
 
 
 def _slipped(xx, sep, N, o) -> bool:

@@ -1,0 +1,143 @@
+"""Bad input, round 2 (issue: robustness): each gives exit 2, one line 'energyfn: error:'
+naming the file / field / value, no traceback, nothing half-written."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from energyfn.cli import app
+from helpers import MODELS
+
+runner = CliRunner()
+
+
+def _fails(args, *needles):
+    r = runner.invoke(app, args)
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("energyfn: error:"), r.output
+    assert "Traceback" not in r.output
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def _case(tmp_path, text: str, name="c.toml") -> str:
+    src = (MODELS / "ieee14_mixed.toml").read_text()
+    src = src.replace('network = "case14.m"', f'network = "{MODELS / "case14.m"}"')
+    p = tmp_path / name
+    p.write_text(text(src))
+    return str(p)
+
+
+def test_unknown_keys_are_refused_with_the_closest_name(tmp_path):
+    typo = _case(tmp_path, lambda s: s.replace("KP = 0.2", "Kp = 0.2", 1))
+    _fails(["sep", typo], "gfl[0].Kp", "did you mean 'KP'")
+    section = _case(tmp_path, lambda s: s + "\n[machine]\nH = 4\n", "d.toml")
+    _fails(["sep", section], "machine", "did you mean 'machines'")
+
+
+def _matpower(tmp_path, edit) -> str:
+    p = tmp_path / "net.m"
+    p.write_text(edit((MODELS / "case14.m").read_text()))
+    return str(p)
+
+
+def test_bad_matpower_data(tmp_path):
+    t7 = _matpower(tmp_path, lambda s: s.replace("\t2\t2\t21.7", "\t2\t7\t21.7", 1))
+    _fails(["sep", t7, "--gfm", "2"], "BUS_TYPE", "got 7")
+    neg = _matpower(tmp_path, lambda s: s.replace("\t1\t2\t0.01938", "\t1\t2\t-0.01938", 1))
+    _fails(["sep", neg, "--gfm", "2"], "BR_R", "negative resistance")
+    cut = _matpower(tmp_path, lambda s: s[:3000])
+    line = _fails(["sep", cut, "--gfm", "2"], "incomplete")
+    assert "AttributeError" not in line and "CaseFrames" not in line
+
+
+def test_options_that_would_be_ignored(tmp_path):
+    _fails(["sep", "ieee14_mixed", "--gfm", "3"], "bare MATPOWER")
+    _fails(["sep", str(MODELS / "case14.m"), "--gfm", "5"], "no in-service generator", "5")
+    _fails(["sep", "ieee14_mixed", "--set", "sg.H=5"], "no synchronous machines")
+    _fails(["optimize", "ieee14_mixed", "--objective", "max-cct", "--vary", "gfm.D",
+            "--bounds", "gfl.KP=0.1:1", "--no-verify"], "gfl.KP", "not a varied")
+    _fails(["optimize", "ieee14_mixed", "--objective", "max-mu", "--tc", "0.07",
+            "--constraint", "mu>=abc"], "mu>=abc")
+    _fails(["validate", "ieee14_mixed", "--faults", "", "--tc-range", "0.05:0.06:0.01"],
+           "--faults")
+    over = tmp_path / "o.toml"
+    src = (MODELS / "ieee39_mixed.toml").read_text().replace(
+        'network = "case39.m"', f'network = "{MODELS / "case39.m"}"')
+    assert "[[machines.override]]\nbus = 39\n" in src
+    over.write_text(src.replace("[[machines.override]]\nbus = 39\n",
+                                "[[machines.override]]\nbus = 4\n"))
+    _fails(["sep", str(over)], "machines.override[0].bus", "got 4")
+
+
+def test_case_new_does_not_overwrite(tmp_path):
+    out = tmp_path / "c.toml"
+    out.write_text("# mine\n")
+    _fails(["case", "new", str(MODELS / "case39.m"), "--gfm", "30", "--out", str(out)],
+           "exists", "--force")
+    assert out.read_text() == "# mine\n"
+    r = runner.invoke(app, ["case", "new", str(MODELS / "case39.m"), "--gfm", "30", "--out",
+                            str(out), "--force"])
+    assert r.exit_code == 0 and "[[gfm]]" in out.read_text()
+
+
+def test_outputs_that_cannot_be_written(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    _fails(["screen", "ieee14_mixed", "--contingencies", "bus4_fault", "--tc", "0.07",
+            "--out", str(f)], str(f), "not a folder")
+    _fails(["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.07", "--out",
+            str(f / "t.csv")], "t.csv")
+    _fails(["study", "paper", "--out", str(f / "study")], "study")
+    _fails(["case", "new", str(MODELS / "case39.m"), "--gfm", "30", "--out",
+            str(tmp_path / ("x" * 300 + ".toml"))], "longer than 255")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]      # nothing half-written
+
+
+def test_corrupted_store_on_resume(tmp_path):
+    out = tmp_path / "s"
+    args = ["screen", "ieee14_mixed", "--contingencies", "bus4_fault", "--tc", "0.07",
+            "--out", str(out)]
+    assert runner.invoke(app, args).exit_code == 0
+    import sqlite3
+
+    db = sqlite3.connect(out / "results.sqlite")
+    db.execute("UPDATE results SET row = '{not json'")
+    db.commit()
+    db.close()
+    _fails(args + ["--resume"], "not valid JSON")
+    (out / "results.sqlite").write_bytes(b"garbage" * 100)
+    _fails(args + ["--resume"], "not a readable screen store")
+
+
+def test_stdout_that_cannot_take_the_output():
+    """/dev/full (and a closed stdout): one line on stderr, exit 2."""
+    with open("/dev/full", "w") as full:
+        r = subprocess.run([sys.executable, "-m", "energyfn", "sep", "ieee14_mixed"],
+                           stdout=full, stderr=subprocess.PIPE, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().startswith("energyfn: error: cannot write the output")
+    r = subprocess.run([sys.executable, "-m", "energyfn", "sep", "ieee14_mixed"],
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                       close_fds=True, preexec_fn=lambda: __import__("os").close(1))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_absurd_times_end_cleanly():
+    """--tc 1e6: the fault-on run stops at the slip (no raw IDAS error); --t-end 1e9: the
+    horizon's chunks are made as they are integrated (no list of 1e8 chunks)."""
+    r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "1e6",
+                            "--t-end", "2e6", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["outcome"] == "pole_slip" and d["V_tc"] is None and "IDA" not in d["message"]
+    from energyfn.simulate import SimOptions, chunks
+
+    g = chunks(1e9, SimOptions())
+    assert next(g) == 0.5 and not isinstance(g, list)
