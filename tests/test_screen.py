@@ -1,6 +1,7 @@
 """Batch assessment and contingency screening: assess_many vs per-point assess, resume after
 an interruption, 1 vs 2 Dask workers, the V_cr cache."""
 
+import importlib
 import subprocess
 import sys
 
@@ -89,10 +90,26 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
     assert (tmp_path / "ref" / "ranking.csv").read_text().count("\n") == 12
 
 
-def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path):
+def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
+    screen_mod = importlib.import_module("energyfn.screen")
+
     conts, _ = contingency_list(case1, "bus-faults")
     conts = conts[:6]
     a = screen(case1, conts, tmp_path / "w1", t_clear=0.07)
+    monkeypatch.setattr(screen_mod, "DASK_OVERHEAD", 0.0)     # force the cluster
     b = screen(case1, conts, tmp_path / "w2", t_clear=0.07, workers=2)
     assert _strip(a.ranking.rows) == _strip(b.ranking.rows)
+
+
+def test_a_short_list_stays_in_process(case1, tmp_path, monkeypatch):
+    """Six contingencies take well under the cluster's start-up: no processes are started."""
+    screen_mod = importlib.import_module("energyfn.screen")
+
+    def no_cluster(*a, **k):
+        raise AssertionError("a LocalCluster was started for a short list")
+
+    monkeypatch.setattr(screen_mod, "_run_dask", no_cluster)
+    conts, _ = contingency_list(case1, "bus-faults")
+    r = screen(case1, conts[:6], tmp_path / "w", t_clear=0.07, workers=2)
+    assert len(r.ranking) == 6

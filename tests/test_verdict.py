@@ -43,7 +43,9 @@ def test_long_fault_is_unstable_although_V_tc_is_low(model1):
     yet the trajectory left the estimate long before: unstable, and the simulation agrees."""
     for crit in ("cuep", "pebs", "uep", "min"):
         a = energyfn.assess(model1, "ug_sag", 0.28, simulate=True, criterion=crit)
-        assert a.V_tc < 0 and a.mu > 1                       # what the old verdict used
+        # what the old verdict used: mu of eq. (41) from V(t_c) alone says "very secure"
+        assert a.V_tc < 0 and energyfn.stability_index(a.V_tc, a.V_cr) > 1
+        assert a.mu is None and any("not a margin" in m for m in a.messages)
         assert a.V_max > a.V_cr and a.t_exit < 0.1
         assert a.predicted == "unstable" and a.simulated == "pole_slip"
 

@@ -105,6 +105,11 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
     V_max = max(fa.V_max(t_clear), V_tc)
     mu = stability_index(V_tc, fa.V_cr) if fa.certified else None
+    exited = fa.exit is not None and fa.exit.t is not None and fa.exit.t <= t_clear
+    if exited:
+        # after an exit V(t_c) says nothing (it can be far below V_cr after a slip): the
+        # margin is the exit, not (V_cr - V(t_c)) / V_cr
+        mu = None
     ev = fa.predicted(t_clear)
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
     if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
@@ -121,6 +126,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         traj = sim.run(sc, t_clear, t_end, energy=E)
         outcome = traj.outcome.value
     msgs = list(fa.messages) + ([conf.message] if conf else [])
+    if exited:
+        msgs.append(f"mu is not a margin here: the fault-on trajectory left the estimate at "
+                    f"{fa.exit.t:.4g} s ({fa.exit.message}), before t_c")
     ex = fa.exit
     return Assessment(V_tc=V_tc, V_max=V_max, V_cr=fa.V_cr, mu=mu, energy_verdict=ev,
                       predicted=predicted, basis=basis, simulated=outcome, t_clear=t_clear,

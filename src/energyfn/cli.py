@@ -311,8 +311,10 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         gfm: str = GfmOpt, gfl: str = GflOpt,
         criterion: str = typer.Option("uep", "--criterion",
                                       help="uep (closest-UEP candidate, the paper's tables), "
-                                           "min (eq. 39 literally: the lower candidate) or "
-                                           "cuep (the controlling UEP of --fault)."),
+                                           "min (eq. 39 literally: the lower candidate), "
+                                           "cuep (the controlling UEP of --fault) or pebs "
+                                           "(the potential energy at the exit point of "
+                                           "--fault)."),
         fault: Optional[str] = typer.Option(None, "--fault", "-f",
                                             help="A fault of the case: adds its controlling "
                                                  "UEP (criterion cuep)."),
@@ -747,8 +749,8 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         _fail(exc)
         return
     if json_out:
-        d = s.to_dict()
-        _emit_json(d)
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "fault": fault, "t_clear": tc, "params": params, **s.to_dict()})
         return
     from .report import print_sensitivity
 
@@ -794,8 +796,12 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         return
     if json_out:
         d = r.to_dict()
-        _emit_json({k: d[k] for k in ("status", "objective", "params", "before", "after",
-                                      "iterations", "history", "kkt", "message")})
+        _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "objective_name": objective, "vary": vary, "faults": fault or ["ug_sag"],
+                    "t_clear": tc, "constraints": list(constraint or ()),
+                    "criterion": "uep (energy alone, as it is differentiated)",
+                    **{k: d[k] for k in ("status", "objective", "params", "before", "after",
+                                         "iterations", "history", "kkt", "message")}})
         return
     from .report import print_optimize
 

@@ -101,8 +101,10 @@ def print_assessment(case, fault_name, a) -> None:
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: fault [bold]{fault_name}[/bold] "
               f"cleared at t_c = {a.t_clear} s")
     src = f"{a.criterion}, {a.source}" if a.source and a.source != a.criterion else a.criterion
+    mu = fmt(a.mu) if a.mu is not None or a.t_exit is None or a.t_exit > a.t_clear else \
+        f"n/a (exited at {a.t_exit:.4f} s)"
     con.print(f"  V(t_c) = {fmt(a.V_tc)}   max V on [0, t_c] = {fmt(a.V_max)}   "
-              f"V_cr = {fmt(a.V_cr)} ({src})   mu = {fmt(a.mu)}", soft_wrap=True)
+              f"V_cr = {fmt(a.V_cr)} ({src})   mu = {mu}", soft_wrap=True)
     ex = "none found" if a.t_exit is None else f"{a.t_exit:.4f} s ({a.exit_reason})"
     con.print(f"  first exit (energy CCT): {ex}   energy verdict: {a.energy_verdict}",
               soft_wrap=True)
@@ -121,7 +123,7 @@ def print_cct(case, fault_name, r) -> None:
               f"simulations)", soft_wrap=True)
     if r.criterion:
         vc = "n/a (uncertified)" if r.V_cr is None else f"{r.V_cr:.4f} ({r.V_cr_source})"
-        con.print(f"  by energy ({r.criterion}, first exit: {r.exit_reason}): "
+        con.print(f"  by energy ({r.criterion}, first exit: {r.exit_reason or 'none found'}): "
                   f"{fmt(r.cct_energy)}   V_cr = {vc}   confirmed: {fmt(r.cct_confirmed)}   "
                   f"ratio energy/simulation: {'n/a' if r.ratio is None else f'{r.ratio:.3f}'}",
                   soft_wrap=True)
@@ -191,8 +193,9 @@ def print_optimize(case, objective, r) -> None:
         f = lambda v, d=4: "n/a" if v is None else f"{v:.{d}f}"  # noqa: E731
         for lab, d in (("before", r.before), ("after", r.after)):
             first = next(iter(d["faults"].values()), {})
+            sim = first.get("simulated")
             t.add_row(lab, f(d.get("mu")), f(d.get("V_cr")), f(d.get("cct_energy")),
-                      f(d.get("cct_simulation")), str(first.get("simulated")))
+                      f(d.get("cct_simulation")), "n/a (no t_c)" if sim is None else str(sim))
         con.print(t)
     if r.message:
         con.print(f"[yellow]note:[/yellow] {r.message}")

@@ -406,22 +406,51 @@ def _margin(r: dict, t_clear) -> float:
     return m
 
 
+# measured on this 2-core machine: a 2-worker LocalCluster starts in 0.7 s and each worker's
+# first task pays 0.7 s more (imports, model build); benchmarks/bench_screen.py
+DASK_OVERHEAD = 1.4         # s
+
+
 def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
     """Run ``fn(*task)`` for every task; ``on_result(task, result)`` in the calling process,
-    as results arrive. In-process for one worker, else on Dask."""
+    as results arrive. On a given ``scheduler`` always on Dask; with ``workers > 1`` the
+    first two tasks run in-process and the rest go to a LocalCluster only if their
+    estimated in-process time (the second task's) exceeds what the cluster would save:
+    remaining x t > DASK_OVERHEAD x workers / (workers - 1)."""
+    import time
+
     if not tasks:
         return
-    if workers <= 1 and scheduler is None:
-        for t in tasks:
-            on_result(t, fn(*t))
-        return
-    from dask.distributed import Client, LocalCluster, as_completed
+    tasks = list(tasks)
+    if scheduler is None:
+        k = 0
+        while k < len(tasks):
+            t0 = time.perf_counter()
+            on_result(tasks[k], fn(*tasks[k]))
+            k += 1
+            rest = len(tasks) - k
+            if workers > 1 and k >= 2 and rest * (time.perf_counter() - t0) > \
+                    DASK_OVERHEAD * workers / (workers - 1):
+                break
+        tasks = tasks[k:]
+        if not tasks:
+            return
+    _run_dask(fn, tasks, workers, scheduler, on_result, chunk)
+
+
+def _run_dask(fn, tasks, workers, scheduler, on_result, chunk):
+    import logging
+    import warnings
+
+    from dask.distributed import LocalCluster, as_completed
 
     cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-    client = Client(scheduler if scheduler is not None else cluster)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # Dask's start-up notes are not ours
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        client = _client(scheduler if scheduler is not None else cluster)
     try:
         groups = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
         futs = {client.submit(_run_chunk, fn, g, pure=False, retries=2): g for g in groups}
@@ -432,6 +461,23 @@ def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int =
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+SCHEDULER_TIMEOUT = "10s"
+
+
+def _client(address):
+    """A Dask client; an unreachable scheduler is a ParameterError naming it, after
+    SCHEDULER_TIMEOUT rather than Dask's default."""
+    from dask.distributed import Client
+
+    if not isinstance(address, str):
+        return Client(address)
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError(f"--scheduler {address}: cannot connect within "
+                             f"{SCHEDULER_TIMEOUT} ({type(exc).__name__})") from None
 
 
 def _run_chunk(fn, group):
@@ -463,6 +509,8 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         spec = ",".join(c.name for c in conts)
     meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
             "contingencies": spec, "t_clear": t_clear, "criterion": criterion}
+    if scheduler is not None:               # before the store: a failed connection must
+        _client(scheduler).close()          # not leave an empty store behind
     store = Store(Path(out), meta, resume)
     try:
         done = store.done()
