@@ -79,10 +79,8 @@ def plot_trajectories(trajs, path, labels=None, V_cr=None, title="", *, candidat
     for (lab, v), ls in zip(cands.items(), ("--", "-.", ":")):
         if v is not None:
             axes[-1].axhline(v, ls=ls, color="brown", lw=0.9, label=f"{lab} = {v:.3f}")
-    axes[-1].set_xlabel("t (s)")
+    _time_axis(axes[-1], trajs)
     axes[-1].set_ylabel("V (p.u.)")
-    tmax = max(min(tr.t[-1], 5.0) for tr in trajs)
-    axes[-1].set_xlim(0, tmax)
     Vs = [v for cut, v in shown if not cut] or [v for _, v in shown]
     if Vs:
         top = max([np.nanmax(v) for v in Vs] + [v for v in cands.values() if v is not None])
@@ -92,6 +90,27 @@ def plot_trajectories(trajs, path, labels=None, V_cr=None, title="", *, candidat
     axes[-1].legend(fontsize=6)
     axes[0].legend(fontsize=6)
     return _save(plt, fig, path, title)
+
+
+def _time_axis(ax, trajs) -> None:
+    """The whole run, linear up to a few clearing times (the fault-on part and the first
+    swing readable) and logarithmic beyond (the settling tail to the end of the run)."""
+    tmax = max(tr.t[-1] for tr in trajs)
+    lin = max(4 * max(tr.t_clear for tr in trajs), 0.5)
+    ax.set_xlim(0, tmax)
+    if tmax > 2 * lin:
+        from matplotlib.ticker import FixedLocator, NullLocator
+
+        ax.set_xscale("symlog", linthresh=lin, linscale=1.5)
+        ax.axvline(lin, color="0.85", lw=0.6, zorder=0)
+        ticks = [0, lin / 2, lin] + [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500)
+                                     if lin < t < tmax] + [round(tmax, 1)]
+        ax.xaxis.set_major_locator(FixedLocator(ticks))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.set_xticklabels([f"{t:g}" for t in ticks], fontsize=7)
+        ax.set_xlabel(f"t (s), log beyond {lin:g} s")
+    else:
+        ax.set_xlabel("t (s)")
 
 
 def plot_time_series(trajs, path, labels, title=""):
@@ -160,9 +179,11 @@ def plot_sweep(x, ys: dict, path, xlabel, title="", *, logx=False, symlog=(), vl
             ax.set_yscale("symlog", linthresh=lin)
             ax.axhline(0, color="k", lw=0.7)
         if (~ok).any():
-            lo = ax.get_ylim()[0]
-            ax.plot(x[~ok], np.full((~ok).sum(), lo), "x", color="grey", ms=7,
-                    label="no certificate", clip_on=False)
+            # shaded spans, not marks that sit on the axis like data points
+            half = np.diff(x).min() / 2 if x.size > 1 else 0.5
+            for k, xi in enumerate(x[~ok]):
+                ax.axvspan(xi - half, xi + half, color="grey", alpha=0.18, lw=0,
+                           label="no certificate" if k == 0 else None)
             ax.legend(fontsize=7)
         for vl, vx in (vlines or {}).items():
             ax.axvline(vx, ls="--", color="brown", lw=0.8, label=vl)
@@ -176,8 +197,10 @@ def plot_sweep(x, ys: dict, path, xlabel, title="", *, logx=False, symlog=(), vl
 
 
 def plot_overlay(trajs, path, labels, title=""):
-    """One panel per inverter, every run overlaid (the paper's Fig. 10 style); angles are
-    wrapped to (-pi, pi] so that runs that keep slipping stay readable."""
+    """One panel per inverter, every run overlaid (the paper's Fig. 10 style): the angle's
+    departure from its pre-fault value in turns of 2 pi, not wrapped, so a run that keeps
+    slipping climbs one step per pole slip and a run that settles at a shifted equilibrium
+    stays at a whole number of turns (wrapped angles over 10 s read as moire)."""
     plt = _plt()
     trajs = list(trajs)
     N = min(len(tr.state_names) // 2 for tr in trajs)
@@ -185,40 +208,52 @@ def plot_overlay(trajs, path, labels, title=""):
     for i in range(N):
         ax = axes[i, 0]
         for tr, lab in zip(trajs, labels):
-            w = np.angle(np.exp(1j * tr.x[:, i]))
-            ax.plot(tr.t, w, lw=0.8, label=f"{lab}: {_short(tr.state_names[i])} "
-                                            f"({tr.outcome.value})")
+            turns = (tr.x[:, i] - tr.x[0, i]) / (2 * np.pi)
+            ax.plot(tr.t, turns, lw=0.9, label=f"{lab}: {_short(tr.state_names[i])} "
+                                                f"({tr.outcome.value})")
         ax.axvline(trajs[0].t_clear, ls=":", color="grey", lw=0.7)
-        ax.set_ylim(-np.pi, np.pi)
-        ax.set_ylabel(f"inverter {i + 1}\nangle (rad, wrapped)", fontsize=8)
-        ax.legend(fontsize=6, loc="upper right")
-    axes[-1, 0].set_xlabel("t (s)")
+        ax.axhline(0, color="0.6", lw=0.5)
+        ax.set_ylabel(f"inverter {i + 1}\nδ − δ(0) (turns)", fontsize=8)
+        ax.legend(fontsize=6, loc="best")
+        ax.grid(alpha=0.25)
+    _time_axis(axes[-1, 0], trajs)
     return _save(plt, fig, path, title)
 
 
 def plot_margins(table, path, title=""):
-    """Horizontal bars of the screening margins, least secure at the top; uncertified rows
-    drawn as hatched 'no certificate' bars."""
+    """Horizontal bars of the screening margins, least secure at the top. A contingency
+    whose trajectory never exits has no finite margin: it is drawn as an arrow past the
+    largest finite bar (never as a bar of made-up length); an uncertified one as a hatched
+    stub; a legend names every colour."""
+    from matplotlib.patches import Patch
+
     plt = _plt()
     rows = list(table.rows)
     names = [r["contingency"] for r in rows]
     vals = [r["margin"] for r in rows]
     finite = [v for v in vals if v is not None and np.isfinite(v)]
-    lo = min(finite + [0.0])
-    hi = max(finite + [1.0])
-    fig, ax = plt.subplots(figsize=(7, 0.28 * len(rows) + 1.2))
+    lo, hi = min(finite + [0.0]), max(finite + [0.1])
+    fig, ax = plt.subplots(figsize=(9, 0.28 * len(rows) + 1.6))
     y = np.arange(len(rows))[::-1]
+    stub = 0.06 * (hi - lo)
     for yi, r, v in zip(y, rows, vals):
-        if v is None:
-            ax.barh(yi, lo if lo < 0 else -0.1, color="white", edgecolor="grey", hatch="//")
-            ax.text(0, yi, " no certificate", va="center", fontsize=7, color="grey")
-        elif not np.isfinite(v):
-            ax.barh(yi, hi, color="tab:green", alpha=0.35)
-            ax.text(hi, yi, " no exit", va="center", fontsize=7, color="grey")
-        else:
+        note = r.get("margin_note")
+        if v is not None and np.isfinite(v):
             ax.barh(yi, v, color="tab:red" if r["predicted"] == "unstable" else "tab:green")
+        elif note == "no exit" or (v is not None and v == np.inf):
+            ax.annotate("", xy=(hi + 2 * stub, yi), xytext=(0, yi),
+                        arrowprops=dict(arrowstyle="->", color="tab:blue", lw=1.2))
+        else:
+            ax.barh(yi, -stub, color="white", edgecolor="grey", hatch="//")
     ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlim(min(lo, -stub) - stub, hi + 3 * stub)
     ax.set_yticks(y)
     ax.set_yticklabels(names, fontsize=7)
-    ax.set_xlabel("margin: (t_exit − t_c)/t_c at t_c, or the energy CCT (s)")
+    ax.set_xlabel("margin: (t_exit − t_c)/t_c at t_c, or the confirmed CCT (s)")
+    ax.legend(handles=[Patch(color="tab:green", label="stable"),
+                       Patch(color="tab:red", label="unstable"),
+                       Patch(color="tab:blue", label="no exit found (margin beyond the axis)"),
+                       Patch(facecolor="white", edgecolor="grey", hatch="//",
+                             label="no certificate")], fontsize=7, loc="upper left",
+              bbox_to_anchor=(1.01, 1.0), frameon=False)
     return _save(plt, fig, path, title)
