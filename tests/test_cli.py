@@ -230,6 +230,10 @@ def _documented_keys(command):
     (["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--t-end", "1",
       "--json"], "simulate"),
     (["check", "ieee9_mixed", "--points", "5", "--json"], "check"),
+    (["sensitivity", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.07", "--json"],
+     "sensitivity"),
+    (["optimize", "ieee14_mixed", "--objective", "max-margin", "--vary", "gfl.KP",
+      "--no-verify", "--json"], "optimize"),
 ])
 def test_json_keys_are_the_documented_ones(argv, command):
     r = runner.invoke(app, argv)

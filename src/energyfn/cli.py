@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from .conventions import CRITERIA, DEFAULT_CRITERION
+from .conventions import ENERGY_FUNCTION, CRITERIA, DEFAULT_CRITERION
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
@@ -354,7 +354,8 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         return
     if json_out:
         d = ce.to_dict(model.state_names)
-        d = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_), **d}
+        d = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+             "energy_function": ENERGY_FUNCTION, **d}
         if fa is not None:
             N = model.N
             cu = fa.cuep
@@ -418,6 +419,7 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "fault": fault, **a.to_dict(),
                     "candidates": {
                         "V_uep": a.critical.V_uep if a.critical else None,
@@ -463,6 +465,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "fault": fault, **r.to_dict()})
         return
     from .report import print_cct
@@ -592,6 +595,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "faults": names, "t_clear": [float(t) for t in tcs], **v.to_dict()})
         return
     from .report import print_validation
@@ -658,6 +662,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "contingencies": contingencies, "t_clear": tc, "criterion": criterion,
                     **r.to_dict()})
         return
@@ -750,6 +755,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "fault": fault, "t_clear": tc, "params": params, **s.to_dict()})
         return
     from .report import print_sensitivity
@@ -797,6 +803,7 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     if json_out:
         d = r.to_dict()
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
+                    "energy_function": ENERGY_FUNCTION,
                     "objective_name": objective, "vary": vary, "faults": fault or ["ug_sag"],
                     "t_clear": tc, "constraints": list(constraint or ()),
                     "criterion": "uep (energy alone, as it is differentiated)",
