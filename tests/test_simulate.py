@@ -178,3 +178,16 @@ def test_inlined_mx_ode_equals_the_sx_expansion(monkeypatch):
         runs.append(S.Simulator(m).run(sc, 0.07, 5.0, with_energy=False))
     a, b = runs
     assert a.t.shape == b.t.shape and np.max(np.abs(a.x - b.x)) < 1e-6
+
+
+def test_the_horizon_means_what_it_says():
+    """energyfn.simulate integrates t_end exactly and says the run was still decaying;
+    the verdict's Simulator extends it (up to 4 t_end) and says so, with the slowest mode."""
+    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    tr = energyfn.simulate(m, "bus16_fault", 0.03, 10.0)
+    assert tr.t[-1] == pytest.approx(10.0) and "still decaying at t_end = 10 s" in tr.message
+    sc = scenario(m, "bus16_fault")
+    ext = Simulator(m).run(sc, 0.03, 10.0, with_energy=False)
+    sigma = -np.max(sc.sep_post.eigenvalues.real)
+    assert ext.t[-1] > 10.0 and f"extended to {ext.t[-1]:.3g} s" in ext.message
+    assert f"sigma = {sigma:.3g}" in ext.message

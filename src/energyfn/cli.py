@@ -512,7 +512,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         model = build_model(c)
         # one sampling for the CSV and the figure (0.5 ms in the first chunk), whichever
         # is asked for: the CSV never depends on --plot
-        opts = SimOptions(rtol=rtol, atol=atol,
+        opts = SimOptions(rtol=rtol, atol=atol, extend=1.0,      # --t-end means t_end
                           points_per_chunk=1000 if (plot_path or out) else 100)
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
                  with_energy=True, options=opts)

@@ -60,6 +60,8 @@ class SimOptions:
     slip_angle: float = 2 * np.pi   # |delta - delta^s| beyond which a run has slipped a pole
     #                                 (a swing past pi that turns back is not a slip)
     extend: float = 4.0             # a run still decaying at t_end goes on up to extend*t_end
+    #                                 (the verdict's runs; energyfn.simulate and the simulate
+    #                                 command integrate t_end exactly: extend=1)
     settle_tol: float = 1e-4        # |omega| below which a run counts as settled
     settle_angle: float = 1e-3      # |delta - delta^s| below which a run counts as settled
     stop_on_settle: bool = True     # end a run early once a whole chunk has settled
@@ -316,7 +318,7 @@ class Simulator:
         t = np.concatenate(ts)
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
-                       with_energy, "reduced", settled_early=settled)
+                       with_energy, "reduced", settled_early=settled, t_end=t_end)
 
 
 def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
@@ -382,8 +384,20 @@ def _settled(xx, sep, N, o) -> bool:
                 and np.max(np.abs(xx[:, :N] - sep.delta)) < o.settle_angle)
 
 
+def _horizon_note(sc, t, t_end, settled, slipped) -> str:
+    """What the horizon did: extended past t_end (and why), or reached while still moving."""
+    if t_end is None or settled or slipped or t.size == 0:
+        return ""
+    sigma = -float(np.max(sc.sep_post.eigenvalues.real))
+    why = f"slowest mode of the post-fault SEP sigma = {sigma:.3g} 1/s (1/sigma = " \
+          f"{1 / sigma:.3g} s)" if sigma > 0 else "no decaying mode"
+    if t[-1] > t_end + 1e-9:
+        return f"extended to {t[-1]:.3g} s: still decaying at t_end = {t_end:g} s; {why}"
+    return f"still decaying at t_end = {t_end:g} s ({why}): a longer horizon shows it settle"
+
+
 def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy, with_energy,
-            formulation, extra=None, settled_early=False) -> Trajectory:
+            formulation, extra=None, settled_early=False, t_end=None) -> Trajectory:
     m, o = sim.model, sim.opt
     if status != "success":
         outcome = Outcome.integration_failed
@@ -396,12 +410,15 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
         E = energy or energy_function(m, sc.sep_post)
         V, lam, rmax = energy_along(E, X)
         wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
+    note = "" if status != "success" or outcome is Outcome.pole_slip else \
+        _horizon_note(sc, t, t_end, settled_early, slipped_early)
     if not msg:
         msg = {Outcome.returned_to_sep: "returned to the pre-fault SEP",
                Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
                Outcome.pole_slip: "an angle slipped by more than the slip angle (2 pi)",
                Outcome.sustained_oscillation: "no convergence within the horizon",
                Outcome.integration_failed: "integration failed"}[outcome]
+    msg = f"{msg}; {note}" if note else msg
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
                       V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
@@ -642,7 +659,7 @@ class _NetworkDAE:
         return _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
                                                       and status == "success" else None},
-                       settled_early=settled)
+                       settled_early=settled, t_end=t_end)
 
 
 def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30.0, *,
@@ -653,6 +670,9 @@ def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30
 
     ``with_energy=True`` adds V, lambda_min(M) and r_max along the trajectory (costly on
     large systems: only when asked)."""
-    sim = simulator or Simulator(model, formulation, pll, options)
+    # t_end means what it says here (no extension unless options ask for it); extending a
+    # still-decaying run to reach a decision is the verdict's job (cct, validate, confirm)
+    sim = simulator or Simulator(model, formulation, pll,
+                                 options or SimOptions(extend=1.0))
     sc = scenario(model, fault, sep)
     return sim.run(sc, t_clear, t_end, with_energy=with_energy)
