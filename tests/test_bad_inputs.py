@@ -141,3 +141,28 @@ def test_absurd_times_end_cleanly():
 
     g = chunks(1e9, SimOptions())
     assert next(g) == 0.5 and not isinstance(g, list)
+
+
+def test_any_bus_fault_by_name_in_every_command():
+    """The names screen gives contingencies work in every command; bad ones are named."""
+    from energyfn.faults import BusFault
+    from energyfn.simulate import resolve_fault
+
+    import energyfn
+
+    m = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
+    assert resolve_fault(m, "bus7") == BusFault(7, 0j, name="bus7")
+    assert resolve_fault(m, "bus2") == BusFault(2, 0.01j, name="bus2")      # a GFL bus
+    assert resolve_fault(m, "fault4_trip4-5") == BusFault(4, 0j, name="fault4_trip4-5",
+                                                          trip=(4, 5))
+    assert resolve_fault(m, "bus7:z=0.001+0.02j").z_f == complex(0.001, 0.02)
+    for argv in (["cct", "ieee14_mixed", "--fault", "bus7", "--json"],
+                 ["assess", "ieee14_mixed", "--fault", "fault4_trip4-5", "--tc", "0.05",
+                  "--json"]):
+        r = runner.invoke(app, argv)
+        assert r.exit_code == 0, r.output
+    _fails(["cct", "ieee14_mixed", "--fault", "bus3"], "not assessable")
+    _fails(["cct", "ieee14_mixed", "--fault", "bus99"], "no bus 99")
+    _fails(["cct", "ieee14_mixed", "--fault", "fault4_trip7-8"], "an end of the tripped")
+    _fails(["cct", "ieee14_mixed", "--fault", "bus7:z=abc"], "complex impedance")
+    _fails(["cct", "ieee14_mixed", "--fault", "nope"], "busN")

@@ -120,18 +120,15 @@ class Contingency:
     fault: Fault
 
 
-DEVICE_ZF = 0.01j     # a bolted fault cannot ground an inverter's own terminal
-
-
 def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contingency], list[str]]:
     """``bus-faults`` | ``line-trips`` | comma list of the case's fault names.
 
     Faults are bolted (``z_f``), except at a bus that holds an inverter, where z_f = j0.01
     p.u. (a bolted fault there would short the inverter's own terminal). Returns the
     contingencies and notes (trips that island a bus are skipped, device buses noted)."""
-    from .network import build_ybus
-    from .faults import LineOutage
     from .errors import NetworkError
+    from .faults import LineOutage
+    from .network import DEVICE_ZF, build_ybus, device_zf, fault_by_name
 
     net = case.network
     dev = {d.bus for d in (*case.gfl, *case.gfm)}
@@ -145,7 +142,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
         "current limit") + ")" for g in sorted(case.gfm, key=lambda g: g.bus)]
 
     def zf(bus):
-        return DEVICE_ZF if (bus in dev and z_f == 0) else z_f
+        return device_zf(case, bus, z_f)
 
     if spec == "bus-faults":
         notes = [f"bus {b} holds a GFL inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
@@ -176,11 +173,13 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
                                 f"not assessable (an ideal voltage source holds the bus)"]
                                if ideal else [])
     names = [s.strip() for s in spec.split(",") if s.strip()]
-    unknown = [n for n in names if n not in case.faults]
+    found = {n: case.faults.get(n) or fault_by_name(case, n) for n in names}
+    unknown = [n for n, f in found.items() if f is None]
     if unknown or not names:
-        raise ParameterError(f"--contingencies: use bus-faults, line-trips or fault names of "
-                             f"the case ({sorted(case.faults)}); unknown: {unknown or spec!r}")
-    return [Contingency(n, case.faults[n]) for n in names], []
+        raise ParameterError(f"--contingencies: use bus-faults, line-trips, fault names of "
+                             f"the case ({sorted(case.faults)}) or busN / faultN_tripA-B; "
+                             f"unknown: {unknown or spec!r}")
+    return [Contingency(n, found[n]) for n in names], []
 
 
 # --------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from .equilibria import Equilibrium, find_sep, solve_equilibrium
 from .errors import ConvergenceError, NumericalError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 from .model import Model, lru_memo
-from .network import build_ybus, post_fault_fault, reduce
+from .network import fault_by_name, build_ybus, post_fault_fault, reduce
 
 
 class Outcome(str, Enum):
@@ -109,13 +109,18 @@ class Scenario:
 
 
 def resolve_fault(model: Model, fault: Fault | str) -> Fault:
-    """A fault object, or the name of one of the case's faults."""
+    """A fault object, the name of one of the case's faults, or a contingency name as
+    ``energyfn screen`` gives them (``bus7``, ``fault4_trip4-5``, ``bus7:z=0.01j``)."""
     if isinstance(fault, str):
         faults = model.case.faults
-        if fault not in faults:
+        if fault in faults:
+            return faults[fault]
+        named = fault_by_name(model.case, fault)
+        if named is None:
             raise ParameterError(f"{model.case.file}: unknown fault {fault!r}; the case "
-                                 f"defines {sorted(faults)}")
-        return faults[fault]
+                                 f"defines {sorted(faults)}, and any busN, "
+                                 f"faultN_tripA-B (optionally :z=0.01j) works")
+        return named
     return fault
 
 
