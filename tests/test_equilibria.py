@@ -117,3 +117,38 @@ def test_table_II_changes_between_variants():
         ours = d[v] - d["case1"]
         paper = np.array(TABLE_II[v]) - np.array(TABLE_II["case1"])
         assert np.max(np.abs(ours - paper)) < 0.005, (v, ours, paper)
+
+
+def test_undamped_machines_are_marginal_not_refused(tmp_path):
+    """D = 0 (PSS/E and ANDES data carry it): the SEP's eigenvalues are purely imaginary up
+    to round-off (measured 8.9e-16 + 11.1j). They are classed marginal by the documented
+    tolerance (1e-8 of the spectral radius), not unstable; a run never settles, so a run
+    without a slip is 'stable by simulation', labelled apart from a proved verdict."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+    from energyfn.equilibria import round_off
+    from helpers import MODELS
+
+    out = tmp_path / "d0.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case14.m"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    out.write_text(out.read_text().replace("\nD = 1.0", "\nD = 0.0", 1))
+    model = energyfn.build_model(energyfn.load_case(out))
+    assert all(g.D == 0 for g in model.case.gfm)
+    sep = energyfn.find_sep(model)
+    lam = sep.eigenvalues
+    assert sep.marginal and not sep.stable and sep.type == 0
+    assert np.max(np.abs(lam.real)) < round_off(lam)                       # conservative
+    tr = energyfn.simulate(model, "bus4", 0.1, 5.0)
+    assert tr.outcome.value == "no_slip_undamped"
+    a = energyfn.assess(model, "bus4", 0.1)
+    assert a.predicted == "stable" and "not a proof" in a.basis
+
+
+def test_an_unstable_equilibrium_is_not_marginal(model1, sep1):
+    """The tolerance does not hide a real instability: the closest UEP (a type-1 saddle)
+    keeps its unstable mode, is neither stable nor marginal."""
+    uep = energyfn.critical_energy(model1, sep1).uep.eq
+    assert uep.type >= 1 and not uep.stable and not uep.marginal
+    assert np.max(uep.eigenvalues.real) > 1.0

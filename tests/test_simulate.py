@@ -91,9 +91,10 @@ def test_smib_cct_equals_equal_area_criterion(tmp_path):
     t_eac = brentq(gap, ts[k - 1], ts[k])
     sim = Simulator(model, options=SimOptions(stop_on_settle=False))
     sc = scenario(model, energyfn.SlackVoltageSag(0.0), sep)
-    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0, t_start=0.02,
-                                 stable_outcomes=(Outcome.sustained_oscillation,
-                                                  Outcome.returned_to_sep))
+    # an undamped SEP: a run without a slip is "no_slip_undamped", a stable outcome by
+    # default (no special-cased outcome list needed any more)
+    assert sep.marginal
+    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0, t_start=0.02)
     assert abs(t_sim - t_eac) < 1e-3
 
 

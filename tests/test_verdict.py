@@ -144,6 +144,7 @@ def test_slip_rule_keeps_a_swing_past_pi_that_returns():
 
     class S:
         delta = np.array([0.0])
+        marginal = False            # a damped SEP
 
     t = np.linspace(0, 30, 3001)
     d = 3.16 * np.exp(-0.3 * t) * np.cos(5 * t)

@@ -118,6 +118,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
             predicted, basis = "stable", "certified post-fault simulation"
         elif conf.certified is False:
             predicted, basis = "unstable", "post-fault simulation (slip)"
+        elif conf.no_slip:
+            predicted, basis = "stable", (f"simulation: no slip within {conf.t:g} s (undamped "
+                                          f"system; not a proof)")
         else:
             predicted, basis = "uncertified", "post-fault simulation undecided"
     traj = None

@@ -277,6 +277,8 @@ class Confirmation:
     #                                 None: neither within the horizon
     t: float                        # post-fault time when decided (or the horizon)
     message: str
+    no_slip: bool = False           # undamped (marginal) SEP: no slip within the horizon,
+    #                                 "stable by simulation", not a proof
 
 
 ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
@@ -302,9 +304,11 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     fault SEP through the fault when ``t_clear`` is given, else from ``x0``); the two runs'
     difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
     if the tight point is inside by more than d."""
-    if not cert.proved:
-        return Confirmation(None, 0.0, f"no proved region: {cert.message}")
     horizon = default_horizon(sc) if horizon is None else horizon
+    if not cert.proved:
+        if sc.sep_post.marginal:
+            return _undamped(sim, sc, x0, horizon)
+        return Confirmation(None, 0.0, f"no proved region: {cert.message}")
     N = sim.model.N
     iref = sc.sep_pre.iref
     x = np.asarray(x0, float)
@@ -342,6 +346,26 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
         tt = tt - T
         t0 += T
         chunk = min(2 * chunk, 2.0)
+
+
+def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> Confirmation:
+    """An undamped (marginal) post-fault SEP has no Lyapunov ellipsoid and a run never
+    settles: simulate the horizon; a slip is unstable, none is 'stable by simulation'."""
+    N = sim.model.N
+    x, t0 = np.asarray(x0, float), 0.0
+    from .simulate import SimOptions, chunks
+
+    for T in chunks(horizon, SimOptions()):
+        try:
+            _, xx = sim.integrate(x, T, sc.p_post, sc.sep_pre.iref, sc.net_post, 25)
+        except NumericalError as exc:
+            return Confirmation(None, t0, f"post-fault integration failed: {exc}")
+        t0 += T
+        if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
+            return Confirmation(False, t0, "an angle slips by 2 pi after clearing")
+        x = xx[-1]
+    return Confirmation(None, horizon, f"undamped post-fault SEP (no certificate): no angle "
+                        f"slipped within {horizon:g} s", no_slip=True)
 
 
 def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | None):

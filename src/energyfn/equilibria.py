@@ -38,8 +38,18 @@ class Equilibrium:
 
     @property
     def stable(self) -> bool:
-        """Small-signal stable (False for an equilibrium left unclassified, type -1)."""
-        return bool(self.eigenvalues.size and np.max(self.eigenvalues.real) < 0)
+        """Exponentially stable: every eigenvalue's real part below -round_off (False for an
+        equilibrium left unclassified, type -1)."""
+        lam = self.eigenvalues
+        return bool(lam.size and np.max(lam.real) < -round_off(lam))
+
+    @property
+    def marginal(self) -> bool:
+        """No unstable mode, but some real part within round-off of zero: undamped modes
+        (D = 0) or a structural zero (an angle reference). Lyapunov- but not exponentially
+        stable: simulation decides, no certificate (docs/method.md C17)."""
+        lam = self.eigenvalues
+        return bool(lam.size and not self.stable and self.type == 0)
 
     @property
     def damping_ratios(self) -> np.ndarray:
@@ -148,12 +158,19 @@ def newton_many(step: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], Z0:
     return Z, ok
 
 
+def round_off(lam: np.ndarray) -> float:
+    """The tolerance below which a real part is zero: 1e-8 of the spectral radius (at least
+    1e-8). LAPACK's eigenvalues carry errors of ~1e-16 of it; a D = 0 machine's modes come
+    out at Re ~ 1e-15 (measured: 8.9e-16 at |lambda| = 11 on case14)."""
+    return 1e-8 * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else 1e-8
+
+
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
     A = np.asarray(model.jac_x(x, p, iref, net))
     if not np.all(np.isfinite(A)):
         raise NumericalError("the Jacobian at the equilibrium contains NaN/Inf")
     lam = np.linalg.eigvals(A)
-    typ = int(np.sum(lam.real > 1e-9))
+    typ = int(np.sum(lam.real > round_off(lam)))
     return Equilibrium(x=x, iref=iref, p=p, net=net, state_names=model.state_names,
                        residual=residual, iterations=iters, eigenvalues=lam, type=typ)
 
@@ -191,7 +208,7 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
     x = np.concatenate([z[:N], np.zeros(N)])
     iref = z[N:]
     eq = _analyse(model, x, iref, p, net, res, it)
-    if require_stable and not eq.stable:
+    if require_stable and eq.type > 0:
         worst = eq.eigenvalues[np.argmax(eq.eigenvalues.real)]
         raise UnstableEquilibriumError(
             f"the equilibrium found for case '{model.case.name}' (variant "

@@ -38,9 +38,11 @@ class Outcome(str, Enum):
     pole_slip = "pole_slip"
     sustained_oscillation = "sustained_oscillation"
     integration_failed = "integration_failed"
+    no_slip_undamped = "no_slip_undamped"    # an undamped (marginal) SEP: no slip within the
+    #                                          horizon, never settling: stable by simulation
 
 
-STABLE_OUTCOMES = (Outcome.returned_to_sep,)
+STABLE_OUTCOMES = (Outcome.returned_to_sep, Outcome.no_slip_undamped)
 EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this many inverters:
 #                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
@@ -147,7 +149,7 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
         if sp is None:
             raise ConvergenceError(f"no post-fault equilibrium after {fault}: the post-fault "
                                    f"network cannot carry the pre-fault operating point")
-        if not sp.stable:
+        if sp.type > 0:
             raise ConvergenceError(f"the post-fault equilibrium after {fault} is not "
                                    f"small-signal stable")
         sep_post = sp
@@ -415,14 +417,18 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
         E = energy or energy_function(m, sc.sep_post)
         V, lam, rmax = energy_along(E, X)
         wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
-    note = "" if status != "success" or outcome is Outcome.pole_slip else \
+    note = "" if status != "success" or outcome in (Outcome.pole_slip,
+                                                     Outcome.no_slip_undamped) else \
         _horizon_note(sc, t, t_end, settled_early, slipped_early)
     if not msg:
         msg = {Outcome.returned_to_sep: "returned to the pre-fault SEP",
                Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
                Outcome.pole_slip: "an angle slipped by more than the slip angle (2 pi)",
                Outcome.sustained_oscillation: "no convergence within the horizon",
-               Outcome.integration_failed: "integration failed"}[outcome]
+               Outcome.integration_failed: "integration failed",
+               Outcome.no_slip_undamped: "no angle slipped within the horizon; the post-fault "
+               "SEP is undamped (marginal), so the run never settles: stable by simulation, "
+               "not a proof"}[outcome]
     msg = f"{msg}; {note}" if note else msg
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
@@ -460,6 +466,8 @@ def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: Sim
         return Outcome.pole_slip
     dev = X[:, :N] - sep.delta
     slipped = bool(np.any(np.abs(dev) > o.slip_angle))
+    if sep.marginal and not slipped:
+        return Outcome.no_slip_undamped
     w_end = np.abs(X[t >= t[-1] - 0.2 * (t[-1] - t[0]), N:]).max()
     settled = w_end < o.settle_tol
     decaying = _decaying(t, X, N, t[0])
