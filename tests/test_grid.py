@@ -4,6 +4,7 @@ the unreduced network, machine parameter keys."""
 
 from dataclasses import replace
 
+import json
 import numpy as np
 import pytest
 
@@ -360,3 +361,24 @@ def test_replace_table_equals_the_written_out_inverters(tmp_path):
     p.write_text(bad)
     with pytest.raises(energyfn.CaseError, match="replace.gfl.*14"):
         energyfn.load_case(p)
+
+
+def test_info_lists_every_machine_as_the_data_give_it():
+    """info --json: per machine bus, H, D, x'd on S_n and S_n with a flag where raised;
+    H and D recomputed from the model's J and D on the system base (J = 2 H S_n / S_base)."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    r = CliRunner().invoke(app, ["info", "ieee39_mixed", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = json.loads(r.output)["machines"]
+    case = energyfn.load_case("ieee39_mixed")
+    mach = [g for g in case.gfm if g.kind == "machine"]
+    assert [m["bus"] for m in rows] == [35, 36, 37, 38, 39] and len(rows) == len(mach)
+    Sb = case.base.S_base
+    for row, g in zip(rows, mach):
+        assert row["H"] == pytest.approx(50.0 if row["bus"] == 39 else 4.0)   # the TOML
+        assert g.J == pytest.approx(2 * row["H"] * row["S_n"] / Sb)
+        assert row["xd1"] == 0.25 and row["S_n_data"] == 100.0
+        assert row["S_n_raised"] == (row["S_n"] > 100.0)

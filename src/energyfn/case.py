@@ -103,7 +103,11 @@ class GFM:
     J: float
     D: float
     kind: str = "inverter"
-    mbase: float = 0.0          # machine rating S_n (MVA), machines only
+    mbase: float = 0.0          # machine rating S_n (MVA) actually used, machines only
+    terminal: int = 0           # machines: the network bus behind x'_d (the generator's bus)
+    xd_p: float = 0.0           # machines: x'_d (p.u. on S_n)
+    mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above it when the
+    #                             dispatch needs more: |S_g| / 0.9)
 
 
 @dataclass(frozen=True)

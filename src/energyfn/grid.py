@@ -181,7 +181,9 @@ def with_machines(case: Case, spec: dict) -> Case:
         new_br.append((ib, tb, xd * net.base_mva / Sb))   # branch data are on baseMVA
         machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(net.gen_Pg[k] / Sb),
                             U=float(abs(E)), J=float(2 * d["H"] * Sn / Sb),
-                            D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn)))
+                            D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn),
+                            terminal=tb, xd_p=float(d["xd_p"]),
+                            mbase_data=float(net.gen_mbase[k])))
     nb_new = len(new_bus)
     z = np.zeros(nb_new)
     ext = replace(

@@ -222,6 +222,16 @@ UNITS = {"P": "p.u. (system base)", "Q": "p.u.", "KP": "p.u. (PLL proportional g
          "D": "p.u. (damping)"}
 
 
+def _machine_row(c, g) -> dict:
+    """One machine as the data give it: H (s) and D on S_n, x'_d (p.u. on S_n), S_n (MVA,
+    the base actually used) and whether it was raised above the data's MBASE."""
+    Sb = c.base.S_base
+    return {"name": g.name, "bus": g.terminal, "internal_bus": g.bus,
+            "H": g.J * Sb / (2 * g.mbase), "D": g.D * Sb / g.mbase, "xd1": g.xd_p,
+            "S_n": g.mbase, "S_n_data": g.mbase_data,
+            "S_n_raised": bool(g.mbase > g.mbase_data + 1e-9)}
+
+
 def case_info(c) -> dict:
     """Everything a user needs to address a case from the command line (no formatting)."""
     params = []
@@ -243,6 +253,7 @@ def case_info(c) -> dict:
             "description": c.description, "network": c.network.source,
             "buses": int(c.network.n_bus), "branches": int(c.network.f_bus.size),
             "S_base": c.base.S_base, "f": c.base.f,
+            "machines": [_machine_row(c, g) for g in c.gfm if g.kind == "machine"],
             "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus} for d in c.gfl]
                         + [{"kind": "SG" if d.kind == "machine" else "GFM", "name": d.name,
                             "bus": d.bus} for d in c.gfm]
@@ -277,6 +288,19 @@ def print_info(d) -> None:
     for p in d["parameters"]:
         t.add_row(p["key"], p["device"], str(p["bus"]), f"{p['value']:g}", p["unit"])
     con.print(t)
+    if d["machines"]:
+        t = Table("machine", "bus", "H (s)", "D", "x'd (p.u.)", "S_n (MVA)",
+                  title="Synchronous machines (classical; H, D, x'd on S_n)")
+        for g in d["machines"]:
+            t.add_row(g["name"], str(g["bus"]), f"{g['H']:g}", f"{g['D']:g}", f"{g['xd1']:g}",
+                      f"{g['S_n']:.4g}" + (" (raised)" if g["S_n_raised"] else ""))
+        con.print(t)
+        raised = [g for g in d["machines"] if g["S_n_raised"]]
+        if raised:
+            con.print(f"[yellow]note:[/yellow] S_n raised above the data's MBASE to |S_g|/0.9 "
+                      f"for {len(raised)} of {len(d['machines'])} machines (MBASE "
+                      f"{sorted({g['S_n_data'] for g in raised})} MVA too small for the "
+                      f"dispatch)", soft_wrap=True)
     t = Table("fault (--fault)", "type", "what happens", title="Faults")
     for f in d["faults"]:
         t.add_row(f["name"], f["type"], f["description"])
