@@ -166,3 +166,18 @@ def test_any_bus_fault_by_name_in_every_command():
     _fails(["cct", "ieee14_mixed", "--fault", "fault4_trip7-8"], "an end of the tripped")
     _fails(["cct", "ieee14_mixed", "--fault", "bus7:z=abc"], "complex impedance")
     _fails(["cct", "ieee14_mixed", "--fault", "nope"], "busN")
+
+
+def test_written_files_take_the_umask_not_0600(tmp_path):
+    """Atomic writes go through a temporary file (mkstemp: 0600); the result has the mode a
+    plain open() would give it."""
+    import os
+
+    from energyfn.outputs import write_text
+
+    mask = os.umask(0o022)
+    try:
+        write_text(tmp_path / "a.txt", "x")
+        assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(mask)

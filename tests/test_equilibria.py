@@ -122,7 +122,7 @@ def test_table_II_changes_between_variants():
 def test_undamped_machines_are_marginal_not_refused(tmp_path):
     """D = 0 (PSS/E and ANDES data carry it): the SEP's eigenvalues are purely imaginary up
     to round-off (measured 8.9e-16 + 11.1j). They are classed marginal by the documented
-    tolerance (1e-8 of the spectral radius), not unstable; a run never settles, so a run
+    tolerance (1e-10 of the spectral radius), not unstable; a run never settles, so a run
     without a slip is 'stable by simulation', labelled apart from a proved verdict."""
     from typer.testing import CliRunner
 

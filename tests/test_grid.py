@@ -376,9 +376,16 @@ def test_info_lists_every_machine_as_the_data_give_it():
     case = energyfn.load_case("ieee39_mixed")
     mach = [g for g in case.gfm if g.kind == "machine"]
     assert [m["bus"] for m in rows] == [35, 36, 37, 38, 39] and len(rows) == len(mach)
-    Sb = case.base.S_base
-    for row, g in zip(rows, mach):
-        assert row["H"] == pytest.approx(50.0 if row["bus"] == 39 else 4.0)   # the TOML
-        assert g.J == pytest.approx(2 * row["H"] * row["S_n"] / Sb)
-        assert row["xd1"] == 0.25 and row["S_n_data"] == 100.0
-        assert row["S_n_raised"] == (row["S_n"] > 100.0)
+    from matpowercaseframes import CaseFrames
+
+    gen = CaseFrames(str(MODELS / "case39.m")).gen            # the data, read apart
+    mbase = {int(b): float(v) for b, v in zip(gen["GEN_BUS"], gen["MBASE"])}
+    pg = {int(b): float(v) for b, v in zip(gen["GEN_BUS"], gen["PG"])}
+    for row in rows:
+        b = row["bus"]
+        assert row["H"] == pytest.approx(50.0 if b == 39 else 4.0)     # [machines] + override
+        assert row["D"] == pytest.approx(1.0) and row["xd1"] == 0.25
+        assert row["S_n_data"] == mbase[b]
+        # raised to |S_g| / 0.9 >= P_g / 0.9 where the MBASE is below the dispatch
+        assert row["S_n"] >= max(mbase[b], pg[b] / 0.9) - 1e-9
+        assert row["S_n_raised"] == (pg[b] / 0.9 > mbase[b])

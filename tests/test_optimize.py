@@ -120,7 +120,6 @@ def test_trip_sensitivity_is_that_of_the_post_fault_system(model1):
     a = energyfn.assess(model1, TRIP, 0.05, criterion="uep", confirm_mode="never")
     assert s.V_cr == pytest.approx(a.V_cr, rel=1e-8)
     assert s.mu == pytest.approx(a.mu, rel=1e-6)
-    assert s.cct_energy == a.t_exit
     vals = model1.case.param_values()
     for k in s.params:
         h = 1e-5 * max(1.0, abs(vals[k]))

@@ -287,7 +287,10 @@ MAX_RECHECKS = 4
 
 
 def default_horizon(sc: Scenario) -> float:
-    """Six time constants of the slowest mode of the post-fault SEP, clipped to 20-600 s."""
+    """Six time constants of the slowest mode of the post-fault SEP, clipped to 20-600 s;
+    20 s for an undamped (marginal) SEP, whose sigma is round-off of either sign."""
+    if sc.sep_post.marginal:
+        return 20.0
     sigma = -float(np.max(sc.sep_post.eigenvalues.real))
     return float(np.clip(6.0 / sigma, 20.0, 600.0)) if sigma > 0 else 20.0
 
@@ -351,18 +354,17 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
 def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> Confirmation:
     """An undamped (marginal) post-fault SEP has no Lyapunov ellipsoid and a run never
     settles: simulate the horizon; a slip is unstable, none is 'stable by simulation'."""
-    N = sim.model.N
-    x, t0 = np.asarray(x0, float), 0.0
-    from .simulate import SimOptions, chunks
+    from .simulate import _slipped, chunks
 
-    for T in chunks(horizon, SimOptions()):
+    x, t0 = np.asarray(x0, float), 0.0
+    for T in chunks(horizon, sim.opt):
         try:
             _, xx = sim.integrate(x, T, sc.p_post, sc.sep_pre.iref, sc.net_post, 25)
         except NumericalError as exc:
             return Confirmation(None, t0, f"post-fault integration failed: {exc}")
         t0 += T
-        if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
-            return Confirmation(False, t0, "an angle slips by 2 pi after clearing")
+        if _slipped(xx, sc.sep_post, sim.model.N, sim.opt):
+            return Confirmation(False, t0, "an angle slips by the slip angle after clearing")
         x = xx[-1]
     return Confirmation(None, horizon, f"undamped post-fault SEP (no certificate): no angle "
                         f"slipped within {horizon:g} s", no_slip=True)

@@ -163,18 +163,14 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
             trial = Path(d) / dest.name
             trial.write_text(text)
             c = load_case(trial)
-        _write_text(dest, text)
+        from .outputs import write_text
+
+        write_text(dest, text)
     except EnergyfnError as exc:
         _fail(exc)
         return
     n_sg = sum(g.kind == "machine" for g in c.gfm)
     typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines")
-
-
-def _write_text(path, text: str) -> None:
-    from .outputs import write_text
-
-    write_text(path, text)
 
 
 def _finite(obj, path: str, found: list):

@@ -351,7 +351,9 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
         D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
         if np.any(D <= 0):
             raise ParameterError(f"the damping region Omega (36) needs D > 0 for every GFM "
-                                 f"(D_M^-1 enters M); got D = {D.tolist()}")
+                                 f"(D_M^-1 enters M); got D = {D.tolist()}: with GFL "
+                                 f"inverters and D = 0 there is no energy analysis "
+                                 f"(energyfn simulate and the simulated CCT still work)")
     return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model))
 
 

@@ -159,10 +159,11 @@ def newton_many(step: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], Z0:
 
 
 def round_off(lam: np.ndarray) -> float:
-    """The tolerance below which a real part is zero: 1e-8 of the spectral radius (at least
-    1e-8). LAPACK's eigenvalues carry errors of ~1e-16 of it; a D = 0 machine's modes come
-    out at Re ~ 1e-15 (measured: 8.9e-16 at |lambda| = 11 on case14)."""
-    return 1e-8 * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else 1e-8
+    """The tolerance below which a real part is zero: 1e-10 of the spectral radius (at least
+    1e-10). LAPACK's eigenvalues carry errors of ~1e-16 of it; a D = 0 machine's modes come
+    out at Re ~ 1e-15 (measured: 8.9e-16 at |lambda| = 11 on case14). A growth rate below
+    it has a time constant above 1e9 s / |lambda|: physically no instability."""
+    return 1e-10 * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else 1e-10
 
 
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:

@@ -133,7 +133,8 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
                               status=Status.no_exit_point)
     if prev is None:
         return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
-                              "the post-fault reduced angle flow")
+                              "the post-fault reduced angle flow",
+                              status=Status.no_exit_point)
     for j in range(prev + 5, k, 5):
         if not _returns(model, sep, fo.x[j, :N]):
             k = j

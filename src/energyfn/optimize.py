@@ -135,11 +135,12 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
             d.update(mu=a.mu, V_tc=a.V_tc, simulated=a.simulated)
         r = critical_clearing_time(model, fault, "both" if with_simulation else "energy",
                                    ce=ce_f, sim=sim, tol=sim_tol, criterion="uep", confirm=False)
-        d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation)
+        d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation, V_cr=r.V_cr)
         out["faults"][name] = d
     first = out["faults"][next(iter(out["faults"]))] if out["faults"] else {}
+    # the top-level V_cr is the first fault's (the post-fault one for a trip), beside its mu
     out.update(mu=first.get("mu"), cct_energy=first.get("cct_energy"),
-               cct_simulation=first.get("cct_simulation"))
+               cct_simulation=first.get("cct_simulation"), V_cr=first.get("V_cr", out["V_cr"]))
     return out
 
 
@@ -182,7 +183,7 @@ def _parse_constraints(objective, constraints, t_clear, mu_min, n) -> tuple[list
                                      f"{c[4:]!r}") from None
         elif c:
             raise ParameterError(f"unknown constraint {c!r}; use 'pll-bound' or 'mu>=X'")
-    if (cons_mu or objective == "min-damping") and t_clear is None:
+    if cons_mu and t_clear is None:
         raise ParameterError("mu constraints need t_clear (--tc)")
     if objective == "min-damping":
         cons_mu.append(mu_min)

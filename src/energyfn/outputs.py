@@ -10,7 +10,13 @@ from pathlib import Path
 from .errors import OutputError
 
 
-def _oserror(exc: OSError, path) -> OutputError:
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def oserror(exc: OSError, path) -> OutputError:
     return OutputError(f"cannot write: {exc.strerror or exc}", path=str(path))
 
 
@@ -25,7 +31,7 @@ def writable_dir(path) -> Path:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise _oserror(exc, p) from None
+        raise oserror(exc, p) from None
     return p
 
 
@@ -44,7 +50,7 @@ def writable_file(path) -> Path:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise _oserror(exc, p) from None
+        raise oserror(exc, p) from None
     return p
 
 
@@ -58,10 +64,11 @@ def write_atomic(path, write) -> None:
                                    prefix=f".{p.name[:40]}.", suffix=".part")
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
+        os.chmod(tmp, 0o666 & ~_umask())       # mkstemp makes 0600; a plain open would not
         os.replace(tmp, p)
         tmp = None
     except OSError as exc:
-        raise _oserror(exc, p) from None
+        raise oserror(exc, p) from None
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)

@@ -26,9 +26,9 @@ def _save(plt, fig, path, title=""):
     try:
         fig.savefig(path, dpi=110)
     except OSError as exc:
-        from .errors import OutputError
+        from .outputs import oserror
 
-        raise OutputError(f"cannot write: {exc.strerror or exc}", path=str(path)) from None
+        raise oserror(exc, path) from None
     finally:
         plt.close(fig)
     return path

@@ -160,7 +160,8 @@ def print_sensitivity(case, fault_name, tc, s) -> None:
 
     con = _console()
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: {fault_name} at t_c = {tc} s: "
-              f"mu = {s.mu:.4f}, V_cr = {s.V_cr:.4f}, V(t_c) = {s.V_tc:.4f}, energy CCT = "
+              f"mu = {'n/a' if s.mu is None else f'{s.mu:.4f}'}, V_cr = {s.V_cr:.4f}, "
+              f"V(t_c) = {s.V_tc:.4f}, energy CCT = "
               + ("n/a" if s.cct_energy is None else f"{s.cct_energy:.4f} s"))
     t = Table("parameter", "d mu/dp", "d V_cr/dp", "d V(t_c)/dp", "d CCT_energy/dp (s)",
               title="exact sensitivities")

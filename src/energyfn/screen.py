@@ -326,10 +326,10 @@ class Store:
         try:
             self.db.execute(sql, args)
             self.db.commit()
-        except sqlite3.DatabaseError as exc:
-            raise self._unreadable(exc) from None
-        except (sqlite3.OperationalError, OSError) as exc:
+        except (sqlite3.OperationalError, OSError) as exc:   # full disk, read-only: before
             raise OutputError(f"cannot write: {exc}", path=str(self.path)) from None
+        except sqlite3.DatabaseError as exc:                  # its parent class (corrupt)
+            raise self._unreadable(exc) from None
 
     def done(self, table: str = "results") -> dict:
         try:

@@ -105,7 +105,7 @@ def assessment_graph(model: Model, fault: Fault) -> AssessmentGraph:
 @dataclass(frozen=True)
 class Sensitivity:
     params: tuple[str, ...]
-    mu: float
+    mu: float | None                # None when the trajectory exited before t_c
     V_cr: float
     V_tc: float
     cct_energy: float | None
@@ -198,7 +198,13 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
         msg = (f"the energy CCT ends by {fa.exit.message} (sampled at 1 ms): its derivative "
                f"is not defined by V and is not reported")
     pick = lambda v: {k: float(v[i]) for k, i in zip(names, idx)}  # noqa: E731
+    d_mu = pick(dmu)
+    if t_star is not None and t_star <= t_clear:
+        # as assess: after the exit mu of V(t_c) is no margin (nor is its derivative)
+        mu, d_mu = None, {k: None for k in names}
+        msg = "; ".join(m for m in (msg, f"mu is not a margin here: the fault-on trajectory "
+                                    f"left the estimate at {t_star:.4g} s, before t_c") if m)
     return Sensitivity(params=tuple(names), mu=mu, V_cr=V_cr, V_tc=V_tc, cct_energy=t_star,
-                       d_mu=pick(dmu), d_V_cr=pick(d["dV_cr"]), d_V_tc=pick(d["dV_tc"]),
+                       d_mu=d_mu, d_V_cr=pick(d["dV_cr"]), d_V_tc=pick(d["dV_tc"]),
                        d_cct_energy=pick(dcct) if dcct is not None else
                        {k: None for k in names}, exit_reason=why, message=msg)

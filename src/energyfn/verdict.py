@@ -20,6 +20,7 @@ from .conventions import CRITERIA, DEFAULT_CRITERION
 from .critical import CriticalEnergy, critical_energy
 from .energy import EnergyFunction
 from .equilibria import wrap
+from .errors import ParameterError
 from .exitpoint import ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .simulate import Scenario, Simulator
@@ -71,13 +72,11 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
     the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate."""
     if criterion not in CRITERIA:
-        from .errors import ParameterError
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
     model = sim.model
     msgs: list[str] = []
     if critical is not None and critical.sep_x is not None and not np.array_equal(
             critical.sep_x, sc.sep_post.x):
-        from .errors import ParameterError
         raise ParameterError("the critical energy passed was computed for another SEP than "
                              f"the post-fault SEP of {sc.fault} (a fault-and-trip has its own)")
 
