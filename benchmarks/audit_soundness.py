@@ -114,7 +114,7 @@ def run_scenario(args):
     tcs = [cct * f for f in (*MULTS, *extra)] if cct is not None else list(ABS_TC)
     ref = [sim.run(sc, tc, 30.0, with_energy=False).outcome in STABLE_OUTCOMES for tc in tcs]
     t1 = time.perf_counter()
-    out = {"case": case_name, "k": k, "fault": repr(fault), "load": load, "cct": cct,
+    out = {"case": case_name, "k": k, "fault": fault.describe(), "load": load, "cct": cct,
            "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
     cert = None
     for crit in ("cuep", "pebs", "uep", "min"):
@@ -150,7 +150,7 @@ def run_scenario(args):
                     out["corrected"] = out.get("corrected", 0) + 1
                 else:
                     out["examples"].append({"criterion": crit, "t_c": tcs[i], "cct": cct,
-                                            "fault": repr(fault), "outcome": again.value,
+                                            "fault": fault.describe(), "outcome": again.value,
                                             "over": over, "load": load})
     out["independent"] = independent_check(model, sc, tcs, out["verdicts"]["pebs+confirm"],
                                            cct, fault)
@@ -177,7 +177,7 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
             fine = Simulator(model, "network", options=SimOptions(rtol=1e-10, atol=1e-12))
             o = fine.run(sc, tc, 60.0, with_energy=False).outcome
         if o not in STABLE_OUTCOMES:
-            disagree.append({"t_c": tc, "cct": cct, "fault": repr(fault), "outcome": o.value})
+            disagree.append({"t_c": tc, "cct": cct, "fault": fault.describe(), "outcome": o.value})
     return {"checked": checked, "disagree": disagree}
 
 
