@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .energy import EnergyFunction, energy_function, stability_index
+from .energy import EnergyFunction, check_kind, energy_function, stability_index
 from .equilibria import (MAX_RAY_N, SOFT_RAYS, Equilibrium, coherent_seeds, equilibrium_at,
                          exhaustive_seeds, search_equilibria, structured_seeds, wrap)
 from .errors import ParameterError, Status
@@ -197,8 +197,9 @@ def _boundary_nlp(model: Model, E: EnergyFunction) -> ca.Function:
     built once per model and reused for every start, SEP and parameter set. Exact Hessians
     up to MAX_ALL_PAIRS inverters; above, IPOPT's limited-memory approximation (at 50
     inverters: solver built in 0.26 s instead of 0.75 s, each solve 4x faster)."""
-    if "domega_nlp" in model.memo:
-        return model.memo["domega_nlp"]
+    key = ("domega_nlp", E.fns.kind)        # V differs per energy function
+    if key in model.memo:
+        return model.memo[key]
     n, N = model.n, model.N
     dl = ca.MX.sym("delta", N)
     v = ca.MX.sym("v", n)
@@ -213,9 +214,9 @@ def _boundary_nlp(model: Model, E: EnergyFunction) -> ca.Function:
             "ipopt.max_iter": 200, "ipopt.tol": 1e-10}
     if N > MAX_ALL_PAIRS:
         opts["ipopt.hessian_approximation"] = "limited-memory"
-    model.memo["domega_nlp"] = ca.nlpsol("domega", "ipopt", {"x": ca.vertcat(dl, v), "f": Vexp,
-                                                            "g": g, "p": par}, opts)
-    return model.memo["domega_nlp"]
+    model.memo[key] = ca.nlpsol("domega", "ipopt", {"x": ca.vertcat(dl, v), "f": Vexp,
+                                                   "g": g, "p": par}, opts)
+    return model.memo[key]
 
 
 def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | None = None, *,
@@ -354,9 +355,11 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
 
     if equilibria is not None:
         return build()
-    # one V_cr per post-fault network and parameters (LRU-bounded: sweeps make many)
+    # one V_cr per post-fault network, parameters and energy function (LRU-bounded: sweeps
+    # make many)
+    kind = energy.fns.kind if energy is not None else check_kind(None)
     key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(), criterion,
-           rule, exhaustive, boundary)
+           rule, exhaustive, boundary, kind)
     return lru_memo(model.memo, "critical_energy", key, build, CACHE_SIZE)
 
 

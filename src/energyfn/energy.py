@@ -23,6 +23,12 @@ from .errors import NumericalError, ParameterError
 from .model import Model, expanded_terms, split_params, unpack_network
 
 HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
+# the energy functions (docs/method.md C18): the paper's V (21)-(24), and the transient
+# energy function with its path-dependent part by the ray approximation
+ENERGY_KINDS = ("paper", "tef")
+RAY_NODES = 12              # Gauss-Legendre nodes of the ray integral (error measured in C18)
+VDOT_NAMES = {"paper": ("exact", "paper", "paper32", "neglected", "G_term"),
+              "tef": ("exact", "damping", "path")}
 
 
 @dataclass(frozen=True)
@@ -38,13 +44,28 @@ class EnergyFunctions:
     M_delta: ca.Function       # (delta, ds, p, iref, net) -> M(delta)
     hess_V_delta: ca.Function | None  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
     #                                   (None above HESSIAN_MAX_N inverters)
+    kind: str = "paper"        # one of ENERGY_KINDS
 
 
-def build_energy(model: Model) -> EnergyFunctions:
-    """The energy Functions of ``model``, built once per symbolic model (memoised)."""
-    if "energy" not in model.memo:
-        model.memo["energy"] = _build_energy(model)
-    return model.memo["energy"]
+def check_kind(kind: str | None) -> str:
+    """``kind`` checked against ENERGY_KINDS (None: the default, conventions.ENERGY_FUNCTION)."""
+    from .conventions import ENERGY_FUNCTION
+
+    kind = ENERGY_FUNCTION if kind is None else kind
+    if kind not in ENERGY_KINDS:
+        raise ParameterError(f"unknown energy function {kind!r}; use one of "
+                             f"{', '.join(ENERGY_KINDS)}")
+    return kind
+
+
+def build_energy(model: Model, kind: str | None = None) -> EnergyFunctions:
+    """The energy Functions of ``model`` (``kind``: one of ENERGY_KINDS, None the default),
+    built once per symbolic model and kind (memoised)."""
+    kind = check_kind(kind)
+    key = f"energy:{kind}"
+    if key not in model.memo:
+        model.memo[key] = _build_energy(model) if kind == "paper" else _build_tef(model)
+    return model.memo[key]
 
 
 def _cdiff(x1, x2):
@@ -191,7 +212,56 @@ def _build_energy(model: Model) -> EnergyFunctions:
                             omegaf)
 
 
-def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf) -> EnergyFunctions:
+def _ray_potential(S, model: Model) -> tuple:
+    """U(delta) = -int_0^1 F(delta^s + t e) . e dt, e = delta - delta^s, by Gauss-Legendre
+    (RAY_NODES), split into the GFL rows and the GFM rows; F = mass * (the frequency rows
+    of f at omega = 0), mass 1/K_I (GFL) and J (GFM), the masses of V_KL and V_KM."""
+    N, n = S.N, S.n
+    mass = ca.vertcat(1 / S.KI, S.J) if n and S.m else (1 / S.KI if n else S.J)
+    e = S.x[:N] - S.ds
+    t, w = np.polynomial.legendre.leggauss(RAY_NODES)
+    U_L = U_M = ca.MX(0)
+    for tk, wk in zip((t + 1) / 2, w / 2):
+        xk = ca.vertcat(S.ds + tk * e, ca.DM.zeros(N))
+        F = mass * model.f(xk, S.p, S.iref, S.net)[N:]
+        if n:
+            U_L -= wk * ca.dot(F[:n], e[:n])
+        if S.m:
+            U_M -= wk * ca.dot(F[n:], e[n:])
+    return U_L, U_M, mass
+
+
+def _build_tef(model: Model) -> EnergyFunctions:
+    """The transient energy function (docs/method.md C18): V_KL + V_KM + U(delta) with U
+    the ray integral of the accelerating terms; zero and stationary at the SEP."""
+    S = _energy_symbols(model)
+    N, ob = S.N, S.ob
+    V_KL = ca.sum1(ob / (2 * S.KI) * S.wL ** 2) if S.n else ca.MX(0)
+    V_KM = ca.sum1(ob * S.J / 2 * S.wM ** 2) if S.m else ca.MX(0)
+    U_L, U_M, mass = _ray_potential(S, model)
+    V = V_KL + U_L + V_KM + U_M
+    gradV = ca.gradient(V, S.x)
+    w = S.x[N:]
+    F0 = mass * model.f(ca.vertcat(S.x[:N], ca.DM.zeros(N)), S.p, S.iref, S.net)[N:]
+    damping = ob * ca.dot(w, mass * S.xdot[N:] - F0)       # the velocity-dependent terms
+    path = ob * ca.dot(w, F0 + gradV[:N])          # F + grad U: the ray's error
+    pv = _paper_vdot(S)
+    Mmat, Gb, gfm_term = _omega_terms(S, pv["LamL"])
+    ins = [S.x, S.ds, S.p, S.iref, S.net]
+    nm = ["x", "ds", "p", "iref", "net"]
+    Vf = ca.Function("V", ins, [V, V_KL, U_L, V_KM, U_M], nm,
+                     ["V", "V_KL", "V_PL", "V_KM", "V_PM"])
+    Vdotf = ca.Function("Vdot", ins, [ca.dot(gradV, S.xdot), damping, path], nm,
+                        list(VDOT_NAMES["tef"]))
+    gradf = ca.Function("grad_V", ins, [gradV], nm, ["dVdx"])
+    omegaf = ca.Function("omega", ins, [Mmat, pv["Gamma"], Gb, S.ex["D_L"], S.ex["D_LM"],
+                                        gfm_term], nm,
+                         ["M", "Gamma", "Gamma_bound", "D_L", "D_LM", "gfm_term"])
+    return _angle_functions(S, Vf, ca.Function("M_x", ins, [Mmat], nm, ["M"]), gradf, Vdotf,
+                            omegaf, "tef")
+
+
+def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf, kind: str = "paper") -> EnergyFunctions:
     """Functions of the angles alone (omega = 0), for equilibria and the dOmega NLP."""
     N, ds, p, iref, net = S.N, S.ds, S.p, S.iref, S.net
     dl = ca.MX.sym("delta", N)
@@ -209,7 +279,7 @@ def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf) -> EnergyFunctions:
     M_delta = ca.Function("M_delta", [dl, ds, p, iref, net], [M_x(x0, ds, p, iref, net)],
                           names, ["M"])
     return EnergyFunctions(V=Vf, Vdot=Vdotf, grad_V=gradf, omega=omegaf, V_delta=V_delta,
-                           M_delta=M_delta, hess_V_delta=hess_V_delta)
+                           M_delta=M_delta, hess_V_delta=hess_V_delta, kind=kind)
 
 
 @dataclass(frozen=True)
@@ -241,8 +311,7 @@ class EnergyFunction:
 
     def Vdot(self, x) -> dict[str, float]:
         out = self.fns.Vdot(*self._args(x))
-        return {k: float(v) for k, v in zip(("exact", "paper", "paper32", "neglected",
-                                             "G_term"), out)}
+        return {k: float(v) for k, v in zip(VDOT_NAMES[self.fns.kind], out)}
 
     def hess_V_delta(self, delta) -> np.ndarray:
         """d2V/ddelta2 at omega = 0: by AD up to HESSIAN_MAX_N inverters, above by central
@@ -343,9 +412,10 @@ class EnergyFunction:
         return 2.0 / (self.model.omega_b * lmax) if lmax > 0 else float("inf")
 
 
-def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None = None
-                    ) -> EnergyFunction:
-    """Energy function of ``model`` around ``sep`` (pass ``fns`` to reuse a build)."""
+def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None = None,
+                    kind: str | None = None) -> EnergyFunction:
+    """Energy function ``kind`` (ENERGY_KINDS; None: the default) of ``model`` around
+    ``sep`` (pass ``fns`` to reuse a build; its kind then wins)."""
     n, m = model.n, model.m
     if n and m:
         D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
@@ -354,7 +424,7 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
                                  f"(D_M^-1 enters M); got D = {D.tolist()}: with GFL "
                                  f"inverters and D = 0 there is no energy analysis "
                                  f"(energyfn simulate and the simulated CCT still work)")
-    return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model))
+    return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model, kind))
 
 
 def stability_index(V_tc: float, V_cr: float) -> float:
