@@ -48,8 +48,13 @@ class Assessment:
     def certified(self) -> bool:
         return self.V_cr is not None
 
+    @property
+    def energy_function(self) -> str:
+        return self.analysis.energy.fns.kind
+
     def to_dict(self) -> dict:
-        return {"t_clear": self.t_clear, "criterion": self.criterion, "V_cr_source": self.source,
+        return {"t_clear": self.t_clear, "criterion": self.criterion,
+                "energy_function": self.energy_function, "V_cr_source": self.source,
                 "certified": self.certified, "V_tc": self.V_tc, "V_max": self.V_max,
                 "V_cr": self.V_cr, "mu": self.mu, "t_exit": self.t_exit,
                 "exit_reason": self.exit_reason, "energy_verdict": self.energy_verdict,
@@ -74,7 +79,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
            simulate: bool = False, *, criterion: str = DEFAULT_CRITERION,
            confirm_mode: str = "auto", t_end: float = 30.0,
            critical: CriticalEnergy | None = None, simulator: Simulator | None = None,
-           analysis: FaultAnalysis | None = None) -> Assessment:
+           analysis: FaultAnalysis | None = None, energy: str | None = None) -> Assessment:
     """Verdict for ``fault`` cleared at ``t_clear``.
 
     The energy verdict is "stable" iff the fault-on trajectory has not left the estimate of
@@ -84,6 +89,8 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     energy-stable (or uncertified) verdict by a post-fault simulation that must reach the
     certified neighbourhood of the SEP; "never" gives the energy verdict alone, "always" also runs the
     confirmation where the energy says unstable. ``simulate`` adds the full IDAS run.
+    ``energy``: the energy function (``"paper"`` or ``"tef"``, docs/method.md C18; None:
+    the default, as on the command line).
     """
     if confirm_mode not in CONFIRM_MODES:
         raise ParameterError(f"confirm must be one of {CONFIRM_MODES}, got {confirm_mode!r}")
@@ -93,7 +100,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     sim = simulator or Simulator(model)
     if analysis is None:
         sc = scenario(model, fault)
-        E = energy_function(model, sc.sep_post)
+        E = energy_function(model, sc.sep_post, kind=energy)
         analysis = analyse_fault(sim, sc, E, criterion, t_max=max(2.0, 1.5 * t_clear),
                                  critical=critical)
     sc, E, fa = analysis.scenario, analysis.energy, analysis

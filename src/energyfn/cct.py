@@ -30,6 +30,7 @@ class CCTResult:
     cct_confirmed: float | None = None   # largest t_c <= cct_energy confirmed by a
     #                                      post-fault simulation into the certified ellipsoid
     messages: tuple[str, ...] = ()
+    energy_function: str | None = None   # paper | tef (None: no energy method run)
 
     @property
     def certified(self) -> bool:
@@ -38,7 +39,8 @@ class CCTResult:
     def to_dict(self) -> dict:
         return {"cct_simulation": self.cct_simulation, "cct_energy": self.cct_energy,
                 "cct_confirmed": self.cct_confirmed, "ratio": self.ratio,
-                "criterion": self.criterion, "certified": self.certified, "V_cr": self.V_cr,
+                "criterion": self.criterion, "energy_function": self.energy_function,
+                "certified": self.certified, "V_cr": self.V_cr,
                 "V_cr_source": self.V_cr_source, "exit_reason": self.exit_reason,
                 "simulations": self.simulations, "messages": list(self.messages)}
 
@@ -120,12 +122,14 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
                            criterion: str | None = None, confirm: bool = True,
                            options: SimOptions | None = None, sim: Simulator | None = None,
                            ce: CriticalEnergy | None = None,
-                           on_step: Callable[[float, bool], None] | None = None) -> CCTResult:
+                           on_step: Callable[[float, bool], None] | None = None,
+                           energy: str | None = None) -> CCTResult:
     """CCT by ``"simulation"``, ``"energy"`` or ``"both"`` (with their ratio).
 
     The energy CCT is the first exit of the fault-on trajectory (docs/method.md C10) with
     V_cr by ``criterion`` (default: ``pebs``, docs/method.md C16); with ``confirm`` the
     largest t_c below it that a certified post-fault simulation confirms is reported too.
+    ``energy``: the energy function (docs/method.md C18; None: the default).
     """
     from .verdict import DEFAULT_CRITERION, analyse_fault
 
@@ -137,10 +141,11 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
     fault = resolve_fault(model, fault)
     sim = sim or Simulator(model, options=options)
     sc = scenario(model, fault)
-    c_sim = c_en = c_conf = V_cr = source = reason = None
+    c_sim = c_en = c_conf = V_cr = source = reason = kind = None
     n_sim, msgs = 0, []
     if method in ("energy", "both"):
-        E = energy_function(model, sc.sep_post)
+        E = energy_function(model, sc.sep_post, kind=energy)
+        kind = E.fns.kind
         fa = analyse_fault(sim, sc, E, criterion, critical=ce)
         V_cr, source, c_en = fa.V_cr, fa.source, fa.cct_energy
         reason = fa.exit.reason if fa.exit else None
@@ -156,4 +161,4 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
             msgs.append(m)
     ratio = c_en / c_sim if (c_en is not None and c_sim) else None
     return CCTResult(c_sim, c_en, ratio, V_cr, n_sim, "; ".join(msgs), criterion, source,
-                     reason, c_conf, tuple(msgs))
+                     reason, c_conf, tuple(msgs), kind)

@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from .conventions import ENERGY_FUNCTION, CRITERIA, DEFAULT_CRITERION
+from .conventions import CRITERIA, DEFAULT_CRITERION, ENERGY_FUNCTION, ENERGY_KINDS, check_kind
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
@@ -27,6 +27,10 @@ GfmOpt = typer.Option("", "--gfm", metavar="BUSES",
                       help="With a bare MATPOWER CASE (.m): GFM inverter buses, e.g. 30,32.")
 GflOpt = typer.Option("", "--gfl", metavar="BUSES",
                       help="With a bare MATPOWER CASE (.m): GFL inverter buses.")
+EnergyOpt = typer.Option(None, "--energy", metavar="|".join(ENERGY_KINDS),
+                         help=f"Energy function: paper (the paper's V, eqs. 21-24) or tef "
+                              f"(transient energy function, ray approximation; docs/method.md "
+                              f"C18) [default: {ENERGY_FUNCTION}].")
 
 
 def _version(value: bool) -> None:
@@ -274,26 +278,31 @@ def ueps(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or
         gfm: str = GfmOpt, gfl: str = GflOpt,
          exhaustive: bool = typer.Option(False, "--exhaustive",
                                          help="Add a Sobol multistart over [-pi, pi)^N."),
+         energy: Optional[str] = EnergyOpt,
          json_out: bool = JsonOpt) -> None:
     """Equilibria around the SEP: type, energy V, lambda_min of the Omega matrix."""
     from .errors import EnergyfnError
 
     try:
         from .critical import closest_uep, find_equilibria
+        from .energy import energy_function
         from .model import build_model
         from .equilibria import find_sep
 
+        kind = check_kind(energy)
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         s = find_sep(model)
-        eqs = find_equilibria(model, s, exhaustive=exhaustive)
+        eqs = find_equilibria(model, s, exhaustive=exhaustive,
+                              energy=energy_function(model, s, kind=kind))
         sel = closest_uep(eqs, s)
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "exhaustive": exhaustive, "selected": sel.as_dict() if sel else None,
+                    "exhaustive": exhaustive, "energy_function": kind,
+                    "selected": sel.as_dict() if sel else None,
                     "equilibria": [q.as_dict() for q in eqs]})
         return
     from .report import print_equilibria
@@ -317,6 +326,7 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         exhaustive: bool = typer.Option(False, "--exhaustive",
                                         help="Add a Sobol multistart to the UEP search "
                                              "(small systems)."),
+        energy: Optional[str] = EnergyOpt,
         json_out: bool = JsonOpt) -> None:
     """Critical energy V_cr: the UEP and dOmega candidates (and the fault's controlling UEP)."""
     from .errors import EnergyfnError, ParameterError
@@ -330,6 +340,7 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         from .simulate import Simulator, scenario
         from .verdict import analyse_fault
 
+        kind = check_kind(energy)
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         fa = None
@@ -338,20 +349,21 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
                 raise ParameterError(f"criterion {criterion} needs --fault (it depends on "
                                      f"the fault)")
             sc = scenario(model, resolve_fault(model, fault))
-            E = energy_function(model, sc.sep_post)
+            E = energy_function(model, sc.sep_post, kind=kind)
             ce = critical_energy(model, sc.sep_post, "min" if criterion == "min" else "uep",
                                  exhaustive=exhaustive, energy=E, boundary=True)
             fa = analyse_fault(Simulator(model), sc, E, criterion, critical=ce)
         else:
-            ce = critical_energy(model, find_sep(model), criterion=criterion,
-                                 exhaustive=exhaustive, boundary=True)
+            s = find_sep(model)
+            ce = critical_energy(model, s, criterion=criterion, exhaustive=exhaustive,
+                                 boundary=True, energy=energy_function(model, s, kind=kind))
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         d = ce.to_dict(model.state_names)
         d = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-             "energy_function": ENERGY_FUNCTION, **d}
+             "energy_function": kind, **d}
         if fa is not None:
             N = model.N
             cu = fa.cuep
@@ -397,6 +409,7 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            confirm: str = typer.Option("auto", "--confirm",
                                        help="auto (confirm energy-stable verdicts by a "
                                             "certified post-fault simulation), always, never."),
+           energy: Optional[str] = EnergyOpt,
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
            json_out: bool = JsonOpt) -> None:
@@ -409,13 +422,12 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
 
         c = load(case, variant, set_, gfm, gfl)
         a = run(build_model(c), fault, tc, simulate=simulate, criterion=criterion,
-                confirm_mode=confirm)
+                confirm_mode=confirm, energy=energy)
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
                     "fault": fault, **a.to_dict(),
                     "candidates": {
                         "V_uep": a.critical.V_uep if a.critical else None,
@@ -437,6 +449,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         confirm: bool = typer.Option(True, "--confirm/--no-confirm",
                                      help="Also the largest t_c below the energy CCT confirmed "
                                           "by a certified post-fault simulation."),
+        energy: Optional[str] = EnergyOpt,
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
         json_out: bool = JsonOpt) -> None:
@@ -453,7 +466,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         with prog:
             task = prog.add_task("CCT bisection", total=None, info="")
             r = critical_clearing_time(model, fault, method, tol=tol, criterion=criterion,
-                                       confirm=confirm,
+                                       confirm=confirm, energy=energy,
                                        on_step=lambda tcv, ok: prog.update(
                                            task, info=f"t_c={tcv:.4f} {'stable' if ok else 'unstable'}"))
     except EnergyfnError as exc:
@@ -461,7 +474,6 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
                     "fault": fault, **r.to_dict()})
         return
     from .report import print_cct
@@ -485,6 +497,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                      "inverters, 1e-8 above]."),
                  out: Optional[str] = typer.Option(None, "--out", help="Write the trajectory CSV."),
                  plot_path: Optional[str] = typer.Option(None, "--plot", help="Write a PNG figure."),
+                 energy: Optional[str] = EnergyOpt,
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
                  json_out: bool = JsonOpt) -> None:
@@ -501,6 +514,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .outputs import writable_file
         from .simulate import SimOptions
 
+        kind = check_kind(energy)
         for path in (out, plot_path):           # before the run, not after it
             if path:
                 writable_file(path)
@@ -511,14 +525,14 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         opts = SimOptions(rtol=rtol, atol=atol, extend=1.0,      # --t-end means t_end
                           points_per_chunk=1000 if (plot_path or out) else 100)
         tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
-                 with_energy=True, options=opts)
+                 with_energy=True, options=opts, energy=kind)
         if plot_path:
             from .energy import energy_function
             from .plot import plot_trajectories
             from .verdict import analyse_fault
 
             sc = scenario(model, resolve_fault(model, fault))
-            E = energy_function(model, sc.sep_post)
+            E = energy_function(model, sc.sep_post, kind=kind)
             ce = critical_energy(model, sc.sep_post, energy=E, boundary=True)
             fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
             cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
@@ -534,6 +548,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         return
     summary = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
                "fault": fault, "t_clear": tc, "formulation": formulation, "pll": pll,
+               "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
                "t_end": float(tr.t[-1]), "V_tc": tr.V_clear, "samples": int(tr.t.size),
                "csv": out, "plot": plot_path}
@@ -560,6 +575,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
                                           help="a:b:step or a comma list of t_c (s)."),
              criteria: str = typer.Option(",".join(CRITERIA), "--criteria",
                                           help="Comma list of criteria (cuep, pebs, uep, min)."),
+             energy: Optional[str] = EnergyOpt,
              variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
              json_out: bool = JsonOpt) -> None:
@@ -584,14 +600,13 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
             crits = [x.strip() for x in criteria.split(",") if x.strip()]
-            v = run(model, names, tcs, criteria=crits, on_step=lambda f, tcv: prog.update(
+            v = run(model, names, tcs, criteria=crits, energy=energy, on_step=lambda f, tcv: prog.update(
                 task, advance=1, info=f"{f} t_c={tcv:.3f}"))
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
                     "faults": names, "t_clear": [float(t) for t in tcs], **v.to_dict()})
         return
     from .report import print_validation
@@ -620,6 +635,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            resume: bool = typer.Option(False, "--resume", help="Continue a stored screen."),
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
                                          help="cuep, pebs, uep or min."),
+           energy: Optional[str] = EnergyOpt,
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
            json_out: bool = JsonOpt) -> None:
@@ -642,6 +658,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         with prog:
             task = prog.add_task("screening", total=None, info="")
             r = run(c, contingencies, out, t_clear=tc, criterion=criterion, confirm=confirm,
+                    energy=energy,
                     workers=workers, scheduler=scheduler, resume=resume,
                     on_progress=lambda ph, k, n: prog.update(task, completed=k, total=n,
                                                              info=ph))
@@ -658,7 +675,6 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
                     "contingencies": contingencies, "t_clear": tc, "criterion": criterion,
                     **r.to_dict()})
         return
@@ -751,7 +767,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
+                    "energy_function": "paper",
                     "fault": fault, "t_clear": tc, "params": params, **s.to_dict()})
         return
     from .report import print_sensitivity
@@ -799,7 +815,7 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     if json_out:
         d = r.to_dict()
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": ENERGY_FUNCTION,
+                    "energy_function": "paper",
                     "objective_name": objective, "vary": vary, "faults": fault or ["ug_sag"],
                     "t_clear": tc, "constraints": list(constraint or ()),
                     "criterion": "uep (energy alone, as it is differentiated)",

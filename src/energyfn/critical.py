@@ -310,6 +310,7 @@ class CriticalEnergy:
     messages: tuple[str, ...] = ()
     sep_lambda_min: float | None = None
     sep_x: np.ndarray | None = None         # the SEP (state) the candidates belong to
+    energy_function: str | None = None      # the energy function the values are of (C18)
 
     @property
     def certified(self) -> bool:
@@ -320,6 +321,7 @@ class CriticalEnergy:
         names = state_names[:N]
         return {
             "V_cr": _finite_or_none(self.value), "criterion": self.criterion,
+            "energy_function": self.energy_function,
             "V_uep": _finite_or_none(self.V_uep),
             "uep": ({k: float(v) for k, v in zip(names, self.uep.delta)} if self.uep else None),
             "uep_type": int(self.uep.type) if self.uep else None,
@@ -349,9 +351,10 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
                              f"fault-dependent 'cuep' needs a fault: energyfn.analyse_fault)")
     def build():
-        out = _critical_energy(model, sep, criterion, rule, exhaustive, energy, equilibria,
+        E = energy or energy_function(model, sep)
+        out = _critical_energy(model, sep, criterion, rule, exhaustive, E, equilibria,
                                boundary)
-        return replace(out, sep_x=sep.x.copy())
+        return replace(out, sep_x=sep.x.copy(), energy_function=E.fns.kind)
 
     if equilibria is not None:
         return build()

@@ -18,15 +18,13 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .conventions import ENERGY_KINDS, check_kind  # noqa: F401 (re-exported)
 from .equilibria import Equilibrium
 from .errors import NumericalError, ParameterError
 from .model import Model, expanded_terms, split_params, unpack_network
 
 HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
-# the energy functions (docs/method.md C18): the paper's V (21)-(24), and the transient
-# energy function with its path-dependent part by the ray approximation
-ENERGY_KINDS = ("paper", "tef")
-RAY_NODES = 12              # Gauss-Legendre nodes of the ray integral (error measured in C18)
+RAY_NODES = 8               # Gauss-Legendre nodes of the ray integral (error <= 1e-9 in a +-pi box, C18)
 VDOT_NAMES = {"paper": ("exact", "paper", "paper32", "neglected", "G_term"),
               "tef": ("exact", "damping", "path")}
 
@@ -45,17 +43,6 @@ class EnergyFunctions:
     hess_V_delta: ca.Function | None  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
     #                                   (None above HESSIAN_MAX_N inverters)
     kind: str = "paper"        # one of ENERGY_KINDS
-
-
-def check_kind(kind: str | None) -> str:
-    """``kind`` checked against ENERGY_KINDS (None: the default, conventions.ENERGY_FUNCTION)."""
-    from .conventions import ENERGY_FUNCTION
-
-    kind = ENERGY_FUNCTION if kind is None else kind
-    if kind not in ENERGY_KINDS:
-        raise ParameterError(f"unknown energy function {kind!r}; use one of "
-                             f"{', '.join(ENERGY_KINDS)}")
-    return kind
 
 
 def build_energy(model: Model, kind: str | None = None) -> EnergyFunctions:

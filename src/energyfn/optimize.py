@@ -118,7 +118,7 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
     smooth function of the parameters; the controlling UEP may jump between UEPs), energy
     verdicts alone (no confirmation), and says so in ``criterion``."""
     sep = find_sep(model)
-    E = energy_function(model, sep)
+    E = energy_function(model, sep, kind="paper")
     ce = critical_energy(model, sep, energy=E, boundary=False)
     out = {"criterion": "uep", "V_cr": ce.value, "lambda_min_sep": E.lambda_min(sep.delta) if model.n else None,
            "uep": ce.uep.delta.tolist() if ce.uep else None, "faults": {}}
@@ -216,7 +216,7 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
     p_start = m.p0.copy()
     p_start[idx] = q0
     sep = find_sep(m, p=p_start)
-    fns = build_energy(m)
+    fns = build_energy(m, "paper")       # sensitivities differentiate the paper's V (C16)
     E = energy_function(m, sep, fns)
     ce = critical_energy(m, sep, energy=E, boundary=False)
     if ce.uep is None:
@@ -483,13 +483,13 @@ def study_section(out) -> list[str]:
     for lam in lams:
         mm = model.with_params({"gfl.KP": (lam * KI).tolist()})
         sep = find_sep(mm, require_stable=False)
-        E = energy_function(mm, sep)
+        E = energy_function(mm, sep, kind="paper")
         lm = E.lambda_min(sep.delta)
         r = critical_clearing_time(mm, "ug_sag", "simulation")
         lmins.append(lm)
         cs.append(r.cct_simulation)
         rows.append([f"{lam:g}", _fmt(lm), _fmt(E.pll_ratio_bound(), 4), _fmt(r.cct_simulation, 4)])
-    bound = energy_function(model, find_sep(model)).pll_ratio_bound()
+    bound = energy_function(model, find_sep(model), kind="paper").pll_ratio_bound()
     plot.plot_sweep(lams, {"λ_min(M(δ^s))": np.array(lmins), "CCT simulation (s)": none2nan(cs)},
                     out / "sweep_lambda.png", "λ = K_P/K_I", title="U_g sag: sweep of PLL ratio",
                     logx=True, symlog=("λ_min(M(δ^s))",),

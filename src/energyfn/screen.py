@@ -72,15 +72,17 @@ class ResultTable:
         write_atomic(path, write)
 
 
-ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "V_cr", "V_cr_source", "V_tc", "V_max",
+ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "energy_function", "V_cr", "V_cr_source", "V_tc", "V_max",
                   "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
                   "simulated")
 
 
 def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
                 criterion: str | None = None, confirm_mode: str = "auto",
-                simulate: bool = False, t_end: float = 30.0) -> ResultTable:
-    """``assess`` for every fault x t_c, sharing one fault-on trajectory per fault."""
+                simulate: bool = False, t_end: float = 30.0,
+                energy: str | None = None) -> ResultTable:
+    """``assess`` for every fault x t_c, sharing one fault-on trajectory per fault
+    (``energy``: the energy function, docs/method.md C18; None: the default)."""
     from .assess import assess
     from .energy import energy_function
     from .simulate import Simulator, resolve_fault, scenario
@@ -95,7 +97,7 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
         fault = resolve_fault(model, f)
         name = f if isinstance(f, str) else fault.name
         sc = scenario(model, fault)
-        E = energy_function(model, sc.sep_post)
+        E = energy_function(model, sc.sep_post, kind=energy)
         fa = analyse_fault(sim, sc, E, criterion or DEFAULT_CRITERION,
                            t_max=max(2.0, 1.5 * max(tcs)))
         for tc in tcs:
@@ -103,6 +105,7 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
                        simulator=sim, analysis=fa)
             d = a.to_dict()
             rows.append({"fault": name, "t_clear": tc, "criterion": a.criterion,
+                         "energy_function": a.energy_function,
                          "V_cr": a.V_cr, "V_cr_source": a.source, "V_tc": a.V_tc,
                          "V_max": a.V_max, "mu": a.mu, "t_exit": a.t_exit,
                          "exit_reason": a.exit_reason, "energy_verdict": a.energy_verdict,
@@ -218,7 +221,8 @@ def _model_for(case) -> Model:
     return _MODELS[key]
 
 
-def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -> dict:
+def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
+               energy: str | None = None) -> dict:
     """Energy assessment of one contingency: the verdict at t_clear, or the energy CCT."""
     import time
 
@@ -230,13 +234,13 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str) -
 
     t0 = time.perf_counter()
     row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
-           "t_clear": t_clear, "criterion": criterion}
+           "t_clear": t_clear, "criterion": criterion, "energy_function": energy}
     with threadpool_limits(1):
         try:
             model = _model_for(case)
             sim = Simulator(model)
             sc = scenario(model, cont.fault)
-            E = energy_function(model, sc.sep_post)
+            E = energy_function(model, sc.sep_post, kind=energy)
             fa = analyse_fault(sim, sc, E, criterion,
                                t_max=max(2.0, 1.5 * (t_clear or 0.0)))
             row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
@@ -370,9 +374,11 @@ class ScreenResult:
     computed: int                    # rows computed in this call (0 on a complete resume)
     confirmed: int
     messages: tuple[str, ...] = field(default_factory=tuple)
+    energy_function: str = "paper"
 
     def to_dict(self) -> dict:
         return {"out": str(self.out), "computed": self.computed, "confirmed": self.confirmed,
+                "energy_function": self.energy_function,
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
 
@@ -487,14 +493,17 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
            criterion: str | None = None, confirm: int = 0, workers: int = 1,
            scheduler: str | None = None, resume: bool = False,
            on_progress: Callable[[str, int, int], None] | None = None,
-           stop_after: int | None = None) -> ScreenResult:
+           stop_after: int | None = None, energy: str | None = None) -> ScreenResult:
     """Screen ``contingencies`` (a spec string for :func:`contingency_list`, or a list of
     :class:`Contingency`) of ``case``: the energy verdict at ``t_clear`` (or the energy CCT
     when None), ranked by margin, the ``confirm`` least secure and every uncertified one
-    simulated. ``stop_after`` interrupts after that many new rows (tests of resume)."""
+    simulated. ``energy``: the energy function (docs/method.md C18; None: the default).
+    ``stop_after`` interrupts after that many new rows (tests of resume)."""
+    from .energy import check_kind
     from .verdict import DEFAULT_CRITERION
 
     criterion = criterion or DEFAULT_CRITERION
+    kind = check_kind(energy)
     if t_clear is not None and not (np.isfinite(t_clear) and t_clear >= 0):
         raise ParameterError(f"--tc must be finite and >= 0, got {t_clear}")
     if workers < 1 or confirm < 0:
@@ -507,13 +516,14 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         conts = list(contingencies)
         spec = ",".join(c.name for c in conts)
     meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
-            "contingencies": spec, "t_clear": t_clear, "criterion": criterion}
+            "contingencies": spec, "t_clear": t_clear, "criterion": criterion,
+            "energy_function": kind}
     if scheduler is not None:               # before the store: a failed connection must
         _client(scheduler).close()          # not leave an empty store behind
     store = Store(Path(out), meta, resume)
     try:
         done = store.done()
-        todo = [(case, c, t_clear, criterion) for c in conts if c.name not in done]
+        todo = [(case, c, t_clear, criterion, kind) for c in conts if c.name not in done]
         count = {"n": 0}
 
         def got(task, row):
@@ -560,4 +570,5 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         ranking.append({col: r.get(col) for col in RANK_COLUMNS})
     table = ResultTable(tuple(ranking), RANK_COLUMNS)
     table.to_csv(Path(out) / "ranking.csv")
-    return ScreenResult(table, tuple(skipped), Path(out), count["n"], len(cdone))
+    return ScreenResult(table, tuple(skipped), Path(out), count["n"], len(cdone),
+                        energy_function=kind)

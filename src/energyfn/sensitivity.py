@@ -56,7 +56,7 @@ class AssessmentGraph:
         post = post_fault_fault(fault)
         self.net_post = self.net_pre if post is None else reduce(m.case, post).vector()
         self.trip = post is not None
-        fns = build_energy(m)
+        fns = build_energy(m, "paper")       # sensitivities differentiate the paper's V (C16)
         self.fns = fns
         p = ca.MX.sym("p", m.p0.size)
         zs = ca.MX.sym("zs", N + 2 * n)

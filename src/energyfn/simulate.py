@@ -678,14 +678,16 @@ class _NetworkDAE:
 def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30.0, *,
              formulation: str = "reduced", pll: str = "paper", options: SimOptions | None = None,
              sep: Equilibrium | None = None, with_energy: bool = False,
-             simulator: Simulator | None = None) -> Trajectory:
+             simulator: Simulator | None = None, energy: str | None = None) -> Trajectory:
     """Simulate ``fault`` applied at t = 0 from the pre-fault SEP and cleared at ``t_clear``.
 
-    ``with_energy=True`` adds V, lambda_min(M) and r_max along the trajectory (costly on
-    large systems: only when asked)."""
+    ``with_energy=True`` adds V (of the energy function ``energy``, docs/method.md C18;
+    None: the default), lambda_min(M) and r_max along the trajectory (costly on large
+    systems: only when asked)."""
     # t_end means what it says here (no extension unless options ask for it); extending a
     # still-decaying run to reach a decision is the verdict's job (cct, validate, confirm)
     sim = simulator or Simulator(model, formulation, pll,
                                  options or SimOptions(extend=1.0))
     sc = scenario(model, fault, sep)
-    return sim.run(sc, t_clear, t_end, with_energy=with_energy)
+    E = energy_function(model, sc.sep_post, kind=energy) if with_energy else None
+    return sim.run(sc, t_clear, t_end, with_energy=with_energy, energy=E)

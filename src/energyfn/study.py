@@ -59,6 +59,11 @@ TABLE_IV = {
 FAULT_LABEL = {"ug_sag": "U_g sag", "bus4_fault": "3-phase fault at bus 4 (paper's Bus 6)"}
 
 
+def _paper(model, sep):
+    """The paper's V: the study reproduces its tables whatever the default energy function."""
+    return energy_function(model, sep, kind="paper")
+
+
 def _f(v, fmt="{:.3f}"):
     if v is None:
         return "n/a"
@@ -95,14 +100,15 @@ def _tables_ii_iii(base, out: Path, say, results: dict) -> list[str]:
     for v in ("case1", "case2", "case3"):
         model = build_model(base.variant(v))
         sep = find_sep(model)
-        ce = critical_energy(model, sep, boundary=True)
-        cct = critical_clearing_time(model, "ug_sag", "both", ce=ce, criterion="uep")
+        ce = critical_energy(model, sep, boundary=True, energy=_paper(model, sep))
+        cct = critical_clearing_time(model, "ug_sag", "both", ce=ce, criterion="uep",
+                                     energy="paper")
         rows2.append([v, ", ".join(f"{d:+.4f}" for d in sep.delta),
                       ", ".join(f"{d:+.4f}" for d in ce.uep.delta) if ce.uep else "n/a"])
         sim = Simulator(model)
         for tc, Vp, sp in TABLE_III[v]["rows"]:
             a = assess(model, "ug_sag", tc, simulate=True, critical=ce, simulator=sim,
-                       criterion="uep")
+                       criterion="uep", energy="paper")
             rows3.append([v, f"{tc:.3f}", f"{Vp:.3f}", _f(a.V_tc), f"{TABLE_III[v]['V_cr']:.3f}",
                           _f(a.V_cr), _f(a.mu), sp, a.simulated])
         rows_cct.append([v, f"{TABLE_III[v]['cct']:.3f}", _f(cct.cct_simulation, "{:.4f}"),
@@ -139,21 +145,22 @@ def _table_iv(base, out: Path, say, results: dict) -> list[str]:
            "D-independent UEP value of case 1, as the paper's header does.", ""]
     case1 = base.variant("case1")
     model1 = build_model(case1)
-    V_fixed = critical_energy(model1, find_sep(model1), boundary=True).V_uep
+    s1 = find_sep(model1)
+    V_fixed = critical_energy(model1, s1, boundary=True, energy=_paper(model1, s1)).V_uep
     for fname, table in TABLE_IV.items():
         rows, cctrows = [], []
         for D, prow in table.items():
             say(f"Table IV: {fname}, D = {D}")
             model = model1.with_params({"gfm.D": list(D)})
             sep = find_sep(model)
-            ce = critical_energy(model, sep, boundary=True)
+            ce = critical_energy(model, sep, boundary=True, energy=_paper(model, sep))
             sim = Simulator(model)
             for tc, Vp, mup, sp in prow:
                 a = assess(model, fname, tc, simulate=True, critical=ce, simulator=sim,
-                           criterion="uep")
+                           criterion="uep", energy="paper")
                 rows.append([f"{D}", f"{tc:.3f}", _f(Vp), _f(a.V_tc), _f(mup), _f(a.mu),
                              _f((V_fixed - a.V_tc) / V_fixed), _f(ce.value), sp, a.simulated])
-            cct = critical_clearing_time(model, fname, "both", ce=ce, sim=sim,
+            cct = critical_clearing_time(model, fname, "both", ce=ce, sim=sim, energy="paper",
                                          criterion="uep")
             cctrows.append([f"{D}", f"{prow[2][0]:.3f}", _f(cct.cct_simulation, "{:.4f}"),
                             _f(cct.cct_energy, "{:.4f}")])
@@ -178,8 +185,8 @@ def _figs_6_9(base, out: Path, say, results: dict) -> list[str]:
     say("Figs. 6-9: trajectories, V(t), r_max")
     model = build_model(base.variant("case1"))
     sep = find_sep(model)
-    ce = critical_energy(model, sep, boundary=True)
-    E = energy_function(model, sep)
+    ce = critical_energy(model, sep, boundary=True, energy=_paper(model, sep))
+    E = energy_function(model, sep, kind="paper")
     # 1 ms post-fault samples: the first swing is drawn smooth
     sim = Simulator(model, options=SimOptions(stop_on_settle=False, points_per_chunk=500))
     sc = scenario(model, model.case.faults["ug_sag"], sep)
@@ -262,7 +269,7 @@ def _figs_12_13(base, out: Path, say, results: dict) -> list[str]:
     for lam, KP in ((0.01, [0.2, 0.25]), (1.0, [20.0, 25.0])):
         model = model_c1.with_params({"gfl.KP": KP})
         sep = find_sep(model, require_stable=False)
-        E = energy_function(model, sep)
+        E = energy_function(model, sep, kind="paper")
         sim = Simulator(model)
         sc = scenario(model, model.case.faults["ug_sag"], sep)
         tr = sim.run(sc, 0.075, 10.0, energy=E)
@@ -272,7 +279,8 @@ def _figs_12_13(base, out: Path, say, results: dict) -> list[str]:
                      "yes" if sep.stable else "no", _f(tr.V_clear), tr.outcome.value])
     plot.plot_time_series(trs, out / "fig12_pll_ratio.png", labs,
                           title="U_g sag, t_c = 0.075 s: PLL ratio")
-    ce = critical_energy(model_c1, find_sep(model_c1), boundary=True)
+    s1 = find_sep(model_c1)
+    ce = critical_energy(model_c1, s1, boundary=True, energy=_paper(model_c1, s1))
     plot.plot_energy(trs, out / "fig13_pll_energy.png", labs, V_cr=ce.value,
                      V_cr_label="V_cr (λ = 0.01; λ = 1 has no certificate)",
                      title="V(t) for two PLL ratios")
@@ -291,7 +299,7 @@ def _validation(base, out: Path, say, results: dict) -> list[str]:
     say("Validation: verdicts vs simulation")
     model = build_model(base.variant("case1"))
     tcs = np.round(np.arange(0.02, 0.1401, 0.005), 4)
-    val = validate(model, ["ug_sag", "bus4_fault"], tcs)
+    val = validate(model, ["ug_sag", "bus4_fault"], tcs, energy="paper")
     rows = []
     for f, byc in val.counts.items():
         for c, cnt in byc.items():

@@ -46,6 +46,7 @@ class Validation:
     counts: dict = field(default_factory=dict)   # fault -> criterion -> key -> int
     cct: dict = field(default_factory=dict)      # fault -> {"simulation": .., criterion: ..}
     messages: dict = field(default_factory=dict)  # fault -> {criterion: [messages]}
+    energy_function: str = "paper"                # paper | tef (docs/method.md C18)
 
     @property
     def criteria(self) -> list[str]:
@@ -70,7 +71,8 @@ class Validation:
         return out
 
     def to_dict(self) -> dict:
-        return {"criteria": self.criteria, "default": DEFAULT_VERDICT, "V_cr": self.V_cr,
+        return {"criteria": self.criteria, "default": DEFAULT_VERDICT,
+                "energy_function": self.energy_function, "V_cr": self.V_cr,
                 "counts": self.counts, "totals": self.totals(), "cct": self.cct,
                 "ratios": self.ratios(), "messages": self.messages,
                 "false_stable": {f: {c: self.counts[f][c]["false_stable"] for c in self.counts[f]}
@@ -88,11 +90,15 @@ def category(verdict: str, stable: bool) -> str:
 
 
 def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 30.0,
-             with_cct: bool = True,
+             with_cct: bool = True, energy: str | None = None,
              on_step: Callable[[str, float], None] | None = None) -> Validation:
     """For each fault and t_c: the verdict of every criterion (and of the default, confirmed
     verdict) beside the simulated outcome, with counts; with ``with_cct`` also the energy
-    CCT of every criterion beside the simulated CCT."""
+    CCT of every criterion beside the simulated CCT. ``energy``: the energy function
+    (docs/method.md C18; None: the default)."""
+    from .energy import check_kind
+
+    kind = check_kind(energy)
     crits = list(criteria or CRITERIA)
     for c in crits:
         if c not in CRITERIA:
@@ -109,7 +115,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
         fault = resolve_fault(model, f)
         name = f if isinstance(f, str) else getattr(fault, "name", str(fault))
         sc = scenario(model, fault)
-        E = energy_function(model, sc.sep_post)
+        E = energy_function(model, sc.sep_post, kind=kind)
         fas = {}
         for c in set(crits) | {DEFAULT_CRITERION}:
             fas[c] = analyse_fault(sim, sc, E, c, t_max=max(2.0, 1.5 * max(tcs)))
@@ -141,7 +147,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
                 c_sim = None
                 notes[name]["simulation"] = [f"no simulated CCT: {exc}"]
             ccts[name] = {"simulation": c_sim, **{c: fas[c].cct_energy for c in crits}}
-    return Validation(rows, vcr, counts, ccts, notes)
+    return Validation(rows, vcr, counts, ccts, notes, kind)
 
 
 def parse_range(text: str) -> np.ndarray:

@@ -79,6 +79,9 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
             critical.sep_x, sc.sep_post.x):
         raise ParameterError("the critical energy passed was computed for another SEP than "
                              f"the post-fault SEP of {sc.fault} (a fault-and-trip has its own)")
+    if critical is not None and critical.energy_function not in (None, E.fns.kind):
+        raise ParameterError(f"the critical energy passed is of the energy function "
+                             f"{critical.energy_function!r}, the verdict uses {E.fns.kind!r}")
 
     def fixed():
         """The fault-independent candidates (dOmega only where it is used)."""
