@@ -18,8 +18,9 @@ def test_bundled_case_passes(model1):
     assert r.passed, [row for row in r.rows if not row.passed]
     names = {row.quantity for row in r.rows}
     assert {"f", "df/dx", "df/dp", "V", "grad V", "hess V", "Vdot exact", "Vdot paper",
-            "Vdot exact - paper", "M(delta)"} <= names
-    assert all(row.max_rel < 1e-12 for row in r.rows)
+            "Vdot exact - paper", "M(delta)", "V tef", "grad V tef", "Vdot tef"} <= names
+    # the paper's V to round-off; the tef to its quadrature error (RAY_NODES vs 40 nodes)
+    assert all(row.max_rel < (1e-9 if "tef" in row.quantity else 1e-12) for row in r.rows)
 
 
 @pytest.mark.parametrize("gfl,gfm", [((), (3, 6)), ((2, 8), ()), ((5,), (11,)),
@@ -62,7 +63,7 @@ def test_cli_check_json_and_exit_code():
     import json
 
     d = json.loads(res.output)
-    assert d["passed"] and d["case"] == "ieee9_mixed" and len(d["rows"]) == 10
+    assert d["passed"] and d["case"] == "ieee9_mixed" and len(d["rows"]) == 13
 
 
 def test_import_energyfn_stays_free_of_sympy():

@@ -5,7 +5,10 @@ The SymPy side is built from the paper's **expanded scalar** formulas, term by t
 u_q (12a), i_M^d (12b), A, B (15a), a, b (15b), d_L, d_LL, d_LM (16b), D_L (19c), the
 system (20) with du_q/dt by the chain rule, V (21)-(24) read as in docs/method.md C2, the
 paper's V-dot (25)+(26) with Gamma in the product form (27)-(28), the neglected cross terms
-of C5 in closed form, and M(delta) of (36). Only numbers are shared with the CasADi build:
+of C5 in closed form, and M(delta) of (36). The transient energy function of C18 (``V tef``,
+its gradient and exact V-dot) is evaluated from the SymPy f and df/dx by a 40-node
+Gauss-Legendre rule along the ray (the CasADi build uses RAY_NODES nodes on its own f), the
+gradient differentiated under the integral. Only numbers are shared with the CasADi build:
 the reduced network matrices of the case (eq. 11), the GFL current references of the SEP
 and the SEP angles. Derivatives (df/dx, df/dp, grad V, Hessian of V, exact V-dot) are taken
 symbolically and turned into NumPy evaluators with ``sympy.cse`` + ``lambdify``.
@@ -27,7 +30,9 @@ from .equilibria import Equilibrium
 from .model import Model
 
 QUANTITIES = ("f", "df/dx", "df/dp", "V", "grad V", "hess V", "Vdot exact", "Vdot paper",
-              "Vdot exact - paper", "M(delta)")
+              "Vdot exact - paper", "M(delta)", "V tef", "grad V tef", "Vdot tef")
+REF_RAY_NODES = 40          # the SymPy side's quadrature of the ray integral (C18)
+TOL_TEF = 1e-8              # the tef quantities: RAY_NODES' quadrature error, not round-off
 TOL = 1e-10
 
 
@@ -38,6 +43,7 @@ class CheckRow:
     max_abs: float
     max_rel: float
     passed: bool
+    tolerance_rel: float = TOL
 
 
 @dataclass(frozen=True)
@@ -54,7 +60,8 @@ class CheckReport:
         return {"passed": self.passed, "points": self.points, "tolerance_rel": TOL,
                 "seconds": self.seconds,
                 "rows": [{"quantity": r.quantity, "points": r.points, "max_abs": r.max_abs,
-                          "max_rel": r.max_rel, "passed": r.passed} for r in self.rows]}
+                          "max_rel": r.max_rel, "passed": r.passed,
+                          "tolerance_rel": r.tolerance_rel} for r in self.rows]}
 
 
 # --------------------------------------------------------------------------------------
@@ -254,7 +261,41 @@ def sympy_evaluators(model: Model, sep: Equilibrium) -> dict:
             continue
         fn = sp.lambdify((x, p), e, modules="numpy", cse=True)
         out[q] = (lambda fn: lambda xv, pv: np.asarray(fn(xv, pv), dtype=float))(fn)
+    out.update(_tef_reference(model, sep, out["f"], out["df/dx"]))
     return out
+
+
+def _tef_reference(model: Model, sep: Equilibrium, f, dfdx) -> dict:
+    """W = sum mass w^2 omega_b / 2 - int_0^1 F(d_s + t e) . e dt (C18), F = mass * (the
+    frequency rows of f at omega = 0), and its gradient -int_0^1 [F + t J_F^T e] dt, from
+    the SymPy evaluators ``f`` and ``dfdx``."""
+    from .model import split_params
+
+    n, m, N, ob = model.n, model.m, model.N, model.omega_b
+    tq, wq = np.polynomial.legendre.leggauss(REF_RAY_NODES)
+    tq, wq = (tq + 1) / 2, wq / 2
+    ds = np.asarray(sep.delta, float)
+
+    def parts(x, p):
+        pp = split_params(np.asarray(p, float), n, m)
+        mass = np.concatenate([1 / pp["KI"], pp["J"]])
+        e = x[:N] - ds
+        U, gU = 0.0, np.zeros(N)
+        for t, w in zip(tq, wq):
+            xt = np.concatenate([ds + t * e, np.zeros(N)])
+            F = mass * np.asarray(f(xt, p)).reshape(-1)[N:]
+            JF = mass[:, None] * np.asarray(dfdx(xt, p))[N:, :N]
+            U -= w * F @ e
+            gU -= w * (F + t * JF.T @ e)
+        kin = ob / 2 * np.sum(mass * x[N:] ** 2)
+        return kin + U, np.concatenate([gU, ob * mass * x[N:]])
+
+    def vdot(x, p):
+        _, g = parts(x, p)
+        return np.array([g @ np.asarray(f(x, p)).reshape(-1)])
+
+    return {"V tef": lambda x, p: np.array([parts(x, p)[0]]),
+            "grad V tef": lambda x, p: parts(x, p)[1], "Vdot tef": vdot}
 
 
 # --------------------------------------------------------------------------------------
@@ -263,7 +304,7 @@ def sympy_evaluators(model: Model, sep: Equilibrium) -> dict:
 def casadi_evaluators(model: Model, sep: Equilibrium, overrides: dict | None = None) -> dict:
     """The same quantities from the CasADi Functions (``overrides`` replaces any of them,
     e.g. a deliberately perturbed f, to test that the check catches it)."""
-    E = energy_function(model, sep)
+    E = energy_function(model, sep, kind="paper")
     b = E._bound
     fns = E.fns
     xs = ca.MX.sym("x", model.nx)
@@ -283,6 +324,10 @@ def casadi_evaluators(model: Model, sep: Equilibrium, overrides: dict | None = N
             fns.Vdot(x, b[0], p, iref, net)[0] - fns.Vdot(x, b[0], p, iref, net)[1]),
         "M(delta)": lambda x, p: np.asarray(fns.M_delta(x[:N], b[0], p, iref, net)),
     }
+    T = energy_function(model, sep, kind="tef").fns
+    ev.update({"V tef": lambda x, p: np.asarray(T.V(x, b[0], p, iref, net)[0]),
+               "grad V tef": lambda x, p: np.asarray(T.grad_V(x, b[0], p, iref, net)),
+               "Vdot tef": lambda x, p: np.asarray(T.Vdot(x, b[0], p, iref, net)[0])})
     for k, fn in (overrides or {}).items():
         ev[k] = fn
     return ev
@@ -330,8 +375,9 @@ def compare(model: Model, sep: Equilibrium, X: np.ndarray, *, overrides: dict | 
             scale = max(scale, float(np.max(np.abs(s))) if s.size else 0.0)
         mabs = max(errs) if errs else 0.0
         mrel = mabs / scale if scale > 0 else mabs
-        ok = bool(np.isfinite(mabs) and (mrel <= tol or mabs <= 1e-13))
-        rows.append(CheckRow(q, len(X), mabs, mrel, ok))
+        lim = max(tol, TOL_TEF) if "tef" in q else tol
+        ok = bool(np.isfinite(mabs) and (mrel <= lim or mabs <= 1e-13))
+        rows.append(CheckRow(q, len(X), mabs, mrel, ok, lim))
     t2 = time.perf_counter()
     return CheckReport(rows, len(X), {"sympy build": t1 - t0, "evaluate": t2 - t1})
 
