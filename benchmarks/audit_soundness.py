@@ -1,6 +1,8 @@
 """Soundness audit: false-stable verdicts over random scenarios, per criterion.
 
-For each bundled case (IEEE 14-bus of the paper, IEEE 9- and 39-bus with inverters) draw
+For each case (IEEE 14-bus of the paper, IEEE 9- and 39-bus with inverters, the bundled
+IEEE 39 with 5 machines and inverters, IEEE 39 with every generator but the infinite bus a
+machine) draw
 random scenarios with a fixed seed: controller gains (K_P, K_I, J, D) x U(0.5, 2), dispatch
 (P of every inverter) x U(0.7, 1.3), loads x U(0.7, 1.3), and a fault drawn from: slack
 voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (fault at a
@@ -8,12 +10,14 @@ line end cleared by tripping the line). For each scenario the simulated CCT (bis
 1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
 log-uniform draws in [0.5, 4] x CCT are simulated
 (30 s, extended while still decaying) as the reference. Every energy criterion gives its
-verdict by first exit; the confirmed verdicts (criterion cuep or pebs, confirm=auto) confirm
-each energy-stable verdict by a post-fault simulation that must reach the certified
-ellipsoid.
+verdict by first exit, once per energy function (``--energy paper,tef``: the paper's V and
+the transient energy function of docs/method.md C18; labels ``pebs`` and ``tef:pebs``); the
+confirmed verdicts (criterion cuep or pebs, confirm=auto) confirm each energy-stable verdict
+by a post-fault simulation that must reach the certified ellipsoid.
 Each false stable is re-simulated at rtol 1e-10 before it is counted.
 
-    python benchmarks/audit_soundness.py [--scenarios 14=400,9=300,39=300] [--workers 2]
+    python benchmarks/audit_soundness.py [--scenarios 14=400,9=300,39=300,39m=60,39sg=60]
+                                         [--workers 2] [--energy paper,tef]
 
 Prints the counts per case and criterion, the energy CCT / simulated CCT distribution and
 the throughput.
@@ -35,10 +39,19 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_inverters"}
+CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_inverters",
+         "39m": "ieee39_mixed", "39sg": "case39_machines"}
+CASE_IDS = {"ieee14_mixed": 14, "ieee9_mixed": 9, "ieee39_inverters": 39, "ieee39_mixed": 391,
+            "case39_machines": 392}     # the random stream of each case
+CRITS = ("cuep", "pebs", "uep", "min")
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
 VERDICTS = ("cuep", "pebs", "uep", "min", "cuep+confirm", "pebs+confirm")
+
+
+def label(kind: str, v: str) -> str:
+    """The verdict label of criterion/verdict ``v`` with energy function ``kind``."""
+    return v if kind == "paper" else f"{kind}:{v}"
 KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
 
 _W: dict = {}
@@ -48,7 +61,19 @@ def _worker_model(case_name):
     import energyfn
 
     if case_name not in _W:
-        _W[case_name] = energyfn.build_model(energyfn.load_case(case_name))
+        if case_name == "case39_machines":
+            import tempfile
+            from pathlib import Path
+
+            from energyfn.grid import case_toml
+
+            root = Path(__file__).resolve().parents[1]
+            p = Path(tempfile.mkdtemp()) / "case39_machines.toml"
+            p.write_text(case_toml(str(root / "models" / "case39.m"), [], []))
+            case = energyfn.load_case(p)
+        else:
+            case = energyfn.load_case(case_name)
+        _W[case_name] = energyfn.build_model(case)
     return _W[case_name]
 
 
@@ -57,7 +82,7 @@ def draw(case_name: str, k: int, seed: int):
     from energyfn.faults import BusFault, SlackVoltageSag
 
     model = _worker_model(case_name)
-    rng = np.random.default_rng([seed, k, int(case_name.split("ieee")[1].split("_")[0])])
+    rng = np.random.default_rng([seed, k, CASE_IDS[case_name]])
     n, m = model.n, model.m
     over = {}
     for key, cnt, lo, hi in (("gfl.KP", n, 0.5, 2), ("gfl.KI", n, 0.5, 2), ("gfm.J", m, 0.5, 2),
@@ -84,7 +109,7 @@ def draw(case_name: str, k: int, seed: int):
 
 
 def run_scenario(args):
-    case_name, k, seed = args
+    case_name, k, seed, kinds = args
     from energyfn.energy import energy_function
     from energyfn.errors import EnergyfnError
     from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
@@ -101,7 +126,6 @@ def run_scenario(args):
         model = base.with_case(case).with_params(over)
         sim = Simulator(model)
         sc = scenario(model, fault)
-        E = energy_function(model, sc.sep_post)
         cct, _, _ = cct_simulation(sim, sc, tol=1e-3, t_max=2.0)
     except EnergyfnError as exc:
         return {"case": case_name, "k": k, "skipped": f"{type(exc).__name__}: {exc}"[:120]}
@@ -117,16 +141,18 @@ def run_scenario(args):
     out = {"case": case_name, "k": k, "fault": fault.describe(), "load": load, "cct": cct,
            "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
     cert = None
-    for crit in ("cuep", "pebs", "uep", "min"):
+    for kind, crit in ((kd, cr) for kd in kinds for cr in CRITS):
+        lab = label(kind, crit)
         try:
+            E = energy_function(model, sc.sep_post, kind=kind)
             fa = analyse_fault(sim, sc, E, crit, t_max=max(2.0, 4.5 * (cct or 0)))
         except EnergyfnError as exc:
-            out["verdicts"][crit] = ["uncertified"] * len(tcs)
-            out["cct_energy"][crit] = None
-            out.setdefault("errors", []).append(f"{crit}: {exc}"[:120])
+            out["verdicts"][lab] = ["uncertified"] * len(tcs)
+            out["cct_energy"][lab] = None
+            out.setdefault("errors", []).append(f"{lab}: {exc}"[:120])
             continue
-        out["verdicts"][crit] = [fa.predicted(tc) for tc in tcs]
-        out["cct_energy"][crit] = fa.cct_energy if fa.certified else None
+        out["verdicts"][lab] = [fa.predicted(tc) for tc in tcs]
+        out["cct_energy"][lab] = fa.cct_energy if fa.certified else None
         if crit in ("cuep", "pebs"):
             dv = []
             for tc, ev in zip(tcs, out["verdicts"][crit]):
@@ -137,7 +163,7 @@ def run_scenario(args):
                 c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert, t_clear=tc)
                 dv.append("stable" if c.certified else
                           ("unstable" if c.certified is False else "uncertified"))
-            out["verdicts"][f"{crit}+confirm"] = dv
+            out["verdicts"][label(kind, f"{crit}+confirm")] = dv
     t2 = time.perf_counter()
     # every false stable re-checked with a tighter integration before it is counted
     fine = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
@@ -152,8 +178,14 @@ def run_scenario(args):
                     out["examples"].append({"criterion": crit, "t_c": tcs[i], "cct": cct,
                                             "fault": fault.describe(), "outcome": again.value,
                                             "over": over, "load": load})
-    out["independent"] = independent_check(model, sc, tcs, out["verdicts"]["pebs+confirm"],
-                                           cct, fault)
+    from energyfn.conventions import ENERGY_FUNCTION
+
+    default = label(ENERGY_FUNCTION, "pebs+confirm")
+    if default not in out["verdicts"]:
+        default = label(kinds[0], "pebs+confirm")
+    out["independent"] = independent_check(model, sc, tcs, out["verdicts"][default], cct,
+                                           fault)
+    out["independent"]["verdict"] = default
     out["time"] = {"cct_sim": t_sim, "reference": t1 - t0 - t_sim, "energy": t2 - t1,
                    "independent": time.perf_counter() - t2}
     return out
@@ -188,10 +220,10 @@ def vdot_sign(case_name: str, samples: int = 4000, seed: int = 0) -> dict:
     import energyfn
     from energyfn.energy import energy_function
 
-    m = energyfn.build_model(energyfn.load_case(case_name))
+    m = _worker_model(case_name)
     s = energyfn.find_sep(m)
-    E = energy_function(m, s)
-    ce = energyfn.critical_energy(m, s)
+    E = energy_function(m, s, kind="paper")
+    ce = energyfn.critical_energy(m, s, energy=E)
     V_cr = ce.V_uep if ce.V_uep is not None else ce.value
     rng = np.random.default_rng(seed)
     N = m.N
@@ -223,11 +255,15 @@ def main(argv=None):
                     help="scenarios per case, e.g. 14=400,9=300,39=300")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=20261213)
+    ap.add_argument("--energy", default="paper,tef",
+                    help="energy functions, comma list (paper, tef)")
     a = ap.parse_args(argv)
+    kinds = tuple(k for k in a.energy.split(",") if k)
+    a.kinds = kinds
     plan = []
     for item in a.scenarios.split(","):
         key, cnt = item.split("=")
-        plan += [(CASES[key], k, a.seed) for k in range(int(cnt))]
+        plan += [(CASES[key], k, a.seed, kinds) for k in range(int(cnt))]
     t0 = time.perf_counter()
     if a.workers > 1:
         import multiprocessing as mp
@@ -259,24 +295,26 @@ def report(results, wall, a):
         print("skipped: " + ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items())) + "\n")
     print("| case | verdict | " + " | ".join(KEYS) + " |")
     print("|---|---|" + "---|" * len(KEYS))
+    labels = [label(kd, v) for kd in a.kinds for v in VERDICTS]
     for case in list(CASES.values()) + ["all"]:
         rs = [r for r in done if case in ("all", r["case"])]
         if not rs:
             continue
-        for v in VERDICTS:
+        for v in labels:
             c = {k: 0 for k in KEYS}
             for r in rs:
                 for vv, st in zip(r["verdicts"].get(v, []), r["ref"]):
                     c[category(vv, st)] += 1
-            label = f"{v} (confirmed)" if "+" in v else f"{v} (energy only)"
-            print(f"| {case} | {label} | " + " | ".join(
+            tag = f"{v} (confirmed)" if "+" in v else f"{v} (energy only)"
+            print(f"| {case} | {tag} | " + " | ".join(
                 f"**{c[k]}**" if k == "false_stable" else str(c[k]) for k in KEYS) + " |")
     print("\n| case | criterion | certified scenarios | energy CCT / simulated CCT: p10 | median "
           "| p90 | max |")
     print("|---|---|---|---|---|---|---|")
+    crits = [label(kd, c) for kd in a.kinds for c in CRITS]
     for case in list(CASES.values()) + ["all"]:
         rs = [r for r in done if case in ("all", r["case"])]
-        for crit in ("cuep", "pebs", "uep", "min"):
+        for crit in crits:
             q = np.array([r["cct_energy"][crit] / r["cct"] for r in rs
                           if r["cct"] and r["cct_energy"].get(crit) is not None])
             if q.size:
@@ -285,13 +323,14 @@ def report(results, wall, a):
                       f"{p[2]:.3f} | {q.max():.3f} |")
     print("\nscenarios whose energy CCT exceeds the simulated CCT by more than the 1 ms "
           "bisection tolerance (energy alone is optimistic there, for some t_c):")
-    for crit in ("cuep", "pebs", "uep", "min"):
+    for crit in crits:
         bad = [r for r in done if r["cct"] and r["cct_energy"].get(crit) is not None
                and r["cct_energy"][crit] > r["cct"] + 1e-3]
         print(f"  {crit}: {len(bad)} of {sum(bool(r['cct']) for r in done)}")
     ind = [r["independent"] for r in done if "independent" in r]
     dis = [d for i in ind for d in i["disagree"]]
-    print(f"\nindependent re-check of every default-stable point (pebs+confirm) by the "
+    which = sorted({i.get("verdict", "pebs+confirm") for i in ind})
+    print(f"\nindependent re-check of every default-stable point ({', '.join(which)}) by the "
           f"full-network DAE: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
           f"disagreements")
     for d in dis:

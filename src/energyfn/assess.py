@@ -135,7 +135,8 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     if simulate:
         traj = sim.run(sc, t_clear, t_end, energy=E)
         outcome = traj.outcome.value
-    msgs = list(fa.messages) + ([conf.message] if conf else [])
+    msgs = ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages) + (
+        [conf.message] if conf else [])
     if exited:
         msgs.append(f"mu is not a margin here: the fault-on trajectory left the estimate at "
                     f"{fa.exit.t:.4g} s ({fa.exit.message}), before t_c")

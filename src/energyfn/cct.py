@@ -149,7 +149,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         fa = analyse_fault(sim, sc, E, criterion, critical=ce)
         V_cr, source, c_en = fa.V_cr, fa.source, fa.cct_energy
         reason = fa.exit.reason if fa.exit else None
-        msgs += list(fa.messages)
+        msgs += ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages)
         if confirm and c_en is not None:
             c_conf = cct_confirmed(sim, fa, tol=tol)
             if c_conf is None:

@@ -328,7 +328,7 @@ def print_screen(case, r, tc) -> None:
         ms = row.get("margin_note") or "n/a" if m is None else f"{m:.4f}"
         t.add_row(str(row["rank"]), row["contingency"], ms,
                   "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
-                  str(row["exit_reason"] or ""), sim, row["error"] or "")
+                  str(row["exit_reason"] or ""), sim, row["error"] or row.get("reason") or "")
     con.print(t)
     con.print(f"{r.computed} computed now, {r.confirmed} simulated; store {r.out}/results.sqlite,"
               f" ranking {r.out}/ranking.csv", soft_wrap=True)

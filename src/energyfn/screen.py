@@ -245,6 +245,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                                t_max=max(2.0, 1.5 * (t_clear or 0.0)))
             row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
                        cct_energy=fa.cct_energy, exit_reason=fa.exit.reason if fa.exit else None,
+                       reason=fa.reason,
                        messages="; ".join(fa.messages))
             if t_clear is not None:
                 from .assess import assess
@@ -382,7 +383,7 @@ class ScreenResult:
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
 
-RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "predicted", "basis",
+RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "reason", "predicted", "basis",
                 "energy_verdict", "V_cr",
                 "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
                 "simulated", "cct_simulation", "error", "seconds_energy", "seconds_simulation",

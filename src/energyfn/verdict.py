@@ -42,6 +42,7 @@ class FaultAnalysis:
     fault_on: FaultOn
     exit: Exit | None
     messages: tuple[str, ...] = ()
+    reason: str | None = None       # uncertified: why, in one line (None when certified)
 
     @property
     def certified(self) -> bool:
@@ -110,22 +111,47 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         fo = fault_on(sim, sc, E, t_max, stop_V=ce.value)
         V_cr, source = ce.value, ce.active if criterion == "min" else (
             "uep" if ce.V_uep is not None else "boundary")
+    why = None
     if model.n and E.lambda_min(sc.sep_post.delta) <= 0:
         if not any("outside Omega" in m for m in msgs):
             msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no "
                         "certificate")
+        why = ("the post-fault operating point lies outside the damping region Omega (the "
+               "PLL damping is not positive there)")
         V_cr = None
+    if V_cr is None and why is None:
+        cands = [c for c in (cu.V if cu else None, cu.V_exit if cu else None,
+                             ce.V_uep if ce else None, ce.V_boundary if ce else None)
+                 if c is not None]
+        if cands and max(cands) <= 0:
+            why = _negative_energy(E.fns.kind, max(cands))
+        elif not cands:
+            why = ("no critical point found: neither an exit point of the fault-on trajectory "
+                   "nor an unstable equilibrium of the post-fault grid")
     if V_cr is not None and V_cr <= 0:
         msgs.append(f"V_cr = {V_cr:.4g} <= 0 certifies nothing: uncertified")
+        why = _negative_energy(E.fns.kind, V_cr)
         V_cr = None
     if V_cr is None:
         source = None
+        why = why or "no positive critical energy"
         if not any("uncertified" in m or "no certificate" in m for m in msgs):
             msgs.append("no positive V_cr: uncertified")
     ex = first_exit(fo, V_cr) if V_cr is not None else None
     if ex is not None and ex.reason == "none":
         msgs.append(ex.message)
-    return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs))
+    return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs),
+                         why if V_cr is None else None)
+
+
+def _negative_energy(kind: str, v: float) -> str:
+    """Why a V_cr <= 0 certifies nothing, for a grid engineer."""
+    if kind == "paper":
+        return (f"the energy at the critical point is {v:.3g} <= 0: the paper's V is not "
+                f"minimal at the post-fault operating point of this lossy grid (method C4; "
+                f"--energy tef is zero and stationary there)")
+    return (f"the energy at the critical point is {v:.3g} <= 0: the ray approximation of the "
+            f"network losses does not hold out to the critical point of this fault")
 
 
 __all__ = ["FaultAnalysis", "analyse_fault", "CRITERIA", "DEFAULT_CRITERION", "FaultOn",

@@ -1,0 +1,173 @@
+"""Certified share and tightness of each energy function (docs/method.md C18).
+
+    python benchmarks/bench_certified.py [--per 12] [--workers 2] [--grids a,b] [--no-confirm]
+
+Per grid, a fixed-seed sample of ``--per`` bus faults and ``--per`` line trips (fault at one
+end, cleared by tripping the line); faults the product declares not assessable (a fault at
+an ideal GFM bus or a machine's internal bus) are left out of the sample and counted apart.
+For each contingency: the simulated CCT (bisection, 30 s runs, 1 ms), and for each energy
+function with the default criterion: certified (V_cr > 0 with the SEP inside Omega, C9),
+the energy CCT (first exit) and, unless ``--no-confirm``, the confirmed CCT (the largest
+t_c below it whose post-fault run enters the proved ellipsoid, C11).
+
+Columns: certified / assessable; median and 10th percentile of energy CCT / simulated CCT
+(over certified contingencies with both CCTs); optimistic = energy CCT > simulated CCT + 1 ms
+(each such contingency has false-stable t_c for the energy verdict alone); confirmed
+optimistic = confirmed CCT > simulated CCT + 1 ms (must be 0); s/contingency = the energy
+analysis time per contingency (warm model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+GRIDS = ("ieee9_mixed", "ieee14_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed",
+         "case39_machines", "synthetic50", "synthetic200")
+KINDS = ("paper", "tef")
+
+
+def load_grid(name: str, tmp: Path):
+    """A bundled case, the machines-only IEEE 39 (every generator but the infinite bus 31 a
+    classical machine) or a synthetic inverter grid (benchmarks/synthetic.py)."""
+    import energyfn
+    from energyfn.grid import case_toml
+
+    if name == "case39_machines":
+        p = tmp / "case39_machines.toml"
+        root = Path(__file__).resolve().parents[1]
+        p.write_text(case_toml(str(root / "models" / "case39.m"), [], []))
+        return energyfn.load_case(p)
+    if name.startswith("synthetic"):
+        from synthetic import write_synthetic
+
+        return energyfn.load_case(write_synthetic(tmp / name, int(name[9:])))
+    c = energyfn.load_case(name)
+    return c.variant(c.default_variant) if c.default_variant else c
+
+
+def sample(case, per: int, seed: int):
+    from energyfn.screen import contingency_list
+
+    rng = np.random.default_rng(seed)
+    out, notes = [], []
+    for spec in ("bus-faults", "line-trips"):
+        conts, nt = contingency_list(case, spec)
+        notes += [n for n in nt if "not assessable" in n]
+        k = min(per, len(conts))
+        out += [conts[i] for i in sorted(rng.choice(len(conts), k, replace=False))]
+    return out, notes
+
+
+def run_grid(args) -> dict:
+    name, per, seed, confirm = args
+    from threadpoolctl import threadpool_limits
+
+    import energyfn
+    from energyfn.cct import cct_confirmed, cct_simulation
+    from energyfn.energy import energy_function
+    from energyfn.errors import EnergyfnError
+    from energyfn.simulate import Simulator, scenario
+    from energyfn.verdict import DEFAULT_CRITERION, analyse_fault
+
+    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
+        case = load_grid(name, Path(d))
+        model = energyfn.build_model(case)
+        sim = Simulator(model)
+        conts, notes = sample(case, per, seed)
+        rows = []
+        for c in conts:
+            try:
+                sc = scenario(model, c.fault)
+                c_sim = cct_simulation(sim, sc)[0]
+            except EnergyfnError as exc:
+                rows.append({"name": c.name, "error": str(exc)})
+                continue
+            row = {"name": c.name, "cct_sim": c_sim}
+            for kind in KINDS:
+                t0 = time.perf_counter()
+                try:
+                    E = energy_function(model, sc.sep_post, kind=kind)
+                    fa = analyse_fault(sim, sc, E, DEFAULT_CRITERION)
+                    conf = cct_confirmed(sim, fa) if (confirm and fa.certified) else None
+                    row[kind] = {"certified": fa.certified, "cct": fa.cct_energy,
+                                 "confirmed": conf, "why": "; ".join(fa.messages)}
+                except EnergyfnError as exc:
+                    row[kind] = {"certified": False, "cct": None, "confirmed": None,
+                                 "why": f"{type(exc).__name__}: {exc}"}
+                row[kind]["seconds"] = time.perf_counter() - t0
+            rows.append(row)
+    return {"grid": name, "rows": rows, "not_assessable": len(notes), "criterion":
+            DEFAULT_CRITERION}
+
+
+def summarise(res: dict, kind: str) -> dict:
+    rows = [r for r in res["rows"] if kind in r]
+    cert = [r for r in rows if r[kind]["certified"]]
+    ratios = [r[kind]["cct"] / r["cct_sim"] for r in cert
+              if r[kind]["cct"] is not None and r["cct_sim"]]
+    opt = sum(1 for r in cert if r[kind]["cct"] is not None and r["cct_sim"] is not None
+              and r[kind]["cct"] > r["cct_sim"] + 1e-3)
+    copt = sum(1 for r in cert if r[kind]["confirmed"] is not None and r["cct_sim"] is not None
+               and r[kind]["confirmed"] > r["cct_sim"] + 1e-3)
+    secs = [r[kind]["seconds"] for r in rows]
+    return {"n": len(rows), "certified": len(cert),
+            "median": float(np.median(ratios)) if ratios else None,
+            "p10": float(np.percentile(ratios, 10)) if ratios else None,
+            "optimistic": opt, "confirmed_optimistic": copt,
+            "seconds": float(np.mean(secs)) if secs else None,
+            "errors": sum(1 for r in res["rows"] if "error" in r)}
+
+
+def _f(v, fmt="{:.2f}"):
+    return "n/a" if v is None else fmt.format(v)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--per", type=int, default=12, help="bus faults and line trips per grid")
+    ap.add_argument("--seed", type=int, default=20261215)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--grids", default=",".join(GRIDS))
+    ap.add_argument("--no-confirm", action="store_true")
+    a = ap.parse_args(argv)
+    grids = [g for g in a.grids.split(",") if g]
+    tasks = [(g, a.per, a.seed, not a.no_confirm) for g in grids]
+    t0 = time.perf_counter()
+    if a.workers > 1:
+        with ProcessPoolExecutor(a.workers) as ex:
+            results = list(ex.map(run_grid, tasks))
+    else:
+        results = [run_grid(t) for t in tasks]
+    print(f"# certified share per grid and energy function (criterion "
+          f"{results[0]['criterion']}, seed {a.seed}, {a.per} bus faults + {a.per} line trips "
+          f"per grid; {time.perf_counter() - t0:.0f} s)\n")
+    print("| grid | energy | certified | not assessable | CCT ratio median | p10 | "
+          "optimistic (energy alone) | confirmed optimistic | s/contingency |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for res in results:
+        for kind in KINDS:
+            s = summarise(res, kind)
+            print(f"| {res['grid']} | {kind} | {s['certified']}/{s['n']} | "
+                  f"{res['not_assessable']} | {_f(s['median'])} | {_f(s['p10'])} | "
+                  f"{s['optimistic']} | {s['confirmed_optimistic']} | {_f(s['seconds'])} |")
+    print("\nuncertified, why (first message):")
+    for res in results:
+        for r in res["rows"]:
+            for kind in KINDS:
+                if kind in r and not r[kind]["certified"]:
+                    print(f"- {res['grid']} {r['name']} [{kind}]: {r[kind]['why'][:160]}")
+            if "error" in r:
+                print(f"- {res['grid']} {r['name']}: error {r['error'][:160]}")
+
+
+if __name__ == "__main__":
+    main()
