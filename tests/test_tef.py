@@ -35,6 +35,9 @@ def test_zero_stationary_and_convex_at_the_sep(name):
     g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
     assert np.max(np.abs(g)) < 1e-9
     assert np.linalg.eigvalsh(E.hess_V_delta(sep.delta))[0] > 0
+    # the closed form -sym(dF/ddelta) of the curvature equals the Hessian of W
+    assert E.sep_min_curvature == pytest.approx(np.linalg.eigvalsh(E.hess_V_delta(sep.delta))[0],
+                                                rel=1e-8)
     # the paper's V is not stationary there (C4): the reason for this function
     P = energy_function(m, sep, kind="paper")
     assert np.max(np.abs(np.asarray(P.fns.grad_V(sep.x, *P._bound)))) > 1e-2
@@ -136,3 +139,25 @@ def test_v_cr_cache_is_keyed_on_the_energy_function():
     assert a.energy_function == "paper" and b.energy_function == "tef"
     assert b.V_uep == pytest.approx(energy_function(m, sep, kind="tef").V_delta(b.uep.delta))
     assert a.V_uep != pytest.approx(b.V_uep)
+
+
+def test_energy_option_on_the_command_line(tmp_path):
+    """--energy tef reaches the verdict (the JSON says which energy function was used)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    r = CliRunner().invoke(app, ["assess", "ieee9_mixed", "--fault", "bus7_fault", "--tc",
+                                 "0.05", "--energy", "tef", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["energy_function"] == "tef" and d["certified"]
+    r = CliRunner().invoke(app, ["cct", "ieee9_mixed", "--fault", "bus7_fault", "--energy",
+                                 "pabs"])
+    assert r.exit_code == 2 and "unknown energy function 'pabs'" in r.output
+    res = energyfn.screen(energyfn.load_case("ieee9_mixed"), "bus5,bus7", tmp_path / "s",
+                          t_clear=0.05, energy="tef")
+    assert res.energy_function == "tef"
+    assert all(row["V_cr"] is not None and row["reason"] is None for row in res.ranking.rows)

@@ -316,6 +316,20 @@ class EnergyFunction:
         H = (G[:N] - G[N:]) / (2 * h)
         return (H + H.T) / 2
 
+    @cached_property
+    def sep_min_curvature(self) -> float:
+        """Smallest eigenvalue of d2V/ddelta2 at the SEP (> 0: a strict local minimum in the
+        angles). For the tef that Hessian is -sym(dF/ddelta) (C18), read off one Jacobian
+        of f; for the paper's V it is the Hessian of V(delta, 0)."""
+        if self.fns.kind != "tef":
+            return float(np.linalg.eigvalsh(self.hess_V_delta(self.sep.delta))[0])
+        m, N, s = self.model, self.model.N, self.sep
+        A = np.asarray(m.jac_x(s.x, s.p, s.iref, s.net))[N:, :N]
+        n = m.n
+        mass = np.concatenate([1 / s.p[3 * n:4 * n], s.p[4 * n + 2 * m.m:4 * n + 3 * m.m]])
+        K = -mass[:, None] * A
+        return float(np.linalg.eigvalsh((K + K.T) / 2)[0])
+
     def M(self, delta) -> np.ndarray:
         return np.asarray(self.fns.M_delta(delta, *self._bound))
 

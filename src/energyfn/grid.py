@@ -248,7 +248,8 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
     Sb = net.base_mva
     vs = float(net.gen_Vg[net.gen_bus == sl][0]) if np.any(net.gen_bus == sl) else 1.0
 
-    nm = name or Path(network).stem + "_mixed"
+    # "_mixed" only where there are inverters: machines alone are not a mixed grid
+    nm = name or Path(network).stem + ("_mixed" if gfm or gfl else "_machines")
     out = [f"# {nm}: MATPOWER network {Path(network).name} with {len(gfm)} GFM and {len(gfl)} "
            f"GFL inverters", "# written by 'energyfn case new'; P, Q, U are the MATPOWER "
            "dispatch at each bus (buses without a generator get P = Q = 0, U = 1).",

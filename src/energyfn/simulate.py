@@ -47,6 +47,9 @@ EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this ma
 #                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
 TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
+LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl")
+DENSE_LU_MIN_N = 1_000_000  # IDAS's linear solver: lapacklu from this many devices (measured,
+#                             benchmarks/bench_scale.py), CasADi's sparse QR below
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,7 @@ class SimOptions:
     settle_angle: float = 1e-3      # |delta - delta^s| below which a run counts as settled
     stop_on_settle: bool = True     # end a run early once a whole chunk has settled
     max_num_steps: int = 200000
+    linear_solver: str | None = None    # IDAS's (LINEAR_SOLVERS); None: chosen by size
 
     def __post_init__(self):
         for k in ("rtol", "atol", "chunk", "max_chunk", "settle_tol", "settle_angle",
@@ -82,6 +86,9 @@ class SimOptions:
         for k in ("points_per_chunk", "fault_points", "max_num_steps"):
             if int(getattr(self, k)) < 1:
                 raise ParameterError(f"SimOptions.{k} must be >= 1")
+        if self.linear_solver is not None and self.linear_solver not in LINEAR_SOLVERS:
+            raise ParameterError(f"SimOptions.linear_solver must be one of {LINEAR_SOLVERS}, "
+                                 f"got {self.linear_solver!r}")
 
 
 def resolve_tolerances(o: SimOptions, N: int) -> SimOptions:
@@ -90,8 +97,10 @@ def resolve_tolerances(o: SimOptions, N: int) -> SimOptions:
     inverters on a 2 s post-fault segment: 6,025 steps at 1e-8, 2,682 at 1e-6, states
     within 1.4e-5 of each other (docs/method.md C13)."""
     tight = N <= TIGHT_TOL_MAX_N
+    ls = o.linear_solver or ("lapacklu" if N >= DENSE_LU_MIN_N else "qr")
     return replace(o, rtol=o.rtol if o.rtol is not None else (1e-8 if tight else 1e-6),
-                   atol=o.atol if o.atol is not None else (1e-10 if tight else 1e-8))
+                   atol=o.atol if o.atol is not None else (1e-10 if tight else 1e-8),
+                   linear_solver=ls)
 
 
 # --------------------------------------------------------------------------------------
@@ -227,11 +236,12 @@ class Simulator:
         # integrators live in the model's memo: every Simulator (and every with_params copy)
         # with the same options reuses them
         o = self.opt
-        self._cache = model.memo.setdefault(("integrators", o.rtol, o.atol, o.max_num_steps), {})
+        self._cache = model.memo.setdefault(("integrators", o.rtol, o.atol, o.max_num_steps,
+                                             o.linear_solver), {})
         if formulation == "network":
             # the DAE holds the case's full network: keyed on it too (with_case copies share
             # the memo), LRU-bounded
-            key = (o.rtol, o.atol, o.max_num_steps, model.net0.tobytes())
+            key = (o.rtol, o.atol, o.max_num_steps, o.linear_solver, model.net0.tobytes())
             self._dae = lru_memo(model.memo, "network_dae", key, lambda: _NetworkDAE(model), 8)
 
     # reduced ODE ------------------------------------------------------------------
@@ -252,6 +262,7 @@ class Simulator:
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
                  "max_num_steps": self.opt.max_num_steps,
+                 "linear_solver": self.opt.linear_solver,
                  "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
 
@@ -577,7 +588,8 @@ class _NetworkDAE:
         F = ca.integrator(f"G{K}", "idas", {"x": s, "z": z, "p": P, "ode": ode,
                                             "alg": ca.vertcat(alg_r, alg_i)}, 0.0, grid,
                           {"abstol": sim.opt.atol, "reltol": sim.opt.rtol,
-                           "max_num_steps": sim.opt.max_num_steps})
+                           "max_num_steps": sim.opt.max_num_steps,
+                           "linear_solver": sim.opt.linear_solver})
         uq_f = ca.Function("uq", [s, z, P], [u_q])
         alg_f = ca.Function("alg", [s, z, P], [ca.vertcat(alg_r, alg_i)])
         alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(ca.vertcat(alg_r, alg_i), z)])

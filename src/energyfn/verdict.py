@@ -112,6 +112,12 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         V_cr, source = ce.value, ce.active if criterion == "min" else (
             "uep" if ce.V_uep is not None else "boundary")
     why = None
+    if E.fns.kind == "tef" and E.sep_min_curvature <= 0:
+        msgs.append(f"the transient energy function has no strict minimum at the SEP "
+                    f"(smallest curvature {E.sep_min_curvature:.3g}): no certificate")
+        why = ("the transient energy function has no minimum at the post-fault operating "
+               "point (the symmetric part of its stiffness is not positive definite)")
+        V_cr = None
     if model.n and E.lambda_min(sc.sep_post.delta) <= 0:
         if not any("outside Omega" in m for m in msgs):
             msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no "

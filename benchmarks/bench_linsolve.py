@@ -1,0 +1,69 @@
+"""IDAS's linear solver by size: CasADi's sparse QR (the default), CSparse's sparse LU and
+LAPACK's dense LU on the same runs (docs/method.md, Simulation).
+
+    python benchmarks/bench_linsolve.py [--grids ieee39_mixed,ieee118_mixed,synthetic200]
+                                        [--big]  (adds activsg2000_mixed: minutes per run)
+
+Each row: one fault (the first bus fault of the grid's list) cleared at 0.1 s, a 10 s run
+(``energyfn.simulate``, t_end means t_end), timed warm (the integrator built by a first run,
+then the median of 3) and cold (first run, integrator build included); the final states of
+every solver are compared with the default's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_certified import load_grid  # noqa: E402
+
+SOLVERS = ("qr", "csparse", "lapacklu")
+
+
+def main(argv=None):
+    import energyfn
+    from energyfn.screen import contingency_list
+    from energyfn.simulate import SimOptions, Simulator, scenario
+    from threadpoolctl import threadpool_limits
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grids", default="ieee39_mixed,ieee118_mixed,synthetic50,synthetic200")
+    ap.add_argument("--big", action="store_true")
+    ap.add_argument("--t-end", type=float, default=10.0)
+    a = ap.parse_args(argv)
+    grids = a.grids.split(",") + (["activsg2000_mixed"] if a.big else [])
+    print("| grid | states | solver | cold (s) | warm median of 3 (s) | max state difference "
+          "to qr |")
+    print("|---|---|---|---|---|---|")
+    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
+        for g in grids:
+            case = load_grid(g, Path(d))
+            model = energyfn.build_model(case)
+            cont = contingency_list(case, "bus-faults")[0][0]
+            sc = scenario(model, cont.fault)
+            ref = None
+            for ls in SOLVERS:
+                sim = Simulator(model, options=SimOptions(extend=1.0, linear_solver=ls))
+                t0 = time.perf_counter()
+                tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
+                cold = time.perf_counter() - t0
+                warm = []
+                for _ in range(3 if model.N < 300 else 1):
+                    t0 = time.perf_counter()
+                    tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
+                    warm.append(time.perf_counter() - t0)
+                x = tr.x[-1]
+                ref = x if ref is None else ref
+                print(f"| {g} | {model.nx} | {ls} | {cold:.2f} | {statistics.median(warm):.2f} | "
+                      f"{np.max(np.abs(x - ref)):.1e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
