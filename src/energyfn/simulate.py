@@ -48,8 +48,10 @@ EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this ma
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
 TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
 LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl")
-DENSE_LU_MIN_N = 1_000_000  # IDAS's linear solver: lapacklu from this many devices (measured,
-#                             benchmarks/bench_scale.py), CasADi's sparse QR below
+SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU from this many
+#                             devices, CasADi's sparse QR below (benchmarks/bench_linsolve.py,
+#                             warm 10 s run: equal up to 18 states; 0.07 vs 0.11 s at 106,
+#                             2.07 vs 3.82 s at 400; dense LAPACK LU slower than both)
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,7 @@ def resolve_tolerances(o: SimOptions, N: int) -> SimOptions:
     inverters on a 2 s post-fault segment: 6,025 steps at 1e-8, 2,682 at 1e-6, states
     within 1.4e-5 of each other (docs/method.md C13)."""
     tight = N <= TIGHT_TOL_MAX_N
-    ls = o.linear_solver or ("lapacklu" if N >= DENSE_LU_MIN_N else "qr")
+    ls = o.linear_solver or ("csparse" if N >= SPARSE_LU_MIN_N else "qr")
     return replace(o, rtol=o.rtol if o.rtol is not None else (1e-8 if tight else 1e-6),
                    atol=o.atol if o.atol is not None else (1e-10 if tight else 1e-8),
                    linear_solver=ls)
