@@ -142,23 +142,33 @@ def main(argv=None):
     grids = [g for g in a.grids.split(",") if g]
     tasks = [(g, a.per, a.seed, not a.no_confirm) for g in grids]
     t0 = time.perf_counter()
-    if a.workers > 1:
-        with ProcessPoolExecutor(a.workers) as ex:
-            results = list(ex.map(run_grid, tasks))
-    else:
-        results = [run_grid(t) for t in tasks]
-    print(f"# certified share per grid and energy function (criterion "
-          f"{results[0]['criterion']}, seed {a.seed}, {a.per} bus faults + {a.per} line trips "
-          f"per grid; {time.perf_counter() - t0:.0f} s)\n")
+    print(f"# certified share per grid and energy function (criterion pebs, seed {a.seed}, "
+          f"{a.per} bus faults + {a.per} line trips per grid)\n")
     print("| grid | energy | certified | not assessable | CCT ratio median | p10 | "
           "optimistic (energy alone) | confirmed optimistic | s/contingency |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for res in results:
+    print("|---|---|---|---|---|---|---|---|---|", flush=True)
+
+    def show(res):
         for kind in KINDS:
             s = summarise(res, kind)
             print(f"| {res['grid']} | {kind} | {s['certified']}/{s['n']} | "
                   f"{res['not_assessable']} | {_f(s['median'])} | {_f(s['p10'])} | "
-                  f"{s['optimistic']} | {s['confirmed_optimistic']} | {_f(s['seconds'])} |")
+                  f"{s['optimistic']} | {s['confirmed_optimistic']} | {_f(s['seconds'])} |",
+                  flush=True)
+
+    results = []
+    if a.workers > 1:
+        from concurrent.futures import as_completed
+
+        with ProcessPoolExecutor(a.workers) as ex:
+            for fut in as_completed([ex.submit(run_grid, t) for t in tasks]):
+                results.append(fut.result())
+                show(results[-1])
+    else:
+        for t in tasks:
+            results.append(run_grid(t))
+            show(results[-1])
+    print(f"\n({time.perf_counter() - t0:.0f} s wall)")
     print("\nuncertified, why (first message):")
     for res in results:
         for r in res["rows"]:

@@ -161,3 +161,14 @@ def test_energy_option_on_the_command_line(tmp_path):
                           t_clear=0.05, energy="tef")
     assert res.energy_function == "tef"
     assert all(row["V_cr"] is not None and row["reason"] is None for row in res.ranking.rows)
+
+
+def test_api_defaults_are_the_command_line_default():
+    from energyfn.conventions import ENERGY_FUNCTION
+
+    m = energyfn.build_model(energyfn.load_case("ieee9_mixed"))
+    sep = energyfn.find_sep(m)
+    assert energy_function(m, sep).fns.kind == ENERGY_FUNCTION
+    assert energyfn.assess(m, "bus7_fault", 0.05).energy_function == ENERGY_FUNCTION
+    r = energyfn.critical_clearing_time(m, "bus7_fault", "energy", confirm=False)
+    assert r.energy_function == ENERGY_FUNCTION

@@ -66,6 +66,7 @@ def print_vcr(case, ce, fa=None) -> None:
     fmt = lambda v: "n/a" if v is None else f"{v:.4f}"  # noqa: E731
     t.add_row("V_cr (fault-independent criterion)", fmt(ce.value))
     t.add_row("criterion", ce.criterion)
+    t.add_row("energy function", str(ce.energy_function))
     t.add_row("V_uep (closest UEP candidate)", fmt(ce.V_uep))
     if ce.uep is not None:
         t.add_row("UEP angles", ", ".join(f"{v:+.4f}" for v in ce.uep.delta))
@@ -101,6 +102,7 @@ def print_assessment(case, fault_name, a) -> None:
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: fault [bold]{fault_name}[/bold] "
               f"cleared at t_c = {a.t_clear} s")
     src = f"{a.criterion}, {a.source}" if a.source and a.source != a.criterion else a.criterion
+    src += f"; energy {a.energy_function}"
     mu = fmt(a.mu) if a.mu is not None or a.t_exit is None or a.t_exit > a.t_clear else \
         f"n/a (exited at {a.t_exit:.4f} s)"
     con.print(f"  V(t_c) = {fmt(a.V_tc)}   max V on [0, t_c] = {fmt(a.V_max)}   "
@@ -123,7 +125,8 @@ def print_cct(case, fault_name, r) -> None:
               f"simulations)", soft_wrap=True)
     if r.criterion:
         vc = "n/a (uncertified)" if r.V_cr is None else f"{r.V_cr:.4f} ({r.V_cr_source})"
-        con.print(f"  by energy ({r.criterion}, first exit: {r.exit_reason or 'none found'}): "
+        con.print(f"  by energy ({r.energy_function} {r.criterion}, first exit: "
+                  f"{r.exit_reason or 'none found'}): "
                   f"{fmt(r.cct_energy)}   V_cr = {vc}   confirmed: {fmt(r.cct_confirmed)}   "
                   f"ratio energy/simulation: {'n/a' if r.ratio is None else f'{r.ratio:.3f}'}",
                   soft_wrap=True)
@@ -330,7 +333,8 @@ def print_screen(case, r, tc) -> None:
                   "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
                   str(row["exit_reason"] or ""), sim, row["error"] or row.get("reason") or "")
     con.print(t)
-    con.print(f"{r.computed} computed now, {r.confirmed} simulated; store {r.out}/results.sqlite,"
+    con.print(f"energy function {r.energy_function}; {r.computed} computed now, {r.confirmed} "
+              f"simulated; store {r.out}/results.sqlite,"
               f" ranking {r.out}/ranking.csv", soft_wrap=True)
     for m in r.skipped:
         con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
