@@ -99,7 +99,7 @@ def run_grid(args) -> dict:
                     fa = analyse_fault(sim, sc, E, DEFAULT_CRITERION)
                     conf = cct_confirmed(sim, fa) if (confirm and fa.certified) else None
                     row[kind] = {"certified": fa.certified, "cct": fa.cct_energy,
-                                 "confirmed": conf, "why": "; ".join(fa.messages)}
+                                 "confirmed": conf, "why": fa.reason or ""}
                 except EnergyfnError as exc:
                     row[kind] = {"certified": False, "cct": None, "confirmed": None,
                                  "why": f"{type(exc).__name__}: {exc}"}

@@ -94,7 +94,9 @@ def test_assess_cct_simulate_validate(tmp_path):
     for k in ("cct_simulation", "cct_energy", "cct_confirmed", "ratio", "criterion", "V_cr",
               "V_cr_source", "exit_reason", "certified", "messages"):
         assert k in d, k
-    assert 0 < d["cct_confirmed"] <= d["cct_energy"] < d["cct_simulation"]
+    # the confirmed CCT is a proof: below both; the energy CCT alone within 10 % either way
+    assert 0 < d["cct_confirmed"] <= min(d["cct_energy"], d["cct_simulation"])
+    assert abs(d["cct_energy"] / d["cct_simulation"] - 1) < 0.1
     assert np.isclose(d["ratio"], d["cct_energy"] / d["cct_simulation"])
     csv, png = tmp_path / "traj.csv", tmp_path / "fig.png"
     r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.06",

@@ -37,7 +37,7 @@ def test_exhaustive_finds_all_16_equilibria(model1, sep1):
 def test_vcr_against_table_III(variant):
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
     sep = energyfn.find_sep(model)
-    ce = energyfn.critical_energy(model, sep, boundary=True)
+    ce = energyfn.critical_energy(model, sep, boundary=True, energy=energy_function(model, sep, kind="paper"))
     # the selected UEP is the GFM2 flip, type 1, inside Omega
     assert ce.uep.type == 1 and ce.uep.in_omega
     assert abs(ce.uep.delta[3] - (-2.7)) < 0.1
@@ -46,11 +46,11 @@ def test_vcr_against_table_III(variant):
     # NOTES 6: the boundary candidate is far lower and is the active one of eq. (39)
     assert ce.V_boundary is not None and ce.V_boundary < ce.V_uep
     assert ce.active == "boundary"
-    lam = np.linalg.eigvalsh(energy_function(model, sep).M(ce.boundary_point))
+    lam = np.linalg.eigvalsh(energy_function(model, sep, kind="paper").M(ce.boundary_point))
     assert abs(lam[0]) < 1e-6
     assert np.max(np.abs(ce.boundary_point - sep.delta)) <= np.pi + 1e-9
     assert ce.boundary.certificate.startswith("IPOPT")
-    ce_min = energyfn.critical_energy(model, sep, "min", equilibria=ce.equilibria)
+    ce_min = energyfn.critical_energy(model, sep, "min", equilibria=ce.equilibria, energy=energy_function(model, sep, kind="paper"))
     assert ce_min.value == pytest.approx(ce.V_boundary, rel=1e-6)
 
 
@@ -69,9 +69,9 @@ def test_boundary_minimum_is_not_beaten_by_sampling(model1, sep1):
                 return ds + a * d
         return None
 
-    E = energy_function(model1, sep1)
+    E = energy_function(model1, sep1, kind="paper")
     with pytest.warns(UserWarning):
-        ce = energyfn.critical_energy(model1, sep1, equilibria=[])
+        ce = energyfn.critical_energy(model1, sep1, equilibria=[], energy=energy_function(model1, sep1, kind="paper"))
     rng = np.random.default_rng(7)
     vals = []
     for d in rng.normal(size=(60, 4)):
@@ -97,14 +97,14 @@ def test_selection_rules(model1, sep1):
 def test_no_uep_satisfying_rule_falls_back_with_warning(model1, sep1):
     eqs = [q for q in find_equilibria(model1, sep1) if not q.in_omega or q.type == 0]
     with pytest.warns(UserWarning, match="falls back"):
-        ce = energyfn.critical_energy(model1, sep1, equilibria=eqs)
+        ce = energyfn.critical_energy(model1, sep1, equilibria=eqs, energy=energy_function(model1, sep1, kind="paper"))
     assert ce.V_uep is None and ce.value == ce.V_boundary
 
 
 def test_sep_outside_omega_gives_no_certificate(model1):
     p = model1.params({"gfl.KP": [20.0, 25.0]})               # lambda = 1, far above (49)
     sep = energyfn.find_sep(model1, p=p, require_stable=False)
-    ce = energyfn.critical_energy(model1, sep)
+    ce = energyfn.critical_energy(model1, sep, energy=energy_function(model1, sep, kind="paper"))
     assert ce.value is None and not ce.certified
     assert any("outside Omega" in m for m in ce.messages)
 
@@ -117,7 +117,7 @@ def test_default_search_finds_every_type1_uep_in_omega_of_a_multistart(name):
 
     m = energyfn.build_model(energyfn.load_case(name))
     s = energyfn.find_sep(m)
-    E = energy_function(m, s)
+    E = energy_function(m, s, kind="paper")
     eqs = find_equilibria(m, s, energy=E)
     rng = np.random.default_rng(3)
     ms = search_equilibria(m, s, list(s.delta + rng.uniform(-np.pi, np.pi, (3000, m.N))))
@@ -134,7 +134,7 @@ def test_coherent_seed_reaches_a_coherent_uep():
     Omega, below the split copy's V computed independently."""
     m = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
     s = energyfn.find_sep(m)
-    E = energy_function(m, s)
+    E = energy_function(m, s, kind="paper")
     eqs = find_equilibria(m, s, energy=E)
     coherent = [q for q in eqs if q.type == 1 and q.in_omega and np.all(q.delta - s.delta > 1.5)]
     assert len(coherent) == 1

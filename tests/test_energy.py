@@ -12,7 +12,7 @@ from helpers import write_case
 
 @pytest.fixture(scope="module")
 def E1(model1, sep1):
-    return energy_function(model1, sep1)
+    return energy_function(model1, sep1, kind="paper")
 
 
 def _perturbed(sep, rng, da=0.3, dw=0.02):
@@ -147,7 +147,7 @@ def test_pll_ratio_bound_is_where_omega_loses_the_sep(model1, sep1, E1):
         p = model1.params({"gfl.KP": KP.tolist()})
         sep = energyfn.find_sep(model1, p=p, require_stable=False)
         assert np.allclose(sep.delta, sep1.delta)        # K_P does not move the SEP
-        E = energy_function(model1, sep)
+        E = energy_function(model1, sep, kind="paper")
         assert (E.lambda_min(sep.delta) > 0) is inside
 
 
@@ -155,7 +155,7 @@ def test_single_gfm_energy_is_the_classical_swing_energy(tmp_path):
     case = energyfn.load_case(write_case(tmp_path, gfm_buses=(2,)))
     model = energyfn.build_model(case)
     sep = energyfn.find_sep(model)
-    E = energy_function(model, sep)
+    E = energy_function(model, sep, kind="paper")
     g = case.gfm[0]
 
     def Pe(d):
@@ -172,7 +172,7 @@ def test_single_gfm_energy_is_the_classical_swing_energy(tmp_path):
     du = 2 * phi - sep.delta[0]
     du = sep.delta[0] + (du - sep.delta[0] + np.pi) % (2 * np.pi) - np.pi
     Vcr_closed = quad(lambda s: Pe(s) - g.P, sep.delta[0], du)[0]
-    ce = energyfn.critical_energy(model, sep, boundary=True)
+    ce = energyfn.critical_energy(model, sep, boundary=True, energy=energy_function(model, sep, kind="paper"))
     assert ce.uep is not None and ce.uep.type == 1
     assert abs(ce.uep.delta[0] - du) < 1e-9
     assert np.isclose(ce.value, Vcr_closed, rtol=1e-9)
@@ -192,7 +192,7 @@ def test_differenced_hessian_equals_the_symbolic_one(model1, sep1):
     exact gradient; on the bundled case it equals the AD Hessian."""
     from dataclasses import replace as dc_replace
 
-    E = energy_function(model1, sep1)
+    E = energy_function(model1, sep1, kind="paper")
     E_fd = dc_replace(E, fns=dc_replace(E.fns, hess_V_delta=None))
     for d in (sep1.delta, sep1.delta + np.array([0.3, -0.2, 0.5, 1.0])):
         H, H_fd = E.hess_V_delta(d), E_fd.hess_V_delta(d)

@@ -107,7 +107,9 @@ def test_machine_parameter_keys(sg39):
 def test_fault_and_trip_on_machines_and_inverters_is_sound(sg39):
     _, m = sg39
     r = energyfn.critical_clearing_time(m, "bus16_fault")
-    assert r.cct_confirmed is not None and r.cct_confirmed <= r.cct_simulation
+    # the simulated CCT is the largest stable t_c of the bisection: the true one is within
+    # its 1 ms tolerance above; the confirmed (proved) CCT cannot exceed that
+    assert r.cct_confirmed is not None and r.cct_confirmed <= r.cct_simulation + 1e-3
     a = energyfn.assess(m, "bus26_trip_26_29", 0.1, simulate=True)
     assert a.predicted != "stable" or a.simulated == "returned_to_sep"
 

@@ -14,7 +14,7 @@ from energyfn.sensitivity import sensitivity
 def _full(case, fault, tc):
     """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
     m = energyfn.build_model(case)
-    a = energyfn.assess(m, fault, tc, criterion="uep", confirm_mode="never")
+    a = energyfn.assess(m, fault, tc, criterion="uep", confirm_mode="never", energy="paper")
     assert a.exit_reason == "V_cr"          # the first exit is the V crossing here
     return np.array([a.mu, a.V_cr, a.V_tc, a.t_exit])
 
@@ -68,9 +68,9 @@ def test_one_parameter_min_damping_matches_brute_force(model1):
     D_opt = r.params["gfm2.D"]
     def mu_at(D):                                         # from scratch, no sensitivities
         m = model1.with_params({"gfm2.D": D})
-        ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False)
+        ce = energyfn.critical_energy(m, energyfn.find_sep(m), boundary=False, energy=energy_function(m, energyfn.find_sep(m), kind="paper"))
         return energyfn.assess(m, "ug_sag", 0.07, critical=ce, criterion="uep",
-                               confirm_mode="never").mu
+                               confirm_mode="never", energy="paper").mu
 
     coarse = np.linspace(0.5, 20.0, 40)
     k = int(np.argmax([mu_at(D) >= mu_min for D in coarse]))
@@ -90,14 +90,14 @@ def test_margin_and_pll_bound(model1):
     assert r.success
     m = energyfn.build_model(model1.case.with_params(r.params))
     sep = energyfn.find_sep(m)
-    lam = energy_function(m, sep).lambda_min(sep.delta)
+    lam = energy_function(m, sep, kind="paper").lambda_min(sep.delta)
     assert r.objective == pytest.approx(lam, rel=1e-6)
     # with K_P free up to a large value, the pll-bound constraint keeps the SEP inside Omega
     r2 = optimize(model1, "max-cct", vary=["gfl.KP"], bounds={"gfl.KP": (0.01, 30.0)},
                   faults=["ug_sag"], constraints=["pll-bound"], verify=False)
     m2 = energyfn.build_model(model1.case.with_params(r2.params))
     sep2 = energyfn.find_sep(m2)
-    assert energy_function(m2, sep2).lambda_min(sep2.delta) >= 1e-3 - 1e-7
+    assert energy_function(m2, sep2, kind="paper").lambda_min(sep2.delta) >= 1e-3 - 1e-7
 
 
 def test_bad_optimize_input(model1):
@@ -117,14 +117,14 @@ def test_trip_sensitivity_is_that_of_the_post_fault_system(model1):
     SEP, equal to a fresh assess(criterion="uep"); d mu/dp equals a central difference of
     that assessment (recomputed from scratch: SEPs, post-fault SEP, UEP, trajectory)."""
     s = sensitivity(model1, TRIP, 0.05, ["gfm.D", "gfl.KP", "gfm.P"])
-    a = energyfn.assess(model1, TRIP, 0.05, criterion="uep", confirm_mode="never")
+    a = energyfn.assess(model1, TRIP, 0.05, criterion="uep", confirm_mode="never", energy="paper")
     assert s.V_cr == pytest.approx(a.V_cr, rel=1e-8)
     assert s.mu == pytest.approx(a.mu, rel=1e-6)
     vals = model1.case.param_values()
     for k in s.params:
         h = 1e-5 * max(1.0, abs(vals[k]))
         mus = [energyfn.assess(model1.with_params({k: vals[k] + sg * h}), TRIP, 0.05,
-                               criterion="uep", confirm_mode="never").mu for sg in (1, -1)]
+                               criterion="uep", confirm_mode="never", energy="paper").mu for sg in (1, -1)]
         fd = (mus[0] - mus[1]) / (2 * h)
         assert s.d_mu[k] == pytest.approx(fd, rel=1e-2, abs=1e-7), (k, s.d_mu[k], fd)
 
@@ -137,7 +137,7 @@ def test_max_mu_over_a_trip_is_verified_on_the_post_fault_system(model1):
                  faults=[TRIP], t_clear=0.05)
     assert r.success
     fresh = energyfn.build_model(model1.case.with_params(r.params))
-    mu = energyfn.assess(fresh, TRIP, 0.05, criterion="uep", confirm_mode="never").mu
+    mu = energyfn.assess(fresh, TRIP, 0.05, criterion="uep", confirm_mode="never", energy="paper").mu
     assert mu == pytest.approx(r.objective, rel=1e-5)
     assert r.after["mu"] == pytest.approx(mu, rel=1e-9)
     assert r.after["mu"] >= r.before["mu"] - 1e-9

@@ -129,7 +129,7 @@ TABLE_III_CCT = {"case1": 0.075, "case2": 0.107, "case3": 0.069}
 @pytest.mark.parametrize("variant", sorted(TABLE_III_CCT))
 def test_table_III_cct_within_20_percent(variant):
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed", variant))
-    r = critical_clearing_time(model, "ug_sag", method="both")
+    r = critical_clearing_time(model, "ug_sag", method="both", energy="paper")
     assert abs(r.cct_simulation - TABLE_III_CCT[variant]) / TABLE_III_CCT[variant] < 0.2
     # the default (pebs) energy CCT is within 15 % of the simulated one and not above the
     # simulated CCT's bracket (bisection to 1 ms: the true CCT lies below cct + 1 ms); the
@@ -137,7 +137,7 @@ def test_table_III_cct_within_20_percent(variant):
     assert 0.85 < r.ratio and r.cct_energy <= r.cct_simulation + 1e-3
     assert 0.85 * r.cct_simulation < r.cct_confirmed <= r.cct_simulation
     # the closest-UEP CCT of the paper's tables is conservative here
-    u = critical_clearing_time(model, "ug_sag", method="energy", criterion="uep")
+    u = critical_clearing_time(model, "ug_sag", method="energy", criterion="uep", energy="paper")
     assert 0.85 * r.cct_simulation < u.cct_energy < r.cct_simulation
 
 
@@ -147,9 +147,9 @@ def test_table_IV_trends(model1):
         ccts = []
         for D in ([0.3, 0.35], [1.0, 1.5], [3.0, 3.5], [10.0, 10.5]):
             m = model1.with_params({"gfm.D": D})
-            ccts.append(critical_clearing_time(m, fault, "simulation").cct_simulation)
+            ccts.append(critical_clearing_time(m, fault, "simulation", energy="paper").cct_simulation)
         assert all(b > a for a, b in zip(ccts, ccts[1:])), ccts
-        mus = [energyfn.assess(model1, fault, tc).mu for tc in (0.05, 0.06, 0.07, 0.08)]
+        mus = [energyfn.assess(model1, fault, tc, energy="paper").mu for tc in (0.05, 0.06, 0.07, 0.08)]
         assert all(b < a for a, b in zip(mus, mus[1:])), mus
 
 

@@ -19,7 +19,7 @@ from helpers import write_smib
 def sag(model1):
     sim = Simulator(model1)
     sc = scenario(model1, model1.case.faults["ug_sag"])
-    return sim, sc, energy_function(model1, sc.sep_post)
+    return sim, sc, energy_function(model1, sc.sep_post, kind="paper")
 
 
 def test_first_exit_equals_independent_crossing(model1, sag):
@@ -34,7 +34,7 @@ def test_first_exit_equals_independent_crossing(model1, sag):
     t_ref = brentq(lambda t: E.V(sol.sol(t)) - fa.V_cr, 0.01, 0.12, xtol=1e-12)
     assert fa.cct_energy == pytest.approx(t_ref, abs=2e-6)
     # V rises monotonically on [0, t_exit] here, so max V on [0, t_c] is V(t_c) before it
-    a = energyfn.assess(model1, "ug_sag", 0.06, criterion="uep", analysis=fa)
+    a = energyfn.assess(model1, "ug_sag", 0.06, criterion="uep", analysis=fa, energy="paper")
     assert a.V_max == pytest.approx(a.V_tc, rel=1e-9)
 
 
@@ -42,7 +42,7 @@ def test_long_fault_is_unstable_although_V_tc_is_low(model1):
     """Bundled case, sag cleared at 0.28 s: V(t_c) < 0 after the slip (mu > 0 by eq. 41),
     yet the trajectory left the estimate long before: unstable, and the simulation agrees."""
     for crit in ("cuep", "pebs", "uep", "min"):
-        a = energyfn.assess(model1, "ug_sag", 0.28, simulate=True, criterion=crit)
+        a = energyfn.assess(model1, "ug_sag", 0.28, simulate=True, criterion=crit, energy="paper")
         # what the old verdict used: mu of eq. (41) from V(t_c) alone says "very secure"
         assert a.V_tc < 0 and energyfn.stability_index(a.V_tc, a.V_cr) > 1
         assert a.mu is None and any("not a margin" in m for m in a.messages)
@@ -51,7 +51,7 @@ def test_long_fault_is_unstable_although_V_tc_is_low(model1):
 
 
 def test_validate_wide_range_has_no_false_stable(model1):
-    v = validate(model1, ["ug_sag", "bus4_fault"], np.arange(0.02, 0.301, 0.02), with_cct=False)
+    v = validate(model1, ["ug_sag", "bus4_fault"], np.arange(0.02, 0.301, 0.02), with_cct=False, energy="paper")
     for f, per in v.counts.items():
         for c, cnt in per.items():
             assert cnt["false_stable"] == 0, (f, c, cnt)
@@ -86,12 +86,12 @@ def test_smib_first_exit_equals_equal_area_cct(tmp_path):
     t_eac = brentq(gap, ts[k - 1], ts[k])
     sim = Simulator(model)
     sc = scenario(model, energyfn.SlackVoltageSag(0.0), sep)
-    fa = analyse_fault(sim, sc, energy_function(model, sep), "cuep")
+    fa = analyse_fault(sim, sc, energy_function(model, sep, kind="paper"), "cuep")
     assert fa.source == "cuep" and fa.cuep.eq.delta[0] == pytest.approx(du, abs=1e-9)
     assert fa.V_cr == pytest.approx(W(du, 0.0), rel=1e-9)
     assert fa.cct_energy == pytest.approx(t_eac, abs=1e-5)
     # in one dimension the exit point is the UEP itself: pebs gives the same CCT
-    fp = analyse_fault(sim, sc, energy_function(model, sep), "pebs")
+    fp = analyse_fault(sim, sc, energy_function(model, sep, kind="paper"), "pebs")
     assert fp.source == "pebs" and fp.V_cr == pytest.approx(W(du, 0.0), rel=1e-3)
     assert fp.cct_energy == pytest.approx(t_eac, abs=1e-4)
 
@@ -104,7 +104,7 @@ def test_controlling_uep_is_an_equilibrium_on_the_exit_side(model1, sag):
     # the independent residual of the model at the CUEP is zero
     assert np.max(np.abs(model1.eval_f(eq.x, eq.p, eq.iref, eq.net))) < 1e-8
     # it is the GFM2 flip (up to a 2 pi copy of a GFL angle), as the closest UEP
-    uep = energyfn.critical_energy(model1, sc.sep_post).uep
+    uep = energyfn.critical_energy(model1, sc.sep_post, energy=energy_function(model1, sc.sep_post, kind="paper")).uep
     assert abs(eq.delta[3] - uep.delta[3]) < 1e-6
     assert fa.V_cr == pytest.approx(E.V(eq.x))
 
@@ -124,7 +124,7 @@ def test_uncertified_criterion_does_not_abort_validate():
     """IEEE 39-bus with 9 inverters: the dOmega candidate is negative, so `min` is
     uncertified; validate still counts every point and the default verdict has none false."""
     model = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
-    v = validate(model, ["bus16_fault"], [0.01, 0.02, 0.03, 0.04, 0.06], with_cct=False)
+    v = validate(model, ["bus16_fault"], [0.01, 0.02, 0.03, 0.04, 0.06], with_cct=False, energy="paper")
     per = v.counts["bus16_fault"]
     assert per["min"]["uncertified"] == 5 and v.V_cr["bus16_fault"]["min"] is None
     assert any("uncertified" in m for m in v.messages["bus16_fault"]["min"])
@@ -132,7 +132,7 @@ def test_uncertified_criterion_does_not_abort_validate():
 
     for c in ("cuep", DEFAULT_VERDICT):
         assert per[c]["false_stable"] == 0 and per[c]["uncertified"] == 0
-    r = energyfn.critical_clearing_time(model, "bus16_fault", "energy", criterion="min")
+    r = energyfn.critical_clearing_time(model, "bus16_fault", "energy", criterion="min", energy="paper")
     assert r.cct_energy is None and not r.certified and r.messages
 
 

@@ -1,4 +1,6 @@
-"""The local energy function (paper Sec. III, eqs. 21-38) and the damping region Omega.
+"""The local energy function (paper Sec. III, eqs. 21-38) and the damping region Omega, and
+the transient energy function (``kind="tef"``, docs/method.md C18: the same kinetic terms,
+the ray integral of every accelerating term as potential, zero and stationary at the SEP).
 
 Every quantity is a CasADi Function of ``(x, ds, p, iref, net)`` with ``ds`` the SEP angles,
 so parameter sensitivities can flow through the SEP. :func:`energy_function` binds them to

@@ -116,7 +116,8 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
 
     It uses the criterion the optimisation differentiates, ``uep`` (the closest UEP: a
     smooth function of the parameters; the controlling UEP may jump between UEPs), energy
-    verdicts alone (no confirmation), and says so in ``criterion``."""
+    verdicts alone (no confirmation), and says so in ``criterion``; the paper's V, as
+    differentiated."""
     sep = find_sep(model)
     E = energy_function(model, sep, kind="paper")
     ce = critical_energy(model, sep, energy=E, boundary=False)
@@ -131,10 +132,11 @@ def evaluate(model: Model, faults, t_clear: float | None, *, with_simulation: bo
         ce_f = ce if post_fault_fault(fault) is None else None
         if t_clear is not None:
             a = assess(model, fault, t_clear, simulate=with_simulation, critical=ce_f,
-                       simulator=sim, criterion="uep", confirm_mode="never")
+                       simulator=sim, criterion="uep", confirm_mode="never", energy="paper")
             d.update(mu=a.mu, V_tc=a.V_tc, simulated=a.simulated)
         r = critical_clearing_time(model, fault, "both" if with_simulation else "energy",
-                                   ce=ce_f, sim=sim, tol=sim_tol, criterion="uep", confirm=False)
+                                   ce=ce_f, sim=sim, tol=sim_tol, criterion="uep", confirm=False,
+                                   energy="paper")
         d.update(cct_energy=r.cct_energy, cct_simulation=r.cct_simulation, V_cr=r.V_cr)
         out["faults"][name] = d
     first = out["faults"][next(iter(out["faults"]))] if out["faults"] else {}
