@@ -9,7 +9,9 @@ voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (f
 line end cleared by tripping the line). For each scenario the simulated CCT (bisection,
 1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
 log-uniform draws in [0.5, 4] x CCT are simulated
-(30 s, extended while still decaying) as the reference. Every energy criterion gives its
+(30 s, extended while still decaying, and a run neither settled nor slipped by then followed
+to the confirmation horizon, six time constants of the slowest mode up to 600 s) as the
+reference. Every energy criterion gives its
 verdict by first exit, once per energy function (``--energy paper,tef``: the paper's V and
 the transient energy function of docs/method.md C18; labels ``pebs`` and ``tef:pebs``); the
 confirmed verdicts (criterion cuep or pebs, confirm=auto) confirm each energy-stable verdict
@@ -93,7 +95,9 @@ def draw(case_name: str, k: int, seed: int):
     load = float(rng.uniform(0.7, 1.3))
     net = model.case.network
     kind = rng.choice(["sag", "bolted", "impedance", "trip"], p=[0.2, 0.3, 0.2, 0.3])
-    buses = [b for b in net.bus.tolist() if b != model.case.slack.bus]
+    # a machine's internal EMF bus is not a network bus: never faulted (not assessable)
+    internal = {g.bus for g in model.case.gfm if g.kind == "machine"}
+    buses = [b for b in net.bus.tolist() if b != model.case.slack.bus and b not in internal]
     if kind == "sag":
         fault = SlackVoltageSag(U_fault=float(rng.choice([0.0, 0.2])), name="sag")
     elif kind == "bolted":
@@ -136,7 +140,7 @@ def run_scenario(args):
     rng = np.random.default_rng([seed, k, 7])
     extra = np.exp(rng.uniform(np.log(0.5), np.log(4.0), 3))       # log-uniform in [0.5, 4]
     tcs = [cct * f for f in (*MULTS, *extra)] if cct is not None else list(ABS_TC)
-    ref = [sim.run(sc, tc, 30.0, with_energy=False).outcome in STABLE_OUTCOMES for tc in tcs]
+    ref = [reference_stable(sim, sc, tc) for tc in tcs]
     t1 = time.perf_counter()
     out = {"case": case_name, "k": k, "fault": fault.describe(), "load": load, "cct": cct,
            "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
@@ -170,7 +174,8 @@ def run_scenario(args):
     for crit, vs in out["verdicts"].items():
         for i, (v, r) in enumerate(zip(vs, ref)):
             if v == "stable" and not r:
-                again = fine.run(sc, tcs[i], 60.0, with_energy=False).outcome
+                again = fine.run(sc, tcs[i], max(60.0, default_horizon(sc)),
+                                 with_energy=False).outcome
                 if again in STABLE_OUTCOMES:
                     ref[i] = True       # the reference itself was wrong: corrected
                     out["corrected"] = out.get("corrected", 0) + 1
@@ -191,12 +196,31 @@ def run_scenario(args):
     return out
 
 
+def reference_stable(sim, sc, tc) -> bool:
+    """The reference outcome: a 30 s run (extended while decaying); a run that is neither
+    settled nor slipped by then (lightly damped machines: 1/sigma up to 100 s) goes on to
+    the confirmation horizon (six time constants, at most 600 s) before it counts as
+    unstable (a 30 s 'sustained_oscillation' that later settles is not an instability)."""
+    from energyfn.simulate import STABLE_OUTCOMES, Outcome
+
+    o = sim.run(sc, tc, 30.0, with_energy=False).outcome
+    if o is Outcome.sustained_oscillation:
+        o = sim.run(sc, tc, default_horizon(sc), with_energy=False).outcome
+    return o in STABLE_OUTCOMES
+
+
+def default_horizon(sc):
+    from energyfn.certificate import default_horizon as h
+
+    return h(sc)
+
+
 def independent_check(model, sc, tcs, verdicts, cct, fault):
     """Every default-stable point re-simulated by another formulation than the verdict's
     (the full-network DAE: network equations kept, no Kron reduction; the verdict and its
     confirmation use the reduced ODE). A disagreement within 1 % of the CCT is re-run at
     rtol 1e-10 before it counts."""
-    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator
+    from energyfn.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
 
     net = Simulator(model, "network")
     checked, disagree = 0, []
@@ -205,9 +229,11 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
             continue
         checked += 1
         o = net.run(sc, tc, 30.0, with_energy=False).outcome
+        if o is Outcome.sustained_oscillation:          # still decaying: follow it further
+            o = net.run(sc, tc, default_horizon(sc), with_energy=False).outcome
         if o not in STABLE_OUTCOMES and cct is not None and abs(tc - cct) <= 0.01 * cct:
             fine = Simulator(model, "network", options=SimOptions(rtol=1e-10, atol=1e-12))
-            o = fine.run(sc, tc, 60.0, with_energy=False).outcome
+            o = fine.run(sc, tc, max(60.0, default_horizon(sc)), with_energy=False).outcome
         if o not in STABLE_OUTCOMES:
             disagree.append({"t_c": tc, "cct": cct, "fault": fault.describe(), "outcome": o.value})
     return {"checked": checked, "disagree": disagree}

@@ -7,7 +7,7 @@ DEFAULT_CRITERION = "pebs"
 # transient energy function with its path-dependent part by the ray approximation
 ENERGY_KINDS = ("paper", "tef")
 # the energy function every verdict uses unless told (chosen by measurement, C18)
-ENERGY_FUNCTION = "paper"
+ENERGY_FUNCTION = "tef"
 
 
 def check_kind(kind: str | None) -> str:
