@@ -11,7 +11,7 @@ import numpy as np
 from .case import Case
 from .cct import resolve_fault
 from .critical import CriticalEnergy
-from .energy import energy_function, stability_index
+from .energy import check_kind, energy_function, stability_index
 from .errors import NumericalError, ParameterError
 from .faults import Fault
 from .model import Model, build_model
@@ -98,6 +98,10 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     model = case_or_model if isinstance(case_or_model, Model) else build_model(case_or_model)
     fault = resolve_fault(model, fault)
     sim = simulator or Simulator(model)
+    if analysis is not None and energy is not None and \
+            analysis.energy.fns.kind != check_kind(energy):
+        raise ParameterError(f"the analysis passed uses the energy function "
+                             f"{analysis.energy.fns.kind!r}, not {energy!r}")
     if analysis is None:
         sc = scenario(model, fault)
         E = energy_function(model, sc.sep_post, kind=energy)

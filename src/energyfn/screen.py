@@ -72,8 +72,8 @@ class ResultTable:
         write_atomic(path, write)
 
 
-ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "energy_function", "V_cr", "V_cr_source", "V_tc", "V_max",
-                  "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
+ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "energy_function", "V_cr", "V_cr_source",
+                  "V_tc", "V_max", "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
                   "simulated")
 
 
