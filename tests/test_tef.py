@@ -172,3 +172,19 @@ def test_api_defaults_are_the_command_line_default():
     assert energyfn.assess(m, "bus7_fault", 0.05).energy_function == ENERGY_FUNCTION
     r = energyfn.critical_clearing_time(m, "bus7_fault", "energy", confirm=False)
     assert r.energy_function == ENERGY_FUNCTION
+
+
+def test_uncertified_says_why_in_one_line(machines39):
+    """The paper's V on the machines-only IEEE 39: V_cr <= 0, said in plain words; the tef
+    certifies the same fault."""
+    from energyfn.simulate import Simulator, scenario
+    from energyfn.verdict import analyse_fault
+
+    _, m = machines39
+    sim = Simulator(m)
+    sc = scenario(m, "bus14")
+    fp = analyse_fault(sim, sc, energy_function(m, sc.sep_post, kind="paper"), "pebs")
+    assert not fp.certified and "\n" not in fp.reason
+    assert "<= 0" in fp.reason and "paper's V" in fp.reason
+    ft = analyse_fault(sim, sc, energy_function(m, sc.sep_post, kind="tef"), "pebs")
+    assert ft.certified and ft.reason is None and ft.V_cr > 0
