@@ -509,7 +509,6 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .critical import critical_energy
         from .model import build_model
         from .simulate import Simulator, scenario
-        from .simulate import simulate as run
 
         from .outputs import writable_file
         from .simulate import SimOptions
@@ -524,15 +523,26 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         # is asked for: the CSV never depends on --plot
         opts = SimOptions(rtol=rtol, atol=atol, extend=1.0,      # --t-end means t_end
                           points_per_chunk=1000 if (plot_path or out) else 100)
-        tr = run(model, resolve_fault(model, fault), tc, t_end, formulation=formulation, pll=pll,
-                 with_energy=True, options=opts, energy=kind)
+        from .energy import energy_function
+
+        sim = Simulator(model, formulation, pll, opts)
+        sc = scenario(model, resolve_fault(model, fault))
+        from .errors import ParameterError
+
+        try:
+            E = energy_function(model, sc.sep_post, kind=kind)
+        except ParameterError:          # D = 0 with GFL: no energy analysis, the run works
+            E = None
+        # V, lambda_min, r_max along the run only for the CSV and the figure; the summary
+        # needs V at t_c alone (one evaluation, not one per sample: 8 s at 393 devices)
+        full = bool(plot_path or out) and E is not None
+        tr = sim.run(sc, tc, t_end, with_energy=full, energy=E)
+        reached = tr.t[tr.i_clear] >= tc - 1e-9
+        V_tc = tr.V_clear if full else (E.V(tr.x_clear) if reached and E is not None else None)
         if plot_path:
-            from .energy import energy_function
             from .plot import plot_trajectories
             from .verdict import analyse_fault
 
-            sc = scenario(model, resolve_fault(model, fault))
-            E = energy_function(model, sc.sep_post, kind=kind)
             ce = critical_energy(model, sc.sep_post, energy=E, boundary=True)
             fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
             cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
@@ -550,12 +560,12 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                "fault": fault, "t_clear": tc, "formulation": formulation, "pll": pll,
                "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
-               "t_end": float(tr.t[-1]), "V_tc": tr.V_clear, "samples": int(tr.t.size),
+               "t_end": float(tr.t[-1]), "V_tc": V_tc, "samples": int(tr.t.size),
                "csv": out, "plot": plot_path}
     if json_out:
         _emit_json(summary)
         return
-    vtc = "n/a" if tr.V_clear is None else f"{tr.V_clear:.4f}"
+    vtc = "n/a" if V_tc is None else f"{V_tc:.4f}"
     typer.echo(f"{c.name}/{c.variant_name}: {fault} cleared at {tc} s -> {tr.outcome.value} "
                f"({tr.message}); V(t_c) = {vtc}; {tr.t.size} samples to "
                f"t = {tr.t[-1]:.3f} s" + (f"; CSV {out}" if out else "")
