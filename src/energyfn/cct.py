@@ -93,7 +93,9 @@ def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
 
 def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
     """The largest t_c <= the energy CCT whose post-fault run reaches the certified
-    ellipsoid (bisection on confirmations below the energy CCT, to ``tol``)."""
+    ellipsoid, to ``tol``: down from the energy CCT in doubling steps while the failures are
+    slips, then bisection (same result as a bisection from 0 where the confirmations are
+    monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py)."""
     from .verdict import confirm, local_certificate
 
     t_hi = fa.cct_energy
@@ -101,16 +103,35 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
         return None
     cert = local_certificate(sim.model, fa.scenario.sep_post)
 
-    def ok(tc):
-        return bool(confirm(sim, fa.scenario, fa.fault_on.state_at(sim, fa.scenario, tc),
-                            cert, t_clear=tc).certified)
+    def verdict(tc):
+        return confirm(sim, fa.scenario, fa.fault_on.state_at(sim, fa.scenario, tc), cert,
+                       t_clear=tc).certified
 
-    t = max(t_hi - tol, 0.0)
-    if ok(t):
-        return t
-    lo, hi = 0.0, t
-    if not ok(lo):
-        return None
+    def ok(tc):
+        return bool(verdict(tc))
+
+    hi = max(t_hi - tol, 0.0)
+    v = verdict(hi)
+    if v:
+        return hi
+    # an energy CCT slightly above the true one is common: while the failures are slips
+    # (cheap, the run slips within a second), step down in doubling steps; an undecided
+    # confirmation (the whole horizon simulated) ends that, and the rest is a bisection
+    step, lo = tol, None
+    while lo is None and v is False:
+        step *= 2
+        cand = max(t_hi - tol - step, 0.0)
+        v = verdict(cand)
+        if v:
+            lo = cand
+        elif cand == 0.0:
+            return None
+        else:
+            hi = cand
+    if lo is None:
+        lo = 0.0
+        if not ok(lo):
+            return None
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
