@@ -36,9 +36,9 @@ def numerical_path(E, fo):
     X = fo.x
     X0 = np.concatenate([X[:, :N], np.zeros_like(X[:, N:])], axis=1)
     f0 = m.many(m.f, X0, *b[1:])[0][:, N:, 0]
-    p = E.sep.p
-    n = m.n
-    mass = np.concatenate([1 / p[3 * n:4 * n], p[4 * n + 2 * m.m:4 * n + 3 * m.m]])
+    from energyfn.energy import masses
+
+    mass = masses(E.sep.p, m.n, m.m)
     F = mass * f0
     dd = np.diff(X[:, :N], axis=0)
     U0 = E.V(X0[0])                                    # ray from the SEP to delta(0)

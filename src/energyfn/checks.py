@@ -269,7 +269,7 @@ def _tef_reference(model: Model, sep: Equilibrium, f, dfdx) -> dict:
     """W = sum mass w^2 omega_b / 2 - int_0^1 F(d_s + t e) . e dt (C18), F = mass * (the
     frequency rows of f at omega = 0), and its gradient -int_0^1 [F + t J_F^T e] dt, from
     the SymPy evaluators ``f`` and ``dfdx``."""
-    from .model import split_params
+    from .energy import masses
 
     n, m, N, ob = model.n, model.m, model.N, model.omega_b
     tq, wq = np.polynomial.legendre.leggauss(REF_RAY_NODES)
@@ -277,8 +277,7 @@ def _tef_reference(model: Model, sep: Equilibrium, f, dfdx) -> dict:
     ds = np.asarray(sep.delta, float)
 
     def parts(x, p):
-        pp = split_params(np.asarray(p, float), n, m)
-        mass = np.concatenate([1 / pp["KI"], pp["J"]])
+        mass = masses(p, n, m)
         e = x[:N] - ds
         U, gU = 0.0, np.zeros(N)
         for t, w in zip(tq, wq):

@@ -176,12 +176,17 @@ def _omega_terms(S, LamL) -> tuple:
     return Mmat, Gb, gfm_term
 
 
-def _build_energy(model: Model) -> EnergyFunctions:
-    S = _energy_symbols(model)
-    ob = S.ob
-    V_KL = ca.sum1(ob / (2 * S.KI) * S.wL ** 2) if S.n else ca.MX(0)        # (21)
-    V_KM = ca.sum1(ob * S.J / 2 * S.wM ** 2) if S.m else ca.MX(0)
-    V_PL, V_PM = _potential_L(S), _potential_M(S)
+def _kinetic(S) -> tuple:
+    """V_KL and V_KM, eq. (21): the kinetic terms of both energy functions."""
+    V_KL = ca.sum1(S.ob / (2 * S.KI) * S.wL ** 2) if S.n else ca.MX(0)
+    V_KM = ca.sum1(S.ob * S.J / 2 * S.wM ** 2) if S.m else ca.MX(0)
+    return V_KL, V_KM
+
+
+def _functions(S, V_PL, V_PM, vdot, kind: str) -> EnergyFunctions:
+    """The Functions of V = V_KL + V_PL + V_KM + V_PM; ``vdot(gradV, pv)`` gives the V-dot
+    outputs after the exact one (VDOT_NAMES[kind]); Omega (36) is the same for both kinds."""
+    V_KL, V_KM = _kinetic(S)
     V = V_KL + V_PL + V_KM + V_PM
     gradV = ca.gradient(V, S.x)
     pv = _paper_vdot(S)
@@ -190,15 +195,21 @@ def _build_energy(model: Model) -> EnergyFunctions:
     nm = ["x", "ds", "p", "iref", "net"]
     Vf = ca.Function("V", ins, [V, V_KL, V_PL, V_KM, V_PM], nm,
                      ["V", "V_KL", "V_PL", "V_KM", "V_PM"])
-    Vdotf = ca.Function("Vdot", ins, [ca.dot(gradV, S.xdot), pv["paper"], pv["paper32"],
-                                      pv["neglected"], pv["G_term"]], nm,
-                        ["exact", "paper", "paper32", "neglected", "G_term"])
+    Vdotf = ca.Function("Vdot", ins, [ca.dot(gradV, S.xdot), *vdot(gradV, pv)], nm,
+                        list(VDOT_NAMES[kind]))
     gradf = ca.Function("grad_V", ins, [gradV], nm, ["dVdx"])
     omegaf = ca.Function("omega", ins, [Mmat, pv["Gamma"], Gb, S.ex["D_L"], S.ex["D_LM"],
                                         gfm_term], nm,
                          ["M", "Gamma", "Gamma_bound", "D_L", "D_LM", "gfm_term"])
     return _angle_functions(S, Vf, ca.Function("M_x", ins, [Mmat], nm, ["M"]), gradf, Vdotf,
-                            omegaf)
+                            omegaf, kind)
+
+
+def _build_energy(model: Model) -> EnergyFunctions:
+    S = _energy_symbols(model)
+    return _functions(S, _potential_L(S), _potential_M(S),
+                      lambda gradV, pv: [pv["paper"], pv["paper32"], pv["neglected"],
+                                         pv["G_term"]], "paper")
 
 
 def _ray_potential(S, model: Model) -> tuple:
@@ -225,32 +236,25 @@ def _build_tef(model: Model) -> EnergyFunctions:
     the ray integral of the accelerating terms; zero and stationary at the SEP."""
     S = _energy_symbols(model)
     N, ob = S.N, S.ob
-    V_KL = ca.sum1(ob / (2 * S.KI) * S.wL ** 2) if S.n else ca.MX(0)
-    V_KM = ca.sum1(ob * S.J / 2 * S.wM ** 2) if S.m else ca.MX(0)
     U_L, U_M, mass = _ray_potential(S, model)
-    V = V_KL + U_L + V_KM + U_M
-    gradV = ca.gradient(V, S.x)
     w = S.x[N:]
     F0 = mass * model.f(ca.vertcat(S.x[:N], ca.DM.zeros(N)), S.p, S.iref, S.net)[N:]
-    damping = ob * ca.dot(w, mass * S.xdot[N:] - F0)       # the velocity-dependent terms
-    path = ob * ca.dot(w, F0 + gradV[:N])          # F + grad U: the ray's error
-    pv = _paper_vdot(S)
-    Mmat, Gb, gfm_term = _omega_terms(S, pv["LamL"])
-    ins = [S.x, S.ds, S.p, S.iref, S.net]
-    nm = ["x", "ds", "p", "iref", "net"]
-    Vf = ca.Function("V", ins, [V, V_KL, U_L, V_KM, U_M], nm,
-                     ["V", "V_KL", "V_PL", "V_KM", "V_PM"])
-    Vdotf = ca.Function("Vdot", ins, [ca.dot(gradV, S.xdot), damping, path], nm,
-                        list(VDOT_NAMES["tef"]))
-    gradf = ca.Function("grad_V", ins, [gradV], nm, ["dVdx"])
-    omegaf = ca.Function("omega", ins, [Mmat, pv["Gamma"], Gb, S.ex["D_L"], S.ex["D_LM"],
-                                        gfm_term], nm,
-                         ["M", "Gamma", "Gamma_bound", "D_L", "D_LM", "gfm_term"])
-    return _angle_functions(S, Vf, ca.Function("M_x", ins, [Mmat], nm, ["M"]), gradf, Vdotf,
-                            omegaf, "tef")
+
+    def vdot(gradV, pv):
+        damping = ob * ca.dot(w, mass * S.xdot[N:] - F0)    # the velocity-dependent terms
+        path = ob * ca.dot(w, F0 + gradV[:N])                # F + grad U: the ray's error
+        return [damping, path]
+
+    return _functions(S, U_L, U_M, vdot, "tef")
 
 
-def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf, kind: str = "paper") -> EnergyFunctions:
+def masses(p, n: int, m: int) -> np.ndarray:
+    """The masses of the kinetic terms (21), 1/K_I per GFL then J per GFM (C18)."""
+    pp = split_params(np.asarray(p, float), n, m)
+    return np.concatenate([1 / pp["KI"], pp["J"]])
+
+
+def _angle_functions(S, Vf, M_x, gradf, Vdotf, omegaf, kind: str) -> EnergyFunctions:
     """Functions of the angles alone (omega = 0), for equilibria and the dOmega NLP."""
     N, ds, p, iref, net = S.N, S.ds, S.p, S.iref, S.net
     dl = ca.MX.sym("delta", N)
@@ -327,9 +331,7 @@ class EnergyFunction:
             return float(np.linalg.eigvalsh(self.hess_V_delta(self.sep.delta))[0])
         m, N, s = self.model, self.model.N, self.sep
         A = np.asarray(m.jac_x(s.x, s.p, s.iref, s.net))[N:, :N]
-        n = m.n
-        mass = np.concatenate([1 / s.p[3 * n:4 * n], s.p[4 * n + 2 * m.m:4 * n + 3 * m.m]])
-        K = -mass[:, None] * A
+        K = -masses(s.p, m.n, m.m)[:, None] * A
         return float(np.linalg.eigvalsh((K + K.T) / 2)[0])
 
     def M(self, delta) -> np.ndarray:
