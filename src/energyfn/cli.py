@@ -537,8 +537,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         # needs V at t_c alone (one evaluation, not one per sample: 8 s at 393 devices)
         full = bool(plot_path or out) and E is not None
         tr = sim.run(sc, tc, t_end, with_energy=full, energy=E)
-        reached = tr.t[tr.i_clear] >= tc - 1e-9
-        V_tc = tr.V_clear if full else (E.V(tr.x_clear) if reached and E is not None else None)
+        V_tc = tr.V_clear if full else (
+            E.V(tr.x_clear) if tr.reached_clear and E is not None else None)
         if plot_path:
             from .plot import plot_trajectories
             from .verdict import analyse_fault

@@ -194,9 +194,14 @@ class Trajectory:
         return self.x[self.i_clear]
 
     @property
+    def reached_clear(self) -> bool:
+        """False when the run ended (slipped) before t_c."""
+        return bool(self.t[self.i_clear] >= self.t_clear - 1e-9)
+
+    @property
     def V_clear(self) -> float | None:
         """V at t_c; None without energy, or when the run ended (slipped) before t_c."""
-        if self.V is None or self.t[self.i_clear] < self.t_clear - 1e-9:
+        if self.V is None or not self.reached_clear:
             return None
         return float(self.V[self.i_clear])
 
