@@ -56,6 +56,21 @@ class NetworkData:
     bus_Vm: np.ndarray = field(default_factory=lambda: np.zeros(0))     # stored solution
     bus_Va: np.ndarray = field(default_factory=lambda: np.zeros(0))     # degrees
     load_Vm: np.ndarray | None = None   # |V| at which loads are constant impedance (None: 1)
+    # PSS/E data (None or empty for MATPOWER): branch shunts at the from/to end (G + jB,
+    # p.u. on base_mva: line shunts GI+jBI, GJ+jBJ, transformer magnetising admittance)
+    sh_f: np.ndarray | None = None
+    sh_t: np.ndarray | None = None
+    gen_id: tuple[str, ...] = ()       # machine id per generator (MATPOWER: "1", "2"... per bus)
+    gen_xsource: np.ndarray | None = None   # ZSORCE X per generator (p.u. on MBASE), .raw only
+    f_base: float | None = None        # the data's base frequency (Hz), .raw only
+    revision: int = 0                  # PSS/E revision, .raw only
+    notes: tuple[str, ...] = ()        # assumptions made reading the data
+
+    def generator_id(self, k: int) -> str:
+        """The id of generator k: the data's, or its rank among the generators of its bus."""
+        if self.gen_id:
+            return self.gen_id[k]
+        return str(int(np.sum(self.gen_bus[:k + 1] == self.gen_bus[k])))
 
     @property
     def n_bus(self) -> int:
@@ -106,8 +121,9 @@ class GFM:
     mbase: float = 0.0          # machine rating S_n (MVA) actually used, machines only
     terminal: int = 0           # machines: the network bus behind x'_d (the generator's bus)
     xd_p: float = 0.0           # machines: x'_d (p.u. on S_n)
-    mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above it when the
-    #                             dispatch needs more: |S_g| / 0.9)
+    mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above a MATPOWER
+    #                             mBase when the dispatch needs more: |S_g| / 0.9)
+    machine_id: str = ""        # machines: the generator's id at its bus (PSS/E ID)
 
 
 @dataclass(frozen=True)
@@ -136,6 +152,7 @@ class Case:
     # angles [GFL..., GFM..., machines...] of the power-flow operating point (None: no power
     # flow); the SEP Newton starts there (the operating point, not another equilibrium)
     init_delta: tuple[float, ...] | None = None
+    notes: tuple[str, ...] = ()     # assumptions made reading the data (PSS/E, machines)
 
     @property
     def n(self) -> int:
@@ -390,6 +407,15 @@ def read_matpower(path: str | Path) -> NetworkData:
     )
 
 
+def read_network(path: str | Path) -> NetworkData:
+    """A network file by its suffix: PSS/E ``.raw`` or MATPOWER ``.m``."""
+    if Path(path).suffix.lower() == ".raw":
+        from .psse import read_raw
+
+        return NetworkData(**read_raw(path))
+    return read_matpower(path)
+
+
 # --------------------------------------------------------------------------------------
 # TOML
 # --------------------------------------------------------------------------------------
@@ -496,7 +522,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     check_keys(meta, CASE_KEYS, file, "case")
     net_file = _get(meta, "network", str, file, "case.network")
     net_path = (path.parent / net_file)
-    network = read_matpower(net_path)
+    network = read_network(net_path)
 
     base_t = doc.get("base", {})
     if not isinstance(base_t, dict):
@@ -542,7 +568,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     case = Case(name=str(meta.get("name", path.stem)), description=str(meta.get("description", "")),
                 file=file, network=network, base=base, slack=slack, gfl=gfl, gfm=gfm,
                 variants=variants, faults=faults,
-                default_variant=meta.get("default_variant"))
+                default_variant=meta.get("default_variant"), notes=network.notes)
     _validate_devices(case, machines_follow="machines" in doc)
     if "machines" in doc:
         spec = doc["machines"]
@@ -574,7 +600,7 @@ FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
               "bus": ("type", "description", "bus", "z_f", "trip"),
               "line_outage": ("type", "description", "from_bus", "to_bus")}
 MACHINE_KEYS = ("H", "D", "xd_p", "dyr", "override", "loads")
-MACHINE_OVERRIDE_KEYS = ("bus", "H", "D", "xd_p")
+MACHINE_OVERRIDE_KEYS = ("bus", "id", "H", "D", "xd_p")
 
 
 def check_keys(t: dict, allowed, file: str, where: str) -> None:

@@ -99,7 +99,7 @@ def load(case: str, variant: Optional[str], sets: Optional[List[str]], gfm: str 
     from .errors import ParameterError
     from .grid import load_case
 
-    if case.endswith(".m"):
+    if case.endswith((".m", ".raw")):
         import tempfile
         from pathlib import Path
 
@@ -138,8 +138,11 @@ app.add_typer(case_app, name="case")
 
 
 @case_app.command("new")
-def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
-                                           help="A MATPOWER case file."),
+def case_new(network: str = typer.Argument(..., metavar="NETWORK",
+                                           help="A MATPOWER .m or PSS/E .raw file."),
+             dyr: Optional[str] = typer.Option(None, "--dyr",
+                                               help="PSS/E dynamic data (GENCLS, GENROU, "
+                                                    "GENSAL, GENTPJ): H, D, X'd per machine."),
              gfm: str = typer.Option("", "--gfm", help="Comma list of GFM buses."),
              gfl: str = typer.Option("", "--gfl", help="Comma list of GFL buses."),
              no_machines: bool = typer.Option(False, "--no-machines",
@@ -147,7 +150,8 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
              out: str = typer.Option(..., "--out", help="The TOML file to write."),
              force: bool = typer.Option(False, "--force", help="Overwrite --out.")) -> None:
     """A complete, commented case file: inverters at the given buses (dispatch from the
-    MATPOWER data), every other generator a classical machine."""
+    network data), every other generator a classical machine. Every assumption made reading
+    the data is printed as a warning and recorded in the file."""
     from .errors import EnergyfnError, ParameterError
 
     try:
@@ -158,7 +162,7 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
 
         from .outputs import writable_file
 
-        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines)
+        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines, dyr=dyr)
         dest = writable_file(out)
         if dest.exists() and not force:
             raise ParameterError(f"--out {out} exists; pass --force to overwrite it")
@@ -167,6 +171,9 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
             trial = Path(d) / dest.name
             trial.write_text(text)
             c = load_case(trial)
+        if c.notes:
+            text = "\n".join(["# Assumptions made reading the data (energyfn case new):"]
+                             + [f"#   - {n}" for n in c.notes] + ["", text])
         from .outputs import write_text
 
         write_text(dest, text)
@@ -174,7 +181,10 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK.m",
         _fail(exc)
         return
     n_sg = sum(g.kind == "machine" for g in c.gfm)
-    typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines")
+    for n in c.notes:
+        typer.echo(f"warning: {n}", err=True)
+    typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines"
+               + (f" ({len(c.notes)} assumptions recorded in the file)" if c.notes else ""))
 
 
 def _finite(obj, path: str, found: list):

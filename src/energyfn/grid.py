@@ -77,42 +77,6 @@ def power_flow(case: Case, machines: list[int]):
     return pf, idx
 
 
-DYR_MODELS = {   # record -> positions (after IBUS, 'MODEL', ID) of H, D and X'd
-    "GENCLS": (0, 1, None),
-    "GENROU": (4, 5, 8),
-    "GENSAL": (3, 4, 7),
-}
-
-
-def read_dyr(path) -> dict[int, dict]:
-    """Machine data from a PSS/E ``.dyr`` file: GENCLS (H, D), GENROU and GENSAL reduced to
-    the classical model (H, D, X'd), per unit on the machine base, keyed by bus. Other
-    records are ignored; a malformed record raises a CaseError naming it."""
-    from pathlib import Path
-
-    text = Path(path).read_text(errors="replace")
-    out: dict[int, dict] = {}
-    for k, rec in enumerate(text.split("/")):
-        tok = rec.replace(",", " ").split()
-        if len(tok) < 3:
-            continue
-        model = tok[1].strip("'\"").upper()
-        if model not in DYR_MODELS:
-            continue
-        iH, iD, iX = DYR_MODELS[model]
-        try:
-            bus = int(tok[0])
-            vals = [float(v) for v in tok[3:]]
-            d = {"H": vals[iH], "D": vals[iD]}
-            if iX is not None:
-                d["xd_p"] = vals[iX]
-        except (ValueError, IndexError):
-            raise CaseError(f"malformed {model} record number {k + 1}", file=str(path),
-                            field="dyr", value=" ".join(tok)[:80]) from None
-        out[bus] = d
-    return out
-
-
 def with_machines(case: Case, spec: dict) -> Case:
     """``case`` with every generator of :func:`machine_generators` as a classical machine.
 
@@ -129,39 +93,34 @@ def with_machines(case: Case, spec: dict) -> Case:
     for k in MACHINE_DEFAULTS:
         if k in spec:
             defaults[k] = _pos(spec[k], file, f"machines.{k}", allow_zero=(k == "D"))
-    over = {}
-    if "dyr" in spec:
-        from pathlib import Path
-
-        dyr = Path(file).parent / str(spec["dyr"])
-        if not dyr.is_file():
-            raise CaseError("dyr file not found", file=file, field="machines.dyr",
-                            value=str(spec["dyr"]))
-        for b, d in read_dyr(dyr).items():
-            over[b] = {k: _pos(v, str(dyr), f"{b}.{k}", allow_zero=(k == "D"))
-                       for k, v in d.items()}
+    dyr = _dyr_records(spec, file)
+    over, over_bus = {}, {}
     for j, t in enumerate(spec.get("override", []) or []):
         if not isinstance(t, dict) or "bus" not in t:
             raise CaseError("each override needs a bus", file=file, field=f"machines.override[{j}]")
         check_keys(t, MACHINE_OVERRIDE_KEYS, file, f"machines.override[{j}]")
-        over.setdefault(int(t["bus"]), {}).update(
-            {k: _pos(t[k], file, f"machines.override[{j}].{k}", allow_zero=(k == "D"))
-             for k in MACHINE_DEFAULTS if k in t})
+        vals = {k: _pos(t[k], file, f"machines.override[{j}].{k}", allow_zero=(k == "D"))
+                for k in MACHINE_DEFAULTS if k in t}
+        if "id" in t:
+            over.setdefault((int(t["bus"]), str(t["id"]).strip()), {}).update(vals)
+        else:
+            over_bus.setdefault(int(t["bus"]), {}).update(vals)
     loads = spec.get("loads", "powerflow")
     if loads not in ("powerflow", "unity"):
         raise CaseError("loads must be 'powerflow' or 'unity'", file=file,
                         field="machines.loads", value=loads)
-    terminals = {int(net.gen_bus[k]) for k in gens}
+    keys = {(int(net.gen_bus[k]), net.generator_id(k)) for k in gens}
     for j, t in enumerate(spec.get("override", []) or []):
-        if int(t["bus"]) not in terminals:   # (a .dyr may hold other buses' records)
-            raise CaseError(f"no machine at this bus (machines are the generators at "
-                            f"{sorted(terminals)})", file=file,
-                            field=f"machines.override[{j}].bus", value=t["bus"])
+        b, i = int(t["bus"]), (str(t["id"]).strip() if "id" in t else None)
+        if not any(kb == b and (i is None or ki == i) for kb, ki in keys):
+            raise CaseError(f"no machine here (machines are (bus, id) {sorted(keys)})",
+                            file=file, field=f"machines.override[{j}].bus", value=t["bus"])
+    notes: list[str] = []
     pf, idx = power_flow(case, gens)
     V = pf.V
     # machine injections: the bus injection plus the bus load, shared by P at a bus
     S_bus = pf.S + (net.Pd + 1j * net.Qd) / Sb
-    new_bus, new_br, machines, angles = [], [], [], []
+    new_bus, new_br, machines, angles, ids = [], [], [], [], []
     next_bus = int(net.bus.max()) + 1
     for j, k in enumerate(gens):
         tb = int(net.gen_bus[k])
@@ -170,19 +129,18 @@ def with_machines(case: Case, spec: dict) -> Case:
         Ptot = sum(net.gen_Pg[q] for q in same)
         share = net.gen_Pg[k] / Ptot if Ptot else 1.0 / len(same)
         Sg = net.gen_Pg[k] / Sb + 1j * S_bus[b].imag * share
-        d = {**defaults, **over.get(tb, {})}
-        # rating: mBase, but never below the dispatch (|S_g| / 0.9)
-        Sn = max(net.gen_mbase[k], abs(Sg) * Sb / 0.9)
+        d, Sn = _machine_data(net, k, Sg * Sb, defaults, dyr, over_bus, over, notes, j + 1)
         xd = d["xd_p"] * Sb / Sn                          # on the system base
         E = V[b] + 1j * xd * np.conj(Sg / V[b])
         angles.append(float(np.angle(E)))
         ib = next_bus + j
         new_bus.append((ib, abs(V[b]), np.angle(V[b], deg=True)))
         new_br.append((ib, tb, xd * net.base_mva / Sb))   # branch data are on baseMVA
+        ids.append(net.generator_id(k))
         machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(net.gen_Pg[k] / Sb),
                             U=float(abs(E)), J=float(2 * d["H"] * Sn / Sb),
                             D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn),
-                            terminal=tb, xd_p=float(d["xd_p"]),
+                            terminal=tb, xd_p=float(d["xd_p"]), machine_id=ids[-1],
                             mbase_data=float(net.gen_mbase[k])))
     nb_new = len(new_bus)
     z = np.zeros(nb_new)
@@ -199,6 +157,8 @@ def with_machines(case: Case, spec: dict) -> Case:
         b=np.concatenate([net.b, z]), tap=np.concatenate([net.tap, z]),
         shift_deg=np.concatenate([net.shift_deg, z]),
         status=np.concatenate([net.status, np.ones(nb_new)]).astype(int),
+        sh_f=None if net.sh_f is None else np.concatenate([net.sh_f, z]),
+        sh_t=None if net.sh_t is None else np.concatenate([net.sh_t, z]),
         load_Vm=(np.concatenate([np.abs(V), np.ones(nb_new)]) if loads == "powerflow"
                  else None))
     init = ([float(np.angle(V[idx[g.bus]])) for g in case.gfl]
@@ -207,7 +167,63 @@ def with_machines(case: Case, spec: dict) -> Case:
         raise CaseError("no inverter and no machine: nothing to assess", file=file,
                         field="machines")
     return replace(case, network=ext, gfm=tuple(case.gfm) + tuple(machines),
-                   init_delta=tuple(init))
+                   init_delta=tuple(init), notes=tuple(case.notes) + tuple(notes))
+
+
+def _dyr_records(spec: dict, file: str) -> dict | None:
+    """The machine records of the ``dyr`` file named in [machines], checked; None if none."""
+    if "dyr" not in spec:
+        return None
+    from pathlib import Path
+
+    from .psse import read_dyr
+
+    path = Path(file).parent / str(spec["dyr"])
+    if not path.is_file():
+        raise CaseError("dyr file not found", file=file, field="machines.dyr",
+                        value=str(spec["dyr"]))
+    out = {}
+    for (b, i), d in read_dyr(path).items():
+        out[(b, i)] = {k: (v if k == "model" else
+                           _pos(v, str(path), f"bus {b} id {i} {d['model']}.{k}",
+                                allow_zero=(k == "D")))
+                       for k, v in d.items()}
+    return out
+
+
+def _machine_data(net, k, Sg_mva, defaults, dyr, over_bus, over_id, notes, num):
+    """H, D, x'_d (on S_n) of generator k and its rating S_n (MVA): the [machines] defaults,
+    then the .dyr record of (bus, id) (a GENCLS takes x'_d from the .raw's ZSORCE), then the
+    overrides by bus, then by (bus, id); each assumption appended to ``notes``."""
+    tb, gid = int(net.gen_bus[k]), net.generator_id(k)
+    who = f"SG{num} (bus {tb} id {gid})"
+    d = dict(defaults)
+    if dyr is not None:
+        rec = dyr.get((tb, gid))
+        if rec is None:
+            notes.append(f"{who}: no machine record in the .dyr file; the [machines] "
+                         f"defaults H = {d['H']:g} s, D = {d['D']:g}, x'_d = {d['xd_p']:g} used")
+        else:
+            d.update({q: v for q, v in rec.items() if q in d})
+            if "xd_p" not in rec:
+                zx = net.gen_xsource[k] if net.gen_xsource is not None else None
+                if zx is not None and zx > 0:
+                    d["xd_p"] = float(zx)          # GENCLS: X'd is ZSORCE (ZX)
+                else:
+                    notes.append(f"{who}: GENCLS has no X'd and the network data no ZSORCE; "
+                                 f"x'_d = {d['xd_p']:g} (the default) used")
+    d.update(over_bus.get(tb, {}))
+    d.update(over_id.get((tb, gid), {}))
+    Sn = float(net.gen_mbase[k])
+    if net.revision:          # PSS/E MBASE is the machine's rating: H and X'd are on it
+        if abs(Sg_mva) > Sn * (1 + 1e-9):
+            notes.append(f"{who}: dispatch |S_g| = {abs(Sg_mva):.1f} MVA exceeds MBASE = "
+                         f"{Sn:g} MVA (kept)")
+    elif abs(Sg_mva) / 0.9 > Sn:   # MATPOWER's mBase is often a 100 MVA placeholder
+        notes.append(f"{who}: S_n raised from mBase = {Sn:g} to |S_g|/0.9 = "
+                     f"{abs(Sg_mva) / 0.9:.1f} MVA (H and x'_d are taken on it)")
+        Sn = abs(Sg_mva) / 0.9
+    return d, Sn
 
 
 def _pos(v, file, fieldname, allow_zero=False) -> float:
@@ -221,16 +237,21 @@ def _pos(v, file, fieldname, allow_zero=False) -> float:
 
 
 def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
-              machines: bool = True, slack: int | None = None) -> str:
-    """A complete, commented case file for a MATPOWER network: inverters at the given buses
-    with P, Q, U from the generator dispatch (the paper's gains), every other generator a
-    classical machine (``machines``), faults at every inverter's neighbourhood left to the
-    user (a slack-voltage sag is included)."""
+              machines: bool = True, slack: int | None = None, dyr: str | None = None) -> str:
+    """A complete, commented case file for a MATPOWER or PSS/E ``.raw`` network: inverters
+    at the given buses with P, Q, U from the generator dispatch (the paper's gains), every
+    other generator a classical machine (``machines``; their H, D, X'd from the PSS/E
+    ``dyr`` file where given), faults left to the user (a slack-voltage sag is included)."""
     from pathlib import Path
 
-    from .case import generator_dispatch, inverter_tables, read_matpower
+    from .case import generator_dispatch, inverter_tables, read_network
 
-    net = read_matpower(network)
+    net = read_network(network)
+    if dyr is not None and not machines:
+        raise CaseError("a .dyr file gives machine data, and --no-machines drops the machines",
+                        file=str(dyr), field="--dyr")
+    if dyr is not None and not Path(dyr).is_file():
+        raise CaseError("dyr file not found", file=str(dyr), field="--dyr")
     buses = set(net.bus.tolist())
     sl = slack if slack is not None else int(net.bus[np.flatnonzero(net.bus_type == 3)[0]])
     for b in (*gfm, *gfl):
@@ -257,7 +278,7 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
            "P (at least 0.1).", "", "[case]", f'name = "{nm}"',
            f'description = "{Path(network).name}: GFM at {list(gfm)}, GFL at {list(gfl)}"',
            f'network = "{Path(network).resolve()}"', "", "[base]", f"S_base = {Sb:g}",
-           "f = 60.0", "", "[slack]                          # the infinite source",
+           f"f = {net.f_base or 60.0:g}", "", "[slack]                          # the infinite source",
            f"bus = {sl}", f"U = {vs:g}", ""]
     t_l, t_m = inverter_tables(net, gfm, gfl)
     for t in t_l:
@@ -269,8 +290,11 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
         out += ["[[gfm]]", f'name = "{t["name"]}"', f'bus = {t["bus"]}', f"P = {t['P']:.6g}",
                 f"U = {t['U']:.6g}", f"J = {t['J']:.6g}", f"D = {t['D']:.6g}", ""]
     if machines:
-        out += ["[machines]                       # every other generator: classical model",
-                "H = 4.0                          # s, on the machine's mBase",
+        out += ["[machines]                       # every other generator: classical model"]
+        if dyr is not None:
+            out += [f'dyr = "{Path(dyr).resolve()}"   # H, D, X\'d per (bus, id)',
+                    "# the defaults below serve machines without a .dyr record"]
+        out += ["H = 4.0                          # s, on the machine's mBase",
                 "D = 1.0", "xd_p = 0.25", 'loads = "powerflow"', ""]
     out += ["[faults.ug_sag]", 'type = "slack_voltage"',
             'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',

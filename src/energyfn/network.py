@@ -133,6 +133,9 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
     tap = np.where(net.tap[on] == 0, 1.0, net.tap[on]) * np.exp(1j * np.deg2rad(net.shift_deg[on]))
     Ytt = ys + 1j * bc / 2
     Yff = Ytt / (tap * np.conj(tap))
+    if net.sh_f is not None:        # PSS/E branch shunts, on the bus side of the tap
+        Yff = Yff + net.sh_f[on]
+        Ytt = Ytt + net.sh_t[on]
     Yft = -ys / np.conj(tap)
     Ytf = -ys / tap
     rows = np.concatenate([f, f, t, t])

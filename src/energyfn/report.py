@@ -230,7 +230,7 @@ def _machine_row(c, g) -> dict:
     """One machine as the data give it: H (s) and D on S_n, x'_d (p.u. on S_n), S_n (MVA,
     the base actually used) and whether it was raised above the data's MBASE."""
     Sb = c.base.S_base
-    return {"name": g.name, "bus": g.terminal, "internal_bus": g.bus,
+    return {"name": g.name, "bus": g.terminal, "id": g.machine_id, "internal_bus": g.bus,
             "H": g.J * Sb / (2 * g.mbase), "D": g.D * Sb / g.mbase, "xd1": g.xd_p,
             "S_n": g.mbase, "S_n_data": g.mbase_data,
             "S_n_raised": bool(g.mbase > g.mbase_data + 1e-9)}
@@ -265,7 +265,8 @@ def case_info(c) -> dict:
             "parameters": params, "faults": faults,
             "variants": {k: {"description": v.description, "params": dict(v.params)}
                          for k, v in c.variants.items()},
-            "contingency_lists": ["bus-faults (every bus)", "line-trips (fault-and-trip)"]}
+            "contingency_lists": ["bus-faults (every bus)", "line-trips (fault-and-trip)"],
+            "notes": list(c.notes)}
 
 
 def print_cases(rows) -> None:
@@ -293,18 +294,14 @@ def print_info(d) -> None:
         t.add_row(p["key"], p["device"], str(p["bus"]), f"{p['value']:g}", p["unit"])
     con.print(t)
     if d["machines"]:
-        t = Table("machine", "bus", "H (s)", "D", "x'd (p.u.)", "S_n (MVA)",
+        t = Table("machine", "bus", "id", "H (s)", "D", "x'd (p.u.)", "S_n (MVA)",
                   title="Synchronous machines (classical; H, D, x'd on S_n)")
         for g in d["machines"]:
-            t.add_row(g["name"], str(g["bus"]), f"{g['H']:g}", f"{g['D']:g}", f"{g['xd1']:g}",
+            t.add_row(g["name"], str(g["bus"]), g["id"], f"{g['H']:g}", f"{g['D']:g}", f"{g['xd1']:g}",
                       f"{g['S_n']:.4g}" + (" (raised)" if g["S_n_raised"] else ""))
         con.print(t)
-        raised = [g for g in d["machines"] if g["S_n_raised"]]
-        if raised:
-            con.print(f"[yellow]note:[/yellow] S_n raised above the data's MBASE to |S_g|/0.9 "
-                      f"for {len(raised)} of {len(d['machines'])} machines (MBASE "
-                      f"{sorted({g['S_n_data'] for g in raised})} MVA too small for the "
-                      f"dispatch)", soft_wrap=True)
+    for n in d["notes"]:
+        con.print(f"[yellow]note:[/yellow] {n}", soft_wrap=True)
     t = Table("fault (--fault)", "type", "what happens", title="Faults")
     for f in d["faults"]:
         t.add_row(f["name"], f["type"], f["description"])

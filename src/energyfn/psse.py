@@ -1,0 +1,490 @@
+"""PSS/E data: the power-flow ``.raw`` (revisions 32-35) and the dynamic ``.dyr`` file.
+
+``read_raw`` turns a ``.raw`` into the same :class:`~energyfn.case.NetworkData` a MATPOWER
+file gives (docs/case-format.md, "PSS/E data"):
+
+- buses, loads, fixed and switched shunts (at BINIT), generators, branches with their line
+  shunts (GI, BI, GJ, BJ: kept on the branch, so they trip with it), two- and three-winding
+  transformers (CW, CZ, CM codes converted; a three-winding transformer becomes a star bus
+  and three branches);
+- PSS/E's two-ideal-transformer branch (t1:1, Z, 1:t2) becomes MATPOWER's one-tap branch
+  with tap t1/t2 and impedance Z t2^2, which is exact;
+- constant-admittance load (YP, YQ) becomes a bus shunt (exact); constant-current load (IP,
+  IQ) becomes constant power at the stored |V|, with a note;
+- what cannot be represented (dc lines, FACTS devices, induction machines, node-breaker
+  substations) is refused with an error naming the section; what is approximated is listed
+  in ``NetworkData.notes``.
+
+``read_dyr`` reads GENCLS, GENROU, GENSAL, GENTPJ and GENTPF records, one machine per
+(bus, id), reduced to the classical model (H, D, X'd on the machine base). The record layouts
+follow the PSS/E Program Operation Manual.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CaseError
+
+# sections in file order after the bus data; "system-wide" (rev 35) precedes the buses
+_SECTIONS_33 = ("bus", "load", "fixed_shunt", "generator", "branch", "transformer", "area",
+                "two_terminal_dc", "vsc_dc", "impedance_correction", "multi_terminal_dc",
+                "multi_section_line", "zone", "inter_area", "owner", "facts",
+                "switched_shunt", "gne", "induction_machine")
+_SECTIONS_34 = ("bus", "load", "fixed_shunt", "generator", "branch", "switching_device",
+                "transformer", "area", "two_terminal_dc", "vsc_dc", "impedance_correction",
+                "multi_terminal_dc", "multi_section_line", "zone", "inter_area", "owner",
+                "facts", "switched_shunt", "gne", "induction_machine", "substation")
+# sections that change the network and that energyfn does not model: a record is an error
+_REFUSED = {"two_terminal_dc": "two-terminal dc lines", "vsc_dc": "VSC dc lines",
+            "multi_terminal_dc": "multi-terminal dc lines", "facts": "FACTS devices",
+            "induction_machine": "induction machines", "gne": "GNE devices",
+            "substation": "node-breaker substation data",
+            "switching_device": "system switching devices"}
+_TOKEN = re.compile(r"'[^']*'|\"[^\"]*\"|[^,\s]+|,")
+
+
+def _strip_comment(line: str) -> str:
+    """The line up to a '/' outside quotes."""
+    q = None
+    for k, ch in enumerate(line):
+        if q:
+            if ch == q:
+                q = None
+        elif ch in "'\"":
+            q = ch
+        elif ch == "/":
+            return line[:k]
+    return line
+
+
+def tokens(line: str) -> list[str | None]:
+    """Fields of one record line: comma- or blank-separated, quotes removed, an empty field
+    between two commas ``None`` (the PSS/E default)."""
+    out: list[str | None] = []
+    pending = True          # a field is expected (start, or just after a comma)
+    for t in _TOKEN.findall(_strip_comment(line)):
+        if t == ",":
+            if pending:
+                out.append(None)
+            pending = True
+            continue
+        out.append(t[1:-1].strip() if t[0] in "'\"" else t)
+        pending = False
+    return out
+
+
+class _Rec:
+    """One record (a list of lines' fields) with typed, named access for error messages."""
+
+    def __init__(self, file: str, section: str, lineno: int, fields: list):
+        self.file, self.section, self.lineno, self.f = file, section, lineno, fields
+
+    def _where(self, k: int, name: str) -> str:
+        return f"{self.section} record at line {self.lineno}, field {k + 1} ({name})"
+
+    def num(self, k: int, name: str, default: float | None = None, line: int = 0) -> float:
+        f = self.f[line]
+        v = f[k] if k < len(f) else None
+        if v is None:
+            if default is None:
+                raise CaseError("missing value", file=self.file, field=self._where(k, name))
+            return float(default)
+        try:
+            x = float(v.replace("D", "E").replace("d", "e"))
+        except ValueError:
+            raise CaseError("not a number", file=self.file, field=self._where(k, name),
+                            value=v) from None
+        if not math.isfinite(x):
+            raise CaseError("not a finite number", file=self.file, field=self._where(k, name),
+                            value=v)
+        return x
+
+    def int(self, k: int, name: str, default: int | None = None, line: int = 0) -> int:
+        x = self.num(k, name, default, line)
+        if x != round(x):
+            raise CaseError("must be an integer", file=self.file, field=self._where(k, name),
+                            value=x)
+        return int(x)
+
+    def text(self, k: int, default: str = "1", line: int = 0) -> str:
+        f = self.f[line]
+        v = f[k] if k < len(f) else None
+        return default if v is None or v == "" else v.strip()
+
+
+def _records(file: str, text: str):
+    """(revision, S_base, f_base, {section: [_Rec]}) of a .raw text."""
+    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith("@!")]
+    if len(lines) < 3:
+        raise CaseError("not a PSS/E .raw file (fewer than 3 header lines)", file=file)
+    head = _Rec(file, "case identification", 1, [tokens(lines[0])])
+    ic = head.int(0, "IC", 0)
+    if ic != 0:
+        raise CaseError("only a base case (IC = 0) can be read, not change data", file=file,
+                        field="case identification, field 1 (IC)", value=ic)
+    s_base = head.num(1, "SBASE", 100.0)
+    rev = head.int(2, "REV", 33)
+    f_base = head.num(5, "BASFRQ", 60.0) if len(head.f[0]) > 5 else 60.0
+    if rev not in (32, 33, 34, 35):
+        raise CaseError("PSS/E revision not supported (32, 33, 34 and 35 are)", file=file,
+                        field="case identification, field 3 (REV)", value=rev)
+    if not s_base > 0:
+        raise CaseError("must be positive", file=file, field="case identification, field 2 "
+                        "(SBASE)", value=s_base)
+    names = _SECTIONS_33 if rev <= 33 else _SECTIONS_34
+    k = 3
+    if rev >= 35:                   # system-wide data, up to its own "0 /" terminator
+        while k < len(lines) and not _is_end(lines[k]):
+            k += 1
+        k += 1
+    out = {name: [] for name in names}
+    sec = 0
+    while k < len(lines) and sec < len(names):
+        line = lines[k]
+        if _is_quit(line):
+            break
+        if _is_end(line):
+            sec += 1
+            k += 1
+            continue
+        name = names[sec]
+        if name in _REFUSED:
+            raise CaseError(f"{_REFUSED[name]} are not modelled by energyfn; remove them or "
+                            f"replace them by injections", file=file,
+                            field=f"{name.replace('_', ' ')} data, line {k + 1}",
+                            value=line.strip()[:60])
+        n_lines = 1
+        if name == "transformer":
+            t = tokens(line)
+            three = len(t) > 2 and t[2] not in (None, "0")
+            n_lines = 5 if three else 4
+        if name in ("bus", "load", "fixed_shunt", "generator", "branch", "transformer",
+                    "switched_shunt", "impedance_correction"):
+            if k + n_lines > len(lines):
+                raise CaseError(f"{name.replace('_', ' ')} record cut off", file=file,
+                                field=f"line {k + 1}")
+            out[name].append(_Rec(file, name.replace("_", " "), k + 1,
+                                  [tokens(lines[k + j]) for j in range(n_lines)]))
+        k += n_lines
+    if sec < names.index("transformer") + 1:
+        raise CaseError("the .raw data end before the transformer data", file=file,
+                        field=f"{names[min(sec, len(names) - 1)].replace('_', ' ')} data")
+    return rev, s_base, f_base, out
+
+
+def _is_end(line: str) -> bool:
+    t = tokens(line)
+    return bool(t) and t[0] == "0" and len(t) == 1
+
+
+def _is_quit(line: str) -> bool:
+    t = tokens(line)
+    return bool(t) and t[0] in ("Q", "q") and len(t) == 1
+
+
+def _gen_cols(rev: int) -> dict[str, int]:
+    """Positions of the generator fields used (rev >= 34 inserts NREG after IREG)."""
+    s = 1 if rev >= 34 else 0
+    return {"PG": 2, "QG": 3, "VS": 6, "MBASE": 8 + s, "ZR": 9 + s, "ZX": 10 + s,
+            "RT": 11 + s, "XT": 12 + s, "STAT": 14 + s}
+
+
+def _branch_cols(rev: int) -> dict[str, int]:
+    """Positions of the branch fields used (rev >= 34: NAME and twelve ratings)."""
+    if rev >= 34:
+        return {"GI": 19, "BI": 20, "GJ": 21, "BJ": 22, "ST": 23}
+    return {"GI": 9, "BI": 10, "GJ": 11, "BJ": 12, "ST": 13}
+
+
+def read_raw(path: str | Path) -> dict:
+    """A PSS/E ``.raw`` file as the fields of :class:`~energyfn.case.NetworkData` (see the
+    module text; :func:`energyfn.case.read_network` makes the object)."""
+    p = Path(path)
+    file = str(p)
+    if not p.is_file():
+        raise CaseError("PSS/E .raw file not found", file=file)
+    try:
+        text = p.read_text(errors="replace")
+    except OSError as exc:
+        raise CaseError(f"cannot read: {exc}", file=file) from None
+    rev, Sb, f_base, recs = _records(file, text)
+    notes: list[str] = []
+    bus, kv, typ, vm, va = _buses(recs["bus"], file)
+    idx = {b: k for k, b in enumerate(bus)}
+    nb = len(bus)
+    Pd, Qd, Gs, Bs = (np.zeros(nb) for _ in range(4))
+
+    def at(rec, k, name, absolute=False):
+        b = rec.int(k, name)
+        b = abs(b) if absolute else b        # a negative branch end marks the metered end
+        if b not in idx:
+            raise CaseError("unknown bus", file=file, field=rec._where(k, name), value=b)
+        return idx[b]
+
+    for r in recs["load"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1) == 0:
+            continue
+        pl, ql = r.num(5, "PL", 0), r.num(6, "QL", 0)
+        ip, iq = r.num(7, "IP", 0), r.num(8, "IQ", 0)
+        yp, yq = r.num(9, "YP", 0), r.num(10, "YQ", 0)
+        scale = r.num(12, "SCALE", 1) if len(r.f[0]) > 12 else 1.0
+        if ip or iq:
+            notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
+                         f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
+                         f"the stored |V| = {vm[i]:.4f}")
+        Pd[i] += pl + ip * vm[i]
+        Qd[i] += ql + iq * vm[i]
+        Gs[i] += yp                    # MW consumed at 1 p.u.
+        Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
+        if scale != 1:
+            notes.append(f"load at bus {bus[i]} id {r.text(1)}: SCALE = {scale:g} is a "
+                         f"dispatch flag for area scaling; the load is taken as written")
+    for r in recs["fixed_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1):
+            Gs[i] += r.num(3, "GL", 0)
+            Bs[i] += r.num(4, "BL", 0)
+    sw_b = 10 if rev >= 34 else 9          # BINIT (rev 35 adds ID, rev 34 SWREG and NREG)
+    sw_st = 3
+    if rev >= 35:
+        sw_b, sw_st = 11, 4
+    for r in recs["switched_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(sw_st, "STAT", 1):
+            binit = r.num(sw_b, "BINIT", 0)
+            Bs[i] += binit
+            notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
+                         f"(no switching)")
+    gens = _generators(recs["generator"], rev, at, bus, notes)
+    br = _branches(recs["branch"], rev, at)
+    xf, star = _transformers(recs["transformer"], at, kv, Sb, bus, vm, va, notes)
+    for k, (b_, v_, a_) in enumerate(star):
+        idx[b_] = nb + k
+    if star:
+        bus = bus + [s[0] for s in star]
+        vm = np.concatenate([vm, [s[1] for s in star]])
+        va = np.concatenate([va, [s[2] for s in star]])
+        typ = typ + [1] * len(star)
+        z = np.zeros(len(star))
+        Pd, Qd, Gs, Bs = (np.concatenate([a, z]) for a in (Pd, Qd, Gs, Bs))
+    cols = list(zip(*(br + xf))) if br or xf else [()] * 10
+    f_i, t_i, r_, x_, b_, tap, shift, st, shf, sht = cols
+    bnum = np.asarray(bus, dtype=int)
+    return dict(
+        source=file, base_mva=Sb, bus=bnum, Pd=Pd, Qd=Qd, Gs=Gs, Bs=Bs,
+        f_bus=bnum[np.asarray(f_i, dtype=int)], t_bus=bnum[np.asarray(t_i, dtype=int)],
+        r=np.asarray(r_, float), x=np.asarray(x_, float), b=np.asarray(b_, float),
+        tap=np.asarray(tap, float), shift_deg=np.asarray(shift, float),
+        status=np.asarray(st, int), sh_f=np.asarray(shf, complex),
+        sh_t=np.asarray(sht, complex),
+        gen_bus=np.asarray([g["bus"] for g in gens], dtype=int),
+        gen_Pg=np.asarray([g["PG"] for g in gens]), gen_Qg=np.asarray([g["QG"] for g in gens]),
+        gen_Vg=np.asarray([g["VS"] for g in gens]),
+        gen_mbase=np.asarray([g["MBASE"] for g in gens]),
+        gen_status=np.asarray([g["STAT"] for g in gens], dtype=int),
+        gen_id=tuple(g["id"] for g in gens), gen_xsource=np.asarray([g["ZX"] for g in gens]),
+        bus_type=np.asarray(typ, dtype=int), bus_Vm=vm, bus_Va=va, f_base=f_base,
+        revision=rev, notes=tuple(notes))
+
+
+def _buses(recs, file):
+    bus, kv, typ, vm, va = [], [], [], [], []
+    for r in recs:
+        b = r.int(0, "I")
+        if b in bus:
+            raise CaseError("duplicate bus number", file=file, field=r._where(0, "I"), value=b)
+        t = r.int(3, "IDE", 1)
+        if t not in (1, 2, 3, 4):
+            raise CaseError("bus type must be 1, 2, 3 or 4", file=file,
+                            field=r._where(3, "IDE"), value=t)
+        bus.append(b)
+        kv.append(r.num(2, "BASKV", 0))
+        typ.append(t)
+        vm.append(r.num(7, "VM", 1))
+        va.append(r.num(8, "VA", 0))
+    if not bus:
+        raise CaseError("no bus data", file=file, field="bus data")
+    return bus, np.asarray(kv), typ, np.asarray(vm), np.asarray(va)
+
+
+def _generators(recs, rev, at, bus, notes):
+    c = _gen_cols(rev)
+    out, seen = [], set()
+    for r in recs:
+        i = at(r, 0, "I")
+        gid = r.text(1)
+        if (bus[i], gid) in seen:
+            raise CaseError("two generators with the same bus and id", file=r.file,
+                            field=r._where(1, "ID"), value=f"{bus[i]} {gid!r}")
+        seen.add((bus[i], gid))
+        g = {"bus": bus[i], "id": gid}
+        for name, dflt in (("PG", 0), ("QG", 0), ("VS", 1), ("MBASE", 0), ("ZX", 1),
+                           ("RT", 0), ("XT", 0), ("STAT", 1)):
+            g[name] = r.num(c[name], name, dflt)
+        if g["MBASE"] <= 0:
+            raise CaseError("must be positive", file=r.file, field=r._where(c["MBASE"], "MBASE"),
+                            value=g["MBASE"])
+        if g["RT"] or g["XT"]:
+            notes.append(f"generator at bus {bus[i]} id {gid}: step-up transformer in the "
+                         f"generator record (RT, XT) ignored; model it as a transformer")
+        out.append(g)
+    return out
+
+
+def _branches(recs, rev, at):
+    c = _branch_cols(rev)
+    out = []
+    for r in recs:
+        i, j = at(r, 0, "I", absolute=True), at(r, 1, "J", absolute=True)
+        out.append((i, j, r.num(3, "R", 0), r.num(4, "X"), r.num(5, "B", 0), 0.0, 0.0,
+                    r.int(c["ST"], "ST", 1),
+                    complex(r.num(c["GI"], "GI", 0), r.num(c["BI"], "BI", 0)),
+                    complex(r.num(c["GJ"], "GJ", 0), r.num(c["BJ"], "BJ", 0))))
+    return out
+
+
+def _ratio(rec, line, cw, kv_bus, name):
+    """The off-nominal turns ratio of one winding in p.u. of its bus base (CW 1, 2, 3)."""
+    w = rec.num(0, f"WINDV{name}", 1.0, line=line)
+    nomv = rec.num(1, f"NOMV{name}", 0.0, line=line)
+    if cw == 1:
+        t = w
+    elif cw == 2:
+        if kv_bus <= 0:
+            raise CaseError("CW = 2 (winding voltage in kV) needs the bus base kV", file=rec.file,
+                            field=rec._where(0, f"WINDV{name}"), value=kv_bus)
+        t = w / kv_bus
+    elif cw == 3:
+        t = w * (nomv / kv_bus if nomv and kv_bus > 0 else 1.0)
+    else:
+        raise CaseError("CW must be 1, 2 or 3", file=rec.file, field=rec._where(4, "CW"), value=cw)
+    if t == 0:
+        t = 1.0                       # PSS/E: WINDV = 0 means nominal
+    return t, rec.num(2, f"ANG{name}", 0.0, line=line)
+
+
+def _impedance(rec, cz, k, Sb):
+    """Winding-pair impedance k (0: 1-2, 1: 2-3, 2: 3-1) in p.u. on the system base."""
+    nm = ("1-2", "2-3", "3-1")[k]
+    r = rec.num(3 * k, f"R{nm}", 0.0, line=1)
+    x = rec.num(3 * k + 1, f"X{nm}", line=1)
+    sbase = rec.num(3 * k + 2, f"SBASE{nm}", Sb, line=1) if cz != 1 else Sb
+    if cz not in (1, 2, 3):
+        raise CaseError("CZ must be 1, 2 or 3", file=rec.file, field=rec._where(5, "CZ"), value=cz)
+    if sbase <= 0:
+        raise CaseError("must be positive", file=rec.file,
+                        field=rec._where(3 * k + 2, f"SBASE{nm}"), value=sbase)
+    if cz == 3:                       # load loss in W and |Z| in p.u. on SBASE
+        r = r / (sbase * 1e6)
+        if x < r:
+            raise CaseError("|Z| smaller than the resistance from the load loss", file=rec.file,
+                            field=rec._where(3 * k + 1, f"X{nm}"), value=x)
+        x = math.sqrt(x * x - r * r)
+    return complex(r, x) * Sb / sbase
+
+
+def _magnetising(rec, cm, Sb):
+    """Magnetising admittance at the winding-1 bus, p.u. on the system base (CM 1, 2)."""
+    g, b = rec.num(7, "MAG1", 0.0), rec.num(8, "MAG2", 0.0)
+    if cm == 1:
+        return complex(g, b)
+    if cm == 2:                       # no-load loss in W, exciting current in p.u. on SBASE1-2
+        sbase = rec.num(2, "SBASE1-2", Sb, line=1)
+        g = g / (sbase * 1e6)
+        bm = math.sqrt(max(b * b - g * g, 0.0))
+        return complex(g, -bm) * sbase / Sb
+    raise CaseError("CM must be 1 or 2", file=rec.file, field=rec._where(6, "CM"), value=cm)
+
+
+def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
+    """Branch tuples (i, j, r, x, b, tap, shift, status, shunt_from, shunt_to) of the
+    transformers, and the star buses (number, |V|, angle) of the three-winding ones."""
+    out, star = [], []
+    next_bus = max(bus) + 1
+    for rec in recs:
+        ends = [at(rec, 0, "I", absolute=True), at(rec, 1, "J", absolute=True)]
+        three = len(rec.f) == 5
+        if three:
+            ends.append(at(rec, 2, "K", absolute=True))
+        cw, cz, cm = rec.int(4, "CW", 1), rec.int(5, "CZ", 1), rec.int(6, "CM", 1)
+        stat = rec.int(11, "STAT", 1)
+        ymag = _magnetising(rec, cm, Sb)
+        if cz == 2:
+            nomv = rec.num(1, "NOMV1", 0.0, line=2)
+            if nomv and kv[ends[0]] > 0 and abs(nomv - kv[ends[0]]) > 1e-9 * nomv:
+                notes.append(f"transformer {bus[ends[0]]}-{bus[ends[1]]}: CZ = 2 impedance "
+                             f"taken on SBASE and the bus base kV ({kv[ends[0]]:g}), not "
+                             f"NOMV1 = {nomv:g} kV")
+        taps = [_ratio(rec, 2 + w, cw, kv[ends[w]], str(w + 1)) for w in range(len(ends))]
+        if not three:
+            (t1, ang), (t2, _) = taps
+            z = _impedance(rec, cz, 0, Sb) * t2 * t2
+            out.append((ends[0], ends[1], z.real, z.imag, 0.0, t1 / t2, ang, int(stat != 0),
+                        ymag, 0j))
+            continue
+        z12, z23, z31 = (_impedance(rec, cz, k, Sb) for k in range(3))
+        zw = ((z12 + z31 - z23) / 2, (z12 + z23 - z31) / 2, (z31 + z23 - z12) / 2)
+        s = next_bus + len(star)
+        star.append((s, rec.num(9, "VMSTAR", 1.0, line=1), rec.num(10, "ANSTAR", 0.0, line=1)))
+        off = {0: (), 1: (), 2: (1,), 3: (2,), 4: (0,)}.get(stat, ())
+        for w in range(3):
+            on = int(stat != 0 and w not in off)
+            out.append((ends[w], -(len(star)), zw[w].real, zw[w].imag, 0.0, taps[w][0],
+                        taps[w][1], on, ymag if w == 0 else 0j, 0j))
+    nb = len(bus)
+    # star buses get the indices after the file's buses (-k: the k-th star bus)
+    out = [(i, nb - j - 1 if j < 0 else j, *rest) for i, j, *rest in out]
+    return out, star
+
+
+# record -> positions (after IBUS, 'MODEL', ID) of H, D and X'd (None: GENCLS, X'd is ZSORCE)
+DYR_MODELS = {
+    "GENCLS": (0, 1, None),
+    "GENROU": (4, 5, 8),
+    "GENTPF": (4, 5, 8),
+    "GENTPJ": (4, 5, 8),
+    "GENSAL": (3, 4, 7),
+}
+
+
+def read_dyr(path) -> dict[tuple[int, str], dict]:
+    """Machine data of a PSS/E ``.dyr`` file, keyed by (bus, id): ``model``, ``H`` (s), ``D``
+    (p.u.), and ``xd_p`` (X'd, p.u.) for the detailed models, all on the machine base;
+    GENROU, GENSAL, GENTPJ and GENTPF are reduced to the classical model. Other records
+    (exciters, governors, stabilisers) are skipped; a malformed or repeated machine record
+    raises a CaseError naming it."""
+    file = str(path)
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError as exc:
+        raise CaseError(f"cannot read: {exc}", file=file) from None
+    out: dict[tuple[int, str], dict] = {}
+    for k, rec in enumerate(text.split("/")):
+        tok = [t for t in tokens(rec.replace("/", " ")) if t is not None]
+        if len(tok) < 3:
+            continue
+        model = tok[1].upper()
+        if model not in DYR_MODELS:
+            continue
+        iH, iD, iX = DYR_MODELS[model]
+        try:
+            key = (int(tok[0]), tok[2].strip())
+            vals = [float(v) for v in tok[3:]]
+            d = {"model": model, "H": vals[iH], "D": vals[iD]}
+            if iX is not None:
+                d["xd_p"] = vals[iX]
+        except (ValueError, IndexError):
+            raise CaseError(f"malformed {model} record number {k + 1}", file=file,
+                            field="dyr", value=" ".join(tok)[:80]) from None
+        if key in out:
+            raise CaseError(f"two machine records ({out[key]['model']}, {model}) for one "
+                            f"machine", file=file, field="dyr", value=f"bus {key[0]} id "
+                            f"{key[1]!r}")
+        out[key] = d
+    return out

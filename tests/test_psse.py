@@ -1,0 +1,257 @@
+"""PSS/E data (.raw, .dyr): the record reader, the branch models against phasor arithmetic
+of PSS/E's own two-ideal-transformer branch, a three-winding transformer against its
+pairwise impedances, the revisions' layouts, refused sections, and, where ANDES is
+installed, every machine's H, D and X'd and the power flow against ANDES's reading of the
+same files (ANDES ships them)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from energyfn.case import Base, Case, Slack, read_network
+from energyfn.errors import CaseError
+from energyfn.grid import load_case, machine_generators, power_flow
+from energyfn.network import build_ybus
+from energyfn.psse import read_dyr, tokens
+
+try:
+    import andes
+    ANDES_CASES = Path(andes.__file__).parent / "cases"
+except ImportError:          # optional peer
+    andes = None
+    ANDES_CASES = None
+needs_andes = pytest.mark.skipif(andes is None, reason="ANDES is not installed")
+
+
+def bare_case(net, slack_bus):
+    """A case with no device: the network and an infinite bus, for Y-bus and power flow."""
+    return Case(name="t", description="", file=net.source, network=net,
+                base=Base(S_base=net.base_mva), slack=Slack(bus=slack_bus), gfl=(), gfm=(),
+                variants={}, faults={})
+
+
+def write_raw(tmp_path, rev, buses, branches="", transformers="", extra_sections=None,
+              gens="", name="t.raw"):
+    """A .raw file of revision ``rev`` with the given record lines (sections after the
+    transformers are empty unless ``extra_sections`` gives them: {position: lines})."""
+    n_after = 13 if rev <= 33 else 15
+    tail = []
+    for k in range(n_after):
+        tail += (extra_sections or {}).get(k, []) + ["0 / end"]
+    head = [f"0, 100.0, {rev}, 0, 0, 60.0 / header", "title one", "title two"]
+    if rev >= 35:
+        head += ["GENERAL, THRSHZ=0.0001", "0 / END OF SYSTEM-WIDE DATA"]
+    sw = ["0 / end of switching devices"] if rev >= 34 else []
+    text = "\n".join(head + buses + ["0 / end bus", "0 / end load", "0 / end fixed shunt"]
+                     + ([gens] if gens else []) + ["0 / end gen"]
+                     + ([branches] if branches else []) + ["0 / end branch"] + sw
+                     + ([transformers] if transformers else []) + ["0 / end transformer"]
+                     + tail + ["Q"])
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+BUSES = ["1,'A',230.0,3,1,1,1,1.02,0.0", "2,'B',115.0,1,1,1,1,1.0,-3.0",
+         "3,'C',13.8,1,1,1,1,1.0,-4.0"]
+
+
+def test_tokens_commas_blanks_quotes_and_defaults():
+    assert tokens("1, 'BUS 1/x',  69.0 ,, 3 / comment") == ["1", "BUS 1/x", "69.0", None, "3"]
+    assert tokens("  1 'GENROU' 1  6.5  0.06") == ["1", "GENROU", "1", "6.5", "0.06"]
+    assert tokens("0 /End of Bus data") == ["0"]
+
+
+def two_bus_admittance(t1, t2, ang_deg, z, y_mag):
+    """PSS/E's branch: bus I - [t1 e^{j ang}:1] - z - [1:t2] - bus J, magnetising admittance
+    y_mag at bus I; the 2x2 admittance by injecting unit voltages (phasor arithmetic)."""
+    a = t1 * np.exp(1j * np.deg2rad(ang_deg))
+    Y = np.zeros((2, 2), dtype=complex)
+    for col, (vi, vj) in enumerate(((1, 0), (0, 1))):
+        i_z = (vi / a - vj / t2) / z          # current through z, from the I side
+        Y[0, col] = i_z / np.conj(a) + y_mag * vi
+        Y[1, col] = -i_z / t2
+    return Y
+
+
+@pytest.mark.parametrize("cw", [1, 2])
+def test_two_winding_transformer_equals_the_psse_branch(tmp_path, cw):
+    t1, t2, ang = 1.05, 0.97, 5.0
+    w1, w2 = (t1, t2) if cw == 1 else (t1 * 230.0, t2 * 115.0)      # CW=2: kV
+    xf = (f"1,2,0,'1',{cw},2,1,0.002,-0.01,2,'T1',1,1,1.0\n"
+          f"0.004,0.12,250.0\n{w1},0.0,{ang},100,100,100,0,0,1.1,0.9,1.1,0.9,33,0,0,0\n{w2},0.0")
+    br = "2,3,'1',0.01,0.05,0.02,100,100,100,0.001,0.03,0.0,-0.02,1,1,0.0,1,1.0"
+    net = read_network(write_raw(tmp_path, 33, BUSES, br, xf))
+    Y = build_ybus(bare_case(net, 1), loads=False).Y.toarray()
+    z = complex(0.004, 0.12) * 100 / 250            # CZ = 2: on SBASE1-2 = 250 MVA
+    ref = two_bus_admittance(t1, t2, ang, z, complex(0.002, -0.01))
+    # line 2-3 with its line shunts GI+jBI at bus 2 and GJ+jBJ at bus 3
+    ys = 1 / complex(0.01, 0.05)
+    ref3 = np.zeros((3, 3), dtype=complex)
+    ref3[:2, :2] = ref
+    ref3[1, 1] += ys + 0.01j + complex(0.001, 0.03)
+    ref3[2, 2] += ys + 0.01j + complex(0.0, -0.02)
+    ref3[1, 2] = ref3[2, 1] = -ys
+    np.testing.assert_allclose(Y, ref3, atol=1e-12)
+
+
+def test_three_winding_transformer_reproduces_its_pairwise_impedances(tmp_path):
+    """Star bus eliminated, one winding open: the impedance between the other two is the
+    data's Z_12, Z_23, Z_31 (CZ = 1, unit ratios)."""
+    z12, z23, z31 = 0.01 + 0.10j, 0.02 + 0.25j, 0.015 + 0.18j
+    xf = (f"1,2,3,'1',1,1,1,0,0,2,'T3',1,1,1.0\n"
+          f"{z12.real},{z12.imag},100,{z23.real},{z23.imag},100,{z31.real},{z31.imag},100,"
+          "1.0,0.0\n1.0,0,0,100,100,100,0,0,1.1,0.9,1.1,0.9,33,0,0,0\n"
+          "1.0,0,0,100,100,100,0,0,1.1,0.9,1.1,0.9,33,0,0,0\n"
+          "1.0,0,0,100,100,100,0,0,1.1,0.9,1.1,0.9,33,0,0,0")
+    net = read_network(write_raw(tmp_path, 33, BUSES, "", xf))
+    assert net.n_bus == 4 and net.bus[-1] == 4            # the star bus
+    Y = build_ybus(bare_case(net, 1), loads=False).Y.toarray()
+    Yr = Y[:3, :3] - np.outer(Y[:3, 3], Y[3, :3]) / Y[3, 3]
+    for (i, j), z in {(0, 1): z12, (1, 2): z23, (2, 0): z31}.items():
+        k = 3 - i - j
+        keep = [i, j]
+        # winding k open: its bus carries no current, so it is eliminated too
+        Yk = Yr[np.ix_(keep, keep)] - np.outer(Yr[keep, k], Yr[k, keep]) / Yr[k, k]
+        # the 2-port of a series impedance: [[y, -y], [-y, y]]
+        np.testing.assert_allclose(Yk, np.array([[1, -1], [-1, 1]]) / z, rtol=1e-12)
+
+
+def test_revisions_33_34_35_give_the_same_network(tmp_path):
+    gen33 = "1,'1',50.0,10.0,99,-99,1.02,0,120.0,0,0.25,0,0,1,1,100,200,0,1,1.0"
+    gen35 = "1,'1',50.0,10.0,99,-99,1.02,0,0,120.0,0,0.25,0,0,1,1,100,200,0,0,1,1.0"
+    br33 = "1,2,'1',0.01,0.1,0.02,100,100,100,0.001,0.002,0.003,0.004,1,1,0,1,1.0"
+    br35 = ("1,2,'1',0.01,0.1,0.02,'L1'," + ",".join(["100"] * 12)
+            + ",0.001,0.002,0.003,0.004,1,1,0,1,1.0")
+    b35 = [b + ",1.1,0.9,1.1,0.9" for b in BUSES]
+    nets = [read_network(write_raw(tmp_path, 33, BUSES, br33, gens=gen33, name="a.raw")),
+            read_network(write_raw(tmp_path, 34, BUSES, br35, gens=gen35, name="b.raw")),
+            read_network(write_raw(tmp_path, 35, b35, br35, gens=gen35, name="c.raw"))]
+    for n in nets:
+        assert n.gen_mbase.tolist() == [120.0] and n.gen_xsource.tolist() == [0.25]
+        assert n.gen_Pg.tolist() == [50.0] and n.gen_id == ("1",)
+        np.testing.assert_array_equal(n.sh_f, [0.001 + 0.002j])
+        np.testing.assert_array_equal(n.sh_t, [0.003 + 0.004j])
+        np.testing.assert_array_equal(n.bus_Va, nets[0].bus_Va)
+
+
+def test_unmodelled_sections_are_refused_by_name(tmp_path):
+    dc = {1: ["1, 1, 100.0, 500.0, 0, 0, 0, 0"]}       # a two-terminal dc line
+    with pytest.raises(CaseError, match="two-terminal dc lines") as e:
+        read_network(write_raw(tmp_path, 33, BUSES, extra_sections=dc))
+    assert "two terminal dc data" in str(e.value)
+    with pytest.raises(CaseError, match="unknown bus"):
+        read_network(write_raw(tmp_path, 33, BUSES,
+                               "1,7,'1',0.01,0.1,0,100,100,100,0,0,0,0,1,1,0,1,1.0"))
+    with pytest.raises(CaseError, match="not a number") as e:
+        read_network(write_raw(tmp_path, 33, BUSES,
+                               "1,2,'1',0.01,abc,0,100,100,100,0,0,0,0,1,1,0,1,1.0"))
+    assert "field 5 (X)" in str(e.value)
+
+
+def test_dyr_one_machine_per_bus_and_id(tmp_path):
+    p = tmp_path / "x.dyr"
+    p.write_text("  23 'GENROU' 1 5.6 0.03 0.35 0.05 2.4467 0.0 2.0 1.9 0.2445 0.4 0.2 0.15"
+                 " 0.1 0.3 /\n  23 'GENROU' 2 5.2 0.03 0.35 0.05 6.2 0.0 2.0 1.9 0.546 0.4"
+                 " 0.2 0.15 0.1 0.3 /\n 23 'TGOV1' 1 0.03 0.5 1 0.3 1 2 0 /\n"
+                 " 5 'GENCLS' 1 3.5 1.5 /\n 7 'GENSAL' 1 5 0.05 0.1 4.2 0.5 1.1 0.7 0.3 0.2"
+                 " 0.1 0.1 0.3 /\n")
+    d = read_dyr(p)
+    assert d[(23, "1")]["H"] == 2.4467 and d[(23, "2")]["H"] == 6.2
+    assert d[(23, "2")]["xd_p"] == 0.546 and "xd_p" not in d[(5, "1")]
+    assert (d[(7, "1")]["H"], d[(7, "1")]["D"], d[(7, "1")]["xd_p"]) == (4.2, 0.5, 0.3)
+    p.write_text(p.read_text() + " 5 'GENCLS' 1 3.0 0.0 /\n")
+    with pytest.raises(CaseError, match="two machine records"):
+        read_dyr(p)
+
+
+# --------------------------------------------------------------------------------------
+# against ANDES's reading of the files it ships
+FILES = {"ieee14": ("ieee14/ieee14.raw", "ieee14/ieee14.dyr"),
+         "kundur": ("kundur/kundur.raw", "kundur/kundur_full.dyr"),
+         "npcc": ("npcc/npcc.raw", "npcc/npcc_full.dyr")}
+
+
+def _andes(raw, dyr):
+    andes.config_logger(stream_level=40)
+    ss = andes.load(str(ANDES_CASES / raw), addfile=str(ANDES_CASES / dyr), setup=True,
+                    no_output=True, default_config=True)
+    return ss
+
+
+def _new_case(tmp_path, raw, dyr):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(ANDES_CASES / raw), "--dyr",
+                                 str(ANDES_CASES / dyr), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return out
+
+
+@needs_andes
+@pytest.mark.parametrize("name", sorted(FILES))
+def test_machines_equal_andes_readings(tmp_path, name):
+    raw, dyr = FILES[name]
+    ss = _andes(raw, dyr)
+    sub = {i: str(s) for mdl in (ss.PV, ss.Slack) for i, s in zip(mdl.idx.v, mdl.subidx.v)}
+    ref = {}
+    for mdl in (ss.GENROU, ss.GENCLS):
+        for b, g, M, D, x in zip(mdl.bus.v, mdl.gen.v, mdl.M.vin, mdl.D.vin, mdl.xd1.vin):
+            ref[(int(b), sub[g])] = (M / 2, D, x)
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    r = CliRunner().invoke(app, ["info", str(_new_case(tmp_path, raw, dyr)), "--json"])
+    got = {(m["bus"], m["id"]): (m["H"], m["D"], m["xd1"]) for m in json.loads(r.output)["machines"]}
+    slack = int(ss.Slack.bus.v[0])
+    assert set(got) == {k for k in ref if k[0] != slack}      # the slack is the infinite bus
+    for k, v in got.items():
+        np.testing.assert_allclose(v, ref[k], rtol=1e-12, err_msg=str(k))
+
+
+def _andes_ybus(ss):
+    """ANDES's bus admittance matrix: its lines and transformers, plus its shunts."""
+    import warnings
+
+    import kvxopt
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        Y = np.array(kvxopt.matrix(ss.Line.build_y()))
+    buses = list(ss.Bus.idx.v)
+    for b, g, bb, u in zip(ss.Shunt.bus.v, ss.Shunt.g.v, ss.Shunt.b.v, ss.Shunt.u.v):
+        Y[buses.index(b), buses.index(b)] += u * (g + 1j * bb)
+    return Y, buses
+
+
+@needs_andes
+@pytest.mark.parametrize("name", sorted(FILES) + ["wecc"])
+def test_ybus_and_power_flow_equal_andes(name):
+    raw = FILES[name][0] if name in FILES else "wecc/wecc.raw"
+    andes.config_logger(stream_level=40)
+    ss = andes.load(str(ANDES_CASES / raw), setup=True, no_output=True, default_config=True)
+    net = read_network(ANDES_CASES / raw)
+    sl = int(ss.Slack.bus.v[0])
+    case = replace(bare_case(net, sl), slack=Slack(bus=sl, U=float(ss.Slack.v0.v[0])))
+    Ya, buses = _andes_ybus(ss)
+    order = [list(net.bus).index(b) for b in buses]
+    Y = build_ybus(case, loads=False).Y.toarray()[np.ix_(order, order)]
+    np.testing.assert_allclose(Y, Ya, rtol=0, atol=1e-12 * np.abs(Ya).max())
+    ss.PFlow.config.tol = 1e-10           # (its default stops at 1e-6; wecc does not reach 1e-13)
+    ss.PFlow.run()
+    pf, idx = power_flow(case, machine_generators(case))
+    V = np.array([pf.V[idx[b]] for b in buses])
+    Va = ss.Bus.v.v * np.exp(1j * (ss.Bus.a.v - ss.Bus.a.v[buses.index(sl)]))
+    # ANDES's solution leaves up to 8e-6 p.u. of P mismatch under its own Y-bus (measured on
+    # kundur); energyfn's < 1e-10. So the voltages agree to that level, not to round-off.
+    np.testing.assert_allclose(np.abs(V), np.abs(Va), atol=1e-5)
+    np.testing.assert_allclose(np.angle(V / Va), 0, atol=2e-5)
