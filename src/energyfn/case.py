@@ -90,10 +90,22 @@ class Base:
     omega_b: float = 2 * math.pi * 60.0
 
 
+SLACK_KINDS = ("infinite_bus", "machine")
+
+
 @dataclass(frozen=True)
 class Slack:
+    """The power-flow reference bus: an infinite bus (``U`` at angle 0, the paper's
+    setting), or (``kind="machine"``) a bus whose generator is a classical machine like the
+    others, so that the grid has no infinite bus (docs/method.md C19)."""
+
     bus: int
     U: float = 1.0
+    kind: str = "infinite_bus"
+
+    @property
+    def infinite(self) -> bool:
+        return self.kind == "infinite_bus"
 
 
 @dataclass(frozen=True)
@@ -541,8 +553,15 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
 
     sl = _table(doc, "slack", file)
     check_keys(sl, SLACK_KEYS, file, "slack")
+    kind = sl.get("kind", "infinite_bus")
+    if kind not in SLACK_KINDS:
+        raise CaseError(f"must be one of {', '.join(SLACK_KINDS)}", file=file,
+                        field="slack.kind", value=kind)
     slack = Slack(bus=_get_int(sl, "bus", file, "slack.bus"),
-                  U=_as_float(sl.get("U", 1.0), file, "slack.U"))
+                  U=_as_float(sl.get("U", 1.0), file, "slack.U"), kind=kind)
+    if kind == "machine" and "machines" not in doc:
+        raise CaseError("a machine slack needs the [machines] table (its generator becomes "
+                        "a classical machine)", file=file, field="slack.kind", value=kind)
 
     rep_gfl, rep_gfm = _replace_tables(doc.get("replace"), network, slack.bus, file)
     gfl_t = _array(doc, "gfl", file) + rep_gfl
@@ -592,7 +611,7 @@ TOP_KEYS = ("case", "base", "slack", "gfl", "gfm", "replace", "variants", "fault
             "machines")
 CASE_KEYS = ("name", "description", "network", "default_variant")
 BASE_KEYS = ("S_base", "f", "omega_b")
-SLACK_KEYS = ("bus", "U")
+SLACK_KEYS = ("bus", "U", "kind")
 GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI")
 GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc")
 VARIANT_KEYS = ("description", "params")

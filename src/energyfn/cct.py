@@ -181,5 +181,6 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         if m:
             msgs.append(m)
     ratio = c_en / c_sim if (c_en is not None and c_sim) else None
-    return CCTResult(c_sim, c_en, ratio, V_cr, n_sim, "; ".join(msgs), criterion, source,
+    crit = criterion if method != "simulation" else None     # (no energy CCT was asked)
+    return CCTResult(c_sim, c_en, ratio, V_cr, n_sim, "; ".join(msgs), crit, source,
                      reason, c_conf, tuple(msgs), kind)

@@ -147,6 +147,11 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
              gfl: str = typer.Option("", "--gfl", help="Comma list of GFL buses."),
              no_machines: bool = typer.Option(False, "--no-machines",
                                               help="Drop the other generators."),
+             slack: str = typer.Option("infinite_bus", "--slack",
+                                       metavar="infinite_bus|machine",
+                                       help="The slack an infinite bus (the paper's setting), "
+                                            "or a classical machine like the other "
+                                            "generators (no infinite bus)."),
              out: str = typer.Option(..., "--out", help="The TOML file to write."),
              force: bool = typer.Option(False, "--force", help="Overwrite --out.")) -> None:
     """A complete, commented case file: inverters at the given buses (dispatch from the
@@ -162,7 +167,8 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
 
         from .outputs import writable_file
 
-        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines, dyr=dyr)
+        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines, dyr=dyr,
+                         slack_kind=slack)
         dest = writable_file(out)
         if dest.exists() and not force:
             raise ParameterError(f"--out {out} exists; pass --force to overwrite it")

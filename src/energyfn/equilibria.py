@@ -166,10 +166,27 @@ def round_off(lam: np.ndarray) -> float:
     return 1e-10 * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else 1e-10
 
 
+def coi_restricted(model: Model, A: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """With no infinite bus, df/dx on the invariant hyperplane sum(J delta_M) = 0 (docs/
+    method.md C19): f depends on angle differences only, so A has the structural eigenvalue
+    0 (a common turn of every angle), and c'A = 0 for c = the centre-of-inertia weights.
+    The hyperplane is parametrised by every state but delta_Mk (k: the largest J)."""
+    J = p[4 * model.n + 2 * model.m:4 * model.n + 3 * model.m]
+    c = np.zeros(model.nx)
+    c[model.sl_dM] = J
+    k = model.n + int(np.argmax(J))
+    keep = np.array([i for i in range(model.nx) if i != k])
+    T = np.eye(model.nx)[:, keep]
+    T[k, :] = -c[keep] / c[k]
+    return (A @ T)[keep]
+
+
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
     A = np.asarray(model.jac_x(x, p, iref, net))
     if not np.all(np.isfinite(A)):
         raise NumericalError("the Jacobian at the equilibrium contains NaN/Inf")
+    if model.coi:                      # the structural zero removed
+        A = coi_restricted(model, A, p)
     lam = np.linalg.eigvals(A)
     typ = int(np.sum(lam.real > round_off(lam)))
     return Equilibrium(x=x, iref=iref, p=p, net=net, state_names=model.state_names,
@@ -191,7 +208,9 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
     ql = p[n:2 * n]
     if x0 is None and model.case.init_delta is not None:
         x0 = np.asarray(model.case.init_delta)       # the power-flow operating point
-    z0 = np.concatenate([np.zeros(N) if x0 is None else np.asarray(x0)[:N], pl, -ql])
+    z0 = np.concatenate([np.zeros(N) if x0 is None else np.asarray(x0)[:N], pl, -ql,
+                         [np.asarray(x0)[N] if x0 is not None and np.size(x0) > N else 0.0]
+                         if model.coi else []])
     p_dm, net_dm = ca.DM(p), ca.DM(net)
 
     def fun(z):
@@ -206,8 +225,9 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
             f"{res:.3g}. Hint: the operating point may not exist for these set-points "
             f"(loading too high, U_g too low); try smaller P/Q references or a start x0.",
             residual=res, iterations=it)
-    x = np.concatenate([z[:N], np.zeros(N)])
-    iref = z[N:]
+    # every frequency at the common one w_s (0 with an infinite bus)
+    x = np.concatenate([z[:N], np.full(N, z[-1] if model.coi else 0.0)])
+    iref = z[N:N + 2 * n]
     eq = _analyse(model, x, iref, p, net, res, it)
     if require_stable and eq.type > 0:
         worst = eq.eigenvalues[np.argmax(eq.eigenvalues.real)]
@@ -237,12 +257,15 @@ def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
         r, J = model.eq_residual(d, *args)
         return np.asarray(r).ravel(), np.asarray(J)
 
+    delta0 = np.asarray(delta0, dtype=float)
+    if model.coi and delta0.size == N:        # unknowns [angles, w_s] (docs/method.md C19)
+        delta0 = np.append(delta0, 0.0)
     d, res, it, ok = newton(fun, delta0, tol=tol, max_iter=max_iter)
     if not ok:
         return None
     if not analyse:
         return d
-    x = np.concatenate([d, np.zeros(N)])
+    x = np.concatenate([d[:N], np.full(N, d[N] if model.coi else 0.0)])
     return _analyse(model, x, iref, p, net, res, it)
 
 

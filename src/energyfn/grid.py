@@ -27,13 +27,13 @@ MACHINE_DEFAULTS = {"H": 4.0, "D": 1.0, "xd_p": 0.25}   # H s and D, x'_d p.u. o
 
 
 def machine_generators(case: Case) -> list[int]:
-    """Indices of the in-service MATPOWER generators that become machines: not at the
-    slack bus, not at an inverter bus."""
+    """Indices of the in-service generators that become machines: not at an inverter bus,
+    nor at the slack bus when that is an infinite bus."""
     net = case.network
     inv = {d.bus for d in (*case.gfl, *case.gfm)}
+    skip = inv | ({case.slack.bus} if case.slack.infinite else set())
     return [k for k in range(net.gen_bus.size)
-            if net.gen_status[k] > 0 and int(net.gen_bus[k]) != case.slack.bus
-            and int(net.gen_bus[k]) not in inv]
+            if net.gen_status[k] > 0 and int(net.gen_bus[k]) not in skip]
 
 
 def power_flow(case: Case, machines: list[int]):
@@ -44,7 +44,9 @@ def power_flow(case: Case, machines: list[int]):
     net = case.network
     Sb = case.base.S_base
     idx = {int(b): k for k, b in enumerate(net.bus)}
-    Y = build_ybus(replace(case, gfl=(), gfm=()), loads=False).Y
+    # (the slack is the power flow's reference bus whatever its dynamic model)
+    Y = build_ybus(replace(case, gfl=(), gfm=(), slack=replace(case.slack, kind="infinite_bus")),
+                   loads=False).Y
     P = -net.Pd / Sb
     Q = -net.Qd / Sb
     Vm = np.ones(net.n_bus)
@@ -129,6 +131,8 @@ def with_machines(case: Case, spec: dict) -> Case:
         Ptot = sum(net.gen_Pg[q] for q in same)
         share = net.gen_Pg[k] / Ptot if Ptot else 1.0 / len(same)
         Sg = net.gen_Pg[k] / Sb + 1j * S_bus[b].imag * share
+        if tb == case.slack.bus:           # a machine slack: its power is the power flow's
+            Sg = S_bus[b] * share
         d, Sn = _machine_data(net, k, Sg * Sb, defaults, dyr, over_bus, over, notes, j + 1)
         xd = d["xd_p"] * Sb / Sn                          # on the system base
         E = V[b] + 1j * xd * np.conj(Sg / V[b])
@@ -137,7 +141,7 @@ def with_machines(case: Case, spec: dict) -> Case:
         new_bus.append((ib, abs(V[b]), np.angle(V[b], deg=True)))
         new_br.append((ib, tb, xd * net.base_mva / Sb))   # branch data are on baseMVA
         ids.append(net.generator_id(k))
-        machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(net.gen_Pg[k] / Sb),
+        machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(Sg.real),
                             U=float(abs(E)), J=float(2 * d["H"] * Sn / Sb),
                             D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn),
                             terminal=tb, xd_p=float(d["xd_p"]), machine_id=ids[-1],
@@ -237,7 +241,8 @@ def _pos(v, file, fieldname, allow_zero=False) -> float:
 
 
 def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
-              machines: bool = True, slack: int | None = None, dyr: str | None = None) -> str:
+              machines: bool = True, slack: int | None = None, dyr: str | None = None,
+              slack_kind: str = "infinite_bus") -> str:
     """A complete, commented case file for a MATPOWER or PSS/E ``.raw`` network: inverters
     at the given buses with P, Q, U from the generator dispatch (the paper's gains), every
     other generator a classical machine (``machines``; their H, D, X'd from the PSS/E
@@ -250,6 +255,12 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
     if dyr is not None and not machines:
         raise CaseError("a .dyr file gives machine data, and --no-machines drops the machines",
                         file=str(dyr), field="--dyr")
+    if slack_kind not in ("infinite_bus", "machine"):
+        raise CaseError("must be infinite_bus or machine", file=str(network), field="--slack",
+                        value=slack_kind)
+    if slack_kind == "machine" and not machines:
+        raise CaseError("a machine slack needs the machines (drop --no-machines)",
+                        file=str(network), field="--slack", value=slack_kind)
     if dyr is not None and not Path(dyr).is_file():
         raise CaseError("dyr file not found", file=str(dyr), field="--dyr")
     buses = set(net.bus.tolist())
@@ -278,8 +289,14 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
            "P (at least 0.1).", "", "[case]", f'name = "{nm}"',
            f'description = "{Path(network).name}: GFM at {list(gfm)}, GFL at {list(gfl)}"',
            f'network = "{Path(network).resolve()}"', "", "[base]", f"S_base = {Sb:g}",
-           f"f = {net.f_base or 60.0:g}", "", "[slack]                          # the infinite source",
-           f"bus = {sl}", f"U = {vs:g}", ""]
+           f"f = {net.f_base or 60.0:g}", ""]
+    if slack_kind == "machine":
+        out += ["[slack]                          # the power-flow reference, not a source:",
+                'kind = "machine"                 # its generator is a classical machine too',
+                f"bus = {sl}", f"U = {vs:g}", ""]
+    else:
+        out += ["[slack]                          # the infinite source",
+                f"bus = {sl}", f"U = {vs:g}", ""]
     t_l, t_m = inverter_tables(net, gfm, gfl)
     for t in t_l:
         has = generator_dispatch(net, t["bus"])[3]
@@ -296,9 +313,10 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
                     "# the defaults below serve machines without a .dyr record"]
         out += ["H = 4.0                          # s, on the machine's mBase",
                 "D = 1.0", "xd_p = 0.25", 'loads = "powerflow"', ""]
-    out += ["[faults.ug_sag]", 'type = "slack_voltage"',
-            'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',
-            "U_fault = 0.0", ""]
+    if slack_kind != "machine":       # (a sag needs an infinite bus)
+        out += ["[faults.ug_sag]", 'type = "slack_voltage"',
+                'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',
+                "U_fault = 0.0", ""]
     return "\n".join(out)
 
 

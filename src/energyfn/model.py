@@ -111,6 +111,11 @@ class Model:
     def nx(self) -> int:
         return 2 * (self.n + self.m)
 
+    @property
+    def coi(self) -> bool:
+        """No infinite bus: angles in the centre-of-inertia frame (docs/method.md C19)."""
+        return not self.case.slack.infinite
+
     # slices of x
     @property
     def sl_dL(self):
@@ -136,7 +141,8 @@ class Model:
     def with_case(self, case: Case) -> "Model":
         """The same CasADi Functions for another case of the same structure (same numbers of
         GFL and GFM inverters): e.g. scaled loads or another network. No rebuild."""
-        if (case.n, case.m, case.base.omega_b) != (self.n, self.m, self.omega_b):
+        if (case.n, case.m, case.base.omega_b, case.slack.kind) != \
+                (self.n, self.m, self.omega_b, self.case.slack.kind):
             raise ParameterError(f"with_case needs {self.n} GFL, {self.m} GFM and omega_b = "
                                  f"{self.omega_b}; got {case.n}, {case.m}, {case.base.omega_b}")
         network = reduce(case)
@@ -209,8 +215,15 @@ def split_params(p, n: int, m: int) -> dict:
     return out
 
 
-def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b):
-    """u_L, u_d, u_q, du_q/dt and the GFM current/power in phasor (matrix) form."""
+def coi_frequency(wM, pp):
+    """The centre-of-inertia frequency sum(J w_M) / sum(J) of the GFM and machines (the
+    frame of the angles when there is no infinite bus, docs/method.md C19)."""
+    return ca.dot(pp["J"], wM) / ca.sum1(pp["J"])
+
+
+def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=0):
+    """u_L, u_d, u_q, du_q/dt and the GFM current/power in phasor (matrix) form; the angles
+    are measured in a frame turning at ``w_frame`` (0: nominal frequency)."""
     cL, sL = ca.cos(dL), ca.sin(dL)
     cM, sM = ca.cos(dM), ca.sin(dM)
     U, Ug = pp["U_M"], pp["U_g"]
@@ -222,7 +235,7 @@ def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b):
     u_d = cL * uL[0] + sL * uL[1]
     u_q = cL * uL[1] - sL * uL[0]
     # d/dt u_L with d/dt e^{j delta} = j delta' e^{j delta} (U_g piecewise constant)
-    dL_dot, dM_dot = omega_b * wL, omega_b * wM
+    dL_dot, dM_dot = omega_b * (wL - w_frame), omega_b * (wM - w_frame)
     jiL = (-iL[1] * dL_dot, iL[0] * dL_dot)
     juM = (-uM[1] * dM_dot, uM[0] * dM_dot)
     duL = _cadd(_cmatvec(nt["Z"], jiL), _cneg(_cmatvec(nt["K_LM"], juM)))
@@ -302,10 +315,15 @@ def build_model(case: Case) -> Model:
     pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
     Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
     nt = unpack_network(net, n, m)
-    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob)
+    coi = not case.slack.infinite
+    if coi and m == 0:
+        raise ParameterError("with no infinite bus the grid needs a machine or a GFM to "
+                             "define the frequency")
+    w_frame = coi_frequency(wM, pp) if coi else 0
+    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
     wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
     wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
-    xdot = ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
+    xdot = ca.vertcat(ob * (wL - w_frame), ob * (wM - w_frame), wL_dot, wM_dot)
 
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
@@ -322,24 +340,30 @@ def build_model(case: Case) -> Model:
     expanded = ca.Function("expanded", ins, [ex[k] for k in EXPANDED_NAMES], names,
                            list(EXPANDED_NAMES))
 
-    # SEP with the GFL current fixed point: z = [delta (N), I_d (n), I_q (n)]
-    z = ca.MX.sym("z", N + 2 * n)
-    xz = ca.vertcat(z[0:N], ca.DM.zeros(N))
+    # SEP with the GFL current fixed point: z = [delta (N), I_d (n), I_q (n)]; with no
+    # infinite bus also the common frequency w_s, and the angles' centre of inertia held at 0
+    z = ca.MX.sym("z", N + 2 * n + int(coi))
+    w_s = z[N + 2 * n] if coi else 0
     izr = z[N:N + 2 * n]
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731  (empty slices keep a column shape)
-    ph_z = _phasor_equations(col(xz[0:n], n), col(xz[n:N], m), col(xz[N:N + n], n),
-                             col(xz[N + n:], m), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
+    ph_z = _phasor_equations(col(z[0:n], n), col(z[n:N], m), ca.DM.zeros(n, 1),
+                             ca.DM.zeros(m, 1), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
     uabs_z = ca.sqrt(ph_z["u_d"] ** 2 + ph_z["u_q"] ** 2)
-    r = ca.vertcat(ph_z["u_q"], pp["P_M"] - ph_z["P_M"],
+    r = ca.vertcat(ph_z["u_q"], pp["P_M"] - ph_z["P_M"] - pp["D"] * w_s,
                    col(izr[0:n], n) * uabs_z - pp["P_L"], col(izr[n:], n) * uabs_z + pp["Q_L"])
+    if coi:
+        r = ca.vertcat(r, ca.dot(pp["J"], col(z[n:N], m)) / ca.sum1(pp["J"]))
     sep_residual = ca.Function("sep_residual", [z, p, net], [r, ca.jacobian(r, z)],
                                ["z", "p", "net"], ["r", "drdz"])
 
     # equilibria with fixed GFL currents (UEP search): r(delta) = [u_q; P_ref - P_M]
-    dd = ca.MX.sym("delta", N)
+    # (with no infinite bus: delta = [angles, w_s], and the centre of inertia held at 0)
+    dd = ca.MX.sym("delta", N + int(coi))
     ph_d = _phasor_equations(col(dd[0:n], n), col(dd[n:N], m), ca.DM.zeros(n, 1),
                              ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
-    r_d = ca.vertcat(ph_d["u_q"], pp["P_M"] - ph_d["P_M"])
+    r_d = ca.vertcat(ph_d["u_q"], pp["P_M"] - ph_d["P_M"] - pp["D"] * (dd[N] if coi else 0))
+    if coi:
+        r_d = ca.vertcat(r_d, ca.dot(pp["J"], col(dd[n:N], m)) / ca.sum1(pp["J"]))
     eq_residual = ca.Function("eq_residual", [dd, p, iref, net], [r_d, ca.jacobian(r_d, dd)],
                               ["delta", "p", "iref", "net"], ["r", "drdd"])
 

@@ -148,15 +148,21 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
     if loads:
         shunt = shunt + (net.Pd - 1j * net.Qd) / case.base.S_base / vm2
     Y = (Y + sp.diags(shunt + extra_shunt)).tocsc()
-
+    g_index = idx[case.slack.bus]
+    if not case.slack.infinite:
+        # no infinite bus (docs/method.md C19): the model's source node g is a virtual,
+        # unconnected node, so K_Lg = Y_Mg~ = 0 and U_g acts nowhere
+        Y = sp.block_diag([Y, sp.identity(1, dtype=complex)], format="csc")
+        g_index = nb
     alpha = np.array([idx[g.bus] for g in case.gfl] + [idx[g.bus] for g in case.gfm]
-                     + [idx[case.slack.bus]], dtype=int)
+                     + [g_index], dtype=int)
     gr = np.array(grounded, dtype=int)
     if gr.size and np.isin(gr, alpha).any():
         which = int(net.bus[gr[0]])
         raise NetworkError(f"bolted fault (z_f = 0) at bus {which}, which holds an inverter or "
                            f"the slack: give a non-zero z_f, or use a slack-voltage fault")
-    full = FullNetwork(Y=Y, bus=net.bus.copy(), alpha=alpha, grounded=gr, n=case.n, m=case.m)
+    buses = net.bus.copy() if case.slack.infinite else np.append(net.bus, -1)
+    full = FullNetwork(Y=Y, bus=buses, alpha=alpha, grounded=gr, n=case.n, m=case.m)
     _check_islands(full, on, f, t, case)
     return full
 
@@ -167,6 +173,9 @@ def _check_islands(full: FullNetwork, on, f, t, case: Case) -> None:
     ncomp, labels = csgraph.connected_components(A, directed=False)
     sources = set(full.alpha.tolist()) | set(full.grounded.tolist())
     slack = int(full.alpha[-1])
+    if not case.slack.infinite:
+        _check_one_grid(full, labels, slack, case)
+        return
     for c in range(ncomp):
         members = np.flatnonzero(labels == c)
         buses = [int(full.bus[i]) for i in members]
@@ -178,6 +187,19 @@ def _check_islands(full: FullNetwork, on, f, t, case: Case) -> None:
             raise NetworkError(f"{case.network.source}: buses {buses} (with {', '.join(devs)}) "
                                f"form an island cut off from the infinite bus at bus "
                                f"{int(full.bus[slack])} (a radial branch tripped?)")
+
+
+def _check_one_grid(full: FullNetwork, labels, virtual: int, case: Case) -> None:
+    """Without an infinite bus every bus must stay in one grid with the machines: a part cut
+    off would be a second, unsynchronised grid (not modelled)."""
+    parts = {int(labels[i]) for i in range(labels.size) if i != virtual}
+    if len(parts) > 1:
+        main = int(labels[full.alpha[0]])
+        cut = [int(full.bus[i]) for i in range(labels.size)
+               if i != virtual and labels[i] != main]
+        raise NetworkError(f"{case.network.source}: buses {cut[:12]}{' ...' if len(cut) > 12 else ''}"
+                           f" are cut off from the rest of the grid (a radial branch tripped?); "
+                           f"with no infinite bus an island is a second grid, not modelled")
 
 
 def kron_reduce(full: FullNetwork) -> np.ndarray:
@@ -230,6 +252,9 @@ def reduce(case: Case, fault: Fault | None = None) -> ReducedNetwork:
     pre-fault network.
     """
     if isinstance(fault, SlackVoltageSag):
+        if not case.slack.infinite:
+            raise NetworkError("a slack-voltage sag needs an infinite bus; this case's slack "
+                               "is a machine (use a bus fault)")
         fault = None
     full = build_ybus(case, fault)
     return derived_matrices(kron_reduce(full), case.n, case.m)
@@ -277,7 +302,7 @@ def fault_by_name(case: Case, name: str) -> Fault | None:
     buses = set(case.network.bus.tolist())
     if bus not in buses:
         raise ParameterError(f"fault {name!r}: the network has no bus {bus}")
-    if bus == case.slack.bus:
+    if bus == case.slack.bus and case.slack.infinite:
         raise ParameterError(f"fault {name!r}: bus {bus} is the slack (an ideal source)")
     if bus in {g.bus for g in case.gfm}:
         raise ParameterError(f"fault {name!r}: not assessable (an ideal GFM source or a "

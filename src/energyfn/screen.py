@@ -152,7 +152,8 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
                  for b in sorted(dev - ideal) if z_f == 0] + not_assessable
         return [Contingency(f"bus{b}", BusFault(int(b), zf(int(b)), name=f"bus{b}"))
                 for b in net.bus.tolist()
-                if int(b) != case.slack.bus and int(b) not in ideal], notes
+                if not (int(b) == case.slack.bus and case.slack.infinite)
+                and int(b) not in ideal], notes
     if spec == "line-trips":
         out, skipped, seen = [], [], set()
         for k in range(net.f_bus.size):
@@ -168,7 +169,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
                 skipped.append(f"line {fb}-{tb} skipped: {exc}")
                 continue
             for bus, end in ((fb, "from"), (tb, "to")):
-                if bus == case.slack.bus or bus in ideal:
+                if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
                     continue
                 nm = f"fault{bus}_trip{fb}-{tb}"
                 out.append(Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb))))

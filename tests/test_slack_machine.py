@@ -1,0 +1,144 @@
+"""No infinite bus (``[slack] kind = "machine"``, docs/method.md C19): the slack's generator
+is a classical machine and the angles are measured from the centre of inertia. Checked
+against an independent classical-machine simulation in absolute angles (pypower's power
+flow and Y-bus, E' behind x'_d, constant-impedance loads, its own Kron reduction, scipy),
+the SEP against that power flow, and the structure (no structural zero eigenvalue left,
+the centre of inertia conserved, energy refused with a reason, not a wrong answer)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import energyfn
+from energyfn.errors import EnergyfnError
+from energyfn.grid import case_toml
+from energyfn.simulate import SimOptions, Simulator, scenario
+from helpers import MODELS
+
+
+@pytest.fixture(scope="module")
+def case39m(tmp_path_factory):
+    d = tmp_path_factory.mktemp("c39m")
+    p = d / "c39m.toml"
+    p.write_text(case_toml(str(MODELS / "case39.m"), slack_kind="machine"))
+    return energyfn.load_case(p)
+
+
+def pypower_classical(case, fault_bus, t_c, t_end, times):
+    """Absolute machine angles (rad) at ``times`` of the classical model built from pypower:
+    power flow with every generator PV at its dispatch (bus 31 the reference), E' = V + j x'_d
+    I_g, loads as impedances at the solved voltages, Kron reduction to the internal nodes,
+    swing equations 2H S_n/S_b * w' = P_m - P_e - D w, delta' = w_b w."""
+    from pypower.api import case39, ext2int, ppoption, runpf
+    from pypower.idx_brch import BR_STATUS
+    from pypower.idx_bus import PD, QD, VA, VM
+    from pypower.idx_gen import GEN_BUS, PG, QG
+    from pypower.makeYbus import makeYbus
+
+    ppc = case39()
+    r, ok = runpf(ppc, ppoption(VERBOSE=0, OUT_ALL=0))
+    assert ok
+    r = ext2int(r)                          # (case39's buses 1..39 become 0..38)
+    Sb = r["baseMVA"]
+    bus, gen, branch = r["bus"], r["gen"], r["branch"]
+    V = bus[:, VM] * np.exp(1j * np.deg2rad(bus[:, VA]))
+    Y = makeYbus(Sb, bus, branch[branch[:, BR_STATUS] > 0])[0].toarray()
+    Y = Y + np.diag((bus[:, PD] - 1j * bus[:, QD]) / Sb / np.abs(V) ** 2)
+    nb = Y.shape[0]
+    # the machines, in the order energyfn lists them (generator order), parameters as inputs
+    mach = [g for g in case.gfm if g.kind == "machine"]
+    gb = [int(b) for b in gen[:, GEN_BUS]]
+    assert [m.terminal - 1 for m in mach] == gb
+    xd = np.array([m.xd_p * Sb / m.mbase for m in mach])
+    J = np.array([m.J for m in mach])
+    D = np.array([m.D for m in mach])
+    Sg = (gen[:, PG] + 1j * gen[:, QG]) / Sb
+    E = V[gb] + 1j * xd * np.conj(Sg / V[gb])
+    ng = len(mach)
+    Yx = np.zeros((nb + ng, nb + ng), dtype=complex)
+    Yx[:nb, :nb] = Y
+    for k, b in enumerate(gb):
+        y = 1 / (1j * xd[k])
+        Yx[nb + k, nb + k] += y
+        Yx[b, b] += y
+        Yx[nb + k, b] -= y
+        Yx[b, nb + k] -= y
+
+    def reduced(ground):
+        keep = [i for i in range(nb) if i != ground]
+        a = np.arange(nb, nb + ng)
+        Ybb = Yx[np.ix_(keep, keep)]
+        return Yx[np.ix_(a, a)] - Yx[np.ix_(a, keep)] @ np.linalg.solve(Ybb, Yx[np.ix_(keep, a)])
+
+    Yf, Yp = reduced(fault_bus - 1), reduced(None)
+    Pm = (E * np.conj(Yp @ E)).real               # the pre-fault electrical power
+    Emag = np.abs(E)
+    wb = case.base.omega_b
+
+    def rhs(Yr):
+        def f(t, y):
+            d, w = y[:ng], y[ng:]
+            e = Emag * np.exp(1j * d)
+            Pe = (e * np.conj(Yr @ e)).real
+            return np.concatenate([wb * w, (Pm - Pe - D * w) / J])
+        return f
+
+    y0 = np.concatenate([np.angle(E), np.zeros(ng)])
+    kw = dict(method="DOP853", rtol=1e-11, atol=1e-12)
+    a = solve_ivp(rhs(Yf), (0, t_c), y0, **kw)
+    b = solve_ivp(rhs(Yp), (t_c, t_end), a.y[:, -1], dense_output=True, **kw)
+    return b.sol(times)[:ng].T, J
+
+
+def test_trajectory_equals_an_independent_absolute_angle_simulation(case39m):
+    model = energyfn.build_model(case39m)
+    sc = scenario(model, "bus16")
+    sim = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-11))
+    tr = sim.run(sc, 0.2, 5.0)
+    keep = (tr.t > 0.2 + 1e-9)
+    t = tr.t[keep]
+    d_ref, J = pypower_classical(case39m, 16, 0.2, 5.0, t)
+    coi = d_ref @ J / J.sum()
+    ours = tr.x[keep][:, model.sl_dM]
+    err = np.max(np.abs((d_ref - coi[:, None]) - ours))
+    swing = np.max(np.abs(ours - ours[0]))
+    assert swing > 0.3                        # a real swing, not a trivial agreement
+    print(f"max |COI angle difference| {err:.2e} rad over a swing of {swing:.3f} rad")
+    assert err < 1e-6, err
+
+
+def test_sep_is_the_power_flow_in_the_coi_frame(case39m):
+    model = energyfn.build_model(case39m)
+    sep = energyfn.find_sep(model)
+    J = sep.p[model.param_index("gfm.J")]
+    d = sep.delta[model.sl_dM]
+    assert abs(d @ J) < 1e-12                       # centre of inertia at 0
+    init = np.asarray(case39m.init_delta)
+    shift = init - d
+    assert np.ptp(shift) < 1e-9                     # the power-flow angles, turned
+    assert np.max(np.abs(sep.x[model.N:])) < 1e-9   # balanced: w_s = 0 before the fault
+    # the structural zero (a common turn of all angles) is not among the eigenvalues
+    assert sep.stable and sep.eigenvalues.size == model.nx - 1
+
+
+def test_a_trip_settles_at_an_off_nominal_frequency(case39m):
+    """After a line trip the losses change and no governor restores the frequency: the SEP
+    has a common w_s != 0, with sum(P_m - P_e) = sum(D) w_s."""
+    model = energyfn.build_model(case39m)
+    sc = scenario(model, "fault16_trip16-17")
+    ws = sc.sep_post.x[model.N:]
+    assert np.ptp(ws) < 1e-12 and abs(ws[0]) > 1e-6
+    P = model.outputs(sc.sep_post.x, sc.p_post, sc.sep_post.iref, sc.net_post)[3]
+    D = sc.p_post[model.param_index("gfm.D")]
+    Pm = sc.p_post[model.param_index("gfm.P")]
+    assert abs(np.sum(Pm - np.asarray(P).ravel()) - D.sum() * ws[0]) < 1e-10
+
+
+def test_energy_verdicts_are_refused_with_a_reason(case39m):
+    with pytest.raises(EnergyfnError, match="no infinite bus"):
+        energyfn.assess(case39m, "bus16", 0.1)
+    r = energyfn.critical_clearing_time(energyfn.build_model(case39m), "bus16",
+                                        method="simulation", tol=1e-3)
+    assert 0.3 < r.cct_simulation < 0.7
