@@ -255,3 +255,51 @@ def test_ybus_and_power_flow_equal_andes(name):
     # kundur); energyfn's < 1e-10. So the voltages agree to that level, not to round-off.
     np.testing.assert_allclose(np.abs(V), np.abs(Va), atol=1e-5)
     np.testing.assert_allclose(np.angle(V / Va), 0, atol=2e-5)
+
+
+def test_case_new_from_raw_cli_writes_notes_and_refuses_bad_data(tmp_path):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    gen = "2,'1',50.0,10.0,99,-99,1.0,0,120.0,0,0.3,0,0,1,1,100,200,0,1,1.0"
+    br = ("1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0\n"
+          "2,3,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0")
+    raw = write_raw(tmp_path, 33, BUSES, br, gens=gen,
+                    extra_sections={10: ["1, 1, 0, 1, 1.1, 0.9, 0, 100, '', 20.0"]})   # switched shunt
+    dyr = tmp_path / "t.dyr"
+    dyr.write_text("2 'GENCLS' 1 3.5 2.0 /\n")
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--dyr", str(dyr), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    text = out.read_text()
+    assert "switched shunt at bus 1: fixed at BINIT = 20" in text      # recorded in the file
+    info = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)
+    (m,) = info["machines"]
+    assert (m["bus"], m["id"], m["H"], m["D"], m["xd1"], m["S_n"]) == (2, "1", 3.5, 2.0, 0.3, 120.0)
+    assert any("BINIT" in n for n in info["notes"])
+    bad = tmp_path / "bad.raw"
+    bad.write_text(raw.read_text().replace("0.01,0.1,0.02", "0.01,x,0.02", 1))
+    out2 = tmp_path / "c2.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(bad), "--out", str(out2)])
+    assert r.exit_code == 2 and not out2.exists()
+    assert "bad.raw" in r.output and "field 5 (X)" in r.output and "Traceback" not in r.output
+
+
+def test_slack_machine_from_the_command_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+    from helpers import MODELS
+
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--slack", "machine",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    info = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)
+    assert 31 in [m["bus"] for m in info["machines"]] and len(info["machines"]) == 10
+    r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus16", "--tc", "0.1"])
+    assert r.exit_code == 2 and "no infinite bus" in r.output
+    r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--slack", "bogus",
+                                 "--out", str(tmp_path / "d.toml")])
+    assert r.exit_code == 2 and "--slack" in r.output

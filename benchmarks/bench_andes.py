@@ -1,0 +1,184 @@
+"""energyfn against ANDES (an optional peer, never a runtime dependency) on the same grid:
+MATPOWER case39, every generator a classical machine (ANDES GENCLS), H = 4 s, D = 1,
+faults through x_f = 1e-4 p.u. in both tools,
+x'_d = 0.25 on the rating energyfn uses (S_n = max(mBase, |S_g|/0.9)), constant-impedance
+loads at the power-flow voltages.
+
+Two settings: the slack (bus 31) an infinite bus in both tools (ANDES: a slack with no
+dynamic model), and no infinite bus (energyfn ``--slack machine``; ANDES: GENCLS at bus 31
+too). Per fault: the largest difference of the machines' angles from their centre of
+inertia over a 5 s run cleared at 0.1 s, the CCT by bisection (to 1 ms, 10 s runs, a run is
+unstable once an angle is 2 pi from where it started, measured from the centre of inertia;
+an ANDES run that stops after an angle has turned by pi/2 counts as unstable)
+in both tools, and the wall times (energyfn warm; ANDES per run).
+
+    python benchmarks/bench_andes.py [--faults 16,4,25] [--no-cct]
+
+A row where ANDES's integrator fails ("time step reduced to zero" and the like) says so
+instead of printing a difference; the third, independent simulation of
+tests/test_slack_machine.py (pypower + scipy) is the referee there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SLIP = 2 * np.pi
+XF = 1e-4         # the fault reactance in both tools (ANDES's default; its Newton fails on
+#                   some buses at 1e-6); energyfn's fault is "busN:z=0.0001j"
+
+
+def energyfn_case(slack_kind: str):
+    import energyfn
+    from energyfn.grid import case_toml
+
+    d = Path(tempfile.mkdtemp())
+    p = d / f"case39_{slack_kind}.toml"
+    p.write_text(case_toml(str(ROOT / "models" / "case39.m"), slack_kind=slack_kind))
+    return energyfn.load_case(p)
+
+
+def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool):
+    """ANDES's case39 with a GENCLS per energyfn machine (same H, D, x'_d, S_n) and a fault
+    at ``fault_bus`` from t = 1 s (after a settled second) cleared at 1 + t_c."""
+    import andes
+
+    andes.config_logger(stream_level=50)
+    ss = andes.load(str(ROOT / "models" / "case39.m"), setup=False, no_output=True,
+                    default_config=True)
+    gens = {int(b): i for mdl in (ss.PV, ss.Slack) for i, b in zip(mdl.idx.v, mdl.bus.v)}
+    vn = dict(zip(ss.Bus.idx.v, ss.Bus.Vn.v))   # GENCLS's Vn must be its bus's (else ANDES
+    #                                             rescales x'_d by (Vn / V_bus)^2)
+    for g in case.gfm:
+        if g.kind != "machine":
+            continue
+        ss.add("GENCLS", {"bus": g.terminal, "gen": gens[g.terminal], "Sn": g.mbase,
+                          "Vn": vn[g.terminal],
+                          "M": g.J * case.base.S_base / g.mbase, "D": g.D * case.base.S_base / g.mbase,
+                          "xd1": g.xd_p, "ra": 0.0})
+    if not slack_machine:
+        assert case.slack.bus not in {g.terminal for g in case.gfm}
+    ss.add("Fault", {"bus": fault_bus, "tf": 1.0, "tc": 1.0 + t_c, "xf": XF, "rf": 0.0})
+    ss.setup()
+    ss.PQ.config.p2p, ss.PQ.config.p2z = 0.0, 1.0        # constant-impedance loads
+    ss.PQ.config.q2q, ss.PQ.config.q2z = 0.0, 1.0
+    ss.PFlow.config.tol = 1e-10
+    ss.PFlow.run()
+    return ss
+
+
+def andes_run(case, fault_bus, t_c, t_end, slack_machine):
+    """(t - 1 s, angles relative to their centre of inertia, status, wall s) of one ANDES run."""
+    ss = andes_system(case, fault_bus, t_c, slack_machine)
+    ss.TDS.config.tf = 1.0 + t_end
+    ss.TDS.config.tstep = 1 / 240
+    ss.TDS.config.no_tqdm = 1
+    t0 = time.perf_counter()
+    ok = ss.TDS.run()
+    wall = time.perf_counter() - t0
+    ts = np.asarray(ss.dae.ts.t)
+    d = np.asarray(ss.dae.ts.x[:, ss.GENCLS.delta.a])
+    M = ss.GENCLS.M.v                      # (2H S_n / S_b: already on the system base)
+    coi = d @ M / M.sum()
+    ok = bool(ok) and ts[-1] >= 1.0 + t_end - 1e-6
+    return ts - 1.0, d - coi[:, None], ok, wall
+
+
+def energyfn_run(model, sim, sc, t_c, t_end):
+    tr = sim.run(sc, t_c, t_end, with_energy=False)
+    d = tr.x[:, model.sl_dM]
+    if model.coi:
+        rel = d
+    else:             # the infinite bus fixes the frame: measure from the COI as ANDES is
+        J = sc.p_post[model.param_index("gfm.J")]
+        rel = d - (d @ J / J.sum())[:, None]
+    return tr.t, rel, tr
+
+
+def unstable_andes(case, bus, t_c, slack_machine, t_end=10.0):
+    """True/False, or None where ANDES's integrator stopped before an angle had turned by
+    pi/2 (a stop after that, as the angles run away, is counted unstable: measured on bus 16,
+    ANDES stops at 92 deg (t_c 0.25 s) and 134 deg (0.18 s), energyfn slips at both)."""
+    t, rel, ok, wall = andes_run(case, bus, t_c, t_end, slack_machine)
+    k0 = np.searchsorted(t, 0.0)
+    dev = np.max(np.abs(rel[k0:] - rel[k0]))
+    if not ok:
+        return (True if dev > np.pi / 2 else None), wall
+    return bool(dev > SLIP), wall
+
+
+def bisect(unstable, lo=0.0, hi=1.0, tol=1e-3):
+    n = 0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        u = unstable(mid)
+        n += 1
+        if u is None:
+            return None, n
+        lo, hi = (lo, mid) if u else (mid, hi)
+    return lo, n
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--faults", default="16,4,25")
+    ap.add_argument("--no-cct", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        import andes  # noqa: F401
+    except ImportError:
+        print("ANDES is not installed (pip install andes): nothing to compare")
+        return 0
+    import energyfn
+    from energyfn.cct import cct_simulation
+    from energyfn.simulate import SimOptions, Simulator, scenario
+
+    print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
+          "| ANDES 5 s run (s) | CCT energyfn (s) | CCT ANDES (s) | difference (ms) "
+          "| CCT wall energyfn / ANDES (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for kind in ("infinite_bus", "machine"):
+        case = energyfn_case(kind)
+        model = energyfn.build_model(case)
+        sim = Simulator(model, options=SimOptions(rtol=1e-9, atol=1e-10))
+        for bus in [int(b) for b in a.faults.split(",")]:
+            sc = scenario(model, f"bus{bus}:z={XF}j")
+            energyfn_run(model, sim, sc, 0.1, 5.0)                     # warm-up
+            t0 = time.perf_counter()
+            t, rel, tr = energyfn_run(model, sim, sc, 0.1, 5.0)
+            w_e = time.perf_counter() - t0
+            ta, rela, ok, w_a = andes_run(case, bus, 0.1, 5.0, kind == "machine")
+            if ok:
+                k = (ta >= 0.1 + 1e-9)
+                ours = np.array([np.interp(ta[k], t, rel[:, i]) for i in range(rel.shape[1])]).T
+                diff = f"{np.rad2deg(np.max(np.abs(ours - rela[k]))):.4f}"
+            else:
+                diff = (f"ANDES failed at t = {ta[-1]:.3f} s (energyfn: {tr.outcome.value}, "
+                        f"swing {np.rad2deg(np.ptp(rel, axis=0).max()):.1f} deg)")
+            row = [kind, f"bus {bus}", diff, f"{w_e:.3f}", f"{w_a:.2f}"]
+            if a.no_cct:
+                row += ["-"] * 4
+            else:
+                t0 = time.perf_counter()
+                c_e = cct_simulation(sim, sc, tol=1e-3, t_end=10.0)[0]
+                w_ce = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                c_a, _ = bisect(lambda tc: unstable_andes(case, bus, tc, kind == "machine")[0])
+                w_ca = time.perf_counter() - t0
+                dd = "n/a" if c_a is None or c_e is None else f"{1e3 * abs(c_e - c_a):.2f}"
+                row += [f"{c_e:.4f}" if c_e is not None else "none",
+                        f"{c_a:.4f}" if c_a is not None else "ANDES failed", dd,
+                        f"{w_ce:.2f} / {w_ca:.1f}"]
+            print("| " + " | ".join(row) + " |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
