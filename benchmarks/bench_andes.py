@@ -80,6 +80,8 @@ def andes_run(case, fault_bus, t_c, t_end, slack_machine):
     ss.TDS.config.tf = 1.0 + t_end
     ss.TDS.config.tstep = 1 / 240
     ss.TDS.config.no_tqdm = 1
+    ss.TDS.config.criteria = 0        # (its own stop at 180 deg of separation: the slip rule
+    #                                   below is energyfn's, the same for both tools)
     t0 = time.perf_counter()
     ok = ss.TDS.run()
     wall = time.perf_counter() - t0

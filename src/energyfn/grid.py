@@ -133,7 +133,7 @@ def with_machines(case: Case, spec: dict) -> Case:
         Sg = net.gen_Pg[k] / Sb + 1j * S_bus[b].imag * share
         if tb == case.slack.bus:           # a machine slack: its power is the power flow's
             Sg = S_bus[b] * share
-        d, Sn = _machine_data(net, k, Sg * Sb, defaults, dyr, over_bus, over, notes, j + 1)
+        d, Sn = _machine_data(net, k, abs(Sg) * Sb, defaults, dyr, over_bus, over, notes, j + 1)
         xd = d["xd_p"] * Sb / Sn                          # on the system base
         E = V[b] + 1j * xd * np.conj(Sg / V[b])
         angles.append(float(np.angle(E)))
@@ -195,7 +195,7 @@ def _dyr_records(spec: dict, file: str) -> dict | None:
     return out
 
 
-def _machine_data(net, k, Sg_mva, defaults, dyr, over_bus, over_id, notes, num):
+def _machine_data(net, k, Sg_mva: float, defaults, dyr, over_bus, over_id, notes, num):
     """H, D, x'_d (on S_n) of generator k and its rating S_n (MVA): the [machines] defaults,
     then the .dyr record of (bus, id) (a GENCLS takes x'_d from the .raw's ZSORCE), then the
     overrides by bus, then by (bus, id); each assumption appended to ``notes``."""
@@ -220,13 +220,13 @@ def _machine_data(net, k, Sg_mva, defaults, dyr, over_bus, over_id, notes, num):
     d.update(over_id.get((tb, gid), {}))
     Sn = float(net.gen_mbase[k])
     if net.revision:          # PSS/E MBASE is the machine's rating: H and X'd are on it
-        if abs(Sg_mva) > Sn * (1 + 1e-9):
-            notes.append(f"{who}: dispatch |S_g| = {abs(Sg_mva):.1f} MVA exceeds MBASE = "
+        if Sg_mva > Sn * (1 + 1e-9):
+            notes.append(f"{who}: dispatch |S_g| = {Sg_mva:.1f} MVA exceeds MBASE = "
                          f"{Sn:g} MVA (kept)")
-    elif abs(Sg_mva) / 0.9 > Sn:   # MATPOWER's mBase is often a 100 MVA placeholder
+    elif Sg_mva / 0.9 > Sn:        # MATPOWER's mBase is often a 100 MVA placeholder
         notes.append(f"{who}: S_n raised from mBase = {Sn:g} to |S_g|/0.9 = "
-                     f"{abs(Sg_mva) / 0.9:.1f} MVA (H and x'_d are taken on it)")
-        Sn = abs(Sg_mva) / 0.9
+                     f"{Sg_mva / 0.9:.1f} MVA (H and x'_d are taken on it)")
+        Sn = Sg_mva / 0.9
     return d, Sn
 
 

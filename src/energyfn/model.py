@@ -221,9 +221,9 @@ def coi_frequency(wM, pp):
     return ca.dot(pp["J"], wM) / ca.sum1(pp["J"])
 
 
-def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=0):
+def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=None):
     """u_L, u_d, u_q, du_q/dt and the GFM current/power in phasor (matrix) form; the angles
-    are measured in a frame turning at ``w_frame`` (0: nominal frequency)."""
+    are measured in a frame turning at ``w_frame`` (None: nominal frequency)."""
     cL, sL = ca.cos(dL), ca.sin(dL)
     cM, sM = ca.cos(dM), ca.sin(dM)
     U, Ug = pp["U_M"], pp["U_g"]
@@ -235,7 +235,10 @@ def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=0):
     u_d = cL * uL[0] + sL * uL[1]
     u_q = cL * uL[1] - sL * uL[0]
     # d/dt u_L with d/dt e^{j delta} = j delta' e^{j delta} (U_g piecewise constant)
-    dL_dot, dM_dot = omega_b * (wL - w_frame), omega_b * (wM - w_frame)
+    if w_frame is None:                  # an infinite bus fixes the frame (the paper's case)
+        dL_dot, dM_dot = omega_b * wL, omega_b * wM
+    else:
+        dL_dot, dM_dot = omega_b * (wL - w_frame), omega_b * (wM - w_frame)
     jiL = (-iL[1] * dL_dot, iL[0] * dL_dot)
     juM = (-uM[1] * dM_dot, uM[0] * dM_dot)
     duL = _cadd(_cmatvec(nt["Z"], jiL), _cneg(_cmatvec(nt["K_LM"], juM)))
@@ -319,11 +322,14 @@ def build_model(case: Case) -> Model:
     if coi and m == 0:
         raise ParameterError("with no infinite bus the grid needs a machine or a GFM to "
                              "define the frequency")
-    w_frame = coi_frequency(wM, pp) if coi else 0
+    w_frame = coi_frequency(wM, pp) if coi else None
     ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
     wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
     wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
-    xdot = ca.vertcat(ob * (wL - w_frame), ob * (wM - w_frame), wL_dot, wM_dot)
+    if coi:
+        xdot = ca.vertcat(ob * (wL - w_frame), ob * (wM - w_frame), wL_dot, wM_dot)
+    else:
+        xdot = ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
 
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
@@ -343,13 +349,17 @@ def build_model(case: Case) -> Model:
     # SEP with the GFL current fixed point: z = [delta (N), I_d (n), I_q (n)]; with no
     # infinite bus also the common frequency w_s, and the angles' centre of inertia held at 0
     z = ca.MX.sym("z", N + 2 * n + int(coi))
-    w_s = z[N + 2 * n] if coi else 0
+    w_s = z[N + 2 * n] if coi else None
     izr = z[N:N + 2 * n]
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731  (empty slices keep a column shape)
-    ph_z = _phasor_equations(col(z[0:n], n), col(z[n:N], m), ca.DM.zeros(n, 1),
-                             ca.DM.zeros(m, 1), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
+    xz = ca.vertcat(z[0:N], ca.DM.zeros(N))
+    ph_z = _phasor_equations(col(xz[0:n], n), col(xz[n:N], m), col(xz[N:N + n], n),
+                             col(xz[N + n:], m), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
     uabs_z = ca.sqrt(ph_z["u_d"] ** 2 + ph_z["u_q"] ** 2)
-    r = ca.vertcat(ph_z["u_q"], pp["P_M"] - ph_z["P_M"] - pp["D"] * w_s,
+    r_M = pp["P_M"] - ph_z["P_M"]
+    if coi:
+        r_M = r_M - pp["D"] * w_s
+    r = ca.vertcat(ph_z["u_q"], r_M,
                    col(izr[0:n], n) * uabs_z - pp["P_L"], col(izr[n:], n) * uabs_z + pp["Q_L"])
     if coi:
         r = ca.vertcat(r, ca.dot(pp["J"], col(z[n:N], m)) / ca.sum1(pp["J"]))
@@ -361,7 +371,8 @@ def build_model(case: Case) -> Model:
     dd = ca.MX.sym("delta", N + int(coi))
     ph_d = _phasor_equations(col(dd[0:n], n), col(dd[n:N], m), ca.DM.zeros(n, 1),
                              ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
-    r_d = ca.vertcat(ph_d["u_q"], pp["P_M"] - ph_d["P_M"] - pp["D"] * (dd[N] if coi else 0))
+    r_dM = pp["P_M"] - ph_d["P_M"]
+    r_d = ca.vertcat(ph_d["u_q"], r_dM - pp["D"] * dd[N] if coi else r_dM)
     if coi:
         r_d = ca.vertcat(r_d, ca.dot(pp["J"], col(dd[n:N], m)) / ca.sum1(pp["J"]))
     eq_residual = ca.Function("eq_residual", [dd, p, iref, net], [r_d, ca.jacobian(r_d, dd)],
