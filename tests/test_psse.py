@@ -303,3 +303,20 @@ def test_slack_machine_from_the_command_line(tmp_path):
     r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--slack", "bogus",
                                  "--out", str(tmp_path / "d.toml")])
     assert r.exit_code == 2 and "--slack" in r.output
+
+
+@needs_andes
+def test_undamped_psse_ieee14_has_a_finite_simulated_cct(tmp_path):
+    """ANDES's ieee14 (.raw + .dyr, GENROU with D = 0) read directly: the SEP is marginal
+    (undamped, docs/method.md C17) and the bisection by simulation still finds a CCT."""
+    import energyfn
+    from energyfn.cct import cct_simulation
+    from energyfn.simulate import Simulator, scenario
+
+    case = load_case(_new_case(tmp_path, *FILES["ieee14"]))
+    assert all(g.D == 0 for g in case.gfm)
+    model = energyfn.build_model(case)
+    sc = scenario(model, "bus4")
+    assert sc.sep_pre.marginal
+    cct, n, _ = cct_simulation(Simulator(model), sc, tol=1e-3)
+    assert cct is not None and 0.2 < cct < 1.0, cct

@@ -113,3 +113,21 @@ def test_a_short_list_stays_in_process(case1, tmp_path, monkeypatch):
     conts, _ = contingency_list(case1, "bus-faults")
     r = screen(case1, conts[:6], tmp_path / "w", t_clear=0.07, workers=2)
     assert len(r.ranking) == 6
+
+
+def test_a_seeded_sample_of_line_trips_is_a_deterministic_subset():
+    from energyfn.screen import contingency_list
+
+    case = energyfn.load_case("ieee39_inverters")
+    full, _ = contingency_list(case, "line-trips")
+    a, notes = contingency_list(case, "line-trips", sample=5, seed=3)
+    b, _ = contingency_list(case, "line-trips", sample=5, seed=3)
+    c, _ = contingency_list(case, "line-trips", sample=5, seed=4)
+    names = [x.name for x in full]
+    assert [x.name for x in a] == [x.name for x in b]            # the same seed, the same list
+    assert [x.name for x in a] != [x.name for x in c]
+    assert set(x.name for x in a) <= set(names)
+    assert [x.name for x in a] == [n for n in names if n in {x.name for x in a}]   # in order
+    assert len({x.fault.trip for x in a}) == 5 and any("sample of 5 lines" in n for n in notes)
+    with pytest.raises(energyfn.ParameterError):
+        contingency_list(case, "bus4_fault", sample=3)

@@ -92,7 +92,12 @@ def pypower_classical(case, fault_bus, t_c, t_end, times):
     return b.sol(times)[:ng].T, J
 
 
-def test_trajectory_equals_an_independent_absolute_angle_simulation(case39m):
+@pytest.mark.parametrize("undamped", [False, True], ids=["D=1", "D=0"])
+def test_trajectory_equals_an_independent_absolute_angle_simulation(case39m, undamped):
+    """D = 1: the frequency settles; D = 0 (PSS/E data): it never does, the angles from the
+    centre of inertia still agree."""
+    if undamped:
+        case39m = case39m.with_params({"sg.D": 0.0})
     model = energyfn.build_model(case39m)
     sc = scenario(model, "bus16")
     sim = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-11))
@@ -134,6 +139,19 @@ def test_a_trip_settles_at_an_off_nominal_frequency(case39m):
     D = sc.p_post[model.param_index("gfm.D")]
     Pm = sc.p_post[model.param_index("gfm.P")]
     assert abs(np.sum(Pm - np.asarray(P).ravel()) - D.sum() * ws[0]) < 1e-10
+
+
+def test_undamped_grid_has_a_relative_equilibrium_after_a_trip(case39m):
+    """Every D = 0 and a trip: no equilibrium, but a relative one (the angles fixed in the
+    centre-of-inertia frame, every machine accelerating alike: P_m - P_e = J a)."""
+    model = energyfn.build_model(case39m.with_params({"sg.D": 0.0}))
+    sc = scenario(model, "fault16_trip16-17")
+    x = sc.sep_post.x
+    xdot = model.eval_f(x, sc.p_post, sc.sep_post.iref, sc.net_post)
+    assert np.max(np.abs(xdot[:model.N])) < 1e-10           # the angles stand still
+    acc = xdot[model.N:]
+    assert np.ptp(acc) < 1e-10 and abs(acc[0]) > 1e-6        # a common acceleration
+    assert sc.sep_post.marginal                               # undamped: simulation decides
 
 
 def test_energy_verdicts_are_refused_with_a_reason(case39m):

@@ -659,6 +659,11 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            out: str = typer.Option(..., "--out", help="Output folder (results.sqlite, "
                                                       "ranking.csv, margins.png)."),
            resume: bool = typer.Option(False, "--resume", help="Continue a stored screen."),
+           sample: Optional[int] = typer.Option(None, "--sample", min=1,
+                                                help="A seeded sample of N buses "
+                                                     "(bus-faults) or N lines (line-trips, "
+                                                     "each faulted at both ends)."),
+           seed: int = typer.Option(0, "--seed", help="Seed of --sample."),
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
                                          help="cuep, pebs, uep or min."),
            energy: Optional[str] = EnergyOpt,
@@ -684,7 +689,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         with prog:
             task = prog.add_task("screening", total=None, info="")
             r = run(c, contingencies, out, t_clear=tc, criterion=criterion, confirm=confirm,
-                    energy=energy,
+                    energy=energy, sample=sample, seed=seed,
                     workers=workers, scheduler=scheduler, resume=resume,
                     on_progress=lambda ph, k, n: prog.update(task, completed=k, total=n,
                                                              info=ph))

@@ -225,8 +225,7 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
             f"{res:.3g}. Hint: the operating point may not exist for these set-points "
             f"(loading too high, U_g too low); try smaller P/Q references or a start x0.",
             residual=res, iterations=it)
-    # every frequency at the common one w_s (0 with an infinite bus)
-    x = np.concatenate([z[:N], np.full(N, z[-1] if model.coi else 0.0)])
+    x = np.concatenate([z[:N], frame_frequencies(model, p, z)])
     iref = z[N:N + 2 * n]
     eq = _analyse(model, x, iref, p, net, res, it)
     if require_stable and eq.type > 0:
@@ -265,8 +264,19 @@ def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
         return None
     if not analyse:
         return d
-    x = np.concatenate([d[:N], np.full(N, d[N] if model.coi else 0.0)])
+    x = np.concatenate([d[:N], frame_frequencies(model, p, d)])
     return _analyse(model, x, iref, p, net, res, it)
+
+
+def frame_frequencies(model: Model, p: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The frequencies of an equilibrium: 0 with an infinite bus; with none (C19) the common
+    w_s = z[-1] where some D > 0, and 0 (the instant's frame) for the relative equilibrium
+    of an undamped grid, where z[-1] is the common acceleration."""
+    N = model.N
+    if not model.coi:
+        return np.zeros(N)
+    D = p[4 * model.n + 3 * model.m:4 * model.n + 4 * model.m]
+    return np.full(N, z[-1] if np.sum(D) > 0 else 0.0)
 
 
 # --------------------------------------------------------------------------------------

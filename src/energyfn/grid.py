@@ -146,6 +146,14 @@ def with_machines(case: Case, spec: dict) -> Case:
                             D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn),
                             terminal=tb, xd_p=float(d["xd_p"]), machine_id=ids[-1],
                             mbase_data=float(net.gen_mbase[k])))
+    if dyr is not None:
+        used = {(int(net.gen_bus[k]), net.generator_id(k)) for k in gens}
+        for (b, i), rec in sorted(dyr.items()):
+            if (b, i) not in used:
+                why = ("the slack, an infinite bus here (--slack machine makes it a machine)"
+                       if b == case.slack.bus and case.slack.infinite else
+                       "no in-service generator of the network data, or an inverter's bus")
+                notes.append(f".dyr {rec['model']} of bus {b} id {i} not used: {why}")
     nb_new = len(new_bus)
     z = np.zeros(nb_new)
     ext = replace(

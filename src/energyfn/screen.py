@@ -123,12 +123,15 @@ class Contingency:
     fault: Fault
 
 
-def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contingency], list[str]]:
+def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None = None,
+                     seed: int = 0) -> tuple[list[Contingency], list[str]]:
     """``bus-faults`` | ``line-trips`` | comma list of the case's fault names.
 
     Faults are bolted (``z_f``), except at a bus that holds an inverter, where z_f = j0.01
     p.u. (a bolted fault there would short the inverter's own terminal). Returns the
-    contingencies and notes (trips that island a bus are skipped, device buses noted)."""
+    contingencies and notes (trips that island a bus are skipped, device buses noted).
+    ``sample``: that many buses (bus-faults) or lines (line-trips, each faulted at both
+    ends), drawn with ``seed`` (the same seed, the same list), in network order."""
     from .errors import NetworkError
     from .faults import LineOutage
     from .network import DEVICE_ZF, build_ybus, device_zf, fault_by_name
@@ -147,16 +150,27 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
     def zf(bus):
         return device_zf(case, bus, z_f)
 
+    if sample is not None and (spec not in ("bus-faults", "line-trips") or sample < 1):
+        raise ParameterError("--sample N (N >= 1) draws from bus-faults or line-trips")
+    rng = np.random.default_rng(seed)
     if spec == "bus-faults":
         notes = [f"bus {b} holds a GFL inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
                  for b in sorted(dev - ideal) if z_f == 0] + not_assessable
-        return [Contingency(f"bus{b}", BusFault(int(b), zf(int(b)), name=f"bus{b}"))
-                for b in net.bus.tolist()
-                if not (int(b) == case.slack.bus and case.slack.infinite)
-                and int(b) not in ideal], notes
+        buses = [int(b) for b in net.bus.tolist()
+                 if not (int(b) == case.slack.bus and case.slack.infinite) and int(b) not in ideal]
+        if sample is not None and sample < len(buses):
+            buses = [buses[i] for i in np.sort(rng.choice(len(buses), sample, replace=False))]
+            notes.append(f"a sample of {sample} buses (seed {seed})")
+        return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
     if spec == "line-trips":
         out, skipped, seen = [], [], set()
-        for k in range(net.f_bus.size):
+        order = np.arange(net.f_bus.size)
+        if sample is not None:        # draw lines in a seeded order until `sample` are valid
+            order = rng.permutation(net.f_bus.size)
+        lines = []
+        for k in order:
+            if sample is not None and len(lines) >= sample:
+                break
             if net.status[k] <= 0:
                 continue
             fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
@@ -168,11 +182,16 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j) -> tuple[list[Contin
             except NetworkError as exc:
                 skipped.append(f"line {fb}-{tb} skipped: {exc}")
                 continue
+            lines.append(int(k))
             for bus, end in ((fb, "from"), (tb, "to")):
                 if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
                     continue
                 nm = f"fault{bus}_trip{fb}-{tb}"
-                out.append(Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb))))
+                out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb)))))
+        out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
+        if sample is not None:
+            skipped.append(f"a sample of {len(lines)} lines (seed {seed}), each faulted at "
+                           f"both ends where assessable: {len(out)} contingencies")
         return out, skipped + ([f"no fault at GFM or machine-internal buses {sorted(ideal)}: "
                                 f"not assessable (an ideal voltage source holds the bus)"]
                                if ideal else [])
@@ -495,12 +514,14 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
            criterion: str | None = None, confirm: int = 0, workers: int = 1,
            scheduler: str | None = None, resume: bool = False,
            on_progress: Callable[[str, int, int], None] | None = None,
-           stop_after: int | None = None, energy: str | None = None) -> ScreenResult:
+           stop_after: int | None = None, energy: str | None = None,
+           sample: int | None = None, seed: int = 0) -> ScreenResult:
     """Screen ``contingencies`` (a spec string for :func:`contingency_list`, or a list of
     :class:`Contingency`) of ``case``: the energy verdict at ``t_clear`` (or the energy CCT
     when None), ranked by margin, the ``confirm`` least secure and every uncertified one
     simulated. ``energy``: the energy function (docs/method.md C18; None: the default).
-    ``stop_after`` interrupts after that many new rows (tests of resume)."""
+    ``stop_after`` interrupts after that many new rows (tests of resume). ``sample``,
+    ``seed``: a seeded sample of the list (:func:`contingency_list`)."""
     from .energy import check_kind
     from .verdict import DEFAULT_CRITERION
 
@@ -512,8 +533,8 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         raise ParameterError("--workers must be >= 1 and --confirm >= 0")
     skipped: list[str] = []
     if isinstance(contingencies, str):
-        conts, skipped = contingency_list(case, contingencies)
-        spec = contingencies
+        conts, skipped = contingency_list(case, contingencies, sample=sample, seed=seed)
+        spec = contingencies + (f" (sample {sample}, seed {seed})" if sample else "")
     else:
         conts = list(contingencies)
         spec = ",".join(c.name for c in conts)
