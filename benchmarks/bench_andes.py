@@ -67,6 +67,10 @@ def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool):
         assert case.slack.bus not in {g.terminal for g in case.gfm}
     ss.add("Fault", {"bus": fault_bus, "tf": 1.0, "tc": 1.0 + t_c, "xf": XF, "rf": 0.0})
     ss.setup()
+    # (ANDES restores the pre-fault algebraic values at clearing. Without an infinite bus the
+    # angles have moved by then and its Newton stops there, "time step reduced to zero",
+    # from t_c ~ 0.25 s on bus 16; the other choices, restore = 0 or mode 3, converge to a
+    # wrong branch, unstable at every t_c (measured). So the default is kept, failures shown.)
     ss.PQ.config.p2p, ss.PQ.config.p2z = 0.0, 1.0        # constant-impedance loads
     ss.PQ.config.q2q, ss.PQ.config.q2z = 0.0, 1.0
     ss.PFlow.config.tol = 1e-10
@@ -112,8 +116,21 @@ def unstable_andes(case, bus, t_c, slack_machine, t_end=10.0):
     k0 = np.searchsorted(t, 0.0)
     dev = np.max(np.abs(rel[k0:] - rel[k0]))
     if not ok:
-        return (True if dev > np.pi / 2 else None), wall
-    return bool(dev > SLIP), wall
+        return (True if dev > np.pi / 2 else None), float(t[-1])
+    return bool(dev > SLIP), float(t[-1])
+
+
+def unstable_scipy(case, bus, t_c, t_end=10.0):
+    """The independent classical-machine simulation of tests/test_slack_machine.py (pypower
+    power flow and Y-bus, absolute angles, scipy DOP853), machine slack only."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_slack_machine import pypower_classical
+
+    times = np.linspace(t_c + 1e-9, t_end, 2000)
+    d, J, d0 = pypower_classical(case, bus, t_c, t_end, times, z_f=1j * XF)
+    rel = d - (d @ J / J.sum())[:, None]
+    rel0 = d0 - d0 @ J / J.sum()               # the SEP (a fault without a trip)
+    return bool(np.any(np.abs(rel - rel0) > SLIP))
 
 
 def bisect(unstable, lo=0.0, hi=1.0, tol=1e-3):
@@ -139,13 +156,12 @@ def main(argv=None) -> int:
         print("ANDES is not installed (pip install andes): nothing to compare")
         return 0
     import energyfn
-    from energyfn.cct import cct_simulation
-    from energyfn.simulate import SimOptions, Simulator, scenario
+    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
 
     print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
           "| ANDES 5 s run (s) | CCT energyfn (s) | CCT ANDES (s) | difference (ms) "
-          "| CCT wall energyfn / ANDES (s) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| CCT wall energyfn / ANDES (s) | CCT scipy reference (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for kind in ("infinite_bus", "machine"):
         case = energyfn_case(kind)
         model = energyfn.build_model(case)
@@ -168,16 +184,33 @@ def main(argv=None) -> int:
             if a.no_cct:
                 row += ["-"] * 4
             else:
+                # one bisection for every tool, [0, 1] s to 1 ms: stability is not monotone
+                # in t_c on multi-swing cases (machine slack, bus 16: stable at 0.472 s,
+                # a slip at 0.4725 s, stable again at 0.475 s, in energyfn and in scipy), so
+                # different brackets may end on different edges
                 t0 = time.perf_counter()
-                c_e = cct_simulation(sim, sc, tol=1e-3, t_end=10.0)[0]
+                c_e = bisect(lambda tc: sim.run(sc, tc, 10.0, with_energy=False).outcome
+                             not in STABLE_OUTCOMES)[0]
                 w_ce = time.perf_counter() - t0
                 t0 = time.perf_counter()
-                c_a, _ = bisect(lambda tc: unstable_andes(case, bus, tc, kind == "machine")[0])
+                fail = {}
+
+                def u_andes(tc):
+                    u, t_stop = unstable_andes(case, bus, tc, kind == "machine")
+                    if u is None:
+                        fail.update(tc=tc, t=t_stop)
+                    return u
+
+                c_a, _ = bisect(u_andes)
                 w_ca = time.perf_counter() - t0
                 dd = "n/a" if c_a is None or c_e is None else f"{1e3 * abs(c_e - c_a):.2f}"
+                c_s = bisect(lambda tc: unstable_scipy(case, bus, tc))[0] \
+                    if kind == "machine" else None
                 row += [f"{c_e:.4f}" if c_e is not None else "none",
-                        f"{c_a:.4f}" if c_a is not None else "ANDES failed", dd,
-                        f"{w_ce:.2f} / {w_ca:.1f}"]
+                        f"{c_a:.4f}" if c_a is not None else
+                        f"ANDES failed (at t_c = {fail['tc']:.4f} s: stopped at t = "
+                        f"{fail['t']:.3f} s)", dd, f"{w_ce:.2f} / {w_ca:.1f}",
+                        "-" if c_s is None else f"{c_s:.4f}"]
             print("| " + " | ".join(row) + " |", flush=True)
     return 0
 

@@ -26,8 +26,10 @@ def case39m(tmp_path_factory):
     return energyfn.load_case(p)
 
 
-def pypower_classical(case, fault_bus, t_c, t_end, times):
-    """Absolute machine angles (rad) at ``times`` of the classical model built from pypower:
+def pypower_classical(case, fault_bus, t_c, t_end, times, z_f: complex = 0j,
+                      method: str = "DOP853"):
+    """Absolute machine angles (rad) at ``times`` (after t_c), the inertias and the
+    pre-fault angles, of the classical model built from pypower:
     power flow with every generator PV at its dispatch (bus 31 the reference), E' = V + j x'_d
     I_g, loads as impedances at the solved voltages, Kron reduction to the internal nodes,
     swing equations 2H S_n/S_b * w' = P_m - P_e - D w, delta' = w_b w."""
@@ -66,11 +68,15 @@ def pypower_classical(case, fault_bus, t_c, t_end, times):
         Yx[nb + k, b] -= y
         Yx[b, nb + k] -= y
 
-    def reduced(ground):
+    def reduced(fault):
+        Yk = Yx.copy()
+        ground = fault if z_f == 0 else None
+        if fault is not None and z_f != 0:
+            Yk[fault, fault] += 1 / z_f                 # a fault through z_f
         keep = [i for i in range(nb) if i != ground]
         a = np.arange(nb, nb + ng)
-        Ybb = Yx[np.ix_(keep, keep)]
-        return Yx[np.ix_(a, a)] - Yx[np.ix_(a, keep)] @ np.linalg.solve(Ybb, Yx[np.ix_(keep, a)])
+        Ybb = Yk[np.ix_(keep, keep)]
+        return Yk[np.ix_(a, a)] - Yk[np.ix_(a, keep)] @ np.linalg.solve(Ybb, Yk[np.ix_(keep, a)])
 
     Yf, Yp = reduced(fault_bus - 1), reduced(None)
     Pm = (E * np.conj(Yp @ E)).real               # the pre-fault electrical power
@@ -86,10 +92,12 @@ def pypower_classical(case, fault_bus, t_c, t_end, times):
         return f
 
     y0 = np.concatenate([np.angle(E), np.zeros(ng)])
-    kw = dict(method="DOP853", rtol=1e-11, atol=1e-12)
+    kw = dict(method=method, rtol=1e-11, atol=1e-12)
     a = solve_ivp(rhs(Yf), (0, t_c), y0, **kw)
     b = solve_ivp(rhs(Yp), (t_c, t_end), a.y[:, -1], dense_output=True, **kw)
-    return b.sol(times)[:ng].T, J
+    if not (a.success and b.success):            # (sol would extrapolate past a failure)
+        raise RuntimeError(f"scipy {method} failed: {a.message} / {b.message}")
+    return b.sol(times)[:ng].T, J, y0[:ng]
 
 
 @pytest.mark.parametrize("undamped", [False, True], ids=["D=1", "D=0"])
@@ -104,7 +112,7 @@ def test_trajectory_equals_an_independent_absolute_angle_simulation(case39m, und
     tr = sim.run(sc, 0.2, 5.0)
     keep = (tr.t > 0.2 + 1e-9)
     t = tr.t[keep]
-    d_ref, J = pypower_classical(case39m, 16, 0.2, 5.0, t)
+    d_ref, J, _ = pypower_classical(case39m, 16, 0.2, 5.0, t)
     coi = d_ref @ J / J.sum()
     ours = tr.x[keep][:, model.sl_dM]
     err = np.max(np.abs((d_ref - coi[:, None]) - ours))
@@ -157,6 +165,8 @@ def test_undamped_grid_has_a_relative_equilibrium_after_a_trip(case39m):
 def test_energy_verdicts_are_refused_with_a_reason(case39m):
     with pytest.raises(EnergyfnError, match="no infinite bus"):
         energyfn.assess(case39m, "bus16", 0.1)
+    with pytest.raises(EnergyfnError, match="infinite bus"):     # (its DAE has one)
+        Simulator(energyfn.build_model(case39m), formulation="network")
     r = energyfn.critical_clearing_time(energyfn.build_model(case39m), "bus16",
                                         method="simulation", tol=1e-3)
     assert 0.3 < r.cct_simulation < 0.7

@@ -233,7 +233,6 @@ def read_raw(path: str | Path) -> dict:
         pl, ql = r.num(5, "PL", 0), r.num(6, "QL", 0)
         ip, iq = r.num(7, "IP", 0), r.num(8, "IQ", 0)
         yp, yq = r.num(9, "YP", 0), r.num(10, "YQ", 0)
-        scale = r.num(12, "SCALE", 1) if len(r.f[0]) > 12 else 1.0
         if ip or iq:
             notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
                          f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
@@ -242,9 +241,6 @@ def read_raw(path: str | Path) -> dict:
         Qd[i] += ql + iq * vm[i]
         Gs[i] += yp                    # MW consumed at 1 p.u.
         Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
-        if scale != 1:
-            notes.append(f"load at bus {bus[i]} id {r.text(1)}: SCALE = {scale:g} is a "
-                         f"dispatch flag for area scaling; the load is taken as written")
     for r in recs["fixed_shunt"]:
         i = at(r, 0, "I")
         if r.int(2, "STATUS", 1):
@@ -342,6 +338,12 @@ def _branches(recs, rev, at):
     out = []
     for r in recs:
         i, j = at(r, 0, "I", absolute=True), at(r, 1, "J", absolute=True)
+        if r.num(3, "R", 0) == 0 and r.num(4, "X") == 0:
+            raise CaseError("zero-impedance branch (a PSS/E jumper): merge its buses in the "
+                            "data", file=r.file, field=r._where(4, "X"), value=0.0)
+        if r.num(3, "R", 0) < 0:
+            raise CaseError("negative resistance", file=r.file, field=r._where(3, "R"),
+                            value=r.num(3, "R", 0))
         out.append((i, j, r.num(3, "R", 0), r.num(4, "X"), r.num(5, "B", 0), 0.0, 0.0,
                     r.int(c["ST"], "ST", 1),
                     complex(r.num(c["GI"], "GI", 0), r.num(c["BI"], "BI", 0)),
@@ -380,6 +382,9 @@ def _impedance(rec, cz, k, Sb):
     if sbase <= 0:
         raise CaseError("must be positive", file=rec.file,
                         field=rec._where(3 * k + 2, f"SBASE{nm}"), value=sbase)
+    if r == 0 and x == 0:
+        raise CaseError("zero transformer impedance", file=rec.file,
+                        field=rec._where(3 * k + 1, f"X{nm}"), value=0.0)
     if cz == 3:                       # load loss in W and |Z| in p.u. on SBASE
         r = r / (sbase * 1e6)
         if x < r:

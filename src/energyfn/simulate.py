@@ -236,6 +236,9 @@ class Simulator:
             raise ParameterError(f"pll must be 'paper' (eq. 10) or 'pi', got {pll!r}")
         if formulation == "reduced" and pll == "pi":
             raise ParameterError("the PI-form PLL is available with formulation='network'")
+        if formulation == "network" and model.coi:
+            raise ParameterError("the full-network DAE is written with an infinite bus; with a "
+                                 "machine slack (docs/method.md C19) use formulation='reduced'")
         self.model = model
         self.formulation = formulation
         self.pll = pll
