@@ -17,7 +17,7 @@ from typing import Callable, Any, Mapping
 
 import numpy as np
 
-from .errors import CaseError, ParameterError
+from .errors import CaseError, ParameterError, read_data_file
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 
 BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed",
@@ -328,12 +328,7 @@ def read_matpower(path: str | Path) -> NetworkData:
     """Read a MATPOWER ``.m`` case with ``matpowercaseframes`` and check it."""
     p = Path(path)
     src = str(p)
-    if not p.is_file():
-        raise CaseError("MATPOWER file not found", file=src)
-    try:
-        head = p.read_text(errors="replace")
-    except OSError as exc:
-        raise CaseError(f"cannot read MATPOWER file: {exc}", file=src) from None
+    head = read_data_file(p, "MATPOWER file")
     if "mpc.bus" not in head or "mpc.branch" not in head:
         raise CaseError("not a MATPOWER case file (no 'mpc.bus' and 'mpc.branch' matrices)",
                         file=src)

@@ -84,3 +84,17 @@ class Status(str, Enum):
     integration_failed = "integration_failed"  # an integrator stopped with an error
     no_candidate = "no_candidate"             # nothing to compute from (no UEP, no boundary)
     no_exit_point = "no_exit_point"           # the fault-on trajectory never leaves the basin
+
+
+def read_data_file(path, what: str) -> str:
+    """The text of a data file (``what``: e.g. "MATPOWER file"), or a CaseError naming it:
+    not found, or unreadable. Undecodable bytes are replaced, never raised."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise CaseError(f"{what} not found", file=str(p))
+    try:
+        return p.read_text(errors="replace")
+    except OSError as exc:
+        raise CaseError(f"cannot read {what}: {exc}", file=str(p)) from None

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CaseError
+from .errors import CaseError, read_data_file
 
 # sections in file order after the bus data; "system-wide" (rev 35) precedes the buses
 _SECTIONS_33 = ("bus", "load", "fixed_shunt", "generator", "branch", "transformer", "area",
@@ -204,15 +204,8 @@ def _branch_cols(rev: int) -> dict[str, int]:
 def read_raw(path: str | Path) -> dict:
     """A PSS/E ``.raw`` file as the fields of :class:`~energyfn.case.NetworkData` (see the
     module text; :func:`energyfn.case.read_network` makes the object)."""
-    p = Path(path)
-    file = str(p)
-    if not p.is_file():
-        raise CaseError("PSS/E .raw file not found", file=file)
-    try:
-        text = p.read_text(errors="replace")
-    except OSError as exc:
-        raise CaseError(f"cannot read: {exc}", file=file) from None
-    rev, Sb, f_base, recs = _records(file, text)
+    file = str(path)
+    rev, Sb, f_base, recs = _records(file, read_data_file(path, "PSS/E .raw file"))
     notes: list[str] = []
     bus, kv, typ, vm, va = _buses(recs["bus"], file)
     idx = {b: k for k, b in enumerate(bus)}
@@ -465,10 +458,7 @@ def read_dyr(path) -> dict[tuple[int, str], dict]:
     (exciters, governors, stabilisers) are skipped; a malformed or repeated machine record
     raises a CaseError naming it."""
     file = str(path)
-    try:
-        text = Path(path).read_text(errors="replace")
-    except OSError as exc:
-        raise CaseError(f"cannot read: {exc}", file=file) from None
+    text = read_data_file(path, "PSS/E .dyr file")
     out: dict[tuple[int, str], dict] = {}
     for k, rec in enumerate(text.split("/")):
         tok = [t for t in tokens(rec.replace("/", " ")) if t is not None]
