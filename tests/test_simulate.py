@@ -192,3 +192,24 @@ def test_the_horizon_means_what_it_says():
     sigma = -np.max(sc.sep_post.eigenvalues.real)
     assert ext.t[-1] > 10.0 and f"extended to {ext.t[-1]:.3g} s" in ext.message
     assert f"sigma = {sigma:.3g}" in ext.message
+
+
+def test_cct_search_does_not_stop_on_a_stable_island():
+    """Stability need not be monotone in t_c. Measured (machine-slack IEEE 39, bus 16 through
+    j1e-4): stable at 0.472 s, a slip at 0.4725 and 0.473 s, stable again at 0.475 s. With
+    that shape (an unstable band [0.4722, 0.4740) under a stable island up to 0.4756),
+    bisection from the bracket (0.4, 0.8) ends at the island's top; the points checked
+    below it find the band, and the search ends at its lower edge. (An island wider than
+    VERIFY_BELOW * tol would not be seen: a heuristic, not a proof.)"""
+    from types import SimpleNamespace
+
+    def run(sc, tc, t_end, with_energy=False):
+        ok = tc < 0.4722 or 0.4740 <= tc < 0.4756
+        return SimpleNamespace(outcome=Outcome.returned_to_sep if ok else Outcome.pole_slip)
+
+    cct, n, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
+    assert 0.4712 <= cct < 0.4722, cct
+    mono = lambda sc, tc, t_end, with_energy=False: SimpleNamespace(   # noqa: E731
+        outcome=Outcome.returned_to_sep if tc < 0.3 else Outcome.pole_slip)
+    cct2, n2, _ = cct_simulation(SimpleNamespace(run=mono), None, tol=1e-3)
+    assert 0.299 <= cct2 < 0.3

@@ -45,11 +45,16 @@ class CCTResult:
                 "simulations": self.simulations, "messages": list(self.messages)}
 
 
+VERIFY_BELOW = 3     # points simulated 1..3 tol below the edge bisection found
+
+
 def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: float = 30.0,
                    t_start: float = 0.05, t_max: float = 2.0,
                    on_step: Callable[[float, bool], None] | None = None,
                    stable_outcomes=STABLE_OUTCOMES) -> tuple[float | None, int, str]:
-    """Largest stable t_c to ``tol`` by bracketing then bisection (reuses the integrator).
+    """Largest stable t_c to ``tol`` by bracketing then bisection (reuses the integrator),
+    with the VERIFY_BELOW points below the edge checked (an unstable one restarts the
+    bisection below it: stability is not always monotone in t_c).
 
     A run is stable when its outcome is in ``stable_outcomes`` (default: returned_to_sep;
     for an undamped test system pass sustained_oscillation too).
@@ -70,13 +75,22 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
         lo, hi = hi, 2 * hi
         if hi > t_max:
             return None, count, f"stable for every t_c up to {lo:.3f} s"
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if stable(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo, count, ""
+    floor = lo                    # every bracket point up to here was stable
+    while True:
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            if stable(mid):
+                lo = mid
+            else:
+                hi = mid
+        # stability need not be monotone in t_c (multi-swing cases: docs/method.md,
+        # Simulation): the points just below the edge found are simulated too, and an
+        # unstable one moves the search below it
+        below = [lo - k * tol for k in range(1, VERIFY_BELOW + 1) if lo - k * tol > floor]
+        bad = next((t for t in below if not stable(t)), None)
+        if bad is None:
+            return lo, count, ""
+        lo, hi = floor, bad
 
 
 def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
