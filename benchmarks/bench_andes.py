@@ -8,7 +8,7 @@ Two settings: the slack (bus 31) an infinite bus in both tools (ANDES: a slack w
 dynamic model), and no infinite bus (energyfn ``--slack machine``; ANDES: GENCLS at bus 31
 too). Per fault: the largest difference of the machines' angles from their centre of
 inertia over a 5 s run cleared at 0.1 s, the CCT by bisection (to 1 ms, 10 s runs, a run is
-unstable once an angle is 2 pi from where it started, measured from the centre of inertia;
+unstable once an angle is 2 pi from the SEP, measured from the centre of inertia;
 an ANDES run that stops after an angle has turned by pi/2 counts as unstable)
 in both tools, and the wall times (energyfn warm; ANDES per run).
 
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         print("ANDES is not installed (pip install andes): nothing to compare")
         return 0
     import energyfn
-    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
+    from energyfn.simulate import Outcome, SimOptions, Simulator, scenario
 
     print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
           "| ANDES 5 s run (s) | CCT energyfn (s) | CCT ANDES (s) | difference (ms) "
@@ -189,8 +189,10 @@ def main(argv=None) -> int:
                 # a slip at 0.4725 s, stable again at 0.475 s, in energyfn and in scipy), so
                 # different brackets may end on different edges
                 t0 = time.perf_counter()
+                # (a slip is the criterion in every tool: energyfn's own CCT also asks a
+                # return to the SEP, which a lightly damped 10 s run may not show)
                 c_e = bisect(lambda tc: sim.run(sc, tc, 10.0, with_energy=False).outcome
-                             not in STABLE_OUTCOMES)[0]
+                             == Outcome.pole_slip)[0]
                 w_ce = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 fail = {}

@@ -170,3 +170,17 @@ def test_energy_verdicts_are_refused_with_a_reason(case39m):
     r = energyfn.critical_clearing_time(energyfn.build_model(case39m), "bus16",
                                         method="simulation", tol=1e-3)
     assert 0.3 < r.cct_simulation < 0.7
+
+
+def test_slack_kind_is_checked_in_the_case_file(tmp_path):
+    from energyfn.errors import CaseError
+
+    text = case_toml(str(MODELS / "case39.m"), slack_kind="machine")
+    p = tmp_path / "a.toml"
+    p.write_text(text.replace('kind = "machine"', 'kind = "generator"'))
+    with pytest.raises(CaseError, match="slack.kind") as e:
+        energyfn.load_case(p)
+    assert "generator" in str(e.value)
+    p.write_text(text.replace("[machines]", "[unused]").split("[unused]")[0])
+    with pytest.raises(CaseError, match="needs the \\[machines\\] table"):
+        energyfn.load_case(p)
