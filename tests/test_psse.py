@@ -161,7 +161,10 @@ def test_dyr_one_machine_per_bus_and_id(tmp_path):
                  " 0.2 0.15 0.1 0.3 /\n 23 'TGOV1' 1 0.03 0.5 1 0.3 1 2 0 /\n"
                  " 5 'GENCLS' 1 3.5 1.5 /\n 7 'GENSAL' 1 5 0.05 0.1 4.2 0.5 1.1 0.7 0.3 0.2"
                  " 0.1 0.1 0.3 /\n")
+    p.write_text(p.read_text() + " 9 'GENCLS' 1 2.0 0.0 / a comment, 8 'GENCLS' 1 1 1\n"
+                 " 10 'GENCLS' 1 3.0 1.0 /\n")
     d = read_dyr(p)
+    assert (10, "1") in d and (8, "1") not in d        # what follows '/' is a comment
     assert d[(23, "1")]["H"] == 2.4467 and d[(23, "2")]["H"] == 6.2
     assert d[(23, "2")]["xd_p"] == 0.546 and "xd_p" not in d[(5, "1")]
     assert (d[(7, "1")]["H"], d[(7, "1")]["D"], d[(7, "1")]["xd_p"]) == (4.2, 0.5, 0.3)
@@ -320,3 +323,30 @@ def test_undamped_psse_ieee14_has_a_finite_simulated_cct(tmp_path):
     assert sc.sep_pre.marginal
     cct, n, _ = cct_simulation(Simulator(model), sc, tol=1e-3)
     assert cct is not None and 0.2 < cct < 1.0, cct
+
+
+def test_loads_shunts_and_isolated_buses(tmp_path):
+    """PL + IP|V| constant power, YP/YQ as the bus shunt (YQ < 0 inductive: -YQ Mvar
+    consumed at 1 p.u.), a fixed shunt, an out-of-service load; an isolated bus (IDE = 4)
+    left out with its branch, with a note."""
+    buses = BUSES + ["4,'D',13.8,4,1,1,1,1.0,0.0"]
+    loads = ["2,'1',1,1,1,40.0,10.0,5.0,2.0,3.0,-4.0,1,1",
+             "2,'2',0,1,1,99.0,99.0,0,0,0,0,1,1",
+             "3,'1',1,1,1,10.0,-5.0,0,0,0,0,1,1"]
+    head = ["0, 100.0, 33, 0, 0, 60.0", "t1", "t2"]
+    br = ["1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0",
+          "2,3,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0",
+          "3,4,'1',0.01,0.1,0.0,100,100,100,0,0,0,0,0,1,0,1,1.0"]
+    body = (head + buses + ["0 / end bus"] + loads + ["0 / end load", "3,'1',1,2.0,15.0",
+            "0 / end fixed shunt", "0 / end gen"] + br + ["0 / end branch",
+            "0 / end transformer"] + ["0 /"] * 13 + ["Q"])
+    p = tmp_path / "l.raw"
+    p.write_text("\n".join(body))
+    net = read_network(p)
+    assert net.bus.tolist() == [1, 2, 3] and net.f_bus.size == 2
+    assert any("isolated buses" in n and "[4]" in n for n in net.notes)
+    i2, i3 = net.index(2), net.index(3)
+    assert net.Pd[i2] == pytest.approx(40.0 + 5.0 * 1.0) and net.Qd[i2] == pytest.approx(12.0)
+    assert (net.Gs[i2], net.Bs[i2]) == (3.0, -4.0)
+    assert (net.Pd[i3], net.Qd[i3], net.Gs[i3], net.Bs[i3]) == (10.0, -5.0, 2.0, 15.0)
+    assert any("constant-current" in n for n in net.notes)

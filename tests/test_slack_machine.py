@@ -184,3 +184,38 @@ def test_slack_kind_is_checked_in_the_case_file(tmp_path):
     p.write_text(text.replace("[machines]", "[unused]").split("[unused]")[0])
     with pytest.raises(CaseError, match="needs the \\[machines\\] table"):
         energyfn.load_case(p)
+
+
+def test_a_trip_settles_at_its_own_frequency_and_energy_steps_are_refused(case39m, tmp_path):
+    """After a trip the run settles at w_s != 0: 'returned_to_sep' (not stretched to the
+    longest horizon by |w| > 0); sensitivity, optimisation and the screen refuse with the
+    reason, no traceback; simulate --plot and --out work without an energy function."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    model = energyfn.build_model(case39m)
+    sc = scenario(model, "fault16_trip16-17")
+    tr = Simulator(model).run(sc, 0.1, 30.0, with_energy=False)
+    assert tr.outcome.value == "returned_to_sep" and tr.t[-1] < 120.0 - 1e-9, tr.message
+    for call in (lambda: energyfn.sensitivity(model, "bus16", 0.1),
+                 lambda: energyfn.screen(case39m, "line-trips", tmp_path / "s", t_clear=0.1)):
+        with pytest.raises(EnergyfnError, match="no infinite bus"):
+            call()
+    assert not (tmp_path / "s").exists()
+    out, png = tmp_path / "r.csv", tmp_path / "r.png"
+    r = CliRunner().invoke(app, ["simulate", case39m.file, "--fault", "bus16", "--tc", "0.1",
+                                 "--t-end", "2", "--out", str(out), "--plot", str(png)])
+    assert r.exit_code == 0, r.output
+    assert out.stat().st_size > 0 and png.stat().st_size > 0
+
+
+def test_a_machine_slack_needs_a_generator_at_the_slack_bus(tmp_path):
+    from energyfn.errors import CaseError
+
+    text = case_toml(str(MODELS / "case39.m"), slack_kind="machine")
+    p = tmp_path / "b.toml"
+    p.write_text(text.replace("bus = 31", "bus = 1", 1))
+    with pytest.raises(CaseError, match="generator at the slack bus") as e:
+        energyfn.load_case(p)
+    assert "slack.bus" in str(e.value)

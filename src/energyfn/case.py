@@ -578,6 +578,10 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     faults = {}
     for fname, ft in (doc.get("faults") or {}).items():
         faults[fname] = _read_fault(fname, ft, file, network)
+        if isinstance(faults[fname], SlackVoltageSag) and not slack.infinite:
+            raise CaseError("a slack-voltage sag needs an infinite bus; this case's slack is a "
+                            "machine (use a bus fault)", file=file, field=f"faults.{fname}.type",
+                            value="slack_voltage")
 
     case = Case(name=str(meta.get("name", path.stem)), description=str(meta.get("description", "")),
                 file=file, network=network, base=base, slack=slack, gfl=gfl, gfm=gfm,

@@ -237,6 +237,7 @@ def local_certificate(model: Model, sep: Equilibrium, *,
     """The proved ellipsoid of the SEP ``sep`` (docs/method.md C11), the largest in volume
     over the Q weights ``ratios``. Deterministic: no random numbers, no optimiser.
     Memoised per model on everything it depends on (x, p, iref, net, ratios), LRU-bounded."""
+    model.require_infinite_bus("the local certificate (C11)")
     key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(),
            tuple(ratios))
     return lru_memo(model.memo, "local_certificates", key,

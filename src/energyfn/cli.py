@@ -555,20 +555,22 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         tr = sim.run(sc, tc, t_end, with_energy=full, energy=E)
         V_tc = tr.V_clear if full else (
             E.V(tr.x_clear) if tr.reached_clear and E is not None else None)
+        if out:                      # (before the figure: its energy analysis may fail)
+            tr.to_csv(out)
         if plot_path:
             from .plot import plot_trajectories
             from .verdict import analyse_fault
 
-            ce = critical_energy(model, sc.sep_post, energy=E, boundary=True)
-            fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
-            cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
-                     "V_boundary": ce.V_boundary}
-            uep = fa.cuep.eq.delta if fa.cuep and fa.cuep.eq is not None else (
-                ce.uep.delta if ce.uep else None)
+            cands, uep = {}, None    # without an energy function: the states alone
+            if E is not None:
+                ce = critical_energy(model, sc.sep_post, energy=E, boundary=True)
+                fa = analyse_fault(Simulator(model), sc, E, DEFAULT_CRITERION, critical=ce)
+                cands = {f"V_cr ({DEFAULT_CRITERION})": fa.V_cr, "V_uep": ce.V_uep,
+                         "V_boundary": ce.V_boundary}
+                uep = fa.cuep.eq.delta if fa.cuep and fa.cuep.eq is not None else (
+                    ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
                               uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
-        if out:
-            tr.to_csv(out)
     except EnergyfnError as exc:
         _fail(exc)
         return

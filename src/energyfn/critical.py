@@ -71,6 +71,7 @@ def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
     Jacobian). Above, with a selection ``rule`` given, only those the rule needs are (in
     the rule's order, up to the first that qualifies); the others carry ``type = -1``.
     """
+    model.require_infinite_bus("the UEP search")
     E = energy or energy_function(model, sep)
     N = model.N
     classify = N <= CLASSIFY_ALL_N or rule is None
@@ -347,6 +348,7 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
     so both candidates are reported (``energyfn vcr``, the paper study); ``boundary=False``
     never does. ``active`` names the lower candidate.
     """
+    model.require_infinite_bus("the critical energy V_cr")
     if criterion not in ("uep", "min"):
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
                              f"fault-dependent 'cuep' needs a fault: energyfn.analyse_fault)")

@@ -422,11 +422,7 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
     """Energy function ``kind`` (ENERGY_KINDS; None: the default) of ``model`` around
     ``sep`` (pass ``fns`` to reuse a build; its kind then wins)."""
     n, m = model.n, model.m
-    if model.coi:
-        raise ParameterError("this case has no infinite bus (slack kind = \"machine\"): the "
-                             "energy functions and their certificate are not yet built in "
-                             "centre-of-inertia coordinates (docs/method.md C19); simulation "
-                             "works: energyfn simulate, energyfn cct --method simulation")
+    model.require_infinite_bus("the energy function")
     if n and m:
         D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
         if np.any(D <= 0):

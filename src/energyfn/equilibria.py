@@ -375,6 +375,7 @@ def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *
 def equilibrium_residuals(model: Model, sep: Equilibrium):
     """Batched residuals [u_q; P_ref - P_M] and Newton steps at the SEP's currents and
     network, for :func:`newton_many`."""
+    model.require_infinite_bus("the UEP search")
     if "eq_step" not in model.memo:
         N = model.N
         d = ca.MX.sym("delta", N)
@@ -396,6 +397,7 @@ def equilibrium_residuals(model: Model, sep: Equilibrium):
 def equilibrium_at(model: Model, sep: Equilibrium, d: np.ndarray, classify: bool = True
                    ) -> Equilibrium:
     """The Equilibrium record of converged angles ``d`` (classified unless told not to)."""
+    model.require_infinite_bus("the UEP search")
     x = np.concatenate([d, np.zeros(d.size)])
     res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
     if classify:

@@ -91,6 +91,10 @@ def with_machines(case: Case, spec: dict) -> Case:
     Sb = case.base.S_base
     check_keys(spec, MACHINE_KEYS, file, "machines")
     gens = machine_generators(case)
+    if not case.slack.infinite and not any(int(net.gen_bus[k]) == case.slack.bus for k in gens):
+        raise CaseError("a machine slack needs an in-service generator at the slack bus (its "
+                        "power would have no source)", file=file, field="slack.bus",
+                        value=case.slack.bus)
     defaults = dict(MACHINE_DEFAULTS)
     for k in MACHINE_DEFAULTS:
         if k in spec:

@@ -116,6 +116,15 @@ class Model:
         """No infinite bus: angles in the centre-of-inertia frame (docs/method.md C19)."""
         return not self.case.slack.infinite
 
+    def require_infinite_bus(self, what: str) -> None:
+        """Refuse ``what`` (an energy-based step) on a model with no infinite bus: it is not
+        yet built in centre-of-inertia coordinates (docs/method.md C19)."""
+        if self.coi:
+            raise ParameterError(
+                f"{self.case.file}: this case has no infinite bus (slack kind = \"machine\"): "
+                f"{what} is not yet built in centre-of-inertia coordinates (docs/method.md "
+                f"C19); simulation works: energyfn simulate, energyfn cct --method simulation")
+
     # slices of x
     @property
     def sl_dL(self):
@@ -143,8 +152,10 @@ class Model:
         GFL and GFM inverters): e.g. scaled loads or another network. No rebuild."""
         if (case.n, case.m, case.base.omega_b, case.slack.kind) != \
                 (self.n, self.m, self.omega_b, self.case.slack.kind):
-            raise ParameterError(f"with_case needs {self.n} GFL, {self.m} GFM and omega_b = "
-                                 f"{self.omega_b}; got {case.n}, {case.m}, {case.base.omega_b}")
+            raise ParameterError(f"with_case needs {self.n} GFL, {self.m} GFM, omega_b = "
+                                 f"{self.omega_b} and a slack of kind {self.case.slack.kind}; "
+                                 f"got {case.n}, {case.m}, {case.base.omega_b}, "
+                                 f"{case.slack.kind}")
         network = reduce(case)
         return replace(self, case=case, p0=_p_from_case(case), network=network,
                        net0=network.vector())

@@ -392,6 +392,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     M(delta^s) >= margin_eps I, which for a common ratio lambda = K_P/K_I is the bound (49))
     and ``"mu>=X"`` (mu_f >= X at t_clear for every fault).
     """
+    model.require_infinite_bus("parameter optimisation")
     if objective not in OBJECTIVES:
         raise ParameterError(f"unknown objective {objective!r}; use one of {OBJECTIVES}")
     faults = list(faults or [])

@@ -119,10 +119,14 @@ class _Rec:
 
 def _records(file: str, text: str):
     """(revision, S_base, f_base, {section: [_Rec]}) of a .raw text."""
-    lines = [ln for ln in text.splitlines() if not ln.lstrip().startswith("@!")]
+    # (rev 35's "@!" column headers are comments; the original line numbers are kept)
+    numbered = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
+                if not ln.lstrip().startswith("@!")]
+    lines = [ln for _, ln in numbered]
+    lineno = [no for no, _ in numbered]
     if len(lines) < 3:
         raise CaseError("not a PSS/E .raw file (fewer than 3 header lines)", file=file)
-    head = _Rec(file, "case identification", 1, [tokens(lines[0])])
+    head = _Rec(file, "case identification", lineno[0], [tokens(lines[0])])
     ic = head.int(0, "IC", 0)
     if ic != 0:
         raise CaseError("only a base case (IC = 0) can be read, not change data", file=file,
@@ -156,7 +160,7 @@ def _records(file: str, text: str):
         if name in _REFUSED:
             raise CaseError(f"{_REFUSED[name]} are not modelled by energyfn; remove them or "
                             f"replace them by injections", file=file,
-                            field=f"{name.replace('_', ' ')} data, line {k + 1}",
+                            field=f"{name.replace('_', ' ')} data, line {lineno[k]}",
                             value=line.strip()[:60])
         n_lines = 1
         if name == "transformer":
@@ -167,8 +171,8 @@ def _records(file: str, text: str):
                     "switched_shunt", "impedance_correction"):
             if k + n_lines > len(lines):
                 raise CaseError(f"{name.replace('_', ' ')} record cut off", file=file,
-                                field=f"line {k + 1}")
-            out[name].append(_Rec(file, name.replace("_", " "), k + 1,
+                                field=f"line {lineno[k]}")
+            out[name].append(_Rec(file, name.replace("_", " "), lineno[k],
                                   [tokens(lines[k + j]) for j in range(n_lines)]))
         k += n_lines
     if sec < names.index("transformer") + 1:
@@ -265,7 +269,7 @@ def read_raw(path: str | Path) -> dict:
     cols = list(zip(*(br + xf))) if br or xf else [()] * 10
     f_i, t_i, r_, x_, b_, tap, shift, st, shf, sht = cols
     bnum = np.asarray(bus, dtype=int)
-    return dict(
+    out = dict(
         source=file, base_mva=Sb, bus=bnum, Pd=Pd, Qd=Qd, Gs=Gs, Bs=Bs,
         f_bus=bnum[np.asarray(f_i, dtype=int)], t_bus=bnum[np.asarray(t_i, dtype=int)],
         r=np.asarray(r_, float), x=np.asarray(x_, float), b=np.asarray(b_, float),
@@ -279,7 +283,35 @@ def read_raw(path: str | Path) -> dict:
         gen_status=np.asarray([g["STAT"] for g in gens], dtype=int),
         gen_id=tuple(g["id"] for g in gens), gen_xsource=np.asarray([g["ZX"] for g in gens]),
         bus_type=np.asarray(typ, dtype=int), bus_Vm=vm, bus_Va=va, f_base=f_base,
-        revision=rev, notes=tuple(notes))
+        revision=rev)
+    return _drop_isolated(out, notes)
+
+
+def _drop_isolated(d: dict, notes: list) -> dict:
+    """The fields without the isolated buses (IDE = 4) and what hangs on them: their loads
+    and shunts, generators and branches (out of service there anyway), with a note."""
+    iso = d["bus"][d["bus_type"] == 4]
+    if iso.size == 0:
+        return {**d, "notes": tuple(notes)}
+    keep = d["bus_type"] != 4
+    br = ~(np.isin(d["f_bus"], iso) | np.isin(d["t_bus"], iso))
+    gk = ~np.isin(d["gen_bus"], iso)
+    lost = int(np.sum(d["status"][~br] > 0)) + int(np.sum(d["gen_status"][~gk] > 0))
+    notes.append(f"{iso.size} isolated buses (IDE = 4) left out with {int(np.sum(~br))} "
+                 f"branches and {int(np.sum(~gk))} generators at them"
+                 + (f" ({lost} of them marked in service)" if lost else "") + f": "
+                 f"{iso[:10].tolist()}{' ...' if iso.size > 10 else ''}")
+    out = dict(d)
+    for k in ("bus", "Pd", "Qd", "Gs", "Bs", "bus_type", "bus_Vm", "bus_Va"):
+        out[k] = d[k][keep]
+    for k in ("f_bus", "t_bus", "r", "x", "b", "tap", "shift_deg", "status", "sh_f", "sh_t"):
+        out[k] = d[k][br]
+    for k in ("gen_bus", "gen_Pg", "gen_Qg", "gen_Vg", "gen_mbase", "gen_status",
+              "gen_xsource"):
+        out[k] = d[k][gk]
+    out["gen_id"] = tuple(i for i, g in zip(d["gen_id"], gk) if g)
+    out["notes"] = tuple(notes)
+    return out
 
 
 def _buses(recs, file):
@@ -412,17 +444,29 @@ def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
             ends.append(at(rec, 2, "K", absolute=True))
         cw, cz, cm = rec.int(4, "CW", 1), rec.int(5, "CZ", 1), rec.int(6, "CM", 1)
         stat = rec.int(11, "STAT", 1)
-        ymag = _magnetising(rec, cm, Sb)
-        if cz == 2:
-            nomv = rec.num(1, "NOMV1", 0.0, line=2)
-            if nomv and kv[ends[0]] > 0 and abs(nomv - kv[ends[0]]) > 1e-9 * nomv:
-                notes.append(f"transformer {bus[ends[0]]}-{bus[ends[1]]}: CZ = 2 impedance "
-                             f"taken on SBASE and the bus base kV ({kv[ends[0]]:g}), not "
-                             f"NOMV1 = {nomv:g} kV")
+        # winding-1 voltage base (NOMV1) against the bus base: impedances on the winding
+        # base (CZ 2, 3) scale by (NOMV1/BASKV)^2 to the bus base, admittances (CM 2) by
+        # its inverse
+        nomv, kvi = rec.num(1, "NOMV1", 0.0, line=2), kv[ends[0]]
+        vr2 = (nomv / kvi) ** 2 if nomv and kvi > 0 else 1.0
+        who = f"transformer {bus[ends[0]]}-{bus[ends[1]]}" + (f"-{bus[ends[2]]}" if three else "")
+        if three:                     # (the winding voltage bases are not applied here)
+            vr2 = 1.0
+            if nomv and kvi > 0 and abs(nomv - kvi) > 1e-9 * nomv and (cz != 1 or cm == 2):
+                notes.append(f"{who}: winding-base data taken on the bus base kV, not NOMV1 = "
+                             f"{nomv:g} kV (three-winding)")
+        elif vr2 != 1.0 and (cz != 1 or cm == 2):
+            notes.append(f"{who}: winding-base data (NOMV1 = {nomv:g} kV) converted to the bus "
+                         f"base ({kvi:g} kV)")
+        ymag = _magnetising(rec, cm, Sb) / (vr2 if cm == 2 else 1.0)
+        tab = rec.f[2][13] if len(rec.f[2]) > 13 else None
+        if tab not in (None, "0") and len(rec.f[2]) < 20:      # (rev 32/33 position)
+            notes.append(f"{who}: impedance correction table {tab} ignored (the impedance at "
+                         f"the nominal tap is used)")
         taps = [_ratio(rec, 2 + w, cw, kv[ends[w]], str(w + 1)) for w in range(len(ends))]
         if not three:
             (t1, ang), (t2, _) = taps
-            z = _impedance(rec, cz, 0, Sb) * t2 * t2
+            z = _impedance(rec, cz, 0, Sb) * (vr2 if cz != 1 else 1.0) * t2 * t2
             out.append((ends[0], ends[1], z.real, z.imag, 0.0, t1 / t2, ang, int(stat != 0),
                         ymag, 0j))
             continue
@@ -451,6 +495,23 @@ DYR_MODELS = {
 }
 
 
+def _dyr_records(text: str):
+    """(first line number, text) of every '/'-terminated record of a .dyr file; what
+    follows the '/' on its line is a comment."""
+    rec, start = [], None
+    for no, line in enumerate(text.splitlines(), 1):
+        body, slash, _ = line.partition("/")
+        if body.strip() and start is None:
+            start = no
+        rec.append(body)
+        if slash:
+            if start is not None:
+                yield start, " ".join(rec)
+            rec, start = [], None
+    if start is not None:
+        yield start, " ".join(rec)
+
+
 def read_dyr(path) -> dict[tuple[int, str], dict]:
     """Machine data of a PSS/E ``.dyr`` file, keyed by (bus, id): ``model``, ``H`` (s), ``D``
     (p.u.), and ``xd_p`` (X'd, p.u.) for the detailed models, all on the machine base;
@@ -460,8 +521,8 @@ def read_dyr(path) -> dict[tuple[int, str], dict]:
     file = str(path)
     text = read_data_file(path, "PSS/E .dyr file")
     out: dict[tuple[int, str], dict] = {}
-    for k, rec in enumerate(text.split("/")):
-        tok = [t for t in tokens(rec.replace("/", " ")) if t is not None]
+    for k, (line0, rec) in enumerate(_dyr_records(text)):
+        tok = [t for t in tokens(rec) if t is not None]
         if len(tok) < 3:
             continue
         model = tok[1].upper()
@@ -475,11 +536,11 @@ def read_dyr(path) -> dict[tuple[int, str], dict]:
             if iX is not None:
                 d["xd_p"] = vals[iX]
         except (ValueError, IndexError):
-            raise CaseError(f"malformed {model} record number {k + 1}", file=file,
-                            field="dyr", value=" ".join(tok)[:80]) from None
+            raise CaseError(f"malformed {model} record", file=file,
+                            field=f"record at line {line0}", value=" ".join(tok)[:80]) from None
         if key in out:
             raise CaseError(f"two machine records ({out[key]['model']}, {model}) for one "
-                            f"machine", file=file, field="dyr", value=f"bus {key[0]} id "
-                            f"{key[1]!r}")
+                            f"machine", file=file, field=f"record at line {line0}",
+                            value=f"bus {key[0]} id {key[1]!r}")
         out[key] = d
     return out

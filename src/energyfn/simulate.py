@@ -372,7 +372,7 @@ def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: S
             return slipped, settled
     slipped = settled = False
     while not (slipped or settled) and t0 < o.extend * t_end - 1e-9 and \
-            _decaying(np.concatenate(ts), np.vstack(xs), N, t_clear):
+            _decaying(np.concatenate(ts), np.vstack(xs), N, t_clear, sep.x[N:]):
         slipped, settled = advance(min(o.max_chunk, o.extend * t_end - t0))
     return slipped, settled
 
@@ -394,13 +394,14 @@ def _slipped(xx, sep, N, o) -> bool:
     return bool(np.any(np.abs(xx[:, :N] - sep.delta) > o.slip_angle))
 
 
-def _decaying(t, X, N, t_clear, ratio: float = 0.98) -> bool:
-    """The peak |omega| of the last fifth of the post-fault run is below ``ratio`` times the
-    peak of the fifth before it (a slow but real decay, not a sustained oscillation)."""
+def _decaying(t, X, N, t_clear, w_s, ratio: float = 0.98) -> bool:
+    """The peak |omega - omega_s| of the last fifth of the post-fault run is below ``ratio``
+    times the peak of the fifth before it (a slow but real decay, not a sustained
+    oscillation); omega_s: the SEP's frequencies (0 with an infinite bus; docs/method.md C19)."""
     post = t >= t_clear
     t, X = t[post], X[post]
     T = t[-1] - t[0]
-    w = np.abs(X[:, N:]).max(axis=1)
+    w = np.abs(X[:, N:] - w_s).max(axis=1)
     last = t >= t[-1] - 0.2 * T
     prev = (t >= t[-1] - 0.4 * T) & ~last
     return bool(np.any(prev) and w[last].max() < ratio * w[prev].max())
@@ -408,7 +409,7 @@ def _decaying(t, X, N, t_clear, ratio: float = 0.98) -> bool:
 
 def _settled(xx, sep, N, o) -> bool:
     """Every sample of a chunk within settle tolerances of the SEP."""
-    return bool(np.max(np.abs(xx[:, N:])) < o.settle_tol
+    return bool(np.max(np.abs(xx[:, N:] - sep.x[N:])) < o.settle_tol
                 and np.max(np.abs(xx[:, :N] - sep.delta)) < o.settle_angle)
 
 
@@ -489,9 +490,9 @@ def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: Sim
     slipped = bool(np.any(np.abs(dev) > o.slip_angle))
     if sep.marginal and not slipped:
         return Outcome.no_slip_undamped
-    w_end = np.abs(X[t >= t[-1] - 0.2 * (t[-1] - t[0]), N:]).max()
+    w_end = np.abs(X[t >= t[-1] - 0.2 * (t[-1] - t[0]), N:] - sep.x[N:]).max()
     settled = w_end < o.settle_tol
-    decaying = _decaying(t, X, N, t[0])
+    decaying = _decaying(t, X, N, t[0], sep.x[N:])
     if settled or decaying:
         # converging: to the SEP itself, or to another equilibrium (e.g. a 2 pi shifted copy)
         if np.all(np.abs(dev[-1]) < 0.5):
