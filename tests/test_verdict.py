@@ -144,6 +144,7 @@ def test_slip_rule_keeps_a_swing_past_pi_that_returns():
 
     class S:
         delta = np.array([0.0])
+        x = np.array([0.0, 0.0])    # (angle, frequency) of the SEP
         marginal = False            # a damped SEP
 
     t = np.linspace(0, 30, 3001)
