@@ -350,3 +350,19 @@ def test_loads_shunts_and_isolated_buses(tmp_path):
     assert (net.Gs[i2], net.Bs[i2]) == (3.0, -4.0)
     assert (net.Pd[i3], net.Qd[i3], net.Gs[i3], net.Bs[i3]) == (10.0, -5.0, 2.0, 15.0)
     assert any("constant-current" in n for n in net.notes)
+
+
+@needs_andes
+def test_network_table_names_a_raw_file(tmp_path):
+    """``[network] file = "x.raw"`` (the issue's spelling) beside ``[case] network``; both
+    at once is an error naming the field."""
+    src = _new_case(tmp_path, *FILES["kundur"]).read_text()
+    line = next(ln for ln in src.splitlines() if ln.startswith("network = "))
+    p = tmp_path / "n.toml"
+    p.write_text(src.replace(line, "") + "\n[network]\nfile = " + line.split("=", 1)[1] + "\n")
+    a, b = load_case(p), load_case(tmp_path / "c.toml")
+    assert [g.J for g in a.gfm] == [g.J for g in b.gfm] and a.network.n_bus == b.network.n_bus
+    p.write_text(src + "\n[network]\nfile = " + line.split("=", 1)[1] + "\n")
+    with pytest.raises(CaseError, match="give the network once") as e:
+        load_case(p)
+    assert "network.file" in str(e.value)

@@ -527,8 +527,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     check_keys(doc, TOP_KEYS, file, "")
     meta = _table(doc, "case", file)
     check_keys(meta, CASE_KEYS, file, "case")
-    net_file = _get(meta, "network", str, file, "case.network")
-    net_path = (path.parent / net_file)
+    net_path = path.parent / _network_file(doc, meta, file)
     network = read_network(net_path)
 
     base_t = doc.get("base", {})
@@ -607,7 +606,21 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
 
 
 TOP_KEYS = ("case", "base", "slack", "gfl", "gfm", "replace", "variants", "faults",
-            "machines")
+            "machines", "network")
+NETWORK_KEYS = ("file",)
+
+
+def _network_file(doc: dict, meta: dict, file: str) -> str:
+    """The network file: ``[case] network = "…"`` or ``[network] file = "…"`` (one of them;
+    a MATPOWER .m or PSS/E .raw, relative to the case file)."""
+    if "network" in doc:
+        t = _table(doc, "network", file)
+        check_keys(t, NETWORK_KEYS, file, "network")
+        if "network" in meta:
+            raise CaseError("give the network once: [case] network or [network] file",
+                            file=file, field="network.file", value=t.get("file"))
+        return _get(t, "file", str, file, "network.file")
+    return _get(meta, "network", str, file, "case.network")
 CASE_KEYS = ("name", "description", "network", "default_variant")
 BASE_KEYS = ("S_base", "f", "omega_b")
 SLACK_KEYS = ("bus", "U", "kind")
