@@ -170,6 +170,15 @@ class Case:
     def n(self) -> int:
         return len(self.gfl)
 
+    def require_infinite_bus(self, what: str) -> None:
+        """Refuse ``what`` (an energy-based step) on a case with no infinite bus: it is not
+        yet built in centre-of-inertia coordinates (docs/method.md C19)."""
+        if not self.slack.infinite:
+            raise ParameterError(
+                f"{self.file}: this case has no infinite bus (slack kind = \"machine\"): "
+                f"{what} is not yet built in centre-of-inertia coordinates (docs/method.md "
+                f"C19); simulation works: energyfn simulate, energyfn cct --method simulation")
+
     @property
     def m(self) -> int:
         return len(self.gfm)

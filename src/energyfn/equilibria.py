@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ConvergenceError, NumericalError, UnstableEquilibriumError
-from .model import Model
+from .model import Model, split_params
 
 MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
 SOFT_RAYS = 16              # above, along this many softest Hessian eigenvectors
@@ -171,7 +171,7 @@ def coi_restricted(model: Model, A: np.ndarray, p: np.ndarray) -> np.ndarray:
     method.md C19): f depends on angle differences only, so A has the structural eigenvalue
     0 (a common turn of every angle), and c'A = 0 for c = the centre-of-inertia weights.
     The hyperplane is parametrised by every state but delta_Mk (k: the largest J)."""
-    J = p[4 * model.n + 2 * model.m:4 * model.n + 3 * model.m]
+    J = split_params(p, model.n, model.m)["J"]
     c = np.zeros(model.nx)
     c[model.sl_dM] = J
     k = model.n + int(np.argmax(J))
@@ -275,7 +275,7 @@ def frame_frequencies(model: Model, p: np.ndarray, z: np.ndarray) -> np.ndarray:
     N = model.N
     if not model.coi:
         return np.zeros(N)
-    D = p[4 * model.n + 3 * model.m:4 * model.n + 4 * model.m]
+    D = split_params(p, model.n, model.m)["D"]
     return np.full(N, z[-1] if np.sum(D) > 0 else 0.0)
 
 

@@ -151,9 +151,8 @@ def with_machines(case: Case, spec: dict) -> Case:
                             terminal=tb, xd_p=float(d["xd_p"]), machine_id=ids[-1],
                             mbase_data=float(net.gen_mbase[k])))
     if dyr is not None:
-        used = {(int(net.gen_bus[k]), net.generator_id(k)) for k in gens}
         for (b, i), rec in sorted(dyr.items()):
-            if (b, i) not in used:
+            if (b, i) not in keys:
                 why = ("the slack, an infinite bus here (--slack machine makes it a machine)"
                        if b == case.slack.bus and case.slack.infinite else
                        "no in-service generator of the network data, or an inverter's bus")

@@ -117,13 +117,8 @@ class Model:
         return not self.case.slack.infinite
 
     def require_infinite_bus(self, what: str) -> None:
-        """Refuse ``what`` (an energy-based step) on a model with no infinite bus: it is not
-        yet built in centre-of-inertia coordinates (docs/method.md C19)."""
-        if self.coi:
-            raise ParameterError(
-                f"{self.case.file}: this case has no infinite bus (slack kind = \"machine\"): "
-                f"{what} is not yet built in centre-of-inertia coordinates (docs/method.md "
-                f"C19); simulation works: energyfn simulate, energyfn cct --method simulation")
+        """:meth:`Case.require_infinite_bus` of the model's case."""
+        self.case.require_infinite_bus(what)
 
     # slices of x
     @property

@@ -527,11 +527,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
 
     criterion = criterion or DEFAULT_CRITERION
     kind = check_kind(energy)
-    if not case.slack.infinite:
-        raise ParameterError(f"{case.file}: this case has no infinite bus (slack kind = "
-                             f"\"machine\"): the energy screen is not yet built in "
-                             f"centre-of-inertia coordinates (docs/method.md C19); use "
-                             f"energyfn cct --method simulation per contingency")
+    case.require_infinite_bus("the energy screen")
     if t_clear is not None and not (np.isfinite(t_clear) and t_clear >= 0):
         raise ParameterError(f"--tc must be finite and >= 0, got {t_clear}")
     if workers < 1 or confirm < 0:
