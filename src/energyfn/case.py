@@ -136,6 +136,13 @@ class GFM:
     mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above a MATPOWER
     #                             mBase when the dispatch needs more: |S_g| / 0.9)
     machine_id: str = ""        # machines: the generator's id at its bus (PSS/E ID)
+    i_max: float = math.inf     # inverters: current limit (p.u. on S_base; inf: unlimited,
+    #                             docs/method.md C20)
+
+    @property
+    def limited(self) -> bool:
+        """A GFM inverter with a finite current limit (docs/method.md C20)."""
+        return self.kind == "inverter" and math.isfinite(self.i_max)
 
 
 @dataclass(frozen=True)
@@ -220,6 +227,7 @@ class Case:
 
 GFL_PARAMS = ("P", "Q", "KP", "KI")
 GFM_PARAMS = ("P", "U", "J", "D")
+LIMIT_PARAMS = ("i_max",)   # GFM inverters only; not in the model's p unless finite (C20)
 _KEY = re.compile(r"^(gfl|gfm|sg)(\d*)\.(\w+)$|^slack\.U$")
 SG_PARAMS = ("H", "D")
 
@@ -234,11 +242,15 @@ def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
     mt = _KEY.match(k)
     if not mt:
         raise ParameterError(f"unknown parameter key {key!r}; expected gfl.P|Q|KP|KI, "
-                             f"gfm.P|U|J|D (optionally numbered, e.g. gfm2.D) or slack.U")
+                             f"gfm.P|U|J|D|i_max (optionally numbered, e.g. gfm2.D) or slack.U")
     if k == "slack.U":
         return [("slack", 0, "U")]
     kind, num, attr = mt.group(1), mt.group(2), mt.group(3)
-    allowed = GFL_PARAMS if kind == "gfl" else GFM_PARAMS
+    allowed = GFL_PARAMS if kind == "gfl" else GFM_PARAMS + LIMIT_PARAMS
+    if kind == "gfl" and attr == "i_max":
+        raise ParameterError(f"{key!r}: GFL current limits are not modelled: a GFL keeps its "
+                             f"current references through the fault (docs/method.md C3), so "
+                             f"its current never rises; only GFM inverters take i_max (C20)")
     if attr not in allowed:
         raise ParameterError(f"unknown attribute {attr!r} in {key!r}; {kind} has {allowed}")
     count = n if kind == "gfl" else m
@@ -268,6 +280,10 @@ def _apply_param(key, value, gfl, gfm, slack, file, source):
             slack["U"] = v
         elif kind == "gfl":
             gfl[i][attr] = v
+        elif attr == "i_max" and gfm[i]["kind"] == "machine":
+            if len(targets) == 1:
+                raise CaseError("a synchronous machine has no current limiter (i_max is for "
+                                "GFM inverters)", file=file, field=f"{source}.{key}", value=v)
         else:
             gfm[i][attr] = v
 
@@ -634,7 +650,7 @@ CASE_KEYS = ("name", "description", "network", "default_variant")
 BASE_KEYS = ("S_base", "f", "omega_b")
 SLACK_KEYS = ("bus", "U", "kind")
 GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI")
-GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc")
+GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max")
 VARIANT_KEYS = ("description", "params")
 FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
               "bus": ("type", "description", "bus", "z_f", "trip"),
@@ -724,8 +740,10 @@ def _read_gfm(t, k, file) -> GFM:
         J, D = 1.0 / (kp * wc), 1.0 / kp     # 1/J = kp*wc, D/J = wc (paper Sec. II)
     else:
         J, D = _num(t, "J", file, f"{w}.J"), _num(t, "D", file, f"{w}.D")
+    i_max = _num(t, "i_max", file, f"{w}.i_max") if "i_max" in t else math.inf
     return GFM(name=str(t.get("name", f"GFM{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
-               P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D)
+               P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D,
+               i_max=i_max)
 
 
 def _read_fault(name, t, file, network) -> Fault:
@@ -812,6 +830,9 @@ def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:
         if g.U <= 0:
             raise CaseError("voltage reference U must be positive", file=file,
                             field=f"gfm[{k}].U", value=g.U)
+        if not g.i_max > 0:
+            raise CaseError("current limit i_max must be positive (p.u. on S_base)",
+                            file=file, field=f"gfm[{k}].i_max", value=g.i_max)
     if case.slack.U < 0:
         raise CaseError("slack voltage must be >= 0", file=file, field="slack.U",
                         value=case.slack.U)

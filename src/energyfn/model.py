@@ -102,6 +102,10 @@ class Model:
     # memo of objects derived from the symbolic model (energy Functions, integrators); shared
     # by every with_params copy, since parameters are inputs and the structure is the same
     memo: dict = field(default_factory=dict, compare=False, repr=False)
+    # current-limited GFM inverters (indices into the GFM list, docs/method.md C20): their
+    # limits and mode flags close p; ``limiter`` gives (|i_ref| of those, |i_M| of every GFM)
+    limited: tuple[int, ...] = ()
+    limiter: ca.Function | None = None
 
     @property
     def N(self) -> int:
@@ -140,7 +144,29 @@ class Model:
     def with_params(self, overrides: dict) -> "Model":
         """The same model (same CasADi Functions, no rebuild) with other nominal parameters."""
         case = self.case.with_params(overrides)
+        self._same_limiters(case)
         return replace(self, case=case, p0=_p_from_case(case))
+
+    def _same_limiters(self, case: Case) -> None:
+        if limited_gfm(case) != self.limited:
+            raise ParameterError(f"the current-limited GFM inverters differ from the model's "
+                                 f"({[g.name for g in case.gfm if g.limited]} against "
+                                 f"{[self.case.gfm[k].name for k in self.limited]}): the "
+                                 f"limiter is part of the model's structure; build a new "
+                                 f"model (docs/method.md C20)")
+
+    @property
+    def sl_limit(self):
+        """Slice of p holding the i_max of the limited GFM inverters."""
+        k = self.p0.size - 2 * len(self.limited)
+        return slice(k, k + len(self.limited))
+
+    @property
+    def sl_mode(self):
+        """Slice of p holding the limiter mode flags (0: voltage source, 1: current limited);
+        0 in every p a model hands out, set only by the simulator (C20)."""
+        k = self.p0.size - len(self.limited)
+        return slice(k, self.p0.size)
 
     def with_case(self, case: Case) -> "Model":
         """The same CasADi Functions for another case of the same structure (same numbers of
@@ -151,6 +177,7 @@ class Model:
                                  f"{self.omega_b} and a slack of kind {self.case.slack.kind}; "
                                  f"got {case.n}, {case.m}, {case.base.omega_b}, "
                                  f"{case.slack.kind}")
+        self._same_limiters(case)
         network = reduce(case)
         return replace(self, case=case, p0=_p_from_case(case), network=network,
                        net0=network.vector())
@@ -160,7 +187,14 @@ class Model:
         out = []
         for kind, i, attr in parse_param_key(key, self.n, self.m):
             name = "slack.U" if kind == "slack" else f"{kind}{i + 1}.{attr}"
+            if attr == "i_max" and name not in self.param_names:
+                if len(key.split(".")[0]) > 3:      # numbered: that GFM has no limiter
+                    raise ParameterError(f"{key!r}: {self.case.gfm[i].name} has no current "
+                                         f"limit in this model; give i_max in the case (C20)")
+                continue
             out.append(self.param_names.index(name))
+        if not out:
+            raise ParameterError(f"{key!r}: no GFM inverter of this model has a current limit")
         return out
 
     def params(self, overrides: dict | None = None) -> np.ndarray:
@@ -195,10 +229,16 @@ class Model:
                                  self.net0 if net is None else net)).ravel()
 
 
-def _param_names(n: int, m: int) -> tuple[str, ...]:
+def limited_gfm(case: Case) -> tuple[int, ...]:
+    """Indices of the GFM inverters with a finite current limit (docs/method.md C20)."""
+    return tuple(k for k, g in enumerate(case.gfm) if g.limited)
+
+
+def _param_names(n: int, m: int, limited: tuple[int, ...] = ()) -> tuple[str, ...]:
     names = [f"gfl{i + 1}.{a}" for a in GFL_PARAMS for i in range(n)]
     names += [f"gfm{i + 1}.{a}" for a in GFM_PARAMS for i in range(m)]
-    return tuple(names + ["slack.U"])
+    names += ["slack.U"] + [f"gfm{k + 1}.i_max" for k in limited]
+    return tuple(names + [f"gfm{k + 1}.limiting" for k in limited])
 
 
 def _state_names(n: int, m: int) -> tuple[str, ...]:
@@ -208,7 +248,9 @@ def _state_names(n: int, m: int) -> tuple[str, ...]:
 
 def _p_from_case(case: Case) -> np.ndarray:
     vals = case.param_values()
-    return np.array([vals[k] for k in _param_names(case.n, case.m)], dtype=float)
+    lim = limited_gfm(case)
+    return np.array([vals[k] for k in _param_names(case.n, case.m)]
+                    + [case.gfm[k].i_max for k in lim] + [0.0] * len(lim), dtype=float)
 
 
 def split_params(p, n: int, m: int) -> dict:
@@ -262,7 +304,92 @@ def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=None):
     i_Md = cM * iM[0] + sM * iM[1]
     i_Mq = cM * iM[1] - sM * iM[0]
     P_M = U * i_Md
-    return dict(uL=uL, u_d=u_d, u_q=u_q, du_q=du_q, iM=iM, i_Md=i_Md, i_Mq=i_Mq, P_M=P_M)
+    return dict(uL=uL, u_d=u_d, u_q=u_q, du_q=du_q, iM=iM, i_Md=i_Md, i_Mq=i_Mq, P_M=P_M,
+                uM=uM, cs_L=(cL, sL))
+
+
+LIMIT_ITERATIONS = 6         # fixed-point passes for GFM limiters acting at once (C20)
+
+
+def _driving_point(Yr, Yi, a):
+    """S_k = Y_kk - Y_k,o Y_oo^-1 Y_o,k per limited-capable GFM k, o the other GFMs limiting
+    (mode flags a): the admittance GFM k sees with those held at their currents. Masked so
+    that it is one expression for every mode: B = D Y D + (I - D), D = diag(a, a_k = 0)."""
+    nl = Yr.shape[0]
+    sr, si = [], []
+    for k in range(nl):
+        e = ca.DM.ones(nl, 1)
+        e[k] = 0
+        D = ca.diag(a * e)
+        Br = ca.mtimes([D, Yr, D]) + ca.DM.eye(nl) - D
+        Bi = ca.mtimes([D, Yi, D])
+        rhs = ca.vertcat(ca.mtimes(D, Yr[:, k]), ca.mtimes(D, Yi[:, k]))
+        X = ca.solve(ca.blockcat([[Br, -Bi], [Bi, Br]]), rhs, "symbolicqr", {})
+        Xr, Xi = X[:nl], X[nl:]
+        rowr, rowi = ca.mtimes(Yr[k, :], D), ca.mtimes(Yi[k, :], D)
+        sr.append(Yr[k, k] - (ca.mtimes(rowr, Xr) - ca.mtimes(rowi, Xi)))
+        si.append(Yi[k, k] - (ca.mtimes(rowr, Xi) + ca.mtimes(rowi, Xr)))
+    return ca.vertcat(*sr), ca.vertcat(*si)
+
+
+def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates):
+    """The phasor quantities with the GFM inverters ``lim`` current-limited where their mode
+    flag (the last len(lim) entries of p) is 1 (docs/method.md C20).
+
+    A limited GFM k injects c_k = i_max r_k/|r_k|, r_k its reference current: the current its
+    setpoint U e^{j delta_k} would draw with the other limiting GFMs held at their currents,
+    r_k = i_k - S_k Delta_k (S_k: :func:`_driving_point`), so a limiter releases (|r_k| =
+    i_max) with no jump in the currents. Its bus voltage deviates from the setpoint by Delta_k, with
+    (1 - a_k) Delta_k + a_k [(Y~ Delta)_k - (c_k - i_set,k)] = 0 (i_set: every GFM at its
+    setpoint, eq. 11b): linear in Delta for given c. For an unlimited GFM r_k is its actual
+    current. c depends on Delta when several limit at once: LIMIT_ITERATIONS fixed-point
+    passes (exact in one when one limits). a = 0 gives Delta = 0 exactly, the unlimited
+    model. du_q/dt is the derivative of u_q along the angle rates, by AD."""
+    nl, A_ = len(lim), list(lim)
+    k0 = p.shape[0] - 2 * nl
+    imax, a = p[k0:k0 + nl], p[k0 + nl:]
+    iMr, iMi = ph["iM"]
+    ir, ii = iMr[A_], iMi[A_]
+    Yr, Yi = nt["Y_Mt"]
+    YAr, YAi = Yr[A_, A_], Yi[A_, A_]
+    da, db = ca.diag(a), ca.diag(1 - a)
+    M = ca.blockcat([[db + ca.mtimes(da, YAr), -ca.mtimes(da, YAi)],
+                     [ca.mtimes(da, YAi), db + ca.mtimes(da, YAr)]])
+
+    sr, si = _driving_point(YAr, YAi, a)
+
+    def reference(dr, di):          # r = i - S Delta, on the limited-capable GFMs
+        rr = ir + ca.mtimes(YAr, dr) - ca.mtimes(YAi, di) - (sr * dr - si * di)
+        ri = ii + ca.mtimes(YAr, di) + ca.mtimes(YAi, dr) - (sr * di + si * dr)
+        return rr, ri, ca.sqrt(rr ** 2 + ri ** 2)
+
+    dr = di = ca.DM.zeros(nl, 1)
+    for _ in range(LIMIT_ITERATIONS if nl > 1 else 1):
+        rr, ri, mag = reference(dr, di)
+        safe = ca.fmax(mag, 1e-300)
+        d = ca.solve(M, ca.vertcat(a * (imax * rr / safe - ir), a * (imax * ri / safe - ii)),
+                     "symbolicqr", {})
+        dr, di = d[:nl], d[nl:]
+    rr, ri, mag = reference(dr, di)
+    dl = (dr, di)
+    sel = ca.DM.zeros(m, nl)
+    for j, k in enumerate(lim):
+        sel[k, j] = 1.0
+    uM = _cadd(ph["uM"], (ca.mtimes(sel, dr), ca.mtimes(sel, di)))
+    iM = _cadd(ph["iM"], _cmatvec((Yr[:, A_], Yi[:, A_]), dl))
+    out = dict(ph, uM=uM, iM=iM, P_M=uM[0] * iM[0] + uM[1] * iM[1])
+    if ph["uL"][0].shape[0]:
+        KLM = nt["K_LM"]
+        uL = _cadd(ph["uL"], _cneg(_cmatvec((KLM[0][:, A_], KLM[1][:, A_]), dl)))
+        cL, sL = ph["cs_L"]
+        u_d = cL * uL[0] + sL * uL[1]
+        u_q = cL * uL[1] - sL * uL[0]
+        out.update(uL=uL, u_d=u_d, u_q=u_q, du_q=ca.jtimes(u_q, x, rates))
+    i_abs = ca.sqrt(iM[0] ** 2 + iM[1] ** 2)
+    # fixed-point residual: how far the limited currents are from i_max r/|r| (0 when exact)
+    ia = ca.sqrt((iM[0][A_] - a * imax * rr / ca.fmax(mag, 1e-300)) ** 2
+                 + (iM[1][A_] - a * imax * ri / ca.fmax(mag, 1e-300)) ** 2)
+    return out, [mag, i_abs, ca.mmax(a * ia)]
 
 
 def expanded_terms(dL, dM, pp, Id, Iq, nt) -> dict:
@@ -323,8 +450,9 @@ def build_model(case: Case) -> Model:
     n, m = case.n, case.m
     N = n + m
     ob = float(case.base.omega_b)
+    lim = limited_gfm(case)
     x = ca.MX.sym("x", 2 * N)
-    p = ca.MX.sym("p", 4 * n + 4 * m + 1)
+    p = ca.MX.sym("p", 4 * n + 4 * m + 1 + 2 * len(lim))
     iref = ca.MX.sym("iref", 2 * n)
     net = ca.MX.sym("net", network_vector_size(n, m))
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
@@ -338,6 +466,11 @@ def build_model(case: Case) -> Model:
                              "define the frequency")
     w_frame = coi_frequency(wM, pp) if coi else None
     ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
+    limiter = None
+    if lim:
+        wf = 0 if w_frame is None else w_frame
+        rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
+        ph, lim_out = _current_limit(ph, x, p, lim, nt, m, rates)
     wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
     wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
     if coi:
@@ -348,6 +481,9 @@ def build_model(case: Case) -> Model:
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
     f = ca.Function("f", ins, [xdot], names, ["xdot"])
+    if lim:
+        limiter = ca.Function("limiter", ins, lim_out, names,
+                              ["i_ref_abs", "i_M_abs", "fixed_point_residual"])
     jac_x = ca.Function("jac_x", ins, [ca.jacobian(xdot, x)], names, ["dfdx"])
     jac_p = ca.Function("jac_p", ins, [ca.jacobian(xdot, p)], names, ["dfdp"])
     u_abs = ca.sqrt(ph["u_d"] ** 2 + ph["u_q"] ** 2)
@@ -396,10 +532,10 @@ def build_model(case: Case) -> Model:
     sym = Symbols(x=x, p=p, iref=iref, net=net, xdot=xdot, u_d=ph["u_d"], u_q=ph["u_q"],
                   P_M=ph["P_M"], parts=dict(nt=nt, pp=pp, expanded=ex, phasor=ph))
     return Model(case=case, n=n, m=m, omega_b=ob, state_names=_state_names(n, m),
-                 param_names=_param_names(n, m), p0=_p_from_case(case), network=network,
+                 param_names=_param_names(n, m, lim), p0=_p_from_case(case), network=network,
                  net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
                  outputs=outputs, expanded=expanded, sep_residual=sep_residual,
-                 eq_residual=eq_residual)
+                 eq_residual=eq_residual, limited=lim, limiter=limiter)
 
 
 def lru_memo(memo: dict, name: str, key, build, size: int = 64):

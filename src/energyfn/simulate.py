@@ -28,6 +28,8 @@ from .energy import EnergyFunction, energy_function
 from .equilibria import Equilibrium, find_sep, solve_equilibrium
 from .errors import ConvergenceError, NumericalError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
+from .limits import MODE_TOL, check_operating_point, gfm_currents, mode_of, modes_along, \
+    reference_margin, with_mode, wrong_side, RELEASE_BAND
 from .model import Model, lru_memo
 from .network import fault_by_name, build_ybus, post_fault_fault, reduce
 
@@ -149,7 +151,7 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
     if isinstance(fault, SlackVoltageSag):
         if fault.U_fault < 0:
             raise ParameterError(f"slack voltage during the fault must be >= 0, got {fault.U_fault}")
-        p_fault[-1] = fault.U_fault
+        p_fault[model.param_index("slack.U")] = fault.U_fault
     net_fault = reduce(model.case, fault).vector()
     post = post_fault_fault(fault)
     net_post = sep.net if post is None else reduce(model.case, post).vector()
@@ -164,6 +166,9 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
             raise ConvergenceError(f"the post-fault equilibrium after {fault} is not "
                                    f"small-signal stable")
         sep_post = sp
+    check_operating_point(model, sep, "the pre-fault operating point")
+    if sep_post is not sep:
+        check_operating_point(model, sep_post, f"the post-fault equilibrium after {fault}")
     return Scenario(fault, p_fault, net_fault, p, net_post, sep, sep_post)
 
 
@@ -239,8 +244,13 @@ class Simulator:
         if formulation == "network" and model.coi:
             raise ParameterError("the full-network DAE is written with an infinite bus; with a "
                                  "machine slack (docs/method.md C19) use formulation='reduced'")
+        if formulation == "network" and model.limited:
+            raise ParameterError("current limiters (docs/method.md C20) are modelled in the "
+                                 "reduced formulation only")
         self.model = model
         self.formulation = formulation
+        self._last_mode = None          # (state bytes, limiter mode) at the last output
+        self.mode_log: list | None = None   # when a list, every output's limiter mode
         self.pll = pll
         self.opt = resolve_tolerances(options or SimOptions(), model.N)
         # integrators live in the model's memo: every Simulator (and every with_params copy)
@@ -277,7 +287,16 @@ class Simulator:
         return self._cache[key]
 
     def integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate one segment of length T from x0 with K output points (reduced ODE)."""
+        """Integrate one segment of length T from x0 with K output points (reduced ODE).
+
+        With current limiters (docs/method.md C20) each limiter mode is integrated with its
+        own equations, and every switch is located and restarted from: the outputs then
+        hold the switching instants too (the K grid points, plus one sample per switch)."""
+        if self.model.limited:
+            return _switched(self, x0, T, p, iref, net, K)
+        return self._integrate(x0, T, p, iref, net, K)
+
+    def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
         F = self._reduced_integrator(K)
         pv = np.concatenate([[T], p, iref, net])
         try:
@@ -321,6 +340,8 @@ class Simulator:
         xs = [sc.sep_pre.x[None, :]]
         x = sc.sep_pre.x.copy()
         status, msg = "success", ""
+        self.mode_log = [np.zeros(len(m.limited), bool)] if m.limited else None
+        self._last_mode = None
         try:
             x, slip_on = self._fault_on(sc, t_clear, ts, xs)
             i_clear = sum(a.size for a in ts) - 1
@@ -347,6 +368,131 @@ class Simulator:
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "reduced", settled_early=settled, t_end=t_end)
+
+
+MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
+LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
+
+
+def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int):
+    """:meth:`Simulator.integrate` with current limiters: the segment in the mode of its
+    start, checked at every output; at the first sample in the wrong mode the crossing of
+    g = |i_ref| - i_max is located (Illinois, re-integrating from the last good sample),
+    the mode flipped there, and the rest integrated output point by output point."""
+    m = sim.model
+    grid = T * np.arange(1, K + 1) / K
+    t, x = 0.0, np.asarray(x0, float)
+    last = sim._last_mode
+    hint = last[1] if last is not None and last[0] == x.tobytes() else None
+    mode = mode_of(m, x, p, iref, net, hint)
+    off = _offset(m, x, p, iref, net, mode)
+    out_t, out_x, out_m, j, switches = [], [], [], 0, 0
+    while j < K:
+        pm = with_mode(m, p, mode)
+        if t <= grid[j] - grid[0] + 1e-12 and (j == 0 or abs(t - grid[j - 1]) <= 1e-12):
+            tt, xx = sim._integrate(x, T - t, pm, iref, net, K - j)   # on the grid
+            tt = t + tt
+        else:                                   # from a switch to the next grid point
+            tt, xx = sim._integrate(x, grid[j] - t, pm, iref, net, 1)
+            tt = np.array([grid[j]])
+        v = _violation(m, xx, p, iref, net, mode, off)
+        bad = np.flatnonzero(v > MODE_TOL)
+        q = int(bad[0]) if bad.size else tt.size
+        out_t.extend(tt[:q])
+        out_x.extend(xx[:q])
+        out_m.extend([mode] * q)
+        j += q
+        if not bad.size:
+            t, x = float(tt[-1]), xx[-1]
+            continue
+        ta, xa = (float(tt[q - 1]), xx[q - 1]) if q > 0 else (t, x)
+        t, x, flip = _locate(sim, ta, xa, float(tt[q]), xx[q], pm, p, iref, net, mode, off)
+        mode = mode_of(m, x, p, iref, net, mode ^ flip)     # consistent after the switch
+        off = _offset(m, x, p, iref, net, mode)
+        switches += 1
+        if switches > MAX_SWITCHES:
+            raise NumericalError(f"more than {MAX_SWITCHES} current-limiter switches in "
+                                 f"{T:g} s: the limiter chatters (docs/method.md C20)")
+        if t >= grid[j] - 1e-12:           # the switch falls on the grid point itself
+            t = float(grid[j])
+            j += 1
+        out_t.append(t)
+        out_x.append(x)
+        out_m.append(mode)
+    X = np.vstack(out_x)
+    sim._last_mode = (X[-1].tobytes(), out_m[-1])
+    if sim.mode_log is not None:
+        sim.mode_log.extend(out_m)
+    return np.asarray(out_t), X
+
+
+def _violation(m, X, p, iref, net, mode, off) -> np.ndarray:
+    """Per row, how far the state is past a switch out of ``mode`` (max over the limiters of
+    :func:`wrong_side` less ``off``); > 0: the mode is wrong there."""
+    return np.max(wrong_side(m, X, p, iref, net, mode) - off, axis=1)
+
+
+def _offset(m, x, p, iref, net, mode) -> np.ndarray:
+    """0, or where the piece starts past a switch (limiters that switch each other, where
+    every one in the cycle limits: limits.modes_along) the amount it is past, plus the
+    release band: such a limiter then switches only once it has moved a band further."""
+    w = wrong_side(m, x, p, iref, net, mode)[0]
+    return np.where(w > MODE_TOL, w + RELEASE_BAND * m.p0[m.sl_limit], 0.0)
+
+
+def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
+    """The switching instant in (ta, tb]: (t*, x(t*), components that switch). A first guess
+    from the cubic Hermite interpolant of the two samples (64 points), then Illinois steps,
+    each integrating exactly from the good sample xa."""
+    m = sim.model
+
+    def at(t):
+        x = sim._integrate(xa, t - ta, pm, iref, net, 1)[1][-1] if t > ta else xa
+        return x, float(_violation(m, x, p, iref, net, mode, off)[0])
+
+    lo, hi, vlo = ta, tb, float(_violation(m, xa, p, iref, net, mode, off)[0])
+    xhi, vhi = xb, float(_violation(m, xb, p, iref, net, mode, off)[0])
+    guess = _hermite_guess(m, ta, xa, tb, xb, pm, p, iref, net, mode, off)
+    if guess is not None and lo < guess < hi:
+        xm, vm = at(guess)
+        if vm > MODE_TOL * 1e-3:
+            hi, xhi, vhi = guess, xm, vm
+        else:
+            lo, vlo = guess, vm
+    side = 0
+    for _ in range(200):
+        if hi - lo <= LOCATE_TOL or abs(vhi) <= 1e-11:
+            break
+        tm = hi - vhi * (hi - lo) / (vhi - vlo) if vhi != vlo else 0.5 * (lo + hi)
+        tm = min(max(tm, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
+        xm, vm = at(tm)
+        if vm > MODE_TOL * 1e-3:
+            hi, xhi, vhi = tm, xm, vm
+            vlo = vlo * 0.5 if side == -1 else vlo
+            side = -1
+        else:
+            lo, vlo = tm, vm
+            vhi = vhi * 0.5 if side == 1 else vhi
+            side = 1
+    flip = wrong_side(m, xhi, p, iref, net, mode)[0] - off > -1e-9
+    return hi, xhi, flip
+
+
+def _hermite_guess(m, ta, xa, tb, xb, pm, p, iref, net, mode, off) -> float | None:
+    """Where the cubic Hermite interpolant of (xa, f(xa)), (xb, f(xb)) first crosses the
+    switching surface (linear between 64 points), or None."""
+    h = tb - ta
+    fa, fb = (np.asarray(m.f(x, pm, iref, net)).ravel() * h for x in (xa, xb))
+    s = np.linspace(0.0, 1.0, 65)[:, None]
+    X = ((2 * s**3 - 3 * s**2 + 1) * xa + (s**3 - 2 * s**2 + s) * fa
+         + (-2 * s**3 + 3 * s**2) * xb + (s**3 - s**2) * fb)
+    v = _violation(m, X, p, iref, net, mode, off)
+    k = np.flatnonzero(v > 0)
+    if not k.size or k[0] == 0:
+        return None
+    k = int(k[0])
+    w = v[k - 1] / (v[k - 1] - v[k])
+    return float(ta + h * (s[k - 1, 0] + w * (s[k, 0] - s[k - 1, 0])))
 
 
 def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
@@ -452,10 +598,62 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                "SEP is undamped (marginal), so the run never settles: stable by simulation, "
                "not a proof"}[outcome]
     msg = f"{msg}; {note}" if note else msg
+    if m.limited and status == "success":
+        log = sim.mode_log
+        M = np.array(log) if log is not None and len(log) == t.size else None
+        extra = dict(extra or {}, limiter=limiter_record(m, sc, t, X, i_clear, M))
+    sim.mode_log = None
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
                       V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
                       extra=extra or {})
+
+
+def limiter_record(m: Model, sc: Scenario, t, X, i_clear: int, M=None) -> dict:
+    """Peak current per inverter and the intervals each GFM limiter was active (C20):
+    fault-on samples with the fault-on network, post-fault ones with the post-fault one;
+    ``M``: the integration's limiter mode per sample (None: found again from the states)."""
+    segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
+            (slice(i_clear, t.size), sc.p_post, sc.net_post))
+    iref = sc.sep_pre.iref
+    peak = np.zeros(m.m)
+    active = {m.case.gfm[k].name: [] for k in m.limited}
+    for seg, (sl, p, net) in enumerate(segs):
+        if sl.stop - sl.start <= 0:
+            continue
+        if M is None:
+            Ms = modes_along(m, X[sl], p, iref, net)
+        else:
+            Ms = M[sl].copy()   # at 0+ and t_c+: the limiters' state on the new network
+            Ms[0] = mode_of(m, X[sl.start], p, iref, net, Ms[0])
+        peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
+        for j, k in enumerate(m.limited):
+            active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
+    I_L = np.hypot(iref[:m.n], iref[m.n:])
+    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
+    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    return {"peak_current": out, "active": active,
+            "i_max": {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}}
+
+
+def _intervals(t, on) -> list[list[float]]:
+    """Maximal runs of a limiter's mode ``on`` as [t_on, t_off]: a mode changes only at a
+    located switch, whose sample carries the new mode, so t_off is the first sample after."""
+    out = []
+    k = 0
+    while k < t.size:
+        if not on[k]:
+            k += 1
+            continue
+        a = k
+        while k < t.size and on[k]:
+            k += 1
+        t1 = t[k] if k < t.size else t[k - 1]
+        if out and t[a] <= out[-1][1] + 1e-12:
+            out[-1][1] = float(t1)
+        else:
+            out.append([float(t[a]), float(t1)])
+    return out
 
 
 def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):

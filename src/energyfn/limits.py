@@ -1,0 +1,161 @@
+"""GFM current limiters as data along a trajectory, and where they provably stay idle
+(docs/method.md C20). NumPy on the model's ``limiter`` Function; no integration here.
+
+A limited-capable GFM k is *limiting* while its reference current, the current its voltage
+setpoint U e^{j delta} would draw with every GFM at its setpoint, exceeds i_max:
+g_k(x) = |i_ref,k(x)| - i_max,k > 0. The mode is a function of the state (no hysteresis);
+the simulator integrates each mode with the mode flags set in p and restarts at the
+located crossings of g.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import NumericalError, ParameterError
+from .model import Model
+from .network import unpack_network_vector
+
+MODE_TOL = 1e-10            # a sample with g this far on the wrong side is in the wrong mode
+SURFACE_TOL = 1e-8          # |g| below this (p.u.): on the switching surface (mode kept)
+RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BAND) i_max
+#                             (hysteresis): r jumps when another GFM's limiter switches (by
+#                             1e-6 to 1e-3 i_max on the 14-bus case), so without a band two
+#                             limiters at once can have no consistent mode
+
+
+def has_limiters(model: Model) -> bool:
+    return bool(model.limited)
+
+
+def limits(model: Model, p: np.ndarray) -> np.ndarray:
+    return np.asarray(p, float)[model.sl_limit]
+
+
+def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np.ndarray:
+    """g = |r| - i_max per row of X and limited GFM, shape (len(X), len(limited)), with the
+    limiters in ``mode`` (one mode for all rows, or one per row; None: all idle). r is a
+    GFM's reference current: its actual current while it is not limiting (C20)."""
+    X = np.atleast_2d(X)
+    nl = len(model.limited)
+    M = np.zeros((X.shape[0], nl), bool) if mode is None else \
+        np.broadcast_to(np.asarray(mode, bool), (X.shape[0], nl))
+    out = np.empty((X.shape[0], nl))
+    for pat in {tuple(r) for r in M}:
+        rows = np.flatnonzero(np.all(M == np.array(pat), axis=1))
+        out[rows] = model.many(model.limiter, X[rows], with_mode(model, p, pat), iref,
+                               net)[0][:, :, 0]
+    return out - limits(model, p)
+
+
+def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
+    """The limiter mode per row of X, (len(X), len(limited)) bool: a self-consistent one
+    (no limiter past its switch, :func:`wrong_side`, beyond SURFACE_TOL), by iteration from ``hint`` (None: all idle), so a mode
+    that is consistent is kept (the limiters' state carries over a network switch)."""
+    X = np.atleast_2d(X)
+    M = np.zeros((X.shape[0], len(model.limited)), bool) if hint is None else \
+        np.array(np.broadcast_to(np.asarray(hint, bool), (X.shape[0], len(model.limited))))
+    seen = []
+    for _ in range(2 ** min(len(model.limited), 6) + 2):
+        new = wrong_side(model, X, p, iref, net, M) <= SURFACE_TOL
+        new = np.where(M, new, ~new)
+        if np.array_equal(new, M):
+            return M
+        seen.append(M)
+        M = new
+        cyc = [k for k, s_ in enumerate(seen) if np.array_equal(s_, M)]
+        if cyc:     # the limiters switch each other: limit every one in the cycle (the
+            return np.logical_or.reduce(seen[cyc[0]:])      # currents stay <= i_max)
+    raise NumericalError("no current-limiter mode found at some state (docs/method.md C20)")
+
+
+def wrong_side(model: Model, X, p, iref, net, mode) -> np.ndarray:
+    """Per row and limiter, how far the state is past the switch out of ``mode``: g (idle:
+    it should limit once g > 0) or -g - band (limiting: it releases once g < -band), with
+    g = |r| - i_max and band = RELEASE_BAND i_max. Positive: the mode is wrong there."""
+    X = np.atleast_2d(X)
+    g = reference_margin(model, X, p, iref, net, mode)
+    band = RELEASE_BAND * limits(model, p)
+    return np.where(np.broadcast_to(np.asarray(mode, bool), g.shape), -g - band, g)
+
+
+def mode_of(model: Model, x: np.ndarray, p, iref, net, hint=None) -> np.ndarray:
+    """The limiter mode at state x (self-consistent, starting from ``hint``)."""
+    return modes_along(model, x, p, iref, net, hint)[0]
+
+
+def with_mode(model: Model, p, mode) -> np.ndarray:
+    q = np.array(p, dtype=float, copy=True)
+    q[model.sl_mode] = np.asarray(mode, dtype=float)
+    return q
+
+
+def _grouped(model: Model, fn, X, p, iref, net, out: int = 0, M=None) -> np.ndarray:
+    """``fn`` per row of X with each row's own limiter mode (rows grouped by mode)."""
+    X = np.atleast_2d(X)
+    M = modes_along(model, X, p, iref, net) if M is None else M
+    res = None
+    for pat in {tuple(r) for r in M}:
+        rows = np.flatnonzero(np.all(M == np.array(pat), axis=1))
+        val = model.many(fn, X[rows], with_mode(model, p, pat), iref, net)[out]
+        if res is None:
+            res = np.empty((X.shape[0],) + val.shape[1:])
+        res[rows] = val
+    return res
+
+
+def rhs_along(model: Model, X, p, iref, net) -> np.ndarray:
+    """f(x) per row with the limiters as they act there, (len(X), nx)."""
+    if not model.limited:
+        return model.many(model.f, np.atleast_2d(X), p, iref, net)[0][:, :, 0]
+    return _grouped(model, model.f, X, p, iref, net)[:, :, 0]
+
+
+def gfm_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:
+    """|i_M| of every GFM per row, the limiters acting (in modes M, None: their own):
+    (len(X), m)."""
+    return _grouped(model, model.limiter, X, p, iref, net, 1, M)[:, :, 0]
+
+
+def check_operating_point(model: Model, sep, what: str) -> None:
+    """Refuse an operating point at which a limiter binds: the unlimited SEP is not an
+    equilibrium of the limited system there."""
+    if not model.limited:
+        return
+    g = reference_margin(model, sep.x, sep.p, sep.iref, sep.net)[0]
+    if np.any(g >= 0):
+        k = int(np.argmax(g))
+        gfm = model.case.gfm[model.limited[k]]
+        raise ParameterError(f"{what}: {gfm.name} needs |i| = {g[k] + gfm.i_max:.4g} p.u. at "
+                             f"the equilibrium, above its current limit i_max = "
+                             f"{gfm.i_max:g}: the limiter would bind in steady state "
+                             f"(docs/method.md C20)")
+
+
+def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
+    """The largest c' <= c such that no limiter can act anywhere in {(x-x_s)' P (x-x_s) <= c'}.
+
+    A bound, not a search: i_ref = K_ML (I e^{j delta_L}) + Y_M~ (U e^{j delta_M}) + Y_Mg~ u_g,
+    and |e^{ja} - e^{jb}| <= |a - b|, so |i_ref,k(x)| <= |i_ref,k(x_s)| + sum_j L_kj |y_j|
+    with L_kj = |K_ML,kj| |I_j| (GFL j) or |Y_M~,kj| U_j (GFM j), and on the ellipsoid
+    |y_j| <= sqrt(c' (P^-1)_jj)."""
+    if not model.limited:
+        return c
+    n, m = model.n, model.m
+    nt = unpack_network_vector(np.asarray(sep.net), n, m)
+    pp = np.asarray(sep.p, float)
+    U = pp[4 * n + m:4 * n + 2 * m]
+    I = np.hypot(sep.iref[:n], sep.iref[n:])
+    Pinv = np.linalg.inv(P)
+    r = np.sqrt(np.clip(np.diag(Pinv)[:n + m], 0.0, None))
+    L = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
+    S = (L @ r)[list(model.limited)]
+    g = reference_margin(model, sep.x, pp, sep.iref, sep.net)[0]
+    if np.any(g >= 0):
+        return 0.0
+    cap = np.where(S > 0, (-g / np.where(S > 0, S, 1.0)) ** 2, np.inf)
+    return float(min(c, (1.0 - 1e-9) * float(np.min(cap))))
+
+
+__all__ = ["has_limiters", "reference_margin", "mode_of", "with_mode", "modes_along",
+           "rhs_along", "gfm_currents", "check_operating_point", "idle_level"]
