@@ -110,7 +110,8 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     sc, E, fa = analysis.scenario, analysis.energy, analysis
     x_tc = fa.fault_on.state_at(sim, sc, t_clear) if t_clear <= fa.fault_on.t[-1] else \
         sim.integrate(fa.fault_on.x[-1], t_clear - fa.fault_on.t[-1], sc.p_fault,
-                      sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
+                      sc.sep_pre.iref, sc.net_fault, 1,
+                      None if fa.fault_on.modes is None else fa.fault_on.modes[-1])[1][-1]
     V_tc = E.V(x_tc)
     if not np.isfinite(V_tc):
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
@@ -123,6 +124,14 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         mu = None
     ev = fa.predicted(t_clear)
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
+    lim_msgs = []
+    if model.limited:
+        lim_msgs.append("current limiters (docs/method.md C20): the fault-on trajectory is "
+                        "the limited one; V_cr speaks of the unlimited post-fault grid, so "
+                        "'stable' needs the confirmation, in a region where no limiter can act")
+        if ev == "stable" and confirm_mode == "never":
+            predicted, basis = "uncertified", "energy alone says stable, but current " \
+                "limiters may act after clearing (C20): confirm to decide"
     if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
         conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
         if conf.certified:
@@ -140,7 +149,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         traj = sim.run(sc, t_clear, t_end, energy=E)
         outcome = traj.outcome.value
     msgs = ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages) + (
-        [conf.message] if conf else [])
+        [conf.message] if conf else []) + lim_msgs
     if exited:
         msgs.append(f"mu is not a margin here: the fault-on trajectory left the estimate at "
                     f"{fa.exit.t:.4g} s ({fa.exit.message}), before t_c")

@@ -23,13 +23,14 @@ use exactly the object :func:`local_certificate` returns.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from .equilibria import Equilibrium
 from .errors import NumericalError
+from .limits import idle_level
 from .model import Model, lru_memo, split_params
 from .network import unpack_network_vector
 from .simulate import Scenario, Simulator
@@ -287,6 +288,24 @@ RECHECK_FACTOR = 10.0       # the re-check runs at tolerances this much tighter
 MAX_RECHECKS = 4
 
 
+def idle_certificate(model: Model, sep: Equilibrium, cert: LocalCertificate) -> LocalCertificate:
+    """With current limiters, the proved ellipsoid cut to a level where no limiter can act
+    (:func:`energyfn.limits.idle_level`, a bound): there the limited system is the unlimited
+    one, for which dW/dt < 0 is proved, and every lower level set of W is forward invariant
+    too (docs/method.md C20). Without limiters: ``cert`` itself."""
+    if not model.limited or not cert.proved:
+        return cert
+    c = idle_level(model, sep, cert.P, cert.c)
+    if c >= cert.c:
+        return replace(cert, message=f"{cert.message}; no current limiter can act there")
+    if c <= cert.eps:
+        return replace(cert, c=0.0, status="uncertified",
+                       message=f"{cert.message}, but a current limiter may act anywhere in it "
+                               f"(bound of C20): no proved region")
+    return replace(cert, c=c, message=f"{cert.message}; cut to W <= {c:.4g}, where no current "
+                                      f"limiter can act (bound of C20)")
+
+
 def default_horizon(sc: Scenario) -> float:
     """Six time constants of the slowest mode of the post-fault SEP, clipped to 20-600 s;
     20 s for an undamped (marginal) SEP, whose sigma is round-off of either sign."""
@@ -309,6 +328,7 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
     if the tight point is inside by more than d."""
     horizon = default_horizon(sc) if horizon is None else horizon
+    cert = idle_certificate(sim.model, sc.sep_post, cert)
     if not cert.proved:
         if sc.sep_post.marginal:
             return _undamped(sim, sc, x0, horizon)

@@ -17,6 +17,7 @@ from scipy.optimize import brentq
 
 from .energy import EnergyFunction
 from .errors import NumericalError
+from .limits import mode_of, rhs_along
 from .simulate import Scenario, Simulator, energy_along
 
 @dataclass(frozen=True)
@@ -29,6 +30,7 @@ class FaultOn:
     dV: np.ndarray                  # exact dV/dt along the fault-on flow (grad V . f_fault)
     lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
     slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
+    modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
 
     def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
         """x_f(t), integrated exactly from the nearest earlier sample."""
@@ -36,7 +38,9 @@ class FaultOn:
         dt = t - self.t[k]
         if dt <= 1e-15:
             return self.x[k].copy()
-        return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1)[1][-1]
+        mode = None if self.modes is None else self.modes[k]
+        return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1,
+                             mode)[1][-1]
 
 
 def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
@@ -53,6 +57,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
+    sim.mode_log = [] if sim.model.limited else None      # the limiters' modes (C20)
     while t0 < t_max - 1e-12:
         T = min(chunk, t_max - t0)
         tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
@@ -70,12 +75,24 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     b = E._bound
     model = sim.model
     G = model.many(E.fns.grad_V, X, *b)[0][:, :, 0]
-    F = model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0]
+    F, M = _fault_on_rhs(sim, sc, X)
     dV = np.sum(G * F, axis=1)
     slip = np.max(np.abs(X[:, :N] - ds), axis=1)
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(dV))):
         raise NumericalError("V or dV/dt along the fault-on trajectory is not finite")
-    return FaultOn(t, X, V, dV, lam, slip)
+    return FaultOn(t, X, V, dV, lam, slip, M)
+
+
+def _fault_on_rhs(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray:
+    """(f, modes) along the fault-on samples, f in the limiters' mode the integration used
+    at each (modes None without limiters)."""
+    model, iref = sim.model, sc.sep_pre.iref
+    log, sim.mode_log = sim.mode_log, None
+    if not model.limited:
+        return model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0], None
+    first = mode_of(model, X[0], sc.p_fault, iref, sc.net_fault)
+    M = np.array([first] + list(log))
+    return rhs_along(model, X, sc.p_fault, iref, sc.net_fault, M), M
 
 
 @dataclass(frozen=True)

@@ -104,11 +104,12 @@ def _grouped(model: Model, fn, X, p, iref, net, out: int = 0, M=None) -> np.ndar
     return res
 
 
-def rhs_along(model: Model, X, p, iref, net) -> np.ndarray:
-    """f(x) per row with the limiters as they act there, (len(X), nx)."""
+def rhs_along(model: Model, X, p, iref, net, M=None) -> np.ndarray:
+    """f(x) per row with the limiters as they act there (in modes M; None: found from the
+    states), (len(X), nx)."""
     if not model.limited:
         return model.many(model.f, np.atleast_2d(X), p, iref, net)[0][:, :, 0]
-    return _grouped(model, model.f, X, p, iref, net)[:, :, 0]
+    return _grouped(model, model.f, X, p, iref, net, 0, M)[:, :, 0]
 
 
 def gfm_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:

@@ -124,6 +124,15 @@ class Model:
         """:meth:`Case.require_infinite_bus` of the model's case."""
         self.case.require_infinite_bus(what)
 
+    def require_unlimited(self, what: str) -> None:
+        """Refuse ``what`` (a derivative through the trajectory) with current limiters: their
+        switches are not differentiated (docs/method.md C20)."""
+        if self.limited:
+            names = ", ".join(self.case.gfm[k].name for k in self.limited)
+            raise ParameterError(f"{what} is not available with current limiters ({names} "
+                                 f"have i_max): the limiter switches are not differentiated "
+                                 f"(docs/method.md C20)")
+
     # slices of x
     @property
     def sl_dL(self):

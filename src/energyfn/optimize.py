@@ -393,6 +393,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     and ``"mu>=X"`` (mu_f >= X at t_clear for every fault).
     """
     model.require_infinite_bus("parameter optimisation")
+    model.require_unlimited("parameter optimisation")
     if objective not in OBJECTIVES:
         raise ParameterError(f"unknown objective {objective!r}; use one of {OBJECTIVES}")
     faults = list(faults or [])

@@ -286,14 +286,17 @@ class Simulator:
                  "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
 
-    def integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
+    def integrate(self, x0, T: float, p, iref, net, K: int, mode=None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Integrate one segment of length T from x0 with K output points (reduced ODE).
 
         With current limiters (docs/method.md C20) each limiter mode is integrated with its
         own equations, and every switch is located and restarted from: the outputs then
-        hold the switching instants too (the K grid points, plus one sample per switch)."""
+        hold the switching instants too (the K grid points, plus one sample per switch).
+        ``mode``: the limiters' mode at x0 (None: the one the last call ended in, if it
+        ended at x0, else found from the state)."""
         if self.model.limited:
-            return _switched(self, x0, T, p, iref, net, K)
+            return _switched(self, x0, T, p, iref, net, K, mode)
         return self._integrate(x0, T, p, iref, net, K)
 
     def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
@@ -351,6 +354,7 @@ class Simulator:
                                f"the fault, before t_c = {t_clear:g} s", True, energy,
                                with_energy, "reduced")
             state = {"x": x}
+            self._last_mode = None      # at clearing the limiters' mode is found afresh (C20)
 
             def step(T):
                 tt, xx = self.integrate(state["x"], T, sc.p_post, iref, sc.net_post,
@@ -372,29 +376,31 @@ class Simulator:
 
 MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
 LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
+LIMIT_CHECK_STEP = 0.005    # s: with limiters, the mode is checked at least this often (more
+#                             output points than asked for: two switches closer than this
+#                             may be missed, the first of one found by the Hermite scan)
 
 
-def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int):
+def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int, hint=None):
     """:meth:`Simulator.integrate` with current limiters: the segment in the mode of its
     start, checked at every output; at the first sample in the wrong mode the crossing of
     g = |i_ref| - i_max is located (Illinois, re-integrating from the last good sample),
-    the mode flipped there, and the rest integrated output point by output point."""
+    the mode flipped there, and the rest integrated output point by output point. Outputs:
+    the grid refined to LIMIT_CHECK_STEP (it contains the K points asked for) and the
+    switching instants."""
     m = sim.model
+    K *= max(1, int(np.ceil(T / (K * LIMIT_CHECK_STEP))))   # checked every <= 5 ms
     grid = T * np.arange(1, K + 1) / K
     t, x = 0.0, np.asarray(x0, float)
     last = sim._last_mode
-    hint = last[1] if last is not None and last[0] == x.tobytes() else None
+    if hint is None and last is not None and last[0] == x.tobytes():
+        hint = last[1]
     mode = mode_of(m, x, p, iref, net, hint)
     off = _offset(m, x, p, iref, net, mode)
     out_t, out_x, out_m, j, switches = [], [], [], 0, 0
     while j < K:
         pm = with_mode(m, p, mode)
-        if t <= grid[j] - grid[0] + 1e-12 and (j == 0 or abs(t - grid[j - 1]) <= 1e-12):
-            tt, xx = sim._integrate(x, T - t, pm, iref, net, K - j)   # on the grid
-            tt = t + tt
-        else:                                   # from a switch to the next grid point
-            tt, xx = sim._integrate(x, grid[j] - t, pm, iref, net, 1)
-            tt = np.array([grid[j]])
+        tt, xx = _block(sim, t, x, grid, j, pm, iref, net)
         v = _violation(m, xx, p, iref, net, mode, off)
         bad = np.flatnonzero(v > MODE_TOL)
         q = int(bad[0]) if bad.size else tt.size
@@ -424,6 +430,38 @@ def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int):
     if sim.mode_log is not None:
         sim.mode_log.extend(out_m)
     return np.asarray(out_t), X
+
+
+LIMIT_BLOCK = 20            # grid points per integrator call with limiters: a wrong mode is
+#                             integrated for at most this many check steps
+
+
+def _block(sim, t, x, grid, j, pm, iref, net):
+    """From (t, x) up to LIMIT_BLOCK grid points from grid[j] on, in one mode; from a switch
+    (t between grid points) to the next grid point only. An integration failure (a wrong
+    mode can be singular) retries point by point, so the check finds where it went wrong."""
+    h = grid[0]
+    if j and abs(t - grid[j - 1]) > 1e-12 or (j == 0 and t > 0):
+        tt, xx = sim._integrate(x, grid[j] - t, pm, iref, net, 1)
+        return np.array([grid[j]]), xx
+    B = min(LIMIT_BLOCK, grid.size - j)
+    try:
+        tt, xx = sim._integrate(x, B * h, pm, iref, net, B)
+    except NumericalError:
+        if B == 1:
+            raise
+        ts_, xs_ = [], []
+        for i in range(B):
+            try:
+                xx1 = sim._integrate(x if i == 0 else xs_[-1], h, pm, iref, net, 1)[1]
+            except NumericalError:
+                if not ts_:
+                    raise
+                break
+            ts_.append(grid[j + i])
+            xs_.append(xx1[-1])
+        return np.asarray(ts_), np.vstack(xs_)
+    return grid[j:j + B], xx
 
 
 def _violation(m, X, p, iref, net, mode, off) -> np.ndarray:
@@ -624,8 +662,8 @@ def limiter_record(m: Model, sc: Scenario, t, X, i_clear: int, M=None) -> dict:
         if M is None:
             Ms = modes_along(m, X[sl], p, iref, net)
         else:
-            Ms = M[sl].copy()   # at 0+ and t_c+: the limiters' state on the new network
-            Ms[0] = mode_of(m, X[sl.start], p, iref, net, Ms[0])
+            Ms = M[sl].copy()   # at 0+ and t_c+: found afresh on the new network, as the
+            Ms[0] = mode_of(m, X[sl.start], p, iref, net)     # integration does
         peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
         for j, k in enumerate(m.limited):
             active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
