@@ -130,7 +130,8 @@ class GFM:
     J: float
     D: float
     kind: str = "inverter"
-    mbase: float = 0.0          # machine rating S_n (MVA) actually used, machines only
+    mbase: float = 0.0          # rating S_n (MVA): a machine's, actually used; an inverter's
+    #                             if given (TOML S_n; then i_max_rated = i_max S_base / S_n)
     terminal: int = 0           # machines: the network bus behind x'_d (the generator's bus)
     xd_p: float = 0.0           # machines: x'_d (p.u. on S_n)
     mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above a MATPOWER
@@ -206,7 +207,8 @@ class Case:
             if key.strip().startswith("sg"):
                 _apply_machine_param(key, value, gfm, self.base.S_base, self.file, _source)
             else:
-                _apply_param(key, value, gfl, gfm, slack, self.file, _source)
+                _apply_param(key, value, gfl, gfm, slack, self.file, _source,
+                             self.base.S_base)
         new = replace(self, gfl=tuple(GFL(**g) for g in gfl), gfm=tuple(GFM(**g) for g in gfm),
                       slack=Slack(**slack))
         _validate_devices(new)
@@ -227,7 +229,8 @@ class Case:
 
 GFL_PARAMS = ("P", "Q", "KP", "KI")
 GFM_PARAMS = ("P", "U", "J", "D")
-LIMIT_PARAMS = ("i_max",)   # GFM inverters only; not in the model's p unless finite (C20)
+LIMIT_PARAMS = ("i_max", "i_max_rated")    # GFM inverters only (C20): p.u. on S_base, or
+#                             of the inverter's rated current S_n / S_base (needs S_n)
 _KEY = re.compile(r"^(gfl|gfm|sg)(\d*)\.(\w+)$|^slack\.U$")
 SG_PARAMS = ("H", "D")
 
@@ -262,7 +265,7 @@ def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
     return [(kind, i, attr) for i in range(count)]
 
 
-def _apply_param(key, value, gfl, gfm, slack, file, source):
+def _apply_param(key, value, gfl, gfm, slack, file, source, S_base=100.0):
     try:
         targets = parse_param_key(key, len(gfl), len(gfm))
     except ParameterError as exc:
@@ -280,10 +283,16 @@ def _apply_param(key, value, gfl, gfm, slack, file, source):
             slack["U"] = v
         elif kind == "gfl":
             gfl[i][attr] = v
-        elif attr == "i_max" and gfm[i]["kind"] == "machine":
+        elif attr.startswith("i_max") and gfm[i]["kind"] == "machine":
             if len(targets) == 1:
                 raise CaseError("a synchronous machine has no current limiter (i_max is for "
                                 "GFM inverters)", file=file, field=f"{source}.{key}", value=v)
+        elif attr == "i_max_rated":
+            if not gfm[i]["mbase"] > 0:
+                raise CaseError(f"{gfm[i]['name']} has no rating S_n (MVA) for i_max_rated; "
+                                f"give S_n in its [[gfm]] table, or i_max on S_base",
+                                file=file, field=f"{source}.{key}", value=v)
+            gfm[i]["i_max"] = v * gfm[i]["mbase"] / S_base
         else:
             gfm[i][attr] = v
 
@@ -586,7 +595,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     gfl_t = _array(doc, "gfl", file) + rep_gfl
     gfm_t = _array(doc, "gfm", file) + rep_gfm
     gfl = tuple(_read_gfl(t, k, file) for k, t in enumerate(gfl_t))
-    gfm = tuple(_read_gfm(t, k, file) for k, t in enumerate(gfm_t))
+    gfm = tuple(_read_gfm(t, k, file, S_base) for k, t in enumerate(gfm_t))
 
     variants = {}
     for vname, vt in (doc.get("variants") or {}).items():
@@ -650,7 +659,7 @@ CASE_KEYS = ("name", "description", "network", "default_variant")
 BASE_KEYS = ("S_base", "f", "omega_b")
 SLACK_KEYS = ("bus", "U", "kind")
 GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI")
-GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max")
+GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max", "i_max_rated", "S_n")
 VARIANT_KEYS = ("description", "params")
 FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
               "bus": ("type", "description", "bus", "z_f", "trip"),
@@ -722,7 +731,7 @@ def _read_gfl(t, k, file) -> GFL:
                KP=_num(t, "KP", file, f"{w}.KP"), KI=_num(t, "KI", file, f"{w}.KI"))
 
 
-def _read_gfm(t, k, file) -> GFM:
+def _read_gfm(t, k, file, S_base: float) -> GFM:
     w = f"gfm[{k}]"
     check_keys(t, GFM_KEYS, file, w)
     has_vsg = "J" in t or "D" in t
@@ -740,10 +749,22 @@ def _read_gfm(t, k, file) -> GFM:
         J, D = 1.0 / (kp * wc), 1.0 / kp     # 1/J = kp*wc, D/J = wc (paper Sec. II)
     else:
         J, D = _num(t, "J", file, f"{w}.J"), _num(t, "D", file, f"{w}.D")
+    S_n = _num(t, "S_n", file, f"{w}.S_n") if "S_n" in t else 0.0
+    if "S_n" in t and not S_n > 0:
+        raise CaseError("inverter rating S_n must be positive (MVA)", file=file,
+                        field=f"{w}.S_n", value=S_n)
     i_max = _num(t, "i_max", file, f"{w}.i_max") if "i_max" in t else math.inf
+    if "i_max_rated" in t:
+        if "i_max" in t:
+            raise CaseError("give i_max (p.u. on S_base) or i_max_rated (p.u. of the rated "
+                            "current), not both", file=file, field=w)
+        if not S_n:
+            raise CaseError("i_max_rated needs the inverter's rating S_n (MVA)", file=file,
+                            field=f"{w}.i_max_rated")
+        i_max = _num(t, "i_max_rated", file, f"{w}.i_max_rated") * S_n / S_base
     return GFM(name=str(t.get("name", f"GFM{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
                P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D,
-               i_max=i_max)
+               i_max=i_max, mbase=S_n)
 
 
 def _read_fault(name, t, file, network) -> Fault:

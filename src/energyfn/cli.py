@@ -571,6 +571,10 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                     ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
                               uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
+        from .simulate import peak_currents
+
+        peaks = peak_currents(model, sc, tr) if tr.status == "success" else {}
+        lim = tr.extra.get("limiter", {})
     except EnergyfnError as exc:
         _fail(exc)
         return
@@ -579,7 +583,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
                "t_end": float(tr.t[-1]), "V_tc": V_tc, "samples": int(tr.t.size),
-               "csv": out, "plot": plot_path}
+               "csv": out, "plot": plot_path, "peak_current": peaks,
+               "i_max": lim.get("i_max", {}), "limiter_active": lim.get("active", {})}
     if json_out:
         _emit_json(summary)
         return
@@ -588,6 +593,10 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                f"({tr.message}); V(t_c) = {vtc}; {tr.t.size} samples to "
                f"t = {tr.t[-1]:.3f} s" + (f"; CSV {out}" if out else "")
                + (f"; figure {plot_path}" if plot_path else ""))
+    for name, spans in summary["limiter_active"].items():
+        when = ", ".join(f"{a:.4g}-{b:.4g} s" for a, b in spans) or "never"
+        typer.echo(f"  {name}: current limit {summary['i_max'][name]:g} p.u. active {when}; "
+                   f"peak |i| = {peaks[name]:.4g} p.u.")
 
 
 def _sep(model):

@@ -106,6 +106,8 @@ class Model:
     # limits and mode flags close p; ``limiter`` gives (|i_ref| of those, |i_M| of every GFM)
     limited: tuple[int, ...] = ()
     limiter: ca.Function | None = None
+    f_idle: ca.Function | None = None   # f with no limiter acting (the unlimited equations,
+    #                                     a lighter graph): what the simulator integrates then
 
     @property
     def N(self) -> int:
@@ -196,6 +198,9 @@ class Model:
         out = []
         for kind, i, attr in parse_param_key(key, self.n, self.m):
             name = "slack.U" if kind == "slack" else f"{kind}{i + 1}.{attr}"
+            if attr == "i_max_rated":
+                raise ParameterError(f"{key!r}: the model's parameter is gfm.i_max (p.u. on "
+                                     f"S_base); i_max_rated is a case key (C20)")
             if attr == "i_max" and name not in self.param_names:
                 if len(key.split(".")[0]) > 3:      # numbered: that GFM has no limiter
                     raise ParameterError(f"{key!r}: {self.case.gfm[i].name} has no current "
@@ -317,7 +322,7 @@ def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=None):
                 uM=uM, cs_L=(cL, sL))
 
 
-LIMIT_ITERATIONS = 6         # fixed-point passes for GFM limiters acting at once (C20)
+LIMIT_ITERATIONS = 10         # fixed-point passes for GFM limiters acting at once (C20)
 
 
 def _driving_point(Yr, Yi, a):
@@ -454,6 +459,15 @@ EXPANDED_NAMES = ("g_L", "g_LL", "g_LM", "d_L", "d_LL", "d_LM", "D_L", "D_LM", "
                   "g_ML", "A", "B", "a", "b")
 
 
+def _xdot(ph, pp, wL, wM, w_frame, ob, coi):
+    """The state derivative (20) from the phasor quantities: PLL (10), VSG (13)."""
+    wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
+    wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
+    if coi:
+        return ca.vertcat(ob * (wL - w_frame), ob * (wM - w_frame), wL_dot, wM_dot)
+    return ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
+
+
 def build_model(case: Case) -> Model:
     """Build the CasADi model of ``case`` (any n >= 0 GFL and m >= 0 GFM, n + m >= 1)."""
     n, m = case.n, case.m
@@ -475,17 +489,15 @@ def build_model(case: Case) -> Model:
                              "define the frequency")
     w_frame = coi_frequency(wM, pp) if coi else None
     ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
-    limiter = None
+    limiter = f_idle = None
     if lim:
+        f_idle = ca.Function("f_idle", [x, p, iref, net],
+                             [_xdot(ph, pp, wL, wM, w_frame, ob, coi)], ["x", "p", "iref", "net"],
+                             ["xdot"])
         wf = 0 if w_frame is None else w_frame
         rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
         ph, lim_out = _current_limit(ph, x, p, lim, nt, m, rates)
-    wL_dot = pp["KI"] * ph["u_q"] + pp["KP"] * ph["du_q"]                 # eq. (10)
-    wM_dot = (pp["P_M"] - ph["P_M"] - pp["D"] * wM) / pp["J"]             # eq. (13)
-    if coi:
-        xdot = ca.vertcat(ob * (wL - w_frame), ob * (wM - w_frame), wL_dot, wM_dot)
-    else:
-        xdot = ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
+    xdot = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
 
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
@@ -544,7 +556,7 @@ def build_model(case: Case) -> Model:
                  param_names=_param_names(n, m, lim), p0=_p_from_case(case), network=network,
                  net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
                  outputs=outputs, expanded=expanded, sep_residual=sep_residual,
-                 eq_residual=eq_residual, limited=lim, limiter=limiter)
+                 eq_residual=eq_residual, limited=lim, limiter=limiter, f_idle=f_idle)
 
 
 def lru_memo(memo: dict, name: str, key, build, size: int = 64):

@@ -260,13 +260,22 @@ def case_info(c) -> dict:
             "machines": [_machine_row(c, g) for g in c.gfm if g.kind == "machine"],
             "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus} for d in c.gfl]
                         + [{"kind": "SG" if d.kind == "machine" else "GFM", "name": d.name,
-                            "bus": d.bus} for d in c.gfm]
+                            "bus": d.bus, **_limit_row(c, d)} for d in c.gfm]
                         + [{"kind": "slack", "name": "infinite bus", "bus": c.slack.bus}]),
             "parameters": params, "faults": faults,
             "variants": {k: {"description": v.description, "params": dict(v.params)}
                          for k, v in c.variants.items()},
             "contingency_lists": ["bus-faults (every bus)", "line-trips (fault-and-trip)"],
             "notes": list(c.notes)}
+
+
+def _limit_row(c, g) -> dict:
+    """A GFM inverter's current limit (C20): i_max on S_base (None: unlimited), rating."""
+    if g.kind == "machine":
+        return {}
+    return {"i_max": g.i_max if g.limited else None, "S_n": g.mbase or None,
+            "i_max_rated": g.i_max * c.base.S_base / g.mbase if g.limited and g.mbase
+            else None}
 
 
 def print_cases(rows) -> None:

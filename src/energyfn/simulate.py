@@ -265,10 +265,11 @@ class Simulator:
             self._dae = lru_memo(model.memo, "network_dae", key, lambda: _NetworkDAE(model), 8)
 
     # reduced ODE ------------------------------------------------------------------
-    def _reduced_integrator(self, K: int):
-        key = ("reduced", K)
+    def _reduced_integrator(self, K: int, idle: bool = False):
+        key = ("reduced", K, idle)
         if key not in self._cache:
             m = self.model
+            fn = m.f_idle if idle else m.f
             x = m.sym.x
             npar = 1 + m.p0.size + 2 * m.n + m.net0.size
             P = ca.MX.sym("P", npar)
@@ -276,7 +277,7 @@ class Simulator:
             # inlined, not a call node: IDAS's Jacobian is then the symbolic one (4 ms at
             # 200 inverters) instead of 400 AD sweeps through the call (250 ms); 10 s
             # simulation at 200 inverters 38 s -> see benchmarks/bench_scale.py
-            ode = P[0] * m.f.call([x, P[1:k1], P[k1:k2], P[k2:]], True, False)[0]
+            ode = P[0] * fn.call([x, P[1:k1], P[k1:k2], P[k2:]], True, False)[0]
             grid = np.linspace(0, 1, K + 1)[1:].tolist()
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
@@ -300,7 +301,8 @@ class Simulator:
         return self._integrate(x0, T, p, iref, net, K)
 
     def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
-        F = self._reduced_integrator(K)
+        m = self.model
+        F = self._reduced_integrator(K, bool(m.limited) and not np.any(p[m.sl_mode]))
         pv = np.concatenate([[T], p, iref, net])
         try:
             xf = np.asarray(F(x0=x0, p=pv)["xf"])
@@ -432,8 +434,9 @@ def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int, hint=None):
     return np.asarray(out_t), X
 
 
-LIMIT_BLOCK = 20            # grid points per integrator call with limiters: a wrong mode is
-#                             integrated for at most this many check steps
+LIMIT_BLOCK = 20            # grid points per integrator call while a limiter acts: a wrong
+#                             mode (singular where |r| -> 0) is integrated for at most this
+#                             many check steps; with every limiter idle, the whole call
 
 
 def _block(sim, t, x, grid, j, pm, iref, net):
@@ -444,7 +447,8 @@ def _block(sim, t, x, grid, j, pm, iref, net):
     if j and abs(t - grid[j - 1]) > 1e-12 or (j == 0 and t > 0):
         tt, xx = sim._integrate(x, grid[j] - t, pm, iref, net, 1)
         return np.array([grid[j]]), xx
-    B = min(LIMIT_BLOCK, grid.size - j)
+    idle = not np.any(pm[sim.model.sl_mode])        # the unlimited equations: never singular
+    B = grid.size - j if idle else min(LIMIT_BLOCK, grid.size - j)
     try:
         tt, xx = sim._integrate(x, B * h, pm, iref, net, B)
     except NumericalError:
@@ -670,8 +674,34 @@ def limiter_record(m: Model, sc: Scenario, t, X, i_clear: int, M=None) -> dict:
     I_L = np.hypot(iref[:m.n], iref[m.n:])
     out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
     out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    for name, spans in active.items():        # one interval across t_c when it goes on
+        merged: list[list[float]] = []
+        for a, b in spans:
+            if merged and a <= merged[-1][1] + 1e-12:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        active[name] = merged
     return {"peak_current": out, "active": active,
             "i_max": {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}}
+
+
+def peak_currents(m: Model, sc: Scenario, tr: Trajectory) -> dict[str, float]:
+    """Peak |i| per inverter over a run (p.u. on S_base): a GFL's is its fixed reference
+    (C3); a GFM's from the network, fault-on samples on the fault-on network."""
+    if m.limited and "limiter" in tr.extra:
+        return dict(tr.extra["limiter"]["peak_current"])
+    iref = sc.sep_pre.iref
+    peak = np.zeros(m.m)
+    for sl, p, net in ((slice(0, tr.i_clear + 1), sc.p_fault, sc.net_fault),
+                       (slice(tr.i_clear, tr.t.size), sc.p_post, sc.net_post)):
+        if m.m and sl.stop - sl.start > 0:
+            out = m.many(m.outputs, tr.x[sl], p, iref, net)
+            peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
+    I_L = np.hypot(iref[:m.n], iref[m.n:])
+    res = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
+    res.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    return res
 
 
 def _intervals(t, on) -> list[list[float]]:

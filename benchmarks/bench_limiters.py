@@ -1,0 +1,92 @@
+"""CCTs with and without GFM current limiters (docs/method.md C20), side by side.
+
+Each GFM inverter is rated at its operating current over 0.9 (as a machine's S_n is raised
+to |S_g| / 0.9), so ``i_max = k`` here means k times that rated current, on the system base
+i_max = k |i_SEP| / 0.9. Per case, fault and k: the CCT by simulation (bisection to 1 ms,
+the reference) and the default verdict's confirmed CCT (pebs + certified post-fault
+simulation, the largest t_c it proves), the peak GFM current at the simulated CCT, and the
+wall time of both. Usage::
+
+    python benchmarks/bench_limiters.py [--cases ieee14_mixed:case1,ieee39_mixed] [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+import energyfn
+from energyfn.cct import critical_clearing_time
+from energyfn.equilibria import find_sep
+from energyfn.simulate import Simulator, peak_currents, scenario
+
+FAULTS = {"ieee14_mixed": ("bus4_fault", "ug_sag", "fault4_trip4-5"),
+          "ieee39_mixed": ("bus16_fault", "ug_sag", "bus26_trip_26_29")}
+LEVELS = (None, 1.5, 1.4, 1.3, 1.2, 1.1)
+
+
+def rated_currents(case) -> np.ndarray:
+    """|i| of every GFM inverter at the unlimited pre-fault SEP, over 0.9."""
+    m = energyfn.build_model(case)
+    sep = find_sep(m)
+    out = m.outputs(sep.x, sep.p, sep.iref, sep.net)
+    return np.hypot(np.asarray(out[4]).ravel(), np.asarray(out[5]).ravel()) / 0.9
+
+
+def row(case, fault: str, k: float | None, rated: np.ndarray) -> dict:
+    inv = [i for i, g in enumerate(case.gfm) if g.kind == "inverter"]
+    c = case if k is None else case.with_params(
+        {f"gfm{i + 1}.i_max": float(k * rated[i]) for i in inv})
+    t0 = time.perf_counter()
+    model = energyfn.build_model(c)
+    sim = Simulator(model)
+    r = critical_clearing_time(model, fault, "both", sim=sim)
+    wall = time.perf_counter() - t0
+    peak = None
+    if r.cct_simulation is not None:
+        sc = scenario(model, fault)
+        tr = sim.run(sc, r.cct_simulation, 10.0, with_energy=False)
+        pk = peak_currents(model, sc, tr)
+        peak = {case.gfm[i].name: round(float(pk[case.gfm[i].name] / rated[i]), 3)
+                for i in inv}
+    return {"fault": fault, "i_max_rated": k, "cct_simulation": r.cct_simulation,
+            "cct_confirmed": r.cct_confirmed, "cct_energy": r.cct_energy,
+            "peak_over_rated_at_cct": peak, "wall_s": round(wall, 2)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="ieee14_mixed:case1,ieee39_mixed")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    out = {}
+    for spec in a.cases.split(","):
+        name, _, variant = spec.partition(":")
+        case = energyfn.load_case(name)
+        case = case.variant(variant) if variant else case
+        rated = rated_currents(case)
+        rows = []
+        print(f"\n{spec}: rated current (system p.u.) "
+              + ", ".join(f"{case.gfm[i].name} {rated[i]:.3f}"
+                          for i in range(len(case.gfm)) if case.gfm[i].kind == "inverter"))
+        print(f"{'fault':18} {'i_max':>6} {'CCT sim':>9} {'CCT conf':>9} {'peak/rated':>22} "
+              f"{'wall s':>7}")
+        for fault in FAULTS[name]:
+            for k in LEVELS:
+                r = row(case, fault, k, rated)
+                rows.append(r)
+                fmt = lambda v: "-" if v is None else f"{v:.4f}"   # noqa: E731
+                print(f"{fault:18} {'none' if k is None else k:>6} {fmt(r['cct_simulation']):>9}"
+                      f" {fmt(r['cct_confirmed']):>9} {str(r['peak_over_rated_at_cct']):>22} "
+                      f"{r['wall_s']:>7}", flush=True)
+        out[spec] = {"rated": rated.tolist(), "rows": rows}
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
