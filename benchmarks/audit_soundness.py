@@ -59,10 +59,11 @@ KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncerti
 _W: dict = {}
 
 
-def _worker_model(case_name):
+def _worker_model(case_name, i_max=None):
     import energyfn
 
-    if case_name not in _W:
+    key = (case_name, i_max)
+    if key not in _W:
         if case_name == "case39_machines":
             import tempfile
             from pathlib import Path
@@ -75,15 +76,31 @@ def _worker_model(case_name):
             case = energyfn.load_case(p)
         else:
             case = energyfn.load_case(case_name)
-        _W[case_name] = energyfn.build_model(case)
-    return _W[case_name]
+        if i_max is not None:
+            case = with_limits(case, i_max)
+        _W[key] = energyfn.build_model(case)
+    return _W[key]
 
 
-def draw(case_name: str, k: int, seed: int):
+def with_limits(case, k: float):
+    """Every GFM inverter limited to k times its rated current, rated at its operating current
+    over 0.9 (docs/method.md C20; as benchmarks/bench_limiters.py)."""
+    import energyfn
+    from energyfn.equilibria import find_sep
+
+    m = energyfn.build_model(case)
+    sep = find_sep(m)
+    out = m.outputs(sep.x, sep.p, sep.iref, sep.net)
+    rated = np.hypot(np.asarray(out[4]).ravel(), np.asarray(out[5]).ravel()) / 0.9
+    return case.with_params({f"gfm{i + 1}.i_max": float(k * rated[i])
+                             for i, g in enumerate(case.gfm) if g.kind == "inverter"})
+
+
+def draw(case_name: str, k: int, seed: int, i_max=None):
     """Scenario k of a case: (overrides, load scale, fault) from its own random stream."""
     from energyfn.faults import BusFault, SlackVoltageSag
 
-    model = _worker_model(case_name)
+    model = _worker_model(case_name, i_max)
     rng = np.random.default_rng([seed, k, CASE_IDS[case_name]])
     n, m = model.n, model.m
     over = {}
@@ -113,7 +130,7 @@ def draw(case_name: str, k: int, seed: int):
 
 
 def run_scenario(args):
-    case_name, k, seed, kinds = args
+    case_name, k, seed, kinds, i_max = args
     from energyfn.energy import energy_function
     from energyfn.errors import EnergyfnError
     from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
@@ -121,8 +138,8 @@ def run_scenario(args):
     from energyfn.verdict import analyse_fault, confirm, local_certificate
 
     warnings.simplefilter("ignore")
-    base = _worker_model(case_name)
-    over, load, fault = draw(case_name, k, seed)
+    base = _worker_model(case_name, i_max)
+    over, load, fault = draw(case_name, k, seed, i_max)
     net = base.case.network
     case = replace(base.case, network=replace(net, Pd=net.Pd * load, Qd=net.Qd * load))
     t0 = time.perf_counter()
@@ -159,7 +176,7 @@ def run_scenario(args):
         out["cct_energy"][lab] = fa.cct_energy if fa.certified else None
         if crit in ("cuep", "pebs"):
             dv = []
-            for tc, ev in zip(tcs, out["verdicts"][crit]):
+            for tc, ev in zip(tcs, out["verdicts"][lab]):
                 if ev == "unstable":            # as assess(confirm_mode="auto")
                     dv.append(ev)
                     continue
@@ -222,7 +239,9 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
     rtol 1e-10 before it counts."""
     from energyfn.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
 
-    net = Simulator(model, "network")
+    # with current limiters there is no DAE (C20): a run 100x tighter instead
+    net = Simulator(model, "network") if not model.limited else \
+        Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
     checked, disagree = 0, []
     for tc, v in zip(tcs, verdicts):
         if v != "stable":
@@ -232,7 +251,8 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
         if o is Outcome.sustained_oscillation:          # still decaying: follow it further
             o = net.run(sc, tc, default_horizon(sc), with_energy=False).outcome
         if o not in STABLE_OUTCOMES and cct is not None and abs(tc - cct) <= 0.01 * cct:
-            fine = Simulator(model, "network", options=SimOptions(rtol=1e-10, atol=1e-12))
+            fine = Simulator(model, "network" if not model.limited else "reduced",
+                             options=SimOptions(rtol=1e-10, atol=1e-12))
             o = fine.run(sc, tc, max(60.0, default_horizon(sc)), with_energy=False).outcome
         if o not in STABLE_OUTCOMES:
             disagree.append({"t_c": tc, "cct": cct, "fault": fault.describe(), "outcome": o.value})
@@ -283,13 +303,16 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=20261213)
     ap.add_argument("--energy", default="paper,tef",
                     help="energy functions, comma list (paper, tef)")
+    ap.add_argument("--i-max", type=float, default=None,
+                    help="limit every GFM inverter to this many times its rated current "
+                         "(docs/method.md C20)")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.energy.split(",") if k)
     a.kinds = kinds
     plan = []
     for item in a.scenarios.split(","):
         key, cnt = item.split("=")
-        plan += [(CASES[key], k, a.seed, kinds) for k in range(int(cnt))]
+        plan += [(CASES[key], k, a.seed, kinds, a.i_max) for k in range(int(cnt))]
     t0 = time.perf_counter()
     if a.workers > 1:
         import multiprocessing as mp
