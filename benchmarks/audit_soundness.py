@@ -380,7 +380,7 @@ def report(results, wall, a):
     dis = [d for i in ind for d in i["disagree"]]
     which = sorted({i.get("verdict", "pebs+confirm") for i in ind})
     print(f"\nindependent re-check of every default-stable point ({', '.join(which)}) by the "
-          f"full-network DAE: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
+          f"{'reduced ODE 100x tighter (limiters)' if a.i_max else 'full-network DAE'}: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
           f"disagreements")
     for d in dis:
         print(f"  {d['fault']} t_c={d['t_c']:.4f} (CCT {d['cct']}) -> {d['outcome']}")

@@ -378,6 +378,7 @@ class Simulator:
 
 MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
 LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
+LOCATE_CURRENT = 1e-9       # p.u.: or a point this close past the switching surface
 LIMIT_CHECK_STEP = 0.005    # s: with limiters, the mode is checked at least this often (more
 #                             output points than asked for: two switches closer than this
 #                             may be missed, the first of one found by the Hermite scan)
@@ -503,7 +504,7 @@ def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
             lo, vlo = guess, vm
     side = 0
     for _ in range(200):
-        if hi - lo <= LOCATE_TOL or abs(vhi) <= 1e-11:
+        if hi - lo <= LOCATE_TOL or abs(vhi) <= LOCATE_CURRENT:
             break
         tm = hi - vhi * (hi - lo) / (vhi - vlo) if vhi != vlo else 0.5 * (lo + hi)
         tm = min(max(tm, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
