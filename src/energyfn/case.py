@@ -270,6 +270,8 @@ def _apply_param(key, value, gfl, gfm, slack, file, source, S_base=100.0):
         targets = parse_param_key(key, len(gfl), len(gfm))
     except ParameterError as exc:
         raise CaseError(str(exc), file=file, field=source, value=key) from None
+    if len(targets) > 1 and targets[0][2].startswith("i_max"):    # over the inverters only
+        targets = [t for t in targets if gfm[t[1]]["kind"] == "inverter"]
     if isinstance(value, (list, tuple)):
         vals = list(value)
         if len(vals) != len(targets):

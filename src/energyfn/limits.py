@@ -55,7 +55,7 @@ def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
     X = np.atleast_2d(X)
     M = np.zeros((X.shape[0], len(model.limited)), bool) if hint is None else \
         np.array(np.broadcast_to(np.asarray(hint, bool), (X.shape[0], len(model.limited))))
-    seen = []
+    seen: list = []
     for _ in range(2 ** min(len(model.limited), 6) + 2):
         new = wrong_side(model, X, p, iref, net, M) <= SURFACE_TOL
         new = np.where(M, new, ~new)
@@ -63,10 +63,14 @@ def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
             return M
         seen.append(M)
         M = new
-        cyc = [k for k, s_ in enumerate(seen) if np.array_equal(s_, M)]
-        if cyc:     # the limiters switch each other: limit every one in the cycle (the
-            return np.logical_or.reduce(seen[cyc[0]:])      # currents stay <= i_max)
-    raise NumericalError("no current-limiter mode found at some state (docs/method.md C20)")
+        if any(np.array_equal(s_, M) for s_ in seen):
+            break
+    # the limiters switch each other (limiting one makes another's reference fall below
+    # its release, idling it pushes the other over i_max): the quasi-static limiter model
+    # has no solution here. Seen only far past the CCT (an angle several poles round
+    # during the fault); the run ends "integration failed", never counted stable
+    raise NumericalError("no consistent current-limiter mode: the limiters of several GFMs "
+                         "switch each other here (docs/method.md C20)")
 
 
 def wrong_side(model: Model, X, p, iref, net, mode) -> np.ndarray:

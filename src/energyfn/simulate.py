@@ -282,7 +282,10 @@ class Simulator:
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
-                 "max_num_steps": self.opt.max_num_steps,
+                 # a limiting mode is integrated in blocks of <= 0.1 s: past this many
+                 # steps it is a wrong (singular) mode, walked instead (_block)
+                 "max_num_steps": self.opt.max_num_steps if idle or not m.limited else
+                 min(self.opt.max_num_steps, LIMITED_MAX_STEPS),
                  "linear_solver": self.opt.linear_solver,
                  "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
@@ -410,10 +413,11 @@ def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int, hint=None):
         out_t.extend(tt[:q])
         out_x.extend(xx[:q])
         out_m.extend([mode] * q)
-        j += q
         if not bad.size:
             t, x = float(tt[-1]), xx[-1]
+            j = int(np.searchsorted(grid, t + 1e-12))
             continue
+        j = int(np.searchsorted(grid, float(tt[q - 1]) + 1e-12)) if q else j
         ta, xa = (float(tt[q - 1]), xx[q - 1]) if q > 0 else (t, x)
         t, x, flip = _locate(sim, ta, xa, float(tt[q]), xx[q], pm, p, iref, net, mode, off)
         mode = mode_of(m, x, p, iref, net, mode ^ flip)     # consistent after the switch
@@ -435,6 +439,8 @@ def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int, hint=None):
     return np.asarray(out_t), X
 
 
+LIMITED_MAX_STEPS = 3000    # IDAS steps per call in a limiting mode (a healthy 0.1 s block
+#                             takes < 1,000 at rtol 1e-10)
 LIMIT_BLOCK = 20            # grid points per integrator call while a limiter acts: a wrong
 #                             mode (singular where |r| -> 0) is integrated for at most this
 #                             many check steps; with every limiter idle, the whole call
@@ -443,30 +449,31 @@ LIMIT_BLOCK = 20            # grid points per integrator call while a limiter ac
 def _block(sim, t, x, grid, j, pm, iref, net):
     """From (t, x) up to LIMIT_BLOCK grid points from grid[j] on, in one mode; from a switch
     (t between grid points) to the next grid point only. An integration failure (a wrong
-    mode can be singular) retries point by point, so the check finds where it went wrong."""
+    mode can be singular: a limiter past its release, |r| -> 0) walks the same stretch in
+    steps of 1/16 of the grid spacing instead, up to the first failing step, so the check
+    finds where the mode went wrong."""
     h = grid[0]
     if j and abs(t - grid[j - 1]) > 1e-12 or (j == 0 and t > 0):
-        tt, xx = sim._integrate(x, grid[j] - t, pm, iref, net, 1)
-        return np.array([grid[j]]), xx
-    idle = not np.any(pm[sim.model.sl_mode])        # the unlimited equations: never singular
-    B = grid.size - j if idle else min(LIMIT_BLOCK, grid.size - j)
+        ends = grid[j:j + 1]
+    else:
+        idle = not np.any(pm[sim.model.sl_mode])    # the unlimited equations: never singular
+        ends = grid[j:j + (grid.size - j if idle else min(LIMIT_BLOCK, grid.size - j))]
     try:
-        tt, xx = sim._integrate(x, B * h, pm, iref, net, B)
+        return ends, sim._integrate(x, ends[-1] - t, pm, iref, net, ends.size)[1]
     except NumericalError:
-        if B == 1:
-            raise
-        ts_, xs_ = [], []
-        for i in range(B):
+        steps = np.linspace(t, ends[-1], 16 * ends.size + 1)[1:]
+        ts_, xs_, xc, tc = [], [], x, t
+        for tn in steps:
             try:
-                xx1 = sim._integrate(x if i == 0 else xs_[-1], h, pm, iref, net, 1)[1]
+                xc = sim._integrate(xc, tn - tc, pm, iref, net, 1)[1][-1]
             except NumericalError:
                 if not ts_:
                     raise
                 break
-            ts_.append(grid[j + i])
-            xs_.append(xx1[-1])
+            tc = tn
+            ts_.append(tn)
+            xs_.append(xc)
         return np.asarray(ts_), np.vstack(xs_)
-    return grid[j:j + B], xx
 
 
 def _violation(m, X, p, iref, net, mode, off) -> np.ndarray:
