@@ -21,7 +21,8 @@ import numpy as np
 import energyfn
 from energyfn.cct import critical_clearing_time
 from energyfn.equilibria import find_sep
-from energyfn.simulate import Simulator, peak_currents, scenario
+from energyfn.limits import peak_currents
+from energyfn.simulate import Simulator, scenario
 
 FAULTS = {"ieee14_mixed": ("bus4_fault", "ug_sag", "fault4_trip4-5"),
           "ieee39_mixed": ("bus16_fault", "ug_sag", "bus26_trip_26_29")}

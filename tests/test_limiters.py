@@ -15,7 +15,8 @@ from energyfn.cct import cct_simulation
 from energyfn.certificate import idle_certificate, local_certificate
 from energyfn.limits import reference_margin, with_mode
 from energyfn.network import build_ybus
-from energyfn.simulate import SimOptions, Simulator, peak_currents, scenario
+from energyfn.limits import peak_currents
+from energyfn.simulate import SimOptions, Simulator, scenario
 from helpers import write_smib
 
 

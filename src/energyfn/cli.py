@@ -571,7 +571,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                     ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
                               uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
-        from .simulate import peak_currents
+        from .limits import peak_currents
 
         peaks = peak_currents(model, sc, tr) if tr.status == "success" else {}
         lim = tr.extra.get("limiter", {})

@@ -162,5 +162,81 @@ def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
     return float(min(c, (1.0 - 1e-9) * float(np.min(cap))))
 
 
-__all__ = ["has_limiters", "reference_margin", "mode_of", "with_mode", "modes_along",
+# --------------------------------------------------------------------------------------
+# what a run did: peak currents, limiter intervals
+# --------------------------------------------------------------------------------------
+def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
+    """Peak current per inverter and the intervals each GFM limiter was active (C20):
+    fault-on samples with the fault-on network, post-fault ones with the post-fault one;
+    ``M``: the integration's limiter mode per sample (None: found again from the states)."""
+    segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
+            (slice(i_clear, t.size), sc.p_post, sc.net_post))
+    iref = sc.sep_pre.iref
+    peak = np.zeros(m.m)
+    active = {m.case.gfm[k].name: [] for k in m.limited}
+    for seg, (sl, p, net) in enumerate(segs):
+        if sl.stop - sl.start <= 0:
+            continue
+        if M is None:
+            Ms = modes_along(m, X[sl], p, iref, net)
+        else:
+            Ms = M[sl].copy()   # at 0+ and t_c+: found afresh on the new network, as the
+            Ms[0] = mode_of(m, X[sl.start], p, iref, net)     # integration does
+        peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
+        for j, k in enumerate(m.limited):
+            active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
+    I_L = np.hypot(iref[:m.n], iref[m.n:])
+    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
+    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    for name, spans in active.items():        # one interval across t_c when it goes on
+        merged: list[list[float]] = []
+        for a, b in spans:
+            if merged and a <= merged[-1][1] + 1e-12:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        active[name] = merged
+    return {"peak_current": out, "active": active,
+            "i_max": {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}}
+
+
+def peak_currents(m: Model, sc, tr) -> dict[str, float]:
+    """Peak |i| per inverter over a run (p.u. on S_base): a GFL's is its fixed reference
+    (C3); a GFM's from the network, fault-on samples on the fault-on network."""
+    if m.limited and "limiter" in tr.extra:
+        return dict(tr.extra["limiter"]["peak_current"])
+    iref = sc.sep_pre.iref
+    peak = np.zeros(m.m)
+    for sl, p, net in ((slice(0, tr.i_clear + 1), sc.p_fault, sc.net_fault),
+                       (slice(tr.i_clear, tr.t.size), sc.p_post, sc.net_post)):
+        if m.m and sl.stop - sl.start > 0:
+            out = m.many(m.outputs, tr.x[sl], p, iref, net)
+            peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
+    I_L = np.hypot(iref[:m.n], iref[m.n:])
+    res = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
+    res.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    return res
+
+
+def _intervals(t, on) -> list[list[float]]:
+    """Maximal runs of a limiter's mode ``on`` as [t_on, t_off]: a mode changes only at a
+    located switch, whose sample carries the new mode, so t_off is the first sample after."""
+    out = []
+    k = 0
+    while k < t.size:
+        if not on[k]:
+            k += 1
+            continue
+        a = k
+        while k < t.size and on[k]:
+            k += 1
+        t1 = t[k] if k < t.size else t[k - 1]
+        if out and t[a] <= out[-1][1] + 1e-12:
+            out[-1][1] = float(t1)
+        else:
+            out.append([float(t[a]), float(t1)])
+    return out
+
+
+__all__ = ["limiter_record", "peak_currents", "has_limiters", "reference_margin", "mode_of", "with_mode", "modes_along",
            "rhs_along", "gfm_currents", "check_operating_point", "idle_level"]

@@ -28,10 +28,10 @@ from .energy import EnergyFunction, energy_function
 from .equilibria import Equilibrium, find_sep, solve_equilibrium
 from .errors import ConvergenceError, NumericalError, ParameterError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
-from .limits import MODE_TOL, check_operating_point, gfm_currents, mode_of, modes_along, \
-    reference_margin, with_mode, wrong_side, RELEASE_BAND
+from .limits import check_operating_point, limiter_record
 from .model import Model, lru_memo
 from .network import fault_by_name, build_ybus, post_fault_fault, reduce
+from .switching import switched
 
 
 class Outcome(str, Enum):
@@ -50,6 +50,8 @@ EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this ma
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
 TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
 LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl")
+LIMITED_MAX_STEPS = 3000    # IDAS steps per call in a limiting mode (C20; a healthy 0.1 s
+#                             block takes < 1,000 at rtol 1e-10)
 SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU from this many
 #                             devices, CasADi's sparse QR below (benchmarks/bench_linsolve.py,
 #                             warm 10 s run: equal up to 18 states; 0.07 vs 0.11 s at 106,
@@ -283,7 +285,7 @@ class Simulator:
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
                  # a limiting mode is integrated in blocks of <= 0.1 s: past this many
-                 # steps it is a wrong (singular) mode, walked instead (_block)
+                 # steps it is a wrong (singular) mode, walked instead (switching._block)
                  "max_num_steps": self.opt.max_num_steps if idle or not m.limited else
                  min(self.opt.max_num_steps, LIMITED_MAX_STEPS),
                  "linear_solver": self.opt.linear_solver,
@@ -300,7 +302,7 @@ class Simulator:
         ``mode``: the limiters' mode at x0 (None: the one the last call ended in, if it
         ended at x0, else found from the state)."""
         if self.model.limited:
-            return _switched(self, x0, T, p, iref, net, K, mode)
+            return switched(self, x0, T, p, iref, net, K, mode)
         return self._integrate(x0, T, p, iref, net, K)
 
     def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
@@ -377,172 +379,6 @@ class Simulator:
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "reduced", settled_early=settled, t_end=t_end)
-
-
-MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
-LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
-LOCATE_CURRENT = 1e-9       # p.u.: or a point this close past the switching surface
-LIMIT_CHECK_STEP = 0.005    # s: with limiters, the mode is checked at least this often (more
-#                             output points than asked for: two switches closer than this
-#                             may be missed, the first of one found by the Hermite scan)
-
-
-def _switched(sim: "Simulator", x0, T: float, p, iref, net, K: int, hint=None):
-    """:meth:`Simulator.integrate` with current limiters: the segment in the mode of its
-    start, checked at every output; at the first sample in the wrong mode the crossing of
-    g = |i_ref| - i_max is located (Illinois, re-integrating from the last good sample),
-    the mode flipped there, and the rest integrated output point by output point. Outputs:
-    the grid refined to LIMIT_CHECK_STEP (it contains the K points asked for) and the
-    switching instants."""
-    m = sim.model
-    K *= max(1, int(np.ceil(T / (K * LIMIT_CHECK_STEP))))   # checked every <= 5 ms
-    grid = T * np.arange(1, K + 1) / K
-    t, x = 0.0, np.asarray(x0, float)
-    last = sim._last_mode
-    if hint is None and last is not None and last[0] == x.tobytes():
-        hint = last[1]
-    mode = mode_of(m, x, p, iref, net, hint)
-    off = _offset(m, x, p, iref, net, mode)
-    out_t, out_x, out_m, j, switches = [], [], [], 0, 0
-    while j < K:
-        pm = with_mode(m, p, mode)
-        tt, xx = _block(sim, t, x, grid, j, pm, iref, net)
-        v = _violation(m, xx, p, iref, net, mode, off)
-        bad = np.flatnonzero(v > MODE_TOL)
-        q = int(bad[0]) if bad.size else tt.size
-        out_t.extend(tt[:q])
-        out_x.extend(xx[:q])
-        out_m.extend([mode] * q)
-        if not bad.size:
-            t, x = float(tt[-1]), xx[-1]
-            j = int(np.searchsorted(grid, t + 1e-12))
-            continue
-        j = int(np.searchsorted(grid, float(tt[q - 1]) + 1e-12)) if q else j
-        ta, xa = (float(tt[q - 1]), xx[q - 1]) if q > 0 else (t, x)
-        t, x, flip = _locate(sim, ta, xa, float(tt[q]), xx[q], pm, p, iref, net, mode, off)
-        mode = mode_of(m, x, p, iref, net, mode ^ flip)     # consistent after the switch
-        off = _offset(m, x, p, iref, net, mode)
-        switches += 1
-        if switches > MAX_SWITCHES:
-            raise NumericalError(f"more than {MAX_SWITCHES} current-limiter switches in "
-                                 f"{T:g} s: the limiter chatters (docs/method.md C20)")
-        if t >= grid[j] - 1e-12:           # the switch falls on the grid point itself
-            t = float(grid[j])
-            j += 1
-        out_t.append(t)
-        out_x.append(x)
-        out_m.append(mode)
-    X = np.vstack(out_x)
-    sim._last_mode = (X[-1].tobytes(), out_m[-1])
-    if sim.mode_log is not None:
-        sim.mode_log.extend(out_m)
-    return np.asarray(out_t), X
-
-
-LIMITED_MAX_STEPS = 3000    # IDAS steps per call in a limiting mode (a healthy 0.1 s block
-#                             takes < 1,000 at rtol 1e-10)
-LIMIT_BLOCK = 20            # grid points per integrator call while a limiter acts: a wrong
-#                             mode (singular where |r| -> 0) is integrated for at most this
-#                             many check steps; with every limiter idle, the whole call
-
-
-def _block(sim, t, x, grid, j, pm, iref, net):
-    """From (t, x) up to LIMIT_BLOCK grid points from grid[j] on, in one mode; from a switch
-    (t between grid points) to the next grid point only. An integration failure (a wrong
-    mode can be singular: a limiter past its release, |r| -> 0) walks the same stretch in
-    steps of 1/16 of the grid spacing instead, up to the first failing step, so the check
-    finds where the mode went wrong."""
-    h = grid[0]
-    if j and abs(t - grid[j - 1]) > 1e-12 or (j == 0 and t > 0):
-        ends = grid[j:j + 1]
-    else:
-        idle = not np.any(pm[sim.model.sl_mode])    # the unlimited equations: never singular
-        ends = grid[j:j + (grid.size - j if idle else min(LIMIT_BLOCK, grid.size - j))]
-    try:
-        return ends, sim._integrate(x, ends[-1] - t, pm, iref, net, ends.size)[1]
-    except NumericalError:
-        steps = np.linspace(t, ends[-1], 16 * ends.size + 1)[1:]
-        ts_, xs_, xc, tc = [], [], x, t
-        for tn in steps:
-            try:
-                xc = sim._integrate(xc, tn - tc, pm, iref, net, 1)[1][-1]
-            except NumericalError:
-                if not ts_:
-                    raise
-                break
-            tc = tn
-            ts_.append(tn)
-            xs_.append(xc)
-        return np.asarray(ts_), np.vstack(xs_)
-
-
-def _violation(m, X, p, iref, net, mode, off) -> np.ndarray:
-    """Per row, how far the state is past a switch out of ``mode`` (max over the limiters of
-    :func:`wrong_side` less ``off``); > 0: the mode is wrong there."""
-    return np.max(wrong_side(m, X, p, iref, net, mode) - off, axis=1)
-
-
-def _offset(m, x, p, iref, net, mode) -> np.ndarray:
-    """0, or where the piece starts past a switch (limiters that switch each other, where
-    every one in the cycle limits: limits.modes_along) the amount it is past, plus the
-    release band: such a limiter then switches only once it has moved a band further."""
-    w = wrong_side(m, x, p, iref, net, mode)[0]
-    return np.where(w > MODE_TOL, w + RELEASE_BAND * m.p0[m.sl_limit], 0.0)
-
-
-def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
-    """The switching instant in (ta, tb]: (t*, x(t*), components that switch). A first guess
-    from the cubic Hermite interpolant of the two samples (64 points), then Illinois steps,
-    each integrating exactly from the good sample xa."""
-    m = sim.model
-
-    def at(t):
-        x = sim._integrate(xa, t - ta, pm, iref, net, 1)[1][-1] if t > ta else xa
-        return x, float(_violation(m, x, p, iref, net, mode, off)[0])
-
-    lo, hi, vlo = ta, tb, float(_violation(m, xa, p, iref, net, mode, off)[0])
-    xhi, vhi = xb, float(_violation(m, xb, p, iref, net, mode, off)[0])
-    guess = _hermite_guess(m, ta, xa, tb, xb, pm, p, iref, net, mode, off)
-    if guess is not None and lo < guess < hi:
-        xm, vm = at(guess)
-        if vm > MODE_TOL * 1e-3:
-            hi, xhi, vhi = guess, xm, vm
-        else:
-            lo, vlo = guess, vm
-    side = 0
-    for _ in range(200):
-        if hi - lo <= LOCATE_TOL or abs(vhi) <= LOCATE_CURRENT:
-            break
-        tm = hi - vhi * (hi - lo) / (vhi - vlo) if vhi != vlo else 0.5 * (lo + hi)
-        tm = min(max(tm, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
-        xm, vm = at(tm)
-        if vm > MODE_TOL * 1e-3:
-            hi, xhi, vhi = tm, xm, vm
-            vlo = vlo * 0.5 if side == -1 else vlo
-            side = -1
-        else:
-            lo, vlo = tm, vm
-            vhi = vhi * 0.5 if side == 1 else vhi
-            side = 1
-    flip = wrong_side(m, xhi, p, iref, net, mode)[0] - off > -1e-9
-    return hi, xhi, flip
-
-
-def _hermite_guess(m, ta, xa, tb, xb, pm, p, iref, net, mode, off) -> float | None:
-    """Where the cubic Hermite interpolant of (xa, f(xa)), (xb, f(xb)) first crosses the
-    switching surface (linear between 64 points), or None."""
-    h = tb - ta
-    fa, fb = (np.asarray(m.f(x, pm, iref, net)).ravel() * h for x in (xa, xb))
-    s = np.linspace(0.0, 1.0, 65)[:, None]
-    X = ((2 * s**3 - 3 * s**2 + 1) * xa + (s**3 - 2 * s**2 + s) * fa
-         + (-2 * s**3 + 3 * s**2) * xb + (s**3 - s**2) * fb)
-    v = _violation(m, X, p, iref, net, mode, off)
-    k = np.flatnonzero(v > 0)
-    if not k.size or k[0] == 0:
-        return None
-    k = int(k[0])
-    w = v[k - 1] / (v[k - 1] - v[k])
-    return float(ta + h * (s[k - 1, 0] + w * (s[k, 0] - s[k - 1, 0])))
 
 
 def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
@@ -657,79 +493,6 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
                       V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
                       extra=extra or {})
-
-
-def limiter_record(m: Model, sc: Scenario, t, X, i_clear: int, M=None) -> dict:
-    """Peak current per inverter and the intervals each GFM limiter was active (C20):
-    fault-on samples with the fault-on network, post-fault ones with the post-fault one;
-    ``M``: the integration's limiter mode per sample (None: found again from the states)."""
-    segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
-            (slice(i_clear, t.size), sc.p_post, sc.net_post))
-    iref = sc.sep_pre.iref
-    peak = np.zeros(m.m)
-    active = {m.case.gfm[k].name: [] for k in m.limited}
-    for seg, (sl, p, net) in enumerate(segs):
-        if sl.stop - sl.start <= 0:
-            continue
-        if M is None:
-            Ms = modes_along(m, X[sl], p, iref, net)
-        else:
-            Ms = M[sl].copy()   # at 0+ and t_c+: found afresh on the new network, as the
-            Ms[0] = mode_of(m, X[sl.start], p, iref, net)     # integration does
-        peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
-        for j, k in enumerate(m.limited):
-            active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
-    I_L = np.hypot(iref[:m.n], iref[m.n:])
-    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
-    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
-    for name, spans in active.items():        # one interval across t_c when it goes on
-        merged: list[list[float]] = []
-        for a, b in spans:
-            if merged and a <= merged[-1][1] + 1e-12:
-                merged[-1][1] = max(merged[-1][1], b)
-            else:
-                merged.append([a, b])
-        active[name] = merged
-    return {"peak_current": out, "active": active,
-            "i_max": {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}}
-
-
-def peak_currents(m: Model, sc: Scenario, tr: Trajectory) -> dict[str, float]:
-    """Peak |i| per inverter over a run (p.u. on S_base): a GFL's is its fixed reference
-    (C3); a GFM's from the network, fault-on samples on the fault-on network."""
-    if m.limited and "limiter" in tr.extra:
-        return dict(tr.extra["limiter"]["peak_current"])
-    iref = sc.sep_pre.iref
-    peak = np.zeros(m.m)
-    for sl, p, net in ((slice(0, tr.i_clear + 1), sc.p_fault, sc.net_fault),
-                       (slice(tr.i_clear, tr.t.size), sc.p_post, sc.net_post)):
-        if m.m and sl.stop - sl.start > 0:
-            out = m.many(m.outputs, tr.x[sl], p, iref, net)
-            peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
-    I_L = np.hypot(iref[:m.n], iref[m.n:])
-    res = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
-    res.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
-    return res
-
-
-def _intervals(t, on) -> list[list[float]]:
-    """Maximal runs of a limiter's mode ``on`` as [t_on, t_off]: a mode changes only at a
-    located switch, whose sample carries the new mode, so t_off is the first sample after."""
-    out = []
-    k = 0
-    while k < t.size:
-        if not on[k]:
-            k += 1
-            continue
-        a = k
-        while k < t.size and on[k]:
-            k += 1
-        t1 = t[k] if k < t.size else t[k - 1]
-        if out and t[a] <= out[-1][1] + 1e-12:
-            out[-1][1] = float(t1)
-        else:
-            out.append([float(t[a]), float(t1)])
-    return out
 
 
 def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
