@@ -241,3 +241,20 @@ def test_simulate_json_reports_peaks_and_limiter_intervals():
     assert max(d["peak_current"]["GFM1"], d["peak_current"]["GFM2"]) <= 1.2 + 1e-9
     assert d["limiter_active"]["GFM1"][0][0] == 0.0
     assert all(b > a for spans in d["limiter_active"].values() for a, b in spans)
+
+
+def test_fixed_mode_equations_equal_the_flagged_ones(lim_model):
+    """Model.f_mode (one mode, a lighter graph: what the simulator integrates) equals f with
+    those mode flags, at random states."""
+    m = lim_model
+    sep = energyfn.find_sep(m)
+    rng = np.random.default_rng(11)
+    for mode in ((False, False), (True, False), (False, True), (True, True)):
+        p = with_mode(m, m.p0, mode)
+        for _ in range(4):
+            x = sep.x + rng.normal(size=m.nx) * 0.5
+            a = np.asarray(m.f(x, p, sep.iref, m.net0)).ravel()
+            b = np.asarray(m.f_mode(mode)(x, p, sep.iref, m.net0)).ravel()
+            assert np.allclose(a, b, rtol=0, atol=1e-11)
+    assert m.f_mode((True, False)).expand().n_instructions() < \
+        m.f.expand().n_instructions() / 4

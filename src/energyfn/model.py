@@ -166,6 +166,22 @@ class Model:
                                  f"limiter is part of the model's structure; build a new "
                                  f"model (docs/method.md C20)")
 
+    def f_mode(self, mode) -> ca.Function:
+        """f in one fixed limiter mode (a tuple of bools over ``limited``): the same
+        equations as f with those flags, a lighter graph (one fixed-point pass while one
+        limits, no masks), built once per mode and memoised."""
+        key = tuple(bool(v) for v in mode)
+
+        def build():
+            x = ca.MX.sym("x", self.nx)
+            p = ca.MX.sym("p", self.p0.size)
+            iref = ca.MX.sym("iref", 2 * self.n)
+            net = ca.MX.sym("net", self.net0.size)
+            xd = _dynamics(self.case, x, p, iref, net, key)["xdot"]
+            return ca.Function("f_mode", [x, p, iref, net], [xd], ["x", "p", "iref", "net"],
+                               ["xdot"])
+        return lru_memo(self.memo, "f_mode", key, build, 2 ** min(len(self.limited), 8))
+
     @property
     def sl_limit(self):
         """Slice of p holding the i_max of the limited GFM inverters."""
@@ -346,7 +362,8 @@ def _driving_point(Yr, Yi, a):
     return ca.vertcat(*sr), ca.vertcat(*si)
 
 
-def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates):
+def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates,
+                   mode: tuple | None = None):
     """The phasor quantities with the GFM inverters ``lim`` current-limited where their mode
     flag (the last len(lim) entries of p) is 1 (docs/method.md C20).
 
@@ -362,6 +379,8 @@ def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates):
     nl, A_ = len(lim), list(lim)
     k0 = p.shape[0] - 2 * nl
     imax, a = p[k0:k0 + nl], p[k0 + nl:]
+    if mode is not None:            # a fixed mode: numbers, not flags (Model.f_mode)
+        a = ca.DM([float(v) for v in mode])
     iMr, iMi = ph["iM"]
     ir, ii = iMr[A_], iMi[A_]
     Yr, Yi = nt["Y_Mt"]
@@ -378,7 +397,8 @@ def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates):
         return rr, ri, ca.sqrt(rr ** 2 + ri ** 2)
 
     dr = di = ca.DM.zeros(nl, 1)
-    for _ in range(LIMIT_ITERATIONS if nl > 1 else 1):
+    passes = 1 if nl == 1 or (mode is not None and sum(mode) <= 1) else LIMIT_ITERATIONS
+    for _ in range(passes):
         rr, ri, mag = reference(dr, di)
         safe = ca.fmax(mag, 1e-300)
         d = ca.solve(M, ca.vertcat(a * (imax * rr / safe - ir), a * (imax * ri / safe - ii)),
@@ -468,6 +488,32 @@ def _xdot(ph, pp, wL, wM, w_frame, ob, coi):
     return ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
 
 
+def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
+    """xdot (20) and the phasor quantities from the symbolic inputs; with current limiters
+    also the idle xdot and the limiter outputs, in the mode flags of p or, given ``mode``,
+    in that fixed mode (a lighter graph: :meth:`Model.f_mode`)."""
+    n, m = case.n, case.m
+    N = n + m
+    ob = float(case.base.omega_b)
+    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
+    dL, dM, wL, wM = col(x[0:n], n), col(x[n:N], m), col(x[N:N + n], n), col(x[N + n:2 * N], m)
+    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
+    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
+    nt = unpack_network(net, n, m)
+    coi = not case.slack.infinite
+    w_frame = coi_frequency(wM, pp) if coi else None
+    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
+    out = dict(pp=pp, nt=nt, ex_args=(dL, dM, Id, Iq))
+    lim = limited_gfm(case)
+    if lim:
+        out["xdot_idle"] = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
+        wf = 0 if w_frame is None else w_frame
+        rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
+        ph, out["lim_out"] = _current_limit(ph, x, p, lim, nt, m, rates, mode)
+    out.update(ph=ph, xdot=_xdot(ph, pp, wL, wM, w_frame, ob, coi))
+    return out
+
+
 def build_model(case: Case) -> Model:
     """Build the CasADi model of ``case`` (any n >= 0 GFL and m >= 0 GFM, n + m >= 1)."""
     n, m = case.n, case.m
@@ -478,27 +524,18 @@ def build_model(case: Case) -> Model:
     p = ca.MX.sym("p", 4 * n + 4 * m + 1 + 2 * len(lim))
     iref = ca.MX.sym("iref", 2 * n)
     net = ca.MX.sym("net", network_vector_size(n, m))
-    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
-    dL, dM, wL, wM = col(x[0:n], n), col(x[n:N], m), col(x[N:N + n], n), col(x[N + n:2 * N], m)
-    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
-    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
-    nt = unpack_network(net, n, m)
-    coi = not case.slack.infinite
-    if coi and m == 0:
+    if not case.slack.infinite and m == 0:
         raise ParameterError("with no infinite bus the grid needs a machine or a GFM to "
                              "define the frequency")
-    w_frame = coi_frequency(wM, pp) if coi else None
-    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
+    d = _dynamics(case, x, p, iref, net)
+    xdot, ph, pp, nt, ex_args = d["xdot"], d["ph"], d["pp"], d["nt"], d["ex_args"]
+    dL, dM, Id, Iq = ex_args
+    coi = not case.slack.infinite
     limiter = f_idle = None
     if lim:
-        f_idle = ca.Function("f_idle", [x, p, iref, net],
-                             [_xdot(ph, pp, wL, wM, w_frame, ob, coi)], ["x", "p", "iref", "net"],
-                             ["xdot"])
-        wf = 0 if w_frame is None else w_frame
-        rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
-        ph, lim_out = _current_limit(ph, x, p, lim, nt, m, rates)
-    xdot = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
-
+        f_idle = ca.Function("f_idle", [x, p, iref, net], [d["xdot_idle"]],
+                             ["x", "p", "iref", "net"], ["xdot"])
+        lim_out = d["lim_out"]
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
     f = ca.Function("f", ins, [xdot], names, ["xdot"])

@@ -267,11 +267,14 @@ class Simulator:
             self._dae = lru_memo(model.memo, "network_dae", key, lambda: _NetworkDAE(model), 8)
 
     # reduced ODE ------------------------------------------------------------------
-    def _reduced_integrator(self, K: int, idle: bool = False):
-        key = ("reduced", K, idle)
+    def _reduced_integrator(self, K: int, mode: tuple | None = None):
+        """The IDAS integrator with K outputs; with limiters, of one limiter ``mode`` (the
+        unlimited equations while every limiter is idle, C20)."""
+        key = ("reduced", K, mode)
         if key not in self._cache:
             m = self.model
-            fn = m.f_idle if idle else m.f
+            idle = mode is not None and not any(mode)
+            fn = m.f if mode is None else (m.f_idle if idle else m.f_mode(mode))
             x = m.sym.x
             npar = 1 + m.p0.size + 2 * m.n + m.net0.size
             P = ca.MX.sym("P", npar)
@@ -307,7 +310,8 @@ class Simulator:
 
     def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
         m = self.model
-        F = self._reduced_integrator(K, bool(m.limited) and not np.any(p[m.sl_mode]))
+        F = self._reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.limited
+                                     else None)
         pv = np.concatenate([[T], p, iref, net])
         try:
             xf = np.asarray(F(x0=x0, p=pv)["xf"])
