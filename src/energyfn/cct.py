@@ -185,6 +185,10 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         V_cr, source, c_en = fa.V_cr, fa.source, fa.cct_energy
         reason = fa.exit.reason if fa.exit else None
         msgs += ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages)
+        if model.limited:
+            msgs.append("current limiters (docs/method.md C20): the energy CCT (first exit) "
+                        "uses V_cr of the unlimited post-fault grid and is no bound here; "
+                        "the confirmed CCT is")
         if confirm and c_en is not None:
             c_conf = cct_confirmed(sim, fa, tol=tol)
             if c_conf is None:
