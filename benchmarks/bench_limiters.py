@@ -8,6 +8,7 @@ simulation, the largest t_c it proves), the peak GFM current at the simulated CC
 wall time of both. Usage::
 
     python benchmarks/bench_limiters.py [--cases ieee14_mixed:case1,ieee39_mixed] [--json F]
+        [--faults bus16_fault] [--levels none,1.5,1.1]
 """
 
 from __future__ import annotations
@@ -62,7 +63,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="ieee14_mixed:case1,ieee39_mixed")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--faults", default=None, help="comma list (default: FAULTS of the case)")
+    ap.add_argument("--levels", default=None,
+                    help="comma list of k, 'none' for no limit (default: none,1.5,...,1.1)")
     a = ap.parse_args()
+    levels = LEVELS if a.levels is None else tuple(
+        None if v == "none" else float(v) for v in a.levels.split(","))
     out = {}
     for spec in a.cases.split(","):
         name, _, variant = spec.partition(":")
@@ -75,8 +81,8 @@ def main() -> None:
                           for i in range(len(case.gfm)) if case.gfm[i].kind == "inverter"))
         print(f"{'fault':18} {'i_max':>6} {'CCT sim':>9} {'CCT conf':>9} {'peak/rated':>22} "
               f"{'wall s':>7}")
-        for fault in FAULTS[name]:
-            for k in LEVELS:
+        for fault in (a.faults.split(",") if a.faults else FAULTS[name]):
+            for k in levels:
                 r = row(case, fault, k, rated)
                 rows.append(r)
                 fmt = lambda v: "-" if v is None else f"{v:.4f}"   # noqa: E731
