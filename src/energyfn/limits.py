@@ -1,11 +1,11 @@
 """GFM current limiters as data along a trajectory, and where they provably stay idle
 (docs/method.md C20). NumPy on the model's ``limiter`` Function; no integration here.
 
-A limited-capable GFM k is *limiting* while its reference current, the current its voltage
-setpoint U e^{j delta} would draw with every GFM at its setpoint, exceeds i_max:
-g_k(x) = |i_ref,k(x)| - i_max,k > 0. The mode is a function of the state (no hysteresis);
-the simulator integrates each mode with the mode flags set in p and restarts at the
-located crossings of g.
+A limited-capable GFM k engages once its reference current r_k (the current its setpoint
+U e^{j delta_k} would draw with the other limiting GFMs held at their currents; its actual
+current while idle) exceeds i_max, g_k = |r_k| - i_max > 0, and releases once
+|r_k| < (1 - RELEASE_BAND) i_max. The mode is found from the state, kept where it is
+consistent; :mod:`energyfn.switching` integrates each mode and locates the switches.
 """
 
 from __future__ import annotations
@@ -22,10 +22,6 @@ RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BA
 #                             (hysteresis): r jumps when another GFM's limiter switches (by
 #                             1e-6 to 1e-3 i_max on the 14-bus case), so without a band two
 #                             limiters at once can have no consistent mode
-
-
-def has_limiters(model: Model) -> bool:
-    return bool(model.limited)
 
 
 def limits(model: Model, p: np.ndarray) -> np.ndarray:
@@ -49,9 +45,9 @@ def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np
 
 
 def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
-    """The limiter mode per row of X, (len(X), len(limited)) bool: a self-consistent one
-    (no limiter past its switch, :func:`wrong_side`, beyond SURFACE_TOL), by iteration from ``hint`` (None: all idle), so a mode
-    that is consistent is kept (the limiters' state carries over a network switch)."""
+    """The limiter mode per row of X, (len(X), len(limited)) bool: a self-consistent one (no
+    limiter past its switch by more than SURFACE_TOL, :func:`wrong_side`), by iteration from
+    ``hint`` (None: all idle), so a consistent hint is kept."""
     X = np.atleast_2d(X)
     M = np.zeros((X.shape[0], len(model.limited)), bool) if hint is None else \
         np.array(np.broadcast_to(np.asarray(hint, bool), (X.shape[0], len(model.limited))))
@@ -238,5 +234,6 @@ def _intervals(t, on) -> list[list[float]]:
     return out
 
 
-__all__ = ["limiter_record", "peak_currents", "has_limiters", "reference_margin", "mode_of", "with_mode", "modes_along",
-           "rhs_along", "gfm_currents", "check_operating_point", "idle_level"]
+__all__ = ["limiter_record", "peak_currents", "reference_margin", "mode_of", "with_mode",
+           "modes_along", "wrong_side", "rhs_along", "gfm_currents", "check_operating_point",
+           "idle_level"]

@@ -4,7 +4,8 @@ States ``x = [delta_L (n), delta_M (m), omega_L (n), omega_M (m)]`` (omega = per
 frequency deviation, delta' = omega_b * omega). Inputs of every Function:
 
 * ``x``     the state,
-* ``p``     the Table I parameters ``[gfl P, Q, KP, KI | gfm P, U, J, D | slack U]``,
+* ``p``     the Table I parameters ``[gfl P, Q, KP, KI | gfm P, U, J, D | slack U]``, then,
+            with current-limited GFM inverters, their ``i_max`` and mode flags (C20),
 * ``iref``  the GFL current references ``[I_d (n), I_q (n)]`` (fixed by the SEP, docs/method.md C3),
 * ``net``   the reduced network matrices of eq. (11), flattened (``ReducedNetwork.vector``).
 
