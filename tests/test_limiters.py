@@ -130,8 +130,6 @@ def test_smib_limited_cct_equals_equal_area(tmp_path):
 def test_non_binding_limit_changes_nothing(case1, model1):
     """i_max far above every current: the same trajectory (to 1e-9), verdict and V(t_c)."""
     big = energyfn.build_model(case1.with_params({"gfm.i_max": 100.0}))
-    for m in (model1, big):
-        m.memo.pop("_t", None)
     runs = []
     for m in (model1, big):
         sim = Simulator(m)

@@ -265,7 +265,7 @@ def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
     return [(kind, i, attr) for i in range(count)]
 
 
-def _apply_param(key, value, gfl, gfm, slack, file, source, S_base=100.0):
+def _apply_param(key, value, gfl, gfm, slack, file, source, S_base):
     try:
         targets = parse_param_key(key, len(gfl), len(gfm))
     except ParameterError as exc:

@@ -36,11 +36,7 @@ def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np
     nl = len(model.limited)
     M = np.zeros((X.shape[0], nl), bool) if mode is None else \
         np.broadcast_to(np.asarray(mode, bool), (X.shape[0], nl))
-    out = np.empty((X.shape[0], nl))
-    for pat in {tuple(r) for r in M}:
-        rows = np.flatnonzero(np.all(M == np.array(pat), axis=1))
-        out[rows] = model.many(model.limiter, X[rows], with_mode(model, p, pat), iref,
-                               net)[0][:, :, 0]
+    out = _grouped(model, model.limiter, X, p, iref, net, 0, M)[:, :, 0]
     return out - limits(model, p)
 
 
@@ -181,9 +177,7 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
         peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
         for j, k in enumerate(m.limited):
             active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
-    I_L = np.hypot(iref[:m.n], iref[m.n:])
-    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
-    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    out = _peak_dict(m, iref, peak)
     for name, spans in active.items():        # one interval across t_c when it goes on
         merged: list[list[float]] = []
         for a, b in spans:
@@ -208,10 +202,15 @@ def peak_currents(m: Model, sc, tr) -> dict[str, float]:
         if m.m and sl.stop - sl.start > 0:
             out = m.many(m.outputs, tr.x[sl], p, iref, net)
             peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
+    return _peak_dict(m, iref, peak)
+
+
+def _peak_dict(m: Model, iref, peak) -> dict[str, float]:
+    """{inverter name: peak |i|}: a GFL's fixed reference |I_d + j I_q| (C3), a GFM's peak."""
     I_L = np.hypot(iref[:m.n], iref[m.n:])
-    res = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
-    res.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
-    return res
+    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
+    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+    return out
 
 
 def _intervals(t, on) -> list[list[float]]:
@@ -226,11 +225,7 @@ def _intervals(t, on) -> list[list[float]]:
         a = k
         while k < t.size and on[k]:
             k += 1
-        t1 = t[k] if k < t.size else t[k - 1]
-        if out and t[a] <= out[-1][1] + 1e-12:
-            out[-1][1] = float(t1)
-        else:
-            out.append([float(t[a]), float(t1)])
+        out.append([float(t[a]), float(t[k] if k < t.size else t[k - 1])])
     return out
 
 

@@ -172,6 +172,8 @@ class Model:
         equations as f with those flags, a lighter graph (one fixed-point pass while one
         limits, no masks), built once per mode and memoised."""
         key = tuple(bool(v) for v in mode)
+        if not any(key):
+            return self.f_idle
 
         def build():
             x = ca.MX.sym("x", self.nx)

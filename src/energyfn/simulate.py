@@ -274,7 +274,7 @@ class Simulator:
         if key not in self._cache:
             m = self.model
             idle = mode is not None and not any(mode)
-            fn = m.f if mode is None else (m.f_idle if idle else m.f_mode(mode))
+            fn = m.f if mode is None else m.f_mode(mode)
             x = m.sym.x
             npar = 1 + m.p0.size + 2 * m.n + m.net0.size
             P = ca.MX.sym("P", npar)
