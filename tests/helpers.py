@@ -77,3 +77,32 @@ def attack_certificate(model, sep, cert, *, starts: int = 50, seed: int = 0):
             best = -float(res.fun)
             arg = zz[-1] * W @ zz[:-1] / np.linalg.norm(zz[:-1])
     return best, arg
+
+
+def network_solution(case, x, iref, sources: dict):
+    """Bus voltages and injections of the unreduced pre-fault network solved directly with
+    numpy: GFL currents (iref = [I_d, I_q], in each PLL's frame) injected, the slack at U_g
+    and each GFM either a voltage source (sources[k] = None) or a current source
+    (sources[k] = its current). Returns (u, Y u, GFL buses, GFM buses)."""
+    import numpy as np
+
+    from energyfn.network import build_ybus
+
+    full = build_ybus(case)
+    Y = full.Y.toarray()
+    n, m = len(case.gfl), len(case.gfm)
+    dL, dM = x[:n], x[n:n + m]
+    gfl, gfm, sl = full.alpha[:n], full.alpha[n:n + m], int(full.alpha[-1])
+    vsrc = [int(gfm[k]) for k in range(m) if sources[k] is None] + [sl]
+    vval = [case.gfm[k].U * np.exp(1j * dM[k]) for k in range(m) if sources[k] is None] + \
+        [case.slack.U]
+    inj = np.zeros(Y.shape[0], complex)
+    inj[gfl] = (iref[:n] + 1j * iref[n:]) * np.exp(1j * dL)
+    for k in range(m):
+        if sources[k] is not None:
+            inj[gfm[k]] = sources[k]
+    free = np.array([b for b in range(Y.shape[0]) if b not in set(vsrc)])
+    u = np.zeros(Y.shape[0], complex)
+    u[vsrc] = vval
+    u[free] = np.linalg.solve(Y[np.ix_(free, free)], inj[free] - Y[np.ix_(free, vsrc)] @ u[vsrc])
+    return u, Y @ u, gfl, gfm

@@ -14,39 +14,14 @@ import energyfn
 from energyfn.cct import cct_simulation
 from energyfn.certificate import idle_certificate, local_certificate
 from energyfn.limits import reference_margin, with_mode
-from energyfn.network import build_ybus
 from energyfn.limits import peak_currents
 from energyfn.simulate import SimOptions, Simulator, scenario
-from helpers import write_smib
+from helpers import network_solution as _network_solution, write_smib
 
 
 @pytest.fixture(scope="module")
 def lim_model(case1):
     return energyfn.build_model(case1.with_params({"gfm.i_max": [0.8, 1.3]}))
-
-
-def _network_solution(case, x, iref, sources: dict):
-    """Bus voltages and injections of the unreduced pre-fault network with GFL currents
-    injected, the slack at U_g and each GFM either a voltage source (sources[k] = None) or a
-    current source (sources[k] = its current)."""
-    full = build_ybus(case)
-    Y = full.Y.toarray()
-    n, m = len(case.gfl), len(case.gfm)
-    dL, dM = x[:n], x[n:n + m]
-    gfl, gfm, sl = full.alpha[:n], full.alpha[n:n + m], int(full.alpha[-1])
-    vsrc = [int(gfm[k]) for k in range(m) if sources[k] is None] + [sl]
-    vval = [case.gfm[k].U * np.exp(1j * dM[k]) for k in range(m) if sources[k] is None] + \
-        [case.slack.U]
-    inj = np.zeros(Y.shape[0], complex)
-    inj[gfl] = (iref[:n] + 1j * iref[n:]) * np.exp(1j * dL)
-    for k in range(m):
-        if sources[k] is not None:
-            inj[gfm[k]] = sources[k]
-    free = np.array([b for b in range(Y.shape[0]) if b not in set(vsrc)])
-    u = np.zeros(Y.shape[0], complex)
-    u[vsrc] = vval
-    u[free] = np.linalg.solve(Y[np.ix_(free, free)], inj[free] - Y[np.ix_(free, vsrc)] @ u[vsrc])
-    return u, Y @ u, gfl, gfm
 
 
 def test_limited_model_equals_unreduced_network_arithmetic(lim_model):
@@ -60,7 +35,7 @@ def test_limited_model_equals_unreduced_network_arithmetic(lim_model):
     imax = np.array([0.8, 1.3])
     for mode in ((True, False), (False, True), (True, True)):
         p = with_mode(m, m.p0, mode)
-        ref, i_abs, resid = (np.asarray(v).ravel() for v in m.limiter(x, p, sep.iref, m.net0))
+        marg, i_abs, _, resid = (np.asarray(v).ravel() for v in m.limiter(x, p, sep.iref, m.net0))
         out = m.outputs(x, p, sep.iref, m.net0)
         u_q, P_M = np.asarray(out[1]).ravel(), np.asarray(out[3]).ravel()
         iM = np.asarray(out[4]).ravel() + 1j * np.asarray(out[5]).ravel()
@@ -78,7 +53,7 @@ def test_limited_model_equals_unreduced_network_arithmetic(lim_model):
             alt[k] = None                     # k back at its setpoint, the other held
             r = _network_solution(case, x, sep.iref, alt)[1][gfm[k]]
             assert abs(iM[k] - imax[k] * r / abs(r)) < 1e-9
-            assert ref[k] == pytest.approx(abs(r), abs=1e-9)
+            assert marg[k] + imax[k] == pytest.approx(abs(r), abs=1e-9)
         assert resid < 1e-9
 
 
@@ -203,9 +178,6 @@ def test_refusals_and_bad_input(tmp_path, case1, capsys):
     from typer.testing import CliRunner
 
     run = CliRunner().invoke
-    r = run(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
-                  "--set", "gfl.i_max=1.2"])
-    assert r.exit_code == 2 and "GFL current limits are not modelled" in r.output
     r = run(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
                   "--set", "gfm.i_max=0.3"])
     assert r.exit_code == 2 and "GFM2 needs |i| = 0.8026" in r.output

@@ -125,7 +125,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     ev = fa.predicted(t_clear)
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
     lim_msgs = []
-    if model.limited:
+    if model.switching:
         lim_msgs.append("current limiters (docs/method.md C20): the fault-on trajectory is "
                         "the limited one; V_cr speaks of the unlimited post-fault grid, so "
                         "'stable' needs the confirmation, in a region where no limiter can act")

@@ -110,12 +110,32 @@ class Slack:
 
 @dataclass(frozen=True)
 class GFL:
+    """A grid-following inverter (PLL, fixed current references, C3); with a current limit
+    i_max also fault ride-through: reactive current k_q I_n (v_th - |u|) injected below v_th,
+    the references saturated at i_max with d- or q-priority (docs/method.md C21)."""
+
     name: str
     bus: int
     P: float
     Q: float
     KP: float
     KI: float
+    i_max: float = math.inf     # current limit (p.u. on S_base; inf: no ride-through, C21)
+    mbase: float = 0.0          # rating S_n (MVA) if given: the base of k_q and i_max_rated
+    k_q: float = 2.0            # reactive current gain (p.u. of the rated current per p.u.
+    #                             voltage below v_th; VDE-AR-N 4120's k = 2)
+    v_th: float = 0.9           # ride-through threshold |u| (p.u.)
+    priority: str = "q"         # which current keeps its reference at the limit: q or d
+
+    @property
+    def ride_through(self) -> bool:
+        """A GFL with a current limit, hence fault ride-through (docs/method.md C21)."""
+        return math.isfinite(self.i_max)
+
+    def i_n(self, S_base: float) -> float:
+        """The rated current (p.u. on S_base) that k_q is on: S_n / S_base, else 1 (no S_n:
+        the device base is the system base, as in ANDES)."""
+        return self.mbase / S_base if self.mbase else 1.0
 
 
 @dataclass(frozen=True)
@@ -229,8 +249,9 @@ class Case:
 
 GFL_PARAMS = ("P", "Q", "KP", "KI")
 GFM_PARAMS = ("P", "U", "J", "D")
-LIMIT_PARAMS = ("i_max", "i_max_rated")    # GFM inverters only (C20): p.u. on S_base, or
-#                             of the inverter's rated current S_n / S_base (needs S_n)
+LIMIT_PARAMS = ("i_max", "i_max_rated")    # inverters (C20, C21): p.u. on S_base, or of
+#                             the inverter's rated current S_n / S_base (needs S_n)
+RIDE_THROUGH_PARAMS = ("k_q", "v_th")        # GFL ride-through (C21)
 _KEY = re.compile(r"^(gfl|gfm|sg)(\d*)\.(\w+)$|^slack\.U$")
 SG_PARAMS = ("H", "D")
 
@@ -244,16 +265,14 @@ def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
     k = key.strip()
     mt = _KEY.match(k)
     if not mt:
-        raise ParameterError(f"unknown parameter key {key!r}; expected gfl.P|Q|KP|KI, "
-                             f"gfm.P|U|J|D|i_max (optionally numbered, e.g. gfm2.D) or slack.U")
+        raise ParameterError(f"unknown parameter key {key!r}; expected gfl.P|Q|KP|KI|i_max|"
+                             f"k_q|v_th, gfm.P|U|J|D|i_max (optionally numbered, e.g. "
+                             f"gfm2.D) or slack.U")
     if k == "slack.U":
         return [("slack", 0, "U")]
     kind, num, attr = mt.group(1), mt.group(2), mt.group(3)
-    allowed = GFL_PARAMS if kind == "gfl" else GFM_PARAMS + LIMIT_PARAMS
-    if kind == "gfl" and attr == "i_max":
-        raise ParameterError(f"{key!r}: GFL current limits are not modelled: a GFL keeps its "
-                             f"current references through the fault (docs/method.md C3), so "
-                             f"its current never rises; only GFM inverters take i_max (C20)")
+    allowed = GFL_PARAMS + LIMIT_PARAMS + RIDE_THROUGH_PARAMS if kind == "gfl" else \
+        GFM_PARAMS + LIMIT_PARAMS
     if attr not in allowed:
         raise ParameterError(f"unknown attribute {attr!r} in {key!r}; {kind} has {allowed}")
     count = n if kind == "gfl" else m
@@ -270,7 +289,8 @@ def _apply_param(key, value, gfl, gfm, slack, file, source, S_base):
         targets = parse_param_key(key, len(gfl), len(gfm))
     except ParameterError as exc:
         raise CaseError(str(exc), file=file, field=source, value=key) from None
-    if len(targets) > 1 and targets[0][2].startswith("i_max"):    # over the inverters only
+    if len(targets) > 1 and targets[0][0] == "gfm" and targets[0][2].startswith("i_max"):
+        # gfm.i_max: over the GFM inverters only
         targets = [t for t in targets if gfm[t[1]]["kind"] == "inverter"]
     if isinstance(value, (list, tuple)):
         vals = list(value)
@@ -283,6 +303,12 @@ def _apply_param(key, value, gfl, gfm, slack, file, source, S_base):
         v = _as_float(v, file, f"{source}.{key}")
         if kind == "slack":
             slack["U"] = v
+        elif kind == "gfl" and attr == "i_max_rated":
+            if not gfl[i]["mbase"] > 0:
+                raise CaseError(f"{gfl[i]['name']} has no rating S_n (MVA) for i_max_rated; "
+                                f"give S_n in its [[gfl]] table, or i_max on S_base",
+                                file=file, field=f"{source}.{key}", value=v)
+            gfl[i]["i_max"] = v * gfl[i]["mbase"] / S_base
         elif kind == "gfl":
             gfl[i][attr] = v
         elif attr.startswith("i_max") and gfm[i]["kind"] == "machine":
@@ -596,7 +622,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     rep_gfl, rep_gfm = _replace_tables(doc.get("replace"), network, slack.bus, file)
     gfl_t = _array(doc, "gfl", file) + rep_gfl
     gfm_t = _array(doc, "gfm", file) + rep_gfm
-    gfl = tuple(_read_gfl(t, k, file) for k, t in enumerate(gfl_t))
+    gfl = tuple(_read_gfl(t, k, file, S_base) for k, t in enumerate(gfl_t))
     gfm = tuple(_read_gfm(t, k, file, S_base) for k, t in enumerate(gfm_t))
 
     variants = {}
@@ -660,7 +686,8 @@ def _network_file(doc: dict, meta: dict, file: str) -> str:
 CASE_KEYS = ("name", "description", "network", "default_variant")
 BASE_KEYS = ("S_base", "f", "omega_b")
 SLACK_KEYS = ("bus", "U", "kind")
-GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI")
+GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI", "i_max", "i_max_rated", "S_n", "k_q", "v_th",
+            "priority")
 GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max", "i_max_rated", "S_n")
 VARIANT_KEYS = ("description", "params")
 FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
@@ -725,12 +752,45 @@ def _num(t, key, file, fieldname, default=None) -> float:
     return _as_float(t[key], file, fieldname)
 
 
-def _read_gfl(t, k, file) -> GFL:
+def _rating_and_limit(t, w, file, S_base: float) -> tuple[float, float]:
+    """An inverter's rating S_n (MVA, 0 if absent) and current limit i_max (p.u. on S_base,
+    inf if absent) from ``i_max`` or ``i_max_rated`` (p.u. of S_n / S_base)."""
+    S_n = _num(t, "S_n", file, f"{w}.S_n") if "S_n" in t else 0.0
+    if "S_n" in t and not S_n > 0:
+        raise CaseError("inverter rating S_n must be positive (MVA)", file=file,
+                        field=f"{w}.S_n", value=S_n)
+    i_max = _num(t, "i_max", file, f"{w}.i_max") if "i_max" in t else math.inf
+    if "i_max_rated" in t:
+        if "i_max" in t:
+            raise CaseError("give i_max (p.u. on S_base) or i_max_rated (p.u. of the rated "
+                            "current), not both", file=file, field=w)
+        if not S_n:
+            raise CaseError("i_max_rated needs the inverter's rating S_n (MVA)", file=file,
+                            field=f"{w}.i_max_rated")
+        i_max = _num(t, "i_max_rated", file, f"{w}.i_max_rated") * S_n / S_base
+    return S_n, i_max
+
+
+def _read_gfl(t, k, file, S_base: float) -> GFL:
     w = f"gfl[{k}]"
     check_keys(t, GFL_KEYS, file, w)
+    S_n, i_max = _rating_and_limit(t, w, file, S_base)
+    rt = {}
+    for key in ("k_q", "v_th", "priority"):
+        if key in t and not math.isfinite(i_max):
+            raise CaseError("a ride-through setting needs the GFL's current limit (i_max or "
+                            "i_max_rated, docs/method.md C21)", file=file, field=f"{w}.{key}",
+                            value=t[key])
+    if "k_q" in t:
+        rt["k_q"] = _num(t, "k_q", file, f"{w}.k_q")
+    if "v_th" in t:
+        rt["v_th"] = _num(t, "v_th", file, f"{w}.v_th")
+    if "priority" in t:
+        rt["priority"] = _get(t, "priority", str, file, f"{w}.priority")
     return GFL(name=str(t.get("name", f"GFL{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
                P=_num(t, "P", file, f"{w}.P"), Q=_num(t, "Q", file, f"{w}.Q"),
-               KP=_num(t, "KP", file, f"{w}.KP"), KI=_num(t, "KI", file, f"{w}.KI"))
+               KP=_num(t, "KP", file, f"{w}.KP"), KI=_num(t, "KI", file, f"{w}.KI"),
+               i_max=i_max, mbase=S_n, **rt)
 
 
 def _read_gfm(t, k, file, S_base: float) -> GFM:
@@ -751,19 +811,7 @@ def _read_gfm(t, k, file, S_base: float) -> GFM:
         J, D = 1.0 / (kp * wc), 1.0 / kp     # 1/J = kp*wc, D/J = wc (paper Sec. II)
     else:
         J, D = _num(t, "J", file, f"{w}.J"), _num(t, "D", file, f"{w}.D")
-    S_n = _num(t, "S_n", file, f"{w}.S_n") if "S_n" in t else 0.0
-    if "S_n" in t and not S_n > 0:
-        raise CaseError("inverter rating S_n must be positive (MVA)", file=file,
-                        field=f"{w}.S_n", value=S_n)
-    i_max = _num(t, "i_max", file, f"{w}.i_max") if "i_max" in t else math.inf
-    if "i_max_rated" in t:
-        if "i_max" in t:
-            raise CaseError("give i_max (p.u. on S_base) or i_max_rated (p.u. of the rated "
-                            "current), not both", file=file, field=w)
-        if not S_n:
-            raise CaseError("i_max_rated needs the inverter's rating S_n (MVA)", file=file,
-                            field=f"{w}.i_max_rated")
-        i_max = _num(t, "i_max_rated", file, f"{w}.i_max_rated") * S_n / S_base
+    S_n, i_max = _rating_and_limit(t, w, file, S_base)
     return GFM(name=str(t.get("name", f"GFM{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
                P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D,
                i_max=i_max, mbase=S_n)
@@ -844,6 +892,18 @@ def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:
         if g.KP < 0:
             raise CaseError("PLL proportional gain K_P must be >= 0", file=file,
                             field=f"gfl[{k}].KP", value=g.KP)
+        if not g.i_max > 0:
+            raise CaseError("current limit i_max must be positive (p.u. on S_base)",
+                            file=file, field=f"gfl[{k}].i_max", value=g.i_max)
+        if not (math.isfinite(g.k_q) and g.k_q >= 0):
+            raise CaseError("ride-through gain k_q must be >= 0", file=file,
+                            field=f"gfl[{k}].k_q", value=g.k_q)
+        if not 0 < g.v_th < 2:
+            raise CaseError("ride-through threshold v_th must be in (0, 2) p.u.", file=file,
+                            field=f"gfl[{k}].v_th", value=g.v_th)
+        if g.priority not in ("d", "q"):
+            raise CaseError("current priority must be 'd' or 'q'", file=file,
+                            field=f"gfl[{k}].priority", value=g.priority)
     for k, g in enumerate(case.gfm):
         if g.J <= 0:
             raise CaseError("virtual inertia J must be positive", file=file,

@@ -185,7 +185,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         V_cr, source, c_en = fa.V_cr, fa.source, fa.cct_energy
         reason = fa.exit.reason if fa.exit else None
         msgs += ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages)
-        if model.limited:
+        if model.switching:
             msgs.append("current limiters (docs/method.md C20): the energy CCT (first exit) "
                         "uses V_cr of the unlimited post-fault grid and is no bound here; "
                         "the confirmed CCT is")

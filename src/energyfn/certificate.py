@@ -293,7 +293,7 @@ def idle_certificate(model: Model, sep: Equilibrium, cert: LocalCertificate) -> 
     (:func:`energyfn.limits.idle_level`, a bound): there the limited system is the unlimited
     one, for which dW/dt < 0 is proved, and every lower level set of W is forward invariant
     too (docs/method.md C20). Without limiters: ``cert`` itself."""
-    if not model.limited or not cert.proved:
+    if not model.switching or not cert.proved:
         return cert
     c = idle_level(model, sep, cert.P, cert.c)
     if c >= cert.c:

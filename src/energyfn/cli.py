@@ -593,9 +593,11 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                f"({tr.message}); V(t_c) = {vtc}; {tr.t.size} samples to "
                f"t = {tr.t[-1]:.3f} s" + (f"; CSV {out}" if out else "")
                + (f"; figure {plot_path}" if plot_path else ""))
+    gfl_names = {g.name for g in c.gfl}
     for name, spans in summary["limiter_active"].items():
         when = ", ".join(f"{a:.4g}-{b:.4g} s" for a, b in spans) or "never"
-        typer.echo(f"  {name}: current limit {summary['i_max'][name]:g} p.u. active {when}; "
+        what = "ride-through" if name in gfl_names else "current limit"
+        typer.echo(f"  {name}: {what} (i_max {summary['i_max'][name]:g} p.u.) active {when}; "
                    f"peak |i| = {peaks[name]:.4g} p.u.")
 
 

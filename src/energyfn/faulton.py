@@ -57,7 +57,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
-    sim.mode_log = [] if sim.model.limited else None      # the limiters' modes (C20)
+    sim.mode_log = [] if sim.model.switching else None      # the limiters' modes (C20)
     while t0 < t_max - 1e-12:
         T = min(chunk, t_max - t0)
         tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
@@ -88,7 +88,7 @@ def _fault_on_rhs(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray:
     at each (modes None without limiters)."""
     model, iref = sim.model, sc.sep_pre.iref
     log, sim.mode_log = sim.mode_log, None
-    if not model.limited:
+    if not model.switching:
         return model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0], None
     first = mode_of(model, X[0], sc.p_fault, iref, sc.net_fault)
     M = np.array([first] + list(log))

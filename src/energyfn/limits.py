@@ -1,11 +1,15 @@
-"""GFM current limiters as data along a trajectory, and where they provably stay idle
-(docs/method.md C20). NumPy on the model's ``limiter`` Function; no integration here.
+"""GFM current limiters and GFL ride-through as data along a trajectory, and where they
+provably stay idle (docs/method.md C20, C21). NumPy on the model's ``limiter`` Function; no
+integration here.
 
-A limited-capable GFM k engages once its reference current r_k (the current its setpoint
-U e^{j delta_k} would draw with the other limiting GFMs held at their currents; its actual
-current while idle) exceeds i_max, g_k = |r_k| - i_max > 0, and releases once
-|r_k| < (1 - RELEASE_BAND) i_max. The mode is found from the state, kept where it is
-consistent; :mod:`energyfn.switching` integrates each mode and locates the switches.
+Each mode flag has a margin g (positive: it should act). A limited-capable GFM k engages
+once its reference current r_k (the current its setpoint U e^{j delta_k} would draw with the
+other limiting GFMs held at their currents; its actual current while idle) exceeds i_max,
+g_k = |r_k| - i_max > 0, and releases once |r_k| < (1 - RELEASE_BAND) i_max. A ride-through
+GFL engages once its terminal voltage falls below v_th, g = v_th - |u_L| > 0, and releases
+once |u_L| > (1 + RELEASE_BAND) v_th (its reactive boost is already 0 from v_th up: no
+jump). The mode is found from the state, kept where it is consistent;
+:mod:`energyfn.switching` integrates each mode and locates the switches.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import NumericalError, ParameterError
-from .model import Model
+from .model import RT_CORNER, Model
 from .network import unpack_network_vector
 
 MODE_TOL = 1e-10            # a sample with g this far on the wrong side is in the wrong mode
@@ -24,20 +28,24 @@ RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BA
 #                             limiters at once can have no consistent mode
 
 
-def limits(model: Model, p: np.ndarray) -> np.ndarray:
-    return np.asarray(p, float)[model.sl_limit]
+RESIDUAL_TOL = 1e-8         # p.u.: the limiters' fixed point / Newton solve, after a run
+
+
+def scales(model: Model, p: np.ndarray) -> np.ndarray:
+    """Per mode flag, what its release band is a fraction of: a GFM's i_max, a GFL's v_th."""
+    p = np.asarray(p, float)
+    return np.concatenate([p[model.sl_limit], p[model.sl_rt("v_th")]])
 
 
 def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np.ndarray:
-    """g = |r| - i_max per row of X and limited GFM, shape (len(X), len(limited)), with the
-    limiters in ``mode`` (one mode for all rows, or one per row; None: all idle). r is a
-    GFM's reference current: its actual current while it is not limiting (C20)."""
+    """g per row of X and mode flag, shape (len(X), n_modes), in ``mode`` (one mode for all
+    rows, or one per row; None: all idle): |r| - i_max of a limited GFM (r its reference
+    current, its actual current while not limiting, C20), v_th - |u_L| of a ride-through
+    GFL (C21)."""
     X = np.atleast_2d(X)
-    nl = len(model.limited)
-    M = np.zeros((X.shape[0], nl), bool) if mode is None else \
-        np.broadcast_to(np.asarray(mode, bool), (X.shape[0], nl))
-    out = _grouped(model, model.limiter, X, p, iref, net, 0, M)[:, :, 0]
-    return out - limits(model, p)
+    M = np.zeros((X.shape[0], model.n_modes), bool) if mode is None else \
+        np.broadcast_to(np.asarray(mode, bool), (X.shape[0], model.n_modes))
+    return _grouped(model, model.limiter, X, p, iref, net, 0, M)[:, :, 0]
 
 
 def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
@@ -45,10 +53,10 @@ def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
     limiter past its switch by more than SURFACE_TOL, :func:`wrong_side`), by iteration from
     ``hint`` (None: all idle), so a consistent hint is kept."""
     X = np.atleast_2d(X)
-    M = np.zeros((X.shape[0], len(model.limited)), bool) if hint is None else \
-        np.array(np.broadcast_to(np.asarray(hint, bool), (X.shape[0], len(model.limited))))
+    M = np.zeros((X.shape[0], model.n_modes), bool) if hint is None else \
+        np.array(np.broadcast_to(np.asarray(hint, bool), (X.shape[0], model.n_modes)))
     seen: list = []
-    for _ in range(2 ** min(len(model.limited), 6) + 2):
+    for _ in range(2 ** min(model.n_modes, 6) + 2):
         new = wrong_side(model, X, p, iref, net, M) <= SURFACE_TOL
         new = np.where(M, new, ~new)
         if np.array_equal(new, M):
@@ -66,12 +74,13 @@ def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
 
 
 def wrong_side(model: Model, X, p, iref, net, mode) -> np.ndarray:
-    """Per row and limiter, how far the state is past the switch out of ``mode``: g (idle:
-    it should limit once g > 0) or -g - band (limiting: it releases once g < -band), with
-    g = |r| - i_max and band = RELEASE_BAND i_max. Positive: the mode is wrong there."""
+    """Per row and mode flag, how far the state is past the switch out of ``mode``: g
+    (idle: it should act once g > 0) or -g - band (acting: it releases once g < -band), g
+    from :func:`reference_margin`, band = RELEASE_BAND :func:`scales`. Positive: the mode
+    is wrong there."""
     X = np.atleast_2d(X)
     g = reference_margin(model, X, p, iref, net, mode)
-    band = RELEASE_BAND * limits(model, p)
+    band = RELEASE_BAND * scales(model, p)
     return np.where(np.broadcast_to(np.asarray(mode, bool), g.shape), -g - band, g)
 
 
@@ -103,7 +112,7 @@ def _grouped(model: Model, fn, X, p, iref, net, out: int = 0, M=None) -> np.ndar
 def rhs_along(model: Model, X, p, iref, net, M=None) -> np.ndarray:
     """f(x) per row with the limiters as they act there (in modes M; None: found from the
     states), (len(X), nx)."""
-    if not model.limited:
+    if not model.switching:
         return model.many(model.f, np.atleast_2d(X), p, iref, net)[0][:, :, 0]
     return _grouped(model, model.f, X, p, iref, net, 0, M)[:, :, 0]
 
@@ -114,29 +123,56 @@ def gfm_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:
     return _grouped(model, model.limiter, X, p, iref, net, 1, M)[:, :, 0]
 
 
+def gfl_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:
+    """i_d + j i_q of every GFL per row (its PLL frame), ride-through acting (in modes M,
+    None: their own): (len(X), n) complex."""
+    dq = _grouped(model, model.limiter, X, p, iref, net, 2, M)[:, :, 0]
+    return dq[:, :model.n] + 1j * dq[:, model.n:]
+
+
 def check_operating_point(model: Model, sep, what: str) -> None:
-    """Refuse an operating point at which a limiter binds: the unlimited SEP is not an
-    equilibrium of the limited system there."""
-    if not model.limited:
+    """Refuse an operating point at which a limiter binds or a GFL rides through: the
+    unlimited SEP is not an equilibrium of the switched system there."""
+    if not model.switching:
         return
     g = reference_margin(model, sep.x, sep.p, sep.iref, sep.net)[0]
-    if np.any(g >= 0):
-        k = int(np.argmax(g))
+    nl = len(model.limited)
+    if nl and np.any(g[:nl] >= 0):
+        k = int(np.argmax(g[:nl]))
         gfm = model.case.gfm[model.limited[k]]
         raise ParameterError(f"{what}: {gfm.name} needs |i| = {g[k] + gfm.i_max:.4g} p.u. at "
                              f"the equilibrium, above its current limit i_max = "
                              f"{gfm.i_max:g}: the limiter would bind in steady state "
                              f"(docs/method.md C20)")
+    I = np.hypot(sep.iref[:model.n], sep.iref[model.n:])
+    for j, k in enumerate(model.ride_through):
+        gfl = model.case.gfl[k]
+        if g[nl + j] >= 0:
+            raise ParameterError(f"{what}: {gfl.name}'s voltage |u| = {gfl.v_th - g[nl + j]:.4g}"
+                                 f" p.u. at the equilibrium is below its ride-through "
+                                 f"threshold v_th = {gfl.v_th:g} (docs/method.md C21)")
+        Id0, Iq0 = abs(sep.iref[k]), abs(sep.iref[model.n + k])
+        e = RT_CORNER * gfl.i_max
+        room = np.sqrt(max(gfl.i_max ** 2 - Iq0 ** 2, 0.0) + e ** 2) - e \
+            if gfl.priority == "q" else gfl.i_max
+        if I[k] > gfl.i_max or Id0 > room:
+            raise ParameterError(f"{what}: {gfl.name} needs |i| = {I[k]:.4g} p.u. (i_d = "
+                                 f"{Id0:.4g}) at the equilibrium, above what its current "
+                                 f"limit i_max = {gfl.i_max:g} allows with {gfl.priority}-"
+                                 f"priority (docs/method.md C21)")
 
 
 def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
-    """The largest c' <= c such that no limiter can act anywhere in {(x-x_s)' P (x-x_s) <= c'}.
+    """The largest c' <= c such that no limiter can act and no GFL ride through anywhere in
+    {(x-x_s)' P (x-x_s) <= c'}.
 
-    A bound, not a search: i_ref = K_ML (I e^{j delta_L}) + Y_M~ (U e^{j delta_M}) + Y_Mg~ u_g,
-    and |e^{ja} - e^{jb}| <= |a - b|, so |i_ref,k(x)| <= |i_ref,k(x_s)| + sum_j L_kj |y_j|
-    with L_kj = |K_ML,kj| |I_j| (GFL j) or |Y_M~,kj| U_j (GFM j), and on the ellipsoid
+    A bound, not a search. With every limiter idle, i_M = K_ML (I e^{j delta_L}) + Y_M~
+    (U e^{j delta_M}) + Y_Mg~ u_g and u_L = Z (I e^{j delta_L}) - K_LM (U e^{j delta_M}) -
+    K_Lg u_g, and |e^{ja} - e^{jb}| <= |a - b|: |i_M,k(x)| <= |i_M,k(x_s)| + sum_j L_kj |y_j|
+    with L_kj = |K_ML,kj| |I_j| (GFL j) or |Y_M~,kj| U_j (GFM j), and |u_L,k(x)| >=
+    |u_L,k(x_s)| - sum_j L'_kj |y_j| with |Z| and |K_LM| in their place; on the ellipsoid
     |y_j| <= sqrt(c' (P^-1)_jj)."""
-    if not model.limited:
+    if not model.switching:
         return c
     n, m = model.n, model.m
     nt = unpack_network_vector(np.asarray(sep.net), n, m)
@@ -145,8 +181,9 @@ def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
     I = np.hypot(sep.iref[:n], sep.iref[n:])
     Pinv = np.linalg.inv(P)
     r = np.sqrt(np.clip(np.diag(Pinv)[:n + m], 0.0, None))
-    L = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
-    S = (L @ r)[list(model.limited)]
+    LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
+    LL = np.hstack([np.abs(nt["Z"]) * I[None, :], np.abs(nt["K_LM"]) * U[None, :]])
+    S = np.concatenate([(LM @ r)[list(model.limited)], (LL @ r)[list(model.ride_through)]])
     g = reference_margin(model, sep.x, pp, sep.iref, sep.net)[0]
     if np.any(g >= 0):
         return 0.0
@@ -158,15 +195,18 @@ def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
 # what a run did: peak currents, limiter intervals
 # --------------------------------------------------------------------------------------
 def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
-    """Peak current per inverter and the intervals each GFM limiter was active (C20):
-    fault-on samples with the fault-on network, post-fault ones with the post-fault one;
-    ``M``: the integration's limiter mode per sample (None: found again from the states)."""
+    """Peak current per inverter and the intervals each GFM limiter and GFL ride-through was
+    active (C20, C21): fault-on samples with the fault-on network, post-fault ones with the
+    post-fault one; ``M``: the integration's mode per sample (None: found again from the
+    states). The limiters' fixed point (GFM) and Newton solve (GFL) are checked at every
+    sample: a residual above RESIDUAL_TOL raises NumericalError, never a silent current."""
     segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
             (slice(i_clear, t.size), sc.p_post, sc.net_post))
     iref = sc.sep_pre.iref
-    peak = np.zeros(m.m)
-    active = {m.case.gfm[k].name: [] for k in m.limited}
-    for seg, (sl, p, net) in enumerate(segs):
+    peak_M, peak_L = np.zeros(m.m), np.hypot(iref[:m.n], iref[m.n:])
+    names = m.switch_names()
+    active: dict[str, list] = {name: [] for name in names}
+    for sl, p, net in segs:
         if sl.stop - sl.start <= 0:
             continue
         if M is None:
@@ -174,10 +214,15 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
         else:
             Ms = M[sl].copy()   # at 0+ and t_c+: found afresh on the new network, as the
             Ms[0] = mode_of(m, X[sl.start], p, iref, net)     # integration does
-        peak = np.maximum(peak, gfm_currents(m, X[sl], p, iref, net, Ms).max(axis=0))
-        for j, k in enumerate(m.limited):
-            active[m.case.gfm[k].name] += _intervals(t[sl], Ms[:, j])
-    out = _peak_dict(m, iref, peak)
+        out = [_grouped(m, m.limiter, X[sl], p, iref, net, k, Ms) for k in (1, 2, 3)]
+        res = float(np.max(out[2]))
+        if not res <= RESIDUAL_TOL:
+            raise NumericalError(f"the current limiters' solve left a residual of {res:.3g} "
+                                 f"p.u. (tolerance {RESIDUAL_TOL:g}; docs/method.md C20, C21)")
+        peak_M = np.maximum(peak_M, out[0][:, :, 0].max(axis=0))
+        peak_L = np.maximum(peak_L, np.hypot(out[1][:, :m.n, 0], out[1][:, m.n:, 0]).max(axis=0))
+        for j, name in enumerate(names):
+            active[name] += _intervals(t[sl], Ms[:, j])
     for name, spans in active.items():        # one interval across t_c when it goes on
         merged: list[list[float]] = []
         for a, b in spans:
@@ -186,14 +231,16 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
             else:
                 merged.append([a, b])
         active[name] = merged
-    return {"peak_current": out, "active": active,
-            "i_max": {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}}
+    i_max = {m.case.gfm[k].name: m.case.gfm[k].i_max for k in m.limited}
+    i_max.update({m.case.gfl[k].name: m.case.gfl[k].i_max for k in m.ride_through})
+    return {"peak_current": _peak_dict(m, peak_L, peak_M), "active": active, "i_max": i_max}
 
 
 def peak_currents(m: Model, sc, tr) -> dict[str, float]:
     """Peak |i| per inverter over a run (p.u. on S_base): a GFL's is its fixed reference
-    (C3); a GFM's from the network, fault-on samples on the fault-on network."""
-    if m.limited and "limiter" in tr.extra:
+    (C3) unless it rides through; a GFM's from the network, fault-on samples on the
+    fault-on network."""
+    if m.switching and "limiter" in tr.extra:
         return dict(tr.extra["limiter"]["peak_current"])
     iref = sc.sep_pre.iref
     peak = np.zeros(m.m)
@@ -202,14 +249,13 @@ def peak_currents(m: Model, sc, tr) -> dict[str, float]:
         if m.m and sl.stop - sl.start > 0:
             out = m.many(m.outputs, tr.x[sl], p, iref, net)
             peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
-    return _peak_dict(m, iref, peak)
+    return _peak_dict(m, np.hypot(iref[:m.n], iref[m.n:]), peak)
 
 
-def _peak_dict(m: Model, iref, peak) -> dict[str, float]:
-    """{inverter name: peak |i|}: a GFL's fixed reference |I_d + j I_q| (C3), a GFM's peak."""
-    I_L = np.hypot(iref[:m.n], iref[m.n:])
-    out = {g.name: float(I_L[i]) for i, g in enumerate(m.case.gfl)}
-    out.update({g.name: float(peak[k]) for k, g in enumerate(m.case.gfm)})
+def _peak_dict(m: Model, peak_L, peak_M) -> dict[str, float]:
+    """{inverter name: peak |i|}, GFLs then GFMs."""
+    out = {g.name: float(peak_L[i]) for i, g in enumerate(m.case.gfl)}
+    out.update({g.name: float(peak_M[k]) for k, g in enumerate(m.case.gfm)})
     return out
 
 
@@ -230,5 +276,5 @@ def _intervals(t, on) -> list[list[float]]:
 
 
 __all__ = ["limiter_record", "peak_currents", "reference_margin", "mode_of", "with_mode",
-           "modes_along", "wrong_side", "rhs_along", "gfm_currents", "check_operating_point",
-           "idle_level"]
+           "modes_along", "wrong_side", "rhs_along", "gfm_currents", "gfl_currents",
+           "check_operating_point", "idle_level", "scales"]

@@ -5,7 +5,9 @@ frequency deviation, delta' = omega_b * omega). Inputs of every Function:
 
 * ``x``     the state,
 * ``p``     the Table I parameters ``[gfl P, Q, KP, KI | gfm P, U, J, D | slack U]``, then,
-            with current-limited GFM inverters, their ``i_max`` and mode flags (C20),
+            with current-limited GFM inverters their ``i_max`` (C20), with ride-through GFL
+            inverters their ``i_max``, ``k_q``, ``v_th`` (C21), and last the mode flags of
+            both (GFM limiters, then GFL ride-through),
 * ``iref``  the GFL current references ``[I_d (n), I_q (n)]`` (fixed by the SEP, docs/method.md C3),
 * ``net``   the reduced network matrices of eq. (11), flattened (``ReducedNetwork.vector``).
 
@@ -22,7 +24,8 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .case import GFL_PARAMS, GFM_PARAMS, Case, parse_param_key
+from .case import GFL_PARAMS, GFM_PARAMS, LIMIT_PARAMS, RIDE_THROUGH_PARAMS, Case, \
+    parse_param_key
 from .errors import ParameterError
 from .network import ReducedNetwork, network_shapes, network_vector_size, reduce
 
@@ -106,6 +109,9 @@ class Model:
     # current-limited GFM inverters (indices into the GFM list, docs/method.md C20): their
     # limits and mode flags close p; ``limiter`` gives (|i_ref| of those, |i_M| of every GFM)
     limited: tuple[int, ...] = ()
+    # ride-through GFL inverters (indices into the GFL list, C21): their i_max, k_q, v_th and
+    # mode flags are in p too; ``limiter`` also gives their |u_L| and every GFL's |i|
+    ride_through: tuple[int, ...] = ()
     limiter: ca.Function | None = None
     f_idle: ca.Function | None = None   # f with no limiter acting (the unlimited equations,
     #                                     a lighter graph): what the simulator integrates then
@@ -123,6 +129,22 @@ class Model:
         """No infinite bus: angles in the centre-of-inertia frame (docs/method.md C19)."""
         return not self.case.slack.infinite
 
+    @property
+    def switching(self) -> bool:
+        """Any current limiter (GFM, C20) or ride-through (GFL, C21): the model switches
+        between modes, the flags of p (:attr:`sl_mode`)."""
+        return bool(self.limited or self.ride_through)
+
+    @property
+    def n_modes(self) -> int:
+        """Mode flags: one per limited GFM, then one per ride-through GFL."""
+        return len(self.limited) + len(self.ride_through)
+
+    def switch_names(self) -> list[str]:
+        """The inverter of each mode flag, in flag order."""
+        return [self.case.gfm[k].name for k in self.limited] + \
+            [self.case.gfl[k].name for k in self.ride_through]
+
     def require_infinite_bus(self, what: str) -> None:
         """:meth:`Case.require_infinite_bus` of the model's case."""
         self.case.require_infinite_bus(what)
@@ -130,11 +152,11 @@ class Model:
     def require_unlimited(self, what: str) -> None:
         """Refuse ``what`` (a derivative through the trajectory) with current limiters: their
         switches are not differentiated (docs/method.md C20)."""
-        if self.limited:
-            names = ", ".join(self.case.gfm[k].name for k in self.limited)
+        if self.switching:
+            names = ", ".join(self.switch_names())
             raise ParameterError(f"{what} is not available with current limiters ({names} "
                                  f"have i_max): the limiter switches are not differentiated "
-                                 f"(docs/method.md C20)")
+                                 f"(docs/method.md C20, C21)")
 
     # slices of x
     @property
@@ -160,17 +182,19 @@ class Model:
         return replace(self, case=case, p0=_p_from_case(case))
 
     def _same_limiters(self, case: Case) -> None:
-        if limited_gfm(case) != self.limited:
-            raise ParameterError(f"the current-limited GFM inverters differ from the model's "
-                                 f"({[g.name for g in case.gfm if g.limited]} against "
-                                 f"{[self.case.gfm[k].name for k in self.limited]}): the "
-                                 f"limiter is part of the model's structure; build a new "
-                                 f"model (docs/method.md C20)")
+        if limited_gfm(case) != self.limited or \
+                _ride_through_structure(case) != _ride_through_structure(self.case):
+            raise ParameterError(f"the current-limited inverters differ from the model's "
+                                 f"({[g.name for g in case.gfm if g.limited]} and "
+                                 f"{[g.name for g in case.gfl if g.ride_through]} against "
+                                 f"{self.switch_names()}, or a GFL's priority or rating): "
+                                 f"the limiter is part of the model's structure; build a new "
+                                 f"model (docs/method.md C20, C21)")
 
     def f_mode(self, mode) -> ca.Function:
-        """f in one fixed limiter mode (a tuple of bools over ``limited``): the same
-        equations as f with those flags, a lighter graph (one fixed-point pass while one
-        limits, no masks), built once per mode and memoised."""
+        """f in one fixed mode (a tuple of bools over the limited GFMs, then the ride-through
+        GFLs): the same equations as f with those flags, a lighter graph (one fixed-point
+        pass while one GFM limits, no masks), built once per mode and memoised."""
         key = tuple(bool(v) for v in mode)
         if not any(key):
             return self.f_idle
@@ -183,19 +207,26 @@ class Model:
             xd = _dynamics(self.case, x, p, iref, net, key)["xdot"]
             return ca.Function("f_mode", [x, p, iref, net], [xd], ["x", "p", "iref", "net"],
                                ["xdot"])
-        return lru_memo(self.memo, "f_mode", key, build, 2 ** min(len(self.limited), 8))
+        return lru_memo(self.memo, "f_mode", key, build, 2 ** min(self.n_modes, 8))
 
     @property
     def sl_limit(self):
         """Slice of p holding the i_max of the limited GFM inverters."""
-        k = self.p0.size - 2 * len(self.limited)
+        k = self.p0.size - self.n_modes - 3 * len(self.ride_through) - len(self.limited)
         return slice(k, k + len(self.limited))
+
+    def sl_rt(self, what: str):
+        """Slice of p holding the ride-through GFLs' ``i_max``, ``k_q`` or ``v_th`` (C21)."""
+        nr = len(self.ride_through)
+        k = self.p0.size - self.n_modes - 3 * nr + ("i_max", "k_q", "v_th").index(what) * nr
+        return slice(k, k + nr)
 
     @property
     def sl_mode(self):
-        """Slice of p holding the limiter mode flags (0: voltage source, 1: current limited);
-        0 in every p a model hands out, set only by the simulator (C20)."""
-        k = self.p0.size - len(self.limited)
+        """Slice of p holding the mode flags (GFM limiter: 0 voltage source, 1 current
+        limited; GFL: 0 fixed references, 1 riding through); 0 in every p a model hands
+        out, set only by the simulator (C20, C21)."""
+        k = self.p0.size - self.n_modes
         return slice(k, self.p0.size)
 
     def with_case(self, case: Case) -> "Model":
@@ -220,14 +251,19 @@ class Model:
             if attr == "i_max_rated":
                 raise ParameterError(f"{key!r}: the model's parameter is gfm.i_max (p.u. on "
                                      f"S_base); i_max_rated is a case key (C20)")
-            if attr == "i_max" and name not in self.param_names:
-                if len(key.split(".")[0]) > 3:      # numbered: that GFM has no limiter
-                    raise ParameterError(f"{key!r}: {self.case.gfm[i].name} has no current "
-                                         f"limit in this model; give i_max in the case (C20)")
+            if attr == "priority":
+                raise ParameterError(f"{key!r}: a GFL's current priority is part of the "
+                                     f"model's structure; set it in the case (C21)")
+            if attr in LIMIT_PARAMS + RIDE_THROUGH_PARAMS and name not in self.param_names:
+                dev = (self.case.gfl if kind == "gfl" else self.case.gfm)[i]
+                if len(key.split(".")[0]) > 3:      # numbered: that inverter has no limiter
+                    raise ParameterError(f"{key!r}: {dev.name} has no current limit in this "
+                                         f"model; give i_max in the case (C20, C21)")
                 continue
             out.append(self.param_names.index(name))
         if not out:
-            raise ParameterError(f"{key!r}: no GFM inverter of this model has a current limit")
+            raise ParameterError(f"{key!r}: no {key.split('.')[0][:3].upper()} inverter of "
+                                 f"this model has a current limit")
         return out
 
     def params(self, overrides: dict | None = None) -> np.ndarray:
@@ -267,11 +303,26 @@ def limited_gfm(case: Case) -> tuple[int, ...]:
     return tuple(k for k, g in enumerate(case.gfm) if g.limited)
 
 
-def _param_names(n: int, m: int, limited: tuple[int, ...] = ()) -> tuple[str, ...]:
+def ride_through_gfl(case: Case) -> tuple[int, ...]:
+    """Indices of the GFL inverters with a current limit, hence ride-through (C21)."""
+    return tuple(k for k, g in enumerate(case.gfl) if g.ride_through)
+
+
+def _ride_through_structure(case: Case) -> tuple:
+    """What of the ride-through is fixed in the expressions: which GFLs, their priorities
+    and the rated current k_q is on."""
+    return tuple((k, case.gfl[k].priority, case.gfl[k].i_n(case.base.S_base))
+                 for k in ride_through_gfl(case))
+
+
+def _param_names(n: int, m: int, limited: tuple[int, ...] = (),
+                 rt: tuple[int, ...] = ()) -> tuple[str, ...]:
     names = [f"gfl{i + 1}.{a}" for a in GFL_PARAMS for i in range(n)]
     names += [f"gfm{i + 1}.{a}" for a in GFM_PARAMS for i in range(m)]
     names += ["slack.U"] + [f"gfm{k + 1}.i_max" for k in limited]
-    return tuple(names + [f"gfm{k + 1}.limiting" for k in limited])
+    names += [f"gfl{k + 1}.{a}" for a in ("i_max", "k_q", "v_th") for k in rt]
+    return tuple(names + [f"gfm{k + 1}.limiting" for k in limited]
+                 + [f"gfl{k + 1}.riding" for k in rt])
 
 
 def _state_names(n: int, m: int) -> tuple[str, ...]:
@@ -281,9 +332,11 @@ def _state_names(n: int, m: int) -> tuple[str, ...]:
 
 def _p_from_case(case: Case) -> np.ndarray:
     vals = case.param_values()
-    lim = limited_gfm(case)
+    lim, rt = limited_gfm(case), ride_through_gfl(case)
     return np.array([vals[k] for k in _param_names(case.n, case.m)]
-                    + [case.gfm[k].i_max for k in lim] + [0.0] * len(lim), dtype=float)
+                    + [case.gfm[k].i_max for k in lim]
+                    + [getattr(case.gfl[k], a) for a in ("i_max", "k_q", "v_th") for k in rt]
+                    + [0.0] * (len(lim) + len(rt)), dtype=float)
 
 
 def split_params(p, n: int, m: int) -> dict:
@@ -365,10 +418,9 @@ def _driving_point(Yr, Yi, a):
     return ca.vertcat(*sr), ca.vertcat(*si)
 
 
-def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates,
-                   mode: tuple | None = None):
+def _current_limit(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, fixed: bool):
     """The phasor quantities with the GFM inverters ``lim`` current-limited where their mode
-    flag (the last len(lim) entries of p) is 1 (docs/method.md C20).
+    flag a is 1 (docs/method.md C20; ``fixed``: a is numbers, one fixed mode).
 
     A limited GFM k injects c_k = i_max r_k/|r_k|, r_k its reference current: the current its
     setpoint U e^{j delta_k} would draw with the other limiting GFMs held at their currents,
@@ -378,12 +430,8 @@ def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates,
     setpoint, eq. 11b): linear in Delta for given c. For an unlimited GFM r_k is its actual
     current. c depends on Delta when several limit at once: LIMIT_ITERATIONS fixed-point
     passes (exact in one when one limits). a = 0 gives Delta = 0 exactly, the unlimited
-    model. du_q/dt is the derivative of u_q along the angle rates, by AD."""
+    model. du_q/dt is left to the caller (:func:`_dynamics`, by AD)."""
     nl, A_ = len(lim), list(lim)
-    k0 = p.shape[0] - 2 * nl
-    imax, a = p[k0:k0 + nl], p[k0 + nl:]
-    if mode is not None:            # a fixed mode: numbers, not flags (Model.f_mode)
-        a = ca.DM([float(v) for v in mode])
     iMr, iMi = ph["iM"]
     ir, ii = iMr[A_], iMi[A_]
     Yr, Yi = nt["Y_Mt"]
@@ -400,7 +448,7 @@ def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates,
         return rr, ri, ca.sqrt(rr ** 2 + ri ** 2)
 
     dr = di = ca.DM.zeros(nl, 1)
-    passes = 1 if nl == 1 or (mode is not None and sum(mode) <= 1) else LIMIT_ITERATIONS
+    passes = 1 if nl == 1 or (fixed and float(ca.sum1(a)) <= 1) else LIMIT_ITERATIONS
     for _ in range(passes):
         rr, ri, mag = reference(dr, di)
         safe = ca.fmax(mag, 1e-300)
@@ -421,7 +469,7 @@ def _current_limit(ph: dict, x, p, lim: tuple[int, ...], nt, m: int, rates,
         cL, sL = ph["cs_L"]
         u_d = cL * uL[0] + sL * uL[1]
         u_q = cL * uL[1] - sL * uL[0]
-        out.update(uL=uL, u_d=u_d, u_q=u_q, du_q=ca.jtimes(u_q, x, rates))
+        out.update(uL=uL, u_d=u_d, u_q=u_q)
     i_abs = ca.sqrt(iM[0] ** 2 + iM[1] ** 2)
     # fixed-point residual: how far the limited currents are from i_max r/|r| (0 when exact)
     ia = ca.sqrt((iM[0][A_] - a * imax * rr / ca.fmax(mag, 1e-300)) ** 2
@@ -491,10 +539,85 @@ def _xdot(ph, pp, wL, wM, w_frame, ob, coi):
     return ca.vertcat(ob * wL, ob * wM, wL_dot, wM_dot)
 
 
+RT_TINY = 1e-24             # floor under a square root: no infinite derivative at 0
+RT_CORNER = 0.05            # q-priority: the active-current room sqrt(i_max^2 - i_q^2 + e^2) - e,
+#                             e = RT_CORNER i_max: |i| <= i_max still, the active current at
+#                             most e below the circle's, and its slope in i_q bounded by
+#                             1/RT_CORNER (the circle's is infinite at i_q = -i_max, which
+#                             makes the PLL's du_q/dt, hence the ODE, singular there)
+
+
+def _rt_references(v, Id0, Iq0, imax, kq, vth, qprio):
+    """The saturated current references of riding-through GFLs at terminal voltage
+    magnitude v (C21): i_q* = I_q0 - k_q I_n max(0, v_th - v) (capacitive: Q = -|u| i_q),
+    then |i| <= i_max with q-priority (i_q kept, i_d cut to a rounded circle: RT_CORNER)
+    or d-priority (i_d kept, i_q cut to the circle)."""
+    iq = Iq0 - kq * ca.fmax(vth - v, 0)
+    iq_q = ca.fmin(ca.fmax(iq, -imax), imax)
+    e = RT_CORNER * imax
+    id_q = ca.sign(Id0) * ca.fmin(ca.fabs(Id0),
+                                  ca.sqrt(ca.fmax(imax ** 2 - iq_q ** 2, 0) + e ** 2) - e)
+    id_d = ca.fmin(ca.fmax(Id0, -imax), imax)
+    room = ca.sqrt(ca.fmax(imax ** 2 - id_d ** 2, RT_TINY))
+    iq_d = ca.fmin(ca.fmax(iq, -room), room)
+    return qprio * id_q + (1 - qprio) * id_d, qprio * iq_q + (1 - qprio) * iq_d
+
+
+def _switched_phasors(case, x, p, iref, net, base, mode):
+    """The phasor quantities with the limiters and ride-through in their modes (flags in p,
+    or the fixed ``mode``): ``base(Id, Iq)`` gives the phasors for given GFL currents.
+    A riding GFL's references follow v°, its terminal voltage with every GFL at its fixed
+    references (the GFM limiters acting): explicit in the state, no algebraic loop (C21);
+    then the GFM limiter (C20) with the GFL currents so set. Returns (phasors, [margins,
+    |i_M|, [i_d; i_q] of every GFL, fixed-point residual], GFL currents)."""
+    n, m = case.n, case.m
+    lim, rt = limited_gfm(case), ride_through_gfl(case)
+    nl, nr = len(lim), len(rt)
+    k0 = p.shape[0] - 2 * nl - 4 * nr
+    imax_M = p[k0:k0 + nl]
+    rtp = [p[k0 + nl + j * nr:k0 + nl + (j + 1) * nr] for j in range(3)]
+    flags = p[p.shape[0] - nl - nr:]
+    if mode is not None:            # a fixed mode: numbers, not flags (Model.f_mode)
+        flags = ca.DM([float(v) for v in mode]) if len(mode) else ca.DM.zeros(0, 1)
+    aM, aL = flags[:nl], flags[nl:]
+    col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
+    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
+
+    def phasors(Id_, Iq_):
+        ph = base(Id_, Iq_)
+        if not lim:
+            return ph, [None, None, ca.DM(0.0)]
+        return _current_limit(ph, imax_M, aM, lim, ph["nt"], m, mode is not None)
+
+    ph, lo = phasors(Id, Iq)
+    resid = lo[2]
+    v0 = ca.sqrt(ph["uL"][0][list(rt)] ** 2 + ph["uL"][1][list(rt)] ** 2) if rt else None
+    riding = [j for j in range(nr) if mode is None or mode[nl + j]]
+    if riding:
+        R, K = list(riding), [rt[j] for j in riding]
+        kq = rtp[1][R] * ca.DM([case.gfl[k].i_n(case.base.S_base) for k in K])
+        qprio = ca.DM([float(case.gfl[k].priority == "q") for k in K])
+        ids, iqs = _rt_references(v0[R], Id[K], Iq[K], rtp[0][R], kq, rtp[2][R], qprio)
+        sel = ca.DM.zeros(n, len(R))
+        for c, k in enumerate(K):
+            sel[k, c] = 1.0
+        a = aL[R]
+        Id = Id + ca.mtimes(sel, a * (ids - Id[K]))
+        Iq = Iq + ca.mtimes(sel, a * (iqs - Iq[K]))
+        ph, lo = phasors(Id, Iq)
+        resid = ca.fmax(resid, lo[2])
+    margins, i_abs = [], ca.sqrt(ph["iM"][0] ** 2 + ph["iM"][1] ** 2)
+    if lim:
+        margins.append(lo[0] - imax_M)
+    if rt:
+        margins.append(rtp[2] - v0)
+    return ph, [ca.vertcat(*margins), i_abs, ca.vertcat(Id, Iq), resid], (Id, Iq)
+
+
 def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
     """xdot (20) and the phasor quantities from the symbolic inputs; with current limiters
-    also the idle xdot and the limiter outputs, in the mode flags of p or, given ``mode``,
-    in that fixed mode (a lighter graph: :meth:`Model.f_mode`)."""
+    or ride-through also the idle xdot and the limiter outputs, in the mode flags of p or,
+    given ``mode``, in that fixed mode (a lighter graph: :meth:`Model.f_mode`)."""
     n, m = case.n, case.m
     N = n + m
     ob = float(case.base.omega_b)
@@ -505,14 +628,19 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
     nt = unpack_network(net, n, m)
     coi = not case.slack.infinite
     w_frame = coi_frequency(wM, pp) if coi else None
-    ph = _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, ob, w_frame)
+
+    def base(Id_, Iq_):
+        return dict(_phasor_equations(dL, dM, wL, wM, pp, Id_, Iq_, nt, ob, w_frame), nt=nt)
+
+    ph = base(Id, Iq)
     out = dict(pp=pp, nt=nt, ex_args=(dL, dM, Id, Iq))
-    lim = limited_gfm(case)
-    if lim:
+    if limited_gfm(case) or ride_through_gfl(case):
         out["xdot_idle"] = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
         wf = 0 if w_frame is None else w_frame
         rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
-        ph, out["lim_out"] = _current_limit(ph, x, p, lim, nt, m, rates, mode)
+        ph, out["lim_out"], _ = _switched_phasors(case, x, p, iref, net, base, mode)
+        if n:               # d/dt u_q along the angle rates, through the limiters (AD)
+            ph = dict(ph, du_q=ca.jtimes(ph["u_q"], x, rates))
     out.update(ph=ph, xdot=_xdot(ph, pp, wL, wM, w_frame, ob, coi))
     return out
 
@@ -522,9 +650,9 @@ def build_model(case: Case) -> Model:
     n, m = case.n, case.m
     N = n + m
     ob = float(case.base.omega_b)
-    lim = limited_gfm(case)
+    lim, rt = limited_gfm(case), ride_through_gfl(case)
     x = ca.MX.sym("x", 2 * N)
-    p = ca.MX.sym("p", 4 * n + 4 * m + 1 + 2 * len(lim))
+    p = ca.MX.sym("p", 4 * n + 4 * m + 1 + 2 * len(lim) + 4 * len(rt))
     iref = ca.MX.sym("iref", 2 * n)
     net = ca.MX.sym("net", network_vector_size(n, m))
     if not case.slack.infinite and m == 0:
@@ -535,16 +663,16 @@ def build_model(case: Case) -> Model:
     dL, dM, Id, Iq = ex_args
     coi = not case.slack.infinite
     limiter = f_idle = None
-    if lim:
+    if lim or rt:
         f_idle = ca.Function("f_idle", [x, p, iref, net], [d["xdot_idle"]],
                              ["x", "p", "iref", "net"], ["xdot"])
         lim_out = d["lim_out"]
     ins = [x, p, iref, net]
     names = ["x", "p", "iref", "net"]
     f = ca.Function("f", ins, [xdot], names, ["xdot"])
-    if lim:
+    if lim or rt:
         limiter = ca.Function("limiter", ins, lim_out, names,
-                              ["i_ref_abs", "i_M_abs", "fixed_point_residual"])
+                              ["margin", "i_M_abs", "i_L_dq", "residual"])
     jac_x = ca.Function("jac_x", ins, [ca.jacobian(xdot, x)], names, ["dfdx"])
     jac_p = ca.Function("jac_p", ins, [ca.jacobian(xdot, p)], names, ["dfdp"])
     u_abs = ca.sqrt(ph["u_d"] ** 2 + ph["u_q"] ** 2)
@@ -593,10 +721,11 @@ def build_model(case: Case) -> Model:
     sym = Symbols(x=x, p=p, iref=iref, net=net, xdot=xdot, u_d=ph["u_d"], u_q=ph["u_q"],
                   P_M=ph["P_M"], parts=dict(nt=nt, pp=pp, expanded=ex, phasor=ph))
     return Model(case=case, n=n, m=m, omega_b=ob, state_names=_state_names(n, m),
-                 param_names=_param_names(n, m, lim), p0=_p_from_case(case), network=network,
+                 param_names=_param_names(n, m, lim, rt), p0=_p_from_case(case), network=network,
                  net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
                  outputs=outputs, expanded=expanded, sep_residual=sep_residual,
-                 eq_residual=eq_residual, limited=lim, limiter=limiter, f_idle=f_idle)
+                 eq_residual=eq_residual, limited=lim, ride_through=rt, limiter=limiter,
+                 f_idle=f_idle)
 
 
 def lru_memo(memo: dict, name: str, key, build, size: int = 64):

@@ -246,9 +246,9 @@ class Simulator:
         if formulation == "network" and model.coi:
             raise ParameterError("the full-network DAE is written with an infinite bus; with a "
                                  "machine slack (docs/method.md C19) use formulation='reduced'")
-        if formulation == "network" and model.limited:
-            raise ParameterError("current limiters (docs/method.md C20) are modelled in the "
-                                 "reduced formulation only")
+        if formulation == "network" and model.switching:
+            raise ParameterError("current limiters (docs/method.md C20, C21) are modelled in "
+                                 "the reduced formulation only")
         self.model = model
         self.formulation = formulation
         self._last_mode = None          # (state bytes, limiter mode) at the last output
@@ -289,7 +289,7 @@ class Simulator:
                 {"abstol": self.opt.atol, "reltol": self.opt.rtol,
                  # a limiting mode is integrated in blocks of <= 0.1 s: past this many
                  # steps it is a wrong (singular) mode, walked instead (switching._block)
-                 "max_num_steps": self.opt.max_num_steps if idle or not m.limited else
+                 "max_num_steps": self.opt.max_num_steps if idle or not m.switching else
                  min(self.opt.max_num_steps, LIMITED_MAX_STEPS),
                  "linear_solver": self.opt.linear_solver,
                  "expand": m.N <= EXPAND_MAX_N})
@@ -304,13 +304,13 @@ class Simulator:
         hold the switching instants too (the K grid points, plus one sample per switch).
         ``mode``: the limiters' mode at x0 (None: the one the last call ended in, if it
         ended at x0, else found from the state)."""
-        if self.model.limited:
+        if self.model.switching:
             return switched(self, x0, T, p, iref, net, K, mode)
         return self._integrate(x0, T, p, iref, net, K)
 
     def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
         m = self.model
-        F = self._reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.limited
+        F = self._reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.switching
                                      else None)
         pv = np.concatenate([[T], p, iref, net])
         try:
@@ -354,7 +354,7 @@ class Simulator:
         xs = [sc.sep_pre.x[None, :]]
         x = sc.sep_pre.x.copy()
         status, msg = "success", ""
-        self.mode_log = [np.zeros(len(m.limited), bool)] if m.limited else None
+        self.mode_log = [np.zeros(m.n_modes, bool)] if m.switching else None
         self._last_mode = None
         try:
             x, slip_on = self._fault_on(sc, t_clear, ts, xs)
@@ -464,6 +464,13 @@ def _horizon_note(sc, t, t_end, settled, slipped) -> str:
 def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy, with_energy,
             formulation, extra=None, settled_early=False, t_end=None) -> Trajectory:
     m, o = sim.model, sim.opt
+    if m.switching and status == "success":
+        log = sim.mode_log
+        M = np.array(log) if log is not None and len(log) == t.size else None
+        try:
+            extra = dict(extra or {}, limiter=limiter_record(m, sc, t, X, i_clear, M))
+        except NumericalError as exc:
+            status, msg = "failed", str(exc)
     if status != "success":
         outcome = Outcome.integration_failed
     elif settled_early:
@@ -488,10 +495,6 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                "SEP is undamped (marginal), so the run never settles: stable by simulation, "
                "not a proof"}[outcome]
     msg = f"{msg}; {note}" if note else msg
-    if m.limited and status == "success":
-        log = sim.mode_log
-        M = np.array(log) if log is not None and len(log) == t.size else None
-        extra = dict(extra or {}, limiter=limiter_record(m, sc, t, X, i_clear, M))
     sim.mode_log = None
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,

@@ -1,4 +1,5 @@
-"""Integration with GFM current limiters: each limiter mode with its own equations, every
+"""Integration with GFM current limiters and GFL ride-through (C20, C21): each mode with its
+own equations, every
 switch located and restarted from (docs/method.md C20). IDAS/CVODES zero-crossing events are
 not used (broken in casadi 3.8.2): the mode is checked at the outputs, the crossing found by a
 Hermite scan and Illinois steps that re-integrate exactly from the last good sample.
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import NumericalError
-from .limits import MODE_TOL, RELEASE_BAND, mode_of, with_mode, wrong_side
+from .limits import MODE_TOL, RELEASE_BAND, mode_of, scales, with_mode, wrong_side
 
 MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
 LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
@@ -120,7 +121,7 @@ def _offset(m, x, p, iref, net, mode) -> np.ndarray:
     MODE_TOL (a mode keeps a limiter within SURFACE_TOL: limits.modes_along), the amount
     it is past plus the release band: that limiter switches once it has moved a band on."""
     w = wrong_side(m, x, p, iref, net, mode)[0]
-    return np.where(w > MODE_TOL, w + RELEASE_BAND * m.p0[m.sl_limit], 0.0)
+    return np.where(w > MODE_TOL, w + RELEASE_BAND * scales(m, p), 0.0)
 
 
 def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
