@@ -76,15 +76,16 @@ def _worker_model(case_name, i_max=None):
             case = energyfn.load_case(p)
         else:
             case = energyfn.load_case(case_name)
-        if i_max is not None:
-            case = with_limits(case, i_max)
+        if i_max is not None and any(v is not None for v in i_max):
+            case = with_limits(case, *i_max)
         _W[key] = energyfn.build_model(case)
     return _W[key]
 
 
-def with_limits(case, k: float):
-    """Every GFM inverter limited to k times its rated current, rated at its operating current
-    over 0.9 (docs/method.md C20; as benchmarks/bench_limiters.py)."""
+def with_limits(case, k: float | None, k_gfl: float | None = None):
+    """Every GFM inverter limited to k times its rated current (C20), and every GFL to k_gfl
+    times its own, so riding through (C21; k_q 2, v_th 0.9, q-priority); each rated at its
+    operating current over 0.9 (as benchmarks/bench_limiters.py)."""
     import energyfn
     from energyfn.equilibria import find_sep
 
@@ -92,8 +93,12 @@ def with_limits(case, k: float):
     sep = find_sep(m)
     out = m.outputs(sep.x, sep.p, sep.iref, sep.net)
     rated = np.hypot(np.asarray(out[4]).ravel(), np.asarray(out[5]).ravel()) / 0.9
-    return case.with_params({f"gfm{i + 1}.i_max": float(k * rated[i])
-                             for i, g in enumerate(case.gfm) if g.kind == "inverter"})
+    over = {} if k is None else {f"gfm{i + 1}.i_max": float(k * rated[i])
+                                 for i, g in enumerate(case.gfm) if g.kind == "inverter"}
+    rated_L = np.hypot(sep.iref[:m.n], sep.iref[m.n:]) / 0.9
+    if k_gfl is not None:
+        over.update({f"gfl{i + 1}.i_max": float(k_gfl * rated_L[i]) for i in range(m.n)})
+    return case.with_params(over)
 
 
 def draw(case_name: str, k: int, seed: int, i_max=None):
@@ -240,7 +245,7 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
     from energyfn.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
 
     # with current limiters there is no DAE (C20): a run 100x tighter instead
-    net = Simulator(model, "network") if not model.limited else \
+    net = Simulator(model, "network") if not model.switching else \
         Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
     checked, disagree = 0, []
     for tc, v in zip(tcs, verdicts):
@@ -251,7 +256,7 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
         if o is Outcome.sustained_oscillation:          # still decaying: follow it further
             o = net.run(sc, tc, default_horizon(sc), with_energy=False).outcome
         if o not in STABLE_OUTCOMES and cct is not None and abs(tc - cct) <= 0.01 * cct:
-            fine = Simulator(model, "network" if not model.limited else "reduced",
+            fine = Simulator(model, "network" if not model.switching else "reduced",
                              options=SimOptions(rtol=1e-10, atol=1e-12))
             o = fine.run(sc, tc, max(60.0, default_horizon(sc)), with_energy=False).outcome
         if o not in STABLE_OUTCOMES:
@@ -306,13 +311,17 @@ def main(argv=None):
     ap.add_argument("--i-max", type=float, default=None,
                     help="limit every GFM inverter to this many times its rated current "
                          "(docs/method.md C20)")
+    ap.add_argument("--gfl-i-max", type=float, default=None,
+                    help="limit every GFL inverter to this many times its rated current, so "
+                         "it rides through faults (docs/method.md C21)")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.energy.split(",") if k)
     a.kinds = kinds
     plan = []
     for item in a.scenarios.split(","):
         key, cnt = item.split("=")
-        plan += [(CASES[key], k, a.seed, kinds, a.i_max) for k in range(int(cnt))]
+        plan += [(CASES[key], k, a.seed, kinds, (a.i_max, a.gfl_i_max))
+                 for k in range(int(cnt))]
     t0 = time.perf_counter()
     if a.workers > 1:
         import multiprocessing as mp
@@ -380,7 +389,7 @@ def report(results, wall, a):
     dis = [d for i in ind for d in i["disagree"]]
     which = sorted({i.get("verdict", "pebs+confirm") for i in ind})
     print(f"\nindependent re-check of every default-stable point ({', '.join(which)}) by the "
-          f"{'reduced ODE 100x tighter (limiters)' if a.i_max else 'full-network DAE'}: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
+          f"{'reduced ODE 100x tighter (limiters)' if a.i_max or a.gfl_i_max else 'full-network DAE'}: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
           f"disagreements")
     for d in dis:
         print(f"  {d['fault']} t_c={d['t_c']:.4f} (CCT {d['cct']}) -> {d['outcome']}")
