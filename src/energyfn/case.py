@@ -159,6 +159,10 @@ class GFM:
     machine_id: str = ""        # machines: the generator's id at its bus (PSS/E ID)
     i_max: float = math.inf     # inverters: current limit (p.u. on S_base; inf: unlimited,
     #                             docs/method.md C20)
+    limiting: str = "saturation"   # how i_max is kept: current saturation (C20) or a
+    #                             virtual impedance (C22)
+    vi_threshold: float = 0.9   # virtual impedance: acts above this fraction of i_max
+    vi_xr: float = 5.0          # virtual impedance: its X/R ratio
 
     @property
     def limited(self) -> bool:
@@ -688,7 +692,9 @@ BASE_KEYS = ("S_base", "f", "omega_b")
 SLACK_KEYS = ("bus", "U", "kind")
 GFL_KEYS = ("name", "bus", "P", "Q", "KP", "KI", "i_max", "i_max_rated", "S_n", "k_q", "v_th",
             "priority")
-GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max", "i_max_rated", "S_n")
+GFM_KEYS = ("name", "bus", "P", "U", "J", "D", "kp", "wc", "i_max", "i_max_rated", "S_n",
+            "limiting", "vi_threshold", "vi_xr")
+LIMITING = ("saturation", "virtual_impedance")
 VARIANT_KEYS = ("description", "params")
 FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
               "bus": ("type", "description", "bus", "z_f", "trip"),
@@ -812,9 +818,24 @@ def _read_gfm(t, k, file, S_base: float) -> GFM:
     else:
         J, D = _num(t, "J", file, f"{w}.J"), _num(t, "D", file, f"{w}.D")
     S_n, i_max = _rating_and_limit(t, w, file, S_base)
+    lim = {}
+    for key in ("limiting", "vi_threshold", "vi_xr"):
+        if key in t and not math.isfinite(i_max):
+            raise CaseError("a current-limiter setting needs the GFM's current limit (i_max or "
+                            "i_max_rated, docs/method.md C20, C22)", file=file,
+                            field=f"{w}.{key}", value=t[key])
+    if "limiting" in t:
+        lim["limiting"] = _get(t, "limiting", str, file, f"{w}.limiting")
+    for key in ("vi_threshold", "vi_xr"):
+        if key in t:
+            if t.get("limiting") != "virtual_impedance":
+                raise CaseError("a virtual-impedance setting needs limiting = "
+                                "\"virtual_impedance\"", file=file, field=f"{w}.{key}",
+                                value=t[key])
+            lim[key] = _num(t, key, file, f"{w}.{key}")
     return GFM(name=str(t.get("name", f"GFM{k + 1}")), bus=_get_int(t, "bus", file, f"{w}.bus"),
                P=_num(t, "P", file, f"{w}.P"), U=_num(t, "U", file, f"{w}.U"), J=J, D=D,
-               i_max=i_max, mbase=S_n)
+               i_max=i_max, mbase=S_n, **lim)
 
 
 def _read_fault(name, t, file, network) -> Fault:
@@ -916,6 +937,20 @@ def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:
         if not g.i_max > 0:
             raise CaseError("current limit i_max must be positive (p.u. on S_base)",
                             file=file, field=f"gfm[{k}].i_max", value=g.i_max)
+        if g.limiting not in LIMITING:
+            raise CaseError(f"limiting must be one of {', '.join(LIMITING)}", file=file,
+                            field=f"gfm[{k}].limiting", value=g.limiting)
+        if not 0 < g.vi_threshold < 1:
+            raise CaseError("vi_threshold must be in (0, 1) (a fraction of i_max)", file=file,
+                            field=f"gfm[{k}].vi_threshold", value=g.vi_threshold)
+        if not g.vi_xr > 0:
+            raise CaseError("vi_xr (X/R of the virtual impedance) must be positive",
+                            file=file, field=f"gfm[{k}].vi_xr", value=g.vi_xr)
+    kinds = {g.limiting for g in case.gfm if g.limited}
+    if len(kinds) > 1:
+        raise CaseError("every limited GFM of a case takes the same limiting (saturation or "
+                        "virtual_impedance; docs/method.md C22)", file=file, field="gfm",
+                        value=sorted(kinds))
     if case.slack.U < 0:
         raise CaseError("slack voltage must be >= 0", file=file, field="slack.U",
                         value=case.slack.U)

@@ -31,10 +31,19 @@ RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BA
 RESIDUAL_TOL = 1e-8         # p.u.: the limiters' fixed point / Newton solve, after a run
 
 
+def thresholds(model: Model, p: np.ndarray) -> np.ndarray:
+    """Per limited GFM, the current at which it engages: i_max (saturation, C20), or
+    vi_threshold i_max (virtual impedance, C22)."""
+    f = np.array([model.case.gfm[k].vi_threshold
+                  if model.case.gfm[k].limiting == "virtual_impedance" else 1.0
+                  for k in model.limited])
+    return np.asarray(p, float)[model.sl_limit] * f
+
+
 def scales(model: Model, p: np.ndarray) -> np.ndarray:
-    """Per mode flag, what its release band is a fraction of: a GFM's i_max, a GFL's v_th."""
-    p = np.asarray(p, float)
-    return np.concatenate([p[model.sl_limit], p[model.sl_rt("v_th")]])
+    """Per mode flag, what its release band is a fraction of: a GFM's engaging current
+    (:func:`thresholds`), a GFL's v_th."""
+    return np.concatenate([thresholds(model, p), np.asarray(p, float)[model.sl_rt("v_th")]])
 
 
 def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np.ndarray:
@@ -140,10 +149,12 @@ def check_operating_point(model: Model, sep, what: str) -> None:
     if nl and np.any(g[:nl] >= 0):
         k = int(np.argmax(g[:nl]))
         gfm = model.case.gfm[model.limited[k]]
-        raise ParameterError(f"{what}: {gfm.name} needs |i| = {g[k] + gfm.i_max:.4g} p.u. at "
-                             f"the equilibrium, above its current limit i_max = "
-                             f"{gfm.i_max:g}: the limiter would bind in steady state "
-                             f"(docs/method.md C20)")
+        th = thresholds(model, sep.p)[k]
+        what_lim = f"current limit i_max = {gfm.i_max:g}" if th == gfm.i_max else \
+            f"virtual-impedance threshold {th:.4g} (vi_threshold x i_max)"
+        raise ParameterError(f"{what}: {gfm.name} needs |i| = {g[k] + th:.4g} p.u. at "
+                             f"the equilibrium, above its {what_lim}: the limiter would bind "
+                             f"in steady state (docs/method.md C20, C22)")
     I = np.hypot(sep.iref[:model.n], sep.iref[model.n:])
     for j, k in enumerate(model.ride_through):
         gfl = model.case.gfl[k]
@@ -277,4 +288,4 @@ def _intervals(t, on) -> list[list[float]]:
 
 __all__ = ["limiter_record", "peak_currents", "reference_margin", "mode_of", "with_mode",
            "modes_along", "wrong_side", "rhs_along", "gfm_currents", "gfl_currents",
-           "check_operating_point", "idle_level", "scales"]
+           "check_operating_point", "idle_level", "scales", "thresholds"]

@@ -309,10 +309,18 @@ def ride_through_gfl(case: Case) -> tuple[int, ...]:
 
 
 def _ride_through_structure(case: Case) -> tuple:
-    """What of the ride-through is fixed in the expressions: which GFLs, their priorities
-    and the rated current k_q is on."""
-    return tuple((k, case.gfl[k].priority, case.gfl[k].i_n(case.base.S_base))
-                 for k in ride_through_gfl(case))
+    """What of the limiters is fixed in the expressions: the GFMs' limiting method and its
+    constants; which GFLs ride through, their priorities and the rated current k_q is on."""
+    return tuple((k, case.gfm[k].limiting, case.gfm[k].vi_threshold, case.gfm[k].vi_xr)
+                 for k in limited_gfm(case)) + \
+        tuple((k, case.gfl[k].priority, case.gfl[k].i_n(case.base.S_base))
+              for k in ride_through_gfl(case))
+
+
+def gfm_limiting(case: Case) -> str:
+    """How the case's limited GFMs keep i_max: "saturation" (C20) or "virtual_impedance"
+    (C22); one method per case."""
+    return next((case.gfm[k].limiting for k in limited_gfm(case)), "saturation")
 
 
 def _param_names(n: int, m: int, limited: tuple[int, ...] = (),
@@ -547,6 +555,48 @@ RT_CORNER = 0.05            # q-priority: the active-current room sqrt(i_max^2 -
 #                             makes the PLL's du_q/dt, hence the ODE, singular there)
 
 
+def _virtual_impedance(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, case: Case):
+    """The phasor quantities with the GFMs ``lim`` behind a virtual impedance where their
+    mode flag a is 1 (docs/method.md C22).
+
+    Z_v,k = X_v,k (1/sigma_k + j) with X_v,k = k_pv,k max(0, |r_k| - i_th,k): r_k is the
+    current GFM k draws with every GFM at its setpoint (i_set, eq. 11b; explicit in the
+    state), i_th = vi_threshold i_max, and k_pv,k = 1 / (|Y~_kk| |1/sigma + j| i_max): as
+    |r_k| grows, |i_k| tends to i_max. Its bus voltage is U e^{j delta} + Delta_k with
+    Delta_k = -Z_v,k i_k; in the reduced network i_M = i_set + Y~ Delta, so
+    (I + Y~_AA Z) i_A = i_set,A, linear. Returns (phasors, [|r| - i_th, |i_M|, 0])."""
+    nl, A_ = len(lim), list(lim)
+    iMr, iMi = ph["iM"]
+    ir, ii = iMr[A_], iMi[A_]
+    Yr, Yi = nt["Y_Mt"]
+    YAr, YAi = Yr[A_, A_], Yi[A_, A_]
+    thr = ca.DM([case.gfm[k].vi_threshold for k in lim])
+    xr = ca.DM([case.gfm[k].vi_xr for k in lim])
+    ith = thr * imax
+    ykk = ca.sqrt(ca.diag(YAr) ** 2 + ca.diag(YAi) ** 2)
+    kpv = 1 / (ykk * ca.sqrt(1 + 1 / xr ** 2) * imax)
+    r_abs = ca.sqrt(ir ** 2 + ii ** 2)
+    xv = a * kpv * ca.fmax(r_abs - ith, 0)
+    zr, zi = xv / xr, xv
+    Mr = ca.DM.eye(nl) + ca.mtimes(YAr, ca.diag(zr)) - ca.mtimes(YAi, ca.diag(zi))
+    Mi = ca.mtimes(YAr, ca.diag(zi)) + ca.mtimes(YAi, ca.diag(zr))
+    sol = ca.solve(ca.blockcat([[Mr, -Mi], [Mi, Mr]]), ca.vertcat(ir, ii), "symbolicqr", {})
+    cr, ci = sol[:nl], sol[nl:]
+    dl = (-(zr * cr - zi * ci), -(zr * ci + zi * cr))              # Delta = -Z i
+    sel = ca.DM.zeros(m, nl)
+    for j, k in enumerate(lim):
+        sel[k, j] = 1.0
+    uM = _cadd(ph["uM"], (ca.mtimes(sel, dl[0]), ca.mtimes(sel, dl[1])))
+    iM = _cadd(ph["iM"], _cmatvec((Yr[:, A_], Yi[:, A_]), dl))
+    out = dict(ph, uM=uM, iM=iM, P_M=uM[0] * iM[0] + uM[1] * iM[1])
+    if ph["uL"][0].shape[0]:
+        KLM = nt["K_LM"]
+        uL = _cadd(ph["uL"], _cneg(_cmatvec((KLM[0][:, A_], KLM[1][:, A_]), dl)))
+        cL, sL = ph["cs_L"]
+        out.update(uL=uL, u_d=cL * uL[0] + sL * uL[1], u_q=cL * uL[1] - sL * uL[0])
+    return out, [r_abs - ith, ca.sqrt(iM[0] ** 2 + iM[1] ** 2), ca.DM(0.0)]
+
+
 def _rt_references(v, Id0, Iq0, imax, kq, vth, qprio):
     """The saturated current references of riding-through GFLs at terminal voltage
     magnitude v (C21): i_q* = I_q0 - k_q I_n max(0, v_th - v) (capacitive: Q = -|u| i_q),
@@ -583,11 +633,16 @@ def _switched_phasors(case, x, p, iref, net, base, mode):
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
     Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
 
+    vi = gfm_limiting(case) == "virtual_impedance"
+
     def phasors(Id_, Iq_):
         ph = base(Id_, Iq_)
         if not lim:
             return ph, [None, None, ca.DM(0.0)]
-        return _current_limit(ph, imax_M, aM, lim, ph["nt"], m, mode is not None)
+        if vi:
+            return _virtual_impedance(ph, imax_M, aM, lim, ph["nt"], m, case)
+        ph, lo = _current_limit(ph, imax_M, aM, lim, ph["nt"], m, mode is not None)
+        return ph, [lo[0] - imax_M, lo[1], lo[2]]
 
     ph, lo = phasors(Id, Iq)
     resid = lo[2]
@@ -608,7 +663,7 @@ def _switched_phasors(case, x, p, iref, net, base, mode):
         resid = ca.fmax(resid, lo[2])
     margins, i_abs = [], ca.sqrt(ph["iM"][0] ** 2 + ph["iM"][1] ** 2)
     if lim:
-        margins.append(lo[0] - imax_M)
+        margins.append(lo[0])
     if rt:
         margins.append(rtp[2] - v0)
     return ph, [ca.vertcat(*margins), i_abs, ca.vertcat(Id, Iq), resid], (Id, Iq)
@@ -630,7 +685,8 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
     w_frame = coi_frequency(wM, pp) if coi else None
 
     def base(Id_, Iq_):
-        return dict(_phasor_equations(dL, dM, wL, wM, pp, Id_, Iq_, nt, ob, w_frame), nt=nt)
+        return dict(_phasor_equations(dL, dM, wL, wM, pp, Id_, Iq_, nt, ob, w_frame), nt=nt,
+                    U_M=pp["U_M"])
 
     ph = base(Id, Iq)
     out = dict(pp=pp, nt=nt, ex_args=(dL, dM, Id, Iq))
