@@ -76,16 +76,20 @@ def _worker_model(case_name, i_max=None):
             case = energyfn.load_case(p)
         else:
             case = energyfn.load_case(case_name)
-        if i_max is not None and any(v is not None for v in i_max):
+        if i_max is not None and any(v is not None for v in i_max[:2]):
             case = with_limits(case, *i_max)
         _W[key] = energyfn.build_model(case)
     return _W[key]
 
 
-def with_limits(case, k: float | None, k_gfl: float | None = None):
+def with_limits(case, k: float | None, k_gfl: float | None = None,
+                limiting: str = "saturation"):
     """Every GFM inverter limited to k times its rated current (C20), and every GFL to k_gfl
     times its own, so riding through (C21; k_q 2, v_th 0.9, q-priority); each rated at its
-    operating current over 0.9 (as benchmarks/bench_limiters.py)."""
+    operating current over 0.9 (as benchmarks/bench_limiters.py); ``limiting``: the GFMs'
+    method (saturation, C20, or virtual_impedance, C22)."""
+    from dataclasses import replace as _replace
+
     import energyfn
     from energyfn.equilibria import find_sep
 
@@ -98,7 +102,11 @@ def with_limits(case, k: float | None, k_gfl: float | None = None):
     rated_L = np.hypot(sep.iref[:m.n], sep.iref[m.n:]) / 0.9
     if k_gfl is not None:
         over.update({f"gfl{i + 1}.i_max": float(k_gfl * rated_L[i]) for i in range(m.n)})
-    return case.with_params(over)
+    c = case.with_params(over)
+    if limiting != "saturation":
+        c = _replace(c, gfm=tuple(_replace(g, limiting=limiting) if g.limited else g
+                                  for g in c.gfm))
+    return c
 
 
 def draw(case_name: str, k: int, seed: int, i_max=None):
@@ -314,13 +322,16 @@ def main(argv=None):
     ap.add_argument("--gfl-i-max", type=float, default=None,
                     help="limit every GFL inverter to this many times its rated current, so "
                          "it rides through faults (docs/method.md C21)")
+    ap.add_argument("--limiting", default="saturation",
+                    choices=("saturation", "virtual_impedance"),
+                    help="how --i-max is kept: saturation (C20) or a virtual impedance (C22)")
     a = ap.parse_args(argv)
     kinds = tuple(k for k in a.energy.split(",") if k)
     a.kinds = kinds
     plan = []
     for item in a.scenarios.split(","):
         key, cnt = item.split("=")
-        plan += [(CASES[key], k, a.seed, kinds, (a.i_max, a.gfl_i_max))
+        plan += [(CASES[key], k, a.seed, kinds, (a.i_max, a.gfl_i_max, a.limiting))
                  for k in range(int(cnt))]
     t0 = time.perf_counter()
     if a.workers > 1:

@@ -11,7 +11,8 @@ wall time of both. Usage::
         [--faults bus16_fault] [--levels none,1.5,1.1] [--limit gfm|gfl|both] [--priority q|d]
 
 ``--limit gfl`` limits the GFL inverters instead (rated the same way), so they ride through
-(k_q 2, v_th 0.9, the priority given); ``both`` limits every inverter.
+(k_q 2, v_th 0.9, the priority given); ``both`` limits every inverter. ``--limiting
+virtual_impedance`` limits the GFMs by a virtual impedance (C22) instead of saturation.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ def rated_currents(case) -> tuple[np.ndarray, np.ndarray]:
             np.hypot(sep.iref[:m.n], sep.iref[m.n:]) / 0.9)
 
 
-def limited_case(case, k: float | None, rated, limit: str, priority: str):
+def limited_case(case, k: float | None, rated, limit: str, priority: str,
+                 limiting: str = "saturation"):
     if k is None:
         return case
     over = {}
@@ -55,13 +57,16 @@ def limited_case(case, k: float | None, rated, limit: str, priority: str):
     c = case.with_params(over)
     if limit in ("gfl", "both") and priority != "q":
         c = replace(c, gfl=tuple(replace(g, priority=priority) for g in c.gfl))
+    if limit in ("gfm", "both") and limiting != "saturation":
+        c = replace(c, gfm=tuple(replace(g, limiting=limiting) if g.limited else g
+                                 for g in c.gfm))
     return c
 
 
 def row(case, fault: str, k: float | None, rated, limit: str = "gfm",
-        priority: str = "q") -> dict:
+        priority: str = "q", limiting: str = "saturation") -> dict:
     inv = [i for i, g in enumerate(case.gfm) if g.kind == "inverter"]
-    c = limited_case(case, k, rated, limit, priority)
+    c = limited_case(case, k, rated, limit, priority, limiting)
     t0 = time.perf_counter()
     model = energyfn.build_model(c)
     sim = Simulator(model)
@@ -90,6 +95,8 @@ def main() -> None:
                     help="comma list of k, 'none' for no limit (default: none,1.5,...,1.1)")
     ap.add_argument("--limit", default="gfm", choices=("gfm", "gfl", "both"))
     ap.add_argument("--priority", default="q", choices=("q", "d"))
+    ap.add_argument("--limiting", default="saturation",
+                    choices=("saturation", "virtual_impedance"))
     a = ap.parse_args()
     levels = LEVELS if a.levels is None else tuple(
         None if v == "none" else float(v) for v in a.levels.split(","))
@@ -100,7 +107,8 @@ def main() -> None:
         case = case.variant(variant) if variant else case
         rated = rated_currents(case)
         rows = []
-        print(f"\n{spec}: limits on {a.limit} (priority {a.priority}); rated current "
+        print(f"\n{spec}: limits on {a.limit} (GFL priority {a.priority}, GFM "
+              f"{a.limiting}); rated current "
               f"(system p.u.) "
               + ", ".join([f"{case.gfm[i].name} {rated[0][i]:.3f}"
                            for i in range(len(case.gfm)) if case.gfm[i].kind == "inverter"]
@@ -109,14 +117,15 @@ def main() -> None:
               f"{'wall s':>7}")
         for fault in (a.faults.split(",") if a.faults else FAULTS[name]):
             for k in levels:
-                r = row(case, fault, k, rated, a.limit, a.priority)
+                r = row(case, fault, k, rated, a.limit, a.priority, a.limiting)
                 rows.append(r)
                 fmt = lambda v: "-" if v is None else f"{v:.4f}"   # noqa: E731
                 print(f"{fault:18} {'none' if k is None else k:>6} {fmt(r['cct_simulation']):>9}"
                       f" {fmt(r['cct_confirmed']):>9} {str(r['peak_over_rated_at_cct']):>22} "
                       f"{r['wall_s']:>7}", flush=True)
         out[spec] = {"rated_gfm": rated[0].tolist(), "rated_gfl": rated[1].tolist(),
-                     "limit": a.limit, "priority": a.priority, "rows": rows}
+                     "limit": a.limit, "priority": a.priority, "limiting": a.limiting,
+                     "rows": rows}
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)

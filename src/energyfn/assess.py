@@ -126,12 +126,12 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
     lim_msgs = []
     if model.switching:
-        lim_msgs.append("current limiters (docs/method.md C20): the fault-on trajectory is "
+        lim_msgs.append("current limiters (docs/method.md C20-C22): the fault-on trajectory is "
                         "the limited one; V_cr speaks of the unlimited post-fault grid, so "
                         "'stable' needs the confirmation, in a region where no limiter can act")
         if ev == "stable" and confirm_mode == "never":
             predicted, basis = "uncertified", "energy alone says stable, but current " \
-                "limiters may act after clearing (C20): confirm to decide"
+                "limiters may act after clearing (C20-C22): confirm to decide"
     if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
         conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
         if conf.certified:

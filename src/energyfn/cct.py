@@ -186,7 +186,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         reason = fa.exit.reason if fa.exit else None
         msgs += ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages)
         if model.switching:
-            msgs.append("current limiters (docs/method.md C20): the energy CCT (first exit) "
+            msgs.append("current limiters (docs/method.md C20-C22): the energy CCT (first exit) "
                         "uses V_cr of the unlimited post-fault grid and is no bound here; "
                         "the confirmed CCT is")
         if confirm and c_en is not None:

@@ -301,9 +301,9 @@ def idle_certificate(model: Model, sep: Equilibrium, cert: LocalCertificate) -> 
     if c <= cert.eps:
         return replace(cert, c=0.0, status="uncertified",
                        message=f"{cert.message}, but a current limiter may act anywhere in it "
-                               f"(bound of C20): no proved region")
+                               f"(bound of C20, C21): no proved region")
     return replace(cert, c=c, message=f"{cert.message}; cut to W <= {c:.4g}, where no current "
-                                      f"limiter can act (bound of C20)")
+                                      f"limiter can act (bound of C20, C21)")
 
 
 def default_horizon(sc: Scenario) -> float:

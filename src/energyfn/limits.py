@@ -79,7 +79,7 @@ def modes_along(model: Model, X, p, iref, net, hint=None) -> np.ndarray:
     # has no solution here. Seen only far past the CCT (an angle several poles round
     # during the fault); the run ends "integration failed", never counted stable
     raise NumericalError("no consistent current-limiter mode: the limiters of several GFMs "
-                         "switch each other here (docs/method.md C20)")
+                         "switch each other here (docs/method.md C20-C22)")
 
 
 def wrong_side(model: Model, X, p, iref, net, mode) -> np.ndarray:

@@ -61,7 +61,7 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
         switches += 1
         if switches > MAX_SWITCHES:
             raise NumericalError(f"more than {MAX_SWITCHES} current-limiter switches in "
-                                 f"{T:g} s: the limiter chatters (docs/method.md C20)")
+                                 f"{T:g} s: the limiter chatters (docs/method.md C20-C22)")
         if t >= grid[j] - 1e-12:           # the switch falls on the grid point itself
             t = float(grid[j])
             j += 1
