@@ -313,6 +313,10 @@ def _apply_param(key, value, gfl, gfm, slack, file, source, S_base):
                                 f"give S_n in its [[gfl]] table, or i_max on S_base",
                                 file=file, field=f"{source}.{key}", value=v)
             gfl[i]["i_max"] = v * gfl[i]["mbase"] / S_base
+        elif kind == "gfl" and attr in RIDE_THROUGH_PARAMS and not math.isfinite(gfl[i]["i_max"]):
+            raise CaseError(f"{gfl[i]['name']} has no current limit, so no ride-through for "
+                            f"{attr} to set: give gfl.i_max first (docs/method.md C21)",
+                            file=file, field=f"{source}.{key}", value=v)
         elif kind == "gfl":
             gfl[i][attr] = v
         elif attr.startswith("i_max") and gfm[i]["kind"] == "machine":

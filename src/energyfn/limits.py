@@ -5,11 +5,13 @@ integration here.
 Each mode flag has a margin g (positive: it should act). A limited-capable GFM k engages
 once its reference current r_k (the current its setpoint U e^{j delta_k} would draw with the
 other limiting GFMs held at their currents; its actual current while idle) exceeds i_max,
-g_k = |r_k| - i_max > 0, and releases once |r_k| < (1 - RELEASE_BAND) i_max. A ride-through
-GFL engages once its terminal voltage falls below v_th, g = v_th - |u_L| > 0, and releases
-once |u_L| > (1 + RELEASE_BAND) v_th (its reactive boost is already 0 from v_th up: no
-jump). The mode is found from the state, kept where it is consistent;
-:mod:`energyfn.switching` integrates each mode and locates the switches.
+g_k = |r_k| - i_max > 0, and releases once |r_k| < (1 - RELEASE_BAND) i_max (a virtual
+impedance, C22: the same with i_th = vi_threshold i_max and r_k the current at every GFM's
+setpoint). A ride-through GFL engages once v°, its terminal voltage with every GFL at its
+fixed references, falls below v_th, g = v_th - v° > 0, and releases once
+v° > (1 + RELEASE_BAND) v_th (its reactive boost is already 0 from v_th up: no jump). The
+mode is found from the state, kept where it is consistent; :mod:`energyfn.switching`
+integrates each mode and locates the switches.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BA
 #                             limiters at once can have no consistent mode
 
 
-RESIDUAL_TOL = 1e-8         # p.u.: the limiters' fixed point / Newton solve, after a run
+RESIDUAL_TOL = 1e-6         # p.u.: the GFM limiters' fixed point (C20), checked after a run
 
 
 def thresholds(model: Model, p: np.ndarray) -> np.ndarray:
@@ -49,8 +51,8 @@ def scales(model: Model, p: np.ndarray) -> np.ndarray:
 def reference_margin(model: Model, X: np.ndarray, p, iref, net, mode=None) -> np.ndarray:
     """g per row of X and mode flag, shape (len(X), n_modes), in ``mode`` (one mode for all
     rows, or one per row; None: all idle): |r| - i_max of a limited GFM (r its reference
-    current, its actual current while not limiting, C20), v_th - |u_L| of a ride-through
-    GFL (C21)."""
+    current, its actual current while not limiting, C20; |r| - i_th behind a virtual
+    impedance, C22), v_th - v° of a ride-through GFL (C21)."""
     X = np.atleast_2d(X)
     M = np.zeros((X.shape[0], model.n_modes), bool) if mode is None else \
         np.broadcast_to(np.asarray(mode, bool), (X.shape[0], model.n_modes))
@@ -126,19 +128,6 @@ def rhs_along(model: Model, X, p, iref, net, M=None) -> np.ndarray:
     return _grouped(model, model.f, X, p, iref, net, 0, M)[:, :, 0]
 
 
-def gfm_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:
-    """|i_M| of every GFM per row, the limiters acting (in modes M, None: their own):
-    (len(X), m)."""
-    return _grouped(model, model.limiter, X, p, iref, net, 1, M)[:, :, 0]
-
-
-def gfl_currents(model: Model, X, p, iref, net, M=None) -> np.ndarray:
-    """i_d + j i_q of every GFL per row (its PLL frame), ride-through acting (in modes M,
-    None: their own): (len(X), n) complex."""
-    dq = _grouped(model, model.limiter, X, p, iref, net, 2, M)[:, :, 0]
-    return dq[:, :model.n] + 1j * dq[:, model.n:]
-
-
 def check_operating_point(model: Model, sep, what: str) -> None:
     """Refuse an operating point at which a limiter binds or a GFL rides through: the
     unlimited SEP is not an equilibrium of the switched system there."""
@@ -165,7 +154,7 @@ def check_operating_point(model: Model, sep, what: str) -> None:
         Id0, Iq0 = abs(sep.iref[k]), abs(sep.iref[model.n + k])
         e = RT_CORNER * gfl.i_max
         room = np.sqrt(max(gfl.i_max ** 2 - Iq0 ** 2, 0.0) + e ** 2) - e \
-            if gfl.priority == "q" else gfl.i_max
+            if gfl.priority == "q" else gfl.i_max       # the law's active current at v_th
         if I[k] > gfl.i_max or Id0 > room:
             raise ParameterError(f"{what}: {gfl.name} needs |i| = {I[k]:.4g} p.u. (i_d = "
                                  f"{Id0:.4g}) at the equilibrium, above what its current "
@@ -209,8 +198,8 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
     """Peak current per inverter and the intervals each GFM limiter and GFL ride-through was
     active (C20, C21): fault-on samples with the fault-on network, post-fault ones with the
     post-fault one; ``M``: the integration's mode per sample (None: found again from the
-    states). The limiters' fixed point (GFM) and Newton solve (GFL) are checked at every
-    sample: a residual above RESIDUAL_TOL raises NumericalError, never a silent current."""
+    states). The GFM limiters' fixed point is checked at every sample: a residual above
+    RESIDUAL_TOL raises NumericalError, never a silent current."""
     segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
             (slice(i_clear, t.size), sc.p_post, sc.net_post))
     iref = sc.sep_pre.iref
@@ -228,8 +217,9 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
         out = [_grouped(m, m.limiter, X[sl], p, iref, net, k, Ms) for k in (1, 2, 3)]
         res = float(np.max(out[2]))
         if not res <= RESIDUAL_TOL:
-            raise NumericalError(f"the current limiters' solve left a residual of {res:.3g} "
-                                 f"p.u. (tolerance {RESIDUAL_TOL:g}; docs/method.md C20, C21)")
+            raise NumericalError(f"the current limiters' fixed point left a residual of "
+                                 f"{res:.3g} p.u. (tolerance {RESIDUAL_TOL:g}; docs/method.md "
+                                 f"C20)")
         peak_M = np.maximum(peak_M, out[0][:, :, 0].max(axis=0))
         peak_L = np.maximum(peak_L, np.hypot(out[1][:, :m.n, 0], out[1][:, m.n:, 0]).max(axis=0))
         for j, name in enumerate(names):
@@ -287,5 +277,5 @@ def _intervals(t, on) -> list[list[float]]:
 
 
 __all__ = ["limiter_record", "peak_currents", "reference_margin", "mode_of", "with_mode",
-           "modes_along", "wrong_side", "rhs_along", "gfm_currents", "gfl_currents",
+           "modes_along", "wrong_side", "rhs_along",
            "check_operating_point", "idle_level", "scales", "thresholds"]

@@ -106,11 +106,11 @@ class Model:
     # memo of objects derived from the symbolic model (energy Functions, integrators); shared
     # by every with_params copy, since parameters are inputs and the structure is the same
     memo: dict = field(default_factory=dict, compare=False, repr=False)
-    # current-limited GFM inverters (indices into the GFM list, docs/method.md C20): their
-    # limits and mode flags close p; ``limiter`` gives (|i_ref| of those, |i_M| of every GFM)
+    # current-limited GFM inverters (indices into the GFM list, docs/method.md C20, C22) and
+    # ride-through GFL inverters (into the GFL list, C21): their settings and mode flags
+    # close p; ``limiter`` gives (the margin of each mode flag, |i_M| of every GFM,
+    # [i_d; i_q] of every GFL, the GFM limiters' fixed-point residual)
     limited: tuple[int, ...] = ()
-    # ride-through GFL inverters (indices into the GFL list, C21): their i_max, k_q, v_th and
-    # mode flags are in p too; ``limiter`` also gives their |u_L| and every GFL's |i|
     ride_through: tuple[int, ...] = ()
     limiter: ca.Function | None = None
     f_idle: ca.Function | None = None   # f with no limiter acting (the unlimited equations,
@@ -251,9 +251,6 @@ class Model:
             if attr == "i_max_rated":
                 raise ParameterError(f"{key!r}: the model's parameter is gfm.i_max (p.u. on "
                                      f"S_base); i_max_rated is a case key (C20)")
-            if attr == "priority":
-                raise ParameterError(f"{key!r}: a GFL's current priority is part of the "
-                                     f"model's structure; set it in the case (C21)")
             if attr in LIMIT_PARAMS + RIDE_THROUGH_PARAMS and name not in self.param_names:
                 dev = (self.case.gfl if kind == "gfl" else self.case.gfm)[i]
                 if len(key.split(".")[0]) > 3:      # numbered: that inverter has no limiter
@@ -613,7 +610,7 @@ def _rt_references(v, Id0, Iq0, imax, kq, vth, qprio):
     return qprio * id_q + (1 - qprio) * id_d, qprio * iq_q + (1 - qprio) * iq_d
 
 
-def _switched_phasors(case, x, p, iref, net, base, mode):
+def _switched_phasors(case, p, iref, base, mode):
     """The phasor quantities with the limiters and ride-through in their modes (flags in p,
     or the fixed ``mode``): ``base(Id, Iq)`` gives the phasors for given GFL currents.
     A riding GFL's references follow v°, its terminal voltage with every GFL at its fixed
@@ -694,7 +691,7 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
         out["xdot_idle"] = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
         wf = 0 if w_frame is None else w_frame
         rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
-        ph, out["lim_out"], _ = _switched_phasors(case, x, p, iref, net, base, mode)
+        ph, out["lim_out"], _ = _switched_phasors(case, p, iref, base, mode)
         if n:               # d/dt u_q along the angle rates, through the limiters (AD)
             ph = dict(ph, du_q=ca.jtimes(ph["u_q"], x, rates))
     out.update(ph=ph, xdot=_xdot(ph, pp, wL, wM, w_frame, ob, coi))
