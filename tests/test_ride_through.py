@@ -198,3 +198,21 @@ def test_ride_through_bad_input_and_reports(tmp_path, case1):
                                 "gfl2.i_max=1.0"]).output)
     rows = [d for d in info["devices"] if d["kind"] == "GFL"]
     assert rows[0]["i_max"] is None and rows[1]["k_q"] == 2.0 and rows[1]["priority"] == "q"
+
+
+def test_ride_through_with_gfm_limiters_in_one_run(case1):
+    """Both kinds at once on the bus-4 fault: GFMs saturated at 1.5x their operating current,
+    GFLs riding through; every current within its limit, both kinds active, the default
+    verdict reached (decided by the confirmation, never by energy alone)."""
+    c = _riding(case1, i_max=1.0).with_params({"gfm.i_max": [0.795, 1.338]})
+    m = energyfn.build_model(c)
+    sc = scenario(m, "bus4_fault")
+    sim = Simulator(m)
+    tr = sim.run(sc, 0.04, 3.0, with_energy=False)
+    assert tr.status == "success"
+    lim = tr.extra["limiter"]
+    for name, cap in lim["i_max"].items():
+        assert lim["peak_current"][name] <= cap + 1e-9
+    assert all(lim["active"][k] for k in ("GFM1", "GFM2", "GFL1", "GFL2"))
+    a = energyfn.assess(m, "bus4_fault", 0.04, simulator=sim)
+    assert a.predicted in ("stable", "unstable") and "simulation" in a.basis
