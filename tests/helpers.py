@@ -106,3 +106,51 @@ def network_solution(case, x, iref, sources: dict):
     u[vsrc] = vval
     u[free] = np.linalg.solve(Y[np.ix_(free, free)], inj[free] - Y[np.ix_(free, vsrc)] @ u[vsrc])
     return u, Y @ u, gfl, gfm
+
+
+def attack_idle_bound(model, sep, cut, *, starts: int = 40, seed: int = 3) -> float:
+    """Multistart L-BFGS-B maximisations of the largest mode margin (a limiter's current
+    over its threshold, a GFL's v_th less its voltage) over the cut ellipsoid
+    {y'(P/c)y <= 1}: the largest found (< 0: no limiter acts anywhere it tried)."""
+    import numpy as np
+    from scipy.optimize import minimize
+
+    from energyfn.limits import reference_margin
+
+    L = np.linalg.cholesky(np.linalg.inv(cut.P / cut.c))
+    rng = np.random.default_rng(seed)
+    worst = -np.inf
+    for _ in range(starts):
+        def neg(z):
+            y = L @ (z / max(1.0, np.linalg.norm(z)))
+            return -np.max(reference_margin(model, sep.x + y, sep.p, sep.iref, sep.net)[0])
+        z0 = rng.normal(size=model.nx)
+        r = minimize(neg, z0 / np.linalg.norm(z0) * rng.uniform(0.5, 1), method="L-BFGS-B")
+        worst = max(worst, -r.fun)
+    return worst
+
+
+def assert_non_binding(free, quiet, fault: str = "bus4_fault", t_clear: float = 0.05):
+    """A model with limits that never engage (``quiet``) against the one without (``free``):
+    the same trajectory to 1e-9 on the common samples, the same outcome, verdict, basis and
+    V(t_c), no limiter interval. Returns quiet's trajectory."""
+    import numpy as np
+    import pytest
+
+    import energyfn
+    from energyfn.simulate import Simulator, scenario
+
+    runs = []
+    for m in (free, quiet):
+        sim = Simulator(m)
+        runs.append((sim.run(scenario(m, fault), t_clear, 3.0, with_energy=False),
+                     energyfn.assess(m, fault, t_clear, simulator=sim)))
+    (t0, a0), (t1, a1) = runs
+    common = np.isin(np.round(t1.t, 12), np.round(t0.t, 12))
+    assert common.sum() == t0.t.size
+    assert np.max(np.abs(t1.x[common] - t0.x)) < 1e-9
+    assert t1.outcome == t0.outcome
+    assert all(not spans for spans in t1.extra["limiter"]["active"].values())
+    assert (a1.predicted, a1.basis) == (a0.predicted, a0.basis)
+    assert a1.V_tc == pytest.approx(a0.V_tc, abs=1e-9)
+    return t1

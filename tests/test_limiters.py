@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 from scipy.integrate import quad
-from scipy.optimize import brentq, minimize
+from scipy.optimize import brentq
 
 import energyfn
 from energyfn.cct import cct_simulation
@@ -16,7 +16,8 @@ from energyfn.certificate import idle_certificate, local_certificate
 from energyfn.limits import reference_margin, with_mode
 from energyfn.limits import peak_currents
 from energyfn.simulate import SimOptions, Simulator, scenario
-from helpers import network_solution as _network_solution, write_smib
+from helpers import (assert_non_binding, attack_idle_bound, network_solution as _network_solution,
+                     write_smib)
 
 
 @pytest.fixture(scope="module")
@@ -105,20 +106,8 @@ def test_smib_limited_cct_equals_equal_area(tmp_path):
 def test_non_binding_limit_changes_nothing(case1, model1):
     """i_max far above every current: the same trajectory (to 1e-9), verdict and V(t_c)."""
     big = energyfn.build_model(case1.with_params({"gfm.i_max": 100.0}))
-    runs = []
-    for m in (model1, big):
-        sim = Simulator(m)
-        sc = scenario(m, "bus4_fault")
-        runs.append((sim.run(sc, 0.05, 3.0, with_energy=False),
-                     energyfn.assess(m, "bus4_fault", 0.05, simulator=sim)))
-    (t0, a0), (t1, a1) = runs
-    common = np.isin(np.round(t1.t, 12), np.round(t0.t, 12))
-    assert common.sum() == t0.t.size
-    assert np.max(np.abs(t1.x[common] - t0.x)) < 1e-9
-    assert t1.outcome == t0.outcome and t1.extra["limiter"]["active"] == {"GFM1": [],
-                                                                          "GFM2": []}
-    assert (a1.predicted, a1.basis) == (a0.predicted, a0.basis)
-    assert a1.V_tc == pytest.approx(a0.V_tc, abs=1e-9)
+    tr = assert_non_binding(model1, big)
+    assert tr.extra["limiter"]["active"] == {"GFM1": [], "GFM2": []}
 
 
 def test_binding_limit_holds_the_current_and_changes_the_verdict(case1, model1):
@@ -160,16 +149,7 @@ def test_idle_level_is_a_bound_attacked_by_multistart(lim_model):
     cert = local_certificate(m, sep)
     cut = idle_certificate(m, sep, cert)
     assert 0 < cut.c <= cert.c
-    L = np.linalg.cholesky(np.linalg.inv(cut.P / cut.c))
-    rng = np.random.default_rng(3)
-    worst = -np.inf
-    for _ in range(40):
-        def neg(z):
-            y = L @ (z / max(1.0, np.linalg.norm(z)))
-            return -np.max(reference_margin(m, sep.x + y, sep.p, sep.iref, sep.net)[0])
-        z0 = rng.normal(size=m.nx)
-        r = minimize(neg, z0 / np.linalg.norm(z0) * rng.uniform(0.5, 1), method="L-BFGS-B")
-        worst = max(worst, -r.fun)
+    worst = attack_idle_bound(m, sep, cut, starts=40, seed=3)
     assert worst < 0
 
 

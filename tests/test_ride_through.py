@@ -9,14 +9,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
 import energyfn
 from energyfn.cct import cct_simulation
 from energyfn.certificate import idle_certificate, local_certificate
-from energyfn.limits import reference_margin, with_mode
+from energyfn.limits import with_mode
 from energyfn.simulate import Simulator, scenario
-from helpers import network_solution, write_case
+from helpers import assert_non_binding, attack_idle_bound, network_solution, write_case
 
 
 def _law(v, I0, imax, kq, vth, prio):
@@ -94,19 +93,8 @@ def test_non_binding_ride_through_changes_nothing(case1, model1):
     """v_th below every GFL voltage of the run and i_max far above every current: the same
     trajectory (to 1e-9), verdict and V(t_c), no ride-through interval."""
     quiet = energyfn.build_model(_riding(case1, i_max=100.0, v_th=0.02))
-    runs = []
-    for m in (model1, quiet):
-        sim = Simulator(m)
-        sc = scenario(m, "bus4_fault")
-        runs.append((sim.run(sc, 0.05, 3.0, with_energy=False),
-                     energyfn.assess(m, "bus4_fault", 0.05, simulator=sim)))
-    (t0, a0), (t1, a1) = runs
-    common = np.isin(np.round(t1.t, 12), np.round(t0.t, 12))
-    assert common.sum() == t0.t.size
-    assert np.max(np.abs(t1.x[common] - t0.x)) < 1e-9
-    assert t1.extra["limiter"]["active"] == {"GFL1": [], "GFL2": []}
-    assert (a1.predicted, a1.basis) == (a0.predicted, a0.basis)
-    assert a1.V_tc == pytest.approx(a0.V_tc, abs=1e-9)
+    tr = assert_non_binding(model1, quiet)
+    assert tr.extra["limiter"]["active"] == {"GFL1": [], "GFL2": []}
 
 
 def test_binding_ride_through_holds_the_current_and_changes_the_cct(case1, model1, rt_model):
@@ -151,16 +139,7 @@ def test_idle_level_keeps_every_gfl_above_its_threshold_attacked(case1):
     cert = local_certificate(m, sep)
     cut = idle_certificate(m, sep, cert)
     assert 0 < cut.c < cert.c
-    L = np.linalg.cholesky(np.linalg.inv(cut.P / cut.c))
-    rng = np.random.default_rng(5)
-    worst = -np.inf
-    for _ in range(40):
-        def neg(z):
-            y = L @ (z / max(1.0, np.linalg.norm(z)))
-            return -np.max(reference_margin(m, sep.x + y, sep.p, sep.iref, sep.net)[0])
-        z0 = rng.normal(size=m.nx)
-        r = minimize(neg, z0 / np.linalg.norm(z0) * rng.uniform(0.5, 1), method="L-BFGS-B")
-        worst = max(worst, -r.fun)
+    worst = attack_idle_bound(m, sep, cut, starts=40, seed=5)
     assert worst < 0
 
 

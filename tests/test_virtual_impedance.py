@@ -13,7 +13,7 @@ from energyfn.cct import cct_simulation
 from energyfn.limits import with_mode
 from energyfn.network import build_ybus
 from energyfn.simulate import Simulator, scenario
-from helpers import network_solution, write_case
+from helpers import assert_non_binding, network_solution, write_case
 
 
 def _vi(case, i_max, **kw):
@@ -68,15 +68,12 @@ def test_virtual_impedance_equals_a_series_branch_in_the_unreduced_network(case1
 
 
 def test_virtual_impedance_non_binding_and_binding(case1, model1):
-    """i_max = 100: the bus-4 run within 1e-9 of the unlimited one. At 1.5x rated: the
+    """i_max = 100: the bus-4 run within 1e-9 of the unlimited one, the same verdict. At
+    1.5x rated: the
     fault current far below the unlimited one's, and the simulated CCT below it."""
     quiet = energyfn.build_model(_vi(case1, 100.0))
-    runs = [Simulator(mm).run(scenario(mm, "bus4_fault"), 0.05, 3.0, with_energy=False)
-            for mm in (model1, quiet)]
-    common = np.isin(np.round(runs[1].t, 12), np.round(runs[0].t, 12))
-    assert common.sum() == runs[0].t.size
-    assert np.max(np.abs(runs[1].x[common] - runs[0].x)) < 1e-9
-    assert runs[1].extra["limiter"]["active"] == {"GFM1": [], "GFM2": []}
+    tr = assert_non_binding(model1, quiet)
+    assert tr.extra["limiter"]["active"] == {"GFM1": [], "GFM2": []}
     vi = energyfn.build_model(_vi(case1, [0.795, 1.338]))
     sc = scenario(vi, "bus4_fault")
     tr = Simulator(vi).run(sc, 0.03, 3.0, with_energy=False)

@@ -423,6 +423,26 @@ def _driving_point(Yr, Yi, a):
     return ca.vertcat(*sr), ca.vertcat(*si)
 
 
+def _with_gfm_deviation(ph: dict, dl, lim: tuple[int, ...], nt, m: int) -> dict:
+    """The phasor quantities with the bus voltages of the GFMs ``lim`` moved from their
+    setpoints by Delta = ``dl`` (re, im): i_M = i_set + Y~_:,A Delta, u_L less K_LM,:,A Delta,
+    P_M = Re(u_M conj(i_M)) (eq. 11; a limiter, C20, or a virtual impedance, C22)."""
+    A_ = list(lim)
+    sel = ca.DM.zeros(m, len(lim))
+    for j, k in enumerate(lim):
+        sel[k, j] = 1.0
+    Yr, Yi = nt["Y_Mt"]
+    uM = _cadd(ph["uM"], (ca.mtimes(sel, dl[0]), ca.mtimes(sel, dl[1])))
+    iM = _cadd(ph["iM"], _cmatvec((Yr[:, A_], Yi[:, A_]), dl))
+    out = dict(ph, uM=uM, iM=iM, P_M=uM[0] * iM[0] + uM[1] * iM[1])
+    if ph["uL"][0].shape[0]:
+        KLM = nt["K_LM"]
+        uL = _cadd(ph["uL"], _cneg(_cmatvec((KLM[0][:, A_], KLM[1][:, A_]), dl)))
+        cL, sL = ph["cs_L"]
+        out.update(uL=uL, u_d=cL * uL[0] + sL * uL[1], u_q=cL * uL[1] - sL * uL[0])
+    return out
+
+
 def _current_limit(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, fixed: bool):
     """The phasor quantities with the GFM inverters ``lim`` current-limited where their mode
     flag a is 1 (docs/method.md C20; ``fixed``: a is numbers, one fixed mode).
@@ -461,20 +481,8 @@ def _current_limit(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, fixed: b
                      "symbolicqr", {})
         dr, di = d[:nl], d[nl:]
     rr, ri, mag = reference(dr, di)
-    dl = (dr, di)
-    sel = ca.DM.zeros(m, nl)
-    for j, k in enumerate(lim):
-        sel[k, j] = 1.0
-    uM = _cadd(ph["uM"], (ca.mtimes(sel, dr), ca.mtimes(sel, di)))
-    iM = _cadd(ph["iM"], _cmatvec((Yr[:, A_], Yi[:, A_]), dl))
-    out = dict(ph, uM=uM, iM=iM, P_M=uM[0] * iM[0] + uM[1] * iM[1])
-    if ph["uL"][0].shape[0]:
-        KLM = nt["K_LM"]
-        uL = _cadd(ph["uL"], _cneg(_cmatvec((KLM[0][:, A_], KLM[1][:, A_]), dl)))
-        cL, sL = ph["cs_L"]
-        u_d = cL * uL[0] + sL * uL[1]
-        u_q = cL * uL[1] - sL * uL[0]
-        out.update(uL=uL, u_d=u_d, u_q=u_q)
+    out = _with_gfm_deviation(ph, (dr, di), lim, nt, m)
+    iM = out["iM"]
     i_abs = ca.sqrt(iM[0] ** 2 + iM[1] ** 2)
     # fixed-point residual: how far the limited currents are from i_max r/|r| (0 when exact)
     ia = ca.sqrt((iM[0][A_] - a * imax * rr / ca.fmax(mag, 1e-300)) ** 2
@@ -580,17 +588,8 @@ def _virtual_impedance(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, case
     sol = ca.solve(ca.blockcat([[Mr, -Mi], [Mi, Mr]]), ca.vertcat(ir, ii), "symbolicqr", {})
     cr, ci = sol[:nl], sol[nl:]
     dl = (-(zr * cr - zi * ci), -(zr * ci + zi * cr))              # Delta = -Z i
-    sel = ca.DM.zeros(m, nl)
-    for j, k in enumerate(lim):
-        sel[k, j] = 1.0
-    uM = _cadd(ph["uM"], (ca.mtimes(sel, dl[0]), ca.mtimes(sel, dl[1])))
-    iM = _cadd(ph["iM"], _cmatvec((Yr[:, A_], Yi[:, A_]), dl))
-    out = dict(ph, uM=uM, iM=iM, P_M=uM[0] * iM[0] + uM[1] * iM[1])
-    if ph["uL"][0].shape[0]:
-        KLM = nt["K_LM"]
-        uL = _cadd(ph["uL"], _cneg(_cmatvec((KLM[0][:, A_], KLM[1][:, A_]), dl)))
-        cL, sL = ph["cs_L"]
-        out.update(uL=uL, u_d=cL * uL[0] + sL * uL[1], u_q=cL * uL[1] - sL * uL[0])
+    out = _with_gfm_deviation(ph, dl, lim, nt, m)
+    iM = out["iM"]
     return out, [r_abs - ith, ca.sqrt(iM[0] ** 2 + iM[1] ** 2), ca.DM(0.0)]
 
 
