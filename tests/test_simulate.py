@@ -213,3 +213,15 @@ def test_cct_search_does_not_stop_on_a_stable_island():
         outcome=Outcome.returned_to_sep if tc < 0.3 else Outcome.pole_slip)
     cct2, n2, _ = cct_simulation(SimpleNamespace(run=mono), None, tol=1e-3)
     assert 0.299 <= cct2 < 0.3
+
+
+def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
+    """ieee39_mixed, fault 26 with trip 26-29: at t_c = 0.165 s a 30 s run is neither settled
+    nor slipped (1/sigma ~ 94 s), and it returns to the SEP by the 566 s horizon. The CCT
+    search follows such a run instead of counting it unstable: the CCT is above 0.165 s."""
+    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    sim = Simulator(m)
+    sc = scenario(m, "bus26_trip_26_29")
+    assert sim.run(sc, 0.165, 30.0, with_energy=False).outcome is Outcome.sustained_oscillation
+    cct, _, _ = cct_simulation(sim, sc, tol=1e-3)
+    assert cct > 0.165

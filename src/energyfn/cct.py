@@ -12,7 +12,7 @@ from .energy import EnergyFunction, energy_function
 from .errors import ParameterError
 from .faults import Fault
 from .model import Model
-from .simulate import (STABLE_OUTCOMES, Scenario, Simulator, SimOptions, resolve_fault,
+from .simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions, resolve_fault,
                        scenario)
 
 
@@ -57,14 +57,24 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
     bisection below it: stability is not always monotone in t_c).
 
     A run is stable when its outcome is in ``stable_outcomes`` (default: returned_to_sep;
-    for an undamped test system pass sustained_oscillation too).
+    for an undamped test system pass sustained_oscillation too). A run neither settled nor
+    slipped at ``t_end`` (lightly damped machines: 1/sigma up to 100 s) is followed to the
+    confirmation's horizon (six time constants of the slowest mode, at most 600 s) before it
+    counts as unstable: a "sustained oscillation" at 30 s that settles later is no loss of
+    synchronism (docs/method.md, Simulation).
     """
+    from .certificate import default_horizon
+
     count = 0
 
     def stable(tc: float) -> bool:
         nonlocal count
         count += 1
         tr = sim.run(sc, tc, t_end, with_energy=False)
+        if tr.outcome is Outcome.sustained_oscillation and \
+                Outcome.sustained_oscillation not in stable_outcomes and \
+                default_horizon(sc) > t_end:
+            tr = sim.run(sc, tc, default_horizon(sc), with_energy=False)
         ok = tr.outcome in stable_outcomes
         if on_step:
             on_step(tc, ok)
