@@ -109,13 +109,16 @@ def network_solution(case, x, iref, sources: dict):
 
 
 def attack_idle_bound(model, sep, cut, *, starts: int = 40, seed: int = 3) -> float:
-    """Multistart L-BFGS-B maximisations of the largest mode margin (a limiter's current
-    over its threshold, a GFL's v_th less its voltage) over the cut ellipsoid
-    {y'(P/c)y <= 1}: the largest found (< 0: no limiter acts anywhere it tried)."""
+    """Multistart L-BFGS-B maximisations of the largest mode margin above the release level
+    (a limiter's current over its threshold, a GFL's v_th less its voltage, plus the
+    release band) over the cut ellipsoid {y'(P/c)y <= 1}: the largest found (< 0: no
+    limiter acts, and none latched on stays on, anywhere it tried)."""
     import numpy as np
     from scipy.optimize import minimize
 
-    from energyfn.limits import reference_margin
+    from energyfn.limits import RELEASE_BAND, reference_margin, scales
+
+    band = RELEASE_BAND * scales(model, sep.p)
 
     L = np.linalg.cholesky(np.linalg.inv(cut.P / cut.c))
     rng = np.random.default_rng(seed)
@@ -123,7 +126,8 @@ def attack_idle_bound(model, sep, cut, *, starts: int = 40, seed: int = 3) -> fl
     for _ in range(starts):
         def neg(z):
             y = L @ (z / max(1.0, np.linalg.norm(z)))
-            return -np.max(reference_margin(model, sep.x + y, sep.p, sep.iref, sep.net)[0])
+            return -np.max(reference_margin(model, sep.x + y, sep.p, sep.iref, sep.net)[0]
+                           + band)
         z0 = rng.normal(size=model.nx)
         r = minimize(neg, z0 / np.linalg.norm(z0) * rng.uniform(0.5, 1), method="L-BFGS-B")
         worst = max(worst, -r.fun)

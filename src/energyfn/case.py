@@ -900,9 +900,14 @@ def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:
         raise CaseError("the case needs at least one GFL or GFM inverter (or machines)",
                         file=file, field="gfl/gfm")
     seen: dict[int, str] = {case.slack.bus: "slack"}
+    names: dict[str, str] = {}
     for kind, devs in (("gfl", case.gfl), ("gfm", case.gfm)):
         for k, d in enumerate(devs):
             w = f"{kind}[{k}]"
+            if d.name in names:         # results (peaks, limiter intervals) are keyed by name
+                raise CaseError(f"name already used by {names[d.name]}", file=file,
+                                field=f"{w}.name", value=d.name)
+            names[d.name] = w
             if d.bus not in known:
                 raise CaseError("unknown bus", file=file, field=f"{w}.bus", value=d.bus)
             if d.bus in seen:

@@ -120,6 +120,15 @@ def _grouped(model: Model, fn, X, p, iref, net, out: int = 0, M=None) -> np.ndar
     return res
 
 
+def check_residual(model: Model, X, p, iref, net, M) -> None:
+    """Raise NumericalError where the GFM limiters' fixed point (C20) left more than
+    RESIDUAL_TOL at a sample of X in its mode M: never a silent, unconverged current."""
+    res = float(np.max(_grouped(model, model.limiter, X, p, iref, net, 3, M)))
+    if not res <= RESIDUAL_TOL:
+        raise NumericalError(f"the current limiters' fixed point left a residual of "
+                             f"{res:.3g} p.u. (tolerance {RESIDUAL_TOL:g}; docs/method.md C20)")
+
+
 def rhs_along(model: Model, X, p, iref, net, M=None) -> np.ndarray:
     """f(x) per row with the limiters as they act there (in modes M; None: found from the
     states), (len(X), nx)."""
@@ -145,26 +154,29 @@ def check_operating_point(model: Model, sep, what: str) -> None:
                              f"the equilibrium, above its {what_lim}: the limiter would bind "
                              f"in steady state (docs/method.md C20, C22)")
     I = np.hypot(sep.iref[:model.n], sep.iref[model.n:])
+    pv = np.asarray(sep.p, float)
+    imax_L, vth_L = pv[model.sl_rt("i_max")], pv[model.sl_rt("v_th")]
     for j, k in enumerate(model.ride_through):
-        gfl = model.case.gfl[k]
+        gfl, imax, vth = model.case.gfl[k], imax_L[j], vth_L[j]
         if g[nl + j] >= 0:
-            raise ParameterError(f"{what}: {gfl.name}'s voltage |u| = {gfl.v_th - g[nl + j]:.4g}"
+            raise ParameterError(f"{what}: {gfl.name}'s voltage |u| = {vth - g[nl + j]:.4g}"
                                  f" p.u. at the equilibrium is below its ride-through "
-                                 f"threshold v_th = {gfl.v_th:g} (docs/method.md C21)")
+                                 f"threshold v_th = {vth:g} (docs/method.md C21)")
         Id0, Iq0 = abs(sep.iref[k]), abs(sep.iref[model.n + k])
-        e = RT_CORNER * gfl.i_max
-        room = np.sqrt(max(gfl.i_max ** 2 - Iq0 ** 2, 0.0) + e ** 2) - e \
-            if gfl.priority == "q" else gfl.i_max       # the law's active current at v_th
-        if I[k] > gfl.i_max or Id0 > room:
+        e = RT_CORNER * imax
+        room = np.sqrt(max(imax ** 2 - Iq0 ** 2, 0.0) + e ** 2) - e \
+            if gfl.priority == "q" else imax            # the law's active current at v_th
+        if I[k] > imax or Id0 > room:
             raise ParameterError(f"{what}: {gfl.name} needs |i| = {I[k]:.4g} p.u. (i_d = "
                                  f"{Id0:.4g}) at the equilibrium, above what its current "
-                                 f"limit i_max = {gfl.i_max:g} allows with {gfl.priority}-"
+                                 f"limit i_max = {imax:g} allows with {gfl.priority}-"
                                  f"priority (docs/method.md C21)")
 
 
 def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
     """The largest c' <= c such that no limiter can act and no GFL ride through anywhere in
-    {(x-x_s)' P (x-x_s) <= c'}.
+    {(x-x_s)' P (x-x_s) <= c'}: every margin below minus its release band (a latched
+    limiter releases there too).
 
     A bound, not a search. With every limiter idle, i_M = K_ML (I e^{j delta_L}) + Y_M~
     (U e^{j delta_M}) + Y_Mg~ u_g and u_L = Z (I e^{j delta_L}) - K_LM (U e^{j delta_M}) -
@@ -184,7 +196,10 @@ def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
     LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
     LL = np.hstack([np.abs(nt["Z"]) * I[None, :], np.abs(nt["K_LM"]) * U[None, :]])
     S = np.concatenate([(LM @ r)[list(model.limited)], (LL @ r)[list(model.ride_through)]])
-    g = reference_margin(model, sep.x, pp, sep.iref, sep.net)[0]
+    # below the release level, not just the engaging one: a limiter latched on (a margin in
+    # (-band, 0)) has released there too, so the mode inside is the idle one whatever the
+    # path in
+    g = reference_margin(model, sep.x, pp, sep.iref, sep.net)[0] + RELEASE_BAND * scales(model, pp)
     if np.any(g >= 0):
         return 0.0
     cap = np.where(S > 0, (-g / np.where(S > 0, S, 1.0)) ** 2, np.inf)
@@ -198,8 +213,7 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
     """Peak current per inverter and the intervals each GFM limiter and GFL ride-through was
     active (C20, C21): fault-on samples with the fault-on network, post-fault ones with the
     post-fault one; ``M``: the integration's mode per sample (None: found again from the
-    states). The GFM limiters' fixed point is checked at every sample: a residual above
-    RESIDUAL_TOL raises NumericalError, never a silent current."""
+    states)."""
     segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
             (slice(i_clear, t.size), sc.p_post, sc.net_post))
     iref = sc.sep_pre.iref
@@ -214,12 +228,7 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
         else:
             Ms = M[sl].copy()   # at 0+ and t_c+: found afresh on the new network, as the
             Ms[0] = mode_of(m, X[sl.start], p, iref, net)     # integration does
-        out = [_grouped(m, m.limiter, X[sl], p, iref, net, k, Ms) for k in (1, 2, 3)]
-        res = float(np.max(out[2]))
-        if not res <= RESIDUAL_TOL:
-            raise NumericalError(f"the current limiters' fixed point left a residual of "
-                                 f"{res:.3g} p.u. (tolerance {RESIDUAL_TOL:g}; docs/method.md "
-                                 f"C20)")
+        out = [_grouped(m, m.limiter, X[sl], p, iref, net, k, Ms) for k in (1, 2)]
         peak_M = np.maximum(peak_M, out[0][:, :, 0].max(axis=0))
         peak_L = np.maximum(peak_L, np.hypot(out[1][:, :m.n, 0], out[1][:, m.n:, 0]).max(axis=0))
         for j, name in enumerate(names):
@@ -278,4 +287,4 @@ def _intervals(t, on) -> list[list[float]]:
 
 __all__ = ["limiter_record", "peak_currents", "reference_margin", "mode_of", "with_mode",
            "modes_along", "wrong_side", "rhs_along",
-           "check_operating_point", "idle_level", "scales", "thresholds"]
+           "check_operating_point", "idle_level", "scales", "thresholds", "check_residual"]

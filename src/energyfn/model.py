@@ -249,8 +249,8 @@ class Model:
         for kind, i, attr in parse_param_key(key, self.n, self.m):
             name = "slack.U" if kind == "slack" else f"{kind}{i + 1}.{attr}"
             if attr == "i_max_rated":
-                raise ParameterError(f"{key!r}: the model's parameter is gfm.i_max (p.u. on "
-                                     f"S_base); i_max_rated is a case key (C20)")
+                raise ParameterError(f"{key!r}: the model's parameter is {kind}.i_max (p.u. "
+                                     f"on S_base); i_max_rated is a case key (C20, C21)")
             if attr in LIMIT_PARAMS + RIDE_THROUGH_PARAMS and name not in self.param_names:
                 dev = (self.case.gfl if kind == "gfl" else self.case.gfm)[i]
                 if len(key.split(".")[0]) > 3:      # numbered: that inverter has no limiter
@@ -567,7 +567,7 @@ def _virtual_impedance(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, case
     Z_v,k = X_v,k (1/sigma_k + j) with X_v,k = k_pv,k max(0, |r_k| - i_th,k): r_k is the
     current GFM k draws with every GFM at its setpoint (i_set, eq. 11b; explicit in the
     state), i_th = vi_threshold i_max, and k_pv,k = 1 / (|Y~_kk| |1/sigma + j| i_max): as
-    |r_k| grows, |i_k| tends to i_max. Its bus voltage is U e^{j delta} + Delta_k with
+    |r_k| grows (Y~_kk Z_v real and positive), |i_k| tends to i_max. Its bus voltage is U e^{j delta} + Delta_k with
     Delta_k = -Z_v,k i_k; in the reduced network i_M = i_set + Y~ Delta, so
     (I + Y~_AA Z) i_A = i_set,A, linear. Returns (phasors, [|r| - i_th, |i_M|, 0])."""
     nl, A_ = len(lim), list(lim)
@@ -579,7 +579,7 @@ def _virtual_impedance(ph: dict, imax, a, lim: tuple[int, ...], nt, m: int, case
     xr = ca.DM([case.gfm[k].vi_xr for k in lim])
     ith = thr * imax
     ykk = ca.sqrt(ca.diag(YAr) ** 2 + ca.diag(YAi) ** 2)
-    kpv = 1 / (ykk * ca.sqrt(1 + 1 / xr ** 2) * imax)
+    kpv = 1 / (ca.fmax(ykk, 1e-12) * ca.sqrt(1 + 1 / xr ** 2) * imax)   # no 0 * inf
     r_abs = ca.sqrt(ir ** 2 + ii ** 2)
     xv = a * kpv * ca.fmax(r_abs - ith, 0)
     zr, zi = xv / xr, xv

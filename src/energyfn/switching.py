@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import NumericalError
-from .limits import MODE_TOL, RELEASE_BAND, mode_of, scales, with_mode, wrong_side
+from .limits import (MODE_TOL, RELEASE_BAND, check_residual, mode_of, scales, with_mode,
+                     wrong_side)
 
 MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
 LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
@@ -69,6 +70,8 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
         out_x.append(x)
         out_m.append(mode)
     X = np.vstack(out_x)
+    if m.limited:                   # the GFM limiters' fixed point, at every output kept
+        check_residual(m, X, p, iref, net, np.array(out_m))
     sim._last_mode = (X[-1].tobytes(), out_m[-1])
     if sim.mode_log is not None:
         sim.mode_log.extend(out_m)
