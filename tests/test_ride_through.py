@@ -165,6 +165,14 @@ def test_ride_through_bad_input_and_reports(tmp_path, case1):
     r = run(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
                   "--set", "gfl.i_max=0.5"])
     assert r.exit_code == 2 and "GFL1 needs |i| = 0.6375" in r.output, r.output
+    # |I0| = 0.6375 < 0.65, but the q-priority room there, sqrt(0.65^2 - 0.41^2 + e^2) - e
+    # = 0.473 (e = 0.0325), is below i_d = 0.488: refused; 0.7 leaves room 0.537, accepted
+    r = run(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
+                  "--set", "gfl1.i_max=0.65"])
+    assert r.exit_code == 2 and "i_d = 0.4881" in r.output, r.output
+    r = run(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
+                  "--set", "gfl1.i_max=0.7", "--t-end", "1"])
+    assert r.exit_code == 0, r.output
     r = run(app, ["sensitivity", "ieee14_mixed", "--fault", "bus4_fault", "--tc", "0.05",
                   "--set", "gfl.i_max=2"])
     assert r.exit_code == 2 and "not differentiated" in r.output

@@ -72,9 +72,10 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
         count += 1
         tr = sim.run(sc, tc, t_end, with_energy=False)
         if tr.outcome is Outcome.sustained_oscillation and \
-                Outcome.sustained_oscillation not in stable_outcomes and \
-                default_horizon(sc) > t_end:
-            tr = sim.run(sc, tc, default_horizon(sc), with_energy=False)
+                Outcome.sustained_oscillation not in stable_outcomes:
+            horizon = default_horizon(sc)
+            if horizon > t_end:
+                tr = sim.run(sc, tc, horizon, with_energy=False)
         ok = tr.outcome in stable_outcomes
         if on_step:
             on_step(tc, ok)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import NumericalError, ParameterError
-from .model import RT_CORNER, Model
+from .model import Model
 from .network import unpack_network_vector
 
 MODE_TOL = 1e-10            # a sample with g this far on the wrong side is in the wrong mode
@@ -153,6 +153,11 @@ def check_operating_point(model: Model, sep, what: str) -> None:
         raise ParameterError(f"{what}: {gfm.name} needs |i| = {g[k] + th:.4g} p.u. at "
                              f"the equilibrium, above its {what_lim}: the limiter would bind "
                              f"in steady state (docs/method.md C20, C22)")
+    # the riding law at the SEP (v° above v_th: no boost) must give the fixed references,
+    # else the law's saturation would bind in steady state and the switch would jump
+    riding = np.r_[np.zeros(nl, bool), np.ones(len(model.ride_through), bool)]
+    dq = _grouped(model, model.limiter, sep.x, sep.p, sep.iref, sep.net, 2,
+                  riding[None, :])[0, :, 0]
     I = np.hypot(sep.iref[:model.n], sep.iref[model.n:])
     pv = np.asarray(sep.p, float)
     imax_L, vth_L = pv[model.sl_rt("i_max")], pv[model.sl_rt("v_th")]
@@ -162,15 +167,11 @@ def check_operating_point(model: Model, sep, what: str) -> None:
             raise ParameterError(f"{what}: {gfl.name}'s voltage |u| = {vth - g[nl + j]:.4g}"
                                  f" p.u. at the equilibrium is below its ride-through "
                                  f"threshold v_th = {vth:g} (docs/method.md C21)")
-        Id0, Iq0 = abs(sep.iref[k]), abs(sep.iref[model.n + k])
-        e = RT_CORNER * imax
-        room = np.sqrt(max(imax ** 2 - Iq0 ** 2, 0.0) + e ** 2) - e \
-            if gfl.priority == "q" else imax            # the law's active current at v_th
-        if I[k] > imax or Id0 > room:
+        if max(abs(dq[k] - sep.iref[k]), abs(dq[model.n + k] - sep.iref[model.n + k])) > 1e-12:
             raise ParameterError(f"{what}: {gfl.name} needs |i| = {I[k]:.4g} p.u. (i_d = "
-                                 f"{Id0:.4g}) at the equilibrium, above what its current "
-                                 f"limit i_max = {imax:g} allows with {gfl.priority}-"
-                                 f"priority (docs/method.md C21)")
+                                 f"{abs(sep.iref[k]):.4g}) at the equilibrium, above what its "
+                                 f"current limit i_max = {imax:g} allows with "
+                                 f"{gfl.priority}-priority (docs/method.md C21)")
 
 
 def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:

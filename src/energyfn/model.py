@@ -662,7 +662,7 @@ def _switched_phasors(case, p, iref, base, mode):
         margins.append(lo[0])
     if rt:
         margins.append(rtp[2] - v0)
-    return ph, [ca.vertcat(*margins), i_abs, ca.vertcat(Id, Iq), resid], (Id, Iq)
+    return ph, [ca.vertcat(*margins), i_abs, ca.vertcat(Id, Iq), resid]
 
 
 def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
@@ -690,7 +690,7 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
         out["xdot_idle"] = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
         wf = 0 if w_frame is None else w_frame
         rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
-        ph, out["lim_out"], _ = _switched_phasors(case, p, iref, base, mode)
+        ph, out["lim_out"] = _switched_phasors(case, p, iref, base, mode)
         if n:               # d/dt u_q along the angle rates, through the limiters (AD)
             ph = dict(ph, du_q=ca.jtimes(ph["u_q"], x, rates))
     out.update(ph=ph, xdot=_xdot(ph, pp, wL, wM, w_frame, ob, coi))

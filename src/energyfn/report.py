@@ -260,8 +260,8 @@ def case_info(c) -> dict:
             "buses": int(c.network.n_bus), "branches": int(c.network.f_bus.size),
             "S_base": c.base.S_base, "f": c.base.f,
             "machines": [_machine_row(c, g) for g in c.gfm if g.kind == "machine"],
-            "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus, **_limit_row(c, d)}
-                         for d in c.gfl]
+            "devices": ([{"kind": "GFL", "name": d.name, "bus": d.bus,
+                          **_limit_row(c, d, gfl=True)} for d in c.gfl]
                         + [{"kind": "SG" if d.kind == "machine" else "GFM", "name": d.name,
                             "bus": d.bus, **_limit_row(c, d)} for d in c.gfm]
                         + [{"kind": "slack", "name": "infinite bus", "bus": c.slack.bus}]),
@@ -272,15 +272,15 @@ def case_info(c) -> dict:
             "notes": list(c.notes)}
 
 
-def _limit_row(c, g) -> dict:
+def _limit_row(c, g, gfl: bool = False) -> dict:
     """An inverter's current limit (C20, C21): i_max on S_base (None: unlimited), rating;
     a GFL's ride-through settings (None without a limit)."""
-    if getattr(g, "kind", "") == "machine":
+    if not gfl and g.kind == "machine":
         return {}
     on = math.isfinite(g.i_max)
     row = {"i_max": g.i_max if on else None, "S_n": g.mbase or None,
            "i_max_rated": g.i_max * c.base.S_base / g.mbase if on and g.mbase else None}
-    if hasattr(g, "ride_through"):
+    if gfl:
         row.update({"k_q": g.k_q if on else None, "v_th": g.v_th if on else None,
                     "priority": g.priority if on else None,
                     "i_n": g.i_n(c.base.S_base) if on else None})

@@ -1,6 +1,5 @@
-"""Integration with GFM current limiters and GFL ride-through (C20, C21): each mode with its
-own equations, every
-switch located and restarted from (docs/method.md C20). IDAS/CVODES zero-crossing events are
+"""Integration with GFM current limiters and GFL ride-through (C20-C22): each mode with its
+own equations, every switch located and restarted from. IDAS/CVODES zero-crossing events are
 not used (broken in casadi 3.8.2): the mode is checked at the outputs, the crossing found by a
 Hermite scan and Illinois steps that re-integrate exactly from the last good sample.
 
