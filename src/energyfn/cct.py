@@ -12,8 +12,8 @@ from .energy import EnergyFunction, energy_function
 from .errors import ParameterError
 from .faults import Fault
 from .model import Model
-from .simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions, resolve_fault,
-                       scenario)
+from .simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions,
+                       default_formulation, resolve_fault, scenario)
 
 
 @dataclass(frozen=True)
@@ -206,7 +206,11 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
                 msgs.append("no clearing time below the energy CCT is confirmed by a "
                             "certified post-fault simulation")
     if method in ("simulation", "both"):
-        c_sim, n_sim, m = cct_simulation(sim, sc, tol=tol, t_end=t_end, on_step=on_step)
+        # the reference in the formulation a plain simulation uses (the sparse network DAE
+        # at scale: docs/method.md, Simulation)
+        ref = sim if sim.formulation == default_formulation(model) else \
+            Simulator(model, "auto", sim.pll, sim.opt)
+        c_sim, n_sim, m = cct_simulation(ref, sc, tol=tol, t_end=t_end, on_step=on_step)
         if m:
             msgs.append(m)
     ratio = c_en / c_sim if (c_en is not None and c_sim) else None

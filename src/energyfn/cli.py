@@ -502,8 +502,10 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                  fault: str = FaultOpt,
                  tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
                  t_end: float = typer.Option(30.0, "--t-end", help="Horizon (s)."),
-                 formulation: str = typer.Option("reduced", "--formulation",
-                                                 help="reduced (ODE 20) or network (full DAE)."),
+                 formulation: str = typer.Option(
+                     "auto", "--formulation", help="reduced (ODE 20), network (sparse full-"
+                     "network DAE) or auto (network at scale where it is faster, method "
+                     "Simulation)."),
                  pll: str = typer.Option("paper", "--pll", help="paper (eq. 10) or pi."),
                  rtol: Optional[float] = typer.Option(
                      None, "--rtol", help="IDAS relative tolerance [default: 1e-8 up to 50 "
@@ -579,7 +581,7 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         _fail(exc)
         return
     summary = {"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-               "fault": fault, "t_clear": tc, "formulation": formulation, "pll": pll,
+               "fault": fault, "t_clear": tc, "formulation": tr.formulation, "pll": pll,
                "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
                "t_end": float(tr.t[-1]), "V_tc": V_tc, "samples": int(tr.t.size),

@@ -300,7 +300,7 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     with threadpool_limits(1):
         try:
             model = _model_for(case)
-            sim = Simulator(model)
+            sim = Simulator(model, "auto")
             sc = scenario(model, cont.fault)
             if t_clear is not None:
                 out["simulated"] = sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value

@@ -23,6 +23,8 @@ from enum import Enum
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
+from scipy.sparse import linalg as spla
 
 from .energy import EnergyFunction, energy_function
 from .equilibria import Equilibrium, find_sep, solve_equilibrium
@@ -49,13 +51,30 @@ EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this ma
 #                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
 TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
-LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl")
+LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl", "mumps")
 LIMITED_MAX_STEPS = 3000    # IDAS steps per call in a limiting mode (C20; a healthy 0.1 s
 #                             block takes < 1,000 at rtol 1e-10)
 SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU from this many
 #                             devices, CasADi's sparse QR below (benchmarks/bench_linsolve.py,
 #                             warm 10 s run: equal up to 18 states; 0.07 vs 0.11 s at 106,
 #                             2.07 vs 3.82 s at 400; dense LAPACK LU slower than both)
+
+
+NETWORK_DENSITY = 0.03      # formulation "auto": the full-network DAE when the network has
+#                             fewer buses than this times N^2 (N devices), else the reduced ODE
+#                             (warm 10 s runs, reduced / network: ACTIVSg2000, N 393, 2,353
+#                             buses 9.9 / 4.6 s; synthetic 50-200 inverters 0.62 / 0.43 to
+#                             3.26 / 1.44 s; ieee118_mixed, N 53, 165 buses 0.12 / 0.14 s;
+#                             ACTIVSg500, N 55, 550 buses 0.15 / 0.67 s)
+
+
+def default_formulation(model: Model) -> str:
+    """The formulation a plain simulation uses: the reduced ODE (20), or at scale the sparse
+    full-network DAE where it is faster (NETWORK_DENSITY); the reduced one whenever the
+    network DAE does not model the case (limiters, no infinite bus)."""
+    if model.switching or model.coi or model.N <= EXPAND_MAX_N:
+        return "reduced"
+    return "network" if model.case.network.n_bus < NETWORK_DENSITY * model.N ** 2 else "reduced"
 
 
 @dataclass(frozen=True)
@@ -237,10 +256,13 @@ class Simulator:
 
     def __init__(self, model: Model, formulation: str = "reduced", pll: str = "paper",
                  options: SimOptions | None = None):
-        if formulation not in ("reduced", "network"):
-            raise ParameterError(f"formulation must be 'reduced' or 'network', got {formulation!r}")
+        if formulation not in ("reduced", "network", "auto"):
+            raise ParameterError(f"formulation must be 'reduced', 'network' or 'auto', got "
+                                 f"{formulation!r}")
         if pll not in ("paper", "pi"):
             raise ParameterError(f"pll must be 'paper' (eq. 10) or 'pi', got {pll!r}")
+        if formulation == "auto":
+            formulation = "network" if pll == "pi" else default_formulation(model)
         if formulation == "reduced" and pll == "pi":
             raise ParameterError("the PI-form PLL is available with formulation='network'")
         if formulation == "network" and model.coi:
@@ -552,113 +574,119 @@ class _NetworkDAE:
     """Full-network DAE: bus voltages algebraic, GFM/slack voltages imposed by the states.
 
     Differential states s = [delta_L, delta_M, xi_L, omega_M]; algebraic z = [Re u, Im u] at
-    the free buses (all buses but the GFM and slack buses). A grounded bus (bolted fault)
-    keeps its equation slot with u = 0 (a mask parameter), so one integrator serves every
-    network variant; the segment's Y-bus is a parameter.
+    the free buses (all buses but the GFM and slack buses). The network equations are kept
+    sparse (no Kron reduction): the segment's Y-bus enters as its nonzeros on a fixed
+    pattern (the pre-fault Y-bus and its diagonal; a line trip zeroes entries, a fault
+    changes the diagonal), so one SX integrator serves every network variant and IDAS's
+    Jacobian has the network's sparsity. A grounded bus (bolted fault) keeps its equation
+    slot with u = 0 (a mask parameter).
     """
 
     def __init__(self, model: Model):
         self.model = model
-        case = model.case
-        full = build_ybus(case)
+        full = build_ybus(model.case)
         nb = full.Y.shape[0]
         n, m = model.n, model.m
         self.nb = nb
         self.gfl_idx = full.alpha[:n]
         self.gfm_idx = full.alpha[n:n + m]
-        self.sl_idx = full.alpha[-1]
-        fixed = set(self.gfm_idx.tolist()) | {int(self.sl_idx)}
-        self.free = np.array([k for k in range(nb) if k not in fixed], dtype=int)
-        self.fixed = np.array(list(self.gfm_idx) + [int(self.sl_idx)], dtype=int)
-        self.gfl_pos = np.array([int(np.flatnonzero(self.free == k)[0]) for k in self.gfl_idx],
-                                dtype=int)
+        self.sl_idx = int(full.alpha[-1])
+        fixed = np.zeros(nb, bool)
+        fixed[self.gfm_idx] = True
+        fixed[self.sl_idx] = True
+        self.free = _fill_reducing(full.Y, np.flatnonzero(~fixed))
+        pos = np.full(nb, -1)
+        pos[self.free] = np.arange(self.free.size)
+        self.gfl_pos = pos[self.gfl_idx]
+        pat = (abs(full.Y) + sparse.identity(nb, format="csc")).tocsc()
+        pat.sort_indices()
+        self.pattern = ca.Sparsity(nb, nb, pat.indptr.tolist(), pat.indices.tolist())
+        coo = pat.tocoo()           # csc order: column-major, rows sorted
+        order = np.lexsort((coo.row, coo.col))
+        self._rows, self._cols = coo.row[order], coo.col[order]
         self._cache: dict = {}
 
     def network_params(self, fault: Fault | None) -> np.ndarray:
+        """[Re Y nonzeros, Im Y nonzeros, grounded mask] of the network with ``fault``."""
         full = build_ybus(self.model.case, None if isinstance(fault, SlackVoltageSag) else fault)
-        Y = full.Y.toarray()
+        Y = full.Y.tocsr()
+        vals = np.asarray(Y[self._rows, self._cols]).ravel()
+        if not np.isclose(np.abs(vals).sum(), abs(Y).sum(), rtol=1e-12, atol=0):
+            raise NumericalError(f"{fault}: the network has a branch the pre-fault network "
+                                 "has not; the full-network DAE keeps the pre-fault pattern")
         mask = np.zeros(self.nb)
         mask[full.grounded] = 1.0
-        return np.concatenate([Y.real.ravel(order="F"), Y.imag.ravel(order="F"), mask])
+        return np.concatenate([vals.real, vals.imag, mask])
 
     def _integrator(self, sim: Simulator, K: int):
-        key = K
-        if key in self._cache:
-            return self._cache[key]
+        if K in self._cache:
+            return self._cache[K]
         m = self.model
         n, M, N, nb = m.n, m.m, m.N, self.nb
-        nf = self.free.size
+        nf, nz = self.free.size, self.pattern.nnz()
         from .model import split_params
 
-        s = ca.MX.sym("s", 2 * N)
-        z = ca.MX.sym("z", 2 * nf)
-        npar = 1 + m.p0.size + 2 * n + 2 * nb * nb + nb
-        P = ca.MX.sym("P", npar)
+        # SX up to EXPAND_MAX_N devices; above, MX: a few sparse matrix-vector nodes whose
+        # cost is the network's nonzeros (ACTIVSg2000 residual 0.38 ms as SX)
+        X = ca.SX if N <= EXPAND_MAX_N else ca.MX
+        s = X.sym("s", 2 * N)
+        z = X.sym("z", 2 * nf)
+        P = X.sym("P", 1 + m.p0.size + 2 * n + 2 * nz + nb)
         T = P[0]
         k1 = 1 + m.p0.size
-        p = P[1:k1]
-        iref = P[k1:k1 + 2 * n]
         k2 = k1 + 2 * n
-        Yr = ca.reshape(P[k2:k2 + nb * nb], nb, nb)
-        Yi = ca.reshape(P[k2 + nb * nb:k2 + 2 * nb * nb], nb, nb)
-        mask = P[k2 + 2 * nb * nb:]
-        pp = split_params(p, n, M)
+        pp = split_params(P[1:k1], n, M)
+        Id, Iq = P[k1:k1 + n], P[k1 + n:k2]
+        Yr = X(self.pattern, P[k2:k2 + nz])
+        Yi = X(self.pattern, P[k2 + nz:k2 + 2 * nz])
+        mask = P[k2 + 2 * nz:]
         dL, dM, xi, wM = s[0:n], s[n:N], s[N:N + n], s[N + n:]
-        # voltages: free buses from z, GFM and slack from the states
-        ur = ca.MX.zeros(nb, 1)
-        ui = ca.MX.zeros(nb, 1)
-        Pf = ca.DM.zeros(nb, nf)
-        for k, b in enumerate(self.free):
-            Pf[int(b), k] = 1
-        Pg = ca.DM.zeros(nb, M)
-        for k, b in enumerate(self.gfm_idx):
-            Pg[int(b), k] = 1
-        Ps = ca.DM.zeros(nb, 1)
-        Ps[int(self.sl_idx), 0] = 1
         U = pp["U_M"]
-        ur = ca.mtimes(Pf, z[:nf]) + ca.mtimes(Pg, U * ca.cos(dM)) + Ps * pp["U_g"]
-        ui = ca.mtimes(Pf, z[nf:]) + ca.mtimes(Pg, U * ca.sin(dM))
+        k = np.arange(nf)
+        # voltages: free buses from z (interleaved Re, Im), GFM and slack from the states
+        Zr, Zi = _select(nb, 2 * nf, self.free, 2 * k), _select(nb, 2 * nf, self.free, 2 * k + 1)
+        G = _select(nb, M, self.gfm_idx, np.arange(M))
+        e_g = _select(nb, 1, [self.sl_idx], [0])
+        ur = ca.mtimes(Zr, z) + ca.mtimes(G, U * ca.cos(dM)) + e_g * pp["U_g"]
+        ui = ca.mtimes(Zi, z) + ca.mtimes(G, U * ca.sin(dM))
         ir = ca.mtimes(Yr, ur) - ca.mtimes(Yi, ui)
         ii = ca.mtimes(Yr, ui) + ca.mtimes(Yi, ur)
-        # injections at the free buses: GFL currents I e^{j delta_L}, zero elsewhere
-        Id, Iq = iref[0:n], iref[n:]
-        Pl = ca.DM.zeros(nb, n)
-        for k, b in enumerate(self.gfl_idx):
-            Pl[int(b), k] = 1
-        injr = ca.mtimes(Pl, Id * ca.cos(dL) - Iq * ca.sin(dL))
-        inji = ca.mtimes(Pl, Id * ca.sin(dL) + Iq * ca.cos(dL))
-        mf = ca.mtimes(Pf.T, mask)
-        alg_r = (1 - mf) * ca.mtimes(Pf.T, ir - injr) + mf * z[:nf]
-        alg_i = (1 - mf) * ca.mtimes(Pf.T, ii - inji) + mf * z[nf:]
-        uLr = ca.mtimes(Pl.T, ur)
-        uLi = ca.mtimes(Pl.T, ui)
-        u_q = ca.cos(dL) * uLi - ca.sin(dL) * uLr
-        iMr = ca.mtimes(Pg.T, ir)
-        iMi = ca.mtimes(Pg.T, ii)
-        P_M = U * (ca.cos(dM) * iMr + ca.sin(dM) * iMi)
+        # the network equations at the free buses, interleaved like z: Y u - (GFL current
+        # I e^{j delta_L} at its bus), or u = 0 at a grounded bus
+        L = _select(2 * nf, n, 2 * self.gfl_pos, np.arange(n))
+        inj = ca.mtimes(L, Id * ca.cos(dL) - Iq * ca.sin(dL)) + \
+            ca.mtimes(_select(2 * nf, n, 2 * self.gfl_pos + 1, np.arange(n)),
+                      Id * ca.sin(dL) + Iq * ca.cos(dL))
+        mf = ca.mtimes(Zr.T + Zi.T, mask)
+        alg = (1 - mf) * (ca.mtimes(Zr.T, ir) + ca.mtimes(Zi.T, ii) - inj) + mf * z
+        GL = _select(nb, n, self.gfl_idx, np.arange(n)).T
+        u_q = ca.cos(dL) * ca.mtimes(GL, ui) - ca.sin(dL) * ca.mtimes(GL, ur)
+        P_M = U * (ca.cos(dM) * ca.mtimes(G.T, ir) + ca.sin(dM) * ca.mtimes(G.T, ii))
         wL = xi + pp["KP"] * u_q
         ob = m.omega_b
-        ode = T * ca.vertcat(ob * wL, ob * wM, pp["KI"] * u_q, (pp["P_M"] - P_M - pp["D"] * wM) / pp["J"])
+        ode = T * ca.vertcat(ob * wL, ob * wM, pp["KI"] * u_q,
+                             (pp["P_M"] - P_M - pp["D"] * wM) / pp["J"])
         grid = np.linspace(0, 1, K + 1)[1:].tolist()
-        F = ca.integrator(f"G{K}", "idas", {"x": s, "z": z, "p": P, "ode": ode,
-                                            "alg": ca.vertcat(alg_r, alg_i)}, 0.0, grid,
-                          {"abstol": sim.opt.atol, "reltol": sim.opt.rtol,
-                           "max_num_steps": sim.opt.max_num_steps,
-                           "linear_solver": sim.opt.linear_solver})
+        F = ca.integrator(f"G{K}", "idas", {"x": s, "z": z, "p": P, "ode": ode, "alg": alg},
+                          0.0, grid, {"abstol": sim.opt.atol, "reltol": sim.opt.rtol,
+                                      "max_num_steps": sim.opt.max_num_steps,
+                                      "linear_solver": sim.opt.linear_solver})
         uq_f = ca.Function("uq", [s, z, P], [u_q])
-        alg_f = ca.Function("alg", [s, z, P], [ca.vertcat(alg_r, alg_i)])
-        alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(ca.vertcat(alg_r, alg_i), z)])
-        self._cache[key] = (F, uq_f, alg_f, alg_jac)
-        return self._cache[key]
+        alg_f = ca.Function("alg", [s, z, P], [alg])
+        alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(alg, z)])
+        self._cache[K] = (F, uq_f, alg_f, alg_jac)
+        return self._cache[K]
 
     def _consistent_z(self, fns, s, P, z0):
+        """The algebraic variables consistent with s: Newton on the network equations (linear
+        in z: one sparse LU step, then a check)."""
         _, _, alg_f, alg_jac = fns
         z = z0.copy()
         for _ in range(20):
             r = np.asarray(alg_f(s, z, P)).ravel()
             if np.max(np.abs(r)) < 1e-13:
                 break
-            z = z - np.linalg.solve(np.asarray(alg_jac(s, z, P)), r)
+            z = z - spla.spsolve(alg_jac(s, z, P).sparse().tocsc(), r)
         return z
 
     def run(self, sim: Simulator, sc: Scenario, t_clear, t_end, energy, with_energy):
@@ -681,8 +709,12 @@ class _NetworkDAE:
         z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
 
         def to_x(sr, zr, P, fns):
-            uq = np.asarray(fns[1](sr, zr, P)).ravel()
-            return np.concatenate([sr[:N], sr[N:N + n] + KP * uq, sr[N + n:]])
+            """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states
+            (columns of sr, zr: many samples at once)."""
+            q = self.gfl_pos
+            uq = np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
+            KPc = KP if sr.ndim == 1 else KP[:, None]
+            return np.concatenate([sr[:N], sr[N:N + n] + KPc * uq, sr[N + n:]]).T
 
         def switch(s, z_old, P_old, P_new, fns):
             """At a switch: new consistent z; for the paper's PLL keep omega_L continuous."""
@@ -706,8 +738,7 @@ class _NetworkDAE:
                 r = fns_fault[0](x0=s, z0=z, p=Pf)
                 S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
                 ts.append(np.linspace(0, t_clear, o.fault_points + 1)[1:])
-                xs.append(np.array([to_x(S[:, k], Z[:, k], Pf, fns_fault)
-                                    for k in range(S.shape[1])]))
+                xs.append(to_x(S, Z, Pf, fns_fault))
                 s, z, P_prev = S[:, -1], Z[:, -1], Pf
             i_clear = sum(a.size for a in ts) - 1
             st = {"s": s, "z": z, "first": True}
@@ -728,7 +759,7 @@ class _NetworkDAE:
                 S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
                 st["s"], st["z"] = S[:, -1], Z[:, -1]
                 return (np.linspace(0, T, K + 1)[1:],
-                        np.array([to_x(S[:, k], Z[:, k], Pp, fns) for k in range(S.shape[1])]))
+                        to_x(S, Z, Pp, fns))
 
             slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post, N)
             x_minus = st.get("x_minus")
@@ -742,8 +773,26 @@ class _NetworkDAE:
                        settled_early=settled, t_end=t_end)
 
 
+def _select(rows: int, cols: int, r, c) -> ca.DM:
+    """A sparse 0/1 matrix with ones at (r[k], c[k])."""
+    r, c = np.asarray(r, int), np.asarray(c, int)
+    return ca.DM(ca.Sparsity.triplet(rows, cols, r.tolist(), c.tolist()), np.ones(r.size))
+
+
+def _fill_reducing(Y, buses: np.ndarray) -> np.ndarray:
+    """``buses`` in a fill-reducing order of the network graph among them (SuperLU's
+    minimum degree on the pattern of Y + Y'; structure only, so deterministic). IDAS's
+    sparse LU keeps the order it is given: on ACTIVSg2000 the DAE Jacobian's LU fill is
+    5.9e6 in file order and 1.1e5 in this one."""
+    G = abs(Y[buses][:, buses])
+    G = (G + G.T).tocsc()
+    G.data[:] = 1.0
+    G = (G + sparse.identity(buses.size, format="csc") * (buses.size + 1.0)).tocsc()
+    return buses[np.argsort(spla.splu(G, permc_spec="MMD_AT_PLUS_A").perm_c)]
+
+
 def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30.0, *,
-             formulation: str = "reduced", pll: str = "paper", options: SimOptions | None = None,
+             formulation: str = "auto", pll: str = "paper", options: SimOptions | None = None,
              sep: Equilibrium | None = None, with_energy: bool = False,
              simulator: Simulator | None = None, energy: str | None = None) -> Trajectory:
     """Simulate ``fault`` applied at t = 0 from the pre-fault SEP and cleared at ``t_clear``.
