@@ -225,3 +225,36 @@ def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
     assert sim.run(sc, 0.165, 30.0, with_energy=False).outcome is Outcome.sustained_oscillation
     cct, _, _ = cct_simulation(sim, sc, tol=1e-3)
     assert cct > 0.165
+
+
+@pytest.fixture(scope="module")
+def model118():
+    return energyfn.build_model(energyfn.load_case("ieee118_mixed"))
+
+
+@pytest.mark.parametrize("fault", [energyfn.BusFault(77, 0j, trip=(77, 78)),
+                                   energyfn.BusFault(49, 0.01 + 0.05j)], ids=str)
+def test_sparse_network_dae_equals_reduced_ode_with_machines(model118, fault):
+    """The sparse full-network DAE (Y-bus nonzeros on a fixed pattern, buses reordered, MX
+    at 53 devices) and the Kron-reduced ODE are two formulations of one system: on the
+    118-bus case with 47 machines, a bolted fault-and-trip and a fault through an impedance
+    give the same trajectory."""
+    o = SimOptions(rtol=1e-9, atol=1e-11, extend=1.0)
+    a = Simulator(model118, "reduced", options=o).run(scenario(model118, fault), 0.1, 3.0,
+                                                        with_energy=False)
+    b = Simulator(model118, "network", options=o).run(scenario(model118, fault), 0.1, 3.0,
+                                                        with_energy=False)
+    assert b.formulation == "network" and np.array_equal(a.t, b.t)
+    assert np.max(np.abs(a.x - b.x)) < 1e-6
+    assert a.outcome == b.outcome == Outcome.returned_to_sep
+
+
+def test_auto_formulation_takes_the_network_dae_only_at_scale(model1, model118):
+    from energyfn.simulate import default_formulation
+
+    big = energyfn.build_model(energyfn.load_case("activsg2000_mixed"))
+    assert big.case.network.n_bus < 0.03 * big.N ** 2
+    assert default_formulation(big) == "network"
+    assert default_formulation(model118) == default_formulation(model1) == "reduced"
+    assert Simulator(model1, "auto").formulation == "reduced"
+    assert Simulator(model1, "auto", pll="pi").formulation == "network"

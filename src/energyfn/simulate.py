@@ -5,9 +5,12 @@ Two formulations of the same system:
 * ``"reduced"``: the Kron-reduced ODE (20), one reduced network per segment (pre-fault,
   fault-on, post-fault) — the model the energy function speaks of;
 * ``"network"``: the full-network DAE, every non-source bus voltage an algebraic variable,
-  the PLL written with its integrator state xi (omega_L = xi + K_P u_q, xi' = K_I u_q).
-  With ``pll="paper"`` (eq. 10) omega_L is kept continuous at a switch (xi is re-initialised);
-  with ``pll="pi"`` the PI integrator state xi is continuous and omega_L jumps by K_P*du_q.
+  the network equations sparse (no Kron reduction), the PLL written with its integrator
+  state xi (omega_L = xi + K_P u_q, xi' = K_I u_q). With ``pll="paper"`` (eq. 10) omega_L
+  is kept continuous at a switch (xi is re-initialised); with ``pll="pi"`` the PI
+  integrator state xi is continuous and omega_L jumps by K_P*du_q;
+* ``"auto"``: the network DAE where it is faster (large grids, :func:`default_formulation`),
+  else the reduced ODE.
 
 CasADi's IDAS zero-crossing events are silently ignored in casadi 3.8.2, so nothing relies on
 them: each segment is its own integrator call (time is normalised, the segment length is a
@@ -637,31 +640,32 @@ class _NetworkDAE:
         k2 = k1 + 2 * n
         pp = split_params(P[1:k1], n, M)
         Id, Iq = P[k1:k1 + n], P[k1 + n:k2]
-        Yr = X(self.pattern, P[k2:k2 + nz])
-        Yi = X(self.pattern, P[k2 + nz:k2 + 2 * nz])
+        Yb_sp, src, sign = self._real_pattern()
+        Yb = X(Yb_sp, ca.DM(sign) * P[(k2 + src).tolist()])  # [[G, -B], [B, G]] per bus pair
         mask = P[k2 + 2 * nz:]
         dL, dM, xi, wM = s[0:n], s[n:N], s[N:N + n], s[N + n:]
         U = pp["U_M"]
-        k = np.arange(nf)
-        # voltages: free buses from z (interleaved Re, Im), GFM and slack from the states
-        Zr, Zi = _select(nb, 2 * nf, self.free, 2 * k), _select(nb, 2 * nf, self.free, 2 * k + 1)
-        G = _select(nb, M, self.gfm_idx, np.arange(M))
-        e_g = _select(nb, 1, [self.sl_idx], [0])
-        ur = ca.mtimes(Zr, z) + ca.mtimes(G, U * ca.cos(dM)) + e_g * pp["U_g"]
-        ui = ca.mtimes(Zi, z) + ca.mtimes(G, U * ca.sin(dM))
-        ir = ca.mtimes(Yr, ur) - ca.mtimes(Yi, ui)
-        ii = ca.mtimes(Yr, ui) + ca.mtimes(Yi, ur)
-        # the network equations at the free buses, interleaved like z: Y u - (GFL current
+        # bus voltages w, interleaved (Re, Im) per bus: free buses from z (same layout), GFM
+        # and slack from the states; currents Y u in the same layout
+        k, fr, gm = np.arange(nf), self.free, self.gfm_idx
+        w = ca.mtimes(_select(2 * nb, 2 * nf, np.r_[2 * fr, 2 * fr + 1], np.r_[2 * k, 2 * k + 1]),
+                      z) \
+            + ca.mtimes(_select(2 * nb, M, 2 * gm, np.arange(M)), U * ca.cos(dM)) \
+            + ca.mtimes(_select(2 * nb, M, 2 * gm + 1, np.arange(M)), U * ca.sin(dM)) \
+            + _select(2 * nb, 1, [2 * self.sl_idx], [0]) * pp["U_g"]
+        iw = ca.mtimes(Yb, w)
+        # the network equations at the free buses, in z's layout: Y u - (GFL current
         # I e^{j delta_L} at its bus), or u = 0 at a grounded bus
-        L = _select(2 * nf, n, 2 * self.gfl_pos, np.arange(n))
-        inj = ca.mtimes(L, Id * ca.cos(dL) - Iq * ca.sin(dL)) + \
-            ca.mtimes(_select(2 * nf, n, 2 * self.gfl_pos + 1, np.arange(n)),
-                      Id * ca.sin(dL) + Iq * ca.cos(dL))
-        mf = ca.mtimes(Zr.T + Zi.T, mask)
-        alg = (1 - mf) * (ca.mtimes(Zr.T, ir) + ca.mtimes(Zi.T, ii) - inj) + mf * z
-        GL = _select(nb, n, self.gfl_idx, np.arange(n)).T
-        u_q = ca.cos(dL) * ca.mtimes(GL, ui) - ca.sin(dL) * ca.mtimes(GL, ur)
-        P_M = U * (ca.cos(dM) * ca.mtimes(G.T, ir) + ca.sin(dM) * ca.mtimes(G.T, ii))
+        q = self.gfl_pos
+        inj = ca.mtimes(_select(2 * nf, n, 2 * q, np.arange(n)), Id * ca.cos(dL) - Iq * ca.sin(dL)) \
+            + ca.mtimes(_select(2 * nf, n, 2 * q + 1, np.arange(n)),
+                        Id * ca.sin(dL) + Iq * ca.cos(dL))
+        mf = ca.mtimes(_select(2 * nf, nb, np.r_[2 * k, 2 * k + 1], np.r_[fr, fr]), mask)
+        rows = np.empty(2 * nf, int)
+        rows[0::2], rows[1::2] = 2 * fr, 2 * fr + 1
+        alg = (1 - mf) * (iw[rows.tolist()] - inj) + mf * z
+        u_q = ca.cos(dL) * z[(2 * q + 1).tolist()] - ca.sin(dL) * z[(2 * q).tolist()]
+        P_M = U * (ca.cos(dM) * iw[(2 * gm).tolist()] + ca.sin(dM) * iw[(2 * gm + 1).tolist()])
         wL = xi + pp["KP"] * u_q
         ob = m.omega_b
         ode = T * ca.vertcat(ob * wL, ob * wM, pp["KI"] * u_q,
@@ -676,6 +680,24 @@ class _NetworkDAE:
         alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(alg, z)])
         self._cache[K] = (F, uq_f, alg_f, alg_jac)
         return self._cache[K]
+
+    def _real_pattern(self):
+        """The real form of the pattern, interleaved per bus: each complex nonzero G + jB at
+        (r, c) becomes [[G, -B], [B, G]] at rows 2r, 2r+1 and columns 2c, 2c+1. Returns the
+        sparsity, and per structural nonzero (CasADi's order) its source in [Re nz, Im nz]
+        and its sign."""
+        nz, r, c = self._rows.size, self._rows, self._cols
+        k = np.arange(nz)
+        rows = np.r_[2 * r, 2 * r, 2 * r + 1, 2 * r + 1]
+        cols = np.r_[2 * c, 2 * c + 1, 2 * c, 2 * c + 1]
+        src = np.r_[k, nz + k, nz + k, k]
+        sign = np.r_[np.ones(nz), -np.ones(nz), np.ones(nz), np.ones(nz)]
+        A = sparse.csc_matrix((np.arange(4 * nz) + 1.0, (rows, cols)),
+                              shape=(2 * self.nb, 2 * self.nb))
+        A.sort_indices()
+        order = A.data.astype(int) - 1
+        sp_ = ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist())
+        return sp_, src[order], sign[order]
 
     def _consistent_z(self, fns, s, P, z0):
         """The algebraic variables consistent with s: Newton on the network equations (linear
