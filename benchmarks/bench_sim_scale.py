@@ -9,7 +9,11 @@ set-ups), its own time in residuals and Jacobians (t_wall_daeF, t_wall_jacF), th
 of the warm run (linear algebra and IDAS itself), and the issue's floor: IDAS's residual
 and Jacobian time plus one dense LU of the state size per linear-solver set-up.
 
-    python benchmarks/bench_sim_scale.py [--grids 200,500,2000]
+    python benchmarks/bench_sim_scale.py [--grids 200,500,2000] [--formulations reduced,network]
+
+Each grid in both formulations (the Kron-reduced ODE and the sparse full-network DAE;
+``energyfn simulate`` takes the faster by NETWORK_DENSITY), with the largest difference of
+their final states. The floor is the reduced ODE's (its state size's dense LU).
 
 ACTIVSg200/500 get inverters as ACTIVSg2000 has them (``models/activsg2000_mixed.toml``):
 GFM at the largest 15 % of the generator buses by dispatch, GFL at the next 10 %, every
@@ -63,22 +67,43 @@ def load_bus(case) -> int:
 
 
 class Counting:
-    """Sums IDAS's statistics over every integrator call of a Simulator."""
+    """Sums IDAS's statistics over every integrator call of a Simulator (either formulation)."""
 
     KEYS = ("nsteps", "nfevals", "n_call_jacF", "nlinsetups", "t_wall_daeF", "t_wall_jacF")
 
     def __init__(self, sim):
         self.sim, self.tot = sim, dict.fromkeys(self.KEYS, 0.0)
+        if sim.formulation == "network":
+            self._wrap_network(sim._dae)
+            return
         orig = sim.integrate
 
         def integrate(x0, T, p, iref, net, K):
             out = orig(x0, T, p, iref, net, K)
-            st = sim._reduced_integrator(K).stats()
-            for k in self.KEYS:
-                self.tot[k] += float(st.get(k, 0.0))
+            self.add(sim._reduced_integrator(K))
             return out
 
         sim.integrate = integrate
+
+    def add(self, F):
+        st = F.stats()
+        for k in self.KEYS:
+            self.tot[k] += float(st.get(k, 0.0))
+
+    def _wrap_network(self, dae):
+        orig, counting = dae._integrator, self
+
+        def integrator(sim, K):
+            fns = orig(sim, K)
+
+            def call(**kw):
+                out = fns[0](**kw)
+                counting.add(fns[0])
+                return out
+
+            return (call,) + tuple(fns[1:])
+
+        dae._integrator = integrator
 
 
 def unit_costs(model, sc, reps: int = 20):
@@ -96,7 +121,7 @@ def unit_costs(model, sc, reps: int = 20):
     return t_f, t_j, t_lu
 
 
-def row(size: int) -> dict:
+def row(size: int, formulation: str) -> dict:
     from threadpoolctl import threadpool_limits
 
     import energyfn
@@ -113,13 +138,15 @@ def row(size: int) -> dict:
         r["scenario"], sc = clock(lambda: scenario(model, f"bus{bus}"))
         r["devices"], r["states"] = model.N, model.nx
         opts = SimOptions(extend=1.0)
-        sim = Simulator(model, options=opts)
+        sim = Simulator(model, formulation, options=opts)
+        r["formulation"] = sim.formulation
         cnt = Counting(sim)
         r["10 s cold"], tr = clock(lambda: sim.run(sc, 0.1, 10.0, with_energy=False))
         r["outcome"] = tr.outcome.value
         cold = dict(cnt.tot)
         cnt.tot = dict.fromkeys(Counting.KEYS, 0.0)
-        r["10 s warm"], _ = clock(lambda: sim.run(sc, 0.1, 10.0, with_energy=False))
+        r["10 s warm"], tr2 = clock(lambda: sim.run(sc, 0.1, 10.0, with_energy=False))
+        r["x_end"] = tr2.x[-1]
         r.update({k: cnt.tot[k] for k in Counting.KEYS})
         t_lu = unit_costs(model, sc)[2]
         tot = cnt.tot
@@ -139,18 +166,27 @@ def row(size: int) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--grids", default="200,500,2000")
+    ap.add_argument("--formulations", default="reduced,network",
+                    help="reduced, network and/or auto (the default of energyfn simulate)")
     a = ap.parse_args(argv)
-    cols = ("grid", "devices", "states", "read + power flow", "build", "SEP", "scenario",
+    cols = ("grid", "formulation", "devices", "states", "read + power flow", "build", "SEP",
+            "scenario",
             "10 s cold", "10 s warm", "nsteps", "nfevals", "n_call_jacF", "nlinsetups",
             "t_wall_daeF", "t_wall_jacF", "rest", "residual (ms)", "Jacobian (ms)",
             "dense LU (ms)", "floor", "linear solver", "outcome", "peak RSS (GB)")
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for s in [int(v) for v in a.grids.split(",")]:
-        r = row(s)
-        cells = [r[c] if isinstance(r[c], str) else (f"{r[c]:.0f}" if c.startswith("n")
-                 or c in ("devices", "states") else f"{r[c]:.3g}") for c in cols]
-        print("| " + " | ".join(cells) + " |", flush=True)
+        ends = []
+        for form in a.formulations.split(","):
+            r = row(s, form)
+            ends.append(r["x_end"])
+            cells = [r[c] if isinstance(r[c], str) else (f"{r[c]:.0f}" if c.startswith("n")
+                     or c in ("devices", "states") else f"{r[c]:.3g}") for c in cols]
+            print("| " + " | ".join(cells) + " |", flush=True)
+        if len(ends) > 1:
+            print(f"(ACTIVSg{s}: final states of the formulations within "
+                  f"{max(np.abs(e - ends[0]).max() for e in ends):.2g})", flush=True)
     return 0
 
 

@@ -65,10 +65,10 @@ SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU 
 
 NETWORK_DENSITY = 0.03      # formulation "auto": the full-network DAE when the network has
 #                             fewer buses than this times N^2 (N devices), else the reduced ODE
-#                             (warm 10 s runs, reduced / network: ACTIVSg2000, N 393, 2,353
-#                             buses 9.9 / 4.6 s; synthetic 50-200 inverters 0.62 / 0.43 to
+#                             (warm 10 s runs, reduced / network: ACTIVSg2000, N 393, 2,293
+#                             buses 10.3 / 4.4 s; synthetic 50-200 inverters 0.62 / 0.43 to
 #                             3.26 / 1.44 s; ieee118_mixed, N 53, 165 buses 0.12 / 0.14 s;
-#                             ACTIVSg500, N 55, 550 buses 0.15 / 0.67 s)
+#                             ACTIVSg500, N 55, 542 buses 0.15 / 0.62 s)
 
 
 def default_formulation(model: Model) -> str:
