@@ -215,6 +215,25 @@ def test_cct_search_does_not_stop_on_a_stable_island():
     assert 0.299 <= cct2 < 0.3
 
 
+def test_cct_check_below_the_edge_reuses_the_bisection_runs():
+    """The 3 ms below the edge are covered by stable runs at most 1 ms apart, and the
+    bisection's own stable runs there count (an edge at 0.13995 s as ACTIVSg2000's
+    bus5260_trip: 12 runs, not 13; each stable one costs 24 s there)."""
+    from types import SimpleNamespace
+
+    runs = []
+
+    def run(sc, tc, t_end, with_energy=False):
+        runs.append(tc)
+        return SimpleNamespace(outcome=Outcome.returned_to_sep if tc < 0.13995
+                               else Outcome.pole_slip)
+
+    cct, n, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
+    assert 0.13895 <= cct < 0.13995 and n == len(runs) == len(set(runs)) == 12
+    window = sorted(t for t in runs if cct - 3e-3 - 1e-3 <= t <= cct)
+    assert window[0] <= cct - 3e-3 and np.all(np.diff(window) <= 1e-3 + 1e-12)
+
+
 def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
     """ieee39_mixed, fault 26 with trip 26-29: at t_c = 0.165 s a 30 s run is neither settled
     nor slipped (1/sigma ~ 94 s), and it returns to the SEP by the 566 s horizon. The CCT

@@ -45,7 +45,8 @@ class CCTResult:
                 "simulations": self.simulations, "messages": list(self.messages)}
 
 
-VERIFY_BELOW = 3     # points simulated 1..3 tol below the edge bisection found
+VERIFY_BELOW = 3     # the VERIFY_BELOW * tol below the edge bisection found are covered by
+#                      stable runs at most tol apart (the search's own runs count)
 
 
 def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: float = 30.0,
@@ -53,8 +54,9 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
                    on_step: Callable[[float, bool], None] | None = None,
                    stable_outcomes=STABLE_OUTCOMES) -> tuple[float | None, int, str]:
     """Largest stable t_c to ``tol`` by bracketing then bisection (reuses the integrator),
-    with the VERIFY_BELOW points below the edge checked (an unstable one restarts the
-    bisection below it: stability is not always monotone in t_c).
+    with the VERIFY_BELOW * tol below the edge checked by stable runs at most ``tol`` apart
+    (the search's own stable runs there count; an unstable one restarts the bisection below
+    it: stability is not always monotone in t_c).
 
     A run is stable when its outcome is in ``stable_outcomes`` (default: returned_to_sep;
     for an undamped test system pass sustained_oscillation too). A run neither settled nor
@@ -66,9 +68,12 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
     from .certificate import default_horizon
 
     count = 0
+    seen: dict[float, bool] = {}
 
     def stable(tc: float) -> bool:
         nonlocal count
+        if tc in seen:
+            return seen[tc]
         count += 1
         tr = sim.run(sc, tc, t_end, with_energy=False)
         if tr.outcome is Outcome.sustained_oscillation and \
@@ -76,7 +81,7 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
             horizon = default_horizon(sc)
             if horizon > t_end:
                 tr = sim.run(sc, tc, horizon, with_energy=False)
-        ok = tr.outcome in stable_outcomes
+        ok = seen[tc] = tr.outcome in stable_outcomes
         if on_step:
             on_step(tc, ok)
         return ok
@@ -97,11 +102,30 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
         # stability need not be monotone in t_c (multi-swing cases: docs/method.md,
         # Simulation): the points just below the edge found are simulated too, and an
         # unstable one moves the search below it
-        below = [lo - k * tol for k in range(1, VERIFY_BELOW + 1) if lo - k * tol > floor]
-        bad = next((t for t in below if not stable(t)), None)
+        bad = _verify_below(stable, seen, lo, max(floor, lo - VERIFY_BELOW * tol), tol)
         if bad is None:
             return lo, count, ""
         lo, hi = floor, bad
+
+
+def _verify_below(stable, seen: dict, top: float, bottom: float, tol: float) -> float | None:
+    """Stable runs at most ``tol`` apart from ``top`` down to ``bottom`` or below, walking
+    down and reusing the runs already made (``seen``): the first unstable t_c met, or None.
+    The reach of runs at top - tol, top - 2 tol, ... down to bottom (no unstable band wider
+    than tol lies unseen there); each stable run the bisection made in the window saves a
+    simulation (ACTIVSg2000: 24 s each)."""
+    cur = top
+    while cur > bottom + tol * 1e-9:
+        known = [t for t, ok in seen.items() if cur - tol * (1 + 1e-9) <= t < cur]
+        if any(not seen[t] for t in known):
+            return max(t for t in known if not seen[t])
+        if known:
+            cur = min(known)
+        else:
+            cur -= tol
+            if not stable(cur):
+                return cur
+    return None
 
 
 def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
