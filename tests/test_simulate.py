@@ -234,6 +234,21 @@ def test_cct_check_below_the_edge_reuses_the_bisection_runs():
     assert window[0] <= cct - 3e-3 and np.all(np.diff(window) <= 1e-3 + 1e-12)
 
 
+@pytest.mark.parametrize("edge", [0.0008, 0.002, 0.0031, 0.051])
+def test_cct_check_below_the_edge_never_goes_below_the_bracket(edge):
+    """A CCT of a few ms (the first bracket point unstable): the check below the edge stops
+    at t_c = 0 (no fault), never runs a negative clearing time."""
+    from types import SimpleNamespace
+
+    def run(sc, tc, t_end, with_energy=False):
+        assert tc > 0
+        return SimpleNamespace(outcome=Outcome.returned_to_sep if tc < edge
+                               else Outcome.pole_slip)
+
+    cct, _, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
+    assert edge - 1e-3 <= cct < edge
+
+
 def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
     """ieee39_mixed, fault 26 with trip 26-29: at t_c = 0.165 s a 30 s run is neither settled
     nor slipped (1/sigma ~ 94 s), and it returns to the SEP by the 566 s horizon. The CCT
@@ -276,4 +291,18 @@ def test_auto_formulation_takes_the_network_dae_only_at_scale(model1, model118):
     assert default_formulation(big) == "network"
     assert default_formulation(model118) == default_formulation(model1) == "reduced"
     assert Simulator(model1, "auto").formulation == "reduced"
-    assert Simulator(model1, "auto", pll="pi").formulation == "network"
+    net = Simulator(model1, "auto", pll="pi")
+    assert net.formulation == "network"
+    with pytest.raises(energyfn.EnergyfnError, match="reduced ODE"):
+        net.integrate(np.zeros(model1.nx), 0.1, model1.p0, np.zeros(2 * model1.n),
+                      model1.net0, 2)
+
+
+def test_network_dae_stops_on_a_slip_during_the_fault(model118):
+    """A fault far longer than the CCT: the DAE, like the reduced ODE, stops once an angle
+    has slipped during the fault instead of integrating all of it."""
+    sc = scenario(model118, "ug_sag")
+    for form in ("reduced", "network"):
+        tr = Simulator(model118, form).run(sc, 20.0, 30.0, with_energy=False)
+        assert tr.outcome == Outcome.pole_slip and "during the fault" in tr.message
+        assert tr.t[-1] < 5.0

@@ -92,6 +92,7 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
         if hi > t_max:
             return None, count, f"stable for every t_c up to {lo:.3f} s"
     floor = lo                    # every bracket point up to here was stable
+    seen.setdefault(floor, True)  # (t_c = 0: no fault) -- the check below stops there
     while True:
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
@@ -199,7 +200,9 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
     The energy CCT is the first exit of the fault-on trajectory (docs/method.md C10) with
     V_cr by ``criterion`` (default: ``pebs``, docs/method.md C16); with ``confirm`` the
     largest t_c below it that a certified post-fault simulation confirms is reported too.
-    ``energy``: the energy function (docs/method.md C18; None: the default).
+    ``energy``: the energy function (docs/method.md C18; None: the default). The simulated
+    CCT uses ``sim`` when given, else the formulation of a plain simulation ("auto": the
+    sparse network DAE at scale); the energy side always the reduced ODE.
     """
     from .verdict import DEFAULT_CRITERION, analyse_fault
 
@@ -209,6 +212,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
         raise ParameterError(f"tol must be a finite number > 0, got {tol!r}")
     criterion = criterion or DEFAULT_CRITERION
     fault = resolve_fault(model, fault)
+    given = sim is not None
     sim = sim or Simulator(model, options=options)
     sc = scenario(model, fault)
     c_sim = c_en = c_conf = V_cr = source = reason = kind = None
@@ -230,10 +234,10 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
                 msgs.append("no clearing time below the energy CCT is confirmed by a "
                             "certified post-fault simulation")
     if method in ("simulation", "both"):
-        # the reference in the formulation a plain simulation uses (the sparse network DAE
-        # at scale: docs/method.md, Simulation)
-        ref = sim if sim.formulation == default_formulation(model) else \
-            Simulator(model, "auto", sim.pll, sim.opt)
+        # the reference: the given simulator, else the formulation a plain simulation uses
+        # (the sparse network DAE at scale: docs/method.md, Simulation)
+        ref = sim if given or sim.formulation == default_formulation(model) else \
+            Simulator(model, "auto", options=options)
         c_sim, n_sim, m = cct_simulation(ref, sc, tol=tol, t_end=t_end, on_step=on_step)
         if m:
             msgs.append(m)

@@ -279,7 +279,10 @@ class Simulator:
         self._last_mode = None          # (state bytes, limiter mode) at the last output
         self.mode_log: list | None = None   # when a list, every output's limiter mode
         self.pll = pll
-        self.opt = resolve_tolerances(options or SimOptions(), model.N)
+        o = options or SimOptions()
+        if formulation == "network" and o.linear_solver is None:
+            o = replace(o, linear_solver="csparse")   # the DAE's size is the network's
+        self.opt = resolve_tolerances(o, model.N)
         # integrators live in the model's memo: every Simulator (and every with_params copy)
         # with the same options reuses them
         o = self.opt
@@ -329,6 +332,10 @@ class Simulator:
         hold the switching instants too (the K grid points, plus one sample per switch).
         ``mode``: the limiters' mode at x0 (None: the one the last call ended in, if it
         ended at x0, else found from the state)."""
+        if self.formulation != "reduced":
+            raise ParameterError("Simulator.integrate integrates the reduced ODE (20); this "
+                                 "simulator is the full-network DAE's (use run, or "
+                                 "formulation='reduced')")
         if self.model.switching:
             return switched(self, x0, T, p, iref, net, K, mode)
         return self._integrate(x0, T, p, iref, net, K)
@@ -580,9 +587,9 @@ class _NetworkDAE:
     the free buses (all buses but the GFM and slack buses). The network equations are kept
     sparse (no Kron reduction): the segment's Y-bus enters as its nonzeros on a fixed
     pattern (the pre-fault Y-bus and its diagonal; a line trip zeroes entries, a fault
-    changes the diagonal), so one SX integrator serves every network variant and IDAS's
+    changes the diagonal), so one integrator serves every network variant and IDAS's
     Jacobian has the network's sparsity. A grounded bus (bolted fault) keeps its equation
-    slot with u = 0 (a mask parameter).
+    slot with u = 0 (a mask parameter). (SX up to EXPAND_MAX_N devices, MX above.)
     """
 
     def __init__(self, model: Model):
@@ -700,15 +707,26 @@ class _NetworkDAE:
         return sp_, src[order], sign[order]
 
     def _consistent_z(self, fns, s, P, z0):
-        """The algebraic variables consistent with s: Newton on the network equations (linear
-        in z: one sparse LU step, then a check)."""
+        """The algebraic variables consistent with s. The network equations are linear in z:
+        one sparse LU solve and at most two refinements, to a residual relative to the
+        network's scale (|Y| max |u|: ACTIVSg2000's floor is ~5e-13 at |Y| ~ 3e3), else
+        NumericalError."""
         _, _, alg_f, alg_jac = fns
-        z = z0.copy()
-        for _ in range(20):
+        z = np.asarray(z0, float).copy()
+        if z.size == 0:                     # no free bus (every bus a source)
+            return z
+        J = alg_jac(s, z, P).sparse().tocsc()
+        lu = spla.splu(J)
+        for _ in range(3):
             r = np.asarray(alg_f(s, z, P)).ravel()
-            if np.max(np.abs(r)) < 1e-13:
-                break
-            z = z - spla.spsolve(alg_jac(s, z, P).sparse().tocsc(), r)
+            scale = 1.0 + np.abs(J.data).max() * (1.0 + np.abs(z).max())
+            if np.all(np.isfinite(r)) and np.abs(r).max() <= 1e-14 * scale:
+                return z
+            z = z - lu.solve(r)
+        r = np.asarray(alg_f(s, z, P)).ravel()
+        if not (np.all(np.isfinite(r)) and np.abs(r).max() <= 1e-10 * scale):
+            raise NumericalError(f"no consistent network voltages (residual "
+                                 f"{np.abs(r).max():.2g})")
         return z
 
     def run(self, sim: Simulator, sc: Scenario, t_clear, t_end, energy, with_energy):
@@ -755,13 +773,25 @@ class _NetworkDAE:
         try:
             P_prev = pvec(1.0, sc.p_post, Ypre)
             if t_clear > 0:
-                Pf = pvec(t_clear, sc.p_fault, Yfault)
+                # the fault-on segment as the reduced ODE's: in chunks that stop once an
+                # angle has slipped (one call for a fault shorter than a chunk)
+                Pf = pvec(1.0, sc.p_fault, Yfault)
                 s, z = switch(s, z, P_prev, Pf, fns_fault)
-                r = fns_fault[0](x0=s, z0=z, p=Pf)
-                S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
-                ts.append(np.linspace(0, t_clear, o.fault_points + 1)[1:])
-                xs.append(to_x(S, Z, Pf, fns_fault))
-                s, z, P_prev = S[:, -1], Z[:, -1], Pf
+                t0 = 0.0
+                for T in ([t_clear] if t_clear <= o.chunk else chunks(t_clear, o)):
+                    Pf = pvec(T, sc.p_fault, Yfault)
+                    S, Z = _dae_call(fns_fault[0], s, z, Pf)
+                    ts.append(t0 + np.linspace(0, T, o.fault_points + 1)[1:])
+                    xs.append(to_x(S, Z, Pf, fns_fault))
+                    s, z, t0 = S[:, -1], Z[:, -1], t0 + T
+                    if o.stop_on_slip and t0 < t_clear - 1e-12 and \
+                            _slipped(xs[-1], sc.sep_post, N, o):
+                        return _finish(sim, sc, np.concatenate(ts), np.vstack(xs), t_clear,
+                                       sum(a.size for a in ts) - 1, status, "an angle slipped "
+                                       "by more than the slip angle during the fault, before "
+                                       f"t_c = {t_clear:g} s", True, energy, with_energy,
+                                       "network")
+                P_prev = Pf
             i_clear = sum(a.size for a in ts) - 1
             st = {"s": s, "z": z, "first": True}
 
@@ -777,22 +807,34 @@ class _NetworkDAE:
                     xs[-1] = xs[-1].copy()
                     xs[-1][-1] = to_x(st["s"], st["z"], Pp, fns)
                     st["first"] = False
-                r = fns[0](x0=st["s"], z0=st["z"], p=Pp)
-                S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
+                S, Z = _dae_call(fns[0], st["s"], st["z"], Pp)
                 st["s"], st["z"] = S[:, -1], Z[:, -1]
                 return (np.linspace(0, T, K + 1)[1:],
                         to_x(S, Z, Pp, fns))
 
             slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post, N)
             x_minus = st.get("x_minus")
-        except RuntimeError as exc:
-            status, msg = "failed", f"IDAS failed: {str(exc).splitlines()[-1]}"
+        except NumericalError as exc:
+            status, msg = "failed", str(exc)
         t = np.concatenate(ts)
         X = np.vstack(xs)
         return _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
                                                       and status == "success" else None},
                        settled_early=settled, t_end=t_end)
+
+
+def _dae_call(F, s, z, P) -> tuple[np.ndarray, np.ndarray]:
+    """One call of a network-DAE integrator: the differential and algebraic outputs, or
+    NumericalError (IDAS failed, or returned non-finite values)."""
+    try:
+        r = F(x0=s, z0=z, p=P)
+    except RuntimeError as exc:
+        raise NumericalError(f"IDAS failed: {str(exc).splitlines()[-1]}") from None
+    S, Z = np.asarray(r["xf"]), np.asarray(r["zf"])
+    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(Z))):
+        raise NumericalError("IDAS returned non-finite states")
+    return S, Z
 
 
 def _select(rows: int, cols: int, r, c) -> ca.DM:

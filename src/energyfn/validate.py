@@ -18,7 +18,7 @@ from .cct import cct_simulation, resolve_fault
 from .energy import energy_function
 from .errors import EnergyfnError, ParameterError
 from .model import Model
-from .simulate import STABLE_OUTCOMES, Outcome, Simulator, scenario
+from .simulate import STABLE_OUTCOMES, Outcome, Simulator, default_formulation, scenario
 from .verdict import CRITERIA, DEFAULT_CRITERION, confirm, analyse_fault, local_certificate
 
 DEFAULT_VERDICT = f"{DEFAULT_CRITERION}+confirm"
@@ -109,6 +109,8 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
     if len(tcs) * len(faults) > MAX_POINTS:
         raise ParameterError(f"{len(tcs) * len(faults)} points exceed the limit of {MAX_POINTS}")
     sim = Simulator(model)
+    # the simulated CCT in the formulation of a plain simulation (docs/method.md, Simulation)
+    ref = sim if default_formulation(model) == "reduced" else Simulator(model, "auto")
     rows, vcr, counts, ccts, notes = [], {}, {}, {}, {}
     labels = crits + [DEFAULT_VERDICT]
     for f in faults:
@@ -142,7 +144,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
                 on_step(name, tc)
         if with_cct:
             try:
-                c_sim = cct_simulation(sim, sc, t_end=t_end)[0]
+                c_sim = cct_simulation(ref, sc, t_end=t_end)[0]
             except EnergyfnError as exc:
                 c_sim = None
                 notes[name]["simulation"] = [f"no simulated CCT: {exc}"]
