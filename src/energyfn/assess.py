@@ -15,7 +15,7 @@ from .energy import check_kind, energy_function, stability_index
 from .errors import NumericalError, ParameterError
 from .faults import Fault
 from .model import Model, build_model
-from .simulate import Simulator, Trajectory, scenario
+from .simulate import Simulator, Trajectory, default_formulation, scenario
 from .verdict import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
 
@@ -145,8 +145,10 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
             predicted, basis = "uncertified", "post-fault simulation undecided"
     traj = None
     outcome = None
-    if simulate:
-        traj = sim.run(sc, t_clear, t_end, energy=E)
+    if simulate:            # the reference run in the formulation of a plain simulation
+        ref = sim if simulator is not None or default_formulation(model) == "reduced" else \
+            Simulator(model, "auto")
+        traj = ref.run(sc, t_clear, t_end, energy=E)
         outcome = traj.outcome.value
     msgs = ([f"uncertified: {fa.reason}"] if fa.reason else []) + list(fa.messages) + (
         [conf.message] if conf else []) + lim_msgs
