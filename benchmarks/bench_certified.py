@@ -5,7 +5,8 @@
 Per grid, a fixed-seed sample of ``--per`` bus faults and ``--per`` line trips (fault at one
 end, cleared by tripping the line); faults the product declares not assessable (a fault at
 an ideal GFM bus or a machine's internal bus) are left out of the sample and counted apart.
-For each contingency: the simulated CCT (bisection, 30 s runs, 1 ms), and for each energy
+For each contingency: the simulated CCT (bisection, 30 s runs followed while decaying, 1 ms;
+the formulation of a plain simulation, the sparse network DAE at scale), and for each energy
 function with the default criterion: certified (V_cr > 0 with the SEP inside Omega, C9),
 the energy CCT (first exit) and, unless ``--no-confirm``, the confirmed CCT (the largest
 t_c below it whose post-fault run enters the proved ellipsoid, C11).
@@ -82,12 +83,13 @@ def run_grid(args) -> dict:
         case = load_grid(name, Path(d))
         model = energyfn.build_model(case)
         sim = Simulator(model)
+        ref = Simulator(model, "auto")      # the reference: the network DAE at scale
         conts, notes = sample(case, per, seed)
         rows = []
         for c in conts:
             try:
                 sc = scenario(model, c.fault)
-                c_sim = cct_simulation(sim, sc)[0]
+                c_sim = cct_simulation(ref, sc)[0]
             except EnergyfnError as exc:
                 rows.append({"name": c.name, "error": str(exc)})
                 continue

@@ -54,7 +54,7 @@ EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this ma
 #                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
 TIGHT_TOL_MAX_N = 50        # default IDAS tolerances 1e-8/1e-10 up to this many, 1e-6/1e-8 above
-LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl", "mumps")
+LINEAR_SOLVERS = ("qr", "csparse", "lapacklu", "lapackqr", "ldl")
 LIMITED_MAX_STEPS = 3000    # IDAS steps per call in a limiting mode (C20; a healthy 0.1 s
 #                             block takes < 1,000 at rtol 1e-10)
 SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU from this many
@@ -66,7 +66,7 @@ SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU 
 NETWORK_DENSITY = 0.03      # formulation "auto": the full-network DAE when the network has
 #                             fewer buses than this times N^2 (N devices), else the reduced ODE
 #                             (warm 10 s runs, reduced / network: ACTIVSg2000, N 393, 2,293
-#                             buses 10.3 / 4.4 s; synthetic 50-200 inverters 0.62 / 0.43 to
+#                             buses 10.3 / 3.6 s; synthetic 50-200 inverters 0.62 / 0.43 to
 #                             3.26 / 1.44 s; ieee118_mixed, N 53, 165 buses 0.12 / 0.14 s;
 #                             ACTIVSg500, N 55, 542 buses 0.15 / 0.62 s)
 
