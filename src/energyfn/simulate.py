@@ -617,8 +617,14 @@ class _NetworkDAE:
         self._cache: dict = {}
 
     def network_params(self, fault: Fault | None) -> np.ndarray:
-        """[Re Y nonzeros, Im Y nonzeros, grounded mask] of the network with ``fault``."""
-        full = build_ybus(self.model.case, None if isinstance(fault, SlackVoltageSag) else fault)
+        """[Re Y nonzeros, Im Y nonzeros, grounded mask] of the network with ``fault``
+        (built once per fault: a CCT bisection runs the same three networks every time)."""
+        key = None if isinstance(fault, SlackVoltageSag) else fault
+        return lru_memo(self._cache, "network_params", key, lambda: self._network_params(key),
+                        16)
+
+    def _network_params(self, fault: Fault | None) -> np.ndarray:
+        full = build_ybus(self.model.case, fault)
         Y = full.Y.tocsr()
         vals = np.asarray(Y[self._rows, self._cols]).ravel()
         if not np.isclose(np.abs(vals).sum(), abs(Y).sum(), rtol=1e-12, atol=0):
@@ -682,10 +688,9 @@ class _NetworkDAE:
                           0.0, grid, {"abstol": sim.opt.atol, "reltol": sim.opt.rtol,
                                       "max_num_steps": sim.opt.max_num_steps,
                                       "linear_solver": sim.opt.linear_solver})
-        uq_f = ca.Function("uq", [s, z, P], [u_q])
         alg_f = ca.Function("alg", [s, z, P], [alg])
         alg_jac = ca.Function("alg_jac", [s, z, P], [ca.jacobian(alg, z)])
-        self._cache[K] = (F, uq_f, alg_f, alg_jac)
+        self._cache[K] = (F, alg_f, alg_jac)
         return self._cache[K]
 
     def _real_pattern(self):
@@ -711,7 +716,7 @@ class _NetworkDAE:
         one sparse LU solve and at most two refinements, to a residual relative to the
         network's scale (|Y| max |u|: ACTIVSg2000's floor is ~5e-13 at |Y| ~ 3e3), else
         NumericalError."""
-        _, _, alg_f, alg_jac = fns
+        _, alg_f, alg_jac = fns
         z = np.asarray(z0, float).copy()
         if z.size == 0:                     # no free bus (every bus a source)
             return z
@@ -748,22 +753,23 @@ class _NetworkDAE:
         s = np.concatenate([x[:N], x[N:N + n], x[N + n:]])
         z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
 
-        def to_x(sr, zr, P, fns):
-            """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states
-            (columns of sr, zr: many samples at once)."""
+        def u_q(sr, zr):
+            """u_q of every GFL from DAE states (columns of sr, zr: many samples at once)."""
             q = self.gfl_pos
-            uq = np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
-            KPc = KP if sr.ndim == 1 else KP[:, None]
-            return np.concatenate([sr[:N], sr[N:N + n] + KPc * uq, sr[N + n:]]).T
+            return np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
 
-        def switch(s, z_old, P_old, P_new, fns):
+        def to_x(sr, zr):
+            """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states."""
+            KPc = KP if sr.ndim == 1 else KP[:, None]
+            return np.concatenate([sr[:N], sr[N:N + n] + KPc * u_q(sr, zr), sr[N + n:]]).T
+
+        def switch(s, z_old, P_new, fns):
             """At a switch: new consistent z; for the paper's PLL keep omega_L continuous."""
-            w_before = s[N:N + n] + KP * np.asarray(fns[1](s, z_old, P_old)).ravel()
+            w_before = s[N:N + n] + KP * u_q(s, z_old)
             z_new = self._consistent_z(fns, s, P_new, z_old)
             if sim.pll == "paper" and n:
-                uq_new = np.asarray(fns[1](s, z_new, P_new)).ravel()
                 s = s.copy()
-                s[N:N + n] = w_before - KP * uq_new
+                s[N:N + n] = w_before - KP * u_q(s, z_new)
             return s, z_new
 
         ts, xs = [np.array([0.0])], [x[None, :]]
@@ -771,18 +777,17 @@ class _NetworkDAE:
         i_clear = 0
         x_minus = None
         try:
-            P_prev = pvec(1.0, sc.p_post, Ypre)
             if t_clear > 0:
                 # the fault-on segment as the reduced ODE's: in chunks that stop once an
                 # angle has slipped (one call for a fault shorter than a chunk)
                 Pf = pvec(1.0, sc.p_fault, Yfault)
-                s, z = switch(s, z, P_prev, Pf, fns_fault)
+                s, z = switch(s, z, Pf, fns_fault)
                 t0 = 0.0
                 for T in ([t_clear] if t_clear <= o.chunk else chunks(t_clear, o)):
                     Pf = pvec(T, sc.p_fault, Yfault)
                     S, Z = _dae_call(fns_fault[0], s, z, Pf)
                     ts.append(t0 + np.linspace(0, T, o.fault_points + 1)[1:])
-                    xs.append(to_x(S, Z, Pf, fns_fault))
+                    xs.append(to_x(S, Z))
                     s, z, t0 = S[:, -1], Z[:, -1], t0 + T
                     if o.stop_on_slip and t0 < t_clear - 1e-12 and \
                             _slipped(xs[-1], sc.sep_post, N, o):
@@ -791,7 +796,6 @@ class _NetworkDAE:
                                        "by more than the slip angle during the fault, before "
                                        f"t_c = {t_clear:g} s", True, energy, with_energy,
                                        "network")
-                P_prev = Pf
             i_clear = sum(a.size for a in ts) - 1
             st = {"s": s, "z": z, "first": True}
 
@@ -800,17 +804,17 @@ class _NetworkDAE:
                 fns = self._integrator(sim, K)
                 Pp = pvec(T, sc.p_post, Ypost)
                 if st["first"]:
-                    st["s"], st["z"] = switch(st["s"], st["z"], P_prev, Pp, fns)
+                    st["s"], st["z"] = switch(st["s"], st["z"], Pp, fns)
                     # the sample at t_c is the post-switch state (for the PI-form PLL omega_L
                     # jumps there; the pre-switch state is kept in extra["x_clear_minus"])
                     st["x_minus"] = xs[-1][-1].copy()
                     xs[-1] = xs[-1].copy()
-                    xs[-1][-1] = to_x(st["s"], st["z"], Pp, fns)
+                    xs[-1][-1] = to_x(st["s"], st["z"])
                     st["first"] = False
                 S, Z = _dae_call(fns[0], st["s"], st["z"], Pp)
                 st["s"], st["z"] = S[:, -1], Z[:, -1]
                 return (np.linspace(0, T, K + 1)[1:],
-                        to_x(S, Z, Pp, fns))
+                        to_x(S, Z))
 
             slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post, N)
             x_minus = st.get("x_minus")
