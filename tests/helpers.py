@@ -50,8 +50,16 @@ def attack_certificate(model, sep, cert, *, starts: int = 50, seed: int = 0):
     from scipy.optimize import minimize
 
     nx = model.nx
-    W = np.linalg.inv(np.linalg.cholesky(cert.P).T)            # y = s W u/|u| has y'Py = s^2
-    u, s = ca.MX.sym("u", nx), ca.MX.sym("s")
+    if cert.normal is None:
+        W = np.linalg.inv(np.linalg.cholesky(cert.P).T)        # y = s W u/|u| has y'Py = s^2
+    else:
+        # no infinite bus: y on the hyperplane, y = T z, P = S'P_z S (S T = I)
+        from energyfn.equilibria import coi_basis
+        T, S = coi_basis(model, sep.p)
+        W = T @ np.linalg.inv(np.linalg.cholesky(S @ cert.P @ S.T).T)
+        assert np.max(np.abs(cert.normal @ T)) < 1e-12
+    nu = W.shape[1]
+    u, s = ca.MX.sym("u", nu), ca.MX.sym("s")
     y = s * ca.mtimes(ca.DM(W), u) / ca.norm_2(u)
     f = model.f(ca.DM(sep.x) + y, sep.p, sep.iref, sep.net)
     R = 2 * ca.dot(y, ca.mtimes(ca.DM(cert.P), f)) / s**2
@@ -63,14 +71,14 @@ def attack_certificate(model, sep, cert, *, starts: int = 50, seed: int = 0):
     rng = np.random.default_rng(seed)
     best, arg = -np.inf, None
     for k in range(starts):
-        z0 = np.append(rng.normal(size=nx), rc * (1.0 if k % 2 == 0 else rng.uniform(0.05, 1)))
+        z0 = np.append(rng.normal(size=nu), rc * (1.0 if k % 2 == 0 else rng.uniform(0.05, 1)))
 
         def fun(zz):
             v, g = F(zz)
             return float(v), np.asarray(g).ravel()
 
         res = minimize(fun, z0, jac=True, method="L-BFGS-B",
-                       bounds=[(None, None)] * nx + [(1e-3 * rc, rc)],
+                       bounds=[(None, None)] * nu + [(1e-3 * rc, rc)],
                        options={"maxiter": 300})
         if -res.fun > best:
             zz = res.x

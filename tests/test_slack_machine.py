@@ -3,7 +3,7 @@ is a classical machine and the angles are measured from the centre of inertia. C
 against an independent classical-machine simulation in absolute angles (pypower's power
 flow and Y-bus, E' behind x'_d, constant-impedance loads, its own Kron reduction, scipy),
 the SEP against that power flow, and the structure (no structural zero eigenvalue left,
-the centre of inertia conserved, energy refused with a reason, not a wrong answer)."""
+the centre of inertia conserved, the paper's V refused with a reason, not a wrong answer)."""
 
 from __future__ import annotations
 
@@ -162,9 +162,11 @@ def test_undamped_grid_has_a_relative_equilibrium_after_a_trip(case39m):
     assert sc.sep_post.marginal                               # undamped: simulation decides
 
 
-def test_energy_verdicts_are_refused_with_a_reason(case39m):
-    with pytest.raises(EnergyfnError, match="no infinite bus"):
-        energyfn.assess(case39m, "bus16", 0.1)
+def test_paper_v_and_the_dae_are_refused_with_a_reason(case39m):
+    """The paper's V is written against the infinite bus: refused, naming what works (the
+    tef, C23, whose verdicts are tested in test_coi_energy.py)."""
+    with pytest.raises(EnergyfnError, match="no infinite bus.*--energy tef"):
+        energyfn.assess(case39m, "bus16", 0.1, energy="paper")
     with pytest.raises(EnergyfnError, match="infinite bus"):     # (its DAE has one)
         Simulator(energyfn.build_model(case39m), formulation="network")
     r = energyfn.critical_clearing_time(energyfn.build_model(case39m), "bus16",
@@ -188,7 +190,7 @@ def test_slack_kind_is_checked_in_the_case_file(tmp_path):
 
 def test_a_trip_settles_at_its_own_frequency_and_energy_steps_are_refused(case39m, tmp_path):
     """After a trip the run settles at w_s != 0: 'returned_to_sep' (not stretched to the
-    longest horizon by |w| > 0); sensitivity, optimisation and the screen refuse with the
+    longest horizon by |w| > 0); sensitivity and the screen with the paper's V refuse with the
     reason, no traceback; simulate --plot and --out work without an energy function."""
     from typer.testing import CliRunner
 
@@ -199,7 +201,8 @@ def test_a_trip_settles_at_its_own_frequency_and_energy_steps_are_refused(case39
     tr = Simulator(model).run(sc, 0.1, 30.0, with_energy=False)
     assert tr.outcome.value == "returned_to_sep" and tr.t[-1] < 120.0 - 1e-9, tr.message
     for call in (lambda: energyfn.sensitivity(model, "bus16", 0.1),
-                 lambda: energyfn.screen(case39m, "line-trips", tmp_path / "s", t_clear=0.1)):
+                 lambda: energyfn.screen(case39m, "line-trips", tmp_path / "s", t_clear=0.1,
+                                         energy="paper")):
         with pytest.raises(EnergyfnError, match="no infinite bus"):
             call()
     assert not (tmp_path / "s").exists()

@@ -202,14 +202,15 @@ class Case:
     def n(self) -> int:
         return len(self.gfl)
 
-    def require_infinite_bus(self, what: str) -> None:
-        """Refuse ``what`` (an energy-based step) on a case with no infinite bus: it is not
-        yet built in centre-of-inertia coordinates (docs/method.md C19)."""
+    def require_infinite_bus(self, what: str, hint: str | None = None) -> None:
+        """Refuse ``what`` on a case with no infinite bus: it is not built in centre-of-
+        inertia coordinates (docs/method.md C19, C23); ``hint``: what works instead."""
         if not self.slack.infinite:
             raise ParameterError(
                 f"{self.file}: this case has no infinite bus (slack kind = \"machine\"): "
-                f"{what} is not yet built in centre-of-inertia coordinates (docs/method.md "
-                f"C19); simulation works: energyfn simulate, energyfn cct --method simulation")
+                f"{what} is not built in centre-of-inertia coordinates (docs/method.md C23); "
+                + (hint or "the transient energy function's verdicts (assess, cct, screen, "
+                   "validate, vcr, ueps with --energy tef, the default) and simulation work"))
 
     @property
     def m(self) -> int:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from .equilibria import Equilibrium
+from .equilibria import Equilibrium, coi_basis
 from .errors import NumericalError
 from .limits import idle_level
 from .model import Model, lru_memo, split_params
@@ -38,6 +38,7 @@ from .simulate import Scenario, Simulator
 # angle : frequency weights of Q tried; the one with the largest proved volume is kept
 Q_RATIOS = (1.0, 1e1, 1e2, 1e3, 1e4)
 CACHE_SIZE = 64             # certificates kept per model (least recently used dropped)
+PLANE_TOL = 1e-9            # |sum(J delta_M)| / sum(J) allowed (the integrators keep it ~1e-15)
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,9 @@ class LocalCertificate:
     status: str                     # "proved" | "uncertified"
     message: str
     info: dict = field(default_factory=dict)
+    # no infinite bus (C23): the proof holds on the invariant hyperplane normal' x = 0 (the
+    # angles' centre of inertia); a point off it by more than PLANE_TOL is not inside
+    normal: np.ndarray | None = None
 
     @property
     def proved(self) -> bool:
@@ -60,8 +64,11 @@ class LocalCertificate:
 
     def level(self, X: np.ndarray) -> np.ndarray:
         """W(x)/c per row of X (inf when nothing is proved)."""
-        Y = np.atleast_2d(X) - self.x_s
+        X = np.atleast_2d(X)
+        Y = X - self.x_s
         w = np.einsum("ki,ij,kj->k", Y, self.P, Y)
+        if self.normal is not None:
+            w = np.where(np.abs(X @ self.normal) <= PLANE_TOL, w, np.inf)
         return w / self.c if self.c > 0 else np.full(w.shape, np.inf)
 
     def contains(self, X: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -112,7 +119,8 @@ def terms_f(model: Model, x: np.ndarray, T: dict) -> np.ndarray:
         + T["KP"] * ob * np.real(np.sum(T["CL"] * wL * E[:n], axis=1))
     PM = np.real(np.sum(T["CM"] * E[n:N], axis=1))
     dwM = (T["P_M"] - PM - T["D"] * x[N + n:]) / T["J"]
-    return np.concatenate([ob * x[N:], dwL, dwM])
+    w_frame = float(T["J"] @ x[N + n:] / T["J"].sum()) if model.coi else 0.0    # C19
+    return np.concatenate([ob * (x[N:] - w_frame), dwL, dwM])
 
 
 # --------------------------------------------------------------------------------------
@@ -204,10 +212,28 @@ def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: i
     return float(lo)
 
 
-def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ratio: float):
-    """(log volume, P, eps, c, mu) for Q = diag(1 on angles, ratio on frequencies)."""
-    N = model.N
-    Q = np.diag(np.concatenate([np.ones(N), np.full(N, ratio)]))
+class _OnPlane:
+    """The bound in the coordinates z of the invariant hyperplane, y = T z (C23):
+    y'K(s)y = z'(T'K(s)T)z, still >= 0 and non-decreasing in s."""
+
+    def __init__(self, bound: RemainderBound, T: np.ndarray):
+        self.bound, self.T = bound, T
+
+    def K(self, s: float) -> np.ndarray:
+        return self.T.T @ self.bound.K(s) @ self.T
+
+
+def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ratio: float,
+               plane: tuple[np.ndarray, np.ndarray] | None = None):
+    """(log volume, P, eps, c, mu) for Q = diag(1 on angles, ratio on frequencies).
+
+    With no infinite bus (C23) ``A`` is df/dx restricted to the hyperplane sum(J delta_M) = 0,
+    z = the state less the reference angle, y = T z: P solves the Lyapunov equation of A
+    there, and the ellipsoid is {y on the hyperplane : z'Pz < c}, returned as the full
+    matrix S'PS (S drops the reference angle; S T = I), so y'(S'PS)y = z'Pz."""
+    N, nz = model.N, A.shape[0]
+    na = nz - N                                   # angle coordinates (N, or N - 1)
+    Q = np.diag(np.concatenate([np.ones(na), np.full(N, ratio)]))
     P = solve_continuous_lyapunov(A.T, -Q)
     P = (P + P.T) / 2
     Qc = -(A.T @ P + P @ A)                       # the Q this P really satisfies
@@ -216,21 +242,28 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
     except np.linalg.LinAlgError:
         return None
     Li = np.linalg.inv(L)
-    bound = RemainderBound(model, sep, P, Li.T @ Li)
+    if plane is None:
+        Pf, bound = P, RemainderBound(model, sep, P, Li.T @ Li)
+        Kz = bound
+    else:
+        T, S = plane
+        Pf = S.T @ P @ S
+        bound = RemainderBound(model, sep, Pf, T @ (Li.T @ Li) @ T.T)
+        Kz = _OnPlane(bound, T)
     # beyond this s every angle difference may be pi: far past any useful level
     s_hi = np.pi / max(float(np.min(bound.rho[bound.rho > 0], initial=np.inf)), 1e-300)
-    s = proved_level(Qc, bound, s_hi)
+    s = proved_level(Qc, Kz, s_hi)
     if s <= 0:
         return None
-    Ms = Li @ (Qc - 2 * s * bound.K(s)) @ Li.T
+    Ms = Li @ (Qc - 2 * s * Kz.K(s)) @ Li.T
     mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0])       # > 0 by the Cholesky test
-    fP = float(np.sqrt(max(f0 @ P @ f0, 0.0)))
+    fP = float(np.sqrt(max(f0 @ Pf @ f0, 0.0)))
     eps = (2.0 * fP / mu * (1 + 1e-6)) ** 2 if mu > 0 else np.inf
     c = s * s
     if not eps < c:
         return None
-    logvol = 0.5 * model.nx * np.log(c) - float(np.sum(np.log(np.diag(L))))
-    return logvol, P, eps, c, mu
+    logvol = 0.5 * nz * np.log(c) - float(np.sum(np.log(np.diag(L))))
+    return logvol, Pf, eps, c, mu
 
 
 def local_certificate(model: Model, sep: Equilibrium, *,
@@ -238,7 +271,6 @@ def local_certificate(model: Model, sep: Equilibrium, *,
     """The proved ellipsoid of the SEP ``sep`` (docs/method.md C11), the largest in volume
     over the Q weights ``ratios``. Deterministic: no random numbers, no optimiser.
     Memoised per model on everything it depends on (x, p, iref, net, ratios), LRU-bounded."""
-    model.require_infinite_bus("the local certificate (C11)")
     key = (sep.x.tobytes(), sep.p.tobytes(), sep.iref.tobytes(), sep.net.tobytes(),
            tuple(ratios))
     return lru_memo(model.memo, "local_certificates", key,
@@ -249,6 +281,10 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
     A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
     f0 = model.eval_f(sep.x, sep.p, sep.iref, sep.net)
     xs, nx = sep.x.copy(), model.nx
+    plane = None
+    if model.coi and np.all(np.isfinite(A)):      # the structural zero removed (C19, C23)
+        plane = coi_basis(model, sep.p)
+        A = plane[1] @ A @ plane[0]
     smax = float(np.max(np.linalg.eigvals(A).real))
     if not np.all(np.isfinite(A)) or smax >= 0:
         return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
@@ -257,17 +293,23 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
                                 {"sigma": -smax})
     best = None
     for r in ratios:
-        cand = _candidate(model, sep, A, f0, r)
+        cand = _candidate(model, sep, A, f0, r, plane)
         if cand is not None and (best is None or cand[0] > best[0]):
             best = cand + (r,)
     if best is None:
         return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
                                 "the remainder bound leaves no level proved", {"sigma": -smax})
     logvol, P, eps, c, mu, r = best
+    normal = None
+    if plane is not None:
+        normal = np.zeros(nx)
+        normal[model.sl_dM] = split_params(sep.p, model.n, model.m)["J"]
+        normal /= normal.sum()
     return LocalCertificate(xs, P, c, eps, "proved",
                             f"dW/dt < 0 proved on {eps:.2e} <= W <= {c:.4g}",
                             {"sigma": -smax, "mu": mu, "q_ratio": r,
-                             "log_volume": logvol, "residual": float(np.max(np.abs(f0)))})
+                             "log_volume": logvol, "residual": float(np.max(np.abs(f0)))},
+                            normal)
 
 
 # --------------------------------------------------------------------------------------

@@ -71,7 +71,6 @@ def find_equilibria(model: Model, sep: Equilibrium, *, exhaustive: bool = False,
     Jacobian). Above, with a selection ``rule`` given, only those the rule needs are (in
     the rule's order, up to the first that qualifies); the others carry ``type = -1``.
     """
-    model.require_infinite_bus("the UEP search")
     E = energy or energy_function(model, sep)
     N = model.N
     classify = N <= CLASSIFY_ALL_N or rule is None
@@ -204,7 +203,8 @@ def _boundary_nlp(model: Model, E: EnergyFunction) -> ca.Function:
     n, N = model.n, model.N
     dl = ca.MX.sym("delta", N)
     v = ca.MX.sym("v", n)
-    sz = [N, model.sym.p.numel(), model.sym.iref.numel(), model.sym.net.numel()]
+    sz = [N + int(model.coi), model.sym.p.numel(), model.sym.iref.numel(),
+          model.sym.net.numel()]
     par = ca.MX.sym("par", sum(sz))
     cut = np.cumsum([0] + sz)
     args = [par[int(a):int(b)] for a, b in zip(cut[:-1], cut[1:])]
@@ -257,7 +257,7 @@ def boundary_minimum(model: Model, sep: Equilibrium, energy: EnergyFunction | No
     starts = [starts[k] for k in np.argsort(Vs, kind="stable")]
 
     solver = _boundary_nlp(model, E)
-    pval = np.concatenate([ds, sep.p, sep.iref, sep.net])
+    pval = np.concatenate([E.ds, sep.p, sep.iref, sep.net])
     lbx = np.concatenate([ds - np.pi, -2 * np.ones(n)])
     ubx = np.concatenate([ds + np.pi, 2 * np.ones(n)])
     best: tuple[float, np.ndarray, str] | None = None
@@ -348,7 +348,6 @@ def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
     so both candidates are reported (``energyfn vcr``, the paper study); ``boundary=False``
     never does. ``active`` names the lower candidate.
     """
-    model.require_infinite_bus("the critical energy V_cr")
     if criterion not in ("uep", "min"):
         raise ParameterError(f"unknown criterion {criterion!r}; use 'uep' or 'min' (the "
                              f"fault-dependent 'cuep' needs a fault: energyfn.analyse_fault)")

@@ -20,7 +20,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .conventions import ENERGY_KINDS, check_kind  # noqa: F401 (re-exported)
+from .conventions import ENERGY_KINDS, PAPER_HINT, check_kind  # noqa: F401 (re-exported)
 from .equilibria import Equilibrium
 from .errors import NumericalError, ParameterError
 from .model import Model, expanded_terms, split_params, unpack_network
@@ -51,6 +51,9 @@ def build_energy(model: Model, kind: str | None = None) -> EnergyFunctions:
     """The energy Functions of ``model`` (``kind``: one of ENERGY_KINDS, None the default),
     built once per symbolic model and kind (memoised)."""
     kind = check_kind(kind)
+    if model.coi and kind == "paper":
+        model.require_infinite_bus("the paper's V (its terms are written against the "
+                                   "infinite bus)", PAPER_HINT)
     key = f"energy:{kind}"
     if key not in model.memo:
         model.memo[key] = _build_energy(model) if kind == "paper" else _build_tef(model)
@@ -68,22 +71,39 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
     n, m, N = model.n, model.m, model.N
     s = model.sym
     x, p, iref, net = s.x, s.p, s.iref, s.net
-    ds = ca.MX.sym("ds", N)
+    # with no infinite bus (C19) ds also holds the SEP's frame frequency w_s
+    ds = ca.MX.sym("ds", N + int(model.coi))
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
     pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
     Id, Iq = col(iref[0:n], n), col(iref[n:], n)
     nt = unpack_network(net, n, m)
-    dL, dM = col(x[0:n], n), col(x[n:N], m)
+    xr = coi_project(x, pp, n, N) if model.coi else x     # COI-relative angles, frequencies
+    dL, dM = col(xr[0:n], n), col(xr[n:N], m)
     ex = expanded_terms(dL, dM, pp, Id, Iq, nt)
     return SimpleNamespace(
-        n=n, m=m, N=N, ob=model.omega_b, x=x, p=p, iref=iref, net=net, ds=ds, xdot=s.xdot,
-        dL=dL, dM=dM, wL=col(x[N:N + n], n), wM=col(x[N + n:], m),
+        n=n, m=m, N=N, ob=model.omega_b, x=x, xr=xr, p=p, iref=iref, net=net, ds=ds,
+        xdot=s.xdot, pp=pp, coi=model.coi,
+        dL=dL, dM=dM, wL=col(xr[N:N + n], n), wM=col(xr[N + n:], m),
         dLs=col(ds[0:n], n), dMs=col(ds[n:N], m), Id=Id, Iq=Iq, ex=ex,
         R=nt["Z"][0], X=nt["Z"][1], KLMr=nt["K_LM"][0], KLMi=nt["K_LM"][1],
         KLgr=nt["K_Lg"][0], KLgi=nt["K_Lg"][1], Gm=nt["Y_Mt"][0], Bm=nt["Y_Mt"][1],
         Gmg=nt["Y_Mgt"][0], Bmg=nt["Y_Mgt"][1], U=pp["U_M"], Ug=pp["U_g"], KI=pp["KI"],
         KP=pp["KP"], J=pp["J"], D=pp["D"], PM=pp["P_M"],
         offL=1 - ca.DM.eye(n), upM=ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0))
+
+
+def coi_weights_all(pp, n: int):
+    """c with c'x = the centre of inertia of the angles (or frequencies) x of all N devices:
+    0 for the GFL, J / sum(J) for the GFM and machines (docs/method.md C19)."""
+    return ca.vertcat(ca.DM.zeros(n, 1), pp["J"] / ca.sum1(pp["J"]))
+
+
+def coi_project(x, pp, n: int, N: int):
+    """Pi x for both halves of the state: every angle and frequency less its centre of
+    inertia, Pi = I - 1 c' (c'1 = 1, Pi^2 = Pi). On the invariant hyperplane c'delta = 0
+    the angles are unchanged; the frequencies become omega - omega_COI (C19, C23)."""
+    c = coi_weights_all(pp, n)
+    return ca.vertcat(x[:N] - ca.dot(c, x[:N]), x[N:] - ca.dot(c, x[N:]))
 
 
 def _potential_L(S) -> ca.MX:
@@ -218,12 +238,11 @@ def _ray_potential(S, model: Model) -> tuple:
     of f at omega = 0), mass 1/K_I (GFL) and J (GFM), the masses of V_KL and V_KM."""
     N, n = S.N, S.n
     mass = ca.vertcat(1 / S.KI, S.J) if n and S.m else (1 / S.KI if n else S.J)
-    e = S.x[:N] - S.ds
+    e = S.xr[:N] - S.ds[:N]
     t, w = np.polynomial.legendre.leggauss(RAY_NODES)
     U_L = U_M = ca.MX(0)
     for tk, wk in zip((t + 1) / 2, w / 2):
-        xk = ca.vertcat(S.ds + tk * e, ca.DM.zeros(N))
-        F = mass * model.f(xk, S.p, S.iref, S.net)[N:]
+        F = _force(S, model, mass, S.ds[:N] + tk * e)
         if n:
             U_L -= wk * ca.dot(F[:n], e[:n])
         if S.m:
@@ -237,15 +256,31 @@ def _build_tef(model: Model) -> EnergyFunctions:
     S = _energy_symbols(model)
     N, ob = S.N, S.ob
     U_L, U_M, mass = _ray_potential(S, model)
-    w = S.x[N:]
-    F0 = mass * model.f(ca.vertcat(S.x[:N], ca.DM.zeros(N)), S.p, S.iref, S.net)[N:]
+    w = S.xr[N:]
+    F0 = _force(S, model, mass, S.xr[:N])
+    acc = _relative(S, S.xdot[N:])
 
     def vdot(gradV, pv):
-        damping = ob * ca.dot(w, mass * S.xdot[N:] - F0)    # the velocity-dependent terms
+        damping = ob * ca.dot(w, mass * acc - F0)           # the velocity-dependent terms
         path = ob * ca.dot(w, F0 + gradV[:N])                # F + grad U: the ray's error
         return [damping, path]
 
     return _functions(S, U_L, U_M, vdot, "tef")
+
+
+def _relative(S, a):
+    """Frequency derivatives relative to the centre of inertia's, a - (c'a) 1 (C23); as is
+    with an infinite bus."""
+    return a - ca.dot(coi_weights_all(S.pp, S.n), a) if S.coi else a
+
+
+def _force(S, model: Model, mass, delta):
+    """F(delta) = mass * (the frequency rows of f at rest): at omega = 0 with an infinite
+    bus; with none (C23) at the SEP's frame frequency w_s (every device turning with the
+    frame) and relative to the centre of inertia's acceleration, so F(delta^s) = 0."""
+    N = S.N
+    w0 = ca.DM.zeros(N) if not S.coi else ca.repmat(S.ds[N], N, 1)
+    return mass * _relative(S, model.f(ca.vertcat(delta, w0), S.p, S.iref, S.net)[N:])
 
 
 def masses(p, n: int, m: int) -> np.ndarray:
@@ -287,7 +322,13 @@ class EnergyFunction:
     @cached_property
     def _bound(self):
         """(ds, p, iref, net) converted to casadi.DM once (large networks: big speed-up)."""
-        return tuple(ca.DM(v) for v in (self.sep.delta, self.sep.p, self.sep.iref, self.sep.net))
+        return tuple(ca.DM(v) for v in (self.ds, self.sep.p, self.sep.iref, self.sep.net))
+
+    @cached_property
+    def ds(self) -> np.ndarray:
+        """The Functions' ``ds``: the SEP's angles, and its frame frequency w_s when there is
+        no infinite bus (C23)."""
+        return energy_reference(self.model, self.sep)
 
     def _args(self, x):
         return (np.asarray(x, dtype=float), *self._bound)
@@ -331,8 +372,15 @@ class EnergyFunction:
             return float(np.linalg.eigvalsh(self.hess_V_delta(self.sep.delta))[0])
         m, N, s = self.model, self.model.N, self.sep
         A = np.asarray(m.jac_x(s.x, s.p, s.iref, s.net))[N:, :N]
+        if m.coi:                         # relative accelerations, on the hyperplane (C23)
+            c = angle_weights(m, s.p)
+            A = A - np.outer(np.ones(N), c @ A)
         K = -masses(s.p, m.n, m.m)[:, None] * A
-        return float(np.linalg.eigvalsh((K + K.T) / 2)[0])
+        K = (K + K.T) / 2
+        if m.coi:
+            T = angle_plane_basis(m, s.p)
+            K = T.T @ K @ T
+        return float(np.linalg.eigvalsh(K)[0])
 
     def M(self, delta) -> np.ndarray:
         return np.asarray(self.fns.M_delta(delta, *self._bound))
@@ -422,7 +470,10 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
     """Energy function ``kind`` (ENERGY_KINDS; None: the default) of ``model`` around
     ``sep`` (pass ``fns`` to reuse a build; its kind then wins)."""
     n, m = model.n, model.m
-    model.require_infinite_bus("the energy function")
+    kind = fns.kind if fns is not None else check_kind(kind)
+    if model.coi and kind == "paper":
+        model.require_infinite_bus("the paper's V (its terms are written against the "
+                                   "infinite bus)", PAPER_HINT)
     if n and m:
         D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
         if np.any(D <= 0):
@@ -431,6 +482,32 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
                                  f"inverters and D = 0 there is no energy analysis "
                                  f"(energyfn simulate and the simulated CCT still work)")
     return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model, kind))
+
+
+def energy_reference(model: Model, sep: Equilibrium) -> np.ndarray:
+    """The reference ``ds`` the energy Functions take: the SEP's angles, with the frame
+    frequency w_s appended when there is no infinite bus (docs/method.md C23)."""
+    if not model.coi:
+        return sep.delta
+    return np.append(sep.delta, sep.x[model.N])
+
+
+def angle_weights(model: Model, p) -> np.ndarray:
+    """c (N,): c'delta is the centre of inertia of the angles (0 on GFL, J / sum J)."""
+    J = split_params(np.asarray(p, float), model.n, model.m)["J"]
+    return np.concatenate([np.zeros(model.n), J / J.sum()])
+
+
+def angle_plane_basis(model: Model, p) -> np.ndarray:
+    """T (N x N-1) with range the angle hyperplane c'delta = 0 (C19): every angle but that of
+    the largest J, which follows from the others."""
+    c = angle_weights(model, p)
+    N = model.N
+    k = model.n + int(np.argmax(c[model.n:]))
+    keep = [i for i in range(N) if i != k]
+    T = np.eye(N)[:, keep]
+    T[k, :] = -c[keep] / c[k]
+    return T
 
 
 def stability_index(V_tc: float, V_cr: float) -> float:

@@ -171,14 +171,22 @@ def coi_restricted(model: Model, A: np.ndarray, p: np.ndarray) -> np.ndarray:
     method.md C19): f depends on angle differences only, so A has the structural eigenvalue
     0 (a common turn of every angle), and c'A = 0 for c = the centre-of-inertia weights.
     The hyperplane is parametrised by every state but delta_Mk (k: the largest J)."""
+    T, S = coi_basis(model, p)
+    return S @ A @ T
+
+
+def coi_basis(model: Model, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, S): T (nx x nx-1) has the invariant hyperplane sum(J delta_M) = 0 as its range,
+    parametrised by every state but the angle of the largest J (the reference), which
+    follows from the others; S (nx-1 x nx) drops the reference (S T = I)."""
     J = split_params(p, model.n, model.m)["J"]
     c = np.zeros(model.nx)
     c[model.sl_dM] = J
-    k = model.n + int(np.argmax(J))
+    k = _reference(model, p)
     keep = np.array([i for i in range(model.nx) if i != k])
     T = np.eye(model.nx)[:, keep]
     T[k, :] = -c[keep] / c[k]
-    return (A @ T)[keep]
+    return T, np.eye(model.nx)[keep]
 
 
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
@@ -240,8 +248,8 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
 
 def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
                       p: np.ndarray | None = None, net: np.ndarray | None = None, *,
-                      tol: float = 1e-11, max_iter: int = 40, analyse: bool = True
-                      ) -> Equilibrium | np.ndarray | None:
+                      tol: float = 1e-11, max_iter: int = 40, analyse: bool = True,
+                      w0: float = 0.0) -> Equilibrium | np.ndarray | None:
     """Newton on f(delta, 0) = 0 with fixed GFL currents; None if it does not converge.
 
     With ``analyse=False`` only the angles are returned (no Jacobian eigenvalues: the UEP
@@ -258,7 +266,7 @@ def solve_equilibrium(model: Model, delta0: np.ndarray, iref: np.ndarray,
 
     delta0 = np.asarray(delta0, dtype=float)
     if model.coi and delta0.size == N:        # unknowns [angles, w_s] (docs/method.md C19)
-        delta0 = np.append(delta0, 0.0)
+        delta0 = np.append(delta0, w0)
     d, res, it, ok = newton(fun, delta0, tol=tol, max_iter=max_iter)
     if not ok:
         return None
@@ -355,29 +363,58 @@ def search_equilibria(model: Model, sep: Equilibrium, seeds: list[np.ndarray], *
     of the Jacobian); ``classify=False`` leaves that to the caller (``type = -1``).
     """
     found = list(found) if found else [sep]
-    keys = [wrap(e.delta) for e in found]
+    keys = [_key(model, e.delta) for e in found]
     if not len(seeds):
         return found
+    Z0 = np.asarray(seeds, float)
+    if model.coi:                   # unknowns [angles, w] (C19), w seeded at the SEP's
+        Z0 = np.hstack([Z0, np.full((Z0.shape[0], 1), sep.x[model.N])])
     # measured at 50 inverters: 20 iterations and 4 backtracks find as many equilibria as
     # 40 and 10, with a third of the evaluations (seeds far from any equilibrium stop early)
-    D, conv = newton_many(equilibrium_residuals(model, sep), np.asarray(seeds, float),
+    D, conv = newton_many(equilibrium_residuals(model, sep), Z0,
                           tol=tol, max_iter=20, max_backtracks=4)
-    for d in D[conv]:
-        d = nearest_copy(d, sep.delta)
-        w = wrap(d)
+    for z in D[conv]:
+        d = canonical_copy(model, z[:model.N], sep)
+        w = _key(model, d)
         if any(np.max(np.abs(wrap(w - k))) < 1e-6 for k in keys):
             continue
         keys.append(w)
-        found.append(equilibrium_at(model, sep, d, classify))
+        found.append(equilibrium_at(model, sep, d, classify, w=z[model.N:]))
     return found
+
+
+def _reference(model: Model, p: np.ndarray | None = None) -> int:
+    """With no infinite bus, the index of the angle the others are measured from (in the
+    search's bookkeeping and the hyperplane's coordinates): the GFM or machine of largest
+    J (C19, C23)."""
+    J = split_params(model.p0 if p is None else p, model.n, model.m)["J"]
+    return model.n + int(np.argmax(J))
+
+
+def _key(model: Model, d: np.ndarray) -> np.ndarray:
+    """What identifies an equilibrium modulo 2 pi: its angles (relative to the reference
+    angle when there is no infinite bus, where a common turn is not a new point)."""
+    return wrap(d - d[_reference(model)]) if model.coi else wrap(d)
+
+
+def canonical_copy(model: Model, d: np.ndarray, sep: Equilibrium) -> np.ndarray:
+    """:func:`nearest_copy` of ``d``; with no infinite bus (C23) taken on the angles
+    relative to the reference one, then put back on the hyperplane c'delta = 0 (a 2 pi step
+    of one angle moves the centre of inertia, so the copy is turned back as a whole)."""
+    if not model.coi:
+        return nearest_copy(d, sep.delta)
+    k = _reference(model)
+    th = nearest_copy(d - d[k], sep.delta - sep.delta[k])
+    J = split_params(sep.p, model.n, model.m)["J"]
+    return th - float(J @ th[model.n:]) / float(J.sum())
 
 
 def equilibrium_residuals(model: Model, sep: Equilibrium):
     """Batched residuals [u_q; P_ref - P_M] and Newton steps at the SEP's currents and
-    network, for :func:`newton_many`."""
-    model.require_infinite_bus("the UEP search")
+    network, for :func:`newton_many` (with no infinite bus the unknowns are [angles, w] and
+    the centre of inertia is held at 0, C19)."""
     if "eq_step" not in model.memo:
-        N = model.N
+        N = model.N + int(model.coi)
         d = ca.MX.sym("delta", N)
         p, i, net = (ca.MX.sym(k, *sz) for k, sz in (("p", model.sym.p.shape),
                                                      ("iref", model.sym.iref.shape),
@@ -394,12 +431,18 @@ def equilibrium_residuals(model: Model, sep: Equilibrium):
     return step
 
 
-def equilibrium_at(model: Model, sep: Equilibrium, d: np.ndarray, classify: bool = True
-                   ) -> Equilibrium:
-    """The Equilibrium record of converged angles ``d`` (classified unless told not to)."""
-    model.require_infinite_bus("the UEP search")
-    x = np.concatenate([d, np.zeros(d.size)])
-    res = float(np.max(np.abs(np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]))))
+def equilibrium_at(model: Model, sep: Equilibrium, d: np.ndarray, classify: bool = True,
+                   w: np.ndarray | None = None) -> Equilibrium:
+    """The Equilibrium record of converged angles ``d`` (classified unless told not to);
+    with no infinite bus ``w`` is its frame unknown (solved again when not given)."""
+    z = d
+    if model.coi:
+        if w is None:
+            e = solve_equilibrium(model, d, sep.iref, sep.p, sep.net, analyse=False)
+            w = e[model.N:] if e is not None else np.array([sep.x[model.N]])
+        z = np.concatenate([d, np.ravel(w)])
+    x = np.concatenate([d, frame_frequencies(model, sep.p, z)])
+    res = float(np.max(np.abs(np.asarray(model.eq_residual(z, sep.p, sep.iref, sep.net)[0]))))
     if classify:
         return _analyse(model, x, sep.iref, sep.p, sep.net, res, 0)
     return Equilibrium(x=x, iref=sep.iref, p=sep.p, net=sep.net, state_names=model.state_names,
@@ -430,7 +473,8 @@ def coherent_seeds(model: Model, sep: Equilibrium, count: int = 12,
     ds = sep.delta
     N = ds.size
     ts = np.linspace(0, 2 * np.pi, count + 2)[1:-1]
-    patterns = [np.ones(N)]
+    # (with no infinite bus a common turn is no motion at all: groups only, C23)
+    patterns = [] if model.coi else [np.ones(N)]
     lam, vec = np.linalg.eig(np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net)))
     osc = [k for k in np.argsort(np.abs(lam)) if lam[k].imag >= 0 and abs(lam[k]) > 1e-9]
     for k in osc[:groups]:

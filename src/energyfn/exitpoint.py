@@ -49,7 +49,6 @@ def _angle_flow(model: Model):
         p = P[1:1 + model.p0.size]
         iref = P[1 + model.p0.size:1 + model.p0.size + 2 * n]
         net = P[1 + model.p0.size + 2 * n:]
-        r = model.eq_residual.call([d, p, iref, net], True, False)[0]     # inlined
         KP = p[2 * n:3 * n]
         J = p[4 * n + 2 * m:4 * n + 3 * m]
         D = p[4 * n + 3 * m:4 * n + 4 * m]
@@ -57,6 +56,10 @@ def _angle_flow(model: Model):
         # diagonal scaling keeps the equilibria)
         sM = 1 / (D + J)
         scale = ca.vertcat(KP, sM) if n and m else (KP if n else sM)
+        if model.coi:
+            r = _coi_residual(model, d, p, iref, net, sM, J, D)
+        else:
+            r = model.eq_residual.call([d, p, iref, net], True, False)[0]     # inlined
         ode = P[0] * model.omega_b * scale * r
         grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
@@ -69,6 +72,19 @@ def _angle_flow(model: Model):
                                   "expand": model.N <= EXPAND_MAX_N})
         model.memo[key] = (F, rn, F1)
     return model.memo[key]
+
+
+def _coi_residual(model: Model, d, p, iref, net, sM, J, D):
+    """With no infinite bus (C23): the residual [u_q; P_ref - P_M - k w] with the frame
+    unknown w(delta) chosen so that the flow keeps sum(J delta_M) fixed, k = D (J when
+    every D = 0, ``coi_weights``). Its zeros on the hyperplane are the equilibria, each
+    with its own w; it is the overdamped limit of the centre-of-inertia dynamics (for
+    scale 1/D: delta_M' = omega_b ((P_ref - P_M) / D - omega_COI))."""
+    n, N = model.n, model.N
+    r0 = model.eq_residual.call([ca.vertcat(d, 0), p, iref, net], True, False)[0][:N]
+    k = ca.if_else(ca.sum1(D) > 0, D, J)
+    w = ca.dot(J * sM, r0[n:]) / ca.dot(J * sM, k)
+    return ca.vertcat(r0[:n], r0[n:] - k * w)
 
 
 def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
@@ -159,7 +175,8 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
             starts.append(D[:, j])
     starts += [db, da]          # one-dimensional stable manifolds: the exit point itself
     for d0 in starts:
-        eq = solve_equilibrium(model, d0, sep.iref, sep.p, sep.net)
+        eq = solve_equilibrium(model, d0, sep.iref, sep.p, sep.net,
+                               w0=float(sep.x[N]) if model.coi else 0.0)
         if eq is not None and eq.type >= 1:
             x = np.concatenate([eq.delta, np.zeros(N)])
             return ControllingUEP(eq, E.V(x), float(ta), V_exit=E.V_delta(da))

@@ -145,9 +145,9 @@ class Model:
         return [self.case.gfm[k].name for k in self.limited] + \
             [self.case.gfl[k].name for k in self.ride_through]
 
-    def require_infinite_bus(self, what: str) -> None:
+    def require_infinite_bus(self, what: str, hint: str | None = None) -> None:
         """:meth:`Case.require_infinite_bus` of the model's case."""
-        self.case.require_infinite_bus(what)
+        self.case.require_infinite_bus(what, hint)
 
     def require_unlimited(self, what: str) -> None:
         """Refuse ``what`` (a derivative through the trajectory) with current limiters: their

@@ -194,7 +194,9 @@ def _check_one_grid(full: FullNetwork, labels, virtual: int, case: Case) -> None
     off would be a second, unsynchronised grid (not modelled)."""
     parts = {int(labels[i]) for i in range(labels.size) if i != virtual}
     if len(parts) > 1:
-        main = int(labels[full.alpha[0]])
+        # the rest of the grid is its largest part (the first device's may be the island)
+        sizes = {q: int(np.sum(labels == q)) for q in parts}
+        main = max(sorted(parts), key=sizes.get)
         cut = [int(full.bus[i]) for i in range(labels.size)
                if i != virtual and labels[i] != main]
         raise NetworkError(f"{case.network.source}: buses {cut[:12]}{' ...' if len(cut) > 12 else ''}"

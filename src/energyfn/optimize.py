@@ -34,6 +34,7 @@ from .cct import cct_energy, critical_clearing_time, resolve_fault
 from .critical import critical_energy
 from .energy import build_energy, energy_function
 from .equilibria import find_sep
+from .conventions import PAPER_ONLY
 from .errors import ConvergenceError, ParameterError
 from .model import Model, build_model
 from .network import post_fault_fault
@@ -392,7 +393,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     M(delta^s) >= margin_eps I, which for a common ratio lambda = K_P/K_I is the bound (49))
     and ``"mu>=X"`` (mu_f >= X at t_clear for every fault).
     """
-    model.require_infinite_bus("parameter optimisation")
+    model.require_infinite_bus("parameter optimisation", PAPER_ONLY)
     model.require_unlimited("parameter optimisation")
     if objective not in OBJECTIVES:
         raise ParameterError(f"unknown objective {objective!r}; use one of {OBJECTIVES}")

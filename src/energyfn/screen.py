@@ -522,12 +522,14 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
     simulated. ``energy``: the energy function (docs/method.md C18; None: the default).
     ``stop_after`` interrupts after that many new rows (tests of resume). ``sample``,
     ``seed``: a seeded sample of the list (:func:`contingency_list`)."""
-    from .energy import check_kind
+    from .energy import PAPER_HINT, check_kind
     from .verdict import DEFAULT_CRITERION
 
     criterion = criterion or DEFAULT_CRITERION
     kind = check_kind(energy)
-    case.require_infinite_bus("the energy screen")
+    if kind == "paper":
+        case.require_infinite_bus("the paper's V (its terms are written against the infinite "
+                                  "bus)", PAPER_HINT)
     if t_clear is not None and not (np.isfinite(t_clear) and t_clear >= 0):
         raise ParameterError(f"--tc must be finite and >= 0, got {t_clear}")
     if workers < 1 or confirm < 0:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .conventions import PAPER_ONLY
 from .cct import resolve_fault
 from .critical import critical_energy
 from .energy import build_energy, energy_function, stability_index
@@ -98,7 +99,7 @@ GRAPH_CACHE_SIZE = 32
 def assessment_graph(model: Model, fault: Fault) -> AssessmentGraph:
     """The graph of (model, fault), memoised on the fault and the network it is built from
     (``with_case`` copies share the memo: another network is another graph), LRU-bounded."""
-    model.require_infinite_bus("the sensitivity graph")
+    model.require_infinite_bus("the sensitivity graph", PAPER_ONLY)
     model.require_unlimited("the sensitivity graph")
     return lru_memo(model.memo, "assessment_graphs", (fault, model.net0.tobytes()),
                     lambda: AssessmentGraph(model, fault), GRAPH_CACHE_SIZE)
@@ -165,7 +166,7 @@ def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.
 def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
                 criterion: str = "uep", graph: AssessmentGraph | None = None) -> Sensitivity:
     """Exact dmu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp for each named parameter."""
-    model.require_infinite_bus("sensitivity analysis")
+    model.require_infinite_bus("sensitivity analysis", PAPER_ONLY)
     model.require_unlimited("sensitivity analysis")
     if criterion != "uep":
         raise ParameterError("sensitivities are implemented for criterion='uep' (the UEP "

@@ -1,0 +1,138 @@
+"""Energy analysis with no infinite bus (docs/method.md C23): the transient energy function
+in centre-of-inertia coordinates, the UEP search, the exit point's reduced flow and the
+proved ellipsoid on the invariant hyperplane sum(J delta_M) = 0. Checked against the
+textbook centre-of-inertia TEF in closed form (a Kron reduction done here), against the
+model's own f (finite differences, equilibria), by an auditor's multistart attack on the
+certificate, and against simulation (no false stable verdict)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import energyfn
+from energyfn.certificate import local_certificate, nonlinear_terms, terms_f
+from energyfn.critical import critical_energy
+from energyfn.energy import angle_plane_basis, energy_function
+from energyfn.grid import case_toml
+from energyfn.network import build_ybus, post_fault_fault
+from energyfn.simulate import resolve_fault, scenario
+from helpers import MODELS, attack_certificate
+
+
+@pytest.fixture(scope="module")
+def m39(tmp_path_factory):
+    """IEEE 39, every generator (bus 31 included) a classical machine: no infinite bus."""
+    p = tmp_path_factory.mktemp("c39m") / "c39m.toml"
+    p.write_text(case_toml(str(MODELS / "case39.m"), slack_kind="machine"))
+    return energyfn.build_model(energyfn.load_case(p))
+
+
+@pytest.fixture(scope="module")
+def mix39(tmp_path_factory):
+    """IEEE 39 with 3 GFL, 3 GFM and the other generators (the slack's too) machines."""
+    p = tmp_path_factory.mktemp("c39x") / "c39x.toml"
+    p.write_text(case_toml(str(MODELS / "case39.m"), gfm=[32, 35, 38], gfl=[33, 36, 37],
+                           slack_kind="machine"))
+    return energyfn.build_model(energyfn.load_case(p))
+
+
+def _weights(model, p):
+    J = p[4 * model.n + 2 * model.m:4 * model.n + 3 * model.m]
+    c = np.zeros(model.N)
+    c[model.n:] = J / J.sum()
+    return c
+
+
+def _on_plane(model, sep, rng, da, dw):
+    """A random state on the hyperplane through the SEP (angles +-da, frequencies +-dw)."""
+    c = _weights(model, sep.p)
+    x = sep.x + np.concatenate([rng.uniform(-da, da, model.N), rng.uniform(-dw, dw, model.N)])
+    x[:model.N] -= c @ x[:model.N]
+    return x
+
+
+@pytest.mark.parametrize("which", ["m39", "mix39"])
+def test_zero_stationary_convex_on_the_plane_and_invariant(which, request):
+    model = request.getfixturevalue(which)
+    assert model.coi
+    sep = energyfn.find_sep(model)
+    E = energy_function(model, sep, kind="tef")
+    assert abs(E.V(sep.x)) < 1e-12
+    g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
+    assert np.max(np.abs(g)) < 1e-9
+    # the Hessian on the hyperplane is positive definite; the structural zero is the common
+    # turn, removed by the restriction, not a soft mode of W
+    T = angle_plane_basis(model, sep.p)
+    H = E.hess_V_delta(sep.delta)
+    assert np.linalg.eigvalsh(T.T @ H @ T)[0] > 0
+    assert E.sep_min_curvature == pytest.approx(np.linalg.eigvalsh(T.T @ H @ T)[0], rel=1e-6)
+    assert np.max(np.abs(H @ np.ones(model.N))) < 1e-8
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        x = _on_plane(model, sep, rng, 0.5, 0.01)
+        d = E.Vdot(x)
+        f = model.eval_f(x, sep.p, sep.iref, sep.net)
+        h = 1e-6
+        fd = (E.V(x + h * f) - E.V(x - h * f)) / (2 * h)
+        assert d["exact"] == pytest.approx(fd, rel=1e-5, abs=1e-7)
+        assert d["exact"] == pytest.approx(d["damping"] + d["path"], abs=1e-9)
+        # a common turn of the angles and a common frequency offset change nothing
+        y = x.copy()
+        y[:model.N] += 0.4
+        y[model.N:] += 0.02
+        assert E.V(y) == pytest.approx(E.V(x), abs=1e-10)
+
+
+def test_paper_v_is_refused_without_an_infinite_bus(m39):
+    sep = energyfn.find_sep(m39)
+    with pytest.raises(energyfn.ParameterError, match="infinite bus"):
+        energy_function(m39, sep, kind="paper")
+
+
+def _kron(case, fault=None):
+    full = build_ybus(case, fault)
+    Y = full.Y.toarray()
+    keep = np.asarray(full.alpha)[:len(case.gfm)]       # machine internal nodes (no slack)
+    rest = np.array([k for k in range(Y.shape[0]) if k not in set(keep.tolist())])
+    return Y[np.ix_(keep, keep)] - Y[np.ix_(keep, rest)] @ np.linalg.solve(
+        Y[np.ix_(rest, rest)], Y[np.ix_(rest, keep)])
+
+
+def test_machines_only_equals_the_textbook_coi_tef(m39):
+    """Athay-Podmore-Virmani / Pai in centre-of-inertia coordinates (theta = delta - delta_COI,
+    w~ = w - w_COI), ray approximation in closed form, on the hyperplane:
+    W = sum M w~^2/2 - sum (P_i - E_i^2 G_ii - D_i w_s)(theta_i - theta_i^s)
+        - sum_{i<j} C_ij (cos theta_ij - cos theta_ij^s)
+        + sum_{i<j} D_ij (Dsum/Ddiff)(sin theta_ij - sin theta_ij^s);
+    the centre-of-inertia acceleration term P_COI M_i/M_T drops out exactly there
+    (sum M_i (theta_i - theta_i^s) = 0). Built from a Kron reduction done here, on the
+    post-fault network of a fault-and-trip (w_s != 0)."""
+    c, model = m39.case, m39
+    assert model.n == 0 and model.m == 10
+    fault = resolve_fault(model, "fault16_trip16-17")
+    sc = scenario(model, fault)
+    sep = sc.sep_post
+    ws = sep.x[model.N]
+    assert abs(ws) > 1e-6                    # the trip changes the losses: off nominal
+    E = energy_function(model, sep, kind="tef")
+    Yr = _kron(c, post_fault_fault(fault))
+    G, B = Yr.real, Yr.imag
+    Em = np.array([g.U for g in c.gfm])
+    Pm = np.array([g.P for g in c.gfm])
+    J = np.array([g.J for g in c.gfm])
+    D = np.array([g.D for g in c.gfm])
+    ob, k, ds = model.omega_b, model.m, sep.delta
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        x = _on_plane(model, sep, rng, 1.0, 0.01)
+        d, w = x[:k], x[k:]
+        wt = w - J @ w / J.sum()
+        W = np.sum(ob * J / 2 * wt ** 2) - np.sum((Pm - Em ** 2 * np.diag(G) - D * ws) * (d - ds))
+        for i in range(k):
+            for j in range(i + 1, k):
+                dij, dsij = d[i] - d[j], ds[i] - ds[j]
+                C, Dij = Em[i] * Em[j] * B[i, j], Em[i] * Em[j] * G[i, j]
+                W -= C * (np.cos(dij) - np.cos(dsij))
+                W += Dij * ((d[i] + d[j] - ds[i] - ds[j]) / (dij - dsij)) * (np.sin(dij) - np.sin(dsij))
+        assert E.V(x) == pytest.approx(W, abs=1e-8 * (1 + abs(W)))
