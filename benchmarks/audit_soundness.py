@@ -2,7 +2,9 @@
 
 For each case (IEEE 14-bus of the paper, IEEE 9- and 39-bus with inverters, the bundled
 IEEE 39 with 5 machines and inverters, IEEE 39 with every generator but the infinite bus a
-machine) draw
+machine, and with no infinite bus (C23) IEEE 39 with every generator a machine, or 3 GFL +
+3 GFM and machines: ``39c``, ``39cx``; no slack sag there, and the paper's V is not
+audited) draw
 random scenarios with a fixed seed: controller gains (K_P, K_I, J, D) x U(0.5, 2), dispatch
 (P of every inverter) x U(0.7, 1.3), loads x U(0.7, 1.3), and a fault drawn from: slack
 voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (fault at a
@@ -42,9 +44,16 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 
 CASES = {"14": "ieee14_mixed", "9": "ieee9_mixed", "39": "ieee39_inverters",
-         "39m": "ieee39_mixed", "39sg": "case39_machines"}
+         "39m": "ieee39_mixed", "39sg": "case39_machines", "39c": "case39_coi",
+         "39cx": "case39_coi_mixed"}
 CASE_IDS = {"ieee14_mixed": 14, "ieee9_mixed": 9, "ieee39_inverters": 39, "ieee39_mixed": 391,
-            "case39_machines": 392}     # the random stream of each case
+            "case39_machines": 392, "case39_coi": 393,
+            "case39_coi_mixed": 394}     # the random stream of each case
+# written from MATPOWER case39 (energyfn case new): every generator but the infinite bus a
+# machine; and with no infinite bus (C19, C23), every generator a machine, or 3 GFL + 3 GFM
+GENERATED = {"case39_machines": dict(gfm=[], gfl=[]),
+             "case39_coi": dict(slack_kind="machine"),
+             "case39_coi_mixed": dict(gfm=[32, 35, 38], gfl=[33, 36, 37], slack_kind="machine")}
 CRITS = ("cuep", "pebs", "uep", "min")
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
@@ -64,15 +73,15 @@ def _worker_model(case_name, i_max=None):
 
     key = (case_name, i_max)
     if key not in _W:
-        if case_name == "case39_machines":
+        if case_name in GENERATED:
             import tempfile
             from pathlib import Path
 
             from energyfn.grid import case_toml
 
             root = Path(__file__).resolve().parents[1]
-            p = Path(tempfile.mkdtemp()) / "case39_machines.toml"
-            p.write_text(case_toml(str(root / "models" / "case39.m"), [], []))
+            p = Path(tempfile.mkdtemp()) / f"{case_name}.toml"
+            p.write_text(case_toml(str(root / "models" / "case39.m"), **GENERATED[case_name]))
             case = energyfn.load_case(p)
         else:
             case = energyfn.load_case(case_name)
@@ -125,6 +134,8 @@ def draw(case_name: str, k: int, seed: int, i_max=None):
     load = float(rng.uniform(0.7, 1.3))
     net = model.case.network
     kind = rng.choice(["sag", "bolted", "impedance", "trip"], p=[0.2, 0.3, 0.2, 0.3])
+    if kind == "sag" and not model.case.slack.infinite:
+        kind = "bolted"                     # no infinite bus, no slack voltage to sag
     # a machine's internal EMF bus is not a network bus: never faulted (not assessable)
     internal = {g.bus for g in model.case.gfm if g.kind == "machine"}
     buses = [b for b in net.bus.tolist() if b != model.case.slack.bus and b not in internal]
@@ -175,6 +186,8 @@ def run_scenario(args):
     out = {"case": case_name, "k": k, "fault": fault.describe(), "load": load, "cct": cct,
            "tc": tcs, "ref": ref, "verdicts": {}, "cct_energy": {}, "examples": []}
     cert = None
+    if model.coi:               # the paper's V needs an infinite bus (C23): not audited
+        kinds = tuple(k for k in kinds if k != "paper") or ("tef",)
     for kind, crit in ((kd, cr) for kd in kinds for cr in CRITS):
         lab = label(kind, crit)
         try:
@@ -252,8 +265,10 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
     rtol 1e-10 before it counts."""
     from energyfn.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
 
-    # with current limiters there is no DAE (C20): a run 100x tighter instead
-    net = Simulator(model, "network") if not model.switching else \
+    # with current limiters or no infinite bus there is no DAE (C20, C19): a run 100x
+    # tighter instead
+    dae = not model.switching and not model.coi
+    net = Simulator(model, "network") if dae else \
         Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-12))
     checked, disagree = 0, []
     for tc, v in zip(tcs, verdicts):
@@ -264,12 +279,13 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
         if o is Outcome.sustained_oscillation:          # still decaying: follow it further
             o = net.run(sc, tc, default_horizon(sc), with_energy=False).outcome
         if o not in STABLE_OUTCOMES and cct is not None and abs(tc - cct) <= 0.01 * cct:
-            fine = Simulator(model, "network" if not model.switching else "reduced",
+            fine = Simulator(model, "network" if dae else "reduced",
                              options=SimOptions(rtol=1e-10, atol=1e-12))
             o = fine.run(sc, tc, max(60.0, default_horizon(sc)), with_energy=False).outcome
         if o not in STABLE_OUTCOMES:
             disagree.append({"t_c": tc, "cct": cct, "fault": fault.describe(), "outcome": o.value})
-    return {"checked": checked, "disagree": disagree}
+    return {"checked": checked, "disagree": disagree,
+            "by": "full-network DAE" if dae else "reduced ODE 100x tighter"}
 
 
 def vdot_sign(case_name: str, samples: int = 4000, seed: int = 0) -> dict:
@@ -345,6 +361,8 @@ def main(argv=None):
     report(results, wall, a)
     print("\nexact dV/dt > 0 inside {V < V_cr(uep)} ∩ Omega (random states, nominal case):")
     for key in sorted({p[0] for p in plan}):
+        if _worker_model(key).coi:
+            continue                    # the paper's V needs an infinite bus (C23)
         d = vdot_sign(key)
         print(f"  {d['case']}: {d['exact_pos']} of {d['inside']} points "
               f"({100 * d['exact_pos'] / max(d['inside'], 1):.0f} %); the paper's "
@@ -374,6 +392,8 @@ def report(results, wall, a):
             for r in rs:
                 for vv, st in zip(r["verdicts"].get(v, []), r["ref"]):
                     c[category(vv, st)] += 1
+            if not any(c.values()):
+                continue                # not audited here (the paper's V without an infinite bus)
             tag = f"{v} (confirmed)" if "+" in v else f"{v} (energy only)"
             print(f"| {case} | {tag} | " + " | ".join(
                 f"**{c[k]}**" if k == "false_stable" else str(c[k]) for k in KEYS) + " |")
@@ -400,8 +420,9 @@ def report(results, wall, a):
     dis = [d for i in ind for d in i["disagree"]]
     which = sorted({i.get("verdict", "pebs+confirm") for i in ind})
     print(f"\nindependent re-check of every default-stable point ({', '.join(which)}) by the "
-          f"{'reduced ODE 100x tighter (limiters)' if a.i_max or a.gfl_i_max else 'full-network DAE'}: {sum(i['checked'] for i in ind)} checked, {len(dis)} "
-          f"disagreements")
+          f"{' / '.join(sorted({i.get('by', '?') for i in ind}))} (the tighter ODE where there "
+          f"is no DAE: limiters, no infinite bus): {sum(i['checked'] for i in ind)} checked, "
+          f"{len(dis)} disagreements")
     for d in dis:
         print(f"  {d['fault']} t_c={d['t_c']:.4f} (CCT {d['cct']}) -> {d['outcome']}")
     corr = sum(r.get("corrected", 0) for r in done)

@@ -16,7 +16,7 @@ from energyfn.critical import critical_energy
 from energyfn.energy import angle_plane_basis, energy_function
 from energyfn.grid import case_toml
 from energyfn.network import build_ybus, post_fault_fault
-from energyfn.simulate import resolve_fault, scenario
+from energyfn.simulate import STABLE_OUTCOMES, resolve_fault, scenario
 from helpers import MODELS, attack_certificate
 
 
@@ -136,3 +136,90 @@ def test_machines_only_equals_the_textbook_coi_tef(m39):
                 W -= C * (np.cos(dij) - np.cos(dsij))
                 W += Dij * ((d[i] + d[j] - ds[i] - ds[j]) / (dij - dsij)) * (np.sin(dij) - np.sin(dsij))
         assert E.V(x) == pytest.approx(W, abs=1e-8 * (1 + abs(W)))
+
+
+def test_ueps_are_equilibria_of_the_model_on_the_plane(m39):
+    """Every equilibrium the search returns solves f = 0 at its own frame frequency (the
+    model's f, not the search's residual), lies on the hyperplane, and is distinct modulo
+    2 pi of each angle less the reference's; the closest UEP is type 1 with V = W there."""
+    sep = energyfn.find_sep(m39)
+    ce = critical_energy(m39, sep, "uep", energy=energy_function(m39, sep, kind="tef"))
+    eqs = ce.equilibria
+    assert len(eqs) > 5 and ce.uep is not None and ce.uep.type == 1
+    c = _weights(m39, sep.p)
+    keys = []
+    for q in eqs:
+        x = q.eq.x
+        assert abs(c @ x[:m39.N]) < 1e-10
+        assert np.ptp(x[m39.N:]) == 0.0                     # one common frequency
+        f = m39.eval_f(x, sep.p, sep.iref, sep.net)
+        assert np.max(np.abs(f)) < 1e-8
+        k = np.angle(np.exp(1j * (x[:m39.N] - x[m39.N - 1])))
+        assert all(np.max(np.abs(np.angle(np.exp(1j * (k - o))))) > 1e-6 for o in keys)
+        keys.append(k)
+    E = energy_function(m39, sep, kind="tef")
+    assert ce.V_uep == pytest.approx(E.V(ce.uep.eq.x), abs=1e-10)
+
+
+def test_reduced_flow_keeps_the_plane_and_has_the_equilibria(m39):
+    """The exit point's reduced angle flow (C23) keeps sum(J delta_M) fixed and returns to
+    the SEP from near it; its zeros are the model's equilibria (the closest UEP)."""
+    from energyfn.exitpoint import _flow, _returns
+
+    sep = energyfn.find_sep(m39)
+    c = _weights(m39, sep.p)
+    rng = np.random.default_rng(2)
+    d0 = sep.delta + rng.uniform(-0.2, 0.2, m39.N)
+    d0 -= c @ d0
+    D, rn = _flow(m39, sep, d0, 1.0)
+    assert np.max(np.abs(c @ D)) < 1e-9
+    assert _returns(m39, sep, d0)
+    uep = critical_energy(m39, sep, "uep").uep.eq
+    D, rn = _flow(m39, sep, uep.delta, 0.1)
+    assert np.max(np.abs(D[:, -1] - uep.delta)) < 1e-8 and rn[-1] < 1e-8
+
+
+@pytest.mark.parametrize("which,fault", [("m39", None), ("m39", "fault16_trip16-17"),
+                                         ("mix39", None), ("mix39", "fault16_trip16-17")])
+def test_certificate_on_the_plane_survives_the_attack(which, fault, request):
+    """The ellipsoid is proved on the hyperplane (the structural zero removed, not a failed
+    Lyapunov solve), and 50 multistart maximisations of h(y)/y'Py over it, y on the
+    hyperplane, exact gradients of the model's f, find no increase."""
+    model = request.getfixturevalue(which)
+    sep = energyfn.find_sep(model)
+    if fault is not None:
+        sep = scenario(model, fault, sep).sep_post
+    cert = local_certificate(model, sep)
+    assert cert.proved and cert.c > 0 and cert.eps < 1e-12 * cert.c
+    assert cert.info["sigma"] > 0 and cert.normal is not None
+    worst, _ = attack_certificate(model, sep, cert, starts=50, seed=4)
+    assert worst < 0
+    # a point off the hyperplane is not inside, whatever its P-level
+    x = sep.x.copy()
+    x[:model.N] += 1e-6
+    assert not cert.contains(x[None, :])[0]
+    T = nonlinear_terms(model, sep.x, sep.p, sep.iref, sep.net)
+    y = sep.x + np.concatenate([np.full(model.N, 0.1), np.full(model.N, 0.01)])
+    ref = model.eval_f(y, sep.p, sep.iref, sep.net)
+    assert np.max(np.abs(terms_f(model, y, T) - ref)) < 1e-10 * (1 + np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("which,fault", [("m39", "bus16"), ("m39", "fault16_trip16-17"),
+                                         ("mix39", "bus29")])
+def test_default_verdict_is_never_stable_where_simulation_slips(which, fault, request):
+    """The default verdict (tef, pebs, confirmed) against simulation around the simulated
+    CCT and up to 4x it: never stable where the run slips; the energy CCT is finite and
+    within 15 % of the simulated one."""
+    model = request.getfixturevalue(which)
+    r = energyfn.critical_clearing_time(model, fault, method="both")
+    cs = r.cct_simulation
+    assert r.cct_energy is not None and abs(r.cct_energy / cs - 1) < 0.15
+    assert r.cct_confirmed <= cs + 1e-3
+    stable = {o.value for o in STABLE_OUTCOMES}
+    sims = []
+    for k in (0.9, 1.02, 1.1, 2.0, 4.0):
+        a = energyfn.assess(model, fault, k * cs, simulate=True, t_end=10.0)
+        sims.append(a.simulated)
+        if a.predicted == "stable":
+            assert a.simulated in stable, (fault, k, a.simulated)
+    assert sims[0] in stable and sims[-1] == "pole_slip"      # both sides were tried
