@@ -302,7 +302,10 @@ def test_slack_machine_from_the_command_line(tmp_path):
     info = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)
     assert 31 in [m["bus"] for m in info["machines"]] and len(info["machines"]) == 10
     r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus16", "--tc", "0.1"])
-    assert r.exit_code == 2 and "no infinite bus" in r.output
+    assert r.exit_code == 0 and "verdict: stable" in r.output, r.output      # tef (C23)
+    r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus16", "--tc", "0.1",
+                                 "--energy", "paper"])
+    assert r.exit_code == 2 and "no infinite bus" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--slack", "bogus",
                                  "--out", str(tmp_path / "d.toml")])
     assert r.exit_code == 2 and "--slack" in r.output
