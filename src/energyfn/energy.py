@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .conventions import ENERGY_KINDS, PAPER_HINT, check_kind  # noqa: F401 (re-exported)
-from .equilibria import Equilibrium
+from .equilibria import Equilibrium, coi_basis
 from .errors import NumericalError, ParameterError
 from .model import Model, expanded_terms, split_params, unpack_network
 
@@ -499,15 +499,10 @@ def angle_weights(model: Model, p) -> np.ndarray:
 
 
 def angle_plane_basis(model: Model, p) -> np.ndarray:
-    """T (N x N-1) with range the angle hyperplane c'delta = 0 (C19): every angle but that of
-    the largest J, which follows from the others."""
-    c = angle_weights(model, p)
+    """T (N x N-1) with range the angle hyperplane c'delta = 0 (C19): the angle block of
+    :func:`energyfn.equilibria.coi_basis`."""
     N = model.N
-    k = model.n + int(np.argmax(c[model.n:]))
-    keep = [i for i in range(N) if i != k]
-    T = np.eye(N)[:, keep]
-    T[k, :] = -c[keep] / c[k]
-    return T
+    return coi_basis(model, np.asarray(p, float))[0][:N, :N - 1]
 
 
 def stability_index(V_tc: float, V_cr: float) -> float:

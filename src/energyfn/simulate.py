@@ -510,8 +510,8 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
     else:
         outcome = classify(m, sc.sep_post, t, X, status, slipped_early, o)
     V = lam = rmax = wn = None
-    if with_energy and status == "success" and (energy is not None or not m.coi):
-        E = energy or energy_function(m, sc.sep_post)   # (none without an infinite bus, C19)
+    if with_energy and status == "success":
+        E = energy or energy_function(m, sc.sep_post)   # (the tef without an infinite bus, C23)
         V, lam, rmax = energy_along(E, X)
         wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
     note = "" if status != "success" or outcome in (Outcome.pole_slip,
