@@ -223,3 +223,29 @@ def test_default_verdict_is_never_stable_where_simulation_slips(which, fault, re
         if a.predicted == "stable":
             assert a.simulated in stable, (fault, k, a.simulated)
     assert sims[0] in stable and sims[-1] == "pole_slip"      # both sides were tried
+
+
+def test_reach_on_the_plane_and_a_limited_gfm(mix39):
+    """The region's reach R (max (e'y)^2 = c e'Re) on the hyperplane, where P is singular:
+    the maximiser R e / sqrt(e'Re) lies on the hyperplane, on the boundary, and attains it;
+    and with a current-limited GFM the idle cut (C20) works from R, not from inv(P)."""
+    sep = energyfn.find_sep(mix39)
+    cert = local_certificate(mix39, sep)
+    R = cert.reach()
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        e = rng.normal(size=mix39.nx)
+        y = R @ e / np.sqrt(e @ R @ e)
+        assert abs(cert.normal @ y) < 1e-12
+        assert y @ cert.P @ y == pytest.approx(1.0, rel=1e-9)
+        assert e @ y == pytest.approx(np.sqrt(e @ R @ e), rel=1e-9)
+    out = mix39.outputs(sep.x, sep.p, sep.iref, sep.net)
+    rated = np.hypot(np.asarray(out[4]).ravel(), np.asarray(out[5]).ravel()) / 0.9
+    k = next(i for i, g in enumerate(mix39.case.gfm) if g.kind == "inverter")
+    lim = energyfn.build_model(mix39.case.with_params({f"gfm{k + 1}.i_max": float(1.5 * rated[k])}))
+    assert lim.coi and lim.switching
+    sl = energyfn.find_sep(lim)
+    from energyfn.certificate import idle_certificate
+
+    c_lim = idle_certificate(lim, sl, local_certificate(lim, sl))
+    assert c_lim.proved and 0 < c_lim.c <= local_certificate(lim, sl).c

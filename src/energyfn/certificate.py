@@ -71,6 +71,17 @@ class LocalCertificate:
             w = np.where(np.abs(X @ self.normal) <= PLANE_TOL, w, np.inf)
         return w / self.c if self.c > 0 else np.full(w.shape, np.inf)
 
+    def reach(self) -> np.ndarray:
+        """R with max (e'y)^2 = c e'Re over the region, for any direction e: P^-1, or on the
+        hyperplane (C23) T (S P S')^-1 T' (P itself is singular there)."""
+        if self.normal is None:
+            return np.linalg.inv(self.P)
+        k = int(np.argmax(self.normal))            # the reference angle (largest J)
+        keep = np.flatnonzero(np.arange(self.P.shape[0]) != k)
+        T = np.eye(self.P.shape[0])[:, keep]
+        T[k, :] = -self.normal[keep] / self.normal[k]
+        return T @ np.linalg.inv(self.P[np.ix_(keep, keep)]) @ T.T
+
     def contains(self, X: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """W(x) < (1 - margin)^2 c per row: inside, ``margin`` (relative, in sqrt(W)) to spare."""
         return self.level(X) < (1.0 - margin) ** 2
@@ -337,7 +348,7 @@ def idle_certificate(model: Model, sep: Equilibrium, cert: LocalCertificate) -> 
     too (docs/method.md C20). Without limiters: ``cert`` itself."""
     if not model.switching or not cert.proved:
         return cert
-    c = idle_level(model, sep, cert.P, cert.c)
+    c = idle_level(model, sep, cert.reach(), cert.c)
     if c >= cert.c:
         return replace(cert, message=f"{cert.message}; no current limiter can act there")
     if c <= cert.eps:

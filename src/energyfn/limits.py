@@ -174,17 +174,18 @@ def check_operating_point(model: Model, sep, what: str) -> None:
                                  f"{gfl.priority}-priority (docs/method.md C21)")
 
 
-def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
+def idle_level(model: Model, sep, R: np.ndarray, c: float) -> float:
     """The largest c' <= c such that no limiter can act and no GFL ride through anywhere in
-    {(x-x_s)' P (x-x_s) <= c'}: every margin below minus its release band (a latched
-    limiter releases there too).
+    the region {(x-x_s)' P (x-x_s) <= c'} of reach R (``LocalCertificate.reach``: P^-1, or
+    its inverse on the hyperplane with no infinite bus): every margin below minus its
+    release band (a latched limiter releases there too).
 
     A bound, not a search. With every limiter idle, i_M = K_ML (I e^{j delta_L}) + Y_M~
     (U e^{j delta_M}) + Y_Mg~ u_g and u_L = Z (I e^{j delta_L}) - K_LM (U e^{j delta_M}) -
     K_Lg u_g, and |e^{ja} - e^{jb}| <= |a - b|: |i_M,k(x)| <= |i_M,k(x_s)| + sum_j L_kj |y_j|
     with L_kj = |K_ML,kj| |I_j| (GFL j) or |Y_M~,kj| U_j (GFM j), and |u_L,k(x)| >=
     |u_L,k(x_s)| - sum_j L'_kj |y_j| with |Z| and |K_LM| in their place; on the ellipsoid
-    |y_j| <= sqrt(c' (P^-1)_jj)."""
+    |y_j| <= sqrt(c' R_jj)."""
     if not model.switching:
         return c
     n, m = model.n, model.m
@@ -192,8 +193,7 @@ def idle_level(model: Model, sep, P: np.ndarray, c: float) -> float:
     pp = np.asarray(sep.p, float)
     U = pp[4 * n + m:4 * n + 2 * m]
     I = np.hypot(sep.iref[:n], sep.iref[n:])
-    Pinv = np.linalg.inv(P)
-    r = np.sqrt(np.clip(np.diag(Pinv)[:n + m], 0.0, None))
+    r = np.sqrt(np.clip(np.diag(R)[:n + m], 0.0, None))
     LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
     LL = np.hstack([np.abs(nt["Z"]) * I[None, :], np.abs(nt["K_LM"]) * U[None, :]])
     S = np.concatenate([(LM @ r)[list(model.limited)], (LL @ r)[list(model.ride_through)]])
