@@ -162,13 +162,21 @@ def test_undamped_grid_has_a_relative_equilibrium_after_a_trip(case39m):
     assert sc.sep_post.marginal                               # undamped: simulation decides
 
 
-def test_paper_v_and_the_dae_are_refused_with_a_reason(case39m):
+def test_paper_v_is_refused_and_the_dae_agrees(case39m):
     """The paper's V is written against the infinite bus: refused, naming what works (the
-    tef, C23, whose verdicts are tested in test_coi_energy.py)."""
+    tef, C23, whose verdicts are tested in test_coi_energy.py); the full-network DAE in the
+    centre-of-inertia frame gives the reduced ODE's trajectory."""
     with pytest.raises(EnergyfnError, match="no infinite bus.*--energy tef"):
         energyfn.assess(case39m, "bus16", 0.1, energy="paper")
-    with pytest.raises(EnergyfnError, match="infinite bus"):     # (its DAE has one)
-        Simulator(energyfn.build_model(case39m), formulation="network")
+    # the full-network DAE takes the centre-of-inertia frame too: the same trajectory
+    model = energyfn.build_model(case39m)
+    sc = scenario(model, "fault16_trip16-17")
+    a = Simulator(model, "reduced").run(sc, 0.15, 2.0, with_energy=False)
+    b = Simulator(model, "network").run(sc, 0.15, 2.0, with_energy=False)
+    tt = np.linspace(0.2, 2.0, 10)
+    for k in range(model.nx):
+        assert np.max(np.abs(np.interp(tt, a.t, a.x[:, k]) - np.interp(tt, b.t, b.x[:, k]))) \
+            < 1e-6
     r = energyfn.critical_clearing_time(energyfn.build_model(case39m), "bus16",
                                         method="simulation", tol=1e-3)
     assert 0.3 < r.cct_simulation < 0.7

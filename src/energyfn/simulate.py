@@ -74,8 +74,8 @@ NETWORK_DENSITY = 0.03      # formulation "auto": the full-network DAE when the 
 def default_formulation(model: Model) -> str:
     """The formulation a plain simulation uses: the reduced ODE (20), or at scale the sparse
     full-network DAE where it is faster (NETWORK_DENSITY); the reduced one whenever the
-    network DAE does not model the case (limiters, no infinite bus)."""
-    if model.switching or model.coi or model.N <= EXPAND_MAX_N:
+    network DAE does not model the case (limiters)."""
+    if model.switching or model.N <= EXPAND_MAX_N:
         return "reduced"
     return "network" if model.case.network.n_bus < NETWORK_DENSITY * model.N ** 2 else "reduced"
 
@@ -268,9 +268,6 @@ class Simulator:
             formulation = "network" if pll == "pi" else default_formulation(model)
         if formulation == "reduced" and pll == "pi":
             raise ParameterError("the PI-form PLL is available with formulation='network'")
-        if formulation == "network" and model.coi:
-            raise ParameterError("the full-network DAE is written with an infinite bus; with a "
-                                 "machine slack (docs/method.md C19) use formulation='reduced'")
         if formulation == "network" and model.switching:
             raise ParameterError("current limiters (docs/method.md C20, C21) are modelled in "
                                  "the reduced formulation only")
@@ -681,7 +678,10 @@ class _NetworkDAE:
         P_M = U * (ca.cos(dM) * iw[(2 * gm).tolist()] + ca.sin(dM) * iw[(2 * gm + 1).tolist()])
         wL = xi + pp["KP"] * u_q
         ob = m.omega_b
-        ode = T * ca.vertcat(ob * wL, ob * wM, pp["KI"] * u_q,
+        # angles from the centre of inertia with no infinite bus (C19): the network is
+        # the same in any frame, only the angles' rates change
+        wc = ca.dot(pp["J"], wM) / ca.sum1(pp["J"]) if m.coi else 0
+        ode = T * ca.vertcat(ob * (wL - wc), ob * (wM - wc), pp["KI"] * u_q,
                              (pp["P_M"] - P_M - pp["D"] * wM) / pp["J"])
         grid = np.linspace(0, 1, K + 1)[1:].tolist()
         F = ca.integrator(f"G{K}", "idas", {"x": s, "z": z, "p": P, "ode": ode, "alg": alg},
