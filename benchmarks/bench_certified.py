@@ -32,20 +32,23 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 GRIDS = ("ieee9_mixed", "ieee14_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed",
-         "case39_machines", "synthetic50", "synthetic200")
+         "case39_machines", "case39_coi", "synthetic50", "synthetic200")
 KINDS = ("paper", "tef")
 
 
 def load_grid(name: str, tmp: Path):
     """A bundled case, the machines-only IEEE 39 (every generator but the infinite bus 31 a
-    classical machine) or a synthetic inverter grid (benchmarks/synthetic.py)."""
+    classical machine; or every generator, with no infinite bus) or a synthetic inverter
+    grid (benchmarks/synthetic.py)."""
     import energyfn
     from energyfn.grid import case_toml
 
-    if name == "case39_machines":
-        p = tmp / "case39_machines.toml"
+    if name in ("case39_machines", "case39_coi"):
+        # case39_coi: every generator, bus 31's too, a machine: no infinite bus (C19, C23)
+        p = tmp / f"{name}.toml"
         root = Path(__file__).resolve().parents[1]
-        p.write_text(case_toml(str(root / "models" / "case39.m"), [], []))
+        kw = dict(slack_kind="machine") if name == "case39_coi" else dict(gfm=[], gfl=[])
+        p.write_text(case_toml(str(root / "models" / "case39.m"), **kw))
         return energyfn.load_case(p)
     if name.startswith("synthetic"):
         from synthetic import write_synthetic
@@ -95,6 +98,8 @@ def run_grid(args) -> dict:
                 continue
             row = {"name": c.name, "cct_sim": c_sim}
             for kind in KINDS:
+                if kind == "paper" and model.coi:
+                    continue            # the paper's V needs an infinite bus (C23)
                 t0 = time.perf_counter()
                 try:
                     E = energy_function(model, sc.sep_post, kind=kind)
@@ -153,6 +158,9 @@ def main(argv=None):
     def show(res):
         for kind in KINDS:
             s = summarise(res, kind)
+            if not s["n"]:
+                print(f"| {res['grid']} | {kind} | n/a (needs an infinite bus) | | | | | | |")
+                continue
             print(f"| {res['grid']} | {kind} | {s['certified']}/{s['n']} | "
                   f"{res['not_assessable']} | {_f(s['median'])} | {_f(s['p10'])} | "
                   f"{s['optimistic']} | {s['confirmed_optimistic']} | {_f(s['seconds'])} |",
