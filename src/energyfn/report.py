@@ -264,7 +264,9 @@ def case_info(c) -> dict:
                           **_limit_row(c, d, gfl=True)} for d in c.gfl]
                         + [{"kind": "SG" if d.kind == "machine" else "GFM", "name": d.name,
                             "bus": d.bus, **_limit_row(c, d)} for d in c.gfm]
-                        + [{"kind": "slack", "name": "infinite bus", "bus": c.slack.bus}]),
+                        + [{"kind": "slack", "bus": c.slack.bus,
+                            "name": "infinite bus" if c.slack.infinite else
+                            "angle reference only (its generator a machine; no infinite bus)"}]),
             "parameters": params, "faults": faults,
             "variants": {k: {"description": v.description, "params": dict(v.params)}
                          for k, v in c.variants.items()},
