@@ -249,3 +249,17 @@ def test_reach_on_the_plane_and_a_limited_gfm(mix39):
 
     c_lim = idle_certificate(lim, sl, local_certificate(lim, sl))
     assert c_lim.proved and 0 < c_lim.c <= local_certificate(lim, sl).c
+
+
+def test_undamped_machine_slack_has_w_but_no_ellipsoid(m39):
+    """D = 0 everywhere (PSS/E data): a relative equilibrium (C19), marginal. W is still zero
+    and stationary there (the common acceleration removed by Pi), but no ellipsoid is
+    claimed, whatever sign the round-off of its zero real parts has (C17, C23)."""
+    model = energyfn.build_model(m39.case.with_params({"sg.D": 0.0}))
+    sep = energyfn.find_sep(model, require_stable=False)
+    assert sep.marginal
+    E = energy_function(model, sep, kind="tef")
+    g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
+    assert abs(E.V(sep.x)) < 1e-12 and np.max(np.abs(g)) < 1e-9
+    cert = local_certificate(model, sep)
+    assert not cert.proved and "not exponentially stable" in cert.message

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from .equilibria import Equilibrium, coi_basis
+from .equilibria import Equilibrium, coi_basis, round_off
 from .errors import NumericalError
 from .limits import idle_level
 from .model import Model, lru_memo, split_params
@@ -296,8 +296,11 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
     if model.coi and np.all(np.isfinite(A)):      # the structural zero removed (C19, C23)
         plane = coi_basis(model, sep.p)
         A = plane[1] @ A @ plane[0]
-    smax = float(np.max(np.linalg.eigvals(A).real))
-    if not np.all(np.isfinite(A)) or smax >= 0:
+    lam = np.linalg.eigvals(A) if np.all(np.isfinite(A)) else np.array([np.nan])
+    smax = float(np.max(lam.real))
+    # a real part within round-off of 0 (D = 0: an undamped, marginal SEP, C17) is no decay
+    # rate: no Lyapunov ellipsoid, whatever sign the round-off has
+    if not np.all(np.isfinite(A)) or not smax < -round_off(lam):
         return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
                                 f"the post-fault SEP is not exponentially stable (max Re "
                                 f"lambda = {smax:.3g}): no Lyapunov ellipsoid",
