@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from .equilibria import Equilibrium, coi_basis, round_off
 from .errors import NumericalError
@@ -234,8 +233,44 @@ class _OnPlane:
         return self.T.T @ self.bound.K(s) @ self.T
 
 
+def real_schur(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T, U, eigenvalues): the real Schur form A' = U T U' and the eigenvalues of A read
+    off T's 1x1 and 2x2 diagonal blocks (no second O(n^3) eigenvalue solve)."""
+    from scipy.linalg import schur
+
+    T, U = schur(A.T, output="real")
+    n, lam, k = T.shape[0], [], 0
+    while k < n:
+        if k + 1 < n and T[k + 1, k] != 0.0:
+            lam += list(np.linalg.eigvals(T[k:k + 2, k:k + 2]))
+            k += 2
+        else:
+            lam.append(T[k, k])
+            k += 1
+    return T, U, np.asarray(lam, complex)
+
+
+def lyapunov_parts(schur_form, na: int) -> tuple[np.ndarray, np.ndarray]:
+    """(P_a, P_f) with A'P + PA = -Q solved by P = P_a + r P_f for Q = diag(1 on the first
+    ``na`` coordinates, r on the others): the equation is linear in Q, so two solves serve
+    every ratio, on one real Schur form A' = U T U' (:func:`real_schur`; T X + X T' = -U'QU
+    by LAPACK trsyl; at 786 states one Schur and two solves instead of five of each)."""
+    from scipy.linalg.lapack import dtrsyl
+
+    T, U = schur_form[:2]
+    out = []
+    for part in (np.arange(T.shape[0]) < na, np.arange(T.shape[0]) >= na):
+        C = -(U[part].T @ U[part])                 # -U'QU for Q the 0/1 diagonal of part
+        X, scale, info = dtrsyl(T, T, C, trana="N", tranb="T", isgn=1)
+        if info < 0:
+            raise NumericalError(f"trsyl argument {-info} illegal")
+        Pp = U @ (X / scale) @ U.T
+        out.append((Pp + Pp.T) / 2)
+    return out[0], out[1]
+
+
 def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ratio: float,
-               plane: tuple[np.ndarray, np.ndarray] | None = None):
+               plane: tuple[np.ndarray, np.ndarray] | None = None, parts=None):
     """(log volume, P, eps, c, mu) for Q = diag(1 on angles, ratio on frequencies).
 
     With no infinite bus (C23) ``A`` is df/dx restricted to the hyperplane sum(J delta_M) = 0,
@@ -244,9 +279,8 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
     matrix S'PS (S drops the reference angle; S T = I), so y'(S'PS)y = z'Pz."""
     N, nz = model.N, A.shape[0]
     na = nz - N                                   # angle coordinates (N, or N - 1)
-    Q = np.diag(np.concatenate([np.ones(na), np.full(N, ratio)]))
-    P = solve_continuous_lyapunov(A.T, -Q)
-    P = (P + P.T) / 2
+    Pa, Pf_ = parts if parts is not None else lyapunov_parts(real_schur(A), na)
+    P = Pa + ratio * Pf_
     Qc = -(A.T @ P + P @ A)                       # the Q this P really satisfies
     try:
         L = np.linalg.cholesky(P)
@@ -296,7 +330,8 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
     if model.coi and np.all(np.isfinite(A)):      # the structural zero removed (C19, C23)
         plane = coi_basis(model, sep.p)
         A = plane[1] @ A @ plane[0]
-    lam = np.linalg.eigvals(A) if np.all(np.isfinite(A)) else np.array([np.nan])
+    sf = real_schur(A) if np.all(np.isfinite(A)) else None
+    lam = sf[2] if sf is not None else np.array([np.nan])
     smax = float(np.max(lam.real))
     # a real part within round-off of 0 (D = 0: an undamped, marginal SEP, C17) is no decay
     # rate: no Lyapunov ellipsoid, whatever sign the round-off has
@@ -306,8 +341,9 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
                                 f"lambda = {smax:.3g}): no Lyapunov ellipsoid",
                                 {"sigma": -smax})
     best = None
+    parts = lyapunov_parts(sf, A.shape[0] - model.N)
     for r in ratios:
-        cand = _candidate(model, sep, A, f0, r, plane)
+        cand = _candidate(model, sep, A, f0, r, plane, parts)
         if cand is not None and (best is None or cand[0] > best[0]):
             best = cand + (r,)
     if best is None:
