@@ -19,7 +19,10 @@ def check_kind(kind: str | None) -> str:
         raise ParameterError(f"unknown energy function {kind!r}; use one of "
                              f"{', '.join(ENERGY_KINDS)}")
     return kind
+
+
 # what to use where the paper's V is refused for want of an infinite bus (C23)
 PAPER_HINT = "the transient energy function is: --energy tef (the default), energy=\"tef\""
 # where sensitivities and optimisation (the paper's V, C16) are refused for the same reason
-PAPER_ONLY = "they differentiate the paper's V (C16); the energy verdicts (tef) and simulation work"
+PAPER_ONLY = ("they differentiate the paper's V (C16); the energy verdicts (tef) and "
+              "simulation work")
