@@ -263,3 +263,37 @@ def test_undamped_machine_slack_has_w_but_no_ellipsoid(m39):
     assert abs(E.V(sep.x)) < 1e-12 and np.max(np.abs(g)) < 1e-9
     cert = local_certificate(model, sep)
     assert not cert.proved and "not exponentially stable" in cert.message
+
+
+def test_copy_of_a_reference_against_the_rest_equilibrium_keeps_the_group(m39):
+    """A 2 pi copy is chosen on the angles relative to the reference (largest J); when the
+    rest turns together against it by about pi, the copy keeps the group together (C8),
+    rather than splitting it into +pi and -pi parts because the reference's own zero
+    diluted the coherence test (found by review: W 34.2 against 26.8 for one UEP)."""
+    from energyfn.equilibria import _reference, canonical_copy
+
+    sep = energyfn.find_sep(m39)
+    k = _reference(m39)
+    rest = np.arange(m39.N) != k
+    rng = np.random.default_rng(0)
+    d = sep.delta.copy()
+    d[rest] += 3.0 + rng.uniform(-0.3, 0.3, rest.sum())      # some past pi, some not
+    out = canonical_copy(m39, d, sep)
+    rel = (out - out[k]) - (sep.delta - sep.delta[k])
+    assert np.ptp(rel[rest]) < 1.0                            # one group, not split
+    assert abs(_weights(m39, sep.p) @ out) < 1e-12            # on the hyperplane
+    # and it is a 2 pi copy of d, up to a common turn
+    diff = (out - out[k]) - (d - d[k])
+    assert np.max(np.abs(diff / (2 * np.pi) - np.round(diff / (2 * np.pi)))) < 1e-9
+
+
+def test_level_of_a_point_just_off_the_plane_is_its_projection(m39):
+    """f sees angle differences only, so a point off H by a common turn e moves as its
+    projection x - e 1 does: the level is the projection's (not the stored coordinates')."""
+    sep = energyfn.find_sep(m39)
+    cert = local_certificate(m39, sep)
+    rng = np.random.default_rng(9)
+    x = _on_plane(m39, sep, rng, 0.01, 1e-4)
+    y = x.copy()
+    y[:m39.N] += 5e-10                                          # a common turn, off H
+    assert cert.level(y[None, :])[0] == pytest.approx(cert.level(x[None, :])[0], rel=1e-9)

@@ -44,7 +44,8 @@ PLANE_TOL = 1e-9            # |sum(J delta_M)| / sum(J) allowed (the integrators
 class LocalCertificate:
     """Ellipsoid {x : (x - x_s)' P (x - x_s) < c} on which dW/dt < 0 wherever W >= eps:
     forward invariant, and every trajectory in it ends in {W <= eps} (a ball of radius
-    sqrt(eps / lambda_min(P)) around x_s, ~1e-9 here). ``c = 0``: nothing is proved."""
+    sqrt(eps / lambda_min(P)) around x_s, ~1e-9 here; P restricted to the hyperplane when
+    there is no infinite bus, C23). ``c = 0``: nothing is proved."""
 
     x_s: np.ndarray
     P: np.ndarray
@@ -64,10 +65,19 @@ class LocalCertificate:
     def level(self, X: np.ndarray) -> np.ndarray:
         """W(x)/c per row of X (inf when nothing is proved)."""
         X = np.atleast_2d(X)
+        off = None
+        if self.normal is not None:
+            # a point off the hyperplane by e = c'x moves as x - e 1 (angles) on it: f sees
+            # angle differences only, so the level is that point's (and PLANE_TOL is a
+            # sanity check: the integrators keep |e| ~ 1e-16)
+            off = X @ self.normal
+            N = X.shape[1] // 2
+            X = X.copy()
+            X[:, :N] -= off[:, None]
         Y = X - self.x_s
         w = np.einsum("ki,ij,kj->k", Y, self.P, Y)
-        if self.normal is not None:
-            w = np.where(np.abs(X @ self.normal) <= PLANE_TOL, w, np.inf)
+        if off is not None:
+            w = np.where(np.abs(off) <= PLANE_TOL, w, np.inf)
         return w / self.c if self.c > 0 else np.full(w.shape, np.inf)
 
     def reach(self) -> np.ndarray:
@@ -193,9 +203,10 @@ class RemainderBound:
         return K
 
 
-def _positive_definite(M: np.ndarray) -> bool:
-    """Cholesky of M - tau I succeeds, tau above Cholesky's backward error: M > 0 then."""
-    tau = M.shape[0] * 1e3 * np.finfo(float).eps * float(np.max(np.abs(M)))
+def _positive_definite(M: np.ndarray, extra: float = 0.0) -> bool:
+    """Cholesky of M - tau I succeeds, tau above Cholesky's backward error plus ``extra``
+    (a bound of the rounding in forming M): the exact M > 0 then."""
+    tau = M.shape[0] * 1e3 * np.finfo(float).eps * float(np.max(np.abs(M))) + extra
     try:
         np.linalg.cholesky(M - tau * np.eye(M.shape[0]))
         return True
@@ -203,12 +214,29 @@ def _positive_definite(M: np.ndarray) -> bool:
         return False
 
 
-def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: int = 40
-                 ) -> float:
+K_ROUND = 1e-12             # relative margin on K(s): its entries are sums of a few rounded
+#                             non-negative terms (relative error ~1e-15)
+
+
+def qc_rounding(A: np.ndarray, P: np.ndarray) -> float:
+    """A bound of ||fl(-(A'P + PA)) - (-(A'P + PA))||_2: each entry of a product of n-term
+    dot products is off by at most gamma_n (|A'||P| + |P||A|) (Higham, Thm 3.5), and the
+    Frobenius norm bounds the spectral one."""
+    n = A.shape[0]
+    u = np.finfo(float).eps / 2
+    gamma = (n + 1) * u / (1 - (n + 1) * u)
+    E = np.abs(A.T) @ np.abs(P)
+    return float(gamma * 2 * np.linalg.norm(E, "fro")) * (1 + 1e-6)
+
+
+def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: int = 40,
+                 qc_error: float = 0.0) -> float:
     """Largest s (bisection in log s) with Q - 2 s K(s) > 0; 0 if none. Since K(s) grows
     with s, Q - 2 s' K(s') >= Q - 2 s K(s) > 0 for every s' <= s: one check proves the
-    whole ellipsoid, and a bisection step that fails only lowers the level."""
-    ok = lambda s: _positive_definite(Qc - 2 * s * bound.K(s))  # noqa: E731
+    whole ellipsoid, and a bisection step that fails only lowers the level. ``qc_error``:
+    the rounding bound of Qc (:func:`qc_rounding`), taken off its smallest eigenvalue."""
+    ok = lambda s: _positive_definite(Qc - 2 * s * (1 + K_ROUND) * bound.K(s),  # noqa: E731
+                                      qc_error)
     if ok(s_hi):
         return s_hi
     lo, hi = s_hi * 1e-12, s_hi
@@ -281,7 +309,8 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
     na = nz - N                                   # angle coordinates (N, or N - 1)
     Pa, Pf_ = parts if parts is not None else lyapunov_parts(real_schur(A), na)
     P = Pa + ratio * Pf_
-    Qc = -(A.T @ P + P @ A)                       # the Q this P really satisfies
+    Qc = -(A.T @ P + P @ A)                       # the Q this P really satisfies (to qe)
+    qe = qc_rounding(A, P)
     try:
         L = np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
@@ -297,11 +326,13 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
         Kz = _OnPlane(bound, T)
     # beyond this s every angle difference may be pi: far past any useful level
     s_hi = np.pi / max(float(np.min(bound.rho[bound.rho > 0], initial=np.inf)), 1e-300)
-    s = proved_level(Qc, Kz, s_hi)
+    s = proved_level(Qc, Kz, s_hi, qc_error=qe)
     if s <= 0:
         return None
-    Ms = Li @ (Qc - 2 * s * Kz.K(s)) @ Li.T
-    mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0])       # > 0 by the Cholesky test
+    # mu: the decay bound on the shell, less the rounding of Qc in the P metric
+    # (||Li D Li'|| <= ||D|| ||Li||_F^2, ||Li||_2^2 = 1 / lambda_min(P))
+    Ms = Li @ (Qc - 2 * s * (1 + K_ROUND) * Kz.K(s)) @ Li.T
+    mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0]) - qe * float(np.sum(Li * Li))
     fP = float(np.sqrt(max(f0 @ Pf @ f0, 0.0)))
     eps = (2.0 * fP / mu * (1 + 1e-6)) ** 2 if mu > 0 else np.inf
     c = s * s

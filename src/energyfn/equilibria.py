@@ -404,7 +404,12 @@ def canonical_copy(model: Model, d: np.ndarray, sep: Equilibrium) -> np.ndarray:
     if not model.coi:
         return nearest_copy(d, sep.delta)
     k = _reference(model)
-    th = nearest_copy(d - d[k], sep.delta - sep.delta[k])
+    rest = np.arange(d.size) != k
+    # the reference's relative angle is 0 by definition: it is left out of nearest_copy's
+    # coherence test, which it would dilute ("the reference against the rest" is a coherent
+    # turn of the rest, whose copy must keep the group together, C8)
+    th = np.zeros(d.size)
+    th[rest] = nearest_copy((d - d[k])[rest], (sep.delta - sep.delta[k])[rest])
     J = split_params(sep.p, model.n, model.m)["J"]
     return th - float(J @ th[model.n:]) / float(J.sum())
 
@@ -438,7 +443,8 @@ def equilibrium_at(model: Model, sep: Equilibrium, d: np.ndarray, classify: bool
     z = d
     if model.coi:
         if w is None:
-            e = solve_equilibrium(model, d, sep.iref, sep.p, sep.net, analyse=False)
+            e = solve_equilibrium(model, d, sep.iref, sep.p, sep.net, analyse=False,
+                                  w0=float(sep.x[model.N]))
             w = e[model.N:] if e is not None else np.array([sep.x[model.N]])
         z = np.concatenate([d, np.ravel(w)])
     x = np.concatenate([d, frame_frequencies(model, sep.p, z)])
