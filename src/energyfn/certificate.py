@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .energy import angle_weights
 from .equilibria import Equilibrium, coi_basis, round_off
 from .errors import NumericalError
 from .limits import idle_level
@@ -381,11 +382,8 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
         return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
                                 "the remainder bound leaves no level proved", {"sigma": -smax})
     logvol, P, eps, c, mu, r = best
-    normal = None
-    if plane is not None:
-        normal = np.zeros(nx)
-        normal[model.sl_dM] = split_params(sep.p, model.n, model.m)["J"]
-        normal /= normal.sum()
+    normal = None if plane is None else \
+        np.concatenate([angle_weights(model, sep.p), np.zeros(model.N)])
     return LocalCertificate(xs, P, c, eps, "proved",
                             f"dW/dt < 0 proved on {eps:.2e} <= W <= {c:.4g}",
                             {"sigma": -smax, "mu": mu, "q_ratio": r,
