@@ -189,3 +189,73 @@ def test_fault_and_trip_post_fault_sep_satisfies_the_tripped_network(model1):
     tr = sim.run(sc, 0.05, 10.0, with_energy=False)
     assert tr.outcome == Outcome.returned_to_sep
     assert np.allclose(tr.x[-1, :n + m], sp.delta, atol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def inv39():
+    model = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
+    return model, Simulator(model)
+
+
+@pytest.fixture(scope="module")
+def mixed39():
+    model = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    return model, Simulator(model)
+
+
+@pytest.mark.parametrize("grid,fault", [("inv39", "fault21_trip16-21"),
+                                        ("mixed39", "fault1_trip1-39"),
+                                        ("mixed39", "fault9_trip8-9")])
+def test_pebs_trajectory_cut_after_the_basin_gives_the_whole_trajectorys_verdict(
+        request, grid, fault):
+    """The pebs verdict stops the fault-on integration one chunk after the trajectory has
+    left the reduced flow's basin (C14). Recomputed here the long way, on the whole 2 s
+    trajectory with a fresh basin test: the same exit point, V_cr and first exit, on a
+    trajectory that really was cut."""
+    from energyfn.verdict import controlling_uep, fault_on, first_exit
+
+    model, sim = request.getfixturevalue(grid)
+    sc = scenario(model, fault)
+    E = energy_function(model, sc.sep_post, kind="tef")
+    fa = analyse_fault(sim, sc, E, "pebs")
+    fo = fault_on(sim, sc, E, 2.0)
+    cu = controlling_uep(sim, sc, E, fo)
+    assert fa.source == "pebs" and cu.V_exit > 0
+    assert fa.fault_on.t[-1] < fo.t[-1] - 0.05          # cut
+    assert fa.cuep.t_exit_point == cu.t_exit_point
+    assert fa.V_cr == cu.V_exit
+    ex = first_exit(fo, cu.V_exit)
+    assert ex.t is not None and fa.exit.t == pytest.approx(ex.t, abs=1e-12)
+    assert fa.exit.reason == ex.reason
+
+
+def test_dV_at_equals_a_difference_of_V_along_the_fault_on_samples(inv39):
+    """dV/dt is computed only where the Hermite root needs it: at every tenth sample it
+    equals a central difference of the stored V (1 ms samples, O(h^2))."""
+    from energyfn.verdict import fault_on
+
+    model, sim = inv39
+    sc = scenario(model, "fault15_trip15-16")
+    E = energy_function(model, sc.sep_post, kind="tef")
+    fo = fault_on(sim, sc, E, 0.1)
+    for k in range(5, fo.t.size - 1, 10):
+        fd = (fo.V[k + 1] - fo.V[k - 1]) / (fo.t[k + 1] - fo.t[k - 1])
+        assert fo.dV_at(k) == pytest.approx(fd, rel=2e-3, abs=1e-3)
+
+
+def test_V_max_covers_clearing_after_the_stored_trajectory(inv39):
+    """t_c past the end of the (cut) pebs trajectory: max V over [0, t_c] still covers all
+    of it, equal to the maximum over an independent 1 ms trajectory to t_c."""
+    from energyfn.verdict import fault_on
+
+    model, sim = inv39
+    f = "fault5_trip5-6"
+    sc = scenario(model, f)
+    E = energy_function(model, sc.sep_post, kind="tef")
+    fa = analyse_fault(sim, sc, E, "pebs")
+    tc = fa.fault_on.t[-1] + 0.25
+    a = energyfn.assess(model, f, tc, analysis=fa, simulator=sim, confirm_mode="never")
+    ref = fault_on(sim, sc, E, tc, stop_slip=np.inf, stop_V=np.inf)
+    assert ref.t[-1] == pytest.approx(tc)
+    assert a.V_max == pytest.approx(float(np.max(ref.V)), rel=1e-5)
+    assert a.V_tc == pytest.approx(float(ref.V[-1]), rel=1e-5)

@@ -75,6 +75,22 @@ def _check_tc(t_clear) -> float:
     return t
 
 
+def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float):
+    """x_f(t_c), and max V over the part of [0, t_c] beyond the stored fault-on trajectory
+    (1 ms samples; -inf when t_c lies on it: the verdict stops the pebs trajectory once it
+    has left the basin, C14)."""
+    fo, sc = fa.fault_on, fa.scenario
+    if t_clear <= fo.t[-1]:
+        return fo.state_at(sim, sc, t_clear), -np.inf
+    x, t, mode, Vs = fo.x[-1], float(fo.t[-1]), None if fo.modes is None else fo.modes[-1], []
+    while t < t_clear - 1e-12:          # chunks of at most 0.1 s, 100 samples each
+        T = min(0.1, t_clear - t)
+        X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode)[1]
+        Vs.append(sim.model.many(fa.energy.fns.V, X, *fa.energy._bound)[0][:, 0, 0])
+        x, t, mode = X[-1], t + T, None
+    return x, float(np.max(np.concatenate(Vs)))
+
+
 def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
            simulate: bool = False, *, criterion: str = DEFAULT_CRITERION,
            confirm_mode: str = "auto", t_end: float = 30.0,
@@ -108,14 +124,11 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         analysis = analyse_fault(sim, sc, E, criterion, t_max=max(2.0, 1.5 * t_clear),
                                  critical=critical)
     sc, E, fa = analysis.scenario, analysis.energy, analysis
-    x_tc = fa.fault_on.state_at(sim, sc, t_clear) if t_clear <= fa.fault_on.t[-1] else \
-        sim.integrate(fa.fault_on.x[-1], t_clear - fa.fault_on.t[-1], sc.p_fault,
-                      sc.sep_pre.iref, sc.net_fault, 1,
-                      None if fa.fault_on.modes is None else fa.fault_on.modes[-1])[1][-1]
+    x_tc, V_gap = _state_at_clearing(sim, fa, t_clear)
     V_tc = E.V(x_tc)
     if not np.isfinite(V_tc):
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
-    V_max = max(fa.V_max(t_clear), V_tc)
+    V_max = max(fa.V_max(t_clear), V_tc, V_gap)
     mu = stability_index(V_tc, fa.V_cr) if fa.certified else None
     exited = fa.exit is not None and fa.exit.t is not None and fa.exit.t <= t_clear
     if exited:

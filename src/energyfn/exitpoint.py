@@ -109,12 +109,41 @@ def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) 
     return bool(np.max(np.abs(end[:, -1] - sep.delta)) < 0.1)
 
 
+class BasinTest:
+    """The reduced-flow basin test of one post-fault SEP, memoised on the angles: the
+    fault-on integration (``fault_on(until=basin.left)``, which stops a chunk after the
+    trajectory has left the basin) and the exit point's scan share its results."""
+
+    def __init__(self, model: Model, sep: Equilibrium):
+        self.model, self.sep = model, sep
+        self._memo: dict[bytes, bool] = {}
+
+    def returns(self, d0: np.ndarray) -> bool:
+        """The reduced flow from d0 ends at the SEP itself (:func:`_returns`)."""
+        d0 = np.ascontiguousarray(d0, dtype=float)
+        key = d0.tobytes()
+        if key not in self._memo:
+            self._memo[key] = _returns(self.model, self.sep, d0)
+        return self._memo[key]
+
+    def left(self, x: np.ndarray) -> bool:
+        """x's angles lie outside the basin. A test that fails to integrate answers "not
+        left" here (not memoised): the exit point's scan meets it again and reports it."""
+        try:
+            return not self.returns(x[:self.model.N])
+        except _BasinTestFailed:
+            return False
+
+
 def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
-                    tol: float = 1e-4, span: float = 0.5) -> ControllingUEP:
+                    tol: float = 1e-4, span: float = 0.5,
+                    basin: BasinTest | None = None) -> ControllingUEP:
     """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14);
-    a basin test that fails to integrate gives ``status=integration_failed``, no V_cr."""
+    a basin test that fails to integrate gives ``status=integration_failed``, no V_cr.
+    ``basin``: the memoised basin test of ``sc.sep_post`` (shared with :func:`fault_on`)."""
     try:
-        return _controlling_uep(sim, sc, E, fo, tol=tol, span=span)
+        return _controlling_uep(sim, sc, E, fo, tol=tol, span=span,
+                                basin=basin or BasinTest(sim.model, sc.sep_post))
     except _BasinTestFailed as exc:
         return ControllingUEP(None, None, None, f"the reduced-flow basin test failed to "
                               f"integrate ({exc}): no exit point",
@@ -122,7 +151,7 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
 
 
 def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
-                     tol: float, span: float) -> ControllingUEP:
+                     tol: float, span: float, basin: BasinTest) -> ControllingUEP:
     """The steps of :func:`controlling_uep`:
 
     1. exit point: the first time the fault-on angles leave the basin of the SEP of the
@@ -140,7 +169,7 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
     coarse = list(range(0, fo.t.size, 50)) + [fo.t.size - 1]
     prev = None
     for k in coarse:
-        if not _returns(model, sep, fo.x[k, :N]):
+        if not basin.returns(fo.x[k, :N]):
             break
         prev = k
     else:
@@ -152,7 +181,7 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
                               "the post-fault reduced angle flow",
                               status=Status.no_exit_point)
     for j in range(prev + 5, k, 5):
-        if not _returns(model, sep, fo.x[j, :N]):
+        if not basin.returns(fo.x[j, :N]):
             k = j
             break
         prev = j
@@ -162,7 +191,7 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
     while tb - ta > tol:
         tm = 0.5 * (ta + tb)
         dm = fo.state_at(sim, sc, tm)[:N]
-        if _returns(model, sep, dm):
+        if basin.returns(dm):
             ta, da = tm, dm
         else:
             tb, db = tm, dm
@@ -185,4 +214,4 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
 
 
 
-__all__ = ["ControllingUEP", "controlling_uep"]
+__all__ = ["BasinTest", "ControllingUEP", "controlling_uep"]

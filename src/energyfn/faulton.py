@@ -10,7 +10,8 @@ be far below V_cr after a slip (V has linear terms).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq
@@ -27,10 +28,21 @@ class FaultOn:
     t: np.ndarray
     x: np.ndarray                   # (len(t), nx)
     V: np.ndarray                   # post-fault V
-    dV: np.ndarray                  # exact dV/dt along the fault-on flow (grad V . f_fault)
     lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
     slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
     modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
+    # exact dV/dt along the fault-on flow (grad V . f_fault) at sample k, computed where it
+    # is used (the two samples around a crossing): at 393 devices grad V and f cost 48 of
+    # the 64 ms per sample of the energy data (C10)
+    _dvdt: Callable[[int], float] | None = field(default=None, repr=False, compare=False)
+
+    def dV_at(self, k: int) -> float:
+        """dV/dt = grad V . f_fault at sample ``k`` (exact, in the sample's limiter mode)."""
+        v = float(self._dvdt(k))
+        if not np.isfinite(v):
+            raise NumericalError(f"dV/dt along the fault-on trajectory is not finite at "
+                                 f"t = {self.t[k]:.4g} s")
+        return v
 
     def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
         """x_f(t), integrated exactly from the nearest earlier sample."""
@@ -45,11 +57,13 @@ class FaultOn:
 
 def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
              chunk: float = 0.1, points: int = 100, stop_slip: float = np.pi,
-             stop_V: float | None = None) -> FaultOn:
+             stop_V: float | None = None,
+             until: Callable[[np.ndarray], bool] | None = None) -> FaultOn:
     """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
 
     Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``
-    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict.
+    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict; or
+    once ``until(x)`` holds at the end of a chunk (the exit point's basin test, C14).
     """
     iref = sc.sep_pre.iref
     x = sc.sep_pre.x.copy()
@@ -67,32 +81,40 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         t0 += T
         turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
         reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
-        if turned and reached:
+        if (turned and reached) or (until is not None and until(x)):
             break
     t = np.concatenate(ts)
     X = np.vstack(xs)
     V, lam, _ = energy_along(E, X, with_rmax=False)
-    b = E._bound
-    model = sim.model
-    G = model.many(E.fns.grad_V, X, *b)[0][:, :, 0]
-    F, M = _fault_on_rhs(sim, sc, X)
-    dV = np.sum(G * F, axis=1)
     slip = np.max(np.abs(X[:, :N] - ds), axis=1)
-    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(dV))):
-        raise NumericalError("V or dV/dt along the fault-on trajectory is not finite")
-    return FaultOn(t, X, V, dV, lam, slip, M)
+    if not np.all(np.isfinite(V)):
+        raise NumericalError("V along the fault-on trajectory is not finite")
+    M = _fault_on_modes(sim, sc, X)
+    return FaultOn(t, X, V, lam, slip, M, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
-def _fault_on_rhs(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray:
-    """(f, modes) along the fault-on samples, f in the limiters' mode the integration used
-    at each (modes None without limiters)."""
-    model, iref = sim.model, sc.sep_pre.iref
+def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray | None:
+    """The limiters' mode the integration used at each fault-on sample (None without
+    limiters)."""
+    model = sim.model
     log, sim.mode_log = sim.mode_log, None
     if not model.switching:
-        return model.many(model.f, X, sc.p_fault, iref, sc.net_fault)[0][:, :, 0], None
-    first = mode_of(model, X[0], sc.p_fault, iref, sc.net_fault)
-    M = np.array([first] + list(log))
-    return rhs_along(model, X, sc.p_fault, iref, sc.net_fault, M), M
+        return None
+    first = mode_of(model, X[0], sc.p_fault, sc.sep_pre.iref, sc.net_fault)
+    return np.array([first] + list(log))
+
+
+def _dvdt(sim: Simulator, sc: Scenario, E: EnergyFunction, X: np.ndarray, M):
+    """k -> grad V(x_k) . f_fault(x_k), f in the limiters' mode of sample k."""
+    model, iref = sim.model, sc.sep_pre.iref
+
+    def at(k: int) -> float:
+        x = X[k:k + 1]
+        g = model.many(E.fns.grad_V, x, *E._bound)[0][0, :, 0]
+        f = rhs_along(model, x, sc.p_fault, iref, sc.net_fault,
+                      None if M is None else M[k:k + 1])[0]
+        return float(g @ f)
+    return at
 
 
 @dataclass(frozen=True)
@@ -142,7 +164,7 @@ def _first(mask: np.ndarray) -> int | None:
 def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
     h = fo.t[k] - fo.t[k - 1]
     v0, v1 = fo.V[k - 1], fo.V[k]
-    d0, d1 = fo.dV[k - 1] * h, fo.dV[k] * h
+    d0, d1 = fo.dV_at(k - 1) * h, fo.dV_at(k) * h
 
     def herm(s):
         return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0

@@ -21,7 +21,7 @@ from .critical import CriticalEnergy, critical_energy
 from .energy import EnergyFunction
 from .equilibria import wrap
 from .errors import ParameterError
-from .exitpoint import ControllingUEP, controlling_uep
+from .exitpoint import BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .simulate import Scenario, Simulator
 
@@ -92,8 +92,14 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
 
     ce = cu = None
     if criterion in ("cuep", "pebs"):
-        fo = fault_on(sim, sc, E, t_max)
-        cu = controlling_uep(sim, sc, E, fo)
+        basin = BasinTest(model, sc.sep_post)
+        # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
+        # the first exit comes no later than the exit point, and the trajectory is not needed
+        # beyond the chunk whose end left the basin (the scan's first failure is at or
+        # before it: the same exit point as on the whole trajectory); where that does not
+        # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated
+        fo = fault_on(sim, sc, E, t_max, until=basin.left if criterion == "pebs" else None)
+        cu = controlling_uep(sim, sc, E, fo, basin=basin)
         v = cu.V if criterion == "cuep" else cu.V_exit
         if v is not None and v > 0:
             V_cr, source = v, criterion
@@ -144,6 +150,10 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         if not any("uncertified" in m or "no certificate" in m for m in msgs):
             msgs.append("no positive V_cr: uncertified")
     ex = first_exit(fo, V_cr) if V_cr is not None else None
+    if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - 1e-9 and \
+            (source != "pebs" or ex.reason == "none") and basin.left(fo.x[-1]):
+        fo = fault_on(sim, sc, E, t_max)
+        ex = first_exit(fo, V_cr)
     if ex is not None and ex.reason == "none":
         msgs.append(ex.message)
     return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs),
