@@ -136,3 +136,45 @@ def test_unstable_equilibrium_gives_uncertified_not_an_error(model1, sep1):
     sc = scenario(model1, model1.case.faults["ug_sag"], sep1)
     conf = confirm(sim, sc, sc.sep_pre.x, cert)
     assert conf.certified is None and "no proved region" in conf.message
+
+
+def test_energy_plus_cross_term_is_no_lyapunov_function_of_a_lossy_machine_grid(tmp_path):
+    """Why the proved region is a quadratic of the linearisation (C11), not a sublevel set
+    of the transient energy function: on IEEE 39 with every generator but bus 31 a machine,
+    P(eps) = Hess W + eps [[0, m], [m, 0]] (W plus the classic cross term eps (theta -
+    theta_s)' m omega) has -(A'P + PA) indefinite for every eps tried: the transfer
+    conductances' asymmetric coupling (3 % of the stiffness) enters dW/dt multiplied by
+    omega_b and beats the damping. With the stiffness symmetrised (a lossless network) the
+    same family decays at nearly 2 sigma, the best any quadratic can do (for an eigenvector
+    v, v*Qv = 2 sigma_v v*Pv)."""
+    from energyfn.energy import masses
+    from energyfn.equilibria import find_sep
+
+    p = tmp_path / "m39.toml"
+    p.write_text(case_toml(str(MODELS / "case39.m"), gfm=[], gfl=[]))
+    model = energyfn.build_model(energyfn.load_case(p))
+    sep = find_sep(model)
+    A = np.asarray(model.jac_x(sep.x, sep.p, sep.iref, sep.net))
+    N, wb = model.N, model.omega_b
+    m = masses(sep.p, model.n, model.m)
+    Km = np.diag(m) @ A[N:, :N]                 # m * d(f_omega)/d(delta)
+    sigma = -np.max(np.linalg.eigvals(A).real)
+
+    def best_rate(A):
+        S = -0.5 * (Km + Km.T)
+        best = -np.inf
+        for eps in np.logspace(-5, 0, 120):
+            P = np.block([[S, eps * np.diag(m)], [eps * np.diag(m), wb * np.diag(m)]])
+            if np.min(np.linalg.eigvalsh(P)) <= 0:
+                continue
+            Li = np.linalg.inv(np.linalg.cholesky(P))
+            best = max(best, np.min(np.linalg.eigvalsh(Li @ -(A.T @ P + P @ A) @ Li.T)))
+        return best
+
+    assert np.linalg.norm(Km - Km.T) < 0.1 * np.linalg.norm(Km)      # a mildly lossy grid
+    assert best_rate(A) < -0.1                  # indefinite for every eps: no proof from it
+    A0 = A.copy()
+    A0[N:, :N] = np.diag(1 / m) @ (0.5 * (Km + Km.T))
+    sigma0 = -np.max(np.linalg.eigvals(A0).real)
+    assert 0.9 * 2 * sigma0 < best_rate(A0) <= 2 * sigma0 + 1e-9
+    assert sigma > 0
