@@ -8,6 +8,10 @@ Each row: one fault (the first bus fault of the grid's list) cleared at 0.1 s, a
 (``energyfn.simulate``, t_end means t_end), timed warm (the integrator built by a first run,
 then the median of 3) and cold (first run, integrator build included); the final states of
 every solver are compared with the default's.
+
+``--basin``: the same comparison for CVODES's linear solver in the exit point's basin test
+(the reduced angle flow of C14, dense Jacobian), from three fault-on states of the grid's
+first line trip, warm (each integrator built and called once first).
 """
 
 from __future__ import annotations
@@ -36,9 +40,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee39_mixed,ieee118_mixed,synthetic50,synthetic200")
     ap.add_argument("--big", action="store_true")
+    ap.add_argument("--basin", action="store_true", help="the basin test's CVODES instead")
     ap.add_argument("--t-end", type=float, default=10.0)
     a = ap.parse_args(argv)
     grids = a.grids.split(",") + (["activsg2000_mixed"] if a.big else [])
+    if a.basin:
+        return basin(grids)
     print("| grid | states | solver | cold (s) | warm median of 3 (s) | max state difference "
           "to qr |")
     print("|---|---|---|---|---|---|")
@@ -63,6 +70,47 @@ def main(argv=None):
                 ref = x if ref is None else ref
                 print(f"| {g} | {model.nx} | {ls} | {cold:.2f} | {statistics.median(warm):.2f} | "
                       f"{np.max(np.abs(x - ref)):.1e} |", flush=True)
+
+
+def basin(grids):
+    import casadi as ca
+
+    import energyfn
+    from energyfn.energy import energy_function
+    from energyfn.exitpoint import _angle_flow
+    from energyfn.faulton import fault_on
+    from energyfn.screen import contingency_list
+    from energyfn.simulate import Simulator, scenario
+    from threadpoolctl import threadpool_limits
+
+    print("| grid | angles | solver | s per basin test | steps | max end-point difference to "
+          "qr |")
+    print("|---|---|---|---|---|---|")
+    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
+        for g in grids:
+            case = load_grid(g, Path(d))
+            model = energyfn.build_model(case)
+            sim = Simulator(model)
+            cont = contingency_list(case, "line-trips")[0][0]
+            sc = scenario(model, cont.fault)
+            fo = fault_on(sim, sc, energy_function(model, sc.sep_post), 0.15)
+            starts = [fo.x[k, :model.N] for k in (50, 100, 150) if k < fo.t.size]
+            sep = sc.sep_post
+            pv = np.concatenate([[1.0], sep.p, sep.iref, sep.net])
+            oracle = _angle_flow(model)[2].oracle()
+            ref = None
+            for ls in SOLVERS:
+                G = ca.integrator("basin", "cvodes", oracle, 0.0, [1.0],
+                                  {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
+                                   "linear_solver": ls})
+                G(x0=starts[0], p=pv)
+                t0 = time.perf_counter()
+                ends = [np.asarray(G(x0=x, p=pv)["xf"])[:, -1] for x in starts]
+                dt = (time.perf_counter() - t0) / len(starts)
+                ref = ends if ref is None else ref
+                diff = max(np.max(np.abs(e - r)) for e, r in zip(ends, ref))
+                print(f"| {g} | {model.N} | {ls} | {dt:.3f} | {G.stats()['nsteps']} | "
+                      f"{diff:.1e} |", flush=True)
 
 
 if __name__ == "__main__":

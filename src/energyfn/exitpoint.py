@@ -62,14 +62,19 @@ def _angle_flow(model: Model):
             r = model.eq_residual.call([d, p, iref, net], True, False)[0]     # inlined
         ode = P[0] * model.omega_b * scale * r
         grid = np.linspace(0, 1, FLOW_POINTS + 1)[1:].tolist()
+        small = model.N <= EXPAND_MAX_N
+        # the flow's Jacobian is dense (the Kron-reduced couplings): above the SX sizes
+        # LAPACK's LU, not CasADi's default sparse QR (ACTIVSg2000, 393 angles: a basin
+        # test 1.22 -> 0.32 s, the same end point to 2e-14; benchmarks/bench_linsolve.py)
+        ls = {} if small else {"linear_solver": "lapacklu"}
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
                           {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
-                           "expand": model.N <= EXPAND_MAX_N})
+                           "expand": small, **ls})
         rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
         # the basin test needs only the end point (one output, looser tolerances)
         F1 = ca.integrator("angle_flow_end", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0,
                            [1.0], {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
-                                  "expand": model.N <= EXPAND_MAX_N})
+                                  "expand": small, **ls})
         model.memo[key] = (F, rn, F1)
     return model.memo[key]
 
