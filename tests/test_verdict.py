@@ -259,3 +259,18 @@ def test_V_max_covers_clearing_after_the_stored_trajectory(inv39):
     assert ref.t[-1] == pytest.approx(tc)
     assert a.V_max == pytest.approx(float(np.max(ref.V)), rel=1e-5)
     assert a.V_tc == pytest.approx(float(ref.V[-1]), rel=1e-5)
+
+
+def test_pebs_without_the_cuep_search_gives_the_same_verdict(inv39):
+    """The screen skips the controlling UEP that pebs does not use: V_cr, the exit and the
+    exit point are those of the full analysis, and no UEP is reported."""
+    model, sim = inv39
+    for fault in ("fault5_trip5-6", "fault15_trip15-16", "bus8"):
+        sc = scenario(model, fault)
+        E = energy_function(model, sc.sep_post, kind="tef")
+        full = analyse_fault(sim, sc, E, "pebs")
+        fast = analyse_fault(sim, sc, E, "pebs", search_cuep=False)
+        assert full.cuep.eq is not None and fast.cuep.eq is None and fast.cuep.V is None
+        assert (fast.V_cr, fast.source, fast.cct_energy, fast.exit.reason) == \
+            (full.V_cr, full.source, full.cct_energy, full.exit.reason)
+        assert fast.cuep.t_exit_point == full.cuep.t_exit_point

@@ -142,13 +142,15 @@ class BasinTest:
 
 def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
                     tol: float = 1e-4, span: float = 0.5,
-                    basin: BasinTest | None = None) -> ControllingUEP:
+                    basin: BasinTest | None = None, search: bool = True) -> ControllingUEP:
     """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14);
     a basin test that fails to integrate gives ``status=integration_failed``, no V_cr.
-    ``basin``: the memoised basin test of ``sc.sep_post`` (shared with :func:`fault_on`)."""
+    ``basin``: the memoised basin test of ``sc.sep_post`` (shared with :func:`fault_on`).
+    ``search=False``: the exit point only (all that ``pebs`` needs), no UEP (eq, V None)."""
     try:
         return _controlling_uep(sim, sc, E, fo, tol=tol, span=span,
-                                basin=basin or BasinTest(sim.model, sc.sep_post))
+                                basin=basin or BasinTest(sim.model, sc.sep_post),
+                                search=search)
     except _BasinTestFailed as exc:
         return ControllingUEP(None, None, None, f"the reduced-flow basin test failed to "
                               f"integrate ({exc}): no exit point",
@@ -156,7 +158,8 @@ def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn
 
 
 def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
-                     tol: float, span: float, basin: BasinTest) -> ControllingUEP:
+                     tol: float, span: float, basin: BasinTest,
+                     search: bool) -> ControllingUEP:
     """The steps of :func:`controlling_uep`:
 
     1. exit point: the first time the fault-on angles leave the basin of the SEP of the
@@ -200,6 +203,8 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
             ta, da = tm, dm
         else:
             tb, db = tm, dm
+    if not search:
+        return ControllingUEP(None, None, float(ta), V_exit=E.V_delta(da))
     starts = []
     for d0 in (db, da):
         D, rn = _flow(model, sep, d0, span)

@@ -261,7 +261,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
             sim = Simulator(model)
             sc = scenario(model, cont.fault)
             E = energy_function(model, sc.sep_post, kind=energy)
-            fa = analyse_fault(sim, sc, E, criterion,
+            fa = analyse_fault(sim, sc, E, criterion, search_cuep=False,
                                t_max=max(2.0, 1.5 * (t_clear or 0.0)))
             row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
                        cct_energy=fa.cct_energy, exit_reason=fa.exit.reason if fa.exit else None,

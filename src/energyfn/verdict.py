@@ -67,11 +67,15 @@ class FaultAnalysis:
 
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                   criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
-                  critical: CriticalEnergy | None = None) -> FaultAnalysis:
+                  critical: CriticalEnergy | None = None,
+                  search_cuep: bool = True) -> FaultAnalysis:
     """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
     energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
     a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
-    the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate."""
+    the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate.
+    ``search_cuep=False`` skips the controlling UEP where the criterion does not use it
+    (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
+    reduced-flow runs and Newton solves)."""
     if criterion not in CRITERIA:
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
     model = sim.model
@@ -99,7 +103,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         # before it: the same exit point as on the whole trajectory); where that does not
         # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated
         fo = fault_on(sim, sc, E, t_max, until=basin.left if criterion == "pebs" else None)
-        cu = controlling_uep(sim, sc, E, fo, basin=basin)
+        cu = controlling_uep(sim, sc, E, fo, basin=basin,
+                             search=search_cuep or criterion == "cuep")
         v = cu.V if criterion == "cuep" else cu.V_exit
         if v is not None and v > 0:
             V_cr, source = v, criterion
