@@ -306,3 +306,49 @@ def test_network_dae_stops_on_a_slip_during_the_fault(model118):
         tr = Simulator(model118, form).run(sc, 20.0, 30.0, with_energy=False)
         assert tr.outcome == Outcome.pole_slip and "during the fault" in tr.message
         assert tr.t[-1] < 5.0
+
+
+@pytest.mark.parametrize("fault", [energyfn.BusFault(77, 0j, trip=(77, 78)),
+                                   energyfn.BusFault(49, 0.01 + 0.05j)], ids=str)
+def test_segment_of_the_network_dae_equals_the_reduced_ode(model118, fault):
+    """Simulator.segment from a model state (the confirmation's runs): the DAE's segment,
+    its network voltages made consistent with x0 and omega_L kept, equals the reduced ODE's
+    on the fault-on and the post-fault network, started away from the SEP."""
+    o = SimOptions(rtol=1e-9, atol=1e-11)
+    sc = scenario(model118, fault)
+    red, net = Simulator(model118, "reduced", options=o), Simulator(model118, "network",
+                                                                     options=o)
+    x_f = red.segment(sc, "fault", sc.sep_pre.x, 0.1, 1)[1][-1]
+    assert np.max(np.abs(x_f - net.segment(sc, "fault", sc.sep_pre.x, 0.1, 1)[1][-1])) < 1e-7
+    ta, a = red.segment(sc, "post", x_f, 1.5, 30)
+    tb, b = net.segment(sc, "post", x_f, 1.5, 30)
+    assert np.array_equal(ta, tb) and a.shape == b.shape == (30, model118.nx)
+    assert np.max(np.abs(a - x_f)) > 1e-2                # it moved
+    assert np.max(np.abs(a - b)) < 1e-6
+
+
+def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
+    """Where a plain simulation takes the DAE, so do the confirming runs (loose and tight),
+    with the same verdicts as the reduced ODE's on the bundled case."""
+    import sys
+
+    from energyfn.certificate import confirm, local_certificate, post_fault_simulator
+
+    sim = Simulator(model1)
+    assert post_fault_simulator(sim) is sim              # 14 buses: the reduced ODE
+    sc = scenario(model1, "bus4_fault")
+    cert = local_certificate(model1, sc.sep_post)
+    runs = {}
+    for tc in (0.05, 0.12, 0.3):
+        x = sim.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
+        runs[tc] = confirm(sim, sc, x, cert, t_clear=tc)
+    monkeypatch.setattr(sys.modules["energyfn.simulate"], "default_formulation",
+                        lambda m: "network")
+    assert post_fault_simulator(sim).formulation == "network"
+    for tc, ref in runs.items():
+        x = sim.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
+        c = confirm(sim, sc, x, cert, t_clear=tc)
+        assert c.certified == ref.certified, (tc, c.message, ref.message)
+        if ref.certified:
+            assert abs(c.t - ref.t) < 0.3
+    assert {r.certified for r in runs.values()} >= {True}

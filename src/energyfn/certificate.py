@@ -449,6 +449,7 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
     if the tight point is inside by more than d."""
     horizon = default_horizon(sc) if horizon is None else horizon
+    sim = post_fault_simulator(sim)
     cert = idle_certificate(sim.model, sc.sep_post, cert)
     if not cert.proved:
         if sc.sep_post.marginal:
@@ -485,7 +486,7 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
         x = xx[-1]
         T = min(chunk, horizon - t0)
         try:
-            tt, xx = sim.integrate(x, T, sc.p_post, iref, sc.net_post, points)
+            tt, xx = sim.segment(sc, "post", x, T, points)
         except NumericalError as exc:
             return Confirmation(None, t0, f"post-fault integration failed: {exc}")
         tt = tt - T
@@ -501,7 +502,7 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> C
     x, t0 = np.asarray(x0, float), 0.0
     for T in chunks(horizon, sim.opt):
         try:
-            _, xx = sim.integrate(x, T, sc.p_post, sc.sep_pre.iref, sc.net_post, 25)
+            _, xx = sim.segment(sc, "post", x, T, 25)
         except NumericalError as exc:
             return Confirmation(None, t0, f"post-fault integration failed: {exc}")
         t0 += T
@@ -512,17 +513,28 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> C
                         f"slipped within {horizon:g} s", no_slip=True)
 
 
+def post_fault_simulator(sim: Simulator) -> Simulator:
+    """The simulator of the confirming runs: the full-network DAE where a plain simulation
+    uses it (large grids: ACTIVSg2000's post-fault runs 2.9x faster than the reduced ODE;
+    docs/method.md, Simulation), else ``sim`` itself."""
+    from .simulate import default_formulation
+    m = sim.model
+    if sim.formulation != "reduced" or m.switching or sim.pll != "paper" or \
+            default_formulation(m) != "network":
+        return sim
+    return Simulator(m, "network", options=replace(sim.opt, linear_solver=None))
+
+
 def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | None):
-    """A Simulator RECHECK_FACTOR times tighter and the start of its post-fault run."""
-    from dataclasses import replace
+    """A Simulator RECHECK_FACTOR times tighter (same formulation) and the start of its
+    post-fault run."""
     o = sim.opt
-    ts = Simulator(sim.model, options=replace(o, rtol=o.rtol / RECHECK_FACTOR,
-                                              atol=o.atol / RECHECK_FACTOR))
+    ts = Simulator(sim.model, sim.formulation, options=replace(
+        o, rtol=o.rtol / RECHECK_FACTOR, atol=o.atol / RECHECK_FACTOR))
     x = np.asarray(x0, float)
     if t_clear is not None and t_clear > 0:
-        x = ts.integrate(sc.sep_pre.x, t_clear, sc.p_fault, sc.sep_pre.iref, sc.net_fault,
-                         1)[1][-1]
-    return {"sim": ts, "x": x, "t": 0.0, "seg": (sc.p_post, sc.sep_pre.iref, sc.net_post)}
+        x = ts.segment(sc, "fault", sc.sep_pre.x, t_clear, 1)[1][-1]
+    return {"sim": ts, "sc": sc, "x": x, "t": 0.0}
 
 
 def _recheck(tight: dict, cert: LocalCertificate, t: float, x_loose: np.ndarray):
@@ -530,7 +542,7 @@ def _recheck(tight: dict, cert: LocalCertificate, t: float, x_loose: np.ndarray)
     sim = tight["sim"]
     if t > tight["t"]:
         try:
-            tight["x"] = sim.integrate(tight["x"], t - tight["t"], *tight["seg"], 1)[1][-1]
+            tight["x"] = sim.segment(tight["sc"], "post", tight["x"], t - tight["t"], 1)[1][-1]
         except NumericalError:
             return False, np.inf
         tight["t"] = t

@@ -369,6 +369,19 @@ class Simulator:
         return x, False
 
     # whole run ---------------------------------------------------------------------
+    def segment(self, sc: Scenario, phase: str, x0, T: float, K: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """One segment of length T of the fault-on (``phase="fault"``) or post-fault
+        (``"post"``) system of ``sc`` from the model state x0, K outputs: :meth:`integrate`
+        in the reduced formulation; in the network one the full-network DAE, its network
+        voltages made consistent with x0 first (the paper's PLL: omega_L continuous)."""
+        if phase not in ("fault", "post"):
+            raise ParameterError(f"phase must be 'fault' or 'post', got {phase!r}")
+        if self.formulation == "network":
+            return self._dae.segment(self, sc, phase, x0, T, K)
+        p, net = (sc.p_fault, sc.net_fault) if phase == "fault" else (sc.p_post, sc.net_post)
+        return self.integrate(x0, T, p, sc.sep_pre.iref, net, K)
+
     def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
             energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
         if not (t_clear >= 0 and np.isfinite(t_clear)):
@@ -734,6 +747,31 @@ class _NetworkDAE:
                                  f"{np.abs(r).max():.2g})")
         return z
 
+    def segment(self, sim: Simulator, sc: Scenario, phase: str, x0, T: float, K: int):
+        """Simulator.segment in the network formulation (the paper's PLL only: the model
+        state x carries omega_L, the DAE xi = omega_L - K_P u_q)."""
+        if sim.pll != "paper":
+            raise ParameterError("Simulator.segment starts from the model state x: the paper's "
+                                 "PLL (10) only")
+        m = self.model
+        n, N = m.n, m.N
+        fault = sc.fault if phase == "fault" else post_fault_fault(sc.fault)
+        p = sc.p_fault if phase == "fault" else sc.p_post
+        fns = self._integrator(sim, K)
+        P = np.concatenate([[T], p, sc.sep_pre.iref, self.network_params(fault)])
+        s = np.array(x0, dtype=float)
+        z = self._consistent_z(fns, s, P, np.zeros(2 * self.free.size))  # z needs delta only
+        KP = p[2 * n:3 * n]
+        s[N:N + n] -= KP * self._u_q(s, z)
+        S, Z = _dae_call(fns[0], s, z, P)
+        X = np.concatenate([S[:N], S[N:N + n] + KP[:, None] * self._u_q(S, Z), S[N + n:]]).T
+        return np.linspace(0, T, K + 1)[1:], X
+
+    def _u_q(self, sr, zr):
+        """u_q of every GFL from DAE states (columns of sr, zr: many samples at once)."""
+        n, q = self.model.n, self.gfl_pos
+        return np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
+
     def run(self, sim: Simulator, sc: Scenario, t_clear, t_end, energy, with_energy):
         m, o = self.model, sim.opt
         n, N = m.n, m.N
@@ -753,10 +791,7 @@ class _NetworkDAE:
         s = np.concatenate([x[:N], x[N:N + n], x[N + n:]])
         z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
 
-        def u_q(sr, zr):
-            """u_q of every GFL from DAE states (columns of sr, zr: many samples at once)."""
-            q = self.gfl_pos
-            return np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
+        u_q = self._u_q
 
         def to_x(sr, zr):
             """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states."""
