@@ -332,10 +332,11 @@ def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
     with the same verdicts as the reduced ODE's on the bundled case."""
     import sys
 
-    from energyfn.certificate import confirm, local_certificate, post_fault_simulator
+    from energyfn.certificate import confirm, local_certificate
+    from energyfn.simulate import segment_simulator
 
     sim = Simulator(model1)
-    assert post_fault_simulator(sim) is sim              # 14 buses: the reduced ODE
+    assert segment_simulator(sim) is sim              # 14 buses: the reduced ODE
     sc = scenario(model1, "bus4_fault")
     cert = local_certificate(model1, sc.sep_post)
     runs = {}
@@ -344,7 +345,7 @@ def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
         runs[tc] = confirm(sim, sc, x, cert, t_clear=tc)
     monkeypatch.setattr(sys.modules["energyfn.simulate"], "default_formulation",
                         lambda m: "network")
-    assert post_fault_simulator(sim).formulation == "network"
+    assert segment_simulator(sim).formulation == "network"
     for tc, ref in runs.items():
         x = sim.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
         c = confirm(sim, sc, x, cert, t_clear=tc)

@@ -15,7 +15,8 @@ from .energy import check_kind, energy_function, stability_index
 from .errors import NumericalError, ParameterError
 from .faults import Fault
 from .model import Model, build_model
-from .simulate import Simulator, Trajectory, default_formulation, scenario
+from .simulate import (Simulator, Trajectory, default_formulation, scenario,
+                       segment_simulator)
 from .verdict import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
 
@@ -85,7 +86,8 @@ def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float):
     x, t, mode, Vs = fo.x[-1], float(fo.t[-1]), None if fo.modes is None else fo.modes[-1], []
     while t < t_clear - 1e-12:          # chunks of at most 0.1 s, 100 samples each
         T = min(0.1, t_clear - t)
-        X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode)[1]
+        X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode)[1] \
+            if mode is not None else segment_simulator(sim).segment(sc, "fault", x, T, 100)[1]
         Vs.append(sim.model.many(fa.energy.fns.V, X, *fa.energy._bound)[0][:, 0, 0])
         x, t, mode = X[-1], t + T, None
     return x, float(np.max(np.concatenate(Vs)))

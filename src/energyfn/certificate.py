@@ -33,7 +33,7 @@ from .errors import NumericalError
 from .limits import idle_level
 from .model import Model, lru_memo, split_params
 from .network import unpack_network_vector
-from .simulate import Scenario, Simulator
+from .simulate import Scenario, Simulator, segment_simulator
 
 # angle : frequency weights of Q tried; the one with the largest proved volume is kept
 Q_RATIOS = (1.0, 1e1, 1e2, 1e3, 1e4)
@@ -449,7 +449,7 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
     if the tight point is inside by more than d."""
     horizon = default_horizon(sc) if horizon is None else horizon
-    sim = post_fault_simulator(sim)
+    sim = segment_simulator(sim)
     cert = idle_certificate(sim.model, sc.sep_post, cert)
     if not cert.proved:
         if sc.sep_post.marginal:
@@ -511,18 +511,6 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> C
         x = xx[-1]
     return Confirmation(None, horizon, f"undamped post-fault SEP (no certificate): no angle "
                         f"slipped within {horizon:g} s", no_slip=True)
-
-
-def post_fault_simulator(sim: Simulator) -> Simulator:
-    """The simulator of the confirming runs: the full-network DAE where a plain simulation
-    uses it (large grids: ACTIVSg2000's post-fault runs 2.9x faster than the reduced ODE;
-    docs/method.md, Simulation), else ``sim`` itself."""
-    from .simulate import default_formulation
-    m = sim.model
-    if sim.formulation != "reduced" or m.switching or sim.pll != "paper" or \
-            default_formulation(m) != "network":
-        return sim
-    return Simulator(m, "network", options=replace(sim.opt, linear_solver=None))
 
 
 def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | None):

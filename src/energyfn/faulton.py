@@ -19,7 +19,7 @@ from scipy.optimize import brentq
 from .energy import EnergyFunction
 from .errors import NumericalError
 from .limits import mode_of, rhs_along
-from .simulate import Scenario, Simulator, energy_along
+from .simulate import Scenario, Simulator, energy_along, segment_simulator
 
 @dataclass(frozen=True)
 class FaultOn:
@@ -50,9 +50,10 @@ class FaultOn:
         dt = t - self.t[k]
         if dt <= 1e-15:
             return self.x[k].copy()
-        mode = None if self.modes is None else self.modes[k]
+        if self.modes is None:
+            return segment_simulator(sim).segment(sc, "fault", self.x[k], dt, 1)[1][-1]
         return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1,
-                             mode)[1][-1]
+                             self.modes[k])[1][-1]
 
 
 def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
@@ -65,16 +66,16 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict; or
     once ``until(x)`` holds at the end of a chunk (the exit point's basin test, C14).
     """
-    iref = sc.sep_pre.iref
     x = sc.sep_pre.x.copy()
     ts, xs = [np.array([0.0])], [x[None, :]]
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
     sim.mode_log = [] if sim.model.switching else None      # the limiters' modes (C20)
+    seg = segment_simulator(sim)        # the DAE at scale (sim itself with limiters)
     while t0 < t_max - 1e-12:
         T = min(chunk, t_max - t0)
-        tt, xx = sim.integrate(x, T, sc.p_fault, iref, sc.net_fault, points)
+        tt, xx = seg.segment(sc, "fault", x, T, points)
         ts.append(t0 + tt)
         xs.append(xx)
         x = xx[-1]

@@ -378,7 +378,7 @@ class Simulator:
         if phase not in ("fault", "post"):
             raise ParameterError(f"phase must be 'fault' or 'post', got {phase!r}")
         if self.formulation == "network":
-            return self._dae.segment(self, sc, phase, x0, T, K)
+            return _dae_segment(self._dae, self, sc, phase, x0, T, K)
         p, net = (sc.p_fault, sc.net_fault) if phase == "fault" else (sc.p_post, sc.net_post)
         return self.integrate(x0, T, p, sc.sep_pre.iref, net, K)
 
@@ -425,6 +425,18 @@ class Simulator:
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "reduced", settled_early=settled, t_end=t_end)
+
+
+def segment_simulator(sim: Simulator) -> Simulator:
+    """The simulator of the verdict's segments (the fault-on trajectory, the confirming
+    runs): the full-network DAE where a plain simulation uses it (large grids: ACTIVSg2000's
+    runs 2.9x faster than the reduced ODE), else ``sim`` itself (and always with current
+    limiters, which the reduced ODE models)."""
+    m = sim.model
+    if sim.formulation != "reduced" or m.switching or sim.pll != "paper" or \
+            default_formulation(m) != "network":
+        return sim
+    return Simulator(m, "network", options=replace(sim.opt, linear_solver=None))
 
 
 def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
@@ -747,31 +759,6 @@ class _NetworkDAE:
                                  f"{np.abs(r).max():.2g})")
         return z
 
-    def segment(self, sim: Simulator, sc: Scenario, phase: str, x0, T: float, K: int):
-        """Simulator.segment in the network formulation (the paper's PLL only: the model
-        state x carries omega_L, the DAE xi = omega_L - K_P u_q)."""
-        if sim.pll != "paper":
-            raise ParameterError("Simulator.segment starts from the model state x: the paper's "
-                                 "PLL (10) only")
-        m = self.model
-        n, N = m.n, m.N
-        fault = sc.fault if phase == "fault" else post_fault_fault(sc.fault)
-        p = sc.p_fault if phase == "fault" else sc.p_post
-        fns = self._integrator(sim, K)
-        P = np.concatenate([[T], p, sc.sep_pre.iref, self.network_params(fault)])
-        s = np.array(x0, dtype=float)
-        z = self._consistent_z(fns, s, P, np.zeros(2 * self.free.size))  # z needs delta only
-        KP = p[2 * n:3 * n]
-        s[N:N + n] -= KP * self._u_q(s, z)
-        S, Z = _dae_call(fns[0], s, z, P)
-        X = np.concatenate([S[:N], S[N:N + n] + KP[:, None] * self._u_q(S, Z), S[N + n:]]).T
-        return np.linspace(0, T, K + 1)[1:], X
-
-    def _u_q(self, sr, zr):
-        """u_q of every GFL from DAE states (columns of sr, zr: many samples at once)."""
-        n, q = self.model.n, self.gfl_pos
-        return np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
-
     def run(self, sim: Simulator, sc: Scenario, t_clear, t_end, energy, with_energy):
         m, o = self.model, sim.opt
         n, N = m.n, m.N
@@ -791,7 +778,8 @@ class _NetworkDAE:
         s = np.concatenate([x[:N], x[N:N + n], x[N + n:]])
         z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
 
-        u_q = self._u_q
+        def u_q(sr, zr):
+            return _u_q(self, sr, zr)
 
         def to_x(sr, zr):
             """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states."""
@@ -861,6 +849,34 @@ class _NetworkDAE:
                        with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
                                                       and status == "success" else None},
                        settled_early=settled, t_end=t_end)
+
+
+def _dae_segment(dae: _NetworkDAE, sim: Simulator, sc: Scenario, phase: str, x0,
+                 T: float, K: int):
+    """Simulator.segment in the network formulation (the paper's PLL only: the model
+    state x carries omega_L, the DAE xi = omega_L - K_P u_q)."""
+    if sim.pll != "paper":
+        raise ParameterError("Simulator.segment starts from the model state x: the paper's "
+                             "PLL (10) only")
+    m = dae.model
+    n, N = m.n, m.N
+    fault = sc.fault if phase == "fault" else post_fault_fault(sc.fault)
+    p = sc.p_fault if phase == "fault" else sc.p_post
+    fns = dae._integrator(sim, K)
+    P = np.concatenate([[T], p, sc.sep_pre.iref, dae.network_params(fault)])
+    s = np.array(x0, dtype=float)
+    z = dae._consistent_z(fns, s, P, np.zeros(2 * dae.free.size))  # z needs delta only
+    KP = p[2 * n:3 * n]
+    s[N:N + n] -= KP * _u_q(dae, s, z)
+    S, Z = _dae_call(fns[0], s, z, P)
+    X = np.concatenate([S[:N], S[N:N + n] + KP[:, None] * _u_q(dae, S, Z), S[N + n:]]).T
+    return np.linspace(0, T, K + 1)[1:], X
+
+
+def _u_q(dae: _NetworkDAE, sr, zr):
+    """u_q of every GFL from DAE states (columns of sr, zr: many samples at once)."""
+    n, q = dae.model.n, dae.gfl_pos
+    return np.cos(sr[:n]) * zr[2 * q + 1] - np.sin(sr[:n]) * zr[2 * q]
 
 
 def _dae_call(F, s, z, P) -> tuple[np.ndarray, np.ndarray]:
