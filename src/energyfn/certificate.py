@@ -456,7 +456,6 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
             return _undamped(sim, sc, x0, horizon)
         return Confirmation(None, 0.0, f"no proved region: {cert.message}")
     N = sim.model.N
-    iref = sc.sep_pre.iref
     x = np.asarray(x0, float)
     tight = None
     rechecks, need = 0, 1.0 - ENTRY_MARGIN
