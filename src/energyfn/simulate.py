@@ -427,16 +427,25 @@ class Simulator:
                        with_energy, "reduced", settled_early=settled, t_end=t_end)
 
 
+DAE_SEGMENT_TOL = (1e-7, 1e-9)  # the verdict's DAE segments at most this loose (rtol, atol):
+#                               ACTIVSg2000, a confirmation entering at 88 s: the tight
+#                               re-run's error estimate in sqrt(W/c) 0.088 at the size default
+#                               1e-6 / 1e-8 (the reduced ODE's 0.034), 0.006 at 1e-7 / 1e-9
+
+
 def segment_simulator(sim: Simulator) -> Simulator:
     """The simulator of the verdict's segments (the fault-on trajectory, the confirming
     runs): the full-network DAE where a plain simulation uses it (large grids: ACTIVSg2000's
-    runs 2.9x faster than the reduced ODE), else ``sim`` itself (and always with current
-    limiters, which the reduced ODE models)."""
+    runs 2.9x faster than the reduced ODE), at DAE_SEGMENT_TOL or tighter; else ``sim``
+    itself (and always with current limiters, which the reduced ODE models)."""
     m = sim.model
     if sim.formulation != "reduced" or m.switching or sim.pll != "paper" or \
             default_formulation(m) != "network":
         return sim
-    return Simulator(m, "network", options=replace(sim.opt, linear_solver=None))
+    o = sim.opt
+    return Simulator(m, "network", options=replace(
+        o, linear_solver=None, rtol=min(o.rtol, DAE_SEGMENT_TOL[0]),
+        atol=min(o.atol, DAE_SEGMENT_TOL[1])))
 
 
 def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: SimOptions,
