@@ -32,10 +32,8 @@ SOLVERS = ("qr", "csparse", "lapacklu")
 
 
 def main(argv=None):
-    import energyfn
     from energyfn.screen import contingency_list
     from energyfn.simulate import SimOptions, Simulator, scenario
-    from threadpoolctl import threadpool_limits
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee39_mixed,ieee118_mixed,synthetic50,synthetic200")
@@ -46,71 +44,77 @@ def main(argv=None):
     grids = a.grids.split(",") + (["activsg2000_mixed"] if a.big else [])
     if a.basin:
         return basin(grids)
-    print("| grid | states | solver | cold (s) | warm median of 3 (s) | max state difference "
-          "to qr |")
-    print("|---|---|---|---|---|---|")
+    _header("grid", "states", "solver", "cold (s)", "warm median of 3 (s)",
+            "max state difference to qr")
+    for g, case, model in _models(grids):
+        cont = contingency_list(case, "bus-faults")[0][0]
+        sc = scenario(model, cont.fault)
+        ref = None
+        for ls in SOLVERS:
+            sim = Simulator(model, options=SimOptions(extend=1.0, linear_solver=ls))
+            t0 = time.perf_counter()
+            tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
+            cold = time.perf_counter() - t0
+            warm = []
+            for _ in range(3 if model.N < 300 else 1):
+                t0 = time.perf_counter()
+                tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
+                warm.append(time.perf_counter() - t0)
+            x = tr.x[-1]
+            ref = x if ref is None else ref
+            print(f"| {g} | {model.nx} | {ls} | {cold:.2f} | {statistics.median(warm):.2f} | "
+                  f"{np.max(np.abs(x - ref)):.1e} |", flush=True)
+
+
+def _header(*cols):
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
+
+
+def _models(grids):
+    """(name, case, model) per grid, on one thread, case files in a temporary folder."""
+    import energyfn
+    from threadpoolctl import threadpool_limits
+
     with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
         for g in grids:
             case = load_grid(g, Path(d))
-            model = energyfn.build_model(case)
-            cont = contingency_list(case, "bus-faults")[0][0]
-            sc = scenario(model, cont.fault)
-            ref = None
-            for ls in SOLVERS:
-                sim = Simulator(model, options=SimOptions(extend=1.0, linear_solver=ls))
-                t0 = time.perf_counter()
-                tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
-                cold = time.perf_counter() - t0
-                warm = []
-                for _ in range(3 if model.N < 300 else 1):
-                    t0 = time.perf_counter()
-                    tr = sim.run(sc, 0.1, a.t_end, with_energy=False)
-                    warm.append(time.perf_counter() - t0)
-                x = tr.x[-1]
-                ref = x if ref is None else ref
-                print(f"| {g} | {model.nx} | {ls} | {cold:.2f} | {statistics.median(warm):.2f} | "
-                      f"{np.max(np.abs(x - ref)):.1e} |", flush=True)
+            yield g, case, energyfn.build_model(case)
 
 
 def basin(grids):
     import casadi as ca
 
-    import energyfn
     from energyfn.energy import energy_function
     from energyfn.exitpoint import _angle_flow
     from energyfn.faulton import fault_on
     from energyfn.screen import contingency_list
     from energyfn.simulate import Simulator, scenario
-    from threadpoolctl import threadpool_limits
 
-    print("| grid | angles | solver | s per basin test | steps | max end-point difference to "
-          "qr |")
-    print("|---|---|---|---|---|---|")
-    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
-        for g in grids:
-            case = load_grid(g, Path(d))
-            model = energyfn.build_model(case)
-            sim = Simulator(model)
-            cont = contingency_list(case, "line-trips")[0][0]
-            sc = scenario(model, cont.fault)
-            fo = fault_on(sim, sc, energy_function(model, sc.sep_post), 0.15)
-            starts = [fo.x[k, :model.N] for k in (50, 100, 150) if k < fo.t.size]
-            sep = sc.sep_post
-            pv = np.concatenate([[1.0], sep.p, sep.iref, sep.net])
-            oracle = _angle_flow(model)[2].oracle()
-            ref = None
-            for ls in SOLVERS:
-                G = ca.integrator("basin", "cvodes", oracle, 0.0, [1.0],
-                                  {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
-                                   "linear_solver": ls})
-                G(x0=starts[0], p=pv)
-                t0 = time.perf_counter()
-                ends = [np.asarray(G(x0=x, p=pv)["xf"])[:, -1] for x in starts]
-                dt = (time.perf_counter() - t0) / len(starts)
-                ref = ends if ref is None else ref
-                diff = max(np.max(np.abs(e - r)) for e, r in zip(ends, ref))
-                print(f"| {g} | {model.N} | {ls} | {dt:.3f} | {G.stats()['nsteps']} | "
-                      f"{diff:.1e} |", flush=True)
+    _header("grid", "angles", "solver", "s per basin test", "steps",
+            "max end-point difference to qr")
+    for g, case, model in _models(grids):
+        sim = Simulator(model)
+        cont = contingency_list(case, "line-trips")[0][0]
+        sc = scenario(model, cont.fault)
+        fo = fault_on(sim, sc, energy_function(model, sc.sep_post), 0.15)
+        starts = [fo.x[k, :model.N] for k in (50, 100, 150) if k < fo.t.size]
+        sep = sc.sep_post
+        pv = np.concatenate([[1.0], sep.p, sep.iref, sep.net])
+        oracle = _angle_flow(model)[2].oracle()
+        ref = None
+        for ls in SOLVERS:
+            G = ca.integrator("basin", "cvodes", oracle, 0.0, [1.0],
+                              {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
+                               "linear_solver": ls})
+            G(x0=starts[0], p=pv)
+            t0 = time.perf_counter()
+            ends = [np.asarray(G(x0=x, p=pv)["xf"])[:, -1] for x in starts]
+            dt = (time.perf_counter() - t0) / len(starts)
+            ref = ends if ref is None else ref
+            diff = max(np.max(np.abs(e - r)) for e, r in zip(ends, ref))
+            print(f"| {g} | {model.N} | {ls} | {dt:.3f} | {G.stats()['nsteps']} | "
+                  f"{diff:.1e} |", flush=True)
 
 
 if __name__ == "__main__":
