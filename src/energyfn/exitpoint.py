@@ -65,7 +65,7 @@ def _angle_flow(model: Model):
         small = model.N <= EXPAND_MAX_N
         # the flow's Jacobian is dense (the Kron-reduced couplings): above the SX sizes
         # LAPACK's LU, not CasADi's default sparse QR (ACTIVSg2000, 393 angles: a basin
-        # test 1.22 -> 0.32 s, the same end point to 2e-14; benchmarks/bench_linsolve.py)
+        # test 1.27 -> 0.42 s, the same end point to 1e-13; bench_linsolve.py --basin)
         ls = {} if small else {"linear_solver": "lapacklu"}
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
                           {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
