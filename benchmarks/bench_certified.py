@@ -73,7 +73,7 @@ def sample(case, per: int, seed: int):
 
 def run_grid(args) -> dict:
     name, per, seed, confirm = args
-    from threadpoolctl import threadpool_limits
+    from energyfn.threads import limit
 
     import energyfn
     from energyfn.cct import cct_confirmed, cct_simulation
@@ -82,7 +82,7 @@ def run_grid(args) -> dict:
     from energyfn.simulate import Simulator, scenario
     from energyfn.verdict import DEFAULT_CRITERION, analyse_fault
 
-    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
+    with limit(1), tempfile.TemporaryDirectory() as d:
         case = load_grid(name, Path(d))
         model = energyfn.build_model(case)
         sim = Simulator(model)

@@ -74,9 +74,9 @@ def _header(*cols):
 def _models(grids):
     """(name, case, model) per grid, on one thread, case files in a temporary folder."""
     import energyfn
-    from threadpoolctl import threadpool_limits
+    from energyfn.threads import limit
 
-    with threadpool_limits(1), tempfile.TemporaryDirectory() as d:
+    with limit(1), tempfile.TemporaryDirectory() as d:
         for g in grids:
             case = load_grid(g, Path(d))
             yield g, case, energyfn.build_model(case)

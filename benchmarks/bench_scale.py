@@ -42,11 +42,11 @@ def clock(fn):
 def row(label, case, heavy_n=200):
     """One table row. Above ``heavy_n`` devices the separate UEP-search and dOmega timings
     and the second V_cr call are skipped (n/a): V_cr cold already contains the search."""
-    from threadpoolctl import threadpool_limits
+    from energyfn.threads import limit
 
     r = {"case": label}
     na = float("nan")
-    with threadpool_limits(1):
+    with limit(1):
         r["build"], model = clock(lambda: energyfn.build_model(case))
         r["SEP"], sep = clock(lambda: energyfn.find_sep(model))
         light = model.N <= heavy_n

@@ -122,13 +122,13 @@ def unit_costs(model, sc, reps: int = 20):
 
 
 def row(size: int, formulation: str) -> dict:
-    from threadpoolctl import threadpool_limits
+    from energyfn.threads import limit
 
     import energyfn
     from energyfn.simulate import SimOptions, Simulator, scenario
 
     r = {"grid": f"ACTIVSg{size}"}
-    with threadpool_limits(1):
+    with limit(1):
         path = case_path(size)
         r["read + power flow"], case = clock(lambda: energyfn.load_case(path))
         r["build"], model = clock(lambda: energyfn.build_model(case))

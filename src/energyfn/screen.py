@@ -246,7 +246,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
     """Energy assessment of one contingency: the verdict at t_clear, or the energy CCT."""
     import time
 
-    from threadpoolctl import threadpool_limits
+    from .threads import limit
 
     from .energy import energy_function
     from .simulate import Simulator, scenario
@@ -255,7 +255,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
     t0 = time.perf_counter()
     row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
            "t_clear": t_clear, "criterion": criterion, "energy_function": energy}
-    with threadpool_limits(1):
+    with limit(1):
         try:
             model = _model_for(case)
             sim = Simulator(model)
@@ -290,14 +290,14 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     """Simulation of one contingency: the outcome at t_clear, or the simulated CCT."""
     import time
 
-    from threadpoolctl import threadpool_limits
+    from .threads import limit
 
     from .cct import cct_simulation
     from .simulate import Simulator, scenario
 
     t0 = time.perf_counter()
     out = {}
-    with threadpool_limits(1):
+    with limit(1):
         try:
             model = _model_for(case)
             sim = Simulator(model, "auto")

@@ -1,0 +1,45 @@
+"""One BLAS thread per busy core, CasADi's own BLAS included.
+
+CasADi's LAPACK plugins (``lapacklu``, ``lapackqr``: the dense LU of the reduced flow and
+of the CUEP search above 12 devices, C14) link the OpenBLAS CasADi bundles,
+``libcasadi-tp-openblas``, which threadpoolctl does not recognise: inside
+``threadpool_limits(1)`` it still ran two threads, and two screen workers on two cores ran
+four (a 786 x 786 LU: the same wall time with 2 threads as with 1, twice the CPU).
+:func:`limit` loads that plugin, teaches threadpoolctl the library, then limits every BLAS
+it knows.
+"""
+
+from __future__ import annotations
+
+_REGISTERED = False
+
+
+def _register() -> None:
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    import casadi as ca
+    import threadpoolctl
+
+    class CasadiOpenBLAS(threadpoolctl.OpenBLASController):
+        """The OpenBLAS CasADi ships (same API, its own file name)."""
+
+        filename_prefixes = ("libcasadi-tp-openblas",)
+
+    threadpoolctl.register(CasadiOpenBLAS)
+    # load the library now (a 1 x 1 solver: loading the plugin by name warns when it is
+    # loaded already), so that the limit below sees it
+    ca.Linsol("energyfn_blas_probe", "lapacklu", ca.Sparsity.dense(1, 1))
+    _REGISTERED = True
+
+
+def limit(n: int = 1):
+    """``threadpool_limits(n)`` over every BLAS loaded, CasADi's bundled OpenBLAS included
+    (a context manager)."""
+    from threadpoolctl import threadpool_limits
+
+    _register()
+    return threadpool_limits(n)
+
+
+__all__ = ["limit"]
