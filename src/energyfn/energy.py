@@ -352,6 +352,11 @@ class EnergyFunction:
         differences of the exact gradient (2N points, one batched call; error ~1e-8)."""
         if self.fns.hess_V_delta is not None:
             return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+        if self.fns.kind == "tef" and not self.model.coi and \
+                np.array_equal(np.asarray(delta, float), self.sep.delta):
+            # at the SEP the tef's Hessian is the symmetrised stiffness (C18), one Jacobian
+            # of f: the 2N gradients of the ray integral were 25 s at 393 devices
+            return self._tef_stiffness()
         N = self.model.N
         h = 1e-5
         d = np.asarray(delta, float)
@@ -370,17 +375,22 @@ class EnergyFunction:
         of f; for the paper's V it is the Hessian of V(delta, 0)."""
         if self.fns.kind != "tef":
             return float(np.linalg.eigvalsh(self.hess_V_delta(self.sep.delta))[0])
+        K = self._tef_stiffness()
+        if self.model.coi:
+            T = angle_plane_basis(self.model, self.sep.p)
+            K = T.T @ K @ T
+        return float(np.linalg.eigvalsh(K)[0])
+
+    def _tef_stiffness(self) -> np.ndarray:
+        """-sym(m o dF/ddelta) at the SEP: the tef's Hessian in the angles there (C18);
+        with no infinite bus of the relative accelerations (C23)."""
         m, N, s = self.model, self.model.N, self.sep
         A = np.asarray(m.jac_x(s.x, s.p, s.iref, s.net))[N:, :N]
         if m.coi:                         # relative accelerations, on the hyperplane (C23)
             c = angle_weights(m, s.p)
             A = A - np.outer(np.ones(N), c @ A)
         K = -masses(s.p, m.n, m.m)[:, None] * A
-        K = (K + K.T) / 2
-        if m.coi:
-            T = angle_plane_basis(m, s.p)
-            K = T.T @ K @ T
-        return float(np.linalg.eigvalsh(K)[0])
+        return (K + K.T) / 2
 
     def M(self, delta) -> np.ndarray:
         return np.asarray(self.fns.M_delta(delta, *self._bound))
