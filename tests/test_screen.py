@@ -131,3 +131,25 @@ def test_a_seeded_sample_of_line_trips_is_a_deterministic_subset():
     assert len({x.fault.trip for x in a}) == 5 and any("sample of 5 lines" in n for n in notes)
     with pytest.raises(energyfn.ParameterError):
         contingency_list(case, "bus4_fault", sample=3)
+
+
+def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
+    """A Dask task holds about CHUNK_SECONDS of work: fast contingencies are chunked by four,
+    one that takes longer than that goes alone (results and the store do not wait)."""
+    import time
+
+    screen_mod = importlib.import_module("energyfn.screen")
+    seen = []
+    monkeypatch.setattr(screen_mod, "DASK_OVERHEAD", 0.0)
+    monkeypatch.setattr(screen_mod, "_run_dask", lambda fn, tasks, w, s, on, chunk:
+                        seen.append((len(tasks), chunk)))
+
+    def task(dt):
+        time.sleep(dt)
+        return dt
+
+    screen_mod._run(task, [(0.0,)] * 10, 2, None, lambda t, r: None)
+    screen_mod._run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
+    monkeypatch.setattr(screen_mod, "CHUNK_SECONDS", 0.06)
+    screen_mod._run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
+    assert seen == [(8, 4), (8, 4), (8, 1)]

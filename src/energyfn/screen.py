@@ -435,6 +435,7 @@ def _margin(r: dict, t_clear) -> float:
 # measured on this 2-core machine: a 2-worker LocalCluster starts in 0.7 s and each worker's
 # first task pays 0.7 s more (imports, model build); benchmarks/bench_screen.py
 DASK_OVERHEAD = 1.4         # s
+CHUNK_SECONDS = 2.0         # work per Dask task, at least one contingency
 
 
 def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
@@ -454,13 +455,16 @@ def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int =
             t0 = time.perf_counter()
             on_result(tasks[k], fn(*tasks[k]))
             k += 1
-            rest = len(tasks) - k
-            if workers > 1 and k >= 2 and rest * (time.perf_counter() - t0) > \
-                    DASK_OVERHEAD * workers / (workers - 1):
+            rest, dt = len(tasks) - k, time.perf_counter() - t0
+            if workers > 1 and k >= 2 and rest * dt > DASK_OVERHEAD * workers / (workers - 1):
                 break
         tasks = tasks[k:]
         if not tasks:
             return
+        # a chunk amortises Dask's per-task cost over about CHUNK_SECONDS of work; slow tasks
+        # go one by one, so results (and the resumable store) do not wait for a whole chunk
+        # (four ACTIVSg2000 contingencies were 10 minutes)
+        chunk = max(1, min(chunk, int(CHUNK_SECONDS / max(dt, 1e-9))))
     _run_dask(fn, tasks, workers, scheduler, on_result, chunk)
 
 
