@@ -153,3 +153,20 @@ def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
     monkeypatch.setattr(screen_mod, "CHUNK_SECONDS", 0.06)
     screen_mod._run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
     assert seen == [(8, 4), (8, 4), (8, 1)]
+
+
+def test_an_undecided_confirmation_says_why_in_the_ranking(case1, monkeypatch):
+    """Energy certified, simulation undecided: the row's reason is the confirmation's own
+    message (here a horizon too short to reach the proved ellipsoid)."""
+    from energyfn import certificate
+    from energyfn.screen import screen_one
+
+    cont = contingency_list(case1, "bus-faults")[0][0]
+    ok = screen_one(case1, cont, 0.05, "pebs")
+    assert ok["verdict"] == "stable" and ok["reason"] is None
+    assert "proved neighbourhood" in ok["confirmation"]
+    monkeypatch.setattr(certificate, "default_horizon", lambda sc: 0.01)
+    row = screen_one(case1, cont, 0.05, "pebs")
+    assert row["certified"] and row["energy_verdict"] == "stable"
+    assert row["verdict"] == "uncertified"
+    assert row["reason"] == "post-fault simulation: no decision within 0.01 s after clearing"

@@ -274,7 +274,12 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                 a = assess(model, cont.fault, t_clear, confirm_mode="auto", simulator=sim,
                            analysis=fa)
                 row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
-                           energy_verdict=a.energy_verdict, verdict=a.predicted, basis=a.basis)
+                           energy_verdict=a.energy_verdict, verdict=a.predicted, basis=a.basis,
+                           confirmation=a.confirmation.message if a.confirmation else None)
+                if a.predicted == "uncertified" and a.confirmation is not None:
+                    # the energy was certified, the simulation did not decide: say why
+                    row["reason"] = row["reason"] or f"post-fault simulation: " \
+                        f"{a.confirmation.message}"
             elif fa.cct_energy is not None:
                 from .cct import cct_confirmed
 
