@@ -178,3 +178,30 @@ def test_energy_plus_cross_term_is_no_lyapunov_function_of_a_lossy_machine_grid(
     sigma0 = -np.max(np.linalg.eigvals(A0).real)
     assert 0.9 * 2 * sigma0 < best_rate(A0) <= 2 * sigma0 + 1e-9
     assert sigma > 0
+
+
+def test_decay_rate_is_proved_where_p_is_ill_conditioned():
+    """mu with M - mu P > 0, by a Cholesky check: on a pencil with lambda(P) from 7e-3 to 2e5
+    (as at ACTIVSg2000's post-fault SEPs) it is within a factor 2 of the pencil's smallest
+    eigenvalue (scipy's generalized eigensolver) and below it, where taking the rounding
+    bound off in the P metric (qc_error trace(P^-1)) left no rate at all."""
+    from scipy.linalg import eigh
+
+    from energyfn.certificate import proved_rate
+
+    rng = np.random.default_rng(7)
+    n = 200
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    P = Q @ np.diag(np.logspace(np.log10(7e-3), np.log10(2e5), n)) @ Q.T
+    P = (P + P.T) / 2
+    E = rng.standard_normal((n, n)) * 1e-3
+    M = np.eye(n) + (E + E.T) / 2
+    qe = 2e-7
+    exact = eigh(M, P, eigvals_only=True)[0]
+    Li = np.linalg.inv(np.linalg.cholesky(P))
+    mu = proved_rate(M, P, Li, qe)
+    assert exact / 2 < mu < exact
+    assert np.linalg.eigvalsh(M - qe * np.eye(n) - mu * P)[0] > 0
+    assert exact - qe * np.sum(Li * Li) < 0            # the old bound: nothing proved
+    # an indefinite M proves no rate
+    assert proved_rate(M - 2 * np.eye(n), P, Li, qe) == 0.0

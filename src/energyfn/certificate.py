@@ -251,6 +251,24 @@ def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: i
     return float(lo)
 
 
+def proved_rate(M: np.ndarray, P: np.ndarray, Li: np.ndarray, qc_error: float) -> float:
+    """A decay rate mu > 0 with M - mu P > 0 for the exact M (M less its rounding bound
+    ``qc_error``), proved by the Cholesky check of :func:`_positive_definite`, or 0: then
+    y'My > mu y'Py. The estimate is the pencil's smallest eigenvalue (Li = L^-1, P = LL');
+    halved until the check passes. (Taking the rounding off the estimate in the P metric,
+    qc_error ||Li||^2, was 1e2-1e3 times the rate itself where P is ill-conditioned:
+    lambda(P) from 7e-3 to 2e5 at 786 states, no rate proved.)"""
+    Ms = Li @ M @ Li.T
+    mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0]) * (1 - 1e-3)
+    if not mu > 0:
+        return 0.0
+    for _ in range(60):
+        if _positive_definite(M - mu * P, qc_error):
+            return mu
+        mu *= 0.5
+    return 0.0
+
+
 class _OnPlane:
     """The bound in the coordinates z of the invariant hyperplane, y = T z (C23):
     y'K(s)y = z'(T'K(s)T)z, still >= 0 and non-decreasing in s."""
@@ -330,10 +348,7 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
     s = proved_level(Qc, Kz, s_hi, qc_error=qe)
     if s <= 0:
         return None
-    # mu: the decay bound on the shell, less the rounding of Qc in the P metric
-    # (||Li D Li'|| <= ||D|| ||Li||_F^2, ||Li||_2^2 = 1 / lambda_min(P))
-    Ms = Li @ (Qc - 2 * s * (1 + K_ROUND) * Kz.K(s)) @ Li.T
-    mu = float(np.linalg.eigvalsh((Ms + Ms.T) / 2)[0]) - qe * float(np.sum(Li * Li))
+    mu = proved_rate(Qc - 2 * s * (1 + K_ROUND) * Kz.K(s), P, Li, qe)
     fP = float(np.sqrt(max(f0 @ Pf @ f0, 0.0)))
     eps = (2.0 * fP / mu * (1 + 1e-6)) ** 2 if mu > 0 else np.inf
     c = s * s
