@@ -246,10 +246,9 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
     """Energy assessment of one contingency: the verdict at t_clear, or the energy CCT."""
     import time
 
-    from .threads import limit
-
     from .energy import energy_function
     from .simulate import Simulator, scenario
+    from .threads import limit
     from .verdict import analyse_fault
 
     t0 = time.perf_counter()
@@ -295,10 +294,9 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     """Simulation of one contingency: the outcome at t_clear, or the simulated CCT."""
     import time
 
-    from .threads import limit
-
     from .cct import cct_simulation
     from .simulate import Simulator, scenario
+    from .threads import limit
 
     t0 = time.perf_counter()
     out = {}

@@ -1,23 +1,24 @@
 """One BLAS thread per busy core, CasADi's own BLAS included.
 
-CasADi's LAPACK plugins (``lapacklu``, ``lapackqr``: the dense LU of the reduced flow and
-of the CUEP search above 12 devices, C14) link the OpenBLAS CasADi bundles,
+CasADi's LAPACK plugins (``lapacklu``, ``lapackqr``: the dense LU of every equilibrium
+Newton step, and of the reduced flow above 12 devices, C14) link the OpenBLAS CasADi bundles,
 ``libcasadi-tp-openblas``, which threadpoolctl does not recognise: inside
-``threadpool_limits(1)`` it still ran two threads, and two screen workers on two cores ran
-four (a 786 x 786 LU: the same wall time with 2 threads as with 1, twice the CPU).
+``threadpool_limits(1)`` it still ran two threads (a 786 x 786 LU: the same wall time with
+2 threads as with 1, twice the CPU), competing with any other busy process on the cores
+(the in-process part of a screen, the benchmarks; Dask's workers are started with
+``OPENBLAS_NUM_THREADS=1``).
 :func:`limit` loads that plugin, teaches threadpoolctl the library, then limits every BLAS
 it knows.
 """
 
 from __future__ import annotations
 
-_REGISTERED = False
+from functools import cache
 
 
+@cache
 def _register() -> None:
-    global _REGISTERED
-    if _REGISTERED:
-        return
+    """Once per process."""
     import casadi as ca
     import threadpoolctl
 
@@ -30,7 +31,6 @@ def _register() -> None:
     # load the library now (a 1 x 1 solver: loading the plugin by name warns when it is
     # loaded already), so that the limit below sees it
     ca.Linsol("energyfn_blas_probe", "lapacklu", ca.Sparsity.dense(1, 1))
-    _REGISTERED = True
 
 
 def limit(n: int = 1):
