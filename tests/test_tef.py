@@ -43,7 +43,6 @@ def test_zero_stationary_and_convex_at_the_sep(name):
     assert np.max(np.abs(np.asarray(P.fns.grad_V(sep.x, *P._bound)))) > 1e-2
 
 
-
 def test_hessian_at_the_sep_above_the_symbolic_size_is_the_stiffness():
     """Above HESSIAN_MAX_N devices the tef's Hessian at the SEP comes from one Jacobian of f
     (-sym(m o dF/ddelta), C18): it equals central differences of the AD gradient of the ray
@@ -67,6 +66,7 @@ def test_hessian_at_the_sep_above_the_symbolic_size_is_the_stiffness():
         fd[:, i] = (gp - gm) / (2 * h)
     assert np.max(np.abs(H - fd)) < 1e-6 * np.max(np.abs(fd))
     assert np.allclose(H, H.T)
+
 
 def test_vdot_is_damping_plus_path_and_matches_a_finite_difference():
     c = energyfn.load_case("ieee14_mixed")
