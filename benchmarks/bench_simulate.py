@@ -109,7 +109,7 @@ def main():
     t_all_w, _ = best(lambda: critical_clearing_time_warm(model), repeat=3)
     rows = [
         ("30 s post-fault simulation (t_c = 0.07)", t_idas, t_lsoda, f"max |x_idas - x_lsoda| = {dev:.1e}"),
-        ("simulation CCT (bisection to 1 ms)", t_cct, t_cct_b,
+        ("simulation CCT (search to 1 ms)", t_cct, t_cct_b,
          f"CCT {c_idas:.4f} vs {c_lsoda:.4f} s, {nsim} runs"),
         ("energy CCT (V(x_fault(t)) = V_cr) alone", t_en, t_en_b, f"{c_en:.5f} vs {c_en_b:.5f} s"),
     ]

@@ -97,7 +97,7 @@ def test_smib_limited_cct_equals_equal_area(tmp_path):
     t_eac = brentq(gap, ts[k - 1], ts[k])
     sim = Simulator(model, options=SimOptions(stop_on_settle=False))
     sc = scenario(model, energyfn.SlackVoltageSag(0.0), sep)
-    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0, t_start=0.02)
+    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0)
     assert abs(t_sim - t_eac) < 1e-3
     # the limit shortens the CCT: the unlimited GFM's equal area (P_e = G U^2 in the fault)
     assert t_eac < 0.09

@@ -94,7 +94,7 @@ def test_smib_cct_equals_equal_area_criterion(tmp_path):
     # an undamped SEP: a run without a slip is "no_slip_undamped", a stable outcome by
     # default (no special-cased outcome list needed any more)
     assert sep.marginal
-    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0, t_start=0.02)
+    t_sim, _, _ = cct_simulation(sim, sc, tol=2e-4, t_end=4.0)
     assert abs(t_sim - t_eac) < 1e-3
 
 
@@ -197,41 +197,69 @@ def test_the_horizon_means_what_it_says():
 def test_cct_search_does_not_stop_on_a_stable_island():
     """Stability need not be monotone in t_c. Measured (machine-slack IEEE 39, bus 16 through
     j1e-4): stable at 0.472 s, a slip at 0.4725 and 0.473 s, stable again at 0.475 s. With
-    that shape (an unstable band [0.4722, 0.4740) under a stable island up to 0.4756),
-    bisection from the bracket (0.4, 0.8) ends at the island's top; the points checked
-    below it find the band, and the search ends at its lower edge. (An island wider than
+    that shape (an unstable band [0.4722, 0.4740) under a stable island up to 0.4756), a
+    search that probes the island ends at its top; the points checked below it find the
+    band, and the search ends at its lower edge. (An island wider than
     VERIFY_BELOW * tol would not be seen: a heuristic, not a proof.)"""
     from types import SimpleNamespace
 
-    def run(sc, tc, t_end, with_energy=False):
-        ok = tc < 0.4722 or 0.4740 <= tc < 0.4756
-        return SimpleNamespace(outcome=Outcome.returned_to_sep if ok else Outcome.pole_slip)
+    def search(b0, b1, top):
+        runs = []
 
-    cct, n, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
+        def run(sc, tc, t_end, with_energy=False):
+            runs.append(tc)
+            ok = tc < b0 or b1 <= tc < top
+            return SimpleNamespace(outcome=Outcome.returned_to_sep if ok else Outcome.pole_slip)
+
+        return cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)[0], \
+            any(b1 <= t < top for t in runs)
+
+    cct, _ = search(0.4722, 0.4740, 0.4756)
     assert 0.4712 <= cct < 0.4722, cct
-    mono = lambda sc, tc, t_end, with_energy=False: SimpleNamespace(   # noqa: E731
-        outcome=Outcome.returned_to_sep if tc < 0.3 else Outcome.pole_slip)
-    cct2, n2, _ = cct_simulation(SimpleNamespace(run=mono), None, tol=1e-3)
-    assert 0.299 <= cct2 < 0.3
+    # the same shape shifted over 0.4-0.5 s: wherever the search lands on the island, it
+    # ends below the band
+    hits = 0
+    for b0 in np.arange(0.40, 0.50, 0.0037):
+        cct, hit = search(b0, b0 + 0.0018, b0 + 0.0034)
+        assert b0 - 1e-3 <= cct < b0, (b0, cct)
+        hits += hit
+    assert hits >= 5
 
 
-def test_cct_check_below_the_edge_reuses_the_bisection_runs():
-    """The 3 ms below the edge are covered by stable runs at most 1 ms apart, and the
-    bisection's own stable runs there count (an edge at 0.13995 s as ACTIVSg2000's
-    bus5260_trip: 12 runs, not 13; each stable one costs 24 s there)."""
+def test_cct_search_spends_few_stable_runs():
+    """A stable run costs tens of times an unstable one (ACTIVSg2000 bus5260_trip, edge
+    0.13995 s: 22 s against 0.7-1.0 s). Over 200 edges log-uniform in 0.02-1.5 s the search
+    ends within tol below the edge, never repeats a run, and its stable runs cover the 3 ms
+    below the edge at most 1 ms apart, the lowest within 1 ms of the window's bottom; it
+    makes 8 stable runs at most (an edge just under a bracket point) and 5.5 on average
+    (bisection with doubling from 0.05 s: up to 16, 8.7 on average), at 0.13995 s five
+    (bisection: 8)."""
     from types import SimpleNamespace
 
-    runs = []
+    def search(edge):
+        runs = []
 
-    def run(sc, tc, t_end, with_energy=False):
-        runs.append(tc)
-        return SimpleNamespace(outcome=Outcome.returned_to_sep if tc < 0.13995
-                               else Outcome.pole_slip)
+        def run(sc, tc, t_end, with_energy=False):
+            runs.append(tc)
+            return SimpleNamespace(outcome=Outcome.returned_to_sep if tc < edge
+                                   else Outcome.pole_slip)
 
-    cct, n, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
-    assert 0.13895 <= cct < 0.13995 and n == len(runs) == len(set(runs)) == 12
-    window = sorted(t for t in runs if cct - 3e-3 - 1e-3 <= t <= cct)
-    assert window[0] <= cct - 3e-3 and np.all(np.diff(window) <= 1e-3 + 1e-12)
+        cct, n, _ = cct_simulation(SimpleNamespace(run=run), None, tol=1e-3)
+        assert edge - 1e-3 <= cct < edge and n == len(runs) == len(set(runs))
+        stable = sorted(t for t in runs if t < edge)
+        assert stable[-1] == cct
+        low = cct                            # down the chain of stable runs <= tol apart
+        for t in reversed(stable[:-1]):
+            if low - t > 1e-3 + 1e-12:
+                break
+            low = t
+        assert low <= cct - 2e-3 + 1e-12 or low == stable[0], (edge, cct, stable)
+        return len(stable)
+
+    edges = np.exp(np.random.default_rng(3).uniform(np.log(0.02), np.log(1.5), 200))
+    counts = np.array([search(e) for e in edges])
+    assert counts.max() <= 8 and counts.mean() <= 5.5, (counts.max(), counts.mean())
+    assert search(0.13995) <= 5
 
 
 @pytest.mark.parametrize("edge", [0.0008, 0.002, 0.0031, 0.051])

@@ -45,30 +45,37 @@ class CCTResult:
                 "simulations": self.simulations, "messages": list(self.messages)}
 
 
-VERIFY_BELOW = 3     # the VERIFY_BELOW * tol below the edge bisection found are covered by
-#                      stable runs at most tol apart (the search's own runs count)
+VERIFY_BELOW = 3     # the VERIFY_BELOW * tol below the edge found are covered by stable
+#                      runs at most tol apart (the search's own runs count)
+SPLIT = 0.75         # the bisection probes at this fraction of its bracket: a stable run is
+#                      followed until it settles, an unstable one stops at its slip
+#                      (ACTIVSg2000 bus5260_trip: 86-110 s of simulated time and 22 s of
+#                      wall against 0.6-0.9 s and 0.7-1.0 s), so probing high spends cheap
+#                      runs to save expensive ones
 
 
 def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: float = 30.0,
-                   t_start: float = 0.05, t_max: float = 2.0,
+                   t_max: float = 2.0,
                    on_step: Callable[[float, bool], None] | None = None,
                    stable_outcomes=STABLE_OUTCOMES) -> tuple[float | None, int, str]:
-    """Largest stable t_c to ``tol`` by bracketing then bisection (reuses the integrator),
-    with the VERIFY_BELOW * tol below the edge checked by stable runs at most ``tol`` apart
-    (the search's own stable runs there count; an unstable one restarts the bisection below
-    it: stability is not always monotone in t_c).
+    """Largest stable t_c to ``tol``: a bracket from ``t_max`` halving down (the unstable
+    runs there stop at their slip, mostly during the fault), then a search probing at SPLIT
+    of the bracket, with the VERIFY_BELOW * tol below the edge checked by stable runs at
+    most ``tol`` apart (the search's own stable runs there count; an unstable one restarts
+    the search below it: stability is not always monotone in t_c).
 
     A run is stable when its outcome is in ``stable_outcomes`` (default: returned_to_sep;
     for an undamped test system pass sustained_oscillation too). A run neither settled nor
     slipped at ``t_end`` (lightly damped machines: 1/sigma up to 100 s) is followed to the
     confirmation's horizon (six time constants of the slowest mode, at most 600 s) before it
     counts as unstable: a "sustained oscillation" at 30 s that settles later is no loss of
-    synchronism (docs/method.md, Simulation).
+    synchronism (docs/method.md, Simulation). Returns (CCT, runs, message); the CCT is None
+    when the run at ``t_max`` is stable.
     """
     from .certificate import default_horizon
 
     count = 0
-    seen: dict[float, bool] = {}
+    seen: dict[float, bool] = {0.0: True}   # t_c = 0: no fault (the check below stops there)
 
     def stable(tc: float) -> bool:
         nonlocal count
@@ -86,16 +93,19 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
             on_step(tc, ok)
         return ok
 
-    lo, hi = 0.0, t_start
-    while stable(hi):
-        lo, hi = hi, 2 * hi
-        if hi > t_max:
-            return None, count, f"stable for every t_c up to {lo:.3f} s"
-    floor = lo                    # every bracket point up to here was stable
-    seen.setdefault(floor, True)  # (t_c = 0: no fault) -- the check below stops there
+    if stable(t_max):
+        return None, count, f"stable at t_c = {t_max:g} s, the largest tried (t_max): " \
+                            "the CCT is above it"
+    hi, lo = t_max, 0.5 * t_max
+    while not stable(lo):
+        hi, lo = lo, 0.5 * lo
+        if lo < tol:
+            lo = 0.0
+            break
+    floor = lo
     while True:
         while hi - lo > tol:
-            mid = 0.5 * (lo + hi)
+            mid = lo + SPLIT * (hi - lo)
             if stable(mid):
                 lo = mid
             else:
@@ -110,22 +120,26 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
 
 
 def _verify_below(stable, seen: dict, top: float, bottom: float, tol: float) -> float | None:
-    """Stable runs at most ``tol`` apart from ``top`` down to ``bottom`` or below, walking
-    down and reusing the runs already made (``seen``): the first unstable t_c met, or None.
-    The reach of runs at top - tol, top - 2 tol, ... down to bottom (no unstable band wider
-    than tol lies unseen there); each stable run the bisection made in the window saves a
-    simulation (ACTIVSg2000: 24 s each)."""
+    """Stable runs from ``top`` down, each at most ``tol`` below the one before, until one is
+    within ``tol`` of ``bottom`` (so no unstable band wider than tol lies unseen in between),
+    reusing the runs already made (``seen``) and spacing new ones evenly across each gap to
+    the next known run: the first unstable t_c met, or None. Each stable run saved counts
+    (ACTIVSg2000: 22 s each)."""
+    eps = tol * 1e-9
     cur = top
-    while cur > bottom + tol * 1e-9:
-        known = [t for t, ok in seen.items() if cur - tol * (1 + 1e-9) <= t < cur]
-        if any(not seen[t] for t in known):
-            return max(t for t in known if not seen[t])
-        if known:
-            cur = min(known)
-        else:
-            cur -= tol
-            if not stable(cur):
-                return cur
+    while cur > bottom + tol + eps:
+        near = [t for t in seen if cur - tol - eps <= t < cur]
+        if any(not seen[t] for t in near):
+            return max(t for t in near if not seen[t])
+        if near:
+            cur = min(near)
+            continue
+        nxt = max(t for t in seen if t < cur)        # t_c = 0 is always known
+        n_gap = int(np.ceil((cur - nxt) / tol - 1e-9)) - 1       # runs to bridge to nxt
+        n_end = int(np.ceil((cur - bottom - tol) / tol - 1e-9))   # runs to end near bottom
+        cur -= (cur - nxt) / (n_gap + 1) if n_gap <= n_end else tol
+        if not stable(cur):
+            return cur
     return None
 
 

@@ -469,7 +469,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
         json_out: bool = JsonOpt) -> None:
-    """Critical clearing time by simulation (bisection) and by energy, and their ratio."""
+    """Critical clearing time by simulation (a search to 1 ms) and by energy, and their ratio."""
     from .errors import EnergyfnError
 
     try:
@@ -480,7 +480,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         model = build_model(c)
         prog = _progress()
         with prog:
-            task = prog.add_task("CCT bisection", total=None, info="")
+            task = prog.add_task("CCT search", total=None, info="")
             r = critical_clearing_time(model, fault, method, tol=tol, criterion=criterion,
                                        confirm=confirm, energy=energy,
                                        on_step=lambda tcv, ok: prog.update(

@@ -123,7 +123,7 @@ def print_cct(case, fault_name, r) -> None:
     con = _console()
     fmt = lambda v: "n/a" if v is None else f"{v:.4f} s"  # noqa: E731
     con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: CCT of [bold]{fault_name}[/bold]")
-    con.print(f"  by simulation (bisection): {fmt(r.cct_simulation)}   ({r.simulations} "
+    con.print(f"  by simulation (search): {fmt(r.cct_simulation)}   ({r.simulations} "
               f"simulations)", soft_wrap=True)
     if r.criterion:
         vc = "n/a (uncertified)" if r.V_cr is None else f"{r.V_cr:.4f} ({r.V_cr_source})"
