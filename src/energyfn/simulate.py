@@ -549,7 +549,7 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                                                      Outcome.no_slip_undamped) else \
         _horizon_note(sc, t, t_end, settled_early, slipped_early)
     if not msg:
-        msg = {Outcome.returned_to_sep: "returned to the pre-fault SEP",
+        msg = {Outcome.returned_to_sep: "returned to the post-fault SEP",
                Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
                Outcome.pole_slip: "an angle slipped by more than the slip angle (2 pi)",
                Outcome.sustained_oscillation: "no convergence within the horizon",
