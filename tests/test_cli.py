@@ -232,13 +232,15 @@ def _documented_keys(command):
     (["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.05", "--t-end", "1",
       "--json"], "simulate"),
     (["check", "ieee9_mixed", "--points", "5", "--json"], "check"),
+    (["screen", "ieee9_mixed", "--contingencies", "bus7_fault", "--tc", "0.05", "--method",
+      "simulation", "--out", "{tmp}/s", "--json"], "screen"),
     (["sensitivity", "ieee14_mixed", "--fault", "ug_sag", "--tc", "0.07", "--json"],
      "sensitivity"),
     (["optimize", "ieee14_mixed", "--objective", "max-margin", "--vary", "gfl.KP",
       "--no-verify", "--json"], "optimize"),
 ])
-def test_json_keys_are_the_documented_ones(argv, command):
-    r = runner.invoke(app, argv)
+def test_json_keys_are_the_documented_ones(argv, command, tmp_path):
+    r = runner.invoke(app, [a.replace("{tmp}", str(tmp_path)) for a in argv])
     assert r.exit_code == 0, r.output
     assert set(json.loads(r.output)) == _documented_keys(command)
 
@@ -257,3 +259,16 @@ def test_screen_json_with_no_exit_contingencies(tmp_path):
     assert all("BusFault(" not in x["fault"] for x in rows)
     head = (tmp_path / "s" / "ranking.csv").read_text().splitlines()[0].split(",")
     assert "basis" in head and "margin_note" in head
+
+
+def test_screen_by_simulation_refuses_confirm(tmp_path):
+    """--confirm N simulates the least secure rows of an energy screen: with --method
+    simulation it is an error naming the option, exit 2, and no store is left behind."""
+    r = runner.invoke(app, ["screen", "ieee9_mixed", "--contingencies", "bus7_fault", "--tc",
+                            "0.05", "--method", "simulation", "--confirm", "2", "--out",
+                            str(tmp_path / "s")])
+    assert r.exit_code == 2 and "--confirm" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "s").exists()
+    r = runner.invoke(app, ["screen", "ieee9_mixed", "--contingencies", "bus7_fault", "--tc",
+                            "0.05", "--method", "simulated", "--out", str(tmp_path / "t")])
+    assert r.exit_code == 2 and "simulated" in r.output and not (tmp_path / "t").exists()

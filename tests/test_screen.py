@@ -170,3 +170,62 @@ def test_an_undecided_confirmation_says_why_in_the_ranking(case1, monkeypatch):
     assert row["certified"] and row["energy_verdict"] == "stable"
     assert row["verdict"] == "uncertified"
     assert row["reason"] == "post-fault simulation: no decision within 0.01 s after clearing"
+
+
+def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
+    """`method="simulation"`: every contingency simulated. Where the energy screen proved a
+    contingency stable (a certified post-fault run), the simulation calls it stable too; the
+    ranking is by (360 - d)/(360 + d), d the largest angle excursion from the post-fault
+    SEP, slips at or below 0; d equals an independent run (the NumPy right-hand side of the
+    Kron-reduced fault-on and post-fault networks, scipy LSODA, 1 ms samples)."""
+    from scipy.integrate import solve_ivp
+
+    from energyfn.network import post_fault_fault, reduce
+    from energyfn.reference import numpy_rhs
+    from energyfn.simulate import scenario
+
+    sim = screen(case1, "line-trips", tmp_path / "sim", t_clear=0.07, method="simulation")
+    en = screen(case1, "line-trips", tmp_path / "en", t_clear=0.07)
+    assert sim.method == "simulation" and sim.energy_function is None
+    rows = {r["contingency"]: r for r in sim.ranking.rows}
+    proved = [r["contingency"] for r in en.ranking.rows
+              if r["predicted"] == "stable" and "certified" in (r["basis"] or "")]
+    assert len(proved) >= 10 and all(rows[c]["predicted"] == "stable" for c in proved)
+    m = [r["margin"] for r in sim.ranking.rows]
+    assert all(a <= b for a, b in zip(m, m[1:]))
+    for r in sim.ranking.rows:
+        d = r["max_angle_deg"]
+        assert np.isclose(r["margin"], min((360 - d) / (360 + d), 0.0) if r["predicted"]
+                          == "unstable" else (360 - d) / (360 + d))
+        assert (r["predicted"] == "unstable") == (r["simulated"] == "pole_slip")
+    name = proved[0]
+    model = energyfn.build_model(case1)
+    fault = next(c for c in contingency_list(case1, "line-trips")[0] if c.name == name).fault
+    sc = scenario(model, fault)
+    ob, iref, N = model.omega_b, sc.sep_pre.iref, model.N
+    f_on = numpy_rhs(reduce(case1, fault), sc.p_fault, iref, ob)
+    f_post = numpy_rhs(reduce(case1, post_fault_fault(fault)), sc.p_post, iref, ob)
+    kw = dict(method="LSODA", rtol=1e-10, atol=1e-12)
+    a = solve_ivp(f_on, (0, 0.07), sc.sep_pre.x, **kw)
+    b = solve_ivp(f_post, (0.07, 5.0), a.y[:, -1], t_eval=np.arange(0.07, 5.0, 1e-3), **kw)
+    d_ref = np.degrees(np.abs(b.y[:N].T - sc.sep_post.delta).max())
+    assert abs(rows[name]["max_angle_deg"] - d_ref) < 0.05, (rows[name], d_ref)   # degrees
+
+
+def test_a_screen_by_simulation_is_its_own_store(case1, tmp_path):
+    """A store holds one method: an energy screen's store is not resumed by simulation; a
+    screen by simulation takes no --confirm and resumes to the same ranking."""
+    conts, _ = contingency_list(case1, "line-trips")
+    conts = conts[:5]
+    screen(case1, conts, tmp_path / "en", t_clear=0.07)
+    with pytest.raises(energyfn.ParameterError, match="other inputs"):
+        screen(case1, conts, tmp_path / "en", t_clear=0.07, method="simulation", resume=True)
+    with pytest.raises(energyfn.ParameterError, match="--confirm"):
+        screen(case1, conts, tmp_path / "x", t_clear=0.07, method="simulation", confirm=2)
+    with pytest.raises(energyfn.ParameterError, match="--method"):
+        screen(case1, conts, tmp_path / "y", t_clear=0.07, method="simulated")
+    a = screen(case1, conts, tmp_path / "s", method="simulation")
+    b = screen(case1, conts, tmp_path / "s", method="simulation", resume=True)
+    assert b.computed == 0 and _strip(a.ranking.rows) == _strip(b.ranking.rows)
+    assert all(r["cct_simulation"] is None or r["margin"] == r["cct_simulation"]
+               for r in a.ranking.rows)

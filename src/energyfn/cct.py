@@ -54,6 +54,24 @@ SPLIT = 0.75         # the bisection probes at this fraction of its bracket: a s
 #                      runs to save expensive ones
 
 
+def reference_run(sim: Simulator, sc: Scenario, t_clear: float, t_end: float = 30.0,
+                  stable_outcomes=STABLE_OUTCOMES):
+    """The run a clearing time is judged by (the simulated CCT's, the audit's and a screen
+    by simulation): ``t_end`` s, followed while decaying (up to 4 x t_end); one neither
+    settled nor slipped then (``sustained_oscillation``, lightly damped machines) is run
+    again to the confirmation's horizon (six time constants of the slowest post-fault mode,
+    at most 600 s) before it counts as unstable."""
+    from .certificate import default_horizon
+
+    tr = sim.run(sc, t_clear, t_end, with_energy=False)
+    if tr.outcome is Outcome.sustained_oscillation and \
+            Outcome.sustained_oscillation not in stable_outcomes:
+        horizon = default_horizon(sc)
+        if horizon > t_end:
+            tr = sim.run(sc, t_clear, horizon, with_energy=False)
+    return tr
+
+
 def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: float = 30.0,
                    t_max: float = 2.0,
                    on_step: Callable[[float, bool], None] | None = None,
@@ -72,8 +90,6 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
     synchronism (docs/method.md, Simulation). Returns (CCT, runs, message); the CCT is None
     when the run at ``t_max`` is stable.
     """
-    from .certificate import default_horizon
-
     count = 0
     seen: dict[float, bool] = {0.0: True}   # t_c = 0: no fault (the check below stops there)
 
@@ -82,12 +98,7 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
         if tc in seen:
             return seen[tc]
         count += 1
-        tr = sim.run(sc, tc, t_end, with_energy=False)
-        if tr.outcome is Outcome.sustained_oscillation and \
-                Outcome.sustained_oscillation not in stable_outcomes:
-            horizon = default_horizon(sc)
-            if horizon > t_end:
-                tr = sim.run(sc, tc, horizon, with_energy=False)
+        tr = reference_run(sim, sc, tc, t_end, stable_outcomes)
         ok = seen[tc] = tr.outcome in stable_outcomes
         if on_step:
             on_step(tc, ok)

@@ -682,10 +682,16 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
                                          help="cuep, pebs, uep or min."),
            energy: Optional[str] = EnergyOpt,
+           method: str = typer.Option("energy", "--method", metavar="energy|simulation",
+                                      help="energy (margins by the energy function, "
+                                           "confirmed) or simulation (every contingency "
+                                           "simulated, ranked by its angle excursion at "
+                                           "--tc or its simulated CCT)."),
            variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
            json_out: bool = JsonOpt) -> None:
-    """Screen a contingency list: energy margins ranked, the least secure simulated."""
+    """Screen a contingency list: energy margins ranked, the least secure simulated (or
+    every contingency simulated: --method simulation)."""
     from .errors import EnergyfnError, ParameterError
 
     try:
@@ -704,7 +710,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         with prog:
             task = prog.add_task("screening", total=None, info="")
             r = run(c, contingencies, out, t_clear=tc, criterion=criterion, confirm=confirm,
-                    energy=energy, sample=sample, seed=seed,
+                    energy=energy, sample=sample, seed=seed, method=method,
                     workers=workers, scheduler=scheduler, resume=resume,
                     on_progress=lambda ph, k, n: prog.update(task, completed=k, total=n,
                                                              info=ph))
@@ -713,7 +719,9 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
 
             plot_margins(r.ranking, f"{out}/margins.png",
                          title=f"{c.name}/{c.variant_name}: {contingencies}"
-                               + (f", t_c = {tc} s" if tc is not None else ", energy CCT"))
+                               + (f", t_c = {tc} s" if tc is not None else
+                                  ", simulated CCT" if method == "simulation" else
+                                  ", energy CCT"), method=method)
         except EnergyfnError as exc:      # no matplotlib: everything else is written
             typer.echo(f"note: no figure ({exc})", err=True)
     except EnergyfnError as exc:
@@ -721,8 +729,8 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "contingencies": contingencies, "t_clear": tc, "criterion": criterion,
-                    **r.to_dict()})
+                    "contingencies": contingencies, "t_clear": tc,
+                    "criterion": criterion if method == "energy" else None, **r.to_dict()})
         return
     from .report import print_screen
 

@@ -220,11 +220,12 @@ def plot_overlay(trajs, path, labels, title=""):
     return _save(plt, fig, path, title)
 
 
-def plot_margins(table, path, title=""):
+def plot_margins(table, path, title="", method="energy"):
     """Horizontal bars of the screening margins, least secure at the top. A contingency
-    whose trajectory never exits has no finite margin: it is drawn as an arrow past the
-    largest finite bar (never as a bar of made-up length); an uncertified one as a hatched
-    stub; a legend names every colour."""
+    whose trajectory never exits (a screen by simulation: stable at the largest t_c tried)
+    has no finite margin: it is drawn as an arrow past the largest finite bar (never as a
+    bar of made-up length); an uncertified (undecided) one as a hatched stub; a legend names
+    every colour."""
     from matplotlib.patches import Patch
 
     plt = _plt()
@@ -240,7 +241,7 @@ def plot_margins(table, path, title=""):
         note = r.get("margin_note")
         if v is not None and np.isfinite(v):
             ax.barh(yi, v, color="tab:red" if r["predicted"] == "unstable" else "tab:green")
-        elif note == "no exit" or (v is not None and v == np.inf):
+        elif note in ("no exit", "stable at t_max") or (v is not None and v == np.inf):
             ax.annotate("", xy=(hi + 2 * stub, yi), xytext=(0, yi),
                         arrowprops=dict(arrowstyle="->", color="tab:blue", lw=1.2))
         else:
@@ -249,11 +250,15 @@ def plot_margins(table, path, title=""):
     ax.set_xlim(min(lo, -stub) - stub, hi + 3 * stub)
     ax.set_yticks(y)
     ax.set_yticklabels(names, fontsize=7)
-    ax.set_xlabel("margin: (t_exit − t_c)/t_c at t_c, or the confirmed CCT (s)")
+    sim = method == "simulation"
+    ax.set_xlabel("margin: (360° − Δδ_max)/(360° + Δδ_max) at t_c, or the simulated CCT (s)"
+                  if sim else "margin: (t_exit − t_c)/t_c at t_c, or the confirmed CCT (s)")
     ax.legend(handles=[Patch(color="tab:green", label="stable"),
                        Patch(color="tab:red", label="unstable"),
-                       Patch(color="tab:blue", label="no exit found (margin beyond the axis)"),
+                       Patch(color="tab:blue", label="stable at the largest t_c tried"
+                             if sim else "no exit found (margin beyond the axis)"),
                        Patch(facecolor="white", edgecolor="grey", hatch="//",
-                             label="no certificate")], fontsize=7, loc="upper left",
+                             label="undecided" if sim else "no certificate")],
+              fontsize=7, loc="upper left",
               bbox_to_anchor=(1.01, 1.0), frameon=False)
     return _save(plt, fig, path, title)

@@ -337,6 +337,9 @@ def print_screen(case, r, tc) -> None:
     from rich.table import Table
 
     con = _console()
+    if getattr(r, "method", "energy") == "simulation":
+        _print_sim_screen(con, case, r, tc)
+        return
     key = "(t_exit - t_c)/t_c" if tc is not None else "confirmed CCT (s)"
     t = Table("rank", "contingency", key, "mu", "verdict", "V_cr", "exit", "simulated",
               "note",
@@ -353,5 +356,26 @@ def print_screen(case, r, tc) -> None:
     con.print(f"energy function {r.energy_function}; {r.computed} computed now, {r.confirmed} "
               f"simulated; store {r.out}/results.sqlite,"
               f" ranking {r.out}/ranking.csv", soft_wrap=True)
+    for m in r.skipped:
+        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
+
+
+def _print_sim_screen(con, case, r, tc) -> None:
+    from rich.table import Table
+
+    key = "(360-d)/(360+d)" if tc is not None else "simulated CCT (s)"
+    t = Table("rank", "contingency", key, "verdict", "outcome", "max angle (deg)", "note",
+              title=f"{case.name}/{case.variant_name}: contingencies by simulation, least "
+                    f"secure first")
+    for row in r.ranking.rows:
+        m = row["margin"]
+        ms = (row.get("margin_note") or "n/a") if m is None else f"{m:.4f}"
+        ang = row.get("max_angle_deg")
+        t.add_row(str(row["rank"]), row["contingency"], ms, str(row["predicted"] or ""),
+                  str(row.get("simulated") or ""), "" if ang is None else f"{ang:.1f}",
+                  row["error"] or row.get("reason") or "")
+    con.print(t)
+    con.print(f"screen by simulation; {r.computed} computed now; store "
+              f"{r.out}/results.sqlite, ranking {r.out}/ranking.csv", soft_wrap=True)
     for m in r.skipped:
         con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)

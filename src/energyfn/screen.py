@@ -315,6 +315,58 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     return out
 
 
+def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
+    """A screen by simulation, one contingency: at ``t_clear`` the outcome of the run the
+    simulated CCT judges a clearing time by (:func:`energyfn.cct.reference_run`) and its
+    largest angle excursion from the post-fault SEP; without t_c the simulated CCT."""
+    import time
+
+    from .cct import cct_simulation, reference_run
+    from .simulate import STABLE_OUTCOMES, Outcome, Simulator, scenario
+    from .threads import limit
+
+    t0 = time.perf_counter()
+    row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
+           "t_clear": t_clear, "basis": "simulation", "error": None}
+    with limit(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model, "auto")
+            sc = scenario(model, cont.fault)
+            if t_clear is None:
+                c, n, msg = cct_simulation(sim, sc)
+                row.update(cct_simulation=c, simulations=n, reason=msg or None)
+            else:
+                tr = reference_run(sim, sc, t_clear)
+                dev = np.abs(tr.x[:, :model.N] - sc.sep_post.delta).max()
+                out = tr.outcome
+                row.update(simulated=out.value, max_angle_deg=float(np.degrees(dev)),
+                           verdict="stable" if out in STABLE_OUTCOMES else "unstable" if out in
+                           (Outcome.pole_slip, Outcome.other_equilibrium) else "undecided",
+                           reason=tr.message or None)
+        except EnergyfnError as exc:
+            row["error"] = f"{type(exc).__name__}: {exc}"
+    row["seconds_simulation"] = time.perf_counter() - t0
+    return row
+
+
+def _sim_margin(r: dict, t_clear) -> float:
+    """Larger is more secure; -inf when undecided or failed. With t_c, the form of TSAT's
+    transient stability index, (360 - d) / (360 + d) with d the largest angle excursion
+    from the post-fault SEP in degrees (a slip: d >= 360, margin <= 0); without t_c the
+    simulated CCT (+inf: stable at the largest t_c tried)."""
+    if r.get("error"):
+        return -np.inf
+    if t_clear is None:
+        c = r.get("cct_simulation")
+        return np.inf if c is None else float(c)
+    if r.get("verdict") == "undecided":
+        return -np.inf
+    d = float(r["max_angle_deg"])
+    m = (360.0 - d) / (360.0 + d)
+    return min(m, 0.0) if r.get("verdict") == "unstable" else m
+
+
 # --------------------------------------------------------------------------------------
 # the store
 # --------------------------------------------------------------------------------------
@@ -398,19 +450,21 @@ class ScreenResult:
     computed: int                    # rows computed in this call (0 on a complete resume)
     confirmed: int
     messages: tuple[str, ...] = field(default_factory=tuple)
-    energy_function: str = "paper"
+    energy_function: str | None = "paper"      # None: a screen by simulation
+    method: str = "energy"
 
     def to_dict(self) -> dict:
         return {"out": str(self.out), "computed": self.computed, "confirmed": self.confirmed,
-                "energy_function": self.energy_function,
+                "energy_function": self.energy_function, "method": self.method,
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
 
+METHODS = ("energy", "simulation")
 RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "reason", "predicted", "basis",
                 "energy_verdict", "V_cr",
                 "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
-                "simulated", "cct_simulation", "error", "seconds_energy", "seconds_simulation",
-                "fault")
+                "simulated", "max_angle_deg", "cct_simulation", "error", "seconds_energy",
+                "seconds_simulation", "fault")
 
 
 def _margin(r: dict, t_clear) -> float:
@@ -522,18 +576,27 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
            scheduler: str | None = None, resume: bool = False,
            on_progress: Callable[[str, int, int], None] | None = None,
            stop_after: int | None = None, energy: str | None = None,
-           sample: int | None = None, seed: int = 0) -> ScreenResult:
+           sample: int | None = None, seed: int = 0, method: str = "energy") -> ScreenResult:
     """Screen ``contingencies`` (a spec string for :func:`contingency_list`, or a list of
     :class:`Contingency`) of ``case``: the energy verdict at ``t_clear`` (or the energy CCT
     when None), ranked by margin, the ``confirm`` least secure and every uncertified one
     simulated. ``energy``: the energy function (docs/method.md C18; None: the default).
     ``stop_after`` interrupts after that many new rows (tests of resume). ``sample``,
-    ``seed``: a seeded sample of the list (:func:`contingency_list`)."""
+    ``seed``: a seeded sample of the list (:func:`contingency_list`). ``method="simulation"``:
+    every contingency simulated instead (:func:`simulate_one`; the baseline a user would
+    otherwise run), ranked by the angle-excursion margin at t_c or by the simulated CCT."""
     from .energy import PAPER_HINT, check_kind
     from .verdict import DEFAULT_CRITERION
 
+    if method not in METHODS:
+        raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "simulation" and confirm:
+        raise ParameterError("--confirm simulates the least secure rows of an energy screen; "
+                             "a screen by simulation simulates every row: leave it out")
     criterion = criterion or DEFAULT_CRITERION
     kind = check_kind(energy)
+    if method == "simulation":
+        criterion = kind = None
     if kind == "paper":
         case.require_infinite_bus("the paper's V (its terms are written against the infinite "
                                   "bus)", PAPER_HINT)
@@ -551,25 +614,34 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
     meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
             "contingencies": spec, "t_clear": t_clear, "criterion": criterion,
             "energy_function": kind}
+    if method != "energy":                  # (an energy screen's store reads as before)
+        meta["method"] = method
     if scheduler is not None:               # before the store: a failed connection must
         _client(scheduler).close()          # not leave an empty store behind
     store = Store(Path(out), meta, resume)
     try:
         done = store.done()
-        todo = [(case, c, t_clear, criterion, kind) for c in conts if c.name not in done]
+        if method == "simulation":
+            todo = [(case, c, t_clear) for c in conts if c.name not in done]
+        else:
+            todo = [(case, c, t_clear, criterion, kind) for c in conts if c.name not in done]
         count = {"n": 0}
 
         def got(task, row):
             store.put(task[1].name, row)
             count["n"] += 1
             if on_progress:
-                on_progress("energy", len(done) + count["n"], len(conts))
+                on_progress(method, len(done) + count["n"], len(conts))
             if stop_after is not None and count["n"] >= stop_after:
                 raise KeyboardInterrupt("stop_after")
 
-        _run(screen_one, todo, workers, scheduler, got)
+        _run(simulate_one if method == "simulation" else screen_one, todo, workers,
+             scheduler, got)
         rows = store.done()
-        order = sorted(conts, key=lambda c: (_margin(rows[c.name], t_clear), c.name))
+        margin = _sim_margin if method == "simulation" else _margin
+        order = sorted(conts, key=lambda c: (margin(rows[c.name], t_clear), c.name))
+        if method == "simulation":
+            return _ranked(rows, {}, order, t_clear, out, skipped, count["n"], None, method)
         # confirmation: the N least secure and every uncertified one
         pick = [c for c in order if _margin(rows[c.name], t_clear) == -np.inf]
         pick += [c for c in order if c not in pick][:confirm]
@@ -587,21 +659,29 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         cdone = store.done("confirm")
     finally:
         store.close()
+    return _ranked(rows, cdone, order, t_clear, out, skipped, count["n"], kind, method)
+
+
+def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method) -> ScreenResult:
+    """The ranking (least secure first) as a table, written to ranking.csv."""
     ranking = []
+    sim = method == "simulation"
     for k, c in enumerate(order):
         r = dict(rows[c.name])
         r.update(cdone.get(c.name, {}))
-        m = _margin(r, t_clear)
+        m = (_sim_margin if sim else _margin)(r, t_clear)
+        bad = "undecided" if sim else "uncertified"
         if t_clear is not None:
-            pred = "uncertified" if m == -np.inf else r.get("verdict")
+            pred = bad if m == -np.inf else r.get("verdict")
         else:
-            pred = "uncertified" if m == -np.inf else "certified"
+            pred = bad if m == -np.inf else ("simulated" if sim else "certified")
         # a margin is a finite number or null with the reason beside it (JSON has no inf)
-        note = "no exit" if m == np.inf else ("uncertified" if m == -np.inf else None)
+        top = "stable at t_max" if sim else "no exit"
+        note = top if m == np.inf else (bad if m == -np.inf else None)
         r.update(rank=k + 1, margin=float(m) if np.isfinite(m) else None, margin_note=note,
                  predicted=pred)
         ranking.append({col: r.get(col) for col in RANK_COLUMNS})
     table = ResultTable(tuple(ranking), RANK_COLUMNS)
     table.to_csv(Path(out) / "ranking.csv")
-    return ScreenResult(table, tuple(skipped), Path(out), count["n"], len(cdone),
-                        energy_function=kind)
+    return ScreenResult(table, tuple(skipped), Path(out), computed, len(cdone),
+                        energy_function=kind, method=method)
