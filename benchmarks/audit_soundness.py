@@ -240,16 +240,14 @@ def run_scenario(args):
 
 
 def reference_stable(sim, sc, tc) -> bool:
-    """The reference outcome: a 30 s run (extended while decaying); a run that is neither
-    settled nor slipped by then (lightly damped machines: 1/sigma up to 100 s) goes on to
-    the confirmation horizon (six time constants, at most 600 s) before it counts as
-    unstable (a 30 s 'sustained_oscillation' that later settles is not an instability)."""
-    from energyfn.simulate import STABLE_OUTCOMES, Outcome
+    """The reference outcome: the run the simulated CCT judges a clearing time by
+    (energyfn.cct.reference_run: 30 s, extended while decaying; a run neither settled nor
+    slipped by then, lightly damped machines with 1/sigma up to 100 s, goes on to the
+    confirmation horizon, six time constants, at most 600 s, before it counts as unstable)."""
+    from energyfn.cct import reference_run
+    from energyfn.simulate import STABLE_OUTCOMES
 
-    o = sim.run(sc, tc, 30.0, with_energy=False).outcome
-    if o is Outcome.sustained_oscillation:
-        o = sim.run(sc, tc, default_horizon(sc), with_energy=False).outcome
-    return o in STABLE_OUTCOMES
+    return reference_run(sim, sc, tc).outcome in STABLE_OUTCOMES
 
 
 def default_horizon(sc):
