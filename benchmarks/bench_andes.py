@@ -12,7 +12,10 @@ unstable once an angle is 2 pi from the SEP, measured from the centre of inertia
 an ANDES run that stops after an angle has turned by pi/2 counts as unstable)
 in both tools, and the wall times (energyfn warm; ANDES per run).
 
-    python benchmarks/bench_andes.py [--faults 16,4,25] [--no-cct]
+    python benchmarks/bench_andes.py [--faults 16,4,25,16/16-17] [--no-cct]
+
+A fault ``B/F-T`` is a fault at bus B cleared by tripping branch F-T (ANDES: a Toggle of that
+Line at the clearing time, with the Fault's own clearing).
 
 A row where ANDES's integrator fails ("time step reduced to zero" and the like) says so
 instead of printing a difference; the third, independent simulation of
@@ -45,9 +48,10 @@ def energyfn_case(slack_kind: str):
     return energyfn.load_case(p)
 
 
-def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool):
+def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool, trip=None):
     """ANDES's case39 with a GENCLS per energyfn machine (same H, D, x'_d, S_n) and a fault
-    at ``fault_bus`` from t = 1 s (after a settled second) cleared at 1 + t_c."""
+    at ``fault_bus`` from t = 1 s (after a settled second) cleared at 1 + t_c, by tripping
+    the line ``trip`` (from, to) too when given."""
     import andes
 
     andes.config_logger(stream_level=50)
@@ -66,6 +70,12 @@ def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool):
     if not slack_machine:
         assert case.slack.bus not in {g.terminal for g in case.gfm}
     ss.add("Fault", {"bus": fault_bus, "tf": 1.0, "tc": 1.0 + t_c, "xf": XF, "rf": 0.0})
+    if trip is not None:
+        ends = {int(trip[0]), int(trip[1])}
+        line = [i for i, a, b in zip(ss.Line.idx.v, ss.Line.bus1.v, ss.Line.bus2.v)
+                if {int(a), int(b)} == ends]
+        assert len(line) == 1, line
+        ss.add("Toggle", {"model": "Line", "dev": line[0], "t": 1.0 + t_c})
     ss.setup()
     # (ANDES restores the pre-fault algebraic values at clearing. Without an infinite bus the
     # angles have moved by then and its Newton stops there, "time step reduced to zero",
@@ -78,9 +88,9 @@ def andes_system(case, fault_bus: int, t_c: float, slack_machine: bool):
     return ss
 
 
-def andes_run(case, fault_bus, t_c, t_end, slack_machine):
+def andes_run(case, fault_bus, t_c, t_end, slack_machine, trip=None):
     """(t - 1 s, angles relative to their centre of inertia, status, wall s) of one ANDES run."""
-    ss = andes_system(case, fault_bus, t_c, slack_machine)
+    ss = andes_system(case, fault_bus, t_c, slack_machine, trip)
     ss.TDS.config.tf = 1.0 + t_end
     ss.TDS.config.tstep = 1 / 240
     ss.TDS.config.no_tqdm = 1
@@ -108,11 +118,11 @@ def energyfn_run(model, sim, sc, t_c, t_end):
     return tr.t, rel, tr
 
 
-def unstable_andes(case, bus, t_c, slack_machine, t_end=10.0):
+def unstable_andes(case, bus, t_c, slack_machine, t_end=10.0, trip=None):
     """True/False, or None where ANDES's integrator stopped before an angle had turned by
     pi/2 (a stop after that, as the angles run away, is counted unstable: measured on bus 16,
     ANDES stops at 92 deg (t_c 0.25 s) and 134 deg (0.18 s), energyfn slips at both)."""
-    t, rel, ok, wall = andes_run(case, bus, t_c, t_end, slack_machine)
+    t, rel, ok, wall = andes_run(case, bus, t_c, t_end, slack_machine, trip)
     k0 = np.searchsorted(t, 0.0)
     dev = np.max(np.abs(rel[k0:] - rel[k0]))
     if not ok:
@@ -120,16 +130,16 @@ def unstable_andes(case, bus, t_c, slack_machine, t_end=10.0):
     return bool(dev > SLIP), float(t[-1])
 
 
-def unstable_scipy(case, bus, t_c, t_end=10.0):
+def unstable_scipy(case, bus, t_c, t_end=10.0, trip=None):
     """The independent classical-machine simulation of tests/test_slack_machine.py (pypower
     power flow and Y-bus, absolute angles, scipy DOP853), machine slack only."""
     sys.path.insert(0, str(ROOT / "tests"))
     from test_slack_machine import pypower_classical
 
     times = np.linspace(t_c + 1e-9, t_end, 2000)
-    d, J, d0 = pypower_classical(case, bus, t_c, t_end, times, z_f=1j * XF)
+    d, J, d0 = pypower_classical(case, bus, t_c, t_end, times, z_f=1j * XF, trip=trip)
     rel = d - (d @ J / J.sum())[:, None]
-    rel0 = d0 - d0 @ J / J.sum()               # the SEP (a fault without a trip)
+    rel0 = d0 - d0 @ J / J.sum()               # the pre-fault SEP: 2 pi from it is a slip
     return bool(np.any(np.abs(rel - rel0) > SLIP))
 
 
@@ -147,7 +157,7 @@ def bisect(unstable, lo=0.0, hi=1.0, tol=1e-3):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--faults", default="16,4,25")
+    ap.add_argument("--faults", default="16,4,25,16/16-17")
     ap.add_argument("--no-cct", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -166,13 +176,16 @@ def main(argv=None) -> int:
         case = energyfn_case(kind)
         model = energyfn.build_model(case)
         sim = Simulator(model, options=SimOptions(rtol=1e-9, atol=1e-10))
-        for bus in [int(b) for b in a.faults.split(",")]:
-            sc = scenario(model, f"bus{bus}:z={XF}j")
+        for spec in a.faults.split(","):
+            bus, _, tr_ = spec.partition("/")
+            bus, trip = int(bus), (tuple(int(x) for x in tr_.split("-")) if tr_ else None)
+            name = f"fault{bus}_trip{trip[0]}-{trip[1]}" if trip else f"bus{bus}"
+            sc = scenario(model, f"{name}:z={XF}j")
             energyfn_run(model, sim, sc, 0.1, 5.0)                     # warm-up
             t0 = time.perf_counter()
             t, rel, tr = energyfn_run(model, sim, sc, 0.1, 5.0)
             w_e = time.perf_counter() - t0
-            ta, rela, ok, w_a = andes_run(case, bus, 0.1, 5.0, kind == "machine")
+            ta, rela, ok, w_a = andes_run(case, bus, 0.1, 5.0, kind == "machine", trip)
             if ok:
                 k = (ta >= 0.1 + 1e-9)
                 ours = np.array([np.interp(ta[k], t, rel[:, i]) for i in range(rel.shape[1])]).T
@@ -180,7 +193,8 @@ def main(argv=None) -> int:
             else:
                 diff = (f"ANDES failed at t = {ta[-1]:.3f} s (energyfn: {tr.outcome.value}, "
                         f"swing {np.rad2deg(np.ptp(rel, axis=0).max()):.1f} deg)")
-            row = [kind, f"bus {bus}", diff, f"{w_e:.3f}", f"{w_a:.2f}"]
+            label = f"bus {bus}, trip {trip[0]}-{trip[1]}" if trip else f"bus {bus}"
+            row = [kind, label, diff, f"{w_e:.3f}", f"{w_a:.2f}"]
             if a.no_cct:
                 row += ["-"] * 4
             else:
@@ -198,7 +212,7 @@ def main(argv=None) -> int:
                 fail = {}
 
                 def u_andes(tc):
-                    u, t_stop = unstable_andes(case, bus, tc, kind == "machine")
+                    u, t_stop = unstable_andes(case, bus, tc, kind == "machine", trip=trip)
                     if u is None:
                         fail.update(tc=tc, t=t_stop)
                     return u
@@ -206,7 +220,7 @@ def main(argv=None) -> int:
                 c_a, _ = bisect(u_andes)
                 w_ca = time.perf_counter() - t0
                 dd = "n/a" if c_a is None or c_e is None else f"{1e3 * abs(c_e - c_a):.2f}"
-                c_s = bisect(lambda tc: unstable_scipy(case, bus, tc))[0] \
+                c_s = bisect(lambda tc: unstable_scipy(case, bus, tc, trip=trip))[0] \
                     if kind == "machine" else None
                 row += [f"{c_e:.4f}" if c_e is not None else "none",
                         f"{c_a:.4f}" if c_a is not None else

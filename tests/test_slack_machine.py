@@ -27,12 +27,13 @@ def case39m(tmp_path_factory):
 
 
 def pypower_classical(case, fault_bus, t_c, t_end, times, z_f: complex = 0j,
-                      method: str = "DOP853"):
+                      method: str = "DOP853", trip: tuple[int, int] | None = None):
     """Absolute machine angles (rad) at ``times`` (after t_c), the inertias and the
     pre-fault angles, of the classical model built from pypower:
     power flow with every generator PV at its dispatch (bus 31 the reference), E' = V + j x'_d
     I_g, loads as impedances at the solved voltages, Kron reduction to the internal nodes,
-    swing equations 2H S_n/S_b * w' = P_m - P_e - D w, delta' = w_b w."""
+    swing equations 2H S_n/S_b * w' = P_m - P_e - D w, delta' = w_b w. ``trip``: the branch
+    (from, to) taken out at clearing (a fault-and-trip)."""
     from pypower.api import case39, ext2int, ppoption, runpf
     from pypower.idx_brch import BR_STATUS
     from pypower.idx_bus import PD, QD, VA, VM
@@ -45,9 +46,17 @@ def pypower_classical(case, fault_bus, t_c, t_end, times, z_f: complex = 0j,
     r = ext2int(r)                          # (case39's buses 1..39 become 0..38)
     Sb = r["baseMVA"]
     bus, gen, branch = r["bus"], r["gen"], r["branch"]
+    from pypower.idx_brch import F_BUS, T_BUS
+
     V = bus[:, VM] * np.exp(1j * np.deg2rad(bus[:, VA]))
-    Y = makeYbus(Sb, bus, branch[branch[:, BR_STATUS] > 0])[0].toarray()
-    Y = Y + np.diag((bus[:, PD] - 1j * bus[:, QD]) / Sb / np.abs(V) ** 2)
+    load = np.diag((bus[:, PD] - 1j * bus[:, QD]) / Sb / np.abs(V) ** 2)
+    on = branch[:, BR_STATUS] > 0
+    Y = makeYbus(Sb, bus, branch[on])[0].toarray() + load
+    if trip is not None:
+        ends = {trip[0] - 1, trip[1] - 1}         # (internal numbering: bus - 1)
+        cut = np.array([{int(f), int(t)} == ends for f, t in branch[:, [F_BUS, T_BUS]]])
+        assert cut.sum() == 1
+        Y_post = makeYbus(Sb, bus, branch[on & ~cut])[0].toarray() + load
     nb = Y.shape[0]
     # the machines, in the order energyfn lists them (generator order), parameters as inputs
     mach = [g for g in case.gfm if g.kind == "machine"]
@@ -59,17 +68,20 @@ def pypower_classical(case, fault_bus, t_c, t_end, times, z_f: complex = 0j,
     Sg = (gen[:, PG] + 1j * gen[:, QG]) / Sb
     E = V[gb] + 1j * xd * np.conj(Sg / V[gb])
     ng = len(mach)
-    Yx = np.zeros((nb + ng, nb + ng), dtype=complex)
-    Yx[:nb, :nb] = Y
-    for k, b in enumerate(gb):
-        y = 1 / (1j * xd[k])
-        Yx[nb + k, nb + k] += y
-        Yx[b, b] += y
-        Yx[nb + k, b] -= y
-        Yx[b, nb + k] -= y
 
-    def reduced(fault):
-        Yk = Yx.copy()
+    def extended(Yn):
+        Yx = np.zeros((nb + ng, nb + ng), dtype=complex)
+        Yx[:nb, :nb] = Yn
+        for k, b in enumerate(gb):
+            y = 1 / (1j * xd[k])
+            Yx[nb + k, nb + k] += y
+            Yx[b, b] += y
+            Yx[nb + k, b] -= y
+            Yx[b, nb + k] -= y
+        return Yx
+
+    def reduced(fault, Yn=Y):
+        Yk = extended(Yn)
         ground = fault if z_f == 0 else None
         if fault is not None and z_f != 0:
             Yk[fault, fault] += 1 / z_f                 # a fault through z_f
@@ -80,6 +92,8 @@ def pypower_classical(case, fault_bus, t_c, t_end, times, z_f: complex = 0j,
 
     Yf, Yp = reduced(fault_bus - 1), reduced(None)
     Pm = (E * np.conj(Yp @ E)).real               # the pre-fault electrical power
+    if trip is not None:
+        Yp = reduced(None, Y_post)
     Emag = np.abs(E)
     wb = case.base.omega_b
 
@@ -120,6 +134,22 @@ def test_trajectory_equals_an_independent_absolute_angle_simulation(case39m, und
     assert swing > 0.3                        # a real swing, not a trivial agreement
     print(f"max |COI angle difference| {err:.2e} rad over a swing of {swing:.3f} rad")
     assert err < 1e-6, err
+
+
+def test_a_fault_and_trip_equals_the_independent_simulation(case39m):
+    """Fault at bus 16 cleared by tripping line 16-17: the post-fault network of the
+    independent pypower simulation is rebuilt without that branch."""
+    model = energyfn.build_model(case39m)
+    sc = scenario(model, "fault16_trip16-17")
+    sim = Simulator(model, options=SimOptions(rtol=1e-10, atol=1e-11))
+    tr = sim.run(sc, 0.15, 5.0)
+    keep = (tr.t > 0.15 + 1e-9)
+    d_ref, J, _ = pypower_classical(case39m, 16, 0.15, 5.0, tr.t[keep], trip=(16, 17))
+    ours = tr.x[keep][:, model.sl_dM]
+    err = np.max(np.abs((d_ref - (d_ref @ J / J.sum())[:, None]) - ours))
+    no_trip = pypower_classical(case39m, 16, 0.15, 5.0, tr.t[keep])[0]
+    moved = np.max(np.abs((no_trip - (no_trip @ J / J.sum())[:, None]) - ours))
+    assert moved > 1e-2 and err < 1e-6, (err, moved)   # the trip matters, and agrees
 
 
 def test_sep_is_the_power_flow_in_the_coi_frame(case39m):
