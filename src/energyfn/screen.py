@@ -13,7 +13,8 @@
   existing scheduler). Rows are written one by one to an SQLite store in the output folder,
   so an interrupted screen resumes (``resume=True``) without recomputing or duplicating
   anything. Each worker builds the model once; results do not depend on the number of
-  workers or the order of completion.
+  workers or the order of completion. ``method="simulation"``: every contingency simulated
+  instead (:func:`simulate_one`), in the same store, cluster and ranking.
 """
 
 from __future__ import annotations
