@@ -8,8 +8,8 @@ audited) draw
 random scenarios with a fixed seed: controller gains (K_P, K_I, J, D) x U(0.5, 2), dispatch
 (P of every inverter) x U(0.7, 1.3), loads x U(0.7, 1.3), and a fault drawn from: slack
 voltage sag, bolted bus fault, bus fault through a random z_f, fault-and-trip (fault at a
-line end cleared by tripping the line). For each scenario the simulated CCT (bisection,
-1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
+line end cleared by tripping the line). For each scenario the simulated CCT
+(cct_simulation's search, 1 ms) is found, then t_c = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4) x CCT and three
 log-uniform draws in [0.5, 4] x CCT are simulated
 (30 s, extended while still decaying, and a run neither settled nor slipped by then followed
 to the confirmation horizon, six time constants of the slowest mode up to 600 s) as the

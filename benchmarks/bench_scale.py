@@ -7,7 +7,7 @@ Per size: model build, SEP, UEP search, dOmega NLP, V_cr by the closest UEP (fir
 and a call with every Function already built, as for a new SEP), the energy CCT of a
 slack-voltage sag by first exit with the default criterion (pebs: its V_cr, the exit
 point, included: the whole energy method), the confirmation of that CCT, a 10 s simulation
-(first call including the integrator build, and warm), the CCT by simulation (bisection,
+(first call including the integrator build, and warm), the CCT by simulation (search,
 1 ms), and the peak resident memory of the process.
 
     python benchmarks/bench_scale.py [--sizes 10,50,100] [--big]

@@ -1,6 +1,6 @@
 """Screening benchmark: contingencies per second for 1 and 2 workers, energy screening
 against simulation screening of the same list (what a user would otherwise run: the
-simulated CCT by bisection, or one 30 s simulation per contingency at t_c).
+simulated CCT by search, or one 30 s simulation per contingency at t_c).
 
     python benchmarks/bench_screen.py [--case ieee14_mixed] [--contingencies line-trips]
 

@@ -1,4 +1,4 @@
-"""Critical clearing time: by simulation (bisection) and by energy (V(x_fault(t)) = V_cr)."""
+"""Critical clearing time: by simulation (a bracketed search) and by energy (V(x_fault(t)) = V_cr)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class CCTResult:
 
 VERIFY_BELOW = 3     # the VERIFY_BELOW * tol below the edge found are covered by stable
 #                      runs at most tol apart (the search's own runs count)
-SPLIT = 0.75         # the bisection probes at this fraction of its bracket: a stable run is
+SPLIT = 0.75         # the search probes at this fraction of its bracket: a stable run is
 #                      followed until it settles, an unstable one stops at its slip
 #                      (ACTIVSg2000 bus5260_trip: 86-110 s of simulated time and 22 s of
 #                      wall against 0.6-0.9 s and 0.7-1.0 s), so probing high spends cheap

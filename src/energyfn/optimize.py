@@ -16,8 +16,8 @@ that 1 % of the starting value is one unit.
 
 After the solve every result is re-evaluated the slow, independent way: a fresh build of the
 case with the optimal parameters, the SEP and UEP re-solved with the default selection rule,
-mu and the energy CCT recomputed, and the simulated CCT (bisection) and the outcome at t_c
-compared before/after.
+mu and the energy CCT recomputed, and the simulated CCT (cct_simulation) and the outcome at
+t_c compared before/after.
 """
 
 from __future__ import annotations
