@@ -1,4 +1,5 @@
-"""Critical clearing time: by simulation (a bracketed search) and by energy (V(x_fault(t)) = V_cr)."""
+"""Critical clearing time: by simulation (a bracketed search) and by energy
+(V(x_fault(t)) = V_cr)."""
 
 from __future__ import annotations
 
