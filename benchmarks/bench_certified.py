@@ -6,8 +6,8 @@ Per grid, a fixed-seed sample of ``--per`` bus faults and ``--per`` line trips (
 end, cleared by tripping the line); faults the product declares not assessable (a fault at
 an ideal GFM bus or a machine's internal bus) are left out of the sample and counted apart.
 For each contingency: the simulated CCT (cct_simulation's search, 30 s runs followed while
-decaying, 1 ms; the formulation of a plain simulation, the sparse network DAE at scale), and for each energy
-function with the default criterion: certified (V_cr > 0 with the SEP inside Omega, C9),
+decaying, 1 ms; the formulation of a plain simulation, the sparse network DAE at scale),
+and for each energy function with the default criterion: certified (V_cr > 0 with the SEP inside Omega, C9),
 the energy CCT (first exit) and, unless ``--no-confirm``, the confirmed CCT (the largest
 t_c below it whose post-fault run enters the proved ellipsoid, C11).
 
