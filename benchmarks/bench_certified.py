@@ -7,9 +7,9 @@ end, cleared by tripping the line); faults the product declares not assessable (
 an ideal GFM bus or a machine's internal bus) are left out of the sample and counted apart.
 For each contingency: the simulated CCT (cct_simulation's search, 30 s runs followed while
 decaying, 1 ms; the formulation of a plain simulation, the sparse network DAE at scale),
-and for each energy function with the default criterion: certified (V_cr > 0 with the SEP inside Omega, C9),
-the energy CCT (first exit) and, unless ``--no-confirm``, the confirmed CCT (the largest
-t_c below it whose post-fault run enters the proved ellipsoid, C11).
+and for each energy function with the default criterion: certified (V_cr > 0 with the SEP
+inside Omega, C9), the energy CCT (first exit) and, unless ``--no-confirm``, the confirmed
+CCT (the largest t_c below it whose post-fault run enters the proved ellipsoid, C11).
 
 Columns: certified / assessable; median and 10th percentile of energy CCT / simulated CCT
 (over certified contingencies with both CCTs); optimistic = energy CCT > simulated CCT + 1 ms
