@@ -274,3 +274,34 @@ def test_pebs_without_the_cuep_search_gives_the_same_verdict(inv39):
         assert (fast.V_cr, fast.source, fast.cct_energy, fast.exit.reason) == \
             (full.V_cr, full.source, full.cct_energy, full.exit.reason)
         assert fast.cuep.t_exit_point == full.cuep.t_exit_point
+
+
+def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1):
+    """The confirming run is made at CONFIRM_TOL (1e-6), looser than the verdict's 1e-8. A
+    proved entry must hold on an independent run 10^4 times tighter (1e-12) through the
+    fault: the state at the entry time lies inside the proved ellipsoid there too (level W / c < 1); every
+    other outcome (a slip here) is the one the simulator's own tolerances give."""
+    from energyfn.certificate import CONFIRM_TOL, _confirm, confirm_simulator
+    from energyfn.simulate import SimOptions
+
+    sim = Simulator(model1)
+    fast = confirm_simulator(sim)
+    assert sim.opt.rtol < CONFIRM_TOL[0] and fast.opt.rtol == CONFIRM_TOL[0]
+    ref = Simulator(model1, options=SimOptions(rtol=1e-12, atol=1e-14))
+    seen = set()
+    for name in ("bus4_fault", "bus7", "fault13_trip6-13"):
+        sc = scenario(model1, name)
+        cert = local_certificate(model1, sc.sep_post)
+        for tc in (0.05, 0.1, 0.2):
+            x = sim.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
+            c = confirm(sim, sc, x, cert, t_clear=tc)
+            seen.add(c.certified)
+            if c.certified:
+                xr = ref.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
+                xr = ref.segment(sc, "post", xr, c.t, 1)[1][-1] if c.t > 0 else xr
+                assert cert.level(xr[None, :])[0] < 0.999, (name, tc)     # W / c
+            else:
+                base = _confirm(sim, sc, x, cert, tc, 600.0, 0.25, 25)[0]
+                assert (c.certified, c.t, c.message) == (base.certified, base.t,
+                                                          base.message)
+    assert seen == {True, False}        # both branches were exercised

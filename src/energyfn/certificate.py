@@ -462,7 +462,12 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     spare, and it is re-checked by a run ``RECHECK_FACTOR`` times tighter (from the pre-
     fault SEP through the fault when ``t_clear`` is given, else from ``x0``); the two runs'
     difference d (in sqrt(W/c)) estimates the loose run's error, and entry is accepted only
-    if the tight point is inside by more than d."""
+    if the tight point is inside by more than d.
+
+    On the reduced ODE the run is first made at CONFIRM_TOL (its own re-check 10x tighter);
+    anything but a proved entry, or a horizon passed with no re-check tried, is decided
+    again at the simulator's own tolerances, so that only a proof comes from the looser
+    run."""
     horizon = default_horizon(sc) if horizon is None else horizon
     sim = segment_simulator(sim)
     cert = idle_certificate(sim.model, sc.sep_post, cert)
@@ -470,6 +475,36 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
         if sc.sep_post.marginal:
             return _undamped(sim, sc, x0, horizon)
         return Confirmation(None, 0.0, f"no proved region: {cert.message}")
+    fast = confirm_simulator(sim)
+    if fast is not sim:
+        res, why = _confirm(fast, sc, x0, cert, t_clear, horizon, chunk, points)
+        if why in ("entry", "horizon"):
+            return res
+    return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points)[0]
+
+
+CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced ODE:
+#                             the 30 line trips of ieee14_mixed at t_c = 0.07 s, 1.17 ->
+#                             0.59 s (ieee39_inverters 4.16 -> 2.05 s), the same verdicts and
+#                             entry times, error estimates <= 1e-4 in sqrt(W/c) against the
+#                             margin 0.05
+
+
+def confirm_simulator(sim: Simulator) -> Simulator:
+    """``sim`` at CONFIRM_TOL where that is looser (the reduced ODE without limiters; the
+    network DAE keeps DAE_SEGMENT_TOL), else ``sim`` itself."""
+    o = sim.opt
+    if sim.formulation != "reduced" or sim.model.switching or \
+            (o.rtol >= CONFIRM_TOL[0] and o.atol >= CONFIRM_TOL[1]):
+        return sim
+    return Simulator(sim.model, "reduced", pll=sim.pll, options=replace(
+        o, rtol=max(o.rtol, CONFIRM_TOL[0]), atol=max(o.atol, CONFIRM_TOL[1])))
+
+
+def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate,
+             t_clear: float | None, horizon: float, chunk: float, points: int):
+    """The loop of :func:`confirm` on one simulator: (Confirmation, why), why one of entry,
+    slip, horizon (no re-check tried), recheck (a re-check failed), failed (integration)."""
     N = sim.model.N
     x = np.asarray(x0, float)
     tight = None
@@ -485,24 +520,25 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
             if ok:
                 return Confirmation(True, float(t0 + tt[k]), "the post-fault trajectory "
                                     f"reaches the proved neighbourhood of the SEP (sqrt(W/c) "
-                                    f"= {lv[k]:.3f}, integration error estimate {d:.1e})")
+                                    f"= {lv[k]:.3f}, integration error estimate {d:.1e})"), \
+                    "entry"
             rechecks += 1
             need = min(need, lv[k]) * 0.5       # look deeper next time
             if rechecks >= MAX_RECHECKS:
                 return Confirmation(None, float(t0 + tt[k]), "entry into the proved region "
-                                    "not confirmed by the tighter re-run")
+                                    "not confirmed by the tighter re-run"), "recheck"
         if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
             return Confirmation(False, float(t0 + tt[-1]), "an angle slips by 2 pi after "
-                                "clearing")
+                                "clearing"), "slip"
         if t0 >= horizon - 1e-12:
             return Confirmation(None, horizon, f"no decision within {horizon:g} s after "
-                                "clearing")
+                                "clearing"), "recheck" if rechecks else "horizon"
         x = xx[-1]
         T = min(chunk, horizon - t0)
         try:
             tt, xx = sim.segment(sc, "post", x, T, points)
         except NumericalError as exc:
-            return Confirmation(None, t0, f"post-fault integration failed: {exc}")
+            return Confirmation(None, t0, f"post-fault integration failed: {exc}"), "failed"
         tt = tt - T
         t0 += T
         chunk = min(2 * chunk, 2.0)

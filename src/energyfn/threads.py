@@ -33,13 +33,22 @@ def _register() -> None:
     ca.Linsol("energyfn_blas_probe", "lapacklu", ca.Sparsity.dense(1, 1))
 
 
+_CONTROLLER: list = [None, -1]     # (threadpoolctl controller, len(sys.modules) then)
+
+
 def limit(n: int = 1):
     """``threadpool_limits(n)`` over every BLAS loaded, CasADi's bundled OpenBLAS included
-    (a context manager)."""
-    from threadpoolctl import threadpool_limits
+    (a context manager). The libraries are looked up again only after a module import (the
+    look-up cost 2-3 ms per call: 3 % of a 14-bus screen's contingency)."""
+    import sys
+
+    from threadpoolctl import ThreadpoolController
 
     _register()
-    return threadpool_limits(n)
+    if _CONTROLLER[1] != len(sys.modules):
+        _CONTROLLER[0] = ThreadpoolController()
+        _CONTROLLER[1] = len(sys.modules)
+    return _CONTROLLER[0].limit(limits=n)
 
 
 __all__ = ["limit"]
