@@ -484,8 +484,8 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
 
 
 CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced ODE:
-#                             the 30 line trips of ieee14_mixed at t_c = 0.07 s, 1.17 ->
-#                             0.59 s (ieee39_inverters 4.16 -> 2.05 s), the same verdicts and
+#                             the 30 line trips of ieee14_mixed at t_c = 0.07 s, 1.0-1.3 ->
+#                             0.55-0.65 s (ieee39_inverters 4.8 -> 2.7 s), the same verdicts and
 #                             entry times, error estimates <= 1e-4 in sqrt(W/c) against the
 #                             margin 0.05
 
