@@ -305,3 +305,19 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
                 assert (c.certified, c.t, c.message) == (base.certified, base.t,
                                                           base.message)
     assert seen == {True, False}        # both branches were exercised
+
+
+def test_no_exit_up_to_t_max_is_confirmed_there(case1):
+    """A line trip whose fault-on trajectory stays inside the estimate for 2 s: the energy CCT
+    is None (above t_max) and the confirmed CCT is t_max = 2 s, a proof at that clearing
+    time; an independent 30 s simulation cleared at 2 s returns to the post-fault SEP, and
+    the simulated CCT is above t_max too."""
+    model = energyfn.build_model(case1)
+    r = energyfn.critical_clearing_time(model, "fault9_trip4-9", "both")
+    assert r.certified and r.cct_energy is None and r.exit_reason == "none"
+    assert r.cct_confirmed == pytest.approx(2.0, abs=1e-9)
+    assert r.cct_simulation is None
+    assert any("the CCT is above it" in m for m in r.messages)
+    sc = scenario(model, "fault9_trip4-9")
+    out = Simulator(model).run(sc, 2.0, 30.0, with_energy=False).outcome
+    assert out == Outcome.returned_to_sep

@@ -171,12 +171,17 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
     """The largest t_c <= the energy CCT whose post-fault run reaches the certified
     ellipsoid, to ``tol``: down from the energy CCT in doubling steps while the failures are
     slips, then bisection (same result as a bisection from 0 where the confirmations are
-    monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py)."""
+    monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
+    Where the certified fault-on trajectory never exits (up to ``fa.exit.t_end``, t_max) the
+    search starts there: confirmed at t_max, the CCT is above it, as the simulated CCT's
+    search says when its run at t_max is stable."""
     from .verdict import confirm, local_certificate
 
     t_hi = fa.cct_energy
     if t_hi is None:
-        return None
+        if not fa.certified or fa.exit is None or fa.exit.reason != "none":
+            return None
+        t_hi = fa.exit.t_end + tol
     cert = local_certificate(sim.model, fa.scenario.sep_post)
 
     def verdict(tc):
@@ -254,11 +259,15 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
             msgs.append("current limiters (docs/method.md C20-C22): the energy CCT (first exit) "
                         "uses V_cr of the unlimited post-fault grid and is no bound here; "
                         "the confirmed CCT is")
-        if confirm and c_en is not None:
+        if confirm and (c_en is not None or reason == "none"):
             c_conf = cct_confirmed(sim, fa, tol=tol)
             if c_conf is None:
                 msgs.append("no clearing time below the energy CCT is confirmed by a "
                             "certified post-fault simulation")
+            elif c_en is None:
+                msgs.append(f"no exit of the fault-on trajectory up to {fa.exit.t_end:g} s "
+                            f"(t_max), and t_c = {c_conf:g} s is confirmed: the CCT is above "
+                            f"it")
     if method in ("simulation", "both"):
         # the reference: the given simulator, else the formulation a plain simulation uses
         # (the sparse network DAE at scale: docs/method.md, Simulation)
