@@ -280,9 +280,10 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                     # the energy was certified, the simulation did not decide: say why
                     row["reason"] = row["reason"] or f"post-fault simulation: " \
                         f"{a.confirmation.message}"
-            elif fa.cct_energy is not None:
+            elif fa.certified:
                 from .cct import cct_confirmed
 
+                # (no exit up to t_max: confirmed there, the CCT is above it)
                 row["cct_confirmed"] = cct_confirmed(sim, fa)
             row["error"] = None
         except EnergyfnError as exc:
