@@ -280,13 +280,19 @@ def test_cct_check_below_the_edge_never_goes_below_the_bracket(edge):
 def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
     """ieee39_mixed, fault 26 with trip 26-29: at t_c = 0.165 s a 30 s run is neither settled
     nor slipped (1/sigma ~ 94 s), and it returns to the SEP by the 566 s horizon. The CCT
-    search follows such a run instead of counting it unstable: the CCT is above 0.165 s."""
-    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    search follows such a run instead of counting it unstable: the CCT is above 0.165 s; so
+    does the simulated row of an energy screen (``--confirm N``)."""
+    from energyfn.screen import confirm_one, contingency_list
+
+    case = energyfn.load_case("ieee39_mixed")
+    m = energyfn.build_model(case)
     sim = Simulator(m)
     sc = scenario(m, "bus26_trip_26_29")
     assert sim.run(sc, 0.165, 30.0, with_energy=False).outcome is Outcome.sustained_oscillation
     cct, _, _ = cct_simulation(sim, sc, tol=1e-3)
     assert cct > 0.165
+    cont = contingency_list(case, "bus26_trip_26_29")[0][0]
+    assert confirm_one(case, cont, 0.165)["simulated"] == Outcome.returned_to_sep.value
 
 
 @pytest.fixture(scope="module")

@@ -665,7 +665,8 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            cct_mode: bool = typer.Option(False, "--cct", help="Rank by the energy CCT."),
            confirm: int = typer.Option(0, "--confirm", min=0,
                                        help="Simulate the N least secure (and every "
-                                            "uncertified) contingency."),
+                                            "uncertified) contingency, by the run the "
+                                            "simulated CCT judges a clearing time by."),
            workers: int = typer.Option(1, "--workers", min=1,
                                        help="Dask LocalCluster workers (1: in-process)."),
            scheduler: Optional[str] = typer.Option(None, "--scheduler",

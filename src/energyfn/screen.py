@@ -293,10 +293,12 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
 
 
 def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
-    """Simulation of one contingency: the outcome at t_clear, or the simulated CCT."""
+    """Simulation of one contingency: the outcome at t_clear of the run the simulated CCT
+    judges a clearing time by (:func:`energyfn.cct.reference_run`: a run neither settled nor
+    slipped at 30 s is followed to the confirmation horizon), or the simulated CCT."""
     import time
 
-    from .cct import cct_simulation
+    from .cct import cct_simulation, reference_run
     from .simulate import Simulator, scenario
     from .threads import limit
 
@@ -308,7 +310,7 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
             sim = Simulator(model, "auto")
             sc = scenario(model, cont.fault)
             if t_clear is not None:
-                out["simulated"] = sim.run(sc, t_clear, 30.0, with_energy=False).outcome.value
+                out["simulated"] = reference_run(sim, sc, t_clear).outcome.value
             else:
                 out["cct_simulation"] = cct_simulation(sim, sc)[0]
         except EnergyfnError as exc:
