@@ -11,7 +11,7 @@ import energyfn
 from energyfn.energy import energy_function
 from energyfn.simulate import Outcome, SimOptions, Simulator, classify, scenario
 from energyfn.validate import validate
-from energyfn.verdict import analyse_fault, confirm, local_certificate
+from energyfn.verdict import analyse_fault, confirm, first_exit, local_certificate
 from helpers import write_smib
 
 
@@ -321,3 +321,41 @@ def test_no_exit_up_to_t_max_is_confirmed_there(case1):
     sc = scenario(model, "fault9_trip4-9")
     out = Simulator(model).run(sc, 2.0, 30.0, with_energy=False).outcome
     assert out == Outcome.returned_to_sep
+
+
+def test_tef_exit_from_omega_waits_for_energy_injection():
+    """ieee39_inverters, fault at bus 2 cleared by tripping line 1-2: the fault-on angles
+    leave Omega (lambda_min(M) <= 0) well before the simulated CCT. With the tef the exit
+    there is the first sample outside Omega where the post-fault damping injects energy,
+    omega_b sum_i omega_i m_i (f_omega_i(x) - f_omega_i(delta, 0)) > 0, computed here from
+    the model's f alone; that exit is later than Omega's and still below the simulated CCT.
+    The paper's V keeps Omega's exit."""
+    from energyfn.cct import cct_simulation
+    from energyfn.energy import masses
+
+    model = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
+    sim = Simulator(model)
+    sc = scenario(model, "fault2_trip1-2")
+    fa = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="tef"), "pebs")
+    fo, ex, N, sep = fa.fault_on, fa.exit, model.N, sc.sep_post
+    k_omega = int(np.argmax(fo.lambda_min <= 0))
+    assert fo.lambda_min[k_omega] <= 0 and ex.reason == "omega" and ex.injection
+    m = masses(sep.p, model.n, model.m)
+
+    def injection(x):
+        a = model.eval_f(x, sep.p, sep.iref, sep.net)[N:]
+        b = model.eval_f(np.concatenate([x[:N], np.zeros(N)]), sep.p, sep.iref, sep.net)[N:]
+        return model.omega_b * float(x[N:] @ (m * (a - b)))
+
+    k = int(np.searchsorted(fo.t, ex.t)) + 1            # the first sample counted outside
+    assert ex.t > fo.t[k_omega] + 5e-3
+    assert fo.lambda_min[k] <= 0 and injection(fo.x[k]) > 0
+    assert all(injection(fo.x[j]) <= 0 for j in range(k_omega, k))
+    cct = cct_simulation(sim, sc)[0]
+    assert ex.t <= cct
+    fa_p = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="paper"), "pebs")
+    assert fa_p.fault_on.injection is None           # the paper's V: Omega alone
+    from dataclasses import replace
+
+    ex0 = first_exit(replace(fo, injection=None), np.inf)
+    assert (ex0.reason, ex0.t, ex0.injection) == ("omega", fo.t[k_omega - 1], False)

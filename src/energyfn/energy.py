@@ -14,7 +14,7 @@ paper's (25)+(26) and (32) are provided beside it together with the neglected cr
 from __future__ import annotations
 
 from types import SimpleNamespace
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import casadi as ca
@@ -45,6 +45,9 @@ class EnergyFunctions:
     hess_V_delta: ca.Function | None  # (delta, ds, p, iref, net) -> d2V/ddelta2 at omega = 0
     #                                   (None above HESSIAN_MAX_N inverters)
     kind: str = "paper"        # one of ENERGY_KINDS
+    damping: ca.Function | None = None  # (x, ds, p, iref, net) -> the velocity-dependent
+    #                                     part of dW/dt (tef only; > 0: the damping injects
+    #                                     energy at x, C18 item 2)
 
 
 def build_energy(model: Model, kind: str | None = None) -> EnergyFunctions:
@@ -260,12 +263,16 @@ def _build_tef(model: Model) -> EnergyFunctions:
     F0 = _force(S, model, mass, S.xr[:N])
     acc = _relative(S, S.xdot[N:])
 
+    damping = ob * ca.dot(w, mass * acc - F0)               # the velocity-dependent terms
+
     def vdot(gradV, pv):
-        damping = ob * ca.dot(w, mass * acc - F0)           # the velocity-dependent terms
         path = ob * ca.dot(w, F0 + gradV[:N])                # F + grad U: the ray's error
         return [damping, path]
 
-    return _functions(S, U_L, U_M, vdot, "tef")
+    fns = _functions(S, U_L, U_M, vdot, "tef")
+    return replace(fns, damping=ca.Function("damping", [S.x, S.ds, S.p, S.iref, S.net],
+                                            [damping], ["x", "ds", "p", "iref", "net"],
+                                            ["damping"]))
 
 
 def _relative(S, a):

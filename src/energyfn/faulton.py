@@ -5,7 +5,8 @@ contains the SEP, intersected with the SEP's component of Omega. A continuous fa
 trajectory is inside it at t_c only if it never left it on [0, t_c]: V(x_f(t)) < V_cr,
 lambda_min(M(delta_f(t))) > 0 and no angle has turned by pi, for every t <= t_c. So
 "predicted stable at t_c" <=> t_c < t_exit, and the energy CCT is t_exit. V(t_c) alone can
-be far below V_cr after a slip (V has linear terms).
+be far below V_cr after a slip (V has linear terms). With the tef a state outside Omega
+counts as inside while the post-fault damping dissipates at it (C10).
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ class FaultOn:
     lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
     slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
     modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
+    # the post-fault damping part of dW/dt at each sample (tef, C18 item 2; None for the
+    # paper's V): > 0 where the velocity-dependent terms would inject energy after clearing
+    injection: np.ndarray | None = None
     # exact dV/dt along the fault-on flow (grad V . f_fault) at sample k, computed where it
     # is used (the two samples around a crossing): at 393 devices grad V and f cost 48 of
     # the 64 ms per sample of the energy data (C10)
@@ -91,7 +95,13 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     if not np.all(np.isfinite(V)):
         raise NumericalError("V along the fault-on trajectory is not finite")
     M = _fault_on_modes(sim, sc, X)
-    return FaultOn(t, X, V, lam, slip, M, _dvdt=_dvdt(sim, sc, E, X, M))
+    inj = None
+    if E.fns.damping is not None and sim.model.n:
+        inj = sim.model.many(E.fns.damping, X, *E._bound)[0][:, 0, 0]
+        if not np.all(np.isfinite(inj)):
+            raise NumericalError("the damping part of dV/dt along the fault-on trajectory "
+                                 "is not finite")
+    return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
 def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray | None:
@@ -125,11 +135,14 @@ class Exit:
     t: float | None                 # None: no exit up to the end of the trajectory
     reason: str                     # "V_cr" | "omega" | "slip" | "none"
     t_end: float                    # how far the trajectory was searched
+    injection: bool = False         # "omega": also where the damping injects energy (tef)
 
     @property
     def message(self) -> str:
+        om = "the fault-on trajectory leaves the damping region Omega" + (
+            " where the post-fault damping injects energy" if self.injection else "")
         return {"V_cr": "V reaches V_cr on the fault-on trajectory",
-                "omega": "the fault-on trajectory leaves the damping region Omega",
+                "omega": om,
                 "slip": "an angle turns by pi during the fault",
                 "none": f"the fault-on trajectory stays inside up to {self.t_end:.3g} s"
                 }[self.reason]
@@ -138,14 +151,21 @@ class Exit:
 def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
                slip: float = np.pi) -> Exit:
     """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
-    trajectory leaves Omega / turns an angle by ``slip`` (the last sample before, 1 ms)."""
+    trajectory leaves the damping region / turns an angle by ``slip`` (the last sample
+    before, 1 ms). The damping region is Omega (lambda_min(M(delta)) > 0) for the paper's V;
+    for the tef a state outside Omega still counts as inside while the post-fault damping
+    at that state dissipates (``fo.injection`` <= 0, C10): Omega asks it of every velocity,
+    the state has one."""
     t = fo.t
     cands = []
     k = _first(fo.V >= V_cr)
     if k is not None:
         cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
     if require_omega:
-        k = _first(fo.lambda_min <= 0)
+        out = fo.lambda_min <= 0
+        if fo.injection is not None:
+            out &= fo.injection > 0
+        k = _first(out)
         if k is not None:
             cands.append((t[max(k - 1, 0)], "omega"))
     k = _first(fo.slip > slip)
@@ -154,7 +174,7 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     if not cands:
         return Exit(None, "none", float(t[-1]))
     tx, why = min(cands)
-    return Exit(float(tx), why, float(t[-1]))
+    return Exit(float(tx), why, float(t[-1]), why == "omega" and fo.injection is not None)
 
 
 def _first(mask: np.ndarray) -> int | None:
