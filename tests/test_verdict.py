@@ -224,7 +224,7 @@ def test_pebs_trajectory_cut_after_the_basin_gives_the_whole_trajectorys_verdict
     assert fa.fault_on.t[-1] < fo.t[-1] - 0.05          # cut
     assert fa.cuep.t_exit_point == cu.t_exit_point
     assert fa.V_cr == cu.V_exit
-    ex = first_exit(fo, cu.V_exit)
+    ex = first_exit(fo, cu.V_exit, at_state=True)        # pebs: Omega at the state
     assert ex.t is not None and fa.exit.t == pytest.approx(ex.t, abs=1e-12)
     assert fa.exit.reason == ex.reason
 
@@ -329,7 +329,7 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     there is the first sample outside Omega where the post-fault damping injects energy,
     omega_b sum_i omega_i m_i (f_omega_i(x) - f_omega_i(delta, 0)) > 0, computed here from
     the model's f alone; that exit is later than Omega's and still below the simulated CCT.
-    The paper's V keeps Omega's exit."""
+    The paper's V, and the tef with a fault-independent V_cr (uep, min), keep Omega's exit."""
     from energyfn.cct import cct_simulation
     from energyfn.energy import masses
 
@@ -357,5 +357,10 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     assert fa_p.fault_on.injection is None           # the paper's V: Omega alone
     from dataclasses import replace
 
-    ex0 = first_exit(replace(fo, injection=None), np.inf)
+    ex0 = first_exit(replace(fo, injection=None), np.inf, at_state=True)
     assert (ex0.reason, ex0.t, ex0.injection) == ("omega", fo.t[k_omega - 1], False)
+    # a fault-independent V_cr (uep, min) keeps Omega itself
+    fa_u = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="tef"), "uep")
+    if fa_u.exit.reason == "omega":
+        assert fa_u.exit.t == fo.t[k_omega - 1] and not fa_u.exit.injection
+    assert first_exit(fo, np.inf).t == fo.t[k_omega - 1]

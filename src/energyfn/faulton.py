@@ -32,8 +32,9 @@ class FaultOn:
     lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
     slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
     modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
-    # the post-fault damping part of dW/dt at each sample (tef, C18 item 2; None for the
-    # paper's V): > 0 where the velocity-dependent terms would inject energy after clearing
+    # the post-fault damping part of dW/dt at each sample outside Omega (tef, C18 item 2;
+    # NaN inside Omega, None for the paper's V): > 0 where the velocity-dependent terms
+    # would inject energy after clearing
     injection: np.ndarray | None = None
     # exact dV/dt along the fault-on flow (grad V . f_fault) at sample k, computed where it
     # is used (the two samples around a crossing): at 393 devices grad V and f cost 48 of
@@ -97,10 +98,13 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     M = _fault_on_modes(sim, sc, X)
     inj = None
     if E.fns.damping is not None and sim.model.n:
-        inj = sim.model.many(E.fns.damping, X, *E._bound)[0][:, 0, 0]
-        if not np.all(np.isfinite(inj)):
-            raise NumericalError("the damping part of dV/dt along the fault-on trajectory "
-                                 "is not finite")
+        # only outside Omega: inside, the damping dissipates at every velocity (NaN there)
+        inj, out = np.full(t.size, np.nan), lam <= 0
+        if np.any(out):
+            inj[out] = sim.model.many(E.fns.damping, X[out], *E._bound)[0][:, 0, 0]
+            if not np.all(np.isfinite(inj[out])):
+                raise NumericalError("the damping part of dV/dt along the fault-on "
+                                     "trajectory is not finite")
     return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
@@ -149,13 +153,13 @@ class Exit:
 
 
 def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
-               slip: float = np.pi) -> Exit:
+               slip: float = np.pi, at_state: bool = False) -> Exit:
     """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
     trajectory leaves the damping region / turns an angle by ``slip`` (the last sample
-    before, 1 ms). The damping region is Omega (lambda_min(M(delta)) > 0) for the paper's V;
-    for the tef a state outside Omega still counts as inside while the post-fault damping
-    at that state dissipates (``fo.injection`` <= 0, C10): Omega asks it of every velocity,
-    the state has one."""
+    before, 1 ms). The damping region is Omega (lambda_min(M(delta)) > 0); with
+    ``at_state`` (the tef with a V_cr of the fault's own, pebs or cuep: C10) a state outside
+    Omega still counts as inside while the post-fault damping at that state dissipates
+    (``fo.injection`` <= 0): Omega asks it of every velocity, the state has one."""
     t = fo.t
     cands = []
     k = _first(fo.V >= V_cr)
@@ -163,7 +167,8 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
         cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
     if require_omega:
         out = fo.lambda_min <= 0
-        if fo.injection is not None:
+        at_state = at_state and fo.injection is not None
+        if at_state:
             out &= fo.injection > 0
         k = _first(out)
         if k is not None:
@@ -174,7 +179,7 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     if not cands:
         return Exit(None, "none", float(t[-1]))
     tx, why = min(cands)
-    return Exit(float(tx), why, float(t[-1]), why == "omega" and fo.injection is not None)
+    return Exit(float(tx), why, float(t[-1]), why == "omega" and at_state)
 
 
 def _first(mask: np.ndarray) -> int | None:
