@@ -279,9 +279,11 @@ def test_pebs_without_the_cuep_search_gives_the_same_verdict(inv39):
 def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1):
     """The confirming run is made at CONFIRM_TOL (1e-6), looser than the verdict's 1e-8. A
     proved entry must hold on an independent run 10^4 times tighter (1e-12) through the
-    fault: the state at the entry time lies inside the proved ellipsoid there too (level W / c < 1); every
-    other outcome (a slip here) is the one the simulator's own tolerances give."""
-    from energyfn.certificate import CONFIRM_TOL, _confirm, confirm_simulator
+    fault: the state at the entry time lies inside the proved ellipsoid there too (level
+    W / c < 1); every other outcome (a slip here) is the one the simulator's own tolerances
+    give."""
+    from energyfn.certificate import (CONFIRM_TOL, _confirm, confirm_simulator,
+                                      default_horizon)
     from energyfn.simulate import SimOptions
 
     sim = Simulator(model1)
@@ -301,15 +303,15 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
                 xr = ref.segment(sc, "post", xr, c.t, 1)[1][-1] if c.t > 0 else xr
                 assert cert.level(xr[None, :])[0] < 0.999, (name, tc)     # W / c
             else:
-                base = _confirm(sim, sc, x, cert, tc, 600.0, 0.25, 25)[0]
+                base = _confirm(sim, sc, x, cert, tc, default_horizon(sc), 0.25, 25)[0]
                 assert (c.certified, c.t, c.message) == (base.certified, base.t,
                                                           base.message)
     assert seen == {True, False}        # both branches were exercised
 
 
 def test_no_exit_up_to_t_max_is_confirmed_there(case1):
-    """A line trip whose fault-on trajectory stays inside the estimate for 2 s: the energy CCT
-    is None (above t_max) and the confirmed CCT is t_max = 2 s, a proof at that clearing
+    """A line trip whose fault-on trajectory stays inside the estimate for 2 s: the energy
+    CCT is None (above t_max) and the confirmed CCT is t_max = 2 s, a proof at that clearing
     time; an independent 30 s simulation cleared at 2 s returns to the post-fault SEP, and
     the simulated CCT is above t_max too."""
     model = energyfn.build_model(case1)
@@ -329,7 +331,8 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     there is the first sample outside Omega where the post-fault damping injects energy,
     omega_b sum_i omega_i m_i (f_omega_i(x) - f_omega_i(delta, 0)) > 0, computed here from
     the model's f alone; that exit is later than Omega's and still below the simulated CCT.
-    The paper's V, and the tef with a fault-independent V_cr (uep, min), keep Omega's exit."""
+    The paper's V, and the tef with a fault-independent V_cr (uep, min), keep Omega's
+    exit."""
     from energyfn.cct import cct_simulation
     from energyfn.energy import masses
 
@@ -344,7 +347,8 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
 
     def injection(x):
         a = model.eval_f(x, sep.p, sep.iref, sep.net)[N:]
-        b = model.eval_f(np.concatenate([x[:N], np.zeros(N)]), sep.p, sep.iref, sep.net)[N:]
+        rest = np.concatenate([x[:N], np.zeros(N)])
+        b = model.eval_f(rest, sep.p, sep.iref, sep.net)[N:]
         return model.omega_b * float(x[N:] @ (m * (a - b)))
 
     k = int(np.searchsorted(fo.t, ex.t)) + 1            # the first sample counted outside
@@ -353,7 +357,8 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     assert all(injection(fo.x[j]) <= 0 for j in range(k_omega, k))
     cct = cct_simulation(sim, sc)[0]
     assert ex.t <= cct
-    fa_p = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="paper"), "pebs")
+    E_p = energy_function(model, sc.sep_post, kind="paper")
+    fa_p = analyse_fault(sim, sc, E_p, "pebs")
     assert fa_p.fault_on.injection is None           # the paper's V: Omega alone
     from dataclasses import replace
 

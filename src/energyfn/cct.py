@@ -172,8 +172,8 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
     ellipsoid, to ``tol``: down from the energy CCT in doubling steps while the failures are
     slips, then bisection (same result as a bisection from 0 where the confirmations are
     monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
-    Where the certified fault-on trajectory never exits (up to ``fa.exit.t_end``, t_max) the
-    search starts there: confirmed at t_max, the CCT is above it, as the simulated CCT's
+    Where the certified fault-on trajectory never exits (up to ``fa.exit.t_end``, t_max)
+    the search starts there: confirmed at t_max, the CCT is above it, as the simulated CCT's
     search says when its run at t_max is stable."""
     from .verdict import confirm, local_certificate
 
@@ -265,9 +265,9 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
                 msgs.append("no clearing time below the energy CCT is confirmed by a "
                             "certified post-fault simulation")
             elif c_en is None:
-                msgs.append(f"no exit of the fault-on trajectory up to {fa.exit.t_end:g} s "
-                            f"(t_max), and t_c = {c_conf:g} s is confirmed: the CCT is above "
-                            f"it")
+                msgs.append(f"no exit of the fault-on trajectory up to "
+                            f"{fa.exit.t_end:g} s (t_max), and t_c = {c_conf:g} s is "
+                            f"confirmed: the CCT is above it")
     if method in ("simulation", "both"):
         # the reference: the given simulator, else the formulation a plain simulation uses
         # (the sparse network DAE at scale: docs/method.md, Simulation)

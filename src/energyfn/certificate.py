@@ -483,11 +483,11 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points)[0]
 
 
-CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced ODE:
-#                             the 30 line trips of ieee14_mixed at t_c = 0.07 s, 1.0-1.3 ->
-#                             0.55-0.65 s (ieee39_inverters 4.8 -> 2.7 s), the same verdicts and
-#                             entry times, error estimates <= 1e-4 in sqrt(W/c) against the
-#                             margin 0.05
+CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced
+#                             ODE: the 30 line trips of ieee14_mixed at t_c = 0.07 s,
+#                             1.0-1.3 -> 0.55-0.65 s (ieee39_inverters 4.8 -> 2.7 s), the
+#                             same verdicts and entry times, error estimates <= 1e-4 in
+#                             sqrt(W/c) against the margin 0.05
 
 
 def confirm_simulator(sim: Simulator) -> Simulator:
@@ -503,8 +503,9 @@ def confirm_simulator(sim: Simulator) -> Simulator:
 
 def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate,
              t_clear: float | None, horizon: float, chunk: float, points: int):
-    """The loop of :func:`confirm` on one simulator: (Confirmation, why), why one of entry,
-    slip, horizon (no re-check tried), recheck (a re-check failed), failed (integration)."""
+    """The loop of :func:`confirm` on one simulator: (Confirmation, why), why one of
+    entry, slip, horizon (no re-check tried), recheck (a re-check failed), failed (the
+    integration)."""
     N = sim.model.N
     x = np.asarray(x0, float)
     tight = None
@@ -518,10 +519,9 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
             tight = tight or _tight_rerun(sim, sc, x0, t_clear)
             ok, d = _recheck(tight, cert, t0 + tt[k], xx[k])
             if ok:
-                return Confirmation(True, float(t0 + tt[k]), "the post-fault trajectory "
-                                    f"reaches the proved neighbourhood of the SEP (sqrt(W/c) "
-                                    f"= {lv[k]:.3f}, integration error estimate {d:.1e})"), \
-                    "entry"
+                msg = (f"the post-fault trajectory reaches the proved neighbourhood of the "
+                       f"SEP (sqrt(W/c) = {lv[k]:.3f}, integration error estimate {d:.1e})")
+                return Confirmation(True, float(t0 + tt[k]), msg), "entry"
             rechecks += 1
             need = min(need, lv[k]) * 0.5       # look deeper next time
             if rechecks >= MAX_RECHECKS:
@@ -538,7 +538,8 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
         try:
             tt, xx = sim.segment(sc, "post", x, T, points)
         except NumericalError as exc:
-            return Confirmation(None, t0, f"post-fault integration failed: {exc}"), "failed"
+            msg = f"post-fault integration failed: {exc}"
+            return Confirmation(None, t0, msg), "failed"
         tt = tt - T
         t0 += T
         chunk = min(2 * chunk, 2.0)

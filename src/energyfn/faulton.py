@@ -157,9 +157,10 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
     trajectory leaves the damping region / turns an angle by ``slip`` (the last sample
     before, 1 ms). The damping region is Omega (lambda_min(M(delta)) > 0); with
-    ``at_state`` (the tef with a V_cr of the fault's own, pebs or cuep: C10) a state outside
-    Omega still counts as inside while the post-fault damping at that state dissipates
-    (``fo.injection`` <= 0): Omega asks it of every velocity, the state has one."""
+    ``at_state`` (the tef with a V_cr of the fault's own, pebs or cuep: C10) a state
+    outside Omega still counts as inside while the post-fault damping at that state
+    dissipates (``fo.injection`` <= 0): Omega asks it of every velocity, the state has
+    one."""
     t = fo.t
     cands = []
     k = _first(fo.V >= V_cr)

@@ -294,8 +294,8 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
 
 def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     """Simulation of one contingency: the outcome at t_clear of the run the simulated CCT
-    judges a clearing time by (:func:`energyfn.cct.reference_run`: a run neither settled nor
-    slipped at 30 s is followed to the confirmation horizon), or the simulated CCT."""
+    judges a clearing time by (:func:`energyfn.cct.reference_run`: a run neither settled
+    nor slipped at 30 s is followed to the confirmation horizon), or the simulated CCT."""
     import time
 
     from .cct import cct_simulation, reference_run

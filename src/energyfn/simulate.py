@@ -574,14 +574,16 @@ def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
     V = m.many(E.fns.V, X, *b)[0][:, 0, 0]
     if m.n == 0:
         return V, np.full(K, np.inf), np.zeros(K)
-    if not with_rmax:
+    if with_rmax:
+        Ms, Gs = m.many(E.fns.omega, X, *b)[:2]
+    else:
         # M(delta) alone (the fault-on trajectory: 0.6 against 1.5 ms per 200 points on
         # ieee14_mixed, the same matrices)
         Ms = m.many(E.fns.M_delta, X[:, :m.N], *b)[0]
-        return V, np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0], None
-    Ms, Gs = m.many(E.fns.omega, X, *b)[:2]
-    Gs = Gs[:, :, 0].T
     lam = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)[:, 0]
+    if not with_rmax:
+        return V, lam, None
+    Gs = Gs[:, :, 0].T
     gn = np.linalg.norm(Gs, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         rmax = np.where(lam > 0, 2 * gn / lam, np.inf)

@@ -154,8 +154,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         why = why or "no positive critical energy"
         if not any("uncertified" in m or "no certificate" in m for m in msgs):
             msgs.append("no positive V_cr: uncertified")
-    # Omega at the state where V_cr is the fault's own (pebs, cuep; C10), as the paper has it
-    # where V_cr is fault-independent (uep, min: there Omega bounds the region the closest
+    # Omega at the state where V_cr is the fault's own (pebs, cuep; C10), as the paper has
+    # it where V_cr is fault-independent (uep, min: there Omega bounds the region the closest
     # UEP's level is taken over; at the state, tef:uep false stable 79 -> 157 in the audit)
     at_state = criterion in ("pebs", "cuep")
     ex = first_exit(fo, V_cr, at_state=at_state) if V_cr is not None else None
