@@ -149,7 +149,10 @@ def draw(case_name: str, k: int, seed: int, i_max=None):
     else:
         br = int(rng.integers(net.f_bus.size))
         fb, tb = int(net.f_bus[br]), int(net.t_bus[br])
-        fault = BusFault(bus=fb if rng.random() < 0.5 else tb, trip=(fb, tb), name="trip")
+        # the drawn branch alone: one of parallel circuits trips by its circuit id
+        ckt = net.circuits()[br] if net.parallel(fb, tb) > 1 else None
+        fault = BusFault(bus=fb if rng.random() < 0.5 else tb, trip=(fb, tb), circuit=ckt,
+                         name="trip")
     return over, load, fault
 
 

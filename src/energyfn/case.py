@@ -18,7 +18,7 @@ from typing import Callable, Any, Mapping
 import numpy as np
 
 from .errors import CaseError, ParameterError, read_data_file
-from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
+from .faults import BusFault, Fault, LineOutage, SlackVoltageSag, trip_label
 
 BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed",
                  "activsg2000_mixed")
@@ -27,6 +27,11 @@ BUNDLED_CASES = ("ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixe
 # --------------------------------------------------------------------------------------
 # data classes
 # --------------------------------------------------------------------------------------
+class TripError(ValueError):
+    """A branch trip that names no in-service circuit, or not one of several (the caller
+    turns it into its own error with the file or option it came from)."""
+
+
 @dataclass(frozen=True)
 class NetworkData:
     """MATPOWER bus/branch data in per unit on ``base_mva`` (as in the file)."""
@@ -65,12 +70,52 @@ class NetworkData:
     f_base: float | None = None        # the data's base frequency (Hz), .raw only
     revision: int = 0                  # PSS/E revision, .raw only
     notes: tuple[str, ...] = ()        # assumptions made reading the data
+    ckt: tuple[str, ...] = ()          # circuit id per branch (PSS/E CKT; empty: numbered)
 
     def generator_id(self, k: int) -> str:
         """The id of generator k: the data's, or its rank among the generators of its bus."""
         if self.gen_id:
             return self.gen_id[k]
         return str(int(np.sum(self.gen_bus[:k + 1] == self.gen_bus[k])))
+
+    def circuits(self) -> tuple[str, ...]:
+        """The circuit id of every branch: PSS/E's CKT, or (MATPOWER) the branch's rank
+        among the branches between the same two buses, in file order ("1", "2", ...)."""
+        if self.ckt:
+            return self.ckt
+        seen: dict[tuple[int, int], int] = {}
+        out = []
+        for a, b in zip(self.f_bus.tolist(), self.t_bus.tolist()):
+            key = (min(a, b), max(a, b))
+            seen[key] = seen.get(key, 0) + 1
+            out.append(str(seen[key]))
+        return tuple(out)
+
+    def trip_mask(self, a: int, b: int, circuit: str | None = None) -> np.ndarray:
+        """The in-service branch between buses a and b that a trip of circuit ``circuit``
+        takes out (a boolean mask over the branches). The one home of the rule: ``None``
+        names the only in-service circuit there; raises :class:`TripError` if there is
+        none, if ``circuit`` is not in service, or if several are and none is named."""
+        on = self.status > 0
+        pair = (((self.f_bus == a) & (self.t_bus == b)) |
+                ((self.f_bus == b) & (self.t_bus == a))) & on
+        ids = [c for c, hit in zip(self.circuits(), pair) if hit]
+        if not ids:
+            raise TripError(f"no in-service branch {a}-{b}")
+        if circuit is None:
+            if len(ids) > 1:
+                raise TripError(f"{len(ids)} circuits of {a}-{b} are in service: name one "
+                                f"({', '.join(trip_label(a, b, c) for c in ids)})")
+            return pair
+        if circuit not in ids:
+            raise TripError(f"no in-service circuit {circuit!s} of {a}-{b} (in service: "
+                            f"{', '.join(ids)})")
+        return pair & (np.asarray(self.circuits()) == circuit)
+
+    def parallel(self, a: int, b: int) -> int:
+        """How many circuits between buses a and b are in service."""
+        pair = ((self.f_bus == a) & (self.t_bus == b)) | ((self.f_bus == b) & (self.t_bus == a))
+        return int(np.sum(pair & (self.status > 0)))
 
     @property
     def n_bus(self) -> int:
@@ -703,7 +748,7 @@ LIMITING = ("saturation", "virtual_impedance")
 VARIANT_KEYS = ("description", "params")
 FAULT_KEYS = {"slack_voltage": ("type", "description", "U_fault"),
               "bus": ("type", "description", "bus", "z_f", "trip"),
-              "line_outage": ("type", "description", "from_bus", "to_bus")}
+              "line_outage": ("type", "description", "from_bus", "to_bus", "circuit")}
 MACHINE_KEYS = ("H", "D", "xd_p", "dyr", "override", "loads")
 MACHINE_OVERRIDE_KEYS = ("bus", "id", "H", "D", "xd_p")
 
@@ -865,31 +910,37 @@ def _read_fault(name, t, file, network) -> Fault:
         x = _as_float(zf[1], file, f"{w}.z_f")
         if r < 0:
             raise CaseError("fault resistance must be >= 0", file=file, field=f"{w}.z_f", value=zf)
-        trip = None
+        trip, ckt = None, None
         if "trip" in t:
             tr = t["trip"]
-            if not (isinstance(tr, list) and len(tr) == 2
-                    and all(isinstance(v, int) and not isinstance(v, bool) for v in tr)):
-                raise CaseError("trip must be [from_bus, to_bus]", file=file,
-                                field=f"{w}.trip", value=tr)
-            _check_branch(network, tr[0], tr[1], file, f"{w}.trip")
+            if not (isinstance(tr, list) and len(tr) in (2, 3)
+                    and all(isinstance(v, int) and not isinstance(v, bool) for v in tr[:2])
+                    and (len(tr) == 2 or isinstance(tr[2], (str, int)))):
+                raise CaseError('trip must be [from_bus, to_bus] or [from_bus, to_bus, '
+                                '"circuit"]', file=file, field=f"{w}.trip", value=tr)
+            ckt = str(tr[2]).strip() if len(tr) == 3 else None
+            _check_branch(network, tr[0], tr[1], ckt, file, f"{w}.trip")
             trip = (tr[0], tr[1])
-        return BusFault(bus=bus, z_f=complex(r, x), name=name, trip=trip)
+        return BusFault(bus=bus, z_f=complex(r, x), name=name, trip=trip, circuit=ckt)
     if typ == "line_outage":
         fb = _get_int(t, "from_bus", file, f"{w}.from_bus")
         tb = _get_int(t, "to_bus", file, f"{w}.to_bus")
-        _check_branch(network, fb, tb, file, w)
-        return LineOutage(from_bus=fb, to_bus=tb, name=name)
+        ckt = t.get("circuit")
+        if ckt is not None and not isinstance(ckt, (str, int)):
+            raise CaseError("circuit must be a string such as \"1\"", file=file,
+                            field=f"{w}.circuit", value=ckt)
+        ckt = None if ckt is None else str(ckt).strip()
+        _check_branch(network, fb, tb, ckt, file, w)
+        return LineOutage(from_bus=fb, to_bus=tb, name=name, circuit=ckt)
     raise CaseError("unknown fault type; use slack_voltage, bus or line_outage", file=file,
                     field=f"{w}.type", value=typ)
 
 
-def _check_branch(network, fb, tb, file, fieldname) -> None:
-    match = ((network.f_bus == fb) & (network.t_bus == tb)) | \
-            ((network.f_bus == tb) & (network.t_bus == fb))
-    if not np.any(match & (network.status > 0)):
-        raise CaseError("no in-service branch between these buses", file=file, field=fieldname,
-                        value=(fb, tb))
+def _check_branch(network, fb, tb, ckt, file, fieldname) -> None:
+    try:
+        network.trip_mask(fb, tb, ckt)
+    except TripError as exc:
+        raise CaseError(str(exc), file=file, field=fieldname) from None
 
 
 def _validate_devices(case: Case, *, machines_follow: bool = False) -> None:

@@ -30,35 +30,50 @@ class BusFault:
 
     ``z_f = 0`` is a bolted fault, handled exactly by grounding the bus. With ``trip =
     (from_bus, to_bus)`` the fault is cleared by tripping that branch (fault-and-trip): the
-    post-fault network lacks it and has its own SEP.
+    post-fault network lacks it and has its own SEP. ``circuit`` names the tripped one of
+    parallel circuits (PSS/E's CKT; None: the only one in service).
     """
 
     bus: int
     z_f: complex = 0j
     name: str = "bus_fault"
     trip: tuple[int, int] | None = None
+    circuit: str | None = None
 
     kind = "bus"
 
     def describe(self) -> str:
         z = "bolted" if self.z_f == 0 else f"through z_f = {_complex(self.z_f)} p.u."
         out = f"fault at bus {self.bus}, {z}"
-        return out + (f", cleared by tripping {self.trip[0]}-{self.trip[1]}" if self.trip
-                      else "")
+        if self.trip is None:
+            return out
+        return out + f", cleared by tripping {branch_label(*self.trip, self.circuit)}"
 
 
 @dataclass(frozen=True)
 class LineOutage:
-    """The in-service branch(es) between ``from_bus`` and ``to_bus`` trip at t = 0 and stay out."""
+    """The in-service branch between ``from_bus`` and ``to_bus`` trips at t = 0 and stays out;
+    ``circuit`` names one of parallel circuits (None: the only one in service)."""
 
     from_bus: int
     to_bus: int
     name: str = "line_outage"
+    circuit: str | None = None
 
     kind = "line_outage"
 
     def describe(self) -> str:
-        return f"line {self.from_bus}-{self.to_bus} trips"
+        return f"{branch_label(self.from_bus, self.to_bus, self.circuit)} trips"
+
+
+def trip_label(a: int, b: int, circuit: str | None) -> str:
+    """``tripA-B`` or, for one of parallel circuits, ``tripA-BcN`` (contingency names)."""
+    return f"trip{a}-{b}" + (f"c{circuit}" if circuit is not None else "")
+
+
+def branch_label(a: int, b: int, circuit: str | None) -> str:
+    """``line A-B``, or ``line A-B circuit N`` for one of parallel circuits."""
+    return f"line {a}-{b}" + (f" circuit {circuit}" if circuit is not None else "")
 
 
 def _complex(z: complex) -> str:

@@ -174,6 +174,7 @@ def with_machines(case: Case, spec: dict) -> Case:
         status=np.concatenate([net.status, np.ones(nb_new)]).astype(int),
         sh_f=None if net.sh_f is None else np.concatenate([net.sh_f, z]),
         sh_t=None if net.sh_t is None else np.concatenate([net.sh_t, z]),
+        ckt=net.circuits() + ("1",) * nb_new,
         load_Vm=(np.concatenate([np.abs(V), np.ones(nb_new)]) if loads == "powerflow"
                  else None))
     init = ([float(np.angle(V[idx[g.bus]])) for g in case.gfl]

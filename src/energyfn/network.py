@@ -15,7 +15,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from .case import Case
+from .case import Case, TripError
 from .errors import NetworkError
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 
@@ -110,11 +110,10 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
     extra_shunt = np.zeros(nb, dtype=complex)
 
     if isinstance(fault, LineOutage):
-        match = ((net.f_bus == fault.from_bus) & (net.t_bus == fault.to_bus)) | \
-                ((net.f_bus == fault.to_bus) & (net.t_bus == fault.from_bus))
-        if not np.any(match & (status > 0)):
-            raise NetworkError(f"line outage {fault.from_bus}-{fault.to_bus}: no in-service "
-                               f"branch between these buses")
+        try:
+            match = net.trip_mask(fault.from_bus, fault.to_bus, fault.circuit)
+        except TripError as exc:
+            raise NetworkError(f"line outage: {exc}") from None
         status = np.where(match, 0, status)
     elif isinstance(fault, BusFault):
         if fault.bus not in idx:
@@ -266,7 +265,7 @@ def post_fault_fault(fault: Fault | None) -> Fault | None:
     """The network change that persists after clearing: a line outage stays out, and a
     fault-and-trip leaves its tripped branch out."""
     if isinstance(fault, BusFault) and fault.trip is not None:
-        return LineOutage(*fault.trip, name=f"{fault.name}:trip")
+        return LineOutage(*fault.trip, name=f"{fault.name}:trip", circuit=fault.circuit)
     return fault if isinstance(fault, LineOutage) else None
 
 
@@ -274,8 +273,8 @@ def post_fault_fault(fault: Fault | None) -> Fault | None:
 # contingencies by name (the names `energyfn screen` gives them), for every command
 # --------------------------------------------------------------------------------------
 DEVICE_ZF = 0.01j     # a bolted fault cannot ground an inverter's own terminal
-_NAME = re.compile(r"^(?:bus(?P<bus>\d+)|fault(?P<fb>\d+)_trip(?P<a>\d+)-(?P<b>\d+))"
-                   r"(?::z=(?P<z>[^:]+))?$")
+_NAME = re.compile(r"^(?:bus(?P<bus>\d+)|fault(?P<fb>\d+)_trip(?P<a>\d+)-(?P<b>\d+)"
+                   r"(?:c(?P<ckt>[^:\s]+))?)(?::z=(?P<z>[^:]+))?$")
 
 
 def device_zf(case: Case, bus: int, z_f: complex = 0j) -> complex:
@@ -309,15 +308,14 @@ def fault_by_name(case: Case, name: str) -> Fault | None:
     if bus in {g.bus for g in case.gfm}:
         raise ParameterError(f"fault {name!r}: not assessable (an ideal GFM source or a "
                              f"machine's internal bus holds bus {bus})")
-    trip = None
+    trip, ckt = None, mt.group("ckt")
     if mt.group("a"):
         trip = (int(mt.group("a")), int(mt.group("b")))
-        net = case.network
-        on = ((net.f_bus == trip[0]) & (net.t_bus == trip[1])) | \
-             ((net.f_bus == trip[1]) & (net.t_bus == trip[0]))
-        if not np.any(on & (net.status > 0)):
-            raise ParameterError(f"fault {name!r}: no in-service branch {trip[0]}-{trip[1]}")
+        try:
+            case.network.trip_mask(*trip, ckt)
+        except TripError as exc:
+            raise ParameterError(f"fault {name.strip()}: {exc}") from None
         if bus not in trip:
             raise ParameterError(f"fault {name!r}: the fault must be at an end of the tripped "
                                  f"branch {trip[0]}-{trip[1]}")
-    return BusFault(bus, device_zf(case, bus, z), name=name.strip(), trip=trip)
+    return BusFault(bus, device_zf(case, bus, z), name=name.strip(), trip=trip, circuit=ckt)

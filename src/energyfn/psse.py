@@ -266,8 +266,9 @@ def read_raw(path: str | Path) -> dict:
         typ = typ + [1] * len(star)
         z = np.zeros(len(star))
         Pd, Qd, Gs, Bs = (np.concatenate([a, z]) for a in (Pd, Qd, Gs, Bs))
-    cols = list(zip(*(br + xf))) if br or xf else [()] * 10
-    f_i, t_i, r_, x_, b_, tap, shift, st, shf, sht = cols
+    _unique_circuits(br + xf, bus)
+    cols = list(zip(*(br + xf))) if br or xf else [()] * 12
+    f_i, t_i, r_, x_, b_, tap, shift, st, shf, sht, ckt, _ = cols
     bnum = np.asarray(bus, dtype=int)
     out = dict(
         source=file, base_mva=Sb, bus=bnum, Pd=Pd, Qd=Qd, Gs=Gs, Bs=Bs,
@@ -283,8 +284,22 @@ def read_raw(path: str | Path) -> dict:
         gen_status=np.asarray([g["STAT"] for g in gens], dtype=int),
         gen_id=tuple(g["id"] for g in gens), gen_xsource=np.asarray([g["ZX"] for g in gens]),
         bus_type=np.asarray(typ, dtype=int), bus_Vm=vm, bus_Va=va, f_base=f_base,
-        revision=rev)
+        revision=rev, ckt=tuple(ckt))
     return _drop_isolated(out, notes)
+
+
+def _unique_circuits(branches, bus) -> None:
+    """PSS/E names a branch by (I, J, CKT): two branches or transformers with the same
+    buses and circuit id would make a trip ambiguous."""
+    seen = {}
+    for i, j, *_, ckt, rec in branches:
+        key = (min(i, j), max(i, j), ckt)
+        if key in seen:
+            raise CaseError(f"two branches {bus[i]}-{bus[j]} with circuit id {ckt!r} (the "
+                            f"other at line {seen[key]}): give each circuit its own CKT",
+                            file=rec.file, field=f"{rec.section} record at line {rec.lineno}, "
+                            f"CKT")
+        seen[key] = rec.lineno
 
 
 def _drop_isolated(d: dict, notes: list) -> dict:
@@ -310,6 +325,7 @@ def _drop_isolated(d: dict, notes: list) -> dict:
               "gen_xsource"):
         out[k] = d[k][gk]
     out["gen_id"] = tuple(i for i, g in zip(d["gen_id"], gk) if g)
+    out["ckt"] = tuple(c for c, keep_br in zip(d["ckt"], br) if keep_br)
     out["notes"] = tuple(notes)
     return out
 
@@ -372,7 +388,8 @@ def _branches(recs, rev, at):
         out.append((i, j, r.num(3, "R", 0), r.num(4, "X"), r.num(5, "B", 0), 0.0, 0.0,
                     r.int(c["ST"], "ST", 1),
                     complex(r.num(c["GI"], "GI", 0), r.num(c["BI"], "BI", 0)),
-                    complex(r.num(c["GJ"], "GJ", 0), r.num(c["BJ"], "BJ", 0))))
+                    complex(r.num(c["GJ"], "GJ", 0), r.num(c["BJ"], "BJ", 0)),
+                    r.text(2, "1"), r))
     return out
 
 
@@ -468,7 +485,7 @@ def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
             (t1, ang), (t2, _) = taps
             z = _impedance(rec, cz, 0, Sb) * (vr2 if cz != 1 else 1.0) * t2 * t2
             out.append((ends[0], ends[1], z.real, z.imag, 0.0, t1 / t2, ang, int(stat != 0),
-                        ymag, 0j))
+                        ymag, 0j, rec.text(3, "1"), rec))
             continue
         z12, z23, z31 = (_impedance(rec, cz, k, Sb) for k in range(3))
         zw = ((z12 + z31 - z23) / 2, (z12 + z23 - z31) / 2, (z31 + z23 - z12) / 2)
@@ -478,7 +495,7 @@ def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
         for w in range(3):
             on = int(stat != 0 and w not in off)
             out.append((ends[w], -(len(star)), zw[w].real, zw[w].imag, 0.0, taps[w][0],
-                        taps[w][1], on, ymag if w == 0 else 0j, 0j))
+                        taps[w][1], on, ymag if w == 0 else 0j, 0j, rec.text(3, "1"), rec))
     nb = len(bus)
     # star buses get the indices after the file's buses (-k: the k-th star bus)
     out = [(i, nb - j - 1 if j < 0 else j, *rest) for i, j, *rest in out]

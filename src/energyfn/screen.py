@@ -134,7 +134,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
     ``sample``: that many buses (bus-faults) or lines (line-trips, each faulted at both
     ends), drawn with ``seed`` (the same seed, the same list), in network order."""
     from .errors import NetworkError
-    from .faults import LineOutage
+    from .faults import LineOutage, branch_label, trip_label
     from .network import DEVICE_ZF, build_ybus, device_zf, fault_by_name
 
     net = case.network
@@ -164,31 +164,30 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
             notes.append(f"a sample of {sample} buses (seed {seed})")
         return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
     if spec == "line-trips":
-        out, skipped, seen = [], [], set()
+        out, skipped = [], []
         order = np.arange(net.f_bus.size)
         if sample is not None:        # draw lines in a seeded order until `sample` are valid
             order = rng.permutation(net.f_bus.size)
-        lines = []
-        for k in order:
+        lines, ckts = [], net.circuits()
+        for k in order:               # each circuit of parallel ones is a line of its own
             if sample is not None and len(lines) >= sample:
                 break
             if net.status[k] <= 0:
                 continue
             fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
-            if (fb, tb) in seen:
-                continue
-            seen.add((fb, tb))
-            try:
-                build_ybus(case, LineOutage(fb, tb))
+            ckt = ckts[k] if net.parallel(fb, tb) > 1 else None
+            try:                      # the island check looks at what the trip leaves
+                build_ybus(case, LineOutage(fb, tb, circuit=ckt))
             except NetworkError as exc:
-                skipped.append(f"line {fb}-{tb} skipped: {exc}")
+                skipped.append(f"{branch_label(fb, tb, ckt)} skipped: {exc}")
                 continue
             lines.append(int(k))
-            for bus, end in ((fb, "from"), (tb, "to")):
+            for bus in (fb, tb):
                 if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
                     continue
-                nm = f"fault{bus}_trip{fb}-{tb}"
-                out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm, trip=(fb, tb)))))
+                nm = f"fault{bus}_{trip_label(fb, tb, ckt)}"
+                out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm,
+                                                             trip=(fb, tb), circuit=ckt))))
         out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
         if sample is not None:
             skipped.append(f"a sample of {len(lines)} lines (seed {seed}), each faulted at "
@@ -374,6 +373,9 @@ def _sim_margin(r: dict, t_clear) -> float:
 # --------------------------------------------------------------------------------------
 # the store
 # --------------------------------------------------------------------------------------
+NAMING = 2      # contingency naming: 2 = one name per circuit (``fault7_trip7-8c2``)
+
+
 class Store:
     """One row per contingency in SQLite (``results.sqlite`` in the output folder); every
     row is committed as it arrives."""
@@ -396,9 +398,24 @@ class Store:
             raise self._unreadable(exc) from None
         mj = json.dumps(meta, sort_keys=True)
         if old and old.get("meta") != mj:
+            self._refuse_old_naming(old.get("meta"), meta)
             raise ParameterError(f"{self.path} holds a screen with other inputs ({old.get('meta')}); "
                                  f"choose another --out")
         self._write("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
+
+    def _refuse_old_naming(self, stored: str | None, meta: dict) -> None:
+        """A store from before NAMING (version 1: a trip A-B took out every parallel
+        circuit, and the list had one line per bus pair) cannot be resumed: its rows are of
+        other contingencies under the same names."""
+        try:
+            was = json.loads(stored or "{}")
+        except ValueError:
+            return
+        if isinstance(was, dict) and was.get("naming", 1) != meta.get("naming"):
+            raise ParameterError(f"{self.path} holds a screen with contingency naming version "
+                                 f"{was.get('naming', 1)} (a trip took out every parallel "
+                                 f"circuit); this version names each circuit (version "
+                                 f"{meta.get('naming')}): start a new screen in another --out")
 
     def _unreadable(self, exc) -> ParameterError:
         return ParameterError(f"{self.path}: not a readable screen store ({exc}); remove it to "
@@ -616,7 +633,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
         spec = ",".join(c.name for c in conts)
     meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
             "contingencies": spec, "t_clear": t_clear, "criterion": criterion,
-            "energy_function": kind}
+            "energy_function": kind, "naming": NAMING}
     if method != "energy":                  # (an energy screen's store reads as before)
         meta["method"] = method
     if scheduler is not None:               # before the store: a failed connection must
