@@ -130,10 +130,14 @@ def test_stdout_that_cannot_take_the_output():
 
 
 def test_absurd_times_end_cleanly():
-    """--tc 1e6: the fault-on run stops at the slip (no raw IDAS error); --t-end 1e9: the
-    horizon's chunks are made as they are integrated (no list of 1e8 chunks)."""
-    r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "1e6",
-                            "--t-end", "2e6", "--json"])
+    """--tc 1e6: refused before any run, naming the longest clearing time (round 3: a fault
+    that never slips ran for hours); --tc 5: the fault-on run stops at the slip (no raw
+    IDAS error); --t-end 1e9: the horizon's chunks are made as they are integrated (no
+    list of 1e8 chunks)."""
+    _fails(["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "1e6", "--t-end", "2e6"],
+           "--tc = 1e+06 s", "10 s")
+    r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "5",
+                            "--t-end", "20", "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["outcome"] == "pole_slip" and d["V_tc"] is None and "IDA" not in d["message"]

@@ -15,7 +15,7 @@ from .energy import check_kind, energy_function, stability_index
 from .errors import NumericalError, ParameterError
 from .faults import Fault
 from .model import Model, build_model
-from .simulate import (Simulator, Trajectory, default_formulation, scenario,
+from .simulate import (Simulator, Trajectory, check_t_clear, default_formulation, scenario,
                        segment_simulator)
 from .verdict import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
@@ -44,6 +44,9 @@ class Assessment:
     confirmation: Confirmation | None = None
     trajectory: Trajectory | None = None
     messages: tuple[str, ...] = ()
+    # t_c past the first exit and past the fault-on trajectory the verdict follows: the time
+    # V_tc and V_max are taken at instead of t_c (the verdict is decided there); None: at t_c
+    t_capped: float | None = None
 
     @property
     def certified(self) -> bool:
@@ -63,17 +66,23 @@ class Assessment:
                 "confirmation": None if self.confirmation is None else {
                     "certified": self.confirmation.certified, "t": float(self.confirmation.t),
                     "message": self.confirmation.message},
-                "simulated": self.simulated, "messages": list(self.messages)}
+                "simulated": self.simulated, "t_capped": self.t_capped,
+                "messages": list(self.messages)}
 
 
 def _check_tc(t_clear) -> float:
-    try:
-        t = float(t_clear)
-    except (TypeError, ValueError):
-        raise ParameterError(f"t_clear must be a number, got {t_clear!r}") from None
-    if not (np.isfinite(t) and t >= 0):
-        raise ParameterError(f"t_clear must be finite and >= 0, got {t_clear!r}")
-    return t
+    """t_c in [0, T_CLEAR_MAX] (the verdict's fault-on run goes to 1.5 t_c)."""
+    return check_t_clear(t_clear, "t_clear")
+
+
+def _capped(fa: FaultAnalysis, t_clear: float) -> float | None:
+    """Where the verdict stops following the fault-on trajectory: its last sample, when the
+    first exit lies at or before t_c and t_c beyond that sample (the verdict at any later
+    t_c is decided: unstable); None when x_f(t_c) is needed."""
+    fo, ex = fa.fault_on, fa.exit
+    if ex is None or ex.t is None or ex.t > t_clear or t_clear <= fo.t[-1]:
+        return None
+    return float(fo.t[-1])
 
 
 def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float):
@@ -113,6 +122,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     if confirm_mode not in CONFIRM_MODES:
         raise ParameterError(f"confirm must be one of {CONFIRM_MODES}, got {confirm_mode!r}")
     t_clear = _check_tc(t_clear)
+    if simulate and not (np.isfinite(t_end) and t_end > t_clear):
+        raise ParameterError(f"t_end = {t_end:g} s must be finite and exceed t_c = "
+                             f"{t_clear:g} s")
     model = case_or_model if isinstance(case_or_model, Model) else build_model(case_or_model)
     fault = resolve_fault(model, fault)
     sim = simulator or Simulator(model)
@@ -126,7 +138,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         analysis = analyse_fault(sim, sc, E, criterion, t_max=max(2.0, 1.5 * t_clear),
                                  critical=critical)
     sc, E, fa = analysis.scenario, analysis.energy, analysis
-    x_tc, V_gap = _state_at_clearing(sim, fa, t_clear)
+    t_cap = _capped(fa, t_clear)
+    x_tc, V_gap = (fa.fault_on.x[-1], -np.inf) if t_cap is not None else \
+        _state_at_clearing(sim, fa, t_clear)
     V_tc = E.V(x_tc)
     if not np.isfinite(V_tc):
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
@@ -147,7 +161,14 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         if ev == "stable" and confirm_mode == "never":
             predicted, basis = "uncertified", "energy alone says stable, but current " \
                 "limiters may act after clearing (C20-C22): confirm to decide"
-    if confirm_mode == "always" or (confirm_mode == "auto" and ev != "unstable"):
+    if t_cap is not None:
+        lim_msgs.append(f"t_c = {t_clear:g} s lies past the first exit at {fa.exit.t:.4g} s, "
+                        f"where the verdict is decided: the fault-on trajectory is followed "
+                        f"to {t_cap:.4g} s only, and V(t_c), max V are taken there (capped)"
+                        + ("; no confirmation (it would start from the capped state)"
+                           if confirm_mode == "always" else ""))
+    if t_cap is None and (confirm_mode == "always" or
+                          (confirm_mode == "auto" and ev != "unstable")):
         conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
         if conf.certified:
             predicted, basis = "stable", "certified post-fault simulation"
@@ -176,4 +197,5 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
                       fault=fault, criterion=fa.criterion, source=fa.source,
                       t_exit=None if ex is None else ex.t,
                       exit_reason=None if ex is None else ex.reason, critical=fa.critical,
-                      analysis=fa, confirmation=conf, trajectory=traj, messages=tuple(msgs))
+                      analysis=fa, confirmation=conf, trajectory=traj, messages=tuple(msgs),
+                      t_capped=t_cap)

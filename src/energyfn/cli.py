@@ -70,6 +70,20 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(code=2)
 
 
+def _workers_capped(workers: int) -> int:
+    """--workers capped at the machine's cores, with a note: more CPU-bound worker
+    processes than cores share them (no faster), each with its own copy of the model."""
+    import os
+
+    cores = os.cpu_count()
+    if cores and workers > cores:
+        typer.echo(f"note: --workers {workers} exceeds the {cores} cores of this machine: "
+                   f"capped at {cores} (more workers would share the cores, each with its "
+                   f"own copy of the model)", err=True)
+        return cores
+    return workers
+
+
 def parse_sets(sets: Optional[List[str]]) -> dict:
     from .case import parse_number
     from .errors import ParameterError
@@ -528,10 +542,15 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .model import build_model
         from .simulate import Simulator, scenario
 
+        from .errors import ParameterError
         from .outputs import writable_file
-        from .simulate import SimOptions
+        from .simulate import SimOptions, check_t_clear
 
         kind = check_kind(energy)
+        check_t_clear(tc, "--tc")
+        if not (math.isfinite(t_end) and t_end > tc):
+            raise ParameterError(f"--t-end = {t_end:g} s must be finite and exceed --tc = "
+                                 f"{tc:g} s")
         for path in (out, plot_path):           # before the run, not after it
             if path:
                 writable_file(path)
@@ -545,8 +564,6 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
 
         sim = Simulator(model, formulation, pll, opts)
         sc = scenario(model, resolve_fault(model, fault))
-        from .errors import ParameterError
-
         try:
             E = energy_function(model, sc.sep_post, kind=kind)
         except ParameterError:          # D = 0 with GFL: no energy analysis, the run works
@@ -631,6 +648,10 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         tcs = parse_range(tc_range)
+        from .simulate import check_t_clear
+
+        for t in tcs:                   # before any fault-on run (bounded: T_CLEAR_MAX)
+            check_t_clear(t, "--tc-range: t_c")
         names = [f.strip() for f in faults.split(",") if f.strip()]
         if not names:
             from .errors import ParameterError
@@ -698,6 +719,12 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
     try:
         if (tc is None) == (not cct_mode):
             raise ParameterError("give exactly one of --tc T or --cct")
+        if tc is not None:
+            from .simulate import check_t_clear
+
+            check_t_clear(tc, "--tc")
+        if not scheduler:               # (a given scheduler's workers are its own)
+            workers = _workers_capped(workers)
         if workers > 1 or scheduler:
             try:
                 import dask.distributed  # noqa: F401
@@ -815,6 +842,9 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         from .model import build_model
         from .sensitivity import sensitivity
 
+        from .simulate import check_t_clear
+
+        check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
         s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")])
     except EnergyfnError as exc:
@@ -854,7 +884,10 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     try:
         from .model import build_model
         from .optimize import optimize, parse_bounds_text
+        from .simulate import check_t_clear
 
+        if tc is not None:
+            check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
         prog = _progress()
         with prog:

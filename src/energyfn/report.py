@@ -107,7 +107,8 @@ def print_assessment(case, fault_name, a) -> None:
     src += f"; energy {a.energy_function}"
     mu = fmt(a.mu) if a.mu is not None or a.t_exit is None or a.t_exit > a.t_clear else \
         f"n/a (exited at {a.t_exit:.4f} s)"
-    con.print(f"  V(t_c) = {fmt(a.V_tc)}   max V on [0, t_c] = {fmt(a.V_max)}   "
+    at = "t_c" if a.t_capped is None else f"{a.t_capped:.4g} s, capped"
+    con.print(f"  V({at}) = {fmt(a.V_tc)}   max V on [0, {at}] = {fmt(a.V_max)}   "
               f"V_cr = {fmt(a.V_cr)} ({src})   mu = {mu}", soft_wrap=True)
     ex = "none found" if a.t_exit is None else f"{a.t_exit:.4f} s ({a.exit_reason})"
     con.print(f"  first exit (energy CCT): {ex}   energy verdict: {a.energy_verdict}",

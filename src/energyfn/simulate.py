@@ -63,6 +63,27 @@ SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU 
 #                             2.07 vs 3.82 s at 400; dense LAPACK LU slower than both)
 
 
+T_CLEAR_MAX = 10.0          # the longest clearing time (s) energyfn integrates: a fault held
+#                             longer is no transient-stability question, and the fault-on
+#                             run (the verdict's to 1.5 t_c, C10) must stay bounded
+#                             (docs/cli.md, "Clearing times"); --tc 1e6 ran for hours
+
+
+def check_t_clear(t_clear, what: str = "t_c") -> float:
+    """``t_clear`` as a float in [0, T_CLEAR_MAX], or a ParameterError naming the value."""
+    try:
+        t = float(t_clear)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{what} must be a number of seconds, got {t_clear}") from None
+    if not (np.isfinite(t) and t >= 0):
+        raise ParameterError(f"{what} must be finite and >= 0 s, got {t_clear}")
+    if t > T_CLEAR_MAX:
+        raise ParameterError(f"{what} = {t:g} s exceeds {T_CLEAR_MAX:g} s, the longest "
+                             f"clearing time energyfn integrates (a fault held that long is "
+                             f"no transient-stability question)")
+    return t
+
+
 NETWORK_DENSITY = 0.03      # formulation "auto": the full-network DAE when the network has
 #                             fewer buses than this times N^2 (N devices), else the reduced ODE
 #                             (warm 10 s runs, reduced / network: ACTIVSg2000, N 393, 2,293
@@ -384,10 +405,10 @@ class Simulator:
 
     def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
             energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
-        if not (t_clear >= 0 and np.isfinite(t_clear)):
-            raise ParameterError(f"t_clear must be finite and >= 0, got {t_clear}")
+        t_clear = check_t_clear(t_clear, "t_clear")
         if not (np.isfinite(t_end) and t_end > t_clear):
-            raise ParameterError(f"t_end ({t_end}) must be finite and exceed t_clear ({t_clear})")
+            raise ParameterError(f"t_end = {t_end:g} s must be finite and exceed t_c = "
+                                 f"{t_clear:g} s")
         if self.formulation == "network":
             return self._dae.run(self, sc, t_clear, t_end, energy, with_energy)
         m, o = self.model, self.opt

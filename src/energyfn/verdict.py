@@ -23,7 +23,10 @@ from .equilibria import wrap
 from .errors import ParameterError
 from .exitpoint import BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
-from .simulate import Scenario, Simulator
+from .simulate import T_CLEAR_MAX, Scenario, Simulator
+
+FAULT_ON_MAX = 1.5 * T_CLEAR_MAX    # the longest fault-on trajectory a verdict integrates (s):
+#                                   1.5 t_c at the longest t_c (C10)
 
 @dataclass(frozen=True)
 class FaultAnalysis:
@@ -78,6 +81,10 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     reduced-flow runs and Newton solves)."""
     if criterion not in CRITERIA:
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
+    if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):
+        raise ParameterError(f"the fault-on horizon t_max = {t_max:g} s must lie in (0, "
+                             f"{FAULT_ON_MAX:g}] s (1.5 times the longest clearing time, "
+                             f"{T_CLEAR_MAX:g} s)")
     model = sim.model
     msgs: list[str] = []
     if critical is not None and critical.sep_x is not None and not np.array_equal(
