@@ -12,7 +12,7 @@ from .case import Case
 from .cct import resolve_fault
 from .critical import CriticalEnergy
 from .energy import check_kind, energy_function, stability_index
-from .errors import NumericalError, ParameterError
+from .errors import NumericalError, ParameterError, one_of
 from .faults import Fault
 from .model import Model, build_model
 from .simulate import (Simulator, Trajectory, check_t_clear, default_formulation, scenario,
@@ -120,7 +120,7 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
     the default, as on the command line).
     """
     if confirm_mode not in CONFIRM_MODES:
-        raise ParameterError(f"confirm must be one of {CONFIRM_MODES}, got {confirm_mode!r}")
+        raise ParameterError(f"confirm must be one of {one_of(CONFIRM_MODES)}, got {confirm_mode!r}")
     t_clear = _check_tc(t_clear)
     if simulate and not (np.isfinite(t_end) and t_end > t_clear):
         raise ParameterError(f"t_end = {t_end:g} s must be finite and exceed t_c = "

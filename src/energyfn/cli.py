@@ -657,7 +657,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
             from .errors import ParameterError
 
             raise ParameterError(f"--faults: no fault named in {faults!r}; the case defines "
-                                 f"{sorted(c.faults)}")
+                                 f"{', '.join(sorted(c.faults)) or 'none'}")
         prog = _progress()
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")

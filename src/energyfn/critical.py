@@ -130,7 +130,8 @@ def closest_uep(equilibria: list[EquilibriumInfo], sep: Equilibrium,
     * ``nearest``: smallest angle distance ||wrap(delta - delta^s)|| among UEPs.
     """
     if rule not in SELECTION_RULES:
-        raise ParameterError(f"unknown UEP selection rule {rule!r}; use one of {SELECTION_RULES}")
+        raise ParameterError(f"unknown UEP selection rule {rule!r}; use one of "
+                             f"{', '.join(SELECTION_RULES)}")
     ueps = [q for q in equilibria if q.type >= 1]          # type -1: not classified
     if rule == "lowest_type1_in_omega":
         cand = [q for q in ueps if q.type == 1 and q.in_omega]

@@ -98,3 +98,23 @@ def read_data_file(path, what: str) -> str:
         return p.read_text(errors="replace")
     except OSError as exc:
         raise CaseError(f"cannot read {what}: {exc}", file=str(p)) from None
+
+
+def in_words(obj) -> str:
+    """An object as a message shows it, never its Python repr: a fault (anything with
+    ``describe()``) as its name and description, a list or tuple as its items joined."""
+    describe = getattr(obj, "describe", None)
+    if callable(describe):
+        name = getattr(obj, "name", None)
+        return f"{name} ({describe()})" if name else describe()
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return ", ".join(in_words(v) for v in obj)
+    return str(obj)
+
+
+def one_of(values) -> str:
+    """The allowed values for a message: 'a, b or c' (no tuple or list repr)."""
+    vals = [str(v) for v in values]
+    if len(vals) <= 1:
+        return "".join(vals)
+    return ", ".join(vals[:-1]) + " or " + vals[-1]

@@ -35,7 +35,7 @@ from .critical import critical_energy
 from .energy import build_energy, energy_function
 from .equilibria import find_sep
 from .conventions import PAPER_ONLY
-from .errors import ConvergenceError, ParameterError
+from .errors import ConvergenceError, ParameterError, in_words, one_of
 from .model import Model, build_model
 from .network import post_fault_fault
 from .sensitivity import AssessmentGraph, assessment_graph, expand_params
@@ -267,7 +267,7 @@ def _post_fault(ctx, nlp: _NLP, Gr: AssessmentGraph) -> SimpleNamespace:
     E = energy_function(m, sc.sep_post, ctx.fns)
     ce = critical_energy(m, sc.sep_post, energy=E, boundary=False)
     if ce.uep is None:
-        raise ConvergenceError(f"no UEP of the post-fault network of {Gr.fault} satisfies the "
+        raise ConvergenceError(f"no UEP of the post-fault network of {in_words(Gr.fault)} satisfies the "
                                "selection rule at the starting point")
     d0, u0 = sc.sep_post.delta, ce.uep.delta
     dpost = nlp.var(ca.MX.sym("dpost", N), d0, d0 - 0.5, d0 + 0.5)
@@ -396,7 +396,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     model.require_infinite_bus("parameter optimisation", PAPER_ONLY)
     model.require_unlimited("parameter optimisation")
     if objective not in OBJECTIVES:
-        raise ParameterError(f"unknown objective {objective!r}; use one of {OBJECTIVES}")
+        raise ParameterError(f"unknown objective {objective!r}; use one of {one_of(OBJECTIVES)}")
     faults = list(faults or [])
     if objective in ("max-mu", "min-damping") and t_clear is None:
         raise ParameterError(f"objective {objective} needs t_clear (--tc)")

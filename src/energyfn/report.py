@@ -241,16 +241,39 @@ def _machine_row(c, g) -> dict:
             "S_n_raised": bool(g.mbase > g.mbase_data + 1e-9)}
 
 
+SG_UNITS = {"H": "s (inertia constant on S_n)", "D": "p.u. on S_n (damping)"}
+# the --set keys without a number (case.parse_param_key, case._apply_machine_param)
+KEY_FAMILIES = ("gfl.P|Q|KP|KI|i_max|i_max_rated|k_q|v_th: every GFL inverter (one value, "
+                "or a list in the order above)",
+                "gfm.P|U|J|D|i_max|i_max_rated: every GFM device in file order, machines "
+                "included on the system base (i_max: the inverters only)",
+                "sg.H|D: every synchronous machine (on its S_n)")
+
+
+def _param_rows(c) -> list[dict]:
+    """The numbered --set keys with their values: gflN.*, gfmN.* (GFM inverters, N their
+    place among the case's GFM devices, as parse_param_key counts), sgN.* (machines, N
+    their place among the machines: H and D on S_n) and slack.U."""
+    rows = [{"key": f"gfl{k}.{a}", "device": d.name, "bus": d.bus, "value": getattr(d, a),
+             "unit": UNITS[a]} for k, d in enumerate(c.gfl, 1) for a in ("P", "Q", "KP", "KI")]
+    n_sg = 0
+    for k, d in enumerate(c.gfm, 1):
+        if d.kind == "machine":
+            n_sg += 1
+            g = _machine_row(c, d)
+            rows += [{"key": f"sg{n_sg}.{a}", "device": d.name, "bus": g["bus"],
+                      "value": g[a], "unit": SG_UNITS[a]} for a in ("H", "D")]
+        else:
+            rows += [{"key": f"gfm{k}.{a}", "device": d.name, "bus": d.bus,
+                      "value": getattr(d, a), "unit": UNITS[a]} for a in ("P", "U", "J", "D")]
+    rows.append({"key": "slack.U", "device": "slack", "bus": c.slack.bus,
+                 "value": c.slack.U, "unit": "p.u."})
+    return rows
+
+
 def case_info(c) -> dict:
     """Everything a user needs to address a case from the command line (no formatting)."""
-    params = []
-    for kind, devs in (("gfl", c.gfl), ("gfm", c.gfm)):
-        for k, d in enumerate(devs):
-            for attr in (("P", "Q", "KP", "KI") if kind == "gfl" else ("P", "U", "J", "D")):
-                params.append({"key": f"{kind}{k + 1}.{attr}", "device": d.name, "bus": d.bus,
-                               "value": getattr(d, attr), "unit": UNITS[attr]})
-    params.append({"key": "slack.U", "device": "slack", "bus": c.slack.bus, "value": c.slack.U,
-                   "unit": "p.u."})
+    params = _param_rows(c)
     faults = []
     for name, f in c.faults.items():
         # the TOML's own type names and a sentence, not Python class names or reprs
@@ -270,7 +293,7 @@ def case_info(c) -> dict:
                         + [{"kind": "slack", "bus": c.slack.bus,
                             "name": "infinite bus" if c.slack.infinite else
                             "angle reference only (its generator a machine; no infinite bus)"}]),
-            "parameters": params, "faults": faults,
+            "parameters": params, "key_families": list(KEY_FAMILIES), "faults": faults,
             "variants": {k: {"description": v.description, "params": dict(v.params)}
                          for k, v in c.variants.items()},
             "contingency_lists": ["bus-faults (every bus)", "line-trips (fault-and-trip)"],
@@ -316,6 +339,8 @@ def print_info(d) -> None:
     for p in d["parameters"]:
         t.add_row(p["key"], p["device"], str(p["bus"]), f"{p['value']:g}", p["unit"])
     con.print(t)
+    con.print("  --set also takes, without a number: " + "; ".join(d["key_families"]),
+              soft_wrap=True)
     if d["machines"]:
         t = Table("machine", "bus", "id", "H (s)", "D", "x'd (p.u.)", "S_n (MVA)",
                   title="Synchronous machines (classical; H, D, x'd on S_n)")

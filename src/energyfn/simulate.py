@@ -31,7 +31,7 @@ from scipy.sparse import linalg as spla
 
 from .energy import EnergyFunction, energy_function
 from .equilibria import Equilibrium, find_sep, solve_equilibrium
-from .errors import ConvergenceError, NumericalError, ParameterError
+from .errors import ConvergenceError, NumericalError, ParameterError, in_words, one_of
 from .faults import BusFault, Fault, LineOutage, SlackVoltageSag
 from .limits import check_operating_point, limiter_record
 from .model import Model, lru_memo
@@ -136,7 +136,7 @@ class SimOptions:
             if int(getattr(self, k)) < 1:
                 raise ParameterError(f"SimOptions.{k} must be >= 1")
         if self.linear_solver is not None and self.linear_solver not in LINEAR_SOLVERS:
-            raise ParameterError(f"SimOptions.linear_solver must be one of {LINEAR_SOLVERS}, "
+            raise ParameterError(f"SimOptions.linear_solver must be one of {one_of(LINEAR_SOLVERS)}, "
                                  f"got {self.linear_solver!r}")
 
 
@@ -178,7 +178,7 @@ def resolve_fault(model: Model, fault: Fault | str) -> Fault:
         named = fault_by_name(model.case, fault)
         if named is None:
             raise ParameterError(f"{model.case.file}: unknown fault {fault!r}; the case "
-                                 f"defines {sorted(faults)}, and any busN, "
+                                 f"defines {in_words(sorted(faults)) or 'none'}, and any busN, "
                                  f"faultN_tripA-B (optionally :z=0.01j) works")
         return named
     return fault
@@ -189,7 +189,8 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
     post-fault SEP included."""
     fault = resolve_fault(model, fault)
     if not isinstance(fault, (SlackVoltageSag, BusFault, LineOutage)):
-        raise ParameterError(f"unknown fault object {fault!r}")
+        raise ParameterError(f"unknown fault object of type {type(fault).__name__}: use a "
+                             f"SlackVoltageSag, BusFault or LineOutage, or a fault's name")
     sep = sep or find_sep(model)
     p = sep.p
     p_fault = p.copy()
@@ -205,15 +206,16 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
     else:
         sp = solve_equilibrium(model, sep.delta, sep.iref, p, net_post)
         if sp is None:
-            raise ConvergenceError(f"no post-fault equilibrium after {fault}: the post-fault "
+            raise ConvergenceError(f"no post-fault equilibrium after {in_words(fault)}: the post-fault "
                                    f"network cannot carry the pre-fault operating point")
         if sp.type > 0:
-            raise ConvergenceError(f"the post-fault equilibrium after {fault} is not "
+            raise ConvergenceError(f"the post-fault equilibrium after {in_words(fault)} is not "
                                    f"small-signal stable")
         sep_post = sp
     check_operating_point(model, sep, "the pre-fault operating point")
     if sep_post is not sep:
-        check_operating_point(model, sep_post, f"the post-fault equilibrium after {fault}")
+        check_operating_point(model, sep_post,
+                              f"the post-fault equilibrium after {in_words(fault)}")
     return Scenario(fault, p_fault, net_fault, p, net_post, sep, sep_post)
 
 
@@ -688,7 +690,7 @@ class _NetworkDAE:
         Y = full.Y.tocsr()
         vals = np.asarray(Y[self._rows, self._cols]).ravel()
         if not np.isclose(np.abs(vals).sum(), abs(Y).sum(), rtol=1e-12, atol=0):
-            raise NumericalError(f"{fault}: the network has a branch the pre-fault network "
+            raise NumericalError(f"{in_words(fault)}: the network has a branch the pre-fault network "
                                  "has not; the full-network DAE keeps the pre-fault pattern")
         mask = np.zeros(self.nb)
         mask[full.grounded] = 1.0

@@ -102,10 +102,11 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
     crits = list(criteria or CRITERIA)
     for c in crits:
         if c not in CRITERIA:
-            raise ParameterError(f"unknown criterion {c!r}; use any of {CRITERIA}")
+            raise ParameterError(f"unknown criterion {c!r}; use any of {', '.join(CRITERIA)}")
     tcs = [float(t) for t in tc_values]
     if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
-        raise ParameterError(f"t_c values must be finite and >= 0, got {tc_values!r}")
+        raise ParameterError(f"t_c values must be finite and >= 0, got "
+                             f"{', '.join(f'{t:g}' for t in tcs) or 'none'}")
     if len(tcs) * len(faults) > MAX_POINTS:
         raise ParameterError(f"{len(tcs) * len(faults)} points exceed the limit of {MAX_POINTS}")
     sim = Simulator(model)

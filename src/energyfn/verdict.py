@@ -20,7 +20,7 @@ from .conventions import CRITERIA, DEFAULT_CRITERION
 from .critical import CriticalEnergy, critical_energy
 from .energy import EnergyFunction
 from .equilibria import wrap
-from .errors import ParameterError
+from .errors import ParameterError, in_words, one_of
 from .exitpoint import BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .simulate import T_CLEAR_MAX, Scenario, Simulator
@@ -80,7 +80,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
     reduced-flow runs and Newton solves)."""
     if criterion not in CRITERIA:
-        raise ParameterError(f"unknown criterion {criterion!r}; use one of {CRITERIA}")
+        raise ParameterError(f"unknown criterion {criterion!r}; use one of {one_of(CRITERIA)}")
     if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):
         raise ParameterError(f"the fault-on horizon t_max = {t_max:g} s must lie in (0, "
                              f"{FAULT_ON_MAX:g}] s (1.5 times the longest clearing time, "
@@ -90,7 +90,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     if critical is not None and critical.sep_x is not None and not np.array_equal(
             critical.sep_x, sc.sep_post.x):
         raise ParameterError("the critical energy passed was computed for another SEP than "
-                             f"the post-fault SEP of {sc.fault} (a fault-and-trip has its own)")
+                             f"the post-fault SEP of {in_words(sc.fault)} (a fault-and-trip has its own)")
     if critical is not None and critical.energy_function not in (None, E.fns.kind):
         raise ParameterError(f"the critical energy passed is of the energy function "
                              f"{critical.energy_function!r}, the verdict uses {E.fns.kind!r}")
