@@ -681,15 +681,22 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            contingencies: str = typer.Option("bus-faults", "--contingencies",
                                              help="bus-faults, line-trips (fault-and-trip at "
                                                   "both ends of every line) or fault names."),
-           tc: Optional[float] = typer.Option(None, "--tc",
-                                              help="Clearing time (s): rank by mu at t_c."),
-           cct_mode: bool = typer.Option(False, "--cct", help="Rank by the energy CCT."),
+           tc: Optional[float] = typer.Option(
+               None, "--tc", help="Clearing time (s): rank by (t_exit - t_c)/t_c, the time "
+               "margin to the first exit of the fault-on trajectory (the energy CCT t_exit; "
+               "at most 0 where the confirmation finds a slip); --method simulation: by "
+               "(360 - d)/(360 + d), d the largest angle excursion in degrees."),
+           cct_mode: bool = typer.Option(
+               False, "--cct", help="Rank by the confirmed CCT (the largest t_c below the "
+               "energy CCT that a certified post-fault simulation confirms); --method "
+               "simulation: by the simulated CCT."),
            confirm: int = typer.Option(0, "--confirm", min=0,
                                        help="Simulate the N least secure (and every "
                                             "uncertified) contingency, by the run the "
                                             "simulated CCT judges a clearing time by."),
            workers: int = typer.Option(1, "--workers", min=1,
-                                       help="Dask LocalCluster workers (1: in-process)."),
+                                       help="Dask LocalCluster workers (1: in-process; capped "
+                                            "at the machine's cores, with a note)."),
            scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                                    help="Address of an existing dask "
                                                         "scheduler (tcp://host:port)."),

@@ -379,11 +379,14 @@ def print_screen(case, r, tc) -> None:
         ms = row.get("margin_note") or "n/a" if m is None else f"{m:.4f}"
         t.add_row(str(row["rank"]), row["contingency"], ms,
                   "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
-                  str(row["exit_reason"] or ""), sim, row["error"] or row.get("reason") or "")
+                  str(row["exit_reason"] or ""), sim,
+                  row.get("reason") or row["error"] or "")
     con.print(t)
+    failed = getattr(r, "simulation_failed", 0)
     con.print(f"energy function {r.energy_function}; {r.computed} computed now, {r.confirmed} "
-              f"simulated; store {r.out}/results.sqlite,"
-              f" ranking {r.out}/ranking.csv", soft_wrap=True)
+              f"simulated" + (f" ({failed} simulation{'s' if failed != 1 else ''} failed: "
+                              f"see note)" if failed else "")
+              + f"; store {r.out}/results.sqlite, ranking {r.out}/ranking.csv", soft_wrap=True)
     for m in r.skipped:
         con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
 
@@ -401,7 +404,7 @@ def _print_sim_screen(con, case, r, tc) -> None:
         ang = row.get("max_angle_deg")
         t.add_row(str(row["rank"]), row["contingency"], ms, str(row["predicted"] or ""),
                   str(row.get("simulated") or ""), "" if ang is None else f"{ang:.1f}",
-                  row["error"] or row.get("reason") or "")
+                  row.get("reason") or row["error"] or "")
     con.print(t)
     con.print(f"screen by simulation; {r.computed} computed now; store "
               f"{r.out}/results.sqlite, ranking {r.out}/ranking.csv", soft_wrap=True)

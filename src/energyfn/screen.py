@@ -287,7 +287,9 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                 row["cct_confirmed"] = cct_confirmed(sim, fa)
             row["error"] = None
         except EnergyfnError as exc:
-            row.update(certified=False, error=f"{type(exc).__name__}: {exc}")
+            # the reason in words (the row is uncertified because of it); error keeps the
+            # failure's kind
+            row.update(certified=False, error=f"{type(exc).__name__}: {exc}", reason=str(exc))
     row["seconds_energy"] = time.perf_counter() - t0
     return row
 
@@ -312,7 +314,7 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
             if t_clear is not None:
                 out["simulated"] = reference_run(sim, sc, t_clear).outcome.value
             else:
-                out["cct_simulation"] = cct_simulation(sim, sc)[0]
+                out["cct_simulation"] = cct_simulation(sim, sc, t_max=CCT_T_MAX)[0]
         except EnergyfnError as exc:
             out["simulated_error"] = f"{type(exc).__name__}: {exc}"
     out["seconds_simulation"] = time.perf_counter() - t0
@@ -349,7 +351,7 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
                            (Outcome.pole_slip, Outcome.other_equilibrium) else "undecided",
                            reason=tr.message or None)
         except EnergyfnError as exc:
-            row["error"] = f"{type(exc).__name__}: {exc}"
+            row.update(error=f"{type(exc).__name__}: {exc}", reason=str(exc))
     row["seconds_simulation"] = time.perf_counter() - t0
     return row
 
@@ -452,13 +454,15 @@ class ScreenResult:
     skipped: tuple[str, ...]
     out: Path
     computed: int                    # rows computed in this call (0 on a complete resume)
-    confirmed: int
+    confirmed: int                   # rows with a simulated outcome or CCT (their cells)
     messages: tuple[str, ...] = field(default_factory=tuple)
     energy_function: str | None = "paper"      # None: a screen by simulation
     method: str = "energy"
+    simulation_failed: int = 0       # confirmations that failed (their cells are empty)
 
     def to_dict(self) -> dict:
         return {"out": str(self.out), "computed": self.computed, "confirmed": self.confirmed,
+                "simulation_failed": self.simulation_failed,
                 "energy_function": self.energy_function, "method": self.method,
                 "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
 
@@ -468,7 +472,7 @@ RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "reason", "predi
                 "energy_verdict", "V_cr",
                 "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
                 "simulated", "max_angle_deg", "cct_simulation", "error", "seconds_energy",
-                "seconds_simulation", "fault")
+                "seconds_simulation", "fault", "simulated_error")
 
 
 def _margin(r: dict, t_clear) -> float:
@@ -671,7 +675,11 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method) -
     sim = method == "simulation"
     for k, c in enumerate(order):
         r = dict(rows[c.name])
-        r.update(cdone.get(c.name, {}))
+        res = cdone.get(c.name, {})
+        r.update(res)
+        if t_clear is None and _was_simulated(res) and res.get("cct_simulation") is None:
+            # the run at the search's largest t_c was stable: a result, not a blank cell
+            r["simulated"] = f"stable at t_c = {CCT_T_MAX:g} s (the largest tried)"
         m = (_sim_margin if sim else _margin)(r, t_clear)
         bad = "undecided" if sim else "uncertified"
         if t_clear is not None:
@@ -682,9 +690,36 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method) -
         top = "stable at t_max" if sim else "no exit"
         note = top if m == np.inf else (bad if m == -np.inf else None)
         r.update(rank=k + 1, margin=float(m) if np.isfinite(m) else None, margin_note=note,
-                 predicted=pred)
+                 predicted=pred, reason=_reason(r, pred == bad))
         ranking.append({col: r.get(col) for col in RANK_COLUMNS})
     table = ResultTable(tuple(ranking), RANK_COLUMNS)
     table.to_csv(Path(out) / "ranking.csv")
-    return ScreenResult(table, tuple(skipped), Path(out), computed, len(cdone),
-                        energy_function=kind, method=method)
+    # simulated: the rows whose simulation gave an outcome or a CCT (the cells), not the
+    # attempts (a contingency that fails before its energy analysis fails its run too)
+    n_sim = sum(1 for c in order if _was_simulated(cdone.get(c.name, {})))
+    return ScreenResult(table, tuple(skipped), Path(out), computed, n_sim,
+                        energy_function=kind, method=method,
+                        simulation_failed=sum(1 for c in order if
+                                              cdone.get(c.name, {}).get("simulated_error")))
+
+
+CCT_T_MAX = 2.0              # the simulated CCT's largest t_c (cct_simulation's t_max)
+
+
+def _was_simulated(res: dict) -> bool:
+    """A confirmation that produced an outcome (t_c) or a simulated CCT (None: stable at
+    the largest t_c tried, still a result)."""
+    return not res.get("simulated_error") and ("simulated" in res or "cct_simulation" in res)
+
+
+def _reason(r: dict, undecided: bool) -> str | None:
+    """Why a row is uncertified (undecided), in words: its stored reason, else the error
+    that stopped it (without the exception's class name), else its failed simulation's."""
+    if r.get("reason") or not undecided:
+        return r.get("reason")
+    for k in ("error", "simulated_error"):
+        if r.get(k):
+            text = str(r[k])
+            head, sep, rest = text.partition(": ")
+            return rest if sep and head.isidentifier() and head.endswith("Error") else text
+    return None
