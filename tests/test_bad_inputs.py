@@ -135,7 +135,7 @@ def test_absurd_times_end_cleanly():
     IDAS error); --t-end 1e9: the horizon's chunks are made as they are integrated (no
     list of 1e8 chunks)."""
     _fails(["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "1e6", "--t-end", "2e6"],
-           "--tc = 1e+06 s", "10 s")
+           "--tc = 1e+06 s", "30 s")
     r = runner.invoke(app, ["simulate", "ieee14_mixed", "--fault", "ug_sag", "--tc", "5",
                             "--t-end", "20", "--json"])
     assert r.exit_code == 0, r.output

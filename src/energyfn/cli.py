@@ -549,8 +549,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         kind = check_kind(energy)
         check_t_clear(tc, "--tc")
         if not (math.isfinite(t_end) and t_end > tc):
-            raise ParameterError(f"--t-end = {t_end:g} s must be finite and exceed --tc = "
-                                 f"{tc:g} s")
+            raise ParameterError(f"--t-end: t_end = {t_end:g} s must be finite and exceed "
+                                 f"t_c = {tc:g} s (--tc)")
         for path in (out, plot_path):           # before the run, not after it
             if path:
                 writable_file(path)
@@ -563,9 +563,11 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .energy import energy_function
 
         sim = Simulator(model, formulation, pll, opts)
-        sc = scenario(model, resolve_fault(model, fault))
+        # a fault-and-trip without a stable post-fault SEP is run too (its outcome says so)
+        sc = scenario(model, resolve_fault(model, fault), post_fault="any")
         try:
-            E = energy_function(model, sc.sep_post, kind=kind)
+            E = energy_function(model, sc.sep_post, kind=kind) if sc.post_sep == "stable" \
+                else None               # no SEP: no energy function
         except ParameterError:          # D = 0 with GFL: no energy analysis, the run works
             E = None
         # V, lambda_min, r_max along the run only for the CSV and the figure; the summary
@@ -590,6 +592,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                     ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
                               uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
+        import numpy as np
+
         from .limits import peak_currents
 
         peaks = peak_currents(model, sc, tr) if tr.status == "success" else {}
@@ -601,6 +605,9 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                "fault": fault, "t_clear": tc, "formulation": tr.formulation, "pll": pll,
                "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
+               "post_fault_sep": sc.post_sep,
+               "max_angle_deg": float(np.degrees(np.abs(tr.x[:, :model.N]
+                                                        - sc.sep_post.delta).max())),
                "t_end": float(tr.t[-1]), "V_tc": V_tc, "samples": int(tr.t.size),
                "csv": out, "plot": plot_path, "peak_current": peaks,
                "i_max": lim.get("i_max", {}), "limiter_active": lim.get("active", {})}

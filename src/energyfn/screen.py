@@ -348,7 +348,9 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
                 out = tr.outcome
                 row.update(simulated=out.value, max_angle_deg=float(np.degrees(dev)),
                            verdict="stable" if out in STABLE_OUTCOMES else "unstable" if out in
-                           (Outcome.pole_slip, Outcome.other_equilibrium) else "undecided",
+                           (Outcome.pole_slip, Outcome.other_equilibrium,
+                            Outcome.no_post_fault_sep, Outcome.post_fault_sep_unstable)
+                           else "undecided",
                            reason=tr.message or None)
         except EnergyfnError as exc:
             row.update(error=f"{type(exc).__name__}: {exc}", reason=str(exc))

@@ -47,6 +47,10 @@ class Outcome(str, Enum):
     integration_failed = "integration_failed"
     no_slip_undamped = "no_slip_undamped"    # an undamped (marginal) SEP: no slip within the
     #                                          horizon, never settling: stable by simulation
+    # simulate only (scenario(..., post_fault="any")): no stable post-fault SEP to return
+    # to, the run made anyway from the pre-fault SEP; never stable for a verdict
+    no_post_fault_sep = "no_post_fault_sep"  # Newton from the pre-fault SEP finds none
+    post_fault_sep_unstable = "post_fault_sep_unstable"  # found, not small-signal stable
 
 
 STABLE_OUTCOMES = (Outcome.returned_to_sep, Outcome.no_slip_undamped)
@@ -63,10 +67,11 @@ SPARSE_LU_MIN_N = EXPAND_MAX_N + 1  # IDAS's linear solver: CSparse's sparse LU 
 #                             2.07 vs 3.82 s at 400; dense LAPACK LU slower than both)
 
 
-T_CLEAR_MAX = 10.0          # the longest clearing time (s) energyfn integrates: a fault held
-#                             longer is no transient-stability question, and the fault-on
-#                             run (the verdict's to 1.5 t_c, C10) must stay bounded
-#                             (docs/cli.md, "Clearing times"); --tc 1e6 ran for hours
+T_CLEAR_MAX = 30.0          # the longest clearing time (s) energyfn integrates: the default
+#                             simulation horizon (t_end). A fault held longer is no transient-
+#                             stability question, and the fault-on run (the verdict's to
+#                             1.5 t_c, C10) must stay bounded (docs/cli.md, "Clearing times"):
+#                             --tc 1e6 on ieee9_mixed bus5 (no exit) ran for hours
 
 
 def check_t_clear(t_clear, what: str = "t_c") -> float:
@@ -165,7 +170,10 @@ class Scenario:
     p_post: np.ndarray
     net_post: np.ndarray
     sep_pre: Equilibrium
-    sep_post: Equilibrium
+    sep_post: Equilibrium           # with post_sep != "stable": the angle reference only
+    # "stable"; "absent" (no post-fault equilibrium found: sep_post is the pre-fault SEP) or
+    # "unstable" (sep_post is the unstable post-fault equilibrium): scenario(post_fault="any")
+    post_sep: str = "stable"
 
 
 def resolve_fault(model: Model, fault: Fault | str) -> Fault:
@@ -184,9 +192,18 @@ def resolve_fault(model: Model, fault: Fault | str) -> Fault:
     return fault
 
 
-def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -> Scenario:
+POST_FAULT = ("stable", "any")
+
+
+def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None, *,
+             post_fault: str = "stable") -> Scenario:
     """The fault (an object or a case fault's name) turned into segment parameters; the
-    post-fault SEP included."""
+    post-fault SEP included. ``post_fault="stable"`` (every verdict) refuses a fault-and-
+    trip whose post-fault equilibrium is absent or not small-signal stable; ``"any"`` (a
+    plain simulation) returns it with ``post_sep`` saying which."""
+    if post_fault not in POST_FAULT:
+        raise ParameterError(f"post_fault must be one of {one_of(POST_FAULT)}, got "
+                             f"{post_fault!r}")
     fault = resolve_fault(model, fault)
     if not isinstance(fault, (SlackVoltageSag, BusFault, LineOutage)):
         raise ParameterError(f"unknown fault object of type {type(fault).__name__}: use a "
@@ -201,22 +218,29 @@ def scenario(model: Model, fault: Fault | str, sep: Equilibrium | None = None) -
     net_fault = reduce(model.case, fault).vector()
     post = post_fault_fault(fault)
     net_post = sep.net if post is None else reduce(model.case, post).vector()
-    if post is None:
-        sep_post = sep
-    else:
+    sep_post, status = sep, "stable"
+    if post is not None:
         sp = solve_equilibrium(model, sep.delta, sep.iref, p, net_post)
-        if sp is None:
-            raise ConvergenceError(f"no post-fault equilibrium after {in_words(fault)}: the post-fault "
-                                   f"network cannot carry the pre-fault operating point")
-        if sp.type > 0:
-            raise ConvergenceError(f"the post-fault equilibrium after {in_words(fault)} is not "
-                                   f"small-signal stable")
-        sep_post = sp
+        status = "absent" if sp is None else "unstable" if sp.type > 0 else "stable"
+        if status != "stable" and post_fault == "stable":
+            raise ConvergenceError(_post_sep_words(fault, status, sp) + (
+                ": the post-fault network cannot carry the pre-fault operating point"
+                if sp is None else "") + "; energyfn simulate runs it anyway")
+        sep_post = sep if sp is None else sp
     check_operating_point(model, sep, "the pre-fault operating point")
-    if sep_post is not sep:
+    if sep_post is not sep and status == "stable":
         check_operating_point(model, sep_post,
                               f"the post-fault equilibrium after {in_words(fault)}")
-    return Scenario(fault, p_fault, net_fault, p, net_post, sep, sep_post)
+    return Scenario(fault, p_fault, net_fault, p, net_post, sep, sep_post, status)
+
+
+def _post_sep_words(fault, status: str, sp) -> str:
+    """What is wrong with the post-fault equilibrium of ``fault``, in words."""
+    if status == "absent":
+        return f"no post-fault equilibrium after {in_words(fault)}"
+    re_max = float(np.max(sp.eigenvalues.real))
+    return (f"the post-fault equilibrium after {in_words(fault)} is not small-signal stable "
+            f"(largest eigenvalue real part {re_max:.3g} 1/s)")
 
 
 # --------------------------------------------------------------------------------------
@@ -559,18 +583,26 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
             status, msg = "failed", str(exc)
     if status != "success":
         outcome = Outcome.integration_failed
+    elif sc.post_sep != "stable":
+        # no stable post-fault SEP to classify against: the run says what it did
+        outcome = Outcome.no_post_fault_sep if sc.post_sep == "absent" else \
+            Outcome.post_fault_sep_unstable
     elif settled_early:
         outcome = Outcome.returned_to_sep
     else:
         outcome = classify(m, sc.sep_post, t, X, status, slipped_early, o)
     V = lam = rmax = wn = None
-    if with_energy and status == "success":
+    if with_energy and status == "success" and sc.post_sep == "stable":
         E = energy or energy_function(m, sc.sep_post)   # (the tef without an infinite bus, C23)
         V, lam, rmax = energy_along(E, X)
         wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
-    note = "" if status != "success" or outcome in (Outcome.pole_slip,
-                                                     Outcome.no_slip_undamped) else \
+    note = "" if status != "success" or outcome in (
+        Outcome.pole_slip, Outcome.no_slip_undamped, Outcome.no_post_fault_sep,
+        Outcome.post_fault_sep_unstable) else \
         _horizon_note(sc, t, t_end, settled_early, slipped_early)
+    if sc.post_sep != "stable":
+        extra = dict(extra or {}, max_angle_deg=_excursion_deg(m, sc, X))
+        msg = _no_sep_message(sc, t, X, extra["max_angle_deg"], msg, o)
     if not msg:
         msg = {Outcome.returned_to_sep: "returned to the post-fault SEP",
                Outcome.other_equilibrium: "settled at another equilibrium (e.g. shifted by 2 pi)",
@@ -579,13 +611,34 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                Outcome.integration_failed: "integration failed",
                Outcome.no_slip_undamped: "no angle slipped within the horizon; the post-fault "
                "SEP is undamped (marginal), so the run never settles: stable by simulation, "
-               "not a proof"}[outcome]
+               "not a proof",
+               Outcome.no_post_fault_sep: "no post-fault equilibrium",
+               Outcome.post_fault_sep_unstable: "the post-fault equilibrium is not "
+               "small-signal stable"}[outcome]
     msg = f"{msg}; {note}" if note else msg
     sim.mode_log = None
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
                       V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
                       extra=extra or {})
+
+
+def _excursion_deg(m: Model, sc: Scenario, X: np.ndarray) -> float:
+    """The largest angle excursion (degrees) from the angle reference of ``sc``."""
+    return float(np.degrees(np.max(np.abs(X[:, :m.N] - sc.sep_post.delta))))
+
+
+def _no_sep_message(sc: Scenario, t, X, deg: float, msg: str, o: SimOptions) -> str:
+    """A run without a stable post-fault SEP: what is wrong with it, and what the run did
+    (its angle excursion, a slip) beside any failure message."""
+    ref = "the pre-fault SEP" if sc.post_sep == "absent" else "the unstable equilibrium"
+    slipped = bool(np.any(np.abs(X[:, :sc.sep_post.delta.size] - sc.sep_post.delta)
+                          > o.slip_angle))
+    did = (f"run anyway from the pre-fault SEP to t = {t[-1]:.4g} s: largest angle "
+           f"excursion {deg:.1f} deg from {ref}"
+           + (f", beyond the slip angle ({np.degrees(o.slip_angle):g} deg)" if slipped else ""))
+    return "; ".join(x for x in (_post_sep_words(sc.fault, sc.post_sep, sc.sep_post), did, msg)
+                     if x)
 
 
 def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
@@ -958,11 +1011,16 @@ def simulate(model: Model, fault: Fault | str, t_clear: float, t_end: float = 30
 
     ``with_energy=True`` adds V (of the energy function ``energy``, docs/method.md C18;
     None: the default), lambda_min(M) and r_max along the trajectory (costly on large
-    systems: only when asked)."""
+    systems: only when asked; none without a stable post-fault SEP). A fault-and-trip
+    whose post-fault equilibrium is absent or unstable is simulated all the same, with the
+    outcome ``no_post_fault_sep`` or ``post_fault_sep_unstable`` (the message gives the
+    angle excursion, ``extra["max_angle_deg"]`` its value)."""
     # t_end means what it says here (no extension unless options ask for it); extending a
     # still-decaying run to reach a decision is the verdict's job (cct, validate, confirm)
     sim = simulator or Simulator(model, formulation, pll,
                                  options or SimOptions(extend=1.0))
-    sc = scenario(model, fault, sep)
-    E = energy_function(model, sc.sep_post, kind=energy) if with_energy else None
+    # a fault-and-trip without a stable post-fault SEP is run too: its outcome says so
+    sc = scenario(model, fault, sep, post_fault="any")
+    E = energy_function(model, sc.sep_post, kind=energy) if with_energy and \
+        sc.post_sep == "stable" else None
     return sim.run(sc, t_clear, t_end, with_energy=with_energy, energy=E)
