@@ -185,3 +185,161 @@ def test_written_files_take_the_umask_not_0600(tmp_path):
         assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(mask)
+
+
+# --- round 3: commands ---
+# (issue 37, items 4 and 5: the run and CLI items)
+import numpy as np  # noqa: E402
+
+def _json(args):
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("argv", [
+    ["assess", "ieee9_mixed", "--fault", "bus5", "--tc", "1e6"],
+    ["assess", "ieee9_mixed", "--fault", "bus5", "--tc", "31"],
+    ["simulate", "ieee9_mixed", "--fault", "bus5", "--tc", "1e6", "--t-end", "2e6"],
+    ["validate", "ieee9_mixed", "--faults", "bus5", "--tc-range", "0.1,1e6"],
+    ["screen", "ieee9_mixed", "--tc", "1e6", "--out", "{tmp}/s"],
+    ["sensitivity", "ieee14_mixed", "--fault", "ug_sag", "--tc", "1e6"],
+], ids=lambda a: a[0] + "-" + a[a.index("--tc") + 1 if "--tc" in a else -1])
+def test_a_clearing_time_beyond_the_maximum_is_refused_before_any_run(argv, tmp_path):
+    """bus5 of ieee9_mixed never leaves the estimate: --tc 1e6 integrated 1.5e6 s of
+    fault-on trajectory (hours, no output). Now one line naming the value and the 30 s
+    maximum, in every command that takes a t_c, and no store left behind."""
+    import time
+
+    t0 = time.perf_counter()
+    line = _fails([a.replace("{tmp}", str(tmp_path)) for a in argv], "exceeds 30 s")
+    assert ("1e+06 s" in line or "31 s" in line) and time.perf_counter() - t0 < 20
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_clearing_time_past_the_first_exit_is_capped_with_a_note():
+    """ug_sag on ieee14_mixed leaves the estimate before 0.1 s: at t_c = 5 s and 29 s the
+    verdict is decided at the exit; V(t_c) is taken where the followed fault-on trajectory
+    ends (t_capped), and equals the verdict's own V(t_c) at t_c = t_capped (another path:
+    the state integrated from the nearest sample)."""
+    a5 = _json(["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "5", "--json"])
+    a29 = _json(["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "29", "--json"])
+    assert a5["predicted"] == a29["predicted"] == "unstable"
+    assert a5["t_exit"] < a5["t_capped"] < 5 and a5["t_capped"] == a29["t_capped"]
+    assert a5["V_tc"] == a29["V_tc"] and any("capped" in m for m in a5["messages"])
+    at = _json(["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc",
+                repr(a5["t_capped"]), "--json"])
+    assert at["t_capped"] is None and np.isclose(at["V_tc"], a5["V_tc"], rtol=1e-9)
+    r = runner.invoke(app, ["assess", "ieee14_mixed", "--fault", "ug_sag", "--tc", "5"])
+    assert f"V({a5['t_capped']:.4g} s, capped) =" in r.output and "V(t_c) =" not in r.output
+
+
+def test_workers_above_the_core_count_are_capped_with_a_note(tmp_path):
+    import os
+
+    cores = os.cpu_count()
+    r = runner.invoke(app, ["screen", "ieee9_mixed", "--contingencies", "bus7_fault",
+                            "--tc", "0.05", "--workers", str(cores + 998), "--out",
+                            str(tmp_path / "s")])
+    assert r.exit_code == 0, r.output
+    assert f"--workers {cores + 998} exceeds the {cores} cores" in r.output
+    assert f"capped at {cores}" in r.output
+
+
+def test_messages_name_faults_in_words_not_reprs():
+    """No dataclass, tuple or list repr in a message: the fault by its name and its
+    description, allowed values joined by commas."""
+    line = _fails(["assess", "ieee9_mixed", "--fault", "fault5_trip5-6", "--tc", "0.05",
+                   "--set", "gfm.P=2.125"], "fault5_trip5-6 (fault at bus 5, bolted")
+    assert "BusFault(" not in line and "z_f=" not in line
+    for argv, needle in (
+            (["assess", "ieee9_mixed", "--fault", "bus7_fault", "--tc", "0.05",
+              "--criterion", "xx"], "cuep, pebs, uep or min"),
+            (["assess", "ieee9_mixed", "--fault", "nope", "--tc", "0.05"],
+             "defines bus7_fault, bus9_fault, ug_sag,"),
+            (["validate", "ieee9_mixed", "--faults", ",", "--tc-range", "0.1"],
+             "defines bus7_fault, bus9_fault, ug_sag")):
+        line = _fails(argv, needle)
+        assert not any(c in line for c in "[]") and "('" not in line, line
+
+
+def _angles_from_csv(path, N):
+    import csv
+
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    return np.array([[float(v) for v in r[1:1 + N]] for r in rows[1:]])
+
+
+@pytest.mark.parametrize("P,status,outcome", [
+    ("2.125", "absent", "no_post_fault_sep"),
+    ("2.55", "unstable", "post_fault_sep_unstable")])
+def test_simulate_runs_a_trip_without_a_stable_post_fault_sep(P, status, outcome, tmp_path):
+    """ieee9_mixed with the GFM at 2.5 (3) times its dispatch: tripping 5-6 leaves no
+    post-fault equilibrium (an unstable one). simulate runs it anyway from the pre-fault
+    SEP and names the outcome; the angle excursion it reports is the CSV's, measured here
+    from the pre-fault SEP of `sep`; the verdict commands never call it stable."""
+    from energyfn.simulate import STABLE_OUTCOMES, Outcome
+
+    base = ["ieee9_mixed", "--set", f"gfm.P={P}"]
+    csv_path = tmp_path / "run.csv"
+    d = _json(["simulate", *base, "--fault", "fault5_trip5-6", "--tc", "0.05", "--out",
+               str(csv_path), "--json"])
+    assert d["outcome"] == outcome and d["post_fault_sep"] == status
+    assert Outcome(outcome) not in STABLE_OUTCOMES and d["V_tc"] is None
+    pre = _json(["sep", *base, "--json"])["states"]
+    names = list(pre)[:2]                       # delta_L1, delta_M1 (N = 2)
+    X = _angles_from_csv(csv_path, 2)
+    dev = np.degrees(np.abs(X - np.array([pre[k] for k in names])).max())
+    assert dev > 360                            # the instability is seen
+    if status == "absent":                      # measured from the pre-fault SEP
+        assert np.isclose(d["max_angle_deg"], dev, rtol=1e-6)
+    assert f"{d['max_angle_deg']:.1f} deg" in d["message"]
+    _fails(["assess", *base, "--fault", "fault5_trip5-6", "--tc", "0.05"],
+           "simulate runs it anyway")
+    s = _json(["screen", *base, "--contingencies", "fault5_trip5-6", "--tc", "0.05",
+               "--method", "simulation", "--out", str(tmp_path / "s"), "--json"])
+    assert s["ranking"][0]["predicted"] != "stable" and s["ranking"][0]["reason"]
+
+
+def test_info_lists_every_key_set_accepts_machines_as_sg():
+    """Every key `info` lists works with --set, and sets what it says: sgN.H on the
+    machine's S_n (J = 2 H S_n / S_base by hand), no gfmN key for a machine."""
+    import energyfn
+
+    d = _json(["info", "ieee39_mixed", "--json"])
+    keys = {p["key"]: p for p in d["parameters"]}
+    mach = {m["name"]: m for m in d["machines"]}
+    assert {"sg1.H", "sg1.D", "sg5.D"} <= set(keys)
+    assert not any(k.startswith("gfm") and p["device"] in mach for k, p in keys.items())
+    c = energyfn.load_case("ieee39_mixed")
+    for k, p in keys.items():
+        c.with_params({k: p["value"] * 1.5 + 0.1})     # accepted (no error)
+    sg1 = mach[keys["sg1.H"]["device"]]
+    assert keys["sg1.H"]["value"] == sg1["H"]
+    g = next(x for x in c.with_params({"sg1.H": 7.0}).gfm if x.name == sg1["name"])
+    assert np.isclose(g.J, 2 * 7.0 * sg1["S_n"] / d["S_base"], rtol=1e-12)
+    r = runner.invoke(app, ["info", "ieee39_mixed"])
+    assert "sg1.D" in r.output and "sg.H|D" in r.output
+
+
+def test_screen_help_ranking_counts_and_reasons(tmp_path):
+    """The --tc help names the ranking, and the rows are ranked by it ((t_exit - t_c)/t_c
+    by hand from each row's energy CCT); the simulated count is the non-empty simulated
+    cells (an island's run fails: 0, not 1); an uncertified row's reason is in `reason`."""
+    h = runner.invoke(app, ["screen", "--help"], terminal_width=200).output
+    assert "(t_exit - t_c)/t_c" in h and "rank by mu" not in h
+    args = ["screen", "ieee14_mixed", "--contingencies", "bus7,fault7_trip7-8,bus13",
+            "--tc", "0.1", "--out", str(tmp_path / "s")]
+    d = _json(args + ["--json"])
+    rows = d["ranking"]
+    cells = sum(1 for x in rows if x["simulated"] or x["cct_simulation"] is not None)
+    assert d["confirmed"] == cells == 0 and d["simulation_failed"] == 1
+    bad = [x for x in rows if x["predicted"] == "uncertified"]
+    assert bad and all(x["reason"] and "island" in x["reason"] for x in bad)
+    assert not any(x["reason"].startswith("NetworkError") for x in bad)
+    ok = [x for x in rows if x["predicted"] != "uncertified"]
+    by_hand = [(x["cct_energy"] - 0.1) / 0.1 for x in ok]
+    assert np.allclose([x["margin"] for x in ok], by_hand) and by_hand == sorted(by_hand)
+    out = runner.invoke(app, args + ["--resume"]).output
+    assert "0 simulated (1 simulation failed" in out
