@@ -244,8 +244,11 @@ def test_dV_at_equals_a_difference_of_V_along_the_fault_on_samples(inv39):
 
 
 def test_V_max_covers_clearing_after_the_stored_trajectory(inv39):
-    """t_c past the end of the (cut) pebs trajectory: max V over [0, t_c] still covers all
-    of it, equal to the maximum over an independent 1 ms trajectory to t_c."""
+    """t_c past the end of the (cut) pebs trajectory, after its first exit: the verdict is
+    decided at the exit, so the fault-on trajectory is not integrated on to t_c (issue 37:
+    t_c = 1e6 s ran for hours); V(t_c) and max V are taken at its end, t_capped, and equal
+    an independent 1 ms trajectory's there. Before the exit (t_c within the trajectory) they
+    are those at t_c."""
     from energyfn.verdict import fault_on
 
     model, sim = inv39
@@ -253,12 +256,19 @@ def test_V_max_covers_clearing_after_the_stored_trajectory(inv39):
     sc = scenario(model, f)
     E = energy_function(model, sc.sep_post, kind="tef")
     fa = analyse_fault(sim, sc, E, "pebs")
-    tc = fa.fault_on.t[-1] + 0.25
-    a = energyfn.assess(model, f, tc, analysis=fa, simulator=sim, confirm_mode="never")
-    ref = fault_on(sim, sc, E, tc, stop_slip=np.inf, stop_V=np.inf)
-    assert ref.t[-1] == pytest.approx(tc)
+    t_end = float(fa.fault_on.t[-1])
+    assert fa.exit.t is not None and fa.exit.t <= t_end
+    a = energyfn.assess(model, f, t_end + 0.25, analysis=fa, simulator=sim,
+                        confirm_mode="never")
+    assert a.t_capped == t_end and a.predicted == "unstable"
+    assert any("capped" in m for m in a.messages)
+    ref = fault_on(sim, sc, E, t_end, stop_slip=np.inf, stop_V=np.inf)
+    assert ref.t[-1] == pytest.approx(t_end)
     assert a.V_max == pytest.approx(float(np.max(ref.V)), rel=1e-5)
     assert a.V_tc == pytest.approx(float(ref.V[-1]), rel=1e-5)
+    b = energyfn.assess(model, f, 0.5 * fa.exit.t, analysis=fa, simulator=sim,
+                        confirm_mode="never")
+    assert b.t_capped is None
 
 
 def test_pebs_without_the_cuep_search_gives_the_same_verdict(inv39):
