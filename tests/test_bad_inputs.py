@@ -258,7 +258,10 @@ def test_messages_name_faults_in_words_not_reprs():
             (["assess", "ieee9_mixed", "--fault", "nope", "--tc", "0.05"],
              "defines bus7_fault, bus9_fault, ug_sag,"),
             (["validate", "ieee9_mixed", "--faults", ",", "--tc-range", "0.1"],
-             "defines bus7_fault, bus9_fault, ug_sag")):
+             "defines bus7_fault, bus9_fault, ug_sag"),
+            (["info", "ieee14_mixed", "--variant", "nope"], "known: case1, case2, case3"),
+            (["info", "ieee14_mixed", "--set", "gfm.X=1"], "gfm has P, U, J, D, i_max"),
+            (["info", "ieee39_mixed", "--set", "sg.X=1"], "sg has H, D")):
         line = _fails(argv, needle)
         assert not any(c in line for c in "[]") and "('" not in line, line
 

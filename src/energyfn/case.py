@@ -218,7 +218,8 @@ class Case:
 
     def variant(self, name: str) -> "Case":
         if name not in self.variants:
-            raise CaseError(f"unknown variant; known: {sorted(self.variants)}",
+            raise CaseError(f"unknown variant; known: "
+                            f"{', '.join(sorted(self.variants)) or 'none'}",
                             file=self.file, field="variants", value=name)
         out = self.with_params(self.variants[name].params, _source=f"variants.{name}.params")
         return replace(out, variant_name=name)
@@ -279,7 +280,8 @@ def parse_param_key(key: str, n: int, m: int) -> list[tuple[str, int, str]]:
     allowed = GFL_PARAMS + LIMIT_PARAMS + RIDE_THROUGH_PARAMS if kind == "gfl" else \
         GFM_PARAMS + LIMIT_PARAMS
     if attr not in allowed:
-        raise ParameterError(f"unknown attribute {attr!r} in {key!r}; {kind} has {allowed}")
+        raise ParameterError(f"unknown attribute {attr!r} in {key!r}; {kind} has "
+                             f"{', '.join(allowed)}")
     count = n if kind == "gfl" else m
     if num:
         i = int(num)
@@ -339,7 +341,7 @@ def _apply_machine_param(key, value, gfm, S_base, file, source):
     mt = _KEY.match(key.strip())
     mach = [i for i, g in enumerate(gfm) if g["kind"] == "machine"]
     if not mt or mt.group(3) not in SG_PARAMS:
-        raise CaseError(f"unknown machine parameter; sg has {SG_PARAMS}", file=file,
+        raise CaseError(f"unknown machine parameter; sg has {', '.join(SG_PARAMS)}", file=file,
                         field=source, value=key)
     num, attr = mt.group(2), mt.group(3)
     if not mach:
