@@ -70,6 +70,20 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(code=2)
 
 
+def _workers_capped(workers: int) -> int:
+    """--workers capped at the machine's cores, with a note: more CPU-bound worker
+    processes than cores share them (no faster), each with its own copy of the model."""
+    import os
+
+    cores = os.cpu_count()
+    if cores and workers > cores:
+        typer.echo(f"note: --workers {workers} exceeds the {cores} cores of this machine: "
+                   f"capped at {cores} (more workers would share the cores, each with its "
+                   f"own copy of the model)", err=True)
+        return cores
+    return workers
+
+
 def parse_sets(sets: Optional[List[str]]) -> dict:
     from .case import parse_number
     from .errors import ParameterError
@@ -528,10 +542,15 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .model import build_model
         from .simulate import Simulator, scenario
 
+        from .errors import ParameterError
         from .outputs import writable_file
-        from .simulate import SimOptions
+        from .simulate import SimOptions, check_t_clear
 
         kind = check_kind(energy)
+        check_t_clear(tc, "--tc")
+        if not (math.isfinite(t_end) and t_end > tc):
+            raise ParameterError(f"--t-end: t_end = {t_end:g} s must be finite and exceed "
+                                 f"t_c = {tc:g} s (--tc)")
         for path in (out, plot_path):           # before the run, not after it
             if path:
                 writable_file(path)
@@ -544,11 +563,11 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from .energy import energy_function
 
         sim = Simulator(model, formulation, pll, opts)
-        sc = scenario(model, resolve_fault(model, fault))
-        from .errors import ParameterError
-
+        # a fault-and-trip without a stable post-fault SEP is run too (its outcome says so)
+        sc = scenario(model, resolve_fault(model, fault), post_fault="any")
         try:
-            E = energy_function(model, sc.sep_post, kind=kind)
+            E = energy_function(model, sc.sep_post, kind=kind) if sc.post_sep == "stable" \
+                else None               # no SEP: no energy function
         except ParameterError:          # D = 0 with GFL: no energy analysis, the run works
             E = None
         # V, lambda_min, r_max along the run only for the CSV and the figure; the summary
@@ -573,6 +592,8 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                     ce.uep.delta if ce.uep else None)
             plot_trajectories([tr], plot_path, candidates=cands, sep=sc.sep_post.delta,
                               uep=uep, title=f"{c.name}/{c.variant_name}: {fault}, t_c = {tc} s")
+        import numpy as np
+
         from .limits import peak_currents
 
         peaks = peak_currents(model, sc, tr) if tr.status == "success" else {}
@@ -584,6 +605,9 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                "fault": fault, "t_clear": tc, "formulation": tr.formulation, "pll": pll,
                "energy_function": kind,
                "outcome": tr.outcome.value, "status": tr.status, "message": tr.message,
+               "post_fault_sep": sc.post_sep,
+               "max_angle_deg": float(np.degrees(np.abs(tr.x[:, :model.N]
+                                                        - sc.sep_post.delta).max())),
                "t_end": float(tr.t[-1]), "V_tc": V_tc, "samples": int(tr.t.size),
                "csv": out, "plot": plot_path, "peak_current": peaks,
                "i_max": lim.get("i_max", {}), "limiter_active": lim.get("active", {})}
@@ -631,12 +655,16 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         tcs = parse_range(tc_range)
+        from .simulate import check_t_clear
+
+        for t in tcs:                   # before any fault-on run (bounded: T_CLEAR_MAX)
+            check_t_clear(t, "--tc-range: t_c")
         names = [f.strip() for f in faults.split(",") if f.strip()]
         if not names:
             from .errors import ParameterError
 
             raise ParameterError(f"--faults: no fault named in {faults!r}; the case defines "
-                                 f"{sorted(c.faults)}")
+                                 f"{', '.join(sorted(c.faults)) or 'none'}")
         prog = _progress()
         with prog:
             task = prog.add_task("simulating", total=len(names) * len(tcs), info="")
@@ -660,15 +688,22 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            contingencies: str = typer.Option("bus-faults", "--contingencies",
                                              help="bus-faults, line-trips (fault-and-trip at "
                                                   "both ends of every line) or fault names."),
-           tc: Optional[float] = typer.Option(None, "--tc",
-                                              help="Clearing time (s): rank by mu at t_c."),
-           cct_mode: bool = typer.Option(False, "--cct", help="Rank by the energy CCT."),
+           tc: Optional[float] = typer.Option(
+               None, "--tc", help="Clearing time (s): rank by (t_exit - t_c)/t_c, the time "
+               "margin to the first exit of the fault-on trajectory (the energy CCT t_exit; "
+               "at most 0 where the confirmation finds a slip); --method simulation: by "
+               "(360 - d)/(360 + d), d the largest angle excursion in degrees."),
+           cct_mode: bool = typer.Option(
+               False, "--cct", help="Rank by the confirmed CCT (the largest t_c below the "
+               "energy CCT that a certified post-fault simulation confirms); --method "
+               "simulation: by the simulated CCT."),
            confirm: int = typer.Option(0, "--confirm", min=0,
                                        help="Simulate the N least secure (and every "
                                             "uncertified) contingency, by the run the "
                                             "simulated CCT judges a clearing time by."),
            workers: int = typer.Option(1, "--workers", min=1,
-                                       help="Dask LocalCluster workers (1: in-process)."),
+                                       help="Dask LocalCluster workers (1: in-process; capped "
+                                            "at the machine's cores, with a note)."),
            scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                                    help="Address of an existing dask "
                                                         "scheduler (tcp://host:port)."),
@@ -698,6 +733,12 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
     try:
         if (tc is None) == (not cct_mode):
             raise ParameterError("give exactly one of --tc T or --cct")
+        if tc is not None:
+            from .simulate import check_t_clear
+
+            check_t_clear(tc, "--tc")
+        if not scheduler:               # (a given scheduler's workers are its own)
+            workers = _workers_capped(workers)
         if workers > 1 or scheduler:
             try:
                 import dask.distributed  # noqa: F401
@@ -815,6 +856,9 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         from .model import build_model
         from .sensitivity import sensitivity
 
+        from .simulate import check_t_clear
+
+        check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
         s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")])
     except EnergyfnError as exc:
@@ -854,7 +898,10 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     try:
         from .model import build_model
         from .optimize import optimize, parse_bounds_text
+        from .simulate import check_t_clear
 
+        if tc is not None:
+            check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
         prog = _progress()
         with prog:
