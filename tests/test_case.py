@@ -125,7 +125,7 @@ def test_island_without_source(tmp_path):
     m.write_text(text)
     p = write_case(tmp_path, gfl_buses=(2,), gfm_buses=(3,), network=str(m))
     case = energyfn.load_case(p)
-    with pytest.raises(NetworkError, match=r"island without source.*\[14\]"):
+    with pytest.raises(NetworkError, match=r"island without source.*at buses 14: "):
         energyfn.build_model(case)
 
 

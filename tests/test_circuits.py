@@ -144,3 +144,34 @@ def test_a_store_of_the_older_naming_is_not_resumed(tmp_path):
         Store(folder, {**meta, "naming": NAMING}, resume=True)
     Store(tmp_path / "t", {**meta, "naming": NAMING}, resume=False).close()
     Store(tmp_path / "t", {**meta, "naming": NAMING}, resume=True).close()   # resumes
+
+
+def test_a_line_trip_list_with_nothing_to_screen_is_an_error(tmp_path):
+    """A radial grid (every trip islands a bus) used to end a screen with rc 0 and 'a sample
+    of 0 lines'; it is an error that says why."""
+    m = tmp_path / "radial.m"
+    m.write_text("""function mpc = radial
+mpc.baseMVA = 100;
+mpc.bus = [
+1 3 0 0 0 0 1 1 0 230 1 1.1 0.9;
+2 2 0 0 0 0 1 1 0 230 1 1.1 0.9;
+3 1 50 10 0 0 1 1 0 230 1 1.1 0.9;
+];
+mpc.gen = [
+1 0 0 99 -99 1 100 1 200 0 0 0 0 0 0 0 0 0 0 0 0;
+2 60 0 99 -99 1 100 1 200 0 0 0 0 0 0 0 0 0 0 0 0;
+];
+mpc.branch = [
+1 3 0.01 0.1 0 0 0 0 0 0 1 -360 360;
+2 3 0.01 0.1 0 0 0 0 0 0 1 -360 360;
+];
+""")
+    toml = tmp_path / "r.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(m), "--gfm", "2", "--no-machines",
+                                 "--out", str(toml)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["screen", str(toml), "--contingencies", "line-trips",
+                                 "--tc", "0.1", "--out", str(tmp_path / "s")])
+    assert r.exit_code == 2 and "no line trip to screen (2 in-service lines skipped" in \
+        r.output, r.output
+    assert not (tmp_path / "s" / "results.sqlite").exists()

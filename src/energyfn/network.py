@@ -180,12 +180,19 @@ def _check_islands(full: FullNetwork, on, f, t, case: Case) -> None:
         buses = [int(full.bus[i]) for i in members]
         if not sources.intersection(members.tolist()):
             raise NetworkError(f"{case.network.source}: island without source (no inverter, "
-                               f"slack or fault) at buses {buses}: Y_beta would be singular")
+                               f"slack or fault) at buses {_buses(buses)}: Y_beta would be singular")
         if slack not in members and not set(full.grounded.tolist()).intersection(members):
             devs = [d.name for d in (*case.gfl, *case.gfm) if d.bus in buses]
-            raise NetworkError(f"{case.network.source}: buses {buses} (with {', '.join(devs)}) "
+            raise NetworkError(f"{case.network.source}: buses {_buses(buses)} (with "
+                               f"{', '.join(devs)}) "
                                f"form an island cut off from the infinite bus at bus "
                                f"{int(full.bus[slack])} (a radial branch tripped?)")
+
+
+def _buses(buses, most: int = 12) -> str:
+    """Bus numbers for a message: '8, 9, 10', the first ``most`` and a count past them."""
+    more = f" and {len(buses) - most} more" if len(buses) > most else ""
+    return ", ".join(str(b) for b in buses[:most]) + more
 
 
 def _check_one_grid(full: FullNetwork, labels, virtual: int, case: Case) -> None:
@@ -198,7 +205,7 @@ def _check_one_grid(full: FullNetwork, labels, virtual: int, case: Case) -> None
         main = max(sorted(parts), key=sizes.get)
         cut = [int(full.bus[i]) for i in range(labels.size)
                if i != virtual and labels[i] != main]
-        raise NetworkError(f"{case.network.source}: buses {cut[:12]}{' ...' if len(cut) > 12 else ''}"
+        raise NetworkError(f"{case.network.source}: buses {_buses(cut)}"
                            f" are cut off from the rest of the grid (a radial branch tripped?); "
                            f"with no infinite bus an island is a second grid, not modelled")
 

@@ -91,7 +91,8 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
 
     tcs = [float(t) for t in tc_values]
     if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
-        raise ParameterError(f"t_c values must be finite and >= 0, got {tcs!r}")
+        raise ParameterError(f"t_c values must be finite and >= 0, got "
+                             f"{', '.join(f'{t:g}' for t in tcs) or 'none'}")
     sim = Simulator(model)
     rows = []
     for f in faults:
@@ -161,7 +162,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
                  if not (int(b) == case.slack.bus and case.slack.infinite) and int(b) not in ideal]
         if sample is not None and sample < len(buses):
             buses = [buses[i] for i in np.sort(rng.choice(len(buses), sample, replace=False))]
-            notes.append(f"a sample of {sample} buses (seed {seed})")
+            notes.append(f"a sample of {sample} bus{'es' * (sample != 1)} (seed {seed})")
         return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
     if spec == "line-trips":
         out, skipped = [], []
@@ -189,10 +190,16 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
                 out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm,
                                                              trip=(fb, tb), circuit=ckt))))
         out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
+        if not out:
+            raise ParameterError(f"line-trips: no line trip to screen ({len(skipped)} "
+                                 f"in-service lines skipped, their trip islands a bus, and "
+                                 f"no assessable end on the others)")
         if sample is not None:
-            skipped.append(f"a sample of {len(lines)} lines (seed {seed}), each faulted at "
+            skipped.append(f"a sample of {len(lines)} line{'s' * (len(lines) != 1)} (seed "
+                           f"{seed}), each faulted at "
                            f"both ends where assessable: {len(out)} contingencies")
-        return out, skipped + ([f"no fault at GFM or machine-internal buses {sorted(ideal)}: "
+        return out, skipped + ([f"no fault at GFM or machine-internal buses "
+                                f"{', '.join(str(b) for b in sorted(ideal))}: "
                                 f"not assessable (an ideal voltage source holds the bus)"]
                                if ideal else [])
     names = [s.strip() for s in spec.split(",") if s.strip()]
@@ -200,8 +207,9 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
     unknown = [n for n, f in found.items() if f is None]
     if unknown or not names:
         raise ParameterError(f"--contingencies: use bus-faults, line-trips, fault names of "
-                             f"the case ({sorted(case.faults)}) or busN / faultN_tripA-B; "
-                             f"unknown: {unknown or spec!r}")
+                             f"the case ({', '.join(sorted(case.faults)) or 'none'}) or busN "
+                             f"/ faultN_tripA-B(cK); unknown: "
+                             f"{', '.join(unknown) if unknown else repr(spec)}")
     return [Contingency(n, found[n]) for n in names], []
 
 
