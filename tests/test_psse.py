@@ -268,7 +268,8 @@ def test_case_new_from_raw_cli_writes_notes_and_refuses_bad_data(tmp_path):
     gen = "2,'1',50.0,10.0,99,-99,1.0,0,120.0,0,0.3,0,0,1,1,100,200,0,1,1.0"
     br = ("1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0\n"
           "2,3,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0")
-    raw = write_raw(tmp_path, 33, BUSES, br, gens=gen,
+    pv = [BUSES[0], BUSES[1].replace(",1,1,1,1,1.0,", ",2,1,1,1,1.0,"), BUSES[2]]
+    raw = write_raw(tmp_path, 33, pv, br, gens=gen,
                     extra_sections={10: ["1, 1, 0, 1, 1.1, 0.9, 0, 100, '', 20.0"]})   # switched shunt
     dyr = tmp_path / "t.dyr"
     dyr.write_text("2 'GENCLS' 1 3.5 2.0 /\n")

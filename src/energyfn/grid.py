@@ -32,8 +32,19 @@ def machine_generators(case: Case) -> list[int]:
     net = case.network
     inv = {d.bus for d in (*case.gfl, *case.gfm)}
     skip = inv | ({case.slack.bus} if case.slack.infinite else set())
-    return [k for k in range(net.gen_bus.size)
-            if net.gen_status[k] > 0 and int(net.gen_bus[k]) not in skip]
+    out = [k for k in range(net.gen_bus.size)
+           if net.gen_status[k] > 0 and int(net.gen_bus[k]) not in skip]
+    if net.bus_type.size == net.n_bus:
+        types = dict(zip(net.bus.tolist(), net.bus_type.tolist()))
+        for k in out:      # a machine regulates |V|: at a PQ bus the data contradict that
+            b = int(net.gen_bus[k])
+            if types.get(b) == 1:
+                where = (f"bus {b} IDE" if net.revision else f"mpc.bus[{b}].BUS_TYPE")
+                raise CaseError(f"bus {b} is a PQ bus (type 1) with an in-service generator "
+                                f"(id {net.generator_id(k)}): make it a PV bus (type 2) if the "
+                                f"unit regulates its voltage, or take the unit out of service",
+                                file=net.source, field=where)
+    return out
 
 
 def power_flow(case: Case, machines: list[int]):
@@ -75,7 +86,9 @@ def power_flow(case: Case, machines: list[int]):
         pq = np.setdiff1d(np.arange(net.n_bus), np.append(pvs, sl))
         Vm[pq] = net.bus_Vm[pq]
     Va0 = np.deg2rad(net.bus_Va - net.bus_Va[sl]) if stored else None
-    pf = solve_power_flow(Y, sl, pvs, P, Q, Vm, name=case.file, Va0=Va0)
+    # (named by its network data: a case made from a bare .raw/.m lives in a temporary file)
+    pf = solve_power_flow(Y, sl, pvs, P, Q, Vm, name=str(net.source or case.file), Va0=Va0,
+                          buses=net.bus)
     return pf, idx
 
 

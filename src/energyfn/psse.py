@@ -147,6 +147,7 @@ def _records(file: str, text: str):
             k += 1
         k += 1
     out = {name: [] for name in names}
+    seen_bus: dict[str, int] = {}        # bus number (as written) -> line of its record
     sec = 0
     while k < len(lines) and sec < len(names):
         line = lines[k]
@@ -172,13 +173,62 @@ def _records(file: str, text: str):
             if k + n_lines > len(lines):
                 raise CaseError(f"{name.replace('_', ' ')} record cut off", file=file,
                                 field=f"line {lineno[k]}")
-            out[name].append(_Rec(file, name.replace("_", " "), lineno[k],
-                                  [tokens(lines[k + j]) for j in range(n_lines)]))
+            rec = _Rec(file, name.replace("_", " "), lineno[k],
+                       [tokens(lines[k + j]) for j in range(n_lines)])
+            _check_shape(rec, name, rev, [lineno[k + j] for j in range(n_lines)], seen_bus)
+            out[name].append(rec)
         k += n_lines
     if sec < names.index("transformer") + 1:
         raise CaseError("the .raw data end before the transformer data", file=file,
                         field=f"{names[min(sec, len(names) - 1)].replace('_', ' ')} data")
     return rev, s_base, f_base, out
+
+
+# fields a record may have (rev <= 33, rev >= 34; PSS/E Program Operation Manual): more is
+# a record of another section, as where a section's '0 /' terminator is missing
+_MAX_FIELDS = {"bus": (13, 13), "load": (14, 20), "fixed_shunt": (5, 6)}
+# fields without a default that a record needs: branch X (5th), transformer line 2 X1-2
+# (three-winding: up to X3-1, the 8th)
+_MIN_FIELDS = {"branch": (5, "I, J, CKT, R, X")}
+
+
+def _check_shape(rec: _Rec, name: str, rev: int, linenos: list, seen_bus: dict) -> None:
+    """A record of the right shape for its section: its field count (found against
+    expected), and in the bus data no bus number twice (the first load record repeats a
+    bus: the sign of a missing end-of-bus-data '0 /')."""
+    what = name.replace("_", " ")
+    n = len(rec.f[0])
+    top = _MAX_FIELDS.get(name, (None, None))[0 if rev <= 33 else 1]
+    if top is not None and n > top:
+        hint = (f"; is the '0 /' ending the {_previous(name)} data missing?"
+                if name != "bus" else "; is the '0 /' ending the bus data missing?")
+        raise CaseError(f"{what} record has {n} fields, a revision-{rev} {what} record at "
+                        f"most {top}{hint}", file=rec.file, field=f"{what} data, line {rec.lineno}")
+    need = _MIN_FIELDS.get(name)
+    if need is not None and n < need[0]:
+        raise CaseError(f"{what} record has {n} fields, expected at least {need[0]} "
+                        f"({need[1]})", file=rec.file, field=f"{what} data, line {rec.lineno}")
+    if name == "transformer":
+        three = len(rec.f) == 5
+        want = 8 if three else 2
+        if len(rec.f[1]) < want:
+            raise CaseError(f"transformer record's line 2 has {len(rec.f[1])} fields, "
+                            f"expected at least {want} (R1-2, X1-2"
+                            + (", SBASE1-2, R2-3, X2-3, SBASE2-3, R3-1, X3-1" if three else "")
+                            + ")", file=rec.file, field=f"transformer data, line {linenos[1]}")
+    if name == "bus" and n and rec.f[0][0] is not None:
+        b = rec.f[0][0]
+        if b in seen_bus:
+            raise CaseError(f"bus {b} at line {rec.lineno} repeats the bus record of line "
+                            f"{seen_bus[b]}: bus data not terminated by '0 /' before the load "
+                            f"data, or a duplicate bus number", file=rec.file,
+                            field=f"bus data, line {rec.lineno}")
+        seen_bus[b] = rec.lineno
+
+
+def _previous(name: str) -> str:
+    order = ("bus", "load", "fixed_shunt", "generator")
+    return order[max(order.index(name) - 1, 0)].replace("_", " ")
 
 
 def _is_end(line: str) -> bool:
@@ -255,6 +305,7 @@ def read_raw(path: str | Path) -> dict:
             notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
                          f"(no switching)")
     gens = _generators(recs["generator"], rev, at, bus, notes)
+    typ = _bus_types_by_status(bus, typ, gens, notes)
     br = _branches(recs["branch"], rev, at)
     xf, star = _transformers(recs["transformer"], at, kv, Sb, bus, vm, va, notes)
     for k, (b_, v_, a_) in enumerate(star):
@@ -284,7 +335,52 @@ def read_raw(path: str | Path) -> dict:
         gen_id=tuple(g["id"] for g in gens), gen_xsource=np.asarray([g["ZX"] for g in gens]),
         bus_type=np.asarray(typ, dtype=int), bus_Vm=vm, bus_Va=va, f_base=f_base,
         revision=rev)
+    _dead_buses(out, notes)
     return _drop_isolated(out, notes)
+
+
+def _bus_types_by_status(bus, typ, gens, notes) -> list[int]:
+    """Bus types as the generator status leaves them: a PV bus (IDE = 2) whose generators
+    are all off-line (or that has none) is a PQ bus; a swing bus without one is noted (the
+    infinite bus stands in for it; a machine slack needs one)."""
+    live = {g["bus"] for g in gens if g["STAT"] != 0}
+    some = {g["bus"] for g in gens}
+    out, pq = list(typ), []
+    for k, (b, t) in enumerate(zip(bus, typ)):
+        if t == 2 and b not in live:
+            out[k] = 1
+            pq.append(b)
+        elif t == 3 and b not in live:
+            notes.append(f"swing bus {b} has no in-service generator"
+                         + (" (its units are off-line)" if b in some else "")
+                         + ": an infinite bus stands in for it; a machine slack needs one")
+    if pq:
+        off = sum(1 for b in pq if b in some)
+        notes.append(f"{len(pq)} PV bus{'es' if len(pq) > 1 else ''} (IDE = 2) with no "
+                     f"in-service generator taken as PQ"
+                     + (f" ({off} with their units off-line, STAT = 0)" if off else "")
+                     + f": {pq[:10]}{' ...' if len(pq) > 10 else ''}")
+    return out
+
+
+def _dead_buses(d: dict, notes: list) -> None:
+    """Buses left with no in-service branch and nothing in service on them (a star bus of a
+    three-winding transformer out of service, a bus whose branches are all open) are taken
+    as isolated (IDE = 4), with a note: they would make the power flow singular. A bus with
+    load or an in-service unit is left for the island check to refuse."""
+    on = d["status"] > 0
+    linked = set(d["f_bus"][on].tolist()) | set(d["t_bus"][on].tolist())
+    units = set(d["gen_bus"][d["gen_status"] > 0].tolist())
+    empty = ((d["Pd"] == 0) & (d["Qd"] == 0) & (d["Gs"] == 0) & (d["Bs"] == 0))
+    dead = [k for k, b in enumerate(d["bus"].tolist())
+            if d["bus_type"][k] in (1, 2) and b not in linked and b not in units and empty[k]]
+    if dead:
+        d["bus_type"] = d["bus_type"].copy()
+        d["bus_type"][dead] = 4
+        nums = d["bus"][dead].tolist()
+        notes.append(f"{len(dead)} bus{'es' if len(dead) > 1 else ''} with no in-service "
+                     f"branch and nothing in service taken as isolated (IDE = 4): {nums[:10]}"
+                     f"{' ...' if len(dead) > 10 else ''}")
 
 
 def _drop_isolated(d: dict, notes: list) -> dict:
