@@ -370,3 +370,124 @@ def test_network_table_names_a_raw_file(tmp_path):
     with pytest.raises(CaseError, match="give the network once") as e:
         load_case(p)
     assert "network.file" in str(e.value)
+
+
+def unit_off_line(tmp_path, raw, bus, name="off.raw"):
+    """ANDES's ``raw`` with the generator at ``bus`` set off-line (STAT, field 15 of a
+    revision-32 generator record, to 0)."""
+    lines = (ANDES_CASES / raw).read_text().splitlines()
+    ends = [k for k, ln in enumerate(lines) if tokens(ln) == ["0"]]
+    g0, g1 = ends[2] + 1, ends[3]                     # the generator section
+    (k,) = [k for k in range(g0, g1) if tokens(lines[k])[0] == str(bus)]
+    parts = lines[k].split(",")
+    assert parts[14].strip() == "1"
+    parts[14] = "0"
+    lines[k] = ",".join(parts)
+    p = tmp_path / name
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def _ppc(net):
+    """pypower's case of the network data (bus types as read: the off-line unit's bus PQ)."""
+    nb, ng, nl = net.n_bus, net.gen_bus.size, net.f_bus.size
+    bus = np.zeros((nb, 13))
+    bus[:, [0, 1, 2, 3, 4, 5, 7, 8]] = np.c_[net.bus, net.bus_type, net.Pd, net.Qd, net.Gs,
+                                             net.Bs, net.bus_Vm, net.bus_Va]
+    bus[:, [6, 9, 10, 11, 12]] = [1, 1, 1, 1.5, 0.5]
+    gen = np.zeros((ng, 21))
+    gen[:, [0, 1, 5, 6, 7]] = np.c_[net.gen_bus, net.gen_Pg, net.gen_Vg, net.gen_mbase,
+                                    net.gen_status]
+    gen[:, [3, 4, 8]] = [9999, -9999, 9999]
+    br = np.zeros((nl, 13))
+    br[:, [0, 1, 2, 3, 4, 8, 9, 10]] = np.c_[net.f_bus, net.t_bus, net.r, net.x, net.b, net.tap,
+                                             net.shift_deg, net.status]
+    br[:, [11, 12]] = [-360, 360]
+    return {"version": "2", "baseMVA": net.base_mva, "bus": bus, "gen": gen, "branch": br}
+
+
+def _runpf(ppc):
+    from pypower.api import ppoption, runpf
+
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r, ok = runpf(ppc, ppoption(VERBOSE=0, OUT_ALL=0))
+    return r, bool(ok)
+
+
+@needs_andes
+def test_an_off_line_unit_leaves_a_pq_bus_and_the_power_flow_of_andes_and_pypower(tmp_path):
+    """ieee14 with bus 2's unit off-line (issue 37): bus 2 becomes PQ with a note, the unit
+    is not a machine, and the power flow equals pypower's on the same data and ANDES's
+    reading of the same file."""
+    raw = unit_off_line(tmp_path, "ieee14/ieee14.raw", 2)
+    net = read_network(raw)
+    assert net.bus_type[net.index(2)] == 1
+    assert any("taken as PQ" in n and "[2]" in n for n in net.notes)
+    case = replace(bare_case(net, 1), slack=Slack(bus=1, U=float(net.gen_Vg[0])))
+    gens = machine_generators(case)
+    assert 2 not in net.gen_bus[gens].tolist() and len(gens) == 3
+    pf, idx = power_flow(case, gens)
+    assert net.sh_f is None or not np.any(net.sh_f) and not np.any(net.sh_t)  # pypower's model
+    r, ok = _runpf(_ppc(net))
+    assert ok
+    Vp = r["bus"][:, 7] * np.exp(1j * np.deg2rad(r["bus"][:, 8] - r["bus"][0, 8]))
+    np.testing.assert_allclose(pf.V, Vp, atol=1e-8)
+    andes.config_logger(stream_level=40)
+    ss = andes.load(str(raw), setup=True, no_output=True, default_config=True)
+    ss.PFlow.config.tol = 1e-10
+    ss.PFlow.run()
+    assert ss.PFlow.converged
+    Va = ss.Bus.v.v * np.exp(1j * (ss.Bus.a.v - ss.Bus.a.v[0]))
+    V = np.array([pf.V[idx[int(b)]] for b in ss.Bus.idx.v])
+    np.testing.assert_allclose(np.abs(V), np.abs(Va), atol=1e-5)
+    np.testing.assert_allclose(np.angle(V / Va), 0, atol=2e-5)
+
+
+@needs_andes
+def test_kundur_without_a_unit_has_no_constant_power_operating_point(tmp_path):
+    """kundur with bus 2's 700 MW unit off-line: no constant-power power flow exists
+    (pypower fails too, and ANDES converges only because its loads below 0.8 p.u. turn to
+    impedances: with PQ.pq2z = 0 it fails). The error says how much of the load a
+    continuation carries; pypower solves just below that fraction, not just above."""
+    import re
+
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    raw = unit_off_line(tmp_path, "kundur/kundur.raw", 2)
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--out", str(tmp_path / "k.toml")])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    line = r.output.strip().splitlines()[-1]
+    assert "off.raw" in line and ".toml" not in line and "continuation" in line, line
+    lam = float(re.search(r"up to (\d+)%", line).group(1)) / 100
+    ppc = _ppc(read_network(raw))
+    assert not _runpf(ppc)[1]
+
+    def scaled(s):
+        p = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in ppc.items()}
+        p["bus"][:, 2:4] *= s
+        p["gen"][:, 1] *= s
+        return p
+    assert _runpf(scaled(lam - 0.01))[1] and not _runpf(scaled(lam + 0.02))[1]
+    andes.config_logger(stream_level=40)
+    ss = andes.load(str(raw), setup=True, no_output=True, default_config=True,
+                    config_option=["PQ.pq2z=0"])
+    ss.PFlow.run()
+    assert not ss.PFlow.converged
+
+
+def test_a_bus_left_without_branches_is_isolated(tmp_path):
+    """A bus whose only branch is open and that carries nothing is taken as isolated (IDE =
+    4), with a note; the power flow of the rest converges (the bus made it singular)."""
+    buses = BUSES + ["4,'D',13.8,1,1,1,1,1.0,0.0"]
+    br = ("1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0\n"
+          "2,3,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0\n"
+          "3,4,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,0,1,0,1,1.0")
+    net = read_network(write_raw(tmp_path, 33, buses, br))
+    assert net.bus.tolist() == [1, 2, 3]
+    assert any("taken as isolated" in n and "[4]" in n for n in net.notes)
+    pf, _ = power_flow(bare_case(net, 1), [])
+    assert pf.mismatch < 1e-10

@@ -403,6 +403,8 @@ def read_matpower(path: str | Path) -> NetworkData:
     if "mpc.bus" not in head or "mpc.branch" not in head:
         raise CaseError("not a MATPOWER case file (no 'mpc.bus' and 'mpc.branch' matrices)",
                         file=src)
+    for part, need in (("bus", 13), ("gen", 10), ("branch", 11)):
+        _check_rows(head, part, need, src)
     try:
         import warnings
 
@@ -483,6 +485,35 @@ def read_matpower(path: str | Path) -> NetworkData:
         gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
         bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
     )
+
+
+def _matrix_rows(text: str, part: str):
+    """(line number, column count) of each row of ``mpc.<part> = [ ... ];`` in MATPOWER
+    text (rows end at ';' or a line end, '%' starts a comment); nothing if it is absent."""
+    m = re.search(rf"mpc\.{part}\s*=\s*\[", text)
+    if m is None:
+        return
+    no = text.count("\n", 0, m.end()) + 1
+    body = text[m.end():]
+    for line in body.splitlines():
+        code = line.split("%", 1)[0]
+        done = "]" in code
+        for row in code.split("]", 1)[0].split(";"):
+            cols = row.replace(",", " ").split()
+            if cols:
+                yield no, len(cols)
+        if done:
+            return
+        no += 1
+
+
+def _check_rows(text: str, part: str, need: int, src: str) -> None:
+    """Each row of mpc.<part> has at least ``need`` columns (a short row made the reader's
+    numpy array ragged: 'inhomogeneous shape')."""
+    for k, (no, n) in enumerate(_matrix_rows(text, part), 1):
+        if n < need:
+            raise CaseError(f"{part} row {k} (line {no}) has {n} columns, expected at least "
+                            f"{need}", file=src, field=f"mpc.{part}")
 
 
 def read_network(path: str | Path) -> NetworkData:

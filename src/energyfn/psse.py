@@ -200,19 +200,21 @@ def _check_shape(rec: _Rec, name: str, rev: int, linenos: list, seen_bus: dict) 
     n = len(rec.f[0])
     top = _MAX_FIELDS.get(name, (None, None))[0 if rev <= 33 else 1]
     if top is not None and n > top:
-        hint = (f"; is the '0 /' ending the {_previous(name)} data missing?"
-                if name != "bus" else "; is the '0 /' ending the bus data missing?")
+        hint = ("is the '0 /' ending the bus data missing?" if name == "bus" else
+                "is a section's '0 /' terminator missing above it?")
         raise CaseError(f"{what} record has {n} fields, a revision-{rev} {what} record at "
-                        f"most {top}{hint}", file=rec.file, field=f"{what} data, line {rec.lineno}")
+                        f"most {top}: {hint}", file=rec.file, field=f"{what} data, line {rec.lineno}")
     need = _MIN_FIELDS.get(name)
     if need is not None and n < need[0]:
-        raise CaseError(f"{what} record has {n} fields, expected at least {need[0]} "
+        raise CaseError(f"{what} record has {n} field{'s' if n != 1 else ''}, expected at "
+                        f"least {need[0]} "
                         f"({need[1]})", file=rec.file, field=f"{what} data, line {rec.lineno}")
     if name == "transformer":
         three = len(rec.f) == 5
         want = 8 if three else 2
         if len(rec.f[1]) < want:
-            raise CaseError(f"transformer record's line 2 has {len(rec.f[1])} fields, "
+            raise CaseError(f"transformer record's line 2 has {len(rec.f[1])} field"
+                            f"{'s' if len(rec.f[1]) != 1 else ''}, "
                             f"expected at least {want} (R1-2, X1-2"
                             + (", SBASE1-2, R2-3, X2-3, SBASE2-3, R3-1, X3-1" if three else "")
                             + ")", file=rec.file, field=f"transformer data, line {linenos[1]}")
@@ -224,11 +226,6 @@ def _check_shape(rec: _Rec, name: str, rev: int, linenos: list, seen_bus: dict) 
                             f"data, or a duplicate bus number", file=rec.file,
                             field=f"bus data, line {rec.lineno}")
         seen_bus[b] = rec.lineno
-
-
-def _previous(name: str) -> str:
-    order = ("bus", "load", "fixed_shunt", "generator")
-    return order[max(order.index(name) - 1, 0)].replace("_", " ")
 
 
 def _is_end(line: str) -> bool:
