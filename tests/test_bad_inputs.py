@@ -181,3 +181,86 @@ def test_written_files_take_the_umask_not_0600(tmp_path):
         assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(mask)
+
+
+# --- round 3: .raw/.m data ---
+try:
+    import andes
+    ANDES_CASES = Path(andes.__file__).parent / "cases"
+except ImportError:          # optional peer
+    ANDES_CASES = None
+needs_andes = pytest.mark.skipif(ANDES_CASES is None, reason="ANDES is not installed")
+
+
+def _raw(tmp_path, edit, name="net.raw", src="ieee14/ieee14.raw") -> str:
+    p = tmp_path / name
+    p.write_text(edit((ANDES_CASES / src).read_text()))
+    return str(p)
+
+
+@needs_andes
+def test_raw_without_end_of_bus_data(tmp_path):
+    """The first load record repeats a bus: blamed on the missing '0 /', not on a section
+    further down (it was 'vsc dc data, line 60')."""
+    p = _raw(tmp_path, lambda s: s.replace(" 0 /End of Bus data, Begin Load data\n", ""))
+    line = _fails(["sep", p], "net.raw", "bus data, line 18", "not terminated by '0 /'",
+                  "line 5")
+    assert "vsc" not in line
+
+
+@needs_andes
+def test_raw_records_of_the_wrong_size(tmp_path):
+    """Records short of fields, or too long for their section: the count found against the
+    count expected (ieee14's branch 1-5 cut to 4 fields; its transformer 4-7's impedance
+    line to 1; the generators read as fixed shunts when a '0 /' is lost)."""
+    def cut(s):
+        lines = s.splitlines()
+        k = next(k for k, ln in enumerate(lines) if ln.startswith("     1,      5,'1 '"))
+        lines[k] = "     1,      5,'1 ', 5.40300E-2"
+        return "\n".join(lines) + "\n"
+    short = _raw(tmp_path, cut)
+    _fails(["sep", short], "branch data, line 39", "has 4 fields, expected at least 5")
+    xf = _raw(tmp_path, lambda s: s.replace(" 0.00000E+0, 2.09120E-1,   100.00\n",
+                                            " 0.00000E+0\n", 1), "xf.raw")
+    _fails(["sep", xf], "transformer data, line 56", "has 1 field, expected at least 2")
+    lost = _raw(tmp_path, lambda s: s.replace(
+        " 0 /End of Fixed shunt data, Begin Generator data\n", ""), "lost.raw")
+    _fails(["sep", lost], "fixed shunt data, line 31", "has 20 fields", "at most 5")
+
+
+@needs_andes
+def test_raw_unit_status_and_bus_type(tmp_path):
+    """An off-line unit at an inverter bus is refused; an in-service unit at a PQ bus
+    (IDE = 1) is refused with the bus named (PSS/E gives a type-1 bus no generator boundary
+    condition: energyfn does not guess whether the unit regulates)."""
+    def off(s):
+        return s.replace("1.03000,     0,   100.000, 0.00000E+0, 1.30000E-1, 0.00000E+0, "
+                         "0.00000E+0,1.00000,1,", "1.03000,     0,   100.000, 0.00000E+0, "
+                         "1.30000E-1, 0.00000E+0, 0.00000E+0,1.00000,0,", 1)
+    p = _raw(tmp_path, off)
+    assert "1.00000,0," in Path(p).read_text()
+    _fails(["sep", p, "--gfm", "2"], "net.raw", "no in-service generator", "got 2")
+    pq = _raw(tmp_path, lambda s: s.replace("     3,'BUS3        ',  69.0000,2,",
+                                            "     3,'BUS3        ',  69.0000,1,"), "pq.raw")
+    _fails(["sep", pq], "pq.raw", "bus 3 IDE", "PQ bus (type 1) with an in-service generator")
+
+
+def test_matpower_branch_row_short_of_columns(tmp_path):
+    p = _matpower(tmp_path, lambda s: s.replace("\t1\t2\t0.01938\t0.05917\t0.0528\t0\t0\t0\t0",
+                                                "\t1\t2\t0.01938\t0.05917", 1))
+    line = _fails(["sep", p, "--gfm", "2"], "net.m", "mpc.branch", "branch row 1 (line 65) "
+                  "has 8 columns, expected at least 11")   # 13 - 5 removed
+    assert "inhomogeneous" not in line
+
+
+def test_absurd_load_gives_no_numpy_warning(tmp_path):
+    """A load of 1e300 MW: a clear error naming the bus, no RuntimeWarning (overflow), no
+    temporary case file in the message."""
+    import warnings
+
+    p = _matpower(tmp_path, lambda s: s.replace("\t2\t2\t21.7", "\t2\t2\t1e300", 1))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        line = _fails(["sep", p, "--gfm", "3"], "net.m", "overflowed", "at bus 2")
+    assert not [w for w in seen if issubclass(w.category, RuntimeWarning)]
+    assert "_mixed.toml" not in line and "Warning" not in line
