@@ -487,24 +487,24 @@ def read_matpower(path: str | Path) -> NetworkData:
     )
 
 
-def _matrix_rows(text: str, part: str):
+def _matrix_rows(text: str, part: str) -> list[tuple[int, int]]:
     """(line number, column count) of each row of ``mpc.<part> = [ ... ];`` in MATPOWER
-    text (rows end at ';' or a line end, '%' starts a comment); nothing if it is absent."""
+    text (rows end at ';' or a line end, '%' starts a comment); empty if the matrix is
+    absent or never closed (the reader then says the data are incomplete)."""
     m = re.search(rf"mpc\.{part}\s*=\s*\[", text)
     if m is None:
-        return
-    no = text.count("\n", 0, m.end()) + 1
-    body = text[m.end():]
-    for line in body.splitlines():
+        return []
+    no, rows = text.count("\n", 0, m.end()) + 1, []
+    for line in text[m.end():].splitlines():
         code = line.split("%", 1)[0]
-        done = "]" in code
         for row in code.split("]", 1)[0].split(";"):
             cols = row.replace(",", " ").split()
             if cols:
-                yield no, len(cols)
-        if done:
-            return
+                rows.append((no, len(cols)))
+        if "]" in code:
+            return rows
         no += 1
+    return []
 
 
 def _check_rows(text: str, part: str, need: int, src: str) -> None:
