@@ -264,3 +264,13 @@ def test_absurd_load_gives_no_numpy_warning(tmp_path):
         line = _fails(["sep", p, "--gfm", "3"], "net.m", "overflowed", "at bus 2")
     assert not [w for w in seen if issubclass(w.category, RuntimeWarning)]
     assert "_mixed.toml" not in line and "Warning" not in line
+
+
+@needs_andes
+def test_raw_generator_twice_without_a_repr(tmp_path):
+    gen2 = next(ln for ln in (ANDES_CASES / "ieee14/ieee14.raw").read_text().splitlines()
+                if ln.startswith("     2,'1 ',    40.000"))
+    p = _raw(tmp_path, lambda s: s.replace(gen2, gen2 + "\n" + gen2, 1))
+    line = _fails(["sep", p], "net.raw", "two generators at bus 2 with id 1",
+                  "generator record at line 34")   # 3 + 14 + 1 + 11 + 2 + 2 + 1
+    assert "'1'" not in line

@@ -434,8 +434,8 @@ def _generators(recs, rev, at, bus, notes):
         i = at(r, 0, "I")
         gid = r.text(1)
         if (bus[i], gid) in seen:
-            raise CaseError("two generators with the same bus and id", file=r.file,
-                            field=r._where(1, "ID"), value=f"{bus[i]} {gid!r}")
+            raise CaseError(f"two generators at bus {bus[i]} with id {gid}", file=r.file,
+                            field=r._where(1, "ID"))
         seen.add((bus[i], gid))
         g = {"bus": bus[i], "id": gid}
         for name, dflt in (("PG", 0), ("QG", 0), ("VS", 1), ("MBASE", 0), ("ZX", 1),
