@@ -261,9 +261,13 @@ def test_absurd_load_gives_no_numpy_warning(tmp_path):
     p = _matpower(tmp_path, lambda s: s.replace("\t2\t2\t21.7", "\t2\t2\t1e300", 1))
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        line = _fails(["sep", p, "--gfm", "3"], "net.m", "overflowed", "at bus 2")
+        line = _fails(["sep", p, "--gfm", "3"], "net.m", "mpc.bus[2].PD", "out of range",
+                      "got 1e+300")
     assert not [w for w in seen if issubclass(w.category, RuntimeWarning)]
     assert "_mixed.toml" not in line and "Warning" not in line
+    if ANDES_CASES is not None:          # the same in a .raw, named by its record
+        raw = _raw(tmp_path, lambda s: s.replace("21.700,    12.700", "1e300,    12.700", 1))
+        _fails(["sep", raw], "net.raw", "load record at line 19, field 6 (PL)", "1e+300")
 
 
 @needs_andes
@@ -274,3 +278,27 @@ def test_raw_generator_twice_without_a_repr(tmp_path):
     line = _fails(["sep", p], "net.raw", "two generators at bus 2 with id 1",
                   "generator record at line 34")   # 3 + 14 + 1 + 11 + 2 + 2 + 1
     assert "'1'" not in line
+
+
+def test_power_flow_overflow_is_an_error_not_a_warning():
+    """The power flow's own guard (an injection from a case file, not the network data):
+    two buses, x = 0.1, a 1e300 p.u. load; numpy warnings are turned into errors here."""
+    import warnings
+
+    import numpy as np
+
+    from energyfn.errors import ConvergenceError
+    from energyfn.powerflow import solve_power_flow
+
+    Y = np.array([[-10j, 10j], [10j, -10j]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ConvergenceError, match="overflowed.*at bus 7"):
+            solve_power_flow(Y, 0, np.array([], int), np.array([0, -1e300]), np.zeros(2),
+                             np.ones(2), name="x.m", buses=np.array([3, 7]))
+        pf = solve_power_flow(Y, 0, np.array([], int), np.array([0, -0.5]), np.zeros(2),
+                              np.ones(2))
+    # a normal solve raises no warning under "error"; bus 2's balance recomputed from Y by hand
+    V = pf.V
+    S2 = V[1] * np.conj(10j * V[0] - 10j * V[1])
+    assert abs(S2 - (-0.5)) < 1e-9

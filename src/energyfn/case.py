@@ -471,6 +471,13 @@ def read_matpower(path: str | Path) -> NetworkData:
         k = int(np.flatnonzero((np.abs(z) == 0) & on)[0])
         raise CaseError(f"branch {k + 1} has zero impedance", file=src, field="mpc.branch",
                         value=(int(branch[k, 0]), int(branch[k, 1])))
+    from .psse import check_magnitudes
+
+    check_magnitudes(src, base, nums, {"PD": bus[:, 2], "QD": bus[:, 3], "GS": bus[:, 4],
+                                       "BS": bus[:, 5]}, "mpc.bus[{b}].{f}")
+    if gen.size:
+        check_magnitudes(src, base, gen[:, 0].astype(int), {"PG": gen[:, 1], "QG": gen[:, 2]},
+                         "mpc.gen at bus {b}, {f}")
     return NetworkData(
         source=src, base_mva=base, bus=nums,
         Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),

@@ -261,7 +261,6 @@ def read_raw(path: str | Path) -> dict:
     bus, kv, typ, vm, va = _buses(recs["bus"], file)
     idx = {b: k for k, b in enumerate(bus)}
     nb = len(bus)
-    Pd, Qd, Gs, Bs = (np.zeros(nb) for _ in range(4))
 
     def at(rec, k, name, absolute=False):
         b = rec.int(k, name)
@@ -270,38 +269,8 @@ def read_raw(path: str | Path) -> dict:
             raise CaseError("unknown bus", file=file, field=rec._where(k, name), value=b)
         return idx[b]
 
-    for r in recs["load"]:
-        i = at(r, 0, "I")
-        if r.int(2, "STATUS", 1) == 0:
-            continue
-        pl, ql = r.num(5, "PL", 0), r.num(6, "QL", 0)
-        ip, iq = r.num(7, "IP", 0), r.num(8, "IQ", 0)
-        yp, yq = r.num(9, "YP", 0), r.num(10, "YQ", 0)
-        if ip or iq:
-            notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
-                         f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
-                         f"the stored |V| = {vm[i]:.4f}")
-        Pd[i] += pl + ip * vm[i]
-        Qd[i] += ql + iq * vm[i]
-        Gs[i] += yp                    # MW consumed at 1 p.u.
-        Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
-    for r in recs["fixed_shunt"]:
-        i = at(r, 0, "I")
-        if r.int(2, "STATUS", 1):
-            Gs[i] += r.num(3, "GL", 0)
-            Bs[i] += r.num(4, "BL", 0)
-    sw_b = 10 if rev >= 34 else 9          # BINIT (rev 35 adds ID, rev 34 SWREG and NREG)
-    sw_st = 3
-    if rev >= 35:
-        sw_b, sw_st = 11, 4
-    for r in recs["switched_shunt"]:
-        i = at(r, 0, "I")
-        if r.int(sw_st, "STAT", 1):
-            binit = r.num(sw_b, "BINIT", 0)
-            Bs[i] += binit
-            notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
-                         f"(no switching)")
-    gens = _generators(recs["generator"], rev, at, bus, notes)
+    Pd, Qd, Gs, Bs = _loads_and_shunts(recs, rev, at, bus, vm, Sb, notes)
+    gens = _generators(recs["generator"], rev, at, bus, notes, Sb)
     typ = _bus_types_by_status(bus, typ, gens, notes)
     br = _branches(recs["branch"], rev, at)
     xf, star = _transformers(recs["transformer"], at, kv, Sb, bus, vm, va, notes)
@@ -334,6 +303,52 @@ def read_raw(path: str | Path) -> dict:
         revision=rev)
     _dead_buses(out, notes)
     return _drop_isolated(out, notes)
+
+
+def _sized(r: _Rec, k: int, name: str, Sb: float, default=0) -> float:
+    """A power field (MW, Mvar) within MAX_PU x SBASE: a load of 1e300 MW is a typo, and it
+    would overflow the power flow."""
+    x = r.num(k, name, default)
+    if abs(x) > MAX_PU * Sb:
+        raise CaseError(f"out of range (more than {MAX_PU:g} x SBASE = {MAX_PU * Sb:g})",
+                        file=r.file, field=r._where(k, name), value=x)
+    return x
+
+
+def _loads_and_shunts(recs, rev, at, bus, vm, Sb, notes):
+    """(Pd, Qd, Gs, Bs) per bus of the in-service loads, fixed and switched shunts."""
+    Pd, Qd, Gs, Bs = (np.zeros(len(bus)) for _ in range(4))
+    for r in recs["load"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1) == 0:
+            continue
+        pl, ql, ip, iq, yp, yq = (_sized(r, 5 + j, nm, Sb)
+                                  for j, nm in enumerate(("PL", "QL", "IP", "IQ", "YP", "YQ")))
+        if ip or iq:
+            notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
+                         f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
+                         f"the stored |V| = {vm[i]:.4f}")
+        Pd[i] += pl + ip * vm[i]
+        Qd[i] += ql + iq * vm[i]
+        Gs[i] += yp                    # MW consumed at 1 p.u.
+        Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
+    for r in recs["fixed_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1):
+            Gs[i] += _sized(r, 3, "GL", Sb)
+            Bs[i] += _sized(r, 4, "BL", Sb)
+    sw_b = 10 if rev >= 34 else 9          # BINIT (rev 35 adds ID, rev 34 SWREG and NREG)
+    sw_st = 3
+    if rev >= 35:
+        sw_b, sw_st = 11, 4
+    for r in recs["switched_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(sw_st, "STAT", 1):
+            binit = _sized(r, sw_b, "BINIT", Sb)
+            Bs[i] += binit
+            notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
+                         f"(no switching)")
+    return Pd, Qd, Gs, Bs
 
 
 def _bus_types_by_status(bus, typ, gens, notes) -> list[int]:
@@ -378,6 +393,22 @@ def _dead_buses(d: dict, notes: list) -> None:
         notes.append(f"{len(dead)} bus{'es' if len(dead) > 1 else ''} with no in-service "
                      f"branch and nothing in service taken as isolated (IDE = 4): {nums[:10]}"
                      f"{' ...' if len(dead) > 10 else ''}")
+
+
+MAX_PU = 1e6     # |MW|, |Mvar| above 1e6 x baseMVA is not data: it overflows the power flow
+
+
+def check_magnitudes(src: str, base: float, bus, cols: dict, where: str) -> None:
+    """(Both readers, .raw and .m.) Loads, shunts and dispatch within 1e6 p.u. (a load of 1e300 MW is a typo, and it
+    would overflow the power flow): the first one out of range is named by ``where``
+    (formatted with the bus ``b`` and the field ``f``) and its value."""
+    for f, v in cols.items():
+        bad = np.flatnonzero(np.abs(v) > MAX_PU * base)
+        if bad.size:
+            k = int(bad[0])
+            raise CaseError(f"out of range (more than {MAX_PU:g} x baseMVA = "
+                            f"{MAX_PU * base:g})", file=src,
+                            field=where.format(b=int(bus[k]), f=f), value=float(v[k]))
 
 
 def _drop_isolated(d: dict, notes: list) -> dict:
@@ -427,7 +458,7 @@ def _buses(recs, file):
     return bus, np.asarray(kv), typ, np.asarray(vm), np.asarray(va)
 
 
-def _generators(recs, rev, at, bus, notes):
+def _generators(recs, rev, at, bus, notes, Sb=100.0):
     c = _gen_cols(rev)
     out, seen = [], set()
     for r in recs:
@@ -440,7 +471,8 @@ def _generators(recs, rev, at, bus, notes):
         g = {"bus": bus[i], "id": gid}
         for name, dflt in (("PG", 0), ("QG", 0), ("VS", 1), ("MBASE", 0), ("ZX", 1),
                            ("RT", 0), ("XT", 0), ("STAT", 1)):
-            g[name] = r.num(c[name], name, dflt)
+            g[name] = (_sized(r, c[name], name, Sb, dflt) if name in ("PG", "QG") else
+                       r.num(c[name], name, dflt))
         if g["MBASE"] <= 0:
             raise CaseError("must be positive", file=r.file, field=r._where(c["MBASE"], "MBASE"),
                             value=g["MBASE"])
