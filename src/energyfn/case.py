@@ -430,6 +430,26 @@ def read_matpower(path: str | Path) -> NetworkData:
     except Exception as exc:  # the reader raises many kinds on malformed text
         raise CaseError(f"cannot parse MATPOWER data: {type(exc).__name__}: {exc}",
                         file=src) from None
+    nums = _check_matpower(src, base, bus, branch, gen)
+    return NetworkData(
+        source=src, base_mva=base, bus=nums,
+        Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),
+        f_bus=branch[:, 0].astype(int), t_bus=branch[:, 1].astype(int),
+        r=branch[:, 2].copy(), x=branch[:, 3].copy(), b=branch[:, 4].copy(),
+        tap=branch[:, 8].copy(), shift_deg=branch[:, 9].copy(), status=branch[:, 10].astype(int),
+        gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
+        gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
+        gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
+        gen_Vg=gen[:, 5].copy() if gen.size else np.zeros(0),
+        gen_mbase=gen[:, 6].copy() if gen.size else np.zeros(0),
+        gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
+        bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
+    )
+
+
+def _check_matpower(src: str, base: float, bus, branch, gen):
+    """The MATPOWER matrices checked (shapes, finite numbers, bus numbers and types, branch
+    ends and impedances, magnitudes); returns the bus numbers as integers."""
     if bus.ndim != 2 or bus.shape[1] < 13:
         raise CaseError("bus matrix must have at least 13 columns", file=src, field="mpc.bus",
                         value=bus.shape)
@@ -469,8 +489,8 @@ def read_matpower(path: str | Path) -> NetworkData:
                         field=f"mpc.branch[{k + 1}].BR_R", value=float(branch[k, 2]))
     if np.any((np.abs(z) == 0) & on):
         k = int(np.flatnonzero((np.abs(z) == 0) & on)[0])
-        raise CaseError(f"branch {k + 1} has zero impedance", file=src, field="mpc.branch",
-                        value=(int(branch[k, 0]), int(branch[k, 1])))
+        raise CaseError(f"branch {k + 1} ({int(branch[k, 0])}-{int(branch[k, 1])}) has zero "
+                        f"impedance", file=src, field=f"mpc.branch[{k + 1}].BR_X")
     from .psse import check_magnitudes
 
     check_magnitudes(src, base, nums, {"PD": bus[:, 2], "QD": bus[:, 3], "GS": bus[:, 4],
@@ -478,20 +498,7 @@ def read_matpower(path: str | Path) -> NetworkData:
     if gen.size:
         check_magnitudes(src, base, gen[:, 0].astype(int), {"PG": gen[:, 1], "QG": gen[:, 2]},
                          "mpc.gen at bus {b}, {f}")
-    return NetworkData(
-        source=src, base_mva=base, bus=nums,
-        Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),
-        f_bus=branch[:, 0].astype(int), t_bus=branch[:, 1].astype(int),
-        r=branch[:, 2].copy(), x=branch[:, 3].copy(), b=branch[:, 4].copy(),
-        tap=branch[:, 8].copy(), shift_deg=branch[:, 9].copy(), status=branch[:, 10].astype(int),
-        gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
-        gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
-        gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
-        gen_Vg=gen[:, 5].copy() if gen.size else np.zeros(0),
-        gen_mbase=gen[:, 6].copy() if gen.size else np.zeros(0),
-        gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
-        bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
-    )
+    return nums
 
 
 def _matrix_rows(text: str, part: str) -> list[tuple[int, int]]:
