@@ -450,6 +450,8 @@ def read_matpower(path: str | Path) -> NetworkData:
     if "mpc.bus" not in head or "mpc.branch" not in head:
         raise CaseError("not a MATPOWER case file (no 'mpc.bus' and 'mpc.branch' matrices)",
                         file=src)
+    for part, need in (("bus", 13), ("gen", 10), ("branch", 11)):
+        _check_rows(head, part, need, src)
     try:
         import warnings
 
@@ -475,6 +477,26 @@ def read_matpower(path: str | Path) -> NetworkData:
     except Exception as exc:  # the reader raises many kinds on malformed text
         raise CaseError(f"cannot parse MATPOWER data: {type(exc).__name__}: {exc}",
                         file=src) from None
+    nums = _check_matpower(src, base, bus, branch, gen)
+    return NetworkData(
+        source=src, base_mva=base, bus=nums,
+        Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),
+        f_bus=branch[:, 0].astype(int), t_bus=branch[:, 1].astype(int),
+        r=branch[:, 2].copy(), x=branch[:, 3].copy(), b=branch[:, 4].copy(),
+        tap=branch[:, 8].copy(), shift_deg=branch[:, 9].copy(), status=branch[:, 10].astype(int),
+        gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
+        gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
+        gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
+        gen_Vg=gen[:, 5].copy() if gen.size else np.zeros(0),
+        gen_mbase=gen[:, 6].copy() if gen.size else np.zeros(0),
+        gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
+        bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
+    )
+
+
+def _check_matpower(src: str, base: float, bus, branch, gen):
+    """The MATPOWER matrices checked (shapes, finite numbers, bus numbers and types, branch
+    ends and impedances, magnitudes); returns the bus numbers as integers."""
     if bus.ndim != 2 or bus.shape[1] < 13:
         raise CaseError("bus matrix must have at least 13 columns", file=src, field="mpc.bus",
                         value=bus.shape)
@@ -514,22 +536,45 @@ def read_matpower(path: str | Path) -> NetworkData:
                         field=f"mpc.branch[{k + 1}].BR_R", value=float(branch[k, 2]))
     if np.any((np.abs(z) == 0) & on):
         k = int(np.flatnonzero((np.abs(z) == 0) & on)[0])
-        raise CaseError(f"branch {k + 1} has zero impedance", file=src, field="mpc.branch",
-                        value=(int(branch[k, 0]), int(branch[k, 1])))
-    return NetworkData(
-        source=src, base_mva=base, bus=nums,
-        Pd=bus[:, 2].copy(), Qd=bus[:, 3].copy(), Gs=bus[:, 4].copy(), Bs=bus[:, 5].copy(),
-        f_bus=branch[:, 0].astype(int), t_bus=branch[:, 1].astype(int),
-        r=branch[:, 2].copy(), x=branch[:, 3].copy(), b=branch[:, 4].copy(),
-        tap=branch[:, 8].copy(), shift_deg=branch[:, 9].copy(), status=branch[:, 10].astype(int),
-        gen_bus=gen[:, 0].astype(int) if gen.size else np.zeros(0, dtype=int),
-        gen_Pg=gen[:, 1].copy() if gen.size else np.zeros(0),
-        gen_Qg=gen[:, 2].copy() if gen.size else np.zeros(0),
-        gen_Vg=gen[:, 5].copy() if gen.size else np.zeros(0),
-        gen_mbase=gen[:, 6].copy() if gen.size else np.zeros(0),
-        gen_status=gen[:, 7].astype(int) if gen.size else np.zeros(0, dtype=int),
-        bus_type=bus[:, 1].astype(int), bus_Vm=bus[:, 7].copy(), bus_Va=bus[:, 8].copy(),
-    )
+        raise CaseError(f"branch {k + 1} ({int(branch[k, 0])}-{int(branch[k, 1])}) has zero "
+                        f"impedance", file=src, field=f"mpc.branch[{k + 1}].BR_X")
+    from .psse import check_magnitudes
+
+    check_magnitudes(src, base, nums, {"PD": bus[:, 2], "QD": bus[:, 3], "GS": bus[:, 4],
+                                       "BS": bus[:, 5]}, "mpc.bus[{b}].{f}")
+    if gen.size:
+        check_magnitudes(src, base, gen[:, 0].astype(int), {"PG": gen[:, 1], "QG": gen[:, 2]},
+                         "mpc.gen at bus {b}, {f}")
+    return nums
+
+
+def _matrix_rows(text: str, part: str) -> list[tuple[int, int]]:
+    """(line number, column count) of each row of ``mpc.<part> = [ ... ];`` in MATPOWER
+    text (rows end at ';' or a line end, '%' starts a comment); empty if the matrix is
+    absent or never closed (the reader then says the data are incomplete)."""
+    m = re.search(rf"mpc\.{part}\s*=\s*\[", text)
+    if m is None:
+        return []
+    no, rows = text.count("\n", 0, m.end()) + 1, []
+    for line in text[m.end():].splitlines():
+        code = line.split("%", 1)[0]
+        for row in code.split("]", 1)[0].split(";"):
+            cols = row.replace(",", " ").split()
+            if cols:
+                rows.append((no, len(cols)))
+        if "]" in code:
+            return rows
+        no += 1
+    return []
+
+
+def _check_rows(text: str, part: str, need: int, src: str) -> None:
+    """Each row of mpc.<part> has at least ``need`` columns (a short row made the reader's
+    numpy array ragged: 'inhomogeneous shape')."""
+    for k, (no, n) in enumerate(_matrix_rows(text, part), 1):
+        if n < need:
+            raise CaseError(f"{part} row {k} (line {no}) has {n} columns, expected at least "
+                            f"{need}", file=src, field=f"mpc.{part}")
 
 
 def read_network(path: str | Path) -> NetworkData:

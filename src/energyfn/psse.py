@@ -147,6 +147,7 @@ def _records(file: str, text: str):
             k += 1
         k += 1
     out = {name: [] for name in names}
+    seen_bus: dict[str, int] = {}        # bus number (as written) -> line of its record
     sec = 0
     while k < len(lines) and sec < len(names):
         line = lines[k]
@@ -172,13 +173,59 @@ def _records(file: str, text: str):
             if k + n_lines > len(lines):
                 raise CaseError(f"{name.replace('_', ' ')} record cut off", file=file,
                                 field=f"line {lineno[k]}")
-            out[name].append(_Rec(file, name.replace("_", " "), lineno[k],
-                                  [tokens(lines[k + j]) for j in range(n_lines)]))
+            rec = _Rec(file, name.replace("_", " "), lineno[k],
+                       [tokens(lines[k + j]) for j in range(n_lines)])
+            _check_shape(rec, name, rev, [lineno[k + j] for j in range(n_lines)], seen_bus)
+            out[name].append(rec)
         k += n_lines
     if sec < names.index("transformer") + 1:
         raise CaseError("the .raw data end before the transformer data", file=file,
                         field=f"{names[min(sec, len(names) - 1)].replace('_', ' ')} data")
     return rev, s_base, f_base, out
+
+
+# fields a record may have (rev <= 33, rev >= 34; PSS/E Program Operation Manual): more is
+# a record of another section, as where a section's '0 /' terminator is missing
+_MAX_FIELDS = {"bus": (13, 13), "load": (14, 20), "fixed_shunt": (5, 6)}
+# fields without a default that a record needs: branch X (5th), transformer line 2 X1-2
+# (three-winding: up to X3-1, the 8th)
+_MIN_FIELDS = {"branch": (5, "I, J, CKT, R, X")}
+
+
+def _check_shape(rec: _Rec, name: str, rev: int, linenos: list, seen_bus: dict) -> None:
+    """A record of the right shape for its section: its field count (found against
+    expected), and in the bus data no bus number twice (the first load record repeats a
+    bus: the sign of a missing end-of-bus-data '0 /')."""
+    what = name.replace("_", " ")
+    n = len(rec.f[0])
+    top = _MAX_FIELDS.get(name, (None, None))[0 if rev <= 33 else 1]
+    if top is not None and n > top:
+        hint = ("is the '0 /' ending the bus data missing?" if name == "bus" else
+                "is a section's '0 /' terminator missing above it?")
+        raise CaseError(f"{what} record has {n} fields, a revision-{rev} {what} record at "
+                        f"most {top}: {hint}", file=rec.file, field=f"{what} data, line {rec.lineno}")
+    need = _MIN_FIELDS.get(name)
+    if need is not None and n < need[0]:
+        raise CaseError(f"{what} record has {n} field{'s' if n != 1 else ''}, expected at "
+                        f"least {need[0]} "
+                        f"({need[1]})", file=rec.file, field=f"{what} data, line {rec.lineno}")
+    if name == "transformer":
+        three = len(rec.f) == 5
+        want = 8 if three else 2
+        if len(rec.f[1]) < want:
+            raise CaseError(f"transformer record's line 2 has {len(rec.f[1])} field"
+                            f"{'s' if len(rec.f[1]) != 1 else ''}, "
+                            f"expected at least {want} (R1-2, X1-2"
+                            + (", SBASE1-2, R2-3, X2-3, SBASE2-3, R3-1, X3-1" if three else "")
+                            + ")", file=rec.file, field=f"transformer data, line {linenos[1]}")
+    if name == "bus" and n and rec.f[0][0] is not None:
+        b = rec.f[0][0]
+        if b in seen_bus:
+            raise CaseError(f"bus {b} at line {rec.lineno} repeats the bus record of line "
+                            f"{seen_bus[b]}: bus data not terminated by '0 /' before the load "
+                            f"data, or a duplicate bus number", file=rec.file,
+                            field=f"bus data, line {rec.lineno}")
+        seen_bus[b] = rec.lineno
 
 
 def _is_end(line: str) -> bool:
@@ -214,7 +261,6 @@ def read_raw(path: str | Path) -> dict:
     bus, kv, typ, vm, va = _buses(recs["bus"], file)
     idx = {b: k for k, b in enumerate(bus)}
     nb = len(bus)
-    Pd, Qd, Gs, Bs = (np.zeros(nb) for _ in range(4))
 
     def at(rec, k, name, absolute=False):
         b = rec.int(k, name)
@@ -223,38 +269,9 @@ def read_raw(path: str | Path) -> dict:
             raise CaseError("unknown bus", file=file, field=rec._where(k, name), value=b)
         return idx[b]
 
-    for r in recs["load"]:
-        i = at(r, 0, "I")
-        if r.int(2, "STATUS", 1) == 0:
-            continue
-        pl, ql = r.num(5, "PL", 0), r.num(6, "QL", 0)
-        ip, iq = r.num(7, "IP", 0), r.num(8, "IQ", 0)
-        yp, yq = r.num(9, "YP", 0), r.num(10, "YQ", 0)
-        if ip or iq:
-            notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
-                         f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
-                         f"the stored |V| = {vm[i]:.4f}")
-        Pd[i] += pl + ip * vm[i]
-        Qd[i] += ql + iq * vm[i]
-        Gs[i] += yp                    # MW consumed at 1 p.u.
-        Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
-    for r in recs["fixed_shunt"]:
-        i = at(r, 0, "I")
-        if r.int(2, "STATUS", 1):
-            Gs[i] += r.num(3, "GL", 0)
-            Bs[i] += r.num(4, "BL", 0)
-    sw_b = 10 if rev >= 34 else 9          # BINIT (rev 35 adds ID, rev 34 SWREG and NREG)
-    sw_st = 3
-    if rev >= 35:
-        sw_b, sw_st = 11, 4
-    for r in recs["switched_shunt"]:
-        i = at(r, 0, "I")
-        if r.int(sw_st, "STAT", 1):
-            binit = r.num(sw_b, "BINIT", 0)
-            Bs[i] += binit
-            notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
-                         f"(no switching)")
-    gens = _generators(recs["generator"], rev, at, bus, notes)
+    Pd, Qd, Gs, Bs = _loads_and_shunts(recs, rev, at, bus, vm, Sb, notes)
+    gens = _generators(recs["generator"], rev, at, bus, notes, Sb)
+    typ = _bus_types_by_status(bus, typ, gens, notes)
     br = _branches(recs["branch"], rev, at)
     xf, star = _transformers(recs["transformer"], at, kv, Sb, bus, vm, va, notes)
     for k, (b_, v_, a_) in enumerate(star):
@@ -285,7 +302,14 @@ def read_raw(path: str | Path) -> dict:
         gen_id=tuple(g["id"] for g in gens), gen_xsource=np.asarray([g["ZX"] for g in gens]),
         bus_type=np.asarray(typ, dtype=int), bus_Vm=vm, bus_Va=va, f_base=f_base,
         revision=rev, ckt=tuple(ckt))
+    _dead_buses(out, notes)
     return _drop_isolated(out, notes)
+
+
+def _listed(nums, most: int = 10) -> str:
+    """Bus numbers for a note: '3, 7, 9' and a count past the first ``most``."""
+    more = f" and {len(nums) - most} more" if len(nums) > most else ""
+    return ", ".join(str(n) for n in nums[:most]) + more
 
 
 def _unique_circuits(branches, bus) -> None:
@@ -295,11 +319,116 @@ def _unique_circuits(branches, bus) -> None:
     for i, j, *_, ckt, rec in branches:
         key = (min(i, j), max(i, j), ckt)
         if key in seen:
-            raise CaseError(f"two branches {bus[i]}-{bus[j]} with circuit id {ckt!r} (the "
+            raise CaseError(f"two branches {bus[i]}-{bus[j]} with circuit id {ckt} (the "
                             f"other at line {seen[key]}): give each circuit its own CKT",
                             file=rec.file, field=f"{rec.section} record at line {rec.lineno}, "
                             f"CKT")
         seen[key] = rec.lineno
+
+
+def _sized(r: _Rec, k: int, name: str, Sb: float, default=0) -> float:
+    """A power field (MW, Mvar) within MAX_PU x SBASE: a load of 1e300 MW is a typo, and it
+    would overflow the power flow."""
+    x = r.num(k, name, default)
+    if abs(x) > MAX_PU * Sb:
+        raise CaseError(f"out of range (more than {MAX_PU:g} x SBASE = {MAX_PU * Sb:g})",
+                        file=r.file, field=r._where(k, name), value=x)
+    return x
+
+
+def _loads_and_shunts(recs, rev, at, bus, vm, Sb, notes):
+    """(Pd, Qd, Gs, Bs) per bus of the in-service loads, fixed and switched shunts."""
+    Pd, Qd, Gs, Bs = (np.zeros(len(bus)) for _ in range(4))
+    for r in recs["load"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1) == 0:
+            continue
+        pl, ql, ip, iq, yp, yq = (_sized(r, 5 + j, nm, Sb)
+                                  for j, nm in enumerate(("PL", "QL", "IP", "IQ", "YP", "YQ")))
+        if ip or iq:
+            notes.append(f"load at bus {bus[i]} id {r.text(1)}: constant-current part "
+                         f"(IP {ip:g} MW, IQ {iq:g} Mvar at 1 p.u.) taken as constant power at "
+                         f"the stored |V| = {vm[i]:.4f}")
+        Pd[i] += pl + ip * vm[i]
+        Qd[i] += ql + iq * vm[i]
+        Gs[i] += yp                    # MW consumed at 1 p.u.
+        Bs[i] += yq                    # Mvar injected at 1 p.u. (YQ < 0 inductive)
+    for r in recs["fixed_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(2, "STATUS", 1):
+            Gs[i] += _sized(r, 3, "GL", Sb)
+            Bs[i] += _sized(r, 4, "BL", Sb)
+    sw_b = 10 if rev >= 34 else 9          # BINIT (rev 35 adds ID, rev 34 SWREG and NREG)
+    sw_st = 3
+    if rev >= 35:
+        sw_b, sw_st = 11, 4
+    for r in recs["switched_shunt"]:
+        i = at(r, 0, "I")
+        if r.int(sw_st, "STAT", 1):
+            binit = _sized(r, sw_b, "BINIT", Sb)
+            Bs[i] += binit
+            notes.append(f"switched shunt at bus {bus[i]}: fixed at BINIT = {binit:g} Mvar "
+                         f"(no switching)")
+    return Pd, Qd, Gs, Bs
+
+
+def _bus_types_by_status(bus, typ, gens, notes) -> list[int]:
+    """Bus types as the generator status leaves them: a PV bus (IDE = 2) whose generators
+    are all off-line (or that has none) is a PQ bus; a swing bus without one is noted (the
+    infinite bus stands in for it; a machine slack needs one)."""
+    live = {g["bus"] for g in gens if g["STAT"] != 0}
+    some = {g["bus"] for g in gens}
+    out, pq = list(typ), []
+    for k, (b, t) in enumerate(zip(bus, typ)):
+        if t == 2 and b not in live:
+            out[k] = 1
+            pq.append(b)
+        elif t == 3 and b not in live:
+            notes.append(f"swing bus {b} has no in-service generator"
+                         + (" (its units are off-line)" if b in some else "")
+                         + ": an infinite bus stands in for it; a machine slack needs one")
+    if pq:
+        off = sum(1 for b in pq if b in some)
+        notes.append(f"{len(pq)} PV bus{'es' if len(pq) > 1 else ''} (IDE = 2) with no "
+                     f"in-service generator taken as PQ"
+                     + (f" ({off} with their units off-line, STAT = 0)" if off else "")
+                     + f": {_listed(pq)}")
+    return out
+
+
+def _dead_buses(d: dict, notes: list) -> None:
+    """Buses left with no in-service branch and nothing in service on them (a star bus of a
+    three-winding transformer out of service, a bus whose branches are all open) are taken
+    as isolated (IDE = 4), with a note: they would make the power flow singular. A bus with
+    load or an in-service unit is left for the island check to refuse."""
+    on = d["status"] > 0
+    linked = set(d["f_bus"][on].tolist()) | set(d["t_bus"][on].tolist())
+    units = set(d["gen_bus"][d["gen_status"] > 0].tolist())
+    empty = ((d["Pd"] == 0) & (d["Qd"] == 0) & (d["Gs"] == 0) & (d["Bs"] == 0))
+    dead = [k for k, b in enumerate(d["bus"].tolist())
+            if d["bus_type"][k] in (1, 2) and b not in linked and b not in units and empty[k]]
+    if dead:
+        d["bus_type"] = d["bus_type"].copy()
+        d["bus_type"][dead] = 4
+        nums = d["bus"][dead].tolist()
+        notes.append(f"{len(dead)} bus{'es' if len(dead) > 1 else ''} with no in-service "
+                     f"branch and nothing in service taken as isolated (IDE = 4): {_listed(nums)}")
+
+
+MAX_PU = 1e6     # |MW|, |Mvar| above 1e6 x baseMVA is not data: it overflows the power flow
+
+
+def check_magnitudes(src: str, base: float, bus, cols: dict, where: str) -> None:
+    """(Both readers, .raw and .m.) Loads, shunts and dispatch within 1e6 p.u. (a load of 1e300 MW is a typo, and it
+    would overflow the power flow): the first one out of range is named by ``where``
+    (formatted with the bus ``b`` and the field ``f``) and its value."""
+    for f, v in cols.items():
+        bad = np.flatnonzero(np.abs(v) > MAX_PU * base)
+        if bad.size:
+            k = int(bad[0])
+            raise CaseError(f"out of range (more than {MAX_PU:g} x baseMVA = "
+                            f"{MAX_PU * base:g})", file=src,
+                            field=where.format(b=int(bus[k]), f=f), value=float(v[k]))
 
 
 def _drop_isolated(d: dict, notes: list) -> dict:
@@ -315,7 +444,7 @@ def _drop_isolated(d: dict, notes: list) -> dict:
     notes.append(f"{iso.size} isolated buses (IDE = 4) left out with {int(np.sum(~br))} "
                  f"branches and {int(np.sum(~gk))} generators at them"
                  + (f" ({lost} of them marked in service)" if lost else "") + f": "
-                 f"{iso[:10].tolist()}{' ...' if iso.size > 10 else ''}")
+                 f"{_listed(iso.tolist())}")
     out = dict(d)
     for k in ("bus", "Pd", "Qd", "Gs", "Bs", "bus_type", "bus_Vm", "bus_Va"):
         out[k] = d[k][keep]
@@ -350,20 +479,21 @@ def _buses(recs, file):
     return bus, np.asarray(kv), typ, np.asarray(vm), np.asarray(va)
 
 
-def _generators(recs, rev, at, bus, notes):
+def _generators(recs, rev, at, bus, notes, Sb=100.0):
     c = _gen_cols(rev)
     out, seen = [], set()
     for r in recs:
         i = at(r, 0, "I")
         gid = r.text(1)
         if (bus[i], gid) in seen:
-            raise CaseError("two generators with the same bus and id", file=r.file,
-                            field=r._where(1, "ID"), value=f"{bus[i]} {gid!r}")
+            raise CaseError(f"two generators at bus {bus[i]} with id {gid}", file=r.file,
+                            field=r._where(1, "ID"))
         seen.add((bus[i], gid))
         g = {"bus": bus[i], "id": gid}
         for name, dflt in (("PG", 0), ("QG", 0), ("VS", 1), ("MBASE", 0), ("ZX", 1),
                            ("RT", 0), ("XT", 0), ("STAT", 1)):
-            g[name] = r.num(c[name], name, dflt)
+            g[name] = (_sized(r, c[name], name, Sb, dflt) if name in ("PG", "QG") else
+                       r.num(c[name], name, dflt))
         if g["MBASE"] <= 0:
             raise CaseError("must be positive", file=r.file, field=r._where(c["MBASE"], "MBASE"),
                             value=g["MBASE"])
