@@ -491,3 +491,17 @@ def test_a_bus_left_without_branches_is_isolated(tmp_path):
     assert any("taken as isolated" in n and n.endswith(": 4") for n in net.notes)
     pf, _ = power_flow(bare_case(net, 1), [])
     assert pf.mismatch < 1e-10
+
+
+def test_an_open_jumper_is_read_and_a_closed_one_refused(tmp_path):
+    """A zero-impedance branch out of service (ST = 0) is common in PSS/E data and plays no
+    part; in service it would be an infinite admittance and is refused by name."""
+    ok = "1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0"
+    jumper = "2,3,'J',0.0,0.0,0.0,100,100,100,0,0,0,0,{st},1,0,1,1.0"
+    link = "1,3,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0"
+    net = read_network(write_raw(tmp_path, 33, BUSES, "\n".join([ok, jumper.format(st=0), link])))
+    assert net.f_bus.size == 3 and net.status.tolist() == [1, 0, 1]
+    assert net.circuits()[1] == "J"
+    with pytest.raises(CaseError, match=r"field 5 \(X\).*zero-impedance branch"):
+        read_network(write_raw(tmp_path, 33, BUSES, "\n".join([ok, jumper.format(st=1), link]),
+                               name="u.raw"))

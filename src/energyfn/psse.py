@@ -509,7 +509,8 @@ def _branches(recs, rev, at):
     out = []
     for r in recs:
         i, j = at(r, 0, "I", absolute=True), at(r, 1, "J", absolute=True)
-        if r.num(3, "R", 0) == 0 and r.num(4, "X") == 0:
+        on = r.int(c["ST"], "ST", 1) != 0       # an open jumper is common data: kept out
+        if on and r.num(3, "R", 0) == 0 and r.num(4, "X") == 0:
             raise CaseError("zero-impedance branch (a PSS/E jumper): merge its buses in the "
                             "data", file=r.file, field=r._where(4, "X"), value=0.0)
         if r.num(3, "R", 0) < 0:
