@@ -187,14 +187,16 @@ def _andes(raw, dyr):
     return ss
 
 
-def _new_case(tmp_path, raw, dyr):
+def _new_case(tmp_path, raw, dyr, damping="data", name="c.toml"):
+    """``case new`` of an ANDES grid; ``--damping data`` (the .dyr's D = 0) unless told."""
     from typer.testing import CliRunner
 
     from energyfn.cli import app
 
-    out = tmp_path / "c.toml"
+    out = tmp_path / name
     r = CliRunner().invoke(app, ["case", "new", str(ANDES_CASES / raw), "--dyr",
-                                 str(ANDES_CASES / dyr), "--out", str(out)])
+                                 str(ANDES_CASES / dyr), "--out", str(out)]
+                           + (["--damping", damping] if damping else []))
     assert r.exit_code == 0, r.output
     return out
 

@@ -142,7 +142,9 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
                                            help="A MATPOWER .m or PSS/E .raw file."),
              dyr: Optional[str] = typer.Option(None, "--dyr",
                                                help="PSS/E dynamic data (GENCLS, GENROU, "
-                                                    "GENSAL, GENTPJ): H, D, X'd per machine."),
+                                                    "GENSAL, GENTPJ, GENTPF): H, D, X'd per "
+                                                    "machine; other records are listed as "
+                                                    "ignored."),
              gfm: str = typer.Option("", "--gfm", help="Comma list of GFM buses."),
              gfl: str = typer.Option("", "--gfl", help="Comma list of GFL buses."),
              no_machines: bool = typer.Option(False, "--no-machines",
@@ -152,6 +154,12 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
                                        help="The slack an infinite bus (the paper's setting), "
                                             "or a classical machine like the other "
                                             "generators (no infinite bus)."),
+             damping: Optional[str] = typer.Option(
+                 None, "--damping", metavar="data|dampers|D=value",
+                 help="The machines' D: as in the .dyr (data), raised by the damper windings' "
+                      "damping from X'd, X''d, T''d0, T''q0 (dampers, docs/method.md C24; the "
+                      "default where a detailed .dyr record has D = 0), or one value for "
+                      "every machine (D=value, p.u. on the machine base)."),
              out: str = typer.Option(..., "--out", help="The TOML file to write."),
              force: bool = typer.Option(False, "--force", help="Overwrite --out.")) -> None:
     """A complete, commented case file: inverters at the given buses (dispatch from the
@@ -160,37 +168,122 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
     from .errors import EnergyfnError, ParameterError
 
     try:
-        import tempfile
-        from pathlib import Path
+        from .grid import case_toml
+        from .outputs import writable_file, write_text
 
-        from .grid import case_toml, load_case
-
-        from .outputs import writable_file
-
-        text = case_toml(network, _buses(gfm), _buses(gfl), machines=not no_machines, dyr=dyr,
-                         slack_kind=slack)
         dest = writable_file(out)
         if dest.exists() and not force:
             raise ParameterError(f"--out {out} exists; pass --force to overwrite it")
+        args = dict(network=network, gfm=_buses(gfm), gfl=_buses(gfl),
+                    machines=not no_machines, dyr=dyr, slack_kind=slack)
+        mode, value = _damping_choice(damping, dyr, no_machines)
+        text = case_toml(**args, damping="dampers" if mode == "dampers" else None)
         # it must load (power flow included) before anything is written at --out
-        with tempfile.TemporaryDirectory() as d:
-            trial = Path(d) / dest.name
-            trial.write_text(text)
-            c = load_case(trial)
-        if c.notes:
+        c = _trial_load(text, dest, out)
+        extra = []
+        if mode in ("dampers", "value"):
+            over = _damping_overrides(c, mode, value)
+            text = case_toml(**args, overrides=over)
+            c = _trial_load(text, dest, out)
+        if mode != "none":
+            extra = [_damping_note(mode, value, damping is None, c)]
+        notes = list(c.notes) + extra
+        if notes:
             text = "\n".join(["# Assumptions made reading the data (energyfn case new):"]
-                             + [f"#   - {n}" for n in c.notes] + ["", text])
-        from .outputs import write_text
-
+                             + [f"#   - {n}" for n in notes] + ["", text])
         write_text(dest, text)
     except EnergyfnError as exc:
         _fail(exc)
         return
     n_sg = sum(g.kind == "machine" for g in c.gfm)
-    for n in c.notes:
+    for n in notes:
         typer.echo(f"warning: {n}", err=True)
+    k = len(notes)
     typer.echo(f"wrote {out}: {c.n} GFL, {c.m - n_sg} GFM, {n_sg} machines"
-               + (f" ({len(c.notes)} assumptions recorded in the file)" if c.notes else ""))
+               + (f" ({k} assumption{'s' if k != 1 else ''} recorded in the file)" if k else ""))
+
+
+def _trial_load(text: str, dest, out: str):
+    """The case of ``text`` loaded from a temporary copy named like ``dest``; an error
+    names --out, never the temporary file."""
+    import tempfile
+    from pathlib import Path
+
+    from .errors import CaseError, EnergyfnError
+    from .grid import load_case
+
+    with tempfile.TemporaryDirectory() as d:
+        trial = Path(d) / dest.name
+        trial.write_text(text)
+        try:
+            return load_case(trial)
+        except EnergyfnError as exc:
+            msg = str(exc).replace(str(trial), out).replace(d, str(Path(out).parent))
+            raise CaseError(f"{msg} (in the case file case new would write)") from None
+
+
+def _damping_choice(opt: str | None, dyr: str | None, no_machines: bool):
+    """(mode, value) of --damping: mode 'none' (no machines), 'data', 'dampers' or
+    'value'; the default is 'dampers' where a detailed .dyr record has D = 0."""
+    from .errors import ParameterError
+
+    if no_machines:
+        if opt is not None:
+            raise ParameterError("--damping sets the machines' D, and --no-machines drops "
+                                 "the machines")
+        return "none", None
+    if opt is None:
+        if dyr is None:
+            return "data", None
+        from .psse import read_dyr
+
+        recs = read_dyr(dyr).values()
+        return ("dampers" if any("xd_pp" in r and r["D"] == 0 for r in recs) else "data"), None
+    if opt in ("data", "dampers"):
+        if opt == "dampers" and dyr is None:
+            raise ParameterError("--damping dampers needs the damper data of a --dyr file")
+        return opt, None
+    v = opt[2:].strip() if opt.upper().startswith("D=") else None
+    try:
+        x = float(v) if v else math.nan
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x >= 0):
+        raise ParameterError(f"--damping expects data, dampers or D=value with a value >= 0 "
+                             f"(got {opt})")
+    return "value", x
+
+
+def _damping_overrides(c, mode: str, value) -> list[dict]:
+    """One [[machines.override]] per machine with its D (machine base) and how it was
+    obtained: the damper estimate of the trial case's notes, or the --damping value."""
+    out = []
+    for g in c.gfm:
+        if g.kind != "machine":
+            continue
+        D = value if mode == "value" else g.D * c.base.S_base / g.mbase
+        how = f"--damping D={value:g}" if mode == "value" else ""
+        if mode == "dampers":
+            how = next((n.split(": ", 1)[1] for n in c.notes
+                        if n.startswith(f"{g.name} (") and "damper windings" in n),
+                       "as in the data (no damper data: GENCLS or no .dyr record)")
+        out.append({"bus": g.terminal, "id": g.machine_id, "D": float(D), "how": how})
+    return out
+
+
+def _damping_note(mode: str, value, default: bool, c) -> str:
+    n = sum(g.kind == "machine" for g in c.gfm)
+    why = " (the default: a detailed .dyr record has D = 0)" if default and mode == "dampers" \
+        else ""
+    if mode == "dampers":
+        return (f"damping: dampers{why}: each detailed machine's D is its .dyr D plus the "
+                f"damping of its damper windings (docs/method.md C24), written per machine "
+                f"in [[machines.override]]; --damping data keeps the .dyr D")
+    if mode == "value":
+        return f"damping: D = {value:g} (machine base) for all {n} machines (--damping)"
+    zero = sum(g.kind == "machine" and g.D == 0 for g in c.gfm)
+    return (f"damping: data: D as in the data" + (f"; {zero} of {n} machines have D = 0 "
+            f"(undamped, docs/method.md C17)" if zero else ""))
 
 
 def _finite(obj, path: str, found: list):

@@ -89,7 +89,7 @@ def with_machines(case: Case, spec: dict) -> Case:
     file = case.file
     net = case.network
     Sb = case.base.S_base
-    check_keys(spec, MACHINE_KEYS, file, "machines")
+    check_keys(spec, MACHINE_KEYS + ("damping",), file, "machines")
     gens = machine_generators(case)
     if not case.slack.infinite and not any(int(net.gen_bus[k]) == case.slack.bus for k in gens):
         raise CaseError("a machine slack needs an in-service generator at the slack bus (its "
@@ -99,7 +99,8 @@ def with_machines(case: Case, spec: dict) -> Case:
     for k in MACHINE_DEFAULTS:
         if k in spec:
             defaults[k] = _pos(spec[k], file, f"machines.{k}", allow_zero=(k == "D"))
-    dyr = _dyr_records(spec, file)
+    notes: list[str] = []
+    dyr = _dyr_records(spec, file, notes)
     over, over_bus = {}, {}
     for j, t in enumerate(spec.get("override", []) or []):
         if not isinstance(t, dict) or "bus" not in t:
@@ -111,6 +112,14 @@ def with_machines(case: Case, spec: dict) -> Case:
             over.setdefault((int(t["bus"]), str(t["id"]).strip()), {}).update(vals)
         else:
             over_bus.setdefault(int(t["bus"]), {}).update(vals)
+    damping = spec.get("damping", "data")
+    if damping not in ("data", "dampers"):
+        raise CaseError("damping must be 'data' or 'dampers'", file=file,
+                        field="machines.damping", value=damping)
+    if damping == "dampers" and dyr is None:
+        raise CaseError("damping = 'dampers' needs the damper data of a .dyr file (GENROU, "
+                        "GENSAL, GENTPF, GENTPJ)", file=file, field="machines.damping",
+                        value=damping)
     loads = spec.get("loads", "powerflow")
     if loads not in ("powerflow", "unity"):
         raise CaseError("loads must be 'powerflow' or 'unity'", file=file,
@@ -121,12 +130,11 @@ def with_machines(case: Case, spec: dict) -> Case:
         if not any(kb == b and (i is None or ki == i) for kb, ki in keys):
             raise CaseError(f"no machine here (machines are (bus, id) {sorted(keys)})",
                             file=file, field=f"machines.override[{j}].bus", value=t["bus"])
-    notes: list[str] = []
     pf, idx = power_flow(case, gens)
     V = pf.V
     # machine injections: the bus injection plus the bus load, shared by P at a bus
     S_bus = pf.S + (net.Pd + 1j * net.Qd) / Sb
-    new_bus, new_br, machines, angles, ids = [], [], [], [], []
+    new_bus, new_br, machines, angles, ids, parts = [], [], [], [], [], []
     next_bus = int(net.bus.max()) + 1
     for j, k in enumerate(gens):
         tb = int(net.gen_bus[k])
@@ -145,6 +153,7 @@ def with_machines(case: Case, spec: dict) -> Case:
         new_bus.append((ib, abs(V[b]), np.angle(V[b], deg=True)))
         new_br.append((ib, tb, xd * net.base_mva / Sb))   # branch data are on baseMVA
         ids.append(net.generator_id(k))
+        parts.append((dyr.get((tb, ids[-1])) if dyr else None, Sn, V[b], Sg, tb))
         machines.append(GFM(name=f"SG{j + 1}", bus=ib, P=float(Sg.real),
                             U=float(abs(E)), J=float(2 * d["H"] * Sn / Sb),
                             D=float(d["D"] * Sn / Sb), kind="machine", mbase=float(Sn),
@@ -181,12 +190,55 @@ def with_machines(case: Case, spec: dict) -> Case:
     if not case.gfl and not case.gfm and not machines:
         raise CaseError("no inverter and no machine: nothing to assess", file=file,
                         field="machines")
-    return replace(case, network=ext, gfm=tuple(case.gfm) + tuple(machines),
-                   init_delta=tuple(init), notes=tuple(case.notes) + tuple(notes))
+    out = replace(case, network=ext, gfm=tuple(case.gfm) + tuple(machines),
+                  init_delta=tuple(init))
+    if damping == "dampers":
+        out = _with_damper_damping(out, parts, spec, file, notes)
+    return replace(out, notes=tuple(case.notes) + tuple(notes))
 
 
-def _dyr_records(spec: dict, file: str) -> dict | None:
-    """The machine records of the ``dyr`` file named in [machines], checked; None if none."""
+def _with_damper_damping(case: Case, parts, spec, file, notes) -> Case:
+    """``case`` with each detailed machine's D raised by its damper windings' damping
+    (docs/method.md C24, :mod:`energyfn.dampers`); ``parts``: per machine (record, S_n,
+    V_t, S_g, terminal bus) from :func:`with_machines`, in the machines' order."""
+    from .dampers import damper_coefficient, thevenin
+
+    Sb, wb = case.base.S_base, case.base.omega_b
+    ms = [g for g in case.gfm if g.kind == "machine"]
+    used = [j for j, p in enumerate(parts) if p[0] is not None and "xd_pp" in p[0]]
+    if not used:
+        notes.append("damping = 'dampers': no machine has damper data (GENCLS only); D as in "
+                     "the data")
+        return case
+    zth = thevenin(case, [parts[j][4] for j in used],
+                   [1 / (1j * ms[j].xd_p * Sb / parts[j][1]) for j in used])
+    new = {}
+    for j, z in zip(used, zth):
+        rec, Sn, Vt, Sg, tb = parts[j]
+        g, s = ms[j], Sb / Sn                 # machine base -> system base: x * s
+        who = f"{g.name} (bus {tb} id {g.machine_id}, {rec['model']})"
+        if rec["xd_pp"] > rec["xd_p"] or rec["xq_pp"] > rec["xq_p"]:
+            raise CaseError("X''d above X'd (or X''q above X'q): no damper damping can be "
+                            "estimated", file=str(spec.get("dyr")), field=f"{who} X''d",
+                            value=rec["xd_pp"])
+        I = np.conj(Sg / Vt)
+        Vth = Vt - z * I
+        delta = float(np.angle((Vt + 1j * rec["xq"] * s * I) / Vth))
+        Dd = damper_coefficient(abs(Vth), float(z.imag), delta, rec["xd_p"] * s,
+                                rec["xd_pp"] * s, rec["Td0pp"], rec["xq_p"] * s,
+                                rec["xq_pp"] * s, rec["Tq0pp"])
+        D_mach = wb * Dd * s                  # per p.u. speed, on the machine base
+        notes.append(f"{who}: D = {g.D * s:.4g} (data) + {D_mach:.4g} (damper windings, C24: "
+                     f"x_s = {z.imag / s:.4g} p.u. on MBASE, V_s = {abs(Vth):.4f}, delta = "
+                     f"{np.degrees(delta):.1f} deg)")
+        new[g.name] = g.D + wb * Dd
+    gfm = tuple(replace(g, D=float(new[g.name])) if g.name in new else g for g in case.gfm)
+    return replace(case, gfm=gfm)
+
+
+def _dyr_records(spec: dict, file: str, notes: list | None = None) -> dict | None:
+    """The machine records of the ``dyr`` file named in [machines], checked; None if none.
+    What the file holds and how it is used (or why not) is appended to ``notes``."""
     if "dyr" not in spec:
         return None
     from pathlib import Path
@@ -198,10 +250,11 @@ def _dyr_records(spec: dict, file: str) -> dict | None:
         raise CaseError("dyr file not found", file=file, field="machines.dyr",
                         value=str(spec["dyr"]))
     out = {}
-    for (b, i), d in read_dyr(path).items():
+    zero_ok = ("D", "Td0pp", "Tq0pp")          # no damping, no damper circuit
+    for (b, i), d in read_dyr(path, notes).items():
         out[(b, i)] = {k: (v if k == "model" else
                            _pos(v, str(path), f"bus {b} id {i} {d['model']}.{k}",
-                                allow_zero=(k == "D")))
+                                allow_zero=(k in zero_ok)))
                        for k, v in d.items()}
     return out
 
@@ -227,8 +280,12 @@ def _machine_data(net, k, Sg_mva: float, defaults, dyr, over_bus, over_id, notes
                 else:
                     notes.append(f"{who}: GENCLS has no X'd and the network data no ZSORCE; "
                                  f"x'_d = {d['xd_p']:g} (the default) used")
+    rec = dyr.get((tb, gid)) if dyr is not None else None
     d.update(over_bus.get(tb, {}))
     d.update(over_id.get((tb, gid), {}))
+    if rec is not None and d["D"] != rec["D"]:
+        notes.append(f"{who}: D = {d['D']:.6g} from [machines.override] (the .dyr "
+                     f"{rec['model']} gives {rec['D']:g})")
     Sn = float(net.gen_mbase[k])
     if net.revision:          # PSS/E MBASE is the machine's rating: H and X'd are on it
         if Sg_mva > Sn * (1 + 1e-9):
@@ -253,11 +310,14 @@ def _pos(v, file, fieldname, allow_zero=False) -> float:
 
 def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
               machines: bool = True, slack: int | None = None, dyr: str | None = None,
-              slack_kind: str = "infinite_bus") -> str:
+              slack_kind: str = "infinite_bus", damping: str | None = None,
+              overrides: list | None = None) -> str:
     """A complete, commented case file for a MATPOWER or PSS/E ``.raw`` network: inverters
     at the given buses with P, Q, U from the generator dispatch (the paper's gains), every
     other generator a classical machine (``machines``; their H, D, X'd from the PSS/E
-    ``dyr`` file where given), faults left to the user (a slack-voltage sag is included)."""
+    ``dyr`` file where given; ``damping`` the [machines] key of that name, ``overrides``
+    tables {bus, id, D, how} written as [[machines.override]] with ``how`` as comment),
+    faults left to the user (a slack-voltage sag is included)."""
     from pathlib import Path
 
     from .case import generator_dispatch, inverter_tables, read_network
@@ -293,8 +353,9 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
 
     # "_mixed" only where there are inverters: machines alone are not a mixed grid
     nm = name or Path(network).stem + ("_mixed" if gfm or gfl else "_machines")
-    out = [f"# {nm}: MATPOWER network {Path(network).name} with {len(gfm)} GFM and {len(gfl)} "
-           f"GFL inverters", "# written by 'energyfn case new'; P, Q, U are the MATPOWER "
+    kind = "PSS/E" if net.revision else "MATPOWER"
+    out = [f"# {nm}: {kind} network {Path(network).name} with {len(gfm)} GFM and {len(gfl)} "
+           f"GFL inverters", f"# written by 'energyfn case new'; P, Q, U are the {kind} "
            "dispatch at each bus (buses without a generator get P = Q = 0, U = 1).",
            "# Gains: the PLL gains of the paper's Table I; VSG J = 1 s and D = 3 per p.u. of "
            "P (at least 0.1).", "", "[case]", f'name = "{nm}"',
@@ -323,7 +384,13 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
             out += [f'dyr = "{Path(dyr).resolve()}"   # H, D, X\'d per (bus, id)',
                     "# the defaults below serve machines without a .dyr record"]
         out += ["H = 4.0                          # s, on the machine's mBase",
-                "D = 1.0", "xd_p = 0.25", 'loads = "powerflow"', ""]
+                "D = 1.0", "xd_p = 0.25", 'loads = "powerflow"']
+        if damping is not None:
+            out += [f'damping = "{damping}"              # docs/method.md C24']
+        out += [""]
+        for t in overrides or []:
+            out += [f"[[machines.override]]           # D: {t['how']}", f"bus = {t['bus']}",
+                    f'id = "{t["id"]}"', f"D = {t['D']:.6g}", ""]
     if slack_kind != "machine":       # (a sag needs an infinite bus)
         out += ["[faults.ug_sag]", 'type = "slack_voltage"',
                 'description = "Slack voltage drops to 0 at t = 0 and is restored at t_c"',

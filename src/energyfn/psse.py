@@ -16,8 +16,11 @@ file gives (docs/case-format.md, "PSS/E data"):
   in ``NetworkData.notes``.
 
 ``read_dyr`` reads GENCLS, GENROU, GENSAL, GENTPJ and GENTPF records, one machine per
-(bus, id), reduced to the classical model (H, D, X'd on the machine base). The record layouts
-follow the PSS/E Program Operation Manual.
+(bus, id), reduced to the classical model (H, D, X'd on the machine base; the damper data
+X''d, X'q, T''d0, T''q0 kept for the equivalent damping of docs/method.md C24). The record
+layouts (number of values) follow the PSS/E Program Operation Manual and are checked; every
+other record is accounted for in the notes: ignored, by kind (exciter, governor,
+stabiliser, ...) and why, or "unknown record".
 """
 
 from __future__ import annotations
@@ -485,13 +488,50 @@ def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
     return out, star
 
 
-# record -> positions (after IBUS, 'MODEL', ID) of H, D and X'd (None: GENCLS, X'd is ZSORCE)
+# machine records: values expected after IBUS, 'MODEL', ID (PSS/E Program Operation Manual,
+# the CONs J, J+1, ...; ANDES's andes/io/psse-dyr.yaml reads GENCLS, GENROU, GENSAL alike)
+# and the position of each value used
+_ROUND = {"Td0pp": 1, "Tq0pp": 3, "H": 4, "D": 5, "xq": 7, "xd_p": 8, "xq_p": 9, "xd_pp": 10}
 DYR_MODELS = {
-    "GENCLS": (0, 1, None),
-    "GENROU": (4, 5, 8),
-    "GENTPF": (4, 5, 8),
-    "GENTPJ": (4, 5, 8),
-    "GENSAL": (3, 4, 7),
+    "GENCLS": (2, {"H": 0, "D": 1}),
+    "GENROU": (14, _ROUND),
+    "GENTPF": (14, _ROUND),
+    "GENTPJ": (15, _ROUND),                  # (the 15th value is Kis)
+    "GENSAL": (12, {"Td0pp": 1, "Tq0pp": 2, "H": 3, "D": 4, "xq": 6, "xd_p": 7, "xd_pp": 8}),
+}
+# what the classical reduction keeps and drops of each detailed model (docs/method.md C15, C24)
+_DROPPED = {
+    "GENROU": "T'd0, T'q0, Xd, Xq, X'q, Xl and saturation S(1.0), S(1.2) dropped",
+    "GENTPF": "T'd0, T'q0, Xd, Xq, X'q, Xl and saturation S(1.0), S(1.2) dropped",
+    "GENTPJ": "T'd0, T'q0, Xd, Xq, X'q, Xl, saturation S(1.0), S(1.2) and Kis dropped",
+    "GENSAL": "T'd0, Xd, Xl and saturation S(1.0), S(1.2) dropped",
+}
+# records read and ignored, by kind: (plural noun, why)
+_IGNORED_KINDS = {
+    "exciter": ("exciters", "field voltage held constant: E' constant behind X'd"),
+    "governor": ("governors", "mechanical power held constant"),
+    "stabiliser": ("power-system stabilisers", "no stabilising signal: field held constant"),
+    "compensator": ("voltage compensators", "field held constant"),
+    "converter": ("converter-control models", "not modelled: the unit is a classical machine "
+                  "or an inverter of the case file"),
+    "event": ("ANDES event records", "not PSS/E dynamic data: faults and switching come from "
+              "the case file"),
+}
+_IGNORED = {
+    **{m: "exciter" for m in ("EXDC2", "ESST3A", "IEEEX1", "SEXS", "EXST1", "ESDC1A",
+                              "ESDC2A", "ESST1A", "ESST4B", "ESAC1A", "ESAC6A", "SCRX",
+                              "EXPIC1", "AC8B", "EXAC1", "EXAC2", "EXAC4", "IEEET1", "IEEET2",
+                              "IEEET3", "ESAC2A", "ESAC4A", "ESAC5A", "ESDC1", "EXAC3",
+                              "EXST2", "EXST3", "ESST2A", "ESST5B", "REXS", "URST5T")},
+    **{m: "governor" for m in ("TGOV1", "IEEEG1", "GAST", "GGOV1", "HYGOV", "IEESGO",
+                               "HYGOV4", "IEEEG2", "IEEEG3", "TGOV1N", "WSIEG1", "GAST2A",
+                               "DEGOV1", "HYGOVM", "IEEEG1SB")},
+    **{m: "stabiliser" for m in ("IEEEST", "ST2CUT", "STAB2A", "STAB1", "PSS1A", "PSS2A",
+                                 "PSS2B", "PSS3B", "PSS4B", "STBSVC")},
+    **{m: "compensator" for m in ("IEEEVC", "COMP", "COMPCC")},
+    **{m: "converter" for m in ("REGCA1", "REECA1", "REECB1", "REPCA1", "WTDTA1", "WTARA1",
+                                "WTPTA1", "WTTQA1", "REGCAU1", "REECCU1", "REGCB1", "REGCC1")},
+    **{m: "event" for m in ("TOGGLE", "FAULT", "ALTER", "TOGGLER")},
 }
 
 
@@ -512,35 +552,102 @@ def _dyr_records(text: str):
         yield start, " ".join(rec)
 
 
-def read_dyr(path) -> dict[tuple[int, str], dict]:
+def read_dyr(path, notes: list | None = None) -> dict[tuple[int, str], dict]:
     """Machine data of a PSS/E ``.dyr`` file, keyed by (bus, id): ``model``, ``H`` (s), ``D``
-    (p.u.), and ``xd_p`` (X'd, p.u.) for the detailed models, all on the machine base;
-    GENROU, GENSAL, GENTPJ and GENTPF are reduced to the classical model. Other records
-    (exciters, governors, stabilisers) are skipped; a malformed or repeated machine record
-    raises a CaseError naming it."""
+    (p.u.), and for the detailed models ``xd_p`` (X'd) and the damper data ``xd_pp``,
+    ``xq_p``, ``xq_pp``, ``Td0pp``, ``Tq0pp``, ``xq`` (p.u. on the machine base, s), read
+    for the damping of docs/method.md C24. GENROU, GENSAL, GENTPJ and GENTPF are reduced to
+    the classical model. Every other record is accounted for in ``notes`` (appended to when
+    given): by model, with counts, what is used and how and what is ignored and why. A
+    machine record with the wrong number of values, a value that is not a number, or a
+    repeated machine raises a CaseError naming the line."""
     file = str(path)
     text = read_data_file(path, "PSS/E .dyr file")
     out: dict[tuple[int, str], dict] = {}
-    for k, (line0, rec) in enumerate(_dyr_records(text)):
+    seen: dict[str, list] = {}
+    for line0, rec in _dyr_records(text):
         tok = [t for t in tokens(rec) if t is not None]
-        if len(tok) < 3:
+        if not tok:
             continue
-        model = tok[1].upper()
+        name = tok[1].strip() if len(tok) > 1 else tok[0]
+        seen.setdefault(name, []).append(line0)
+        model = name.upper()
         if model not in DYR_MODELS:
             continue
-        iH, iD, iX = DYR_MODELS[model]
-        try:
-            key = (int(tok[0]), tok[2].strip())
-            vals = [float(v) for v in tok[3:]]
-            d = {"model": model, "H": vals[iH], "D": vals[iD]}
-            if iX is not None:
-                d["xd_p"] = vals[iX]
-        except (ValueError, IndexError):
-            raise CaseError(f"malformed {model} record", file=file,
-                            field=f"record at line {line0}", value=" ".join(tok)[:80]) from None
+        key, d = _machine_record(file, line0, model, tok)
         if key in out:
             raise CaseError(f"two machine records ({out[key]['model']}, {model}) for one "
                             f"machine", file=file, field=f"record at line {line0}",
-                            value=f"bus {key[0]} id {key[1]!r}")
+                            value=f"bus {key[0]} id {key[1]}")
         out[key] = d
+    if notes is not None:
+        notes.extend(dyr_notes(seen))
+    return out
+
+
+def _machine_record(file: str, line0: int, model: str, tok: list) -> tuple:
+    """((bus, id), values) of one machine record, its field count checked first (a short
+    record would shift every later value onto the wrong name)."""
+    n, pos = DYR_MODELS[model]
+    vals = tok[3:]
+    if len(tok) < 3 or len(vals) != n:
+        raise CaseError(f"{model} record at line {line0}: {max(len(vals), 0)} values, "
+                        f"expected {n}", file=file, field=f"{model} record at line {line0}")
+    try:
+        bus = int(tok[0])
+    except ValueError:
+        raise CaseError("bus number not an integer", file=file,
+                        field=f"{model} record at line {line0}, IBUS", value=tok[0]) from None
+    d: dict = {"model": model}
+    for name, k in pos.items():
+        try:
+            d[name] = float(vals[k].replace("D", "E").replace("d", "e"))
+        except ValueError:
+            raise CaseError("not a number", file=file, field=f"{model} record at line "
+                            f"{line0}, value {k + 1} ({name})", value=vals[k]) from None
+        if not math.isfinite(d[name]):
+            raise CaseError("not a finite number", file=file, field=f"{model} record at "
+                            f"line {line0}, value {k + 1} ({name})", value=vals[k])
+    if model == "GENSAL":              # salient pole: no q-axis transient circuit
+        d["xq_p"] = d["xq"]
+    if "xd_pp" in d:
+        d["xq_pp"] = d["xd_pp"]        # GENROU, GENSAL, GENTPx: X''q = X''d
+    return (bus, tok[2].strip()), d
+
+
+def _plural(n: int, word: str, many: str | None = None) -> str:
+    return f"{n} {word if n == 1 else (many or word + 's')}"
+
+
+def dyr_notes(seen: dict[str, list]) -> list[str]:
+    """One note per model of a .dyr file (``seen``: model -> line numbers of its records):
+    machines used and how, other records ignored and why, grouped by kind with counts."""
+    out = []
+    for name in sorted(m for m in seen if m.upper() in DYR_MODELS):
+        n, model = len(seen[name]), name.upper()
+        if model == "GENCLS":
+            out.append(f".dyr: {_plural(n, 'GENCLS record')} used as is (classical: H, D; "
+                       f"X'd is the .raw ZSORCE)")
+        else:
+            out.append(f".dyr: {_plural(n, f'{model} record')} reduced to the classical model "
+                       f"(E' constant behind X'd, H, D); {_DROPPED[model]}; X''d, X'q, "
+                       f"T''d0, T''q0 used only for the damper damping (C24, case new "
+                       f"--damping dampers)")
+    kinds: dict[str, list] = {k: [] for k in _IGNORED_KINDS}
+    unknown = []
+    for model in sorted(m for m in seen if m.upper() not in DYR_MODELS):
+        kind = _IGNORED.get(model.upper())
+        (kinds[kind] if kind else unknown).append(model)
+    for kind, models in kinds.items():
+        if not models:
+            continue
+        noun, why = _IGNORED_KINDS[kind]
+        total = sum(len(seen[m]) for m in models)
+        each = ", ".join(f"{len(seen[m])} {m}" for m in models)
+        out.append(f".dyr: ignored {total} {noun if total != 1 else noun[:-1]} ({each}): {why}")
+    for model in unknown:
+        lines = seen[model]
+        at = ", ".join(str(x) for x in lines[:5]) + (" ..." if len(lines) > 5 else "")
+        out.append(f".dyr: {_plural(len(lines), f'{model} record')} ignored: unknown record "
+                   f"(line{'s' if len(lines) > 1 else ''} {at})")
     return out
