@@ -265,8 +265,9 @@ def _damping_overrides(c, mode: str, value) -> list[dict]:
         how = f"--damping D={value:g}" if mode == "value" else ""
         if mode == "dampers":
             how = next((n.split(": ", 1)[1] for n in c.notes
-                        if n.startswith(f"{g.name} (") and "damper windings" in n),
-                       "as in the data (no damper data: GENCLS or no .dyr record)")
+                        if n.startswith(f"{g.name} (") and "damper windings" in n), None)
+            if how is None:           # GENCLS or no .dyr record: D as in the data
+                continue
         out.append({"bus": g.terminal, "id": g.machine_id, "D": float(D), "how": how})
     return out
 
