@@ -181,3 +181,56 @@ def test_written_files_take_the_umask_not_0600(tmp_path):
         assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     finally:
         os.umask(mask)
+
+
+# --- round 3: .dyr and case new ---
+try:
+    import andes
+    ANDES_CASES = Path(andes.__file__).parent / "cases"
+except ImportError:          # optional peer: the files are ANDES's
+    ANDES_CASES = None
+needs_andes = pytest.mark.skipif(ANDES_CASES is None, reason="ANDES is not installed")
+
+
+def _kundur_dyr(tmp_path, edit) -> tuple[str, str]:
+    """(kundur.raw, an edited copy of kundur_full.dyr)."""
+    p = tmp_path / "k.dyr"
+    p.write_text(edit((ANDES_CASES / "kundur" / "kundur_full.dyr").read_text()))
+    return str(ANDES_CASES / "kundur" / "kundur.raw"), str(p)
+
+
+@needs_andes
+def test_a_short_genrou_record_names_its_line_and_counts(tmp_path):
+    """GENROU has 14 values after IBUS 'GENROU' ID (PSS/E; ANDES's psse-dyr.yaml lists the
+    same 14): one missing is reported as such, not as a shifted H = 0."""
+    def short(s):       # bus 2's GENROU (line 10 of the file) loses its S(1.2)
+        lines = s.splitlines()
+        assert "'GENROU'" in lines[9] and lines[11].rstrip().endswith("0.0000    /")
+        lines[11] = lines[11].replace("0.0000       0.0000    /", "0.0000    /")
+        return "\n".join(lines)
+    raw, dyr = _kundur_dyr(tmp_path, short)
+    out = tmp_path / "c.toml"
+    _fails(["case", "new", raw, "--dyr", dyr, "--out", str(out)], "k.dyr",
+           "GENROU record at line 10: 13 values, expected 14")
+    assert not out.exists()
+    raw, bad = _kundur_dyr(tmp_path, lambda s: s.replace("6.5000", "6.5x", 1))
+    _fails(["case", "new", raw, "--dyr", bad, "--out", str(out)], "GENROU record at line 1",
+           "(H)", "not a number", "6.5x")
+
+
+@needs_andes
+def test_bad_damping_option_and_no_temporary_path(tmp_path):
+    raw = str(ANDES_CASES / "kundur" / "kundur.raw")
+    dyr = str(ANDES_CASES / "kundur" / "kundur_full.dyr")
+    out = str(tmp_path / "c.toml")
+    for bad in ("D=-1", "D=abc", "lots", "D=inf"):
+        _fails(["case", "new", raw, "--dyr", dyr, "--damping", bad, "--out", out],
+               "--damping", bad)
+    _fails(["case", "new", raw, "--damping", "dampers", "--out", out], "--dyr")
+    _fails(["case", "new", raw, "--no-machines", "--damping", "data", "--out", out],
+           "--no-machines")
+    # an error of the trial load (here: nothing to assess) names --out, not a temp dir
+    import tempfile
+    line = _fails(["case", "new", raw, "--no-machines", "--out", out], "at least one GFL or GFM",
+                  out)
+    assert tempfile.gettempdir() + "/tmp" not in line.replace(str(tmp_path), "")

@@ -371,3 +371,157 @@ def test_network_table_names_a_raw_file(tmp_path):
     with pytest.raises(CaseError, match="give the network once") as e:
         load_case(p)
     assert "network.file" in str(e.value)
+
+
+# --------------------------------------------------------------------------------------
+# the classical reduction stated (every .dyr record accounted for) and damped (C24)
+def _count_models(path) -> dict:
+    """Records per model in a .dyr text, counted here with a regex (not by the reader)."""
+    import re
+    from collections import Counter
+
+    return Counter(m.strip() for m in re.findall(r"'([A-Za-z0-9_ ]+)'", Path(path).read_text()))
+
+
+@needs_andes
+@pytest.mark.parametrize("name", ["kundur", "npcc"])
+def test_case_new_lists_every_dyr_record_by_type_and_count(tmp_path, name):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    raw, dyr = FILES[name]
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(ANDES_CASES / raw), "--dyr",
+                                 str(ANDES_CASES / dyr), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    n = _count_models(ANDES_CASES / dyr)
+    text = out.read_text()
+    head = [ln for ln in text.splitlines() if ln.startswith("#   - ")]
+    warned = [ln for ln in r.output.splitlines() if ln.startswith("warning: ")]
+    assert len(head) == len(warned) > 0
+    assert f"({len(head)} assumptions recorded in the file)" in r.output
+    assert "MATPOWER" not in text and f"PSS/E network {Path(raw).name}" in text
+    notes = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)["notes"]
+    assert len(notes) > 0
+    joined = "\n".join(notes)
+    for model, k in n.items():           # each model named with its count
+        assert f"{k} {model}" in joined, (model, k)
+    kinds = {"EXDC2": "exciter", "IEEEX1": "exciter", "TGOV1": "governor", "Toggle": "event"}
+    for model, kind in kinds.items():
+        if model in n:
+            line = next(x for x in notes if f"{n[model]} {model}" in x)
+            assert "ignored" in line and kind in line
+    assert any("GENROU" in x and "classical" in x and "T'd0" in x and "saturation" in x
+               for x in notes)
+
+
+def test_unknown_dyr_record_is_named_and_counted(tmp_path):
+    p = tmp_path / "x.dyr"
+    p.write_text(" 5 'GENCLS' 1 3.5 1.5 /\n 5 'FOOBAR' 1 1 2 3 /\n 6 'FOOBAR' 1 1 /\n"
+                 " 5 'SEXS' 1 0.1 10 100 0.1 0 3 /\n")
+    notes = []
+    assert set(read_dyr(p, notes)) == {(5, "1")}
+    assert any("2 FOOBAR records ignored: unknown record (lines 2, 3)" in x for x in notes)
+    assert any("ignored 1 exciter (1 SEXS)" in x for x in notes)
+    assert any("1 GENCLS record used as is" in x for x in notes)
+
+
+def _damping_by_linearisation(V, xs, delta, xd1, xd2, Td2, xq1, Tq2, omega=1e-3):
+    """D_d (p.u. per rad/s) of the damper circuits, without the closed form: the textbook
+    subtransient machine (E'_q, E'_d held, X''q = X''d) behind x_s on an infinite bus,
+    T''d0 dE''q/dt = E'q - E''q - (X'd - X''d) Id, T''q0 dE''d/dt = E'd - E''d + (X'q - X''q) Iq,
+    E''q - x Id = V cos(delta), E''d + x Iq = V sin(delta), Pe = E''d Id + E''q Iq; the part
+    of dPe/d(delta) at a slow frequency omega in phase with the speed j*omega*d(delta)."""
+    x = xd2 + xs
+
+    def cur(e, d):
+        return (e[0] - V * np.cos(d)) / x, (V * np.sin(d) - e[1]) / x
+
+    def f(e, d, ep):
+        Id, Iq = cur(e, d)
+        return np.array([(ep[0] - e[0] - (xd1 - xd2) * Id) / Td2,
+                         (ep[1] - e[1] + (xq1 - xd2) * Iq) / Tq2])
+
+    def pe(e, d):
+        Id, Iq = cur(e, d)
+        return e[1] * Id + e[0] * Iq
+
+    e0 = np.array([1.1, 0.2])               # any subtransient EMF; the held E' balances it
+    ep = e0 - f(e0, delta, np.zeros(2)) * np.array([Td2, Tq2])
+    h = 1e-7
+    A = np.column_stack([(f(e0 + h * u, delta, ep) - f(e0 - h * u, delta, ep)) / (2 * h)
+                         for u in np.eye(2)])
+    B = (f(e0, delta + h, ep) - f(e0, delta - h, ep)) / (2 * h)
+    C = np.array([(pe(e0 + h * u, delta) - pe(e0 - h * u, delta)) / (2 * h) for u in np.eye(2)])
+    G = C @ np.linalg.solve(1j * omega * np.eye(2) - A, B)
+    return G.imag / omega
+
+
+def test_damper_formula_against_a_linearised_subtransient_machine():
+    from energyfn.dampers import damper_coefficient
+
+    for V, xs, dl in ((1.0, 0.3, 0.9), (0.87, 0.1, 1.3), (1.05, 0.6, 0.4)):
+        pars = dict(xd1=0.3, xd2=0.25, Td2=0.03, xq1=0.55, Tq2=0.05)
+        ref = _damping_by_linearisation(V, xs, dl, **pars)
+        got = damper_coefficient(V, xs, dl, 0.3, 0.25, 0.03, 0.55, 0.25, 0.05)
+        assert ref > 0 and got == pytest.approx(ref, rel=1e-5)
+
+
+def test_damper_damping_of_a_single_machine_by_hand(tmp_path):
+    """GENROU at bus 2 (MBASE 200 MVA) on a line x = 0.2 (100 MVA) to the infinite bus
+    (U = 1: no generator there): x_s = 0.2, V_s = 1 exactly; the closed form by hand, then
+    D = 2 pi f D_d, from the system base to the machine base (x 100/200)."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    buses = ["1,'A',230.0,3,1,1,1,1.0,0.0", "2,'B',230.0,2,1,1,1,1.0,5.0"]
+    gen = "2,'1',50.0,0.0,99,-99,1.0,0,200.0,0,0.3,0,0,1,1,100,200,0,1,1.0"
+    raw = write_raw(tmp_path, 33, buses, "1,2,'1',0.0,0.2,0.0,100,100,100,0,0,0,0,1,1,0,1,1.0",
+                    gens=gen)
+    dyr = tmp_path / "m.dyr"
+    dyr.write_text(" 2 'GENROU' 1 8.0 0.03 0.4 0.05 6.5 0.0 1.8 1.7 0.3 0.55 0.25 0.06 0 0 /\n"
+                   " 2 'EXDC2' 1 0.02 20 0.02 1 1 5.2 -4.16 1 0.83 0.0754 1.246 0 0 0 1 1 /\n")
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--dyr", str(dyr), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    (m,) = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)["machines"]
+    # by hand, system base 100 MVA; the machine's reactances x 100/200
+    V1, x, P = 1.0, 0.2, 0.5
+    th = np.arcsin(P * x / V1)
+    V2 = np.exp(1j * th)
+    I = (V2 - V1) / (1j * x)
+    dl = np.angle(V2 + 1j * 1.7 * 0.5 * I)
+    xd1, xd2, xq1 = 0.15, 0.125, 0.275
+    Dd = V1 ** 2 * ((xd1 - xd2) / (xd1 + x) ** 2 * 0.03 * np.sin(dl) ** 2
+                    + (xq1 - xd2) / (xq1 + x) ** 2 * 0.05 * np.cos(dl) ** 2)
+    assert m["D"] == pytest.approx(2 * np.pi * 60 * Dd * 100 / 200, rel=1e-5)
+    assert "damping: dampers" in out.read_text() and "D = 0 (data) +" in out.read_text()
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--dyr", str(dyr), "--damping",
+                                 "D=1.5", "--out", str(out), "--force"])
+    (m,) = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)["machines"]
+    assert r.exit_code == 0 and m["D"] == 1.5
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--dyr", str(dyr), "--damping",
+                                 "data", "--out", str(out), "--force"])
+    (m,) = json.loads(CliRunner().invoke(app, ["info", str(out), "--json"]).output)["machines"]
+    assert r.exit_code == 0 and m["D"] == 0 and "override" not in out.read_text()
+    assert "(3 assumptions recorded" in r.output and r.output.count("warning:") == 3
+
+
+@needs_andes
+def test_wecc_loads_and_assess_gives_a_verdict_with_basis(tmp_path):
+    """wecc (wecc.raw + wecc_full.dyr): undamped data (--damping data) has an unstable
+    equilibrium (GENROU D = 0 but bus 3's D = 5); with the damper damping (the default) a
+    bus fault cleared at 0.05 s is stable, proved by the certified post-fault run."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    out = _new_case(tmp_path, "wecc/wecc.raw", "wecc/wecc_full.dyr", damping=None)
+    r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus2", "--tc", "0.05"])
+    assert r.exit_code == 0, r.output
+    assert "verdict: stable" in r.output and "basis: certified" in r.output
+    und = _new_case(tmp_path, "wecc/wecc.raw", "wecc/wecc_full.dyr", name="u.toml")
+    r = CliRunner().invoke(app, ["assess", str(und), "--fault", "bus2", "--tc", "0.05"])
+    assert r.exit_code == 2 and "not small-signal stable" in r.output
