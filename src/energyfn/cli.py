@@ -171,13 +171,15 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
         from .grid import case_toml
         from .outputs import writable_file, write_text
 
+        args = dict(network=network, gfm=_buses(gfm), gfl=_buses(gfl),
+                    machines=not no_machines, dyr=dyr, slack_kind=slack)
+        text = case_toml(**args)            # (checks the options against the data)
+        mode, value = _damping_choice(damping, dyr, no_machines)
         dest = writable_file(out)
         if dest.exists() and not force:
             raise ParameterError(f"--out {out} exists; pass --force to overwrite it")
-        args = dict(network=network, gfm=_buses(gfm), gfl=_buses(gfl),
-                    machines=not no_machines, dyr=dyr, slack_kind=slack)
-        mode, value = _damping_choice(damping, dyr, no_machines)
-        text = case_toml(**args, damping="dampers" if mode == "dampers" else None)
+        if mode == "dampers":
+            text = case_toml(**args, damping="dampers")
         # it must load (power flow included) before anything is written at --out
         c = _trial_load(text, dest, out)
         extra = []
