@@ -13,6 +13,18 @@ an ANDES run that stops after an angle has turned by pi/2 counts as unstable)
 in both tools, and the wall times (energyfn warm; ANDES per run).
 
     python benchmarks/bench_andes.py [--faults 16,4,25,16/16-17] [--no-cct]
+    python benchmarks/bench_andes.py --genrou [--grids kundur:8,ieee14:4,npcc:21]
+
+``--genrou``: ANDES's own PSS/E grids (.raw + .dyr) with GENROU machines, no infinite bus,
+against energyfn's classical reduction of the same files (``case new --slack machine``)
+with the damper damping of docs/method.md C24 and, beside it, undamped (``--damping
+data``). ANDES runs twice: GENROU at constant field voltage and mechanical power (the
+exciter, governor and stabiliser records removed from the .dyr it reads: field forcing is
+not damping), and GENROU with its exciters and governors (stabilisers removed). ANDES's
+event records (Toggle) are removed in both. Loads constant impedance in both tools, the
+fault through x_f = 1e-4 p.u. from t = 1 s, a slip (an angle 2 pi from its pre-fault value,
+from the centre of inertia) within 5 s after clearing is unstable, the CCT bisected on
+[0, 1] s to 2 ms. Nothing is fitted.
 
 A fault ``B/F-T`` is a fault at bus B cleared by tripping branch F-T (ANDES: a Toggle of that
 Line at the clearing time, with the Fault's own clearing).
@@ -159,12 +171,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--faults", default="16,4,25,16/16-17")
     ap.add_argument("--no-cct", action="store_true")
+    ap.add_argument("--genrou", action="store_true",
+                    help="ANDES's PSS/E grids with GENROU against the classical reduction")
+    ap.add_argument("--grids", default="kundur:8,ieee14:4,npcc:21")
     a = ap.parse_args(argv)
     try:
         import andes  # noqa: F401
     except ImportError:
         print("ANDES is not installed (pip install andes): nothing to compare")
         return 0
+    if a.genrou:
+        return genrou_main(a.grids)
     import energyfn
     from energyfn.simulate import Outcome, SimOptions, Simulator, scenario
 
@@ -228,6 +245,134 @@ def main(argv=None) -> int:
                         f"{fail['t']:.3f} s)", dd, f"{w_ce:.2f} / {w_ca:.1f}",
                         "-" if c_s is None else f"{c_s:.4f}"]
             print("| " + " | ".join(row) + " |", flush=True)
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# GENROU rows: ANDES's PSS/E grids
+PSSE_GRIDS = {"kundur": ("kundur/kundur.raw", "kundur/kundur_full.dyr"),
+              "ieee14": ("ieee14/ieee14.raw", "ieee14/ieee14.dyr"),
+              "npcc": ("npcc/npcc.raw", "npcc/npcc_full.dyr")}
+T_POST = 5.0          # s after clearing: a slip within it is unstable, in both tools
+
+
+def _dyr_subset(src: Path, dest: Path, drop) -> Path:
+    """``src`` without the records whose kind (energyfn.psse's table) is in ``drop``
+    ({"exciter", "governor", "stabiliser", "event", ...})."""
+    from energyfn.psse import _IGNORED, _dyr_records
+
+    text = src.read_text()
+    lines = text.splitlines()
+    keep = []
+    for line0, rec in _dyr_records(text):
+        model = rec.replace("'", " ").split()[1].upper()
+        if _IGNORED.get(model) in drop:
+            continue
+        end = line0
+        while "/" not in lines[end - 1]:          # the record's lines, to its '/'
+            end += 1
+        keep += lines[line0 - 1:end]
+    dest.write_text("\n".join(keep) + "\n")
+    return dest
+
+
+def genrou_andes_unstable(raw: Path, dyr: Path, bus: int, t_c: float):
+    """True/False (a slip within T_POST after clearing), or None where ANDES's integrator
+    stopped before an angle had turned by pi/2 from the centre of inertia."""
+    import andes
+
+    andes.config_logger(stream_level=50)
+    ss = andes.load(str(raw), addfile=str(dyr), setup=False, no_output=True,
+                    default_config=True)
+    ss.add("Fault", {"bus": bus, "tf": 1.0, "tc": 1.0 + t_c, "xf": XF, "rf": 0.0})
+    ss.setup()
+    ss.PQ.config.p2p, ss.PQ.config.p2z = 0.0, 1.0        # constant-impedance loads
+    ss.PQ.config.q2q, ss.PQ.config.q2z = 0.0, 1.0
+    ss.PFlow.config.tol = 1e-10
+    ss.PFlow.run()
+    ss.TDS.config.tf = 1.0 + t_c + T_POST
+    ss.TDS.config.tstep = 1 / 240
+    ss.TDS.config.no_tqdm = 1
+    ss.TDS.config.criteria = 0
+    ok = ss.TDS.run()
+    ts = np.asarray(ss.dae.ts.t)
+    mdls = [m for m in (ss.GENROU, ss.GENCLS) if m.n]
+    d = np.hstack([np.asarray(ss.dae.ts.x[:, m.delta.a]) for m in mdls])
+    M = np.concatenate([m.M.v * m.Sn.v / ss.config.mva for m in mdls])
+    rel = d - (d @ M / M.sum())[:, None]
+    dev = np.max(np.abs(rel - rel[np.searchsorted(ts, 0.999)]))
+    if not (ok and ts[-1] >= 1.0 + t_c + T_POST - 1e-6):
+        return True if dev > np.pi / 2 else None
+    return bool(dev > SLIP)
+
+
+def genrou_energyfn(raw: Path, dyr: Path, damping: str, d: Path):
+    import energyfn
+    from energyfn.grid import case_toml, load_case
+
+    sys.path.insert(0, str(ROOT / "src"))
+    from energyfn import cli
+
+    mode, value = cli._damping_choice(damping, str(dyr), False)
+    args = dict(machines=True, dyr=str(dyr), slack_kind="machine")
+    p = d / f"{raw.stem}_{damping}.toml"
+    p.write_text(case_toml(str(raw), damping="dampers" if mode == "dampers" else None, **args))
+    if mode == "dampers":
+        c = load_case(p)
+        p.write_text(case_toml(str(raw), overrides=cli._damping_overrides(c, mode, value),
+                               **args))
+    case = load_case(p)
+    return case, energyfn.build_model(case)
+
+
+def genrou_main(grids: str) -> int:
+    import andes
+
+    from energyfn.simulate import Outcome, SimOptions, Simulator, scenario
+
+    cases = Path(andes.__file__).parent / "cases"
+    d = Path(tempfile.mkdtemp())
+    print("| grid | fault | ANDES GENROU, const. E_fd, P_m | ANDES GENROU + exc. + gov. "
+          "| energyfn classical + damper D | classical undamped | gap damped / undamped vs "
+          "const. E_fd (ms) | gap damped / undamped vs exc. + gov. (ms) | damper D (MBASE) "
+          "| wall energyfn / ANDES (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for spec in grids.split(","):
+        name, bus = spec.split(":")
+        bus = int(bus)
+        raw = cases / PSSE_GRIDS[name][0]
+        full = cases / PSSE_GRIDS[name][1]
+        const = _dyr_subset(full, d / f"{name}_genrou.dyr",
+                            {"exciter", "governor", "stabiliser", "compensator", "event"})
+        ctrl = _dyr_subset(full, d / f"{name}_ctrl.dyr", {"stabiliser", "event"})
+        t0 = time.perf_counter()
+        ours, Ds = {}, ""
+        for damping in ("dampers", "data"):
+            case, model = genrou_energyfn(raw, full, damping, d)
+            sim = Simulator(model, options=SimOptions(rtol=1e-9, atol=1e-10))
+            sc = scenario(model, f"bus{bus}:z={XF}j")
+            ours[damping] = bisect(lambda tc: sim.run(sc, tc, tc + T_POST, with_energy=False)
+                                   .outcome == Outcome.pole_slip, tol=2e-3)[0]
+            if damping == "dampers":
+                D = [g.D * case.base.S_base / g.mbase for g in case.gfm if g.kind == "machine"]
+                Ds = f"{min(D):.2f}-{max(D):.2f}"
+        w_e = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ref = {k: bisect(lambda tc: genrou_andes_unstable(raw, f, bus, tc), tol=2e-3)[0]
+               for k, f in (("const", const), ("ctrl", ctrl))}
+        w_a = time.perf_counter() - t0
+
+        def cell(x):
+            return "ANDES failed" if x is None else f"{x:.3f}"
+
+        def gap(a, b):
+            return "n/a" if a is None or b is None else f"{1e3 * (a - b):+.0f}"
+
+        print(f"| {name} | bus {bus} | {cell(ref['const'])} | {cell(ref['ctrl'])} | "
+              f"{cell(ours['dampers'])} | {cell(ours['data'])} | "
+              f"{gap(ours['dampers'], ref['const'])} / {gap(ours['data'], ref['const'])} | "
+              f"{gap(ours['dampers'], ref['ctrl'])} / {gap(ours['data'], ref['ctrl'])} | "
+              f"{Ds} | {w_e:.1f} / {w_a:.0f} |", flush=True)
     return 0
 
 

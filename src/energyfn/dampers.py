@@ -3,17 +3,18 @@
 A classical machine (E' constant behind x'_d) has no damper circuits; the detailed models
 of the PSS/E data (GENROU, GENSAL, GENTPF, GENTPJ) do, and at small speed deviations their
 asynchronous power is a damping power P_D = D_d Δω (Machowski, Bialek & Bumby, *Power
-System Dynamics: Stability and Control*, 2nd ed., section 5.2, eq. (5.24)), with, in terms of
-the open-circuit subtransient time constants of the data and the Thevenin source (V_s, x_s)
+System Dynamics: Stability and Control*, 2nd ed., section 5.2), with, in terms of the
+open-circuit subtransient time constants of the data and the Thevenin source (V_s, x_s)
 seen from the terminal,
 
     D_d = V_s² [ (x'_d − x''_d)/(x'_d + x_s)² T''_d0 sin²δ + (x'_q − x''_q)/(x'_q + x_s)² T''_q0 cos²δ ]
 
-(p.u. power per electrical rad/s; δ the q axis against the Thevenin source). The book writes
-it with the short-circuit constants as (x'/x'') T'': the same thing where x_s = 0, since
-T''_d = T''_d0 x''_d/x'_d there; with x_s it is T''_d = T''_d0 (x''_d + x_s)/(x'_d + x_s),
-which gives the form above. In the model's units (2H dω̄/dt = P_m − P_e − D ω̄, ω̄ the per-unit
-speed deviation, Δω = ω_b ω̄): D = ω_b D_d.
+(p.u. power per electrical rad/s; δ the q axis against the Thevenin source). Written with
+the short-circuit constants it reads (x'/x'') T'' where x_s = 0, since T''_d = T''_d0
+x''_d/x'_d there; with x_s, T''_d = T''_d0 (x''_d + x_s)/(x'_d + x_s) gives the form above
+(docs/method.md C24; tested against a linearised subtransient machine). In the model's
+units (2H dω̄/dt = P_m − P_e − D ω̄, ω̄ the per-unit speed deviation, Δω = ω_b ω̄):
+D = ω_b D_d.
 """
 
 from __future__ import annotations
