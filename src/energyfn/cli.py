@@ -187,7 +187,7 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
             over = _damping_overrides(c, mode, value)
             text = case_toml(**args, overrides=over)
             c = _trial_load(text, dest, out)
-        if mode != "none":
+        if mode != "none" and (dyr is not None or damping is not None):
             extra = [_damping_note(mode, value, damping is None, c)]
         notes = list(c.notes) + extra
         if notes:
