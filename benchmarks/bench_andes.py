@@ -346,16 +346,18 @@ def genrou_main(grids: str) -> int:
                             {"exciter", "governor", "stabiliser", "compensator", "event"})
         ctrl = _dyr_subset(full, d / f"{name}_ctrl.dyr", {"stabiliser", "event"})
         t0 = time.perf_counter()
-        ours, Ds = {}, ""
+        ours, D = {}, {}
         for damping in ("dampers", "data"):
             case, model = genrou_energyfn(raw, full, damping, d)
             sim = Simulator(model, options=SimOptions(rtol=1e-9, atol=1e-10))
             sc = scenario(model, f"bus{bus}:z={XF}j")
             ours[damping] = bisect(lambda tc: sim.run(sc, tc, tc + T_POST, with_energy=False)
                                    .outcome == Outcome.pole_slip, tol=2e-3)[0]
-            if damping == "dampers":
-                D = [g.D * case.base.S_base / g.mbase for g in case.gfm if g.kind == "machine"]
-                Ds = f"{min(D):.2f}-{max(D):.2f}"
+            D[damping] = [g.D * case.base.S_base / g.mbase for g in case.gfm
+                          if g.kind == "machine"]
+        # the range over the machines the dampers changed (GENCLS keep the data's D)
+        raised = [a for a, b in zip(D["dampers"], D["data"]) if a != b]
+        Ds = f"{min(raised):.2f}-{max(raised):.2f}" if raised else "none"
         w_e = time.perf_counter() - t0
         t0 = time.perf_counter()
         ref = {k: bisect(lambda tc: genrou_andes_unstable(raw, f, bus, tc), tol=2e-3)[0]
