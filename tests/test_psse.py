@@ -525,3 +525,39 @@ def test_wecc_loads_and_assess_gives_a_verdict_with_basis(tmp_path):
     und = _new_case(tmp_path, "wecc/wecc.raw", "wecc/wecc_full.dyr", name="u.toml")
     r = CliRunner().invoke(app, ["assess", str(und), "--fault", "bus2", "--tc", "0.05"])
     assert r.exit_code == 2 and "not small-signal stable" in r.output
+
+
+def test_assumption_count_singular_and_plural(tmp_path):
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+    from helpers import MODELS
+
+    for name, extra in (("case9.m", []), ("case9.m", ["--damping", "D=2"])):
+        out = tmp_path / "c.toml"
+        r = CliRunner().invoke(app, ["case", "new", str(MODELS / name), "--out", str(out),
+                                     "--force"] + extra)
+        assert r.exit_code == 0, r.output
+        k = sum(ln.startswith("#   - ") for ln in out.read_text().splitlines())
+        assert k == r.output.count("warning:") > 0
+        assert f"({k} assumption{'s' if k != 1 else ''} recorded in the file)" in r.output
+    assert "D = 2 (machine base) for all 2 machines" in out.read_text()
+
+
+@needs_andes
+def test_kundur_with_inverters_is_assessed_with_the_damper_damping(tmp_path):
+    """GENROU D = 0 makes the machine a D = 0 'GFM' that the paper's Omega refuses beside a
+    GFL; with the damper damping (the default) assess gives a verdict."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    raw, dyr = (str(ANDES_CASES / f) for f in FILES["kundur"])
+    for damping, rc in (("data", 2), ("dampers", 0)):
+        out = tmp_path / f"{damping}.toml"
+        r = CliRunner().invoke(app, ["case", "new", raw, "--dyr", dyr, "--gfm", "2", "--gfl",
+                                     "3", "--damping", damping, "--out", str(out)])
+        assert r.exit_code == 0, r.output
+        r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus8", "--tc", "0.1",
+                                     "--energy", "paper"])
+        assert r.exit_code == rc and ("verdict:" in r.output) == (rc == 0), r.output
