@@ -50,7 +50,18 @@ def thevenin(case, terminals: list[int], own_y: list[complex]) -> np.ndarray:
         src.add(idx[case.slack.bus])
     keep = np.array([k for k in range(net.n_bus) if k not in src], dtype=int)
     pos = {int(k): j for j, k in enumerate(keep)}
-    lu = spla.splu(Y[keep][:, keep].tocsc())
+    import warnings
+
+    from .errors import NetworkError
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            lu = spla.splu(Y[keep][:, keep].tocsc())
+        except (RuntimeError, Warning):
+            raise NetworkError("no Thevenin impedance for the damper damping (docs/method.md "
+                               "C24): part of the network has neither a source nor a shunt; "
+                               "use --damping data or D=value") from None
     out = np.empty(len(terminals), dtype=complex)
     for j, (tb, y) in enumerate(zip(terminals, own_y)):
         e = np.zeros(keep.size, dtype=complex)
