@@ -525,6 +525,13 @@ def test_wecc_loads_and_assess_gives_a_verdict_with_basis(tmp_path):
     und = _new_case(tmp_path, "wecc/wecc.raw", "wecc/wecc_full.dyr", name="u.toml")
     r = CliRunner().invoke(app, ["assess", str(und), "--fault", "bus2", "--tc", "0.05"])
     assert r.exit_code == 2 and "not small-signal stable" in r.output
+    r = CliRunner().invoke(app, ["case", "new", str(ANDES_CASES / "wecc/wecc.raw"), "--dyr",
+                                 str(ANDES_CASES / "wecc/wecc_full.dyr"), "--slack", "machine",
+                                 "--out", str(tmp_path / "m.toml")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["assess", str(tmp_path / "m.toml"), "--fault", "bus2",
+                                 "--tc", "0.05"])
+    assert r.exit_code == 0 and "verdict: stable" in r.output and "certified" in r.output
 
 
 def test_assumption_count_singular_and_plural(tmp_path):
