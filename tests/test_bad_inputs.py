@@ -234,3 +234,15 @@ def test_bad_damping_option_and_no_temporary_path(tmp_path):
     line = _fails(["case", "new", raw, "--no-machines", "--out", out], "at least one GFL or GFM",
                   out)
     assert tempfile.gettempdir() + "/tmp" not in line.replace(str(tmp_path), "")
+
+
+@needs_andes
+def test_genrou_values_the_damping_needs_are_checked(tmp_path):
+    out = str(tmp_path / "c.toml")
+    # bus 2's X''d (0.25, line 11) above its X'd (0.30): no damper estimate, named
+    raw, dyr = _kundur_dyr(tmp_path, lambda s: s.replace("0.55000      0.25000",
+                                                          "0.55000      0.35000", 2))
+    _fails(["case", "new", raw, "--dyr", dyr, "--out", out], "X''d = 0.35 above X'd = 0.3",
+           "bus 2 id 1", "--damping data")
+    raw, neg = _kundur_dyr(tmp_path, lambda s: s.replace("0.30000E-01", "-0.30000E-01", 1))
+    _fails(["case", "new", raw, "--dyr", neg, "--out", out], "GENROU.T''d0", "must be positive")

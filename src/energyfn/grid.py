@@ -217,14 +217,15 @@ def _with_damper_damping(case: Case, parts, spec, file, notes) -> Case:
         rec, Sn, Vt, Sg, tb = parts[j]
         g, s = ms[j], Sb / Sn                 # machine base -> system base: x * s
         who = f"{g.name} (bus {tb} id {g.machine_id}, {rec['model']})"
-        if rec["xd_pp"] > rec["xd_p"] or rec["xq_pp"] > rec["xq_p"]:
-            raise CaseError("X''d above X'd (or X''q above X'q): no damper damping can be "
-                            "estimated", file=str(spec.get("dyr")), field=f"{who} X''d",
-                            value=rec["xd_pp"])
+        if rec["xd_pp"] > g.xd_p or rec["xq_pp"] > rec["xq_p"]:
+            raise CaseError(f"X''d = {rec['xd_pp']:g} above X'd = {g.xd_p:g} (or X''q above "
+                            f"X'q = {rec['xq_p']:g}): no damper damping can be estimated; "
+                            f"use --damping data or D=value", file=str(spec.get("dyr")),
+                            field=f"{who} X''d", value=rec["xd_pp"])
         I = np.conj(Sg / Vt)
         Vth = Vt - z * I
         delta = float(np.angle((Vt + 1j * rec["xq"] * s * I) / Vth))
-        Dd = damper_coefficient(abs(Vth), float(z.imag), delta, rec["xd_p"] * s,
+        Dd = damper_coefficient(abs(Vth), float(z.imag), delta, g.xd_p * s,
                                 rec["xd_pp"] * s, rec["Td0pp"], rec["xq_p"] * s,
                                 rec["xq_pp"] * s, rec["Tq0pp"])
         D_mach = wb * Dd * s                  # per p.u. speed, on the machine base
@@ -253,10 +254,14 @@ def _dyr_records(spec: dict, file: str, notes: list | None = None) -> dict | Non
     zero_ok = ("D", "Td0pp", "Tq0pp")          # no damping, no damper circuit
     for (b, i), d in read_dyr(path, notes).items():
         out[(b, i)] = {k: (v if k == "model" else
-                           _pos(v, str(path), f"bus {b} id {i} {d['model']}.{k}",
-                                allow_zero=(k in zero_ok)))
+                           _pos(v, str(path), f"bus {b} id {i} {d['model']}."
+                                f"{_PSSE_NAMES.get(k, k)}", allow_zero=(k in zero_ok)))
                        for k, v in d.items()}
     return out
+
+
+_PSSE_NAMES = {"xd_p": "X'd", "xd_pp": "X''d", "xq_p": "X'q", "xq_pp": "X''q", "xq": "Xq",
+               "Td0pp": "T''d0", "Tq0pp": "T''q0"}
 
 
 def _machine_data(net, k, Sg_mva: float, defaults, dyr, over_bus, over_id, notes, num):
