@@ -526,3 +526,20 @@ def test_genrou_values_the_damping_needs_are_checked(tmp_path):
            "bus 2 id 1", "--damping data")
     raw, neg = _kundur_dyr(tmp_path, lambda s: s.replace("0.30000E-01", "-0.30000E-01", 1))
     _fails(["case", "new", raw, "--dyr", neg, "--out", out], "GENROU.T''d0", "must be positive")
+
+
+@needs_andes
+def test_undamped_machines_are_named_with_the_fix(tmp_path):
+    """PSS/E machines with D = 0 beside inverters: the refusal names the undamped machines
+    and says how to damp them; the key it names works."""
+    k = ANDES_CASES / "kundur"
+    out = tmp_path / "k.toml"
+    r = runner.invoke(app, ["case", "new", str(k / "kundur.raw"), "--dyr",
+                            str(k / "kundur_full.dyr"), "--gfm", "2", "--gfl", "3",
+                            "--damping", "data", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    _fails(["assess", str(out), "--fault", "bus8", "--tc", "0.1"], "undamped: SG1 (D = 0)",
+           "--damping dampers", "sgN.D")
+    r = runner.invoke(app, ["assess", str(out), "--fault", "bus8", "--tc", "0.1",
+                            "--set", "sg1.D=2"])
+    assert r.exit_code == 0 and "verdict:" in r.output, r.output

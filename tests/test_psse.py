@@ -704,3 +704,29 @@ def test_kundur_with_inverters_is_assessed_with_the_damper_damping(tmp_path):
         r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus8", "--tc", "0.1",
                                      "--energy", "paper"])
         assert r.exit_code == rc and ("verdict:" in r.output) == (rc == 0), r.output
+
+
+@needs_andes
+def test_an_off_line_slack_unit_does_not_set_the_slack_voltage(tmp_path):
+    """ieee14.raw with bus 1's unit off-line (STAT = 0): the infinite bus takes the bus's
+    stored |V| (VM = 1.03 in the bus record), not the set-point of a unit that is not there
+    (moved to 1.05 here)."""
+    from typer.testing import CliRunner
+
+    from energyfn.cli import app
+
+    src = (ANDES_CASES / "ieee14" / "ieee14.raw").read_text().splitlines()
+    k = next(i for i, ln in enumerate(src) if ln.strip().startswith("1,'1 ',"))
+    fields = src[k].split(",")
+    assert fields[14].strip() == "1"                 # STAT of a rev-32 generator record
+    fields[6] = "1.0500"                             # a set-point that must not be used
+    fields[14] = "0"
+    src[k] = ",".join(fields)
+    raw = tmp_path / "off.raw"
+    raw.write_text("\n".join(src))
+    out = tmp_path / "c.toml"
+    r = CliRunner().invoke(app, ["case", "new", str(raw), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "\n[slack]" in out.read_text()
+    slack = out.read_text().split("[slack]")[1]
+    assert "\nU = 1.03\n" in slack, slack[:200]

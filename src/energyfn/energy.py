@@ -494,10 +494,15 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
     if n and m:
         D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
         if np.any(D <= 0):
+            zero = ", ".join(f"{g.name} (D = {d:g})" for g, d in zip(model.case.gfm, D)
+                             if d <= 0)
             raise ParameterError(f"the damping region Omega (36) needs D > 0 for every GFM "
-                                 f"(D_M^-1 enters M); got D = {D.tolist()}: with GFL "
-                                 f"inverters and D = 0 there is no energy analysis "
-                                 f"(energyfn simulate and the simulated CCT still work)")
+                                 f"inverter and machine (D_M^-1 enters M); undamped: {zero}. "
+                                 f"Give them a damping (--set sgN.D=... for machine N, "
+                                 f"gfm.D for inverters; for PSS/E data 'energyfn case new "
+                                 f"--damping dampers' takes it from the damper windings, "
+                                 f"docs/method.md C24); energyfn simulate and the simulated "
+                                 f"CCT work without it")
     return EnergyFunction(model=model, sep=sep, fns=fns or build_energy(model, kind))
 
 

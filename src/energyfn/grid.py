@@ -368,7 +368,9 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
         raise CaseError("a bus cannot hold a GFM and a GFL", file=str(network),
                         field="--gfm/--gfl", value=sorted(set(gfm) & set(gfl)))
     Sb = net.base_mva
-    vs = float(net.gen_Vg[net.gen_bus == sl][0]) if np.any(net.gen_bus == sl) else 1.0
+    live = (net.gen_bus == sl) & (net.gen_status > 0)        # an off-line unit sets nothing
+    stored = net.bus_Vm[net.index(sl)] if net.bus_Vm.size == net.n_bus else 1.0
+    vs = float(net.gen_Vg[live][0]) if np.any(live) else float(stored or 1.0)
 
     # "_mixed" only where there are inverters: machines alone are not a mixed grid
     nm = name or Path(network).stem + ("_mixed" if gfm or gfl else "_machines")
