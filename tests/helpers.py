@@ -4,7 +4,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 MODELS = Path(__file__).resolve().parents[1] / "models"
+
+try:                         # ANDES, an optional peer: its PSS/E grids and their reading
+    import andes
+    ANDES_CASES = Path(andes.__file__).parent / "cases"
+except ImportError:
+    andes = None
+    ANDES_CASES = None
+needs_andes = pytest.mark.skipif(andes is None, reason="ANDES is not installed")
+
+
+def bare_case(net, slack_bus):
+    """A case with no device: the network and an infinite bus, for Y-bus and power flow."""
+    from energyfn.case import Base, Case, Slack
+
+    return Case(name="t", description="", file=net.source, network=net,
+                base=Base(S_base=net.base_mva), slack=Slack(bus=slack_bus), gfl=(), gfm=(),
+                variants={}, faults={})
 
 
 def write_case(tmp_path: Path, gfl_buses=(), gfm_buses=(), slack_bus=1, extra="",

@@ -349,12 +349,7 @@ def test_screen_help_ranking_counts_and_reasons(tmp_path):
 
 
 # --- round 3: .raw/.m data ---
-try:
-    import andes
-    ANDES_CASES = Path(andes.__file__).parent / "cases"
-except ImportError:          # optional peer
-    ANDES_CASES = None
-needs_andes = pytest.mark.skipif(ANDES_CASES is None, reason="ANDES is not installed")
+from helpers import ANDES_CASES, needs_andes  # noqa: E402
 
 
 def _raw(tmp_path, edit, name="net.raw", src="ieee14/ieee14.raw") -> str:

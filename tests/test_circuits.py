@@ -15,25 +15,15 @@ import pytest
 from typer.testing import CliRunner
 
 import energyfn
-from energyfn.case import Base, Case, Slack, read_network
+from energyfn.case import read_network
 from energyfn.cli import app
 from energyfn.errors import CaseError, ParameterError
 from energyfn.network import build_ybus, fault_by_name
 from energyfn.screen import contingency_list
-from helpers import MODELS
+from helpers import ANDES_CASES, MODELS, andes, bare_case as _bare, needs_andes
 
-try:
-    import andes
-    KUNDUR = Path(andes.__file__).parent / "cases" / "kundur"
-except ImportError:          # optional peer
-    andes = None
-needs_andes = pytest.mark.skipif(andes is None, reason="ANDES is not installed")
+KUNDUR = ANDES_CASES / "kundur" if ANDES_CASES else None
 
-
-def _bare(net, slack_bus):
-    return Case(name="t", description="", file=net.source, network=net,
-                base=Base(S_base=net.base_mva), slack=Slack(bus=slack_bus), gfl=(), gfm=(),
-                variants={}, faults={})
 
 
 def _series(r, x):

@@ -13,26 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from energyfn.case import Base, Case, Slack, read_network
+from energyfn.case import Slack, read_network
 from energyfn.errors import CaseError
 from energyfn.grid import load_case, machine_generators, power_flow
 from energyfn.network import build_ybus
 from energyfn.psse import read_dyr, tokens
-
-try:
-    import andes
-    ANDES_CASES = Path(andes.__file__).parent / "cases"
-except ImportError:          # optional peer
-    andes = None
-    ANDES_CASES = None
-needs_andes = pytest.mark.skipif(andes is None, reason="ANDES is not installed")
-
-
-def bare_case(net, slack_bus):
-    """A case with no device: the network and an infinite bus, for Y-bus and power flow."""
-    return Case(name="t", description="", file=net.source, network=net,
-                base=Base(S_base=net.base_mva), slack=Slack(bus=slack_bus), gfl=(), gfm=(),
-                variants={}, faults={})
+from helpers import ANDES_CASES, andes, bare_case, needs_andes
 
 
 def write_raw(tmp_path, rev, buses, branches="", transformers="", extra_sections=None,
