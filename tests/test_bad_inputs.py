@@ -538,3 +538,19 @@ def test_undamped_machines_are_named_with_the_fix(tmp_path):
     r = runner.invoke(app, ["assess", str(out), "--fault", "bus8", "--tc", "0.1",
                             "--set", "sg1.D=2"])
     assert r.exit_code == 0 and "verdict:" in r.output, r.output
+
+
+@needs_andes
+def test_notes_keep_their_square_brackets(tmp_path):
+    """A note naming a TOML table ('[machines.override]') is printed as written, not read
+    as console markup (the table name vanished from 'energyfn info')."""
+    k = ANDES_CASES / "kundur"
+    out = tmp_path / "k.toml"
+    r = runner.invoke(app, ["case", "new", str(k / "kundur.raw"), "--dyr",
+                            str(k / "kundur_full.dyr"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    notes = [n for n in json.loads(runner.invoke(app, ["info", str(out), "--json"]).output)
+             ["notes"] if "[machines.override]" in n]
+    assert notes
+    shown = runner.invoke(app, ["info", str(out)]).output
+    assert all(n in shown for n in notes), shown

@@ -14,6 +14,14 @@ def md_table(header, rows) -> str:
     return "\n".join(out)
 
 
+def _esc(text) -> str:
+    """A message as plain text for rich: square brackets (``[machines.override]``) are data,
+    not markup."""
+    from rich.markup import escape
+
+    return escape(str(text))
+
+
 def _console():
     """A rich console; when stdout is not a terminal (a pipe, a file) lines are never wrapped
     or cut, so grep and column tools see whole rows."""
@@ -94,7 +102,7 @@ def print_vcr(case, ce, fa=None) -> None:
                   "criterion 'uep' uses the UEP candidate as the paper's tables do, "
                   "'min' would use the lower one (docs/method.md C7)", soft_wrap=True)
     for m in (fa.messages if fa is not None else ce.messages):
-        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
+        con.print(f"[yellow]note:[/yellow] {_esc(m)}", soft_wrap=True)
 
 
 def print_assessment(case, fault_name, a) -> None:
@@ -117,7 +125,7 @@ def print_assessment(case, fault_name, a) -> None:
     if a.simulated is not None:
         con.print(f"  simulated (IDAS, 30 s): [bold]{a.simulated}[/bold]", soft_wrap=True)
     for m in a.messages:
-        con.print(f"  [yellow]note:[/yellow] {m}", soft_wrap=True)
+        con.print(f"  [yellow]note:[/yellow] {_esc(m)}", soft_wrap=True)
 
 
 def print_cct(case, fault_name, r) -> None:
@@ -136,7 +144,7 @@ def print_cct(case, fault_name, r) -> None:
                   f"ratio energy/simulation: {'n/a' if r.ratio is None else f'{r.ratio:.3f}'}",
                   soft_wrap=True)
     for m in r.messages:
-        con.print(f"  [yellow]note:[/yellow] {m}", soft_wrap=True)
+        con.print(f"  [yellow]note:[/yellow] {_esc(m)}", soft_wrap=True)
 
 
 def print_validation(case, v) -> None:
@@ -160,7 +168,7 @@ def print_validation(case, v) -> None:
     for f, d in v.messages.items():
         for c, msgs in d.items():
             for m in msgs:
-                con.print(f"[yellow]note:[/yellow] {f}/{c}: {m}", soft_wrap=True)
+                con.print(f"[yellow]note:[/yellow] {f}/{c}: {_esc(m)}", soft_wrap=True)
 
 
 def print_sensitivity(case, fault_name, tc, s) -> None:
@@ -181,7 +189,7 @@ def print_sensitivity(case, fault_name, tc, s) -> None:
               f"differentiable one); energy CCT = the first exit"
               + (f" ({s.exit_reason})" if s.exit_reason else ""))
     if s.message:
-        con.print(f"note: {s.message}")
+        con.print(f"note: {_esc(s.message)}")
 
 
 def print_optimize(case, objective, r) -> None:
@@ -207,7 +215,7 @@ def print_optimize(case, objective, r) -> None:
                       f(d.get("cct_simulation")), "n/a (no t_c)" if sim is None else str(sim))
         con.print(t)
     if r.message:
-        con.print(f"[yellow]note:[/yellow] {r.message}")
+        con.print(f"[yellow]note:[/yellow] {_esc(r.message)}")
 
 
 def print_check(case, r) -> None:
@@ -349,7 +357,7 @@ def print_info(d) -> None:
                       f"{g['S_n']:.4g}" + (" (raised)" if g["S_n_raised"] else ""))
         con.print(t)
     for n in d["notes"]:
-        con.print(f"[yellow]note:[/yellow] {n}", soft_wrap=True)
+        con.print(f"[yellow]note:[/yellow] {_esc(n)}", soft_wrap=True)
     t = Table("fault (--fault)", "type", "what happens", title="Faults")
     for f in d["faults"]:
         t.add_row(f["name"], f["type"], f["description"])
@@ -388,7 +396,7 @@ def print_screen(case, r, tc) -> None:
                               f"see note)" if failed else "")
               + f"; store {r.out}/results.sqlite, ranking {r.out}/ranking.csv", soft_wrap=True)
     for m in r.skipped:
-        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
+        con.print(f"[yellow]note:[/yellow] {_esc(m)}", soft_wrap=True)
 
 
 def _print_sim_screen(con, case, r, tc) -> None:
@@ -409,4 +417,4 @@ def _print_sim_screen(con, case, r, tc) -> None:
     con.print(f"screen by simulation; {r.computed} computed now; store "
               f"{r.out}/results.sqlite, ranking {r.out}/ranking.csv", soft_wrap=True)
     for m in r.skipped:
-        con.print(f"[yellow]note:[/yellow] {m}", soft_wrap=True)
+        con.print(f"[yellow]note:[/yellow] {_esc(m)}", soft_wrap=True)
