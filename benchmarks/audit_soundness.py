@@ -77,7 +77,7 @@ def _worker_model(case_name, i_max=None):
             import tempfile
             from pathlib import Path
 
-            from energyfn.grid import case_toml
+            from energyfn.network.machines import case_toml
 
             root = Path(__file__).resolve().parents[1]
             p = Path(tempfile.mkdtemp()) / f"{case_name}.toml"
@@ -100,7 +100,7 @@ def with_limits(case, k: float | None, k_gfl: float | None = None,
     from dataclasses import replace as _replace
 
     import energyfn
-    from energyfn.equilibria import find_sep
+    from energyfn.analysis.equilibria import find_sep
 
     m = energyfn.build_model(case)
     sep = find_sep(m)
@@ -120,7 +120,7 @@ def with_limits(case, k: float | None, k_gfl: float | None = None,
 
 def draw(case_name: str, k: int, seed: int, i_max=None):
     """Scenario k of a case: (overrides, load scale, fault) from its own random stream."""
-    from energyfn.faults import BusFault, SlackVoltageSag
+    from energyfn.data.faults import BusFault, SlackVoltageSag
 
     model = _worker_model(case_name, i_max)
     rng = np.random.default_rng([seed, k, CASE_IDS[case_name]])
@@ -158,11 +158,11 @@ def draw(case_name: str, k: int, seed: int, i_max=None):
 
 def run_scenario(args):
     case_name, k, seed, kinds, i_max = args
-    from energyfn.energy import energy_function
+    from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
-    from energyfn.cct import cct_simulation
-    from energyfn.verdict import analyse_fault, confirm, local_certificate
+    from energyfn.simulation.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
+    from energyfn.verdict.cct import cct_simulation
+    from energyfn.verdict.analysis import analyse_fault, confirm, local_certificate
 
     warnings.simplefilter("ignore")
     base = _worker_model(case_name, i_max)
@@ -244,17 +244,17 @@ def run_scenario(args):
 
 def reference_stable(sim, sc, tc) -> bool:
     """The reference outcome: the run the simulated CCT judges a clearing time by
-    (energyfn.cct.reference_run: 30 s, extended while decaying; a run neither settled nor
+    (energyfn.verdict.cct.reference_run: 30 s, extended while decaying; a run neither settled nor
     slipped by then, lightly damped machines with 1/sigma up to 100 s, goes on to the
     confirmation horizon, six time constants, at most 600 s, before it counts as unstable)."""
-    from energyfn.cct import reference_run
-    from energyfn.simulate import STABLE_OUTCOMES
+    from energyfn.verdict.cct import reference_run
+    from energyfn.simulation.simulate import STABLE_OUTCOMES
 
     return reference_run(sim, sc, tc).outcome in STABLE_OUTCOMES
 
 
 def default_horizon(sc):
-    from energyfn.certificate import default_horizon as h
+    from energyfn.verdict.certificate import default_horizon as h
 
     return h(sc)
 
@@ -264,7 +264,7 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
     (the full-network DAE: network equations kept, no Kron reduction; the verdict and its
     confirmation use the reduced ODE). A disagreement within 1 % of the CCT is re-run at
     rtol 1e-10 before it counts."""
-    from energyfn.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
+    from energyfn.simulation.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
 
     # with current limiters or no infinite bus there is no DAE (C20, C19): a run 100x
     # tighter instead
@@ -294,7 +294,7 @@ def vdot_sign(case_name: str, samples: int = 4000, seed: int = 0) -> dict:
     boundary candidate) where the exact dV/dt > 0
     (and where the paper's approximate one is): V is not a Lyapunov function there."""
     import energyfn
-    from energyfn.energy import energy_function
+    from energyfn.analysis.energy import energy_function
 
     m = _worker_model(case_name)
     s = energyfn.find_sep(m)

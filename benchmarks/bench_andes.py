@@ -52,7 +52,7 @@ XF = 1e-4         # the fault reactance in both tools (ANDES's default; its Newt
 
 def energyfn_case(slack_kind: str):
     import energyfn
-    from energyfn.grid import case_toml
+    from energyfn.network.machines import case_toml
 
     d = Path(tempfile.mkdtemp())
     p = d / f"case39_{slack_kind}.toml"
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     if a.genrou:
         return genrou_main(a.grids)
     import energyfn
-    from energyfn.simulate import Outcome, SimOptions, Simulator, scenario
+    from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, scenario
 
     print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
           "| ANDES 5 s run (s) | CCT energyfn (s) | CCT ANDES (s) | difference (ms) "
@@ -259,7 +259,7 @@ T_POST = 5.0          # s after clearing: a slip within it is unstable, in both 
 def _dyr_subset(src: Path, dest: Path, drop) -> Path:
     """``src`` without the records whose kind (energyfn.psse's table) is in ``drop``
     ({"exciter", "governor", "stabiliser", "event", ...})."""
-    from energyfn.psse import _IGNORED, _dyr_records
+    from energyfn.data.psse import _IGNORED, _dyr_records
 
     text = src.read_text()
     lines = text.splitlines()
@@ -308,10 +308,10 @@ def genrou_andes_unstable(raw: Path, dyr: Path, bus: int, t_c: float):
 
 def genrou_energyfn(raw: Path, dyr: Path, damping: str, d: Path):
     import energyfn
-    from energyfn.grid import case_toml, load_case
+    from energyfn.network.machines import case_toml, load_case
 
     sys.path.insert(0, str(ROOT / "src"))
-    from energyfn import cli
+    from energyfn.cli import app as cli
 
     mode, value = cli._damping_choice(damping, str(dyr), False)
     args = dict(machines=True, dyr=str(dyr), slack_kind="machine")
@@ -328,7 +328,7 @@ def genrou_energyfn(raw: Path, dyr: Path, damping: str, d: Path):
 def genrou_main(grids: str) -> int:
     import andes
 
-    from energyfn.simulate import Outcome, SimOptions, Simulator, scenario
+    from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, scenario
 
     cases = Path(andes.__file__).parent / "cases"
     d = Path(tempfile.mkdtemp())

@@ -35,9 +35,9 @@ def _median_time(fn, k: int) -> tuple[float, object]:
 
 
 def main(argv=None):
-    from energyfn.certificate import Q_RATIOS, _build_certificate
-    from energyfn.screen import contingency_list
-    from energyfn.simulate import Simulator, scenario, segment_simulator
+    from energyfn.verdict.certificate import Q_RATIOS, _build_certificate
+    from energyfn.workflows.screen import contingency_list
+    from energyfn.simulation.simulate import Simulator, scenario, segment_simulator
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee14_mixed,ieee9_mixed,ieee39_inverters,"

@@ -47,7 +47,7 @@ def load_grid(name: str, tmp: Path):
     classical machine; or every generator, with no infinite bus) or a synthetic inverter
     grid (benchmarks/synthetic.py)."""
     import energyfn
-    from energyfn.grid import case_toml
+    from energyfn.network.machines import case_toml
 
     if name in ("case39_machines", "case39_coi"):
         # case39_coi: every generator, bus 31's too, a machine: no infinite bus (C19, C23)
@@ -65,7 +65,7 @@ def load_grid(name: str, tmp: Path):
 
 
 def sample(case, per: int, seed: int):
-    from energyfn.screen import contingency_list
+    from energyfn.workflows.screen import contingency_list
 
     rng = np.random.default_rng(seed)
     out, notes = [], []
@@ -82,11 +82,11 @@ def run_grid(args) -> dict:
     from energyfn.threads import limit
 
     import energyfn
-    from energyfn.cct import cct_confirmed, cct_simulation
-    from energyfn.energy import energy_function
+    from energyfn.verdict.cct import cct_confirmed, cct_simulation
+    from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulate import Simulator, scenario
-    from energyfn.verdict import DEFAULT_CRITERION, analyse_fault
+    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.verdict.analysis import DEFAULT_CRITERION, analyse_fault
 
     with limit(1), tempfile.TemporaryDirectory() as d:
         case = load_grid(name, Path(d))

@@ -13,8 +13,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import energyfn  # noqa: E402
-from energyfn.critical import boundary_minimum, find_equilibria  # noqa: E402
-from energyfn.energy import build_energy, energy_function  # noqa: E402
+from energyfn.analysis.critical import boundary_minimum, find_equilibria  # noqa: E402
+from energyfn.analysis.energy import build_energy, energy_function  # noqa: E402
 from synthetic import write_synthetic  # noqa: E402
 
 
@@ -31,7 +31,7 @@ def multistart_rows(name, starts):
     """Default UEP search vs a uniform multistart over the +-pi box around the SEP."""
     import numpy as np
 
-    from energyfn.equilibria import search_equilibria
+    from energyfn.analysis.equilibria import search_equilibria
 
     m = energyfn.build_model(energyfn.load_case(name))
     s = energyfn.find_sep(m)
@@ -50,7 +50,7 @@ def multistart_rows(name, starts):
 
     want = type1_in_omega(ms)
     have = type1_in_omega(eqs)
-    from energyfn.equilibria import wrap
+    from energyfn.analysis.equilibria import wrap
     missed = [d for d in want if not any(np.max(np.abs(wrap(d - h))) < 1e-6 for h in have)]
     Vs = sorted(E.V_delta(d) for d in want)
     return [(f"{name} UEP search, default", t_def,

@@ -25,10 +25,10 @@ from dataclasses import replace
 import numpy as np
 
 import energyfn
-from energyfn.cct import critical_clearing_time
-from energyfn.equilibria import find_sep
-from energyfn.limits import peak_currents
-from energyfn.simulate import Simulator, scenario
+from energyfn.verdict.cct import critical_clearing_time
+from energyfn.analysis.equilibria import find_sep
+from energyfn.model.limits import peak_currents
+from energyfn.simulation.simulate import Simulator, scenario
 
 FAULTS = {"ieee14_mixed": ("bus4_fault", "ug_sag", "fault4_trip4-5"),
           "ieee39_mixed": ("bus16_fault", "ug_sag", "bus26_trip_26_29")}

@@ -32,8 +32,8 @@ SOLVERS = ("qr", "csparse", "lapacklu")
 
 
 def main(argv=None):
-    from energyfn.screen import contingency_list
-    from energyfn.simulate import SimOptions, Simulator, scenario
+    from energyfn.workflows.screen import contingency_list
+    from energyfn.simulation.simulate import SimOptions, Simulator, scenario
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee39_mixed,ieee118_mixed,synthetic50,synthetic200")
@@ -85,11 +85,11 @@ def _models(grids):
 def basin(grids):
     import casadi as ca
 
-    from energyfn.energy import energy_function
-    from energyfn.exitpoint import _angle_flow
-    from energyfn.faulton import fault_on
-    from energyfn.screen import contingency_list
-    from energyfn.simulate import Simulator, scenario
+    from energyfn.analysis.energy import energy_function
+    from energyfn.verdict.exitpoint import _angle_flow
+    from energyfn.verdict.faulton import fault_on
+    from energyfn.workflows.screen import contingency_list
+    from energyfn.simulation.simulate import Simulator, scenario
 
     _header("grid", "angles", "solver", "s per basin test", "steps",
             "max end-point difference to qr")

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 import energyfn
-from energyfn.optimize import optimize
+from energyfn.design.optimize import optimize
 
 MU_MIN, TC = 0.4, 0.07
 

@@ -25,11 +25,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import energyfn  # noqa: E402
-from energyfn.cct import cct_confirmed, cct_simulation  # noqa: E402
-from energyfn.critical import boundary_minimum, find_equilibria  # noqa: E402
-from energyfn.energy import energy_function  # noqa: E402
-from energyfn.simulate import Simulator, scenario  # noqa: E402
-from energyfn.verdict import DEFAULT_CRITERION, analyse_fault  # noqa: E402
+from energyfn.verdict.cct import cct_confirmed, cct_simulation  # noqa: E402
+from energyfn.analysis.critical import boundary_minimum, find_equilibria  # noqa: E402
+from energyfn.analysis.energy import energy_function  # noqa: E402
+from energyfn.simulation.simulate import Simulator, scenario  # noqa: E402
+from energyfn.verdict.analysis import DEFAULT_CRITERION, analyse_fault  # noqa: E402
 from synthetic import write_synthetic  # noqa: E402
 
 

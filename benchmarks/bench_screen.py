@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 import energyfn
-from energyfn.cct import cct_simulation
-from energyfn.screen import _MODELS, contingency_list, screen
-from energyfn.simulate import Simulator, scenario
+from energyfn.verdict.cct import cct_simulation
+from energyfn.workflows.screen import _MODELS, contingency_list, screen
+from energyfn.simulation.simulate import Simulator, scenario
 
 
 def sim_screen(case, conts, t_clear):

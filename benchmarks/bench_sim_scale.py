@@ -43,8 +43,8 @@ def clock(fn):
 def case_path(size: int) -> Path:
     if size == 2000:
         return ROOT / "models" / "activsg2000_mixed.toml"
-    from energyfn.case import generator_dispatch, read_matpower
-    from energyfn.grid import case_toml
+    from energyfn.data.case import generator_dispatch, read_matpower
+    from energyfn.network.machines import case_toml
 
     m = ROOT / "models" / f"case_ACTIVSg{size}.m"
     net = read_matpower(m)
@@ -125,7 +125,7 @@ def row(size: int, formulation: str) -> dict:
     from energyfn.threads import limit
 
     import energyfn
-    from energyfn.simulate import SimOptions, Simulator, scenario
+    from energyfn.simulation.simulate import SimOptions, Simulator, scenario
 
     r = {"grid": f"ACTIVSg{size}"}
     with limit(1):

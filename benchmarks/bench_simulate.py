@@ -10,12 +10,12 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import energyfn
-from energyfn.cct import cct_energy, cct_simulation
-from energyfn.critical import critical_energy
-from energyfn.energy import energy_function
-from energyfn.network import reduce
-from energyfn.reference import numpy_rhs
-from energyfn.simulate import SimOptions, Simulator, classify, scenario
+from energyfn.verdict.cct import cct_energy, cct_simulation
+from energyfn.analysis.critical import critical_energy
+from energyfn.analysis.energy import energy_function
+from energyfn.network.reduction import reduce
+from energyfn.model.reference import numpy_rhs
+from energyfn.simulation.simulate import SimOptions, Simulator, classify, scenario
 
 RTOL, ATOL = 1e-8, 1e-10
 
@@ -100,7 +100,7 @@ def main():
 
     def whole_energy_cct():
         """What a user waits for: V_cr of the fault (cold) + first exit + confirmation."""
-        from energyfn.cct import critical_clearing_time
+        from energyfn.verdict.cct import critical_clearing_time
 
         m2 = energyfn.build_model(energyfn.load_case("ieee14_mixed", "case1"))
         return critical_clearing_time(m2, "ug_sag", "energy")
@@ -126,7 +126,7 @@ def main():
 
 
 def critical_clearing_time_warm(model):
-    from energyfn.cct import critical_clearing_time
+    from energyfn.verdict.cct import critical_clearing_time
 
     return critical_clearing_time(model, "ug_sag", "energy")
 

@@ -36,7 +36,7 @@ def numerical_path(E, fo):
     X = fo.x
     X0 = np.concatenate([X[:, :N], np.zeros_like(X[:, N:])], axis=1)
     f0 = m.many(m.f, X0, *b[1:])[0][:, N:, 0]
-    from energyfn.energy import masses
+    from energyfn.analysis.energy import masses
 
     mass = masses(E.sep.p, m.n, m.m)
     F = mass * f0
@@ -54,11 +54,11 @@ def first_reach(t, W, V):
 
 def main(argv=None):
     import energyfn
-    from energyfn.cct import cct_simulation
-    from energyfn.energy import energy_function
+    from energyfn.verdict.cct import cct_simulation
+    from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulate import Simulator, scenario
-    from energyfn.verdict import analyse_fault
+    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.verdict.analysis import analyse_fault
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--per", type=int, default=6)

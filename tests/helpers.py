@@ -19,7 +19,7 @@ needs_andes = pytest.mark.skipif(andes is None, reason="ANDES is not installed")
 
 def bare_case(net, slack_bus):
     """A case with no device: the network and an infinite bus, for Y-bus and power flow."""
-    from energyfn.case import Base, Case, Slack
+    from energyfn.data.case import Base, Case, Slack
 
     return Case(name="t", description="", file=net.source, network=net,
                 base=Base(S_base=net.base_mva), slack=Slack(bus=slack_bus), gfl=(), gfm=(),
@@ -73,7 +73,7 @@ def attack_certificate(model, sep, cert, *, starts: int = 50, seed: int = 0):
         W = np.linalg.inv(np.linalg.cholesky(cert.P).T)        # y = s W u/|u| has y'Py = s^2
     else:
         # no infinite bus: y on the hyperplane, y = T z, P = S'P_z S (S T = I)
-        from energyfn.equilibria import coi_basis
+        from energyfn.analysis.equilibria import coi_basis
         T, S = coi_basis(model, sep.p)
         W = T @ np.linalg.inv(np.linalg.cholesky(S @ cert.P @ S.T).T)
         assert np.max(np.abs(cert.normal @ T)) < 1e-12
@@ -113,7 +113,7 @@ def network_solution(case, x, iref, sources: dict):
     (sources[k] = its current). Returns (u, Y u, GFL buses, GFM buses)."""
     import numpy as np
 
-    from energyfn.network import build_ybus
+    from energyfn.network.reduction import build_ybus
 
     full = build_ybus(case)
     Y = full.Y.toarray()
@@ -143,7 +143,7 @@ def attack_idle_bound(model, sep, cut, *, starts: int = 40, seed: int = 3) -> fl
     import numpy as np
     from scipy.optimize import minimize
 
-    from energyfn.limits import RELEASE_BAND, reference_margin, scales
+    from energyfn.model.limits import RELEASE_BAND, reference_margin, scales
 
     band = RELEASE_BAND * scales(model, sep.p)
 
@@ -169,7 +169,7 @@ def assert_non_binding(free, quiet, fault: str = "bus4_fault", t_clear: float = 
     import pytest
 
     import energyfn
-    from energyfn.simulate import Simulator, scenario
+    from energyfn.simulation.simulate import Simulator, scenario
 
     runs = []
     for m in (free, quiet):

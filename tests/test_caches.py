@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.critical import CACHE_SIZE, critical_energy
-from energyfn.screen import case_key
-from energyfn.sensitivity import assessment_graph
-from energyfn.simulate import SimOptions, Simulator, scenario
+from energyfn.analysis.critical import CACHE_SIZE, critical_energy
+from energyfn.workflows.screen import case_key
+from energyfn.design.sensitivity import assessment_graph
+from energyfn.simulation.simulate import SimOptions, Simulator, scenario
 
 
 def _heavier(case, k=1.1):
@@ -65,8 +65,8 @@ def test_worker_model_key_sees_every_input(case1):
 
 def test_critical_energy_of_another_sep_is_refused(model1, sep1):
     """A fault-and-trip has its own post-fault SEP: the pre-fault candidates are refused."""
-    from energyfn.energy import energy_function
-    from energyfn.verdict import analyse_fault
+    from energyfn.analysis.energy import energy_function
+    from energyfn.verdict.analysis import analyse_fault
 
     f = energyfn.BusFault(4, trip=(4, 5), name="t")
     sc = scenario(model1, f, sep1)
@@ -79,10 +79,10 @@ def test_critical_energy_of_another_sep_is_refused(model1, sep1):
 def test_failed_basin_test_is_a_status_not_an_exit(model1, monkeypatch):
     """A reduced-flow integration that fails is neither 'returns' nor 'leaves': the exit
     point search stops with status integration_failed, and pebs falls back with the reason."""
-    from energyfn import exitpoint
-    from energyfn.energy import energy_function
+    from energyfn.verdict import exitpoint
+    from energyfn.analysis.energy import energy_function
     from energyfn.errors import Status
-    from energyfn.verdict import analyse_fault
+    from energyfn.verdict.analysis import analyse_fault
 
     sim = Simulator(model1)
     sc = scenario(model1, "ug_sag")
@@ -101,7 +101,7 @@ def test_failed_basin_test_is_a_status_not_an_exit(model1, monkeypatch):
 def test_uncertified_boundary_minimum_is_never_a_v_cr(model1, sep1, monkeypatch):
     """dOmega with no certified IPOPT optimum is an upper bound of the minimum: criterion
     min (eq. 39) is then uncertified instead of optimistic."""
-    from energyfn import critical
+    from energyfn.analysis import critical
     from energyfn.errors import Status
 
     real = critical.boundary_minimum

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.certificate import (RemainderBound, confirm, local_certificate, nonlinear_terms,
+from energyfn.verdict.certificate import (RemainderBound, confirm, local_certificate, nonlinear_terms,
                                   terms_f)
-from energyfn.grid import case_toml
-from energyfn.simulate import Simulator, scenario
+from energyfn.network.machines import case_toml
+from energyfn.simulation.simulate import Simulator, scenario
 from helpers import MODELS, attack_certificate
 
 BUNDLED = ["ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed"]
@@ -99,7 +99,7 @@ def test_attack_finds_no_increase(name, fault, alt39):
 
 
 def test_certificate_is_deterministic_across_processes(model1, sep1):
-    code = ("import energyfn, hashlib; from energyfn.certificate import local_certificate;"
+    code = ("import energyfn, hashlib; from energyfn.verdict.certificate import local_certificate;"
             "m = energyfn.build_model(energyfn.load_case('ieee14_mixed').variant('case1'));"
             "c = local_certificate(m, energyfn.find_sep(m));"
             "print(c.c.hex(), hashlib.sha256(c.P.tobytes()).hexdigest())")
@@ -120,7 +120,7 @@ def test_certificate_cache_is_keyed_on_its_inputs(model1, sep1):
     sep2 = replace(sep1, iref=sep1.iref * 1.01)
     assert local_certificate(model1, sep2) is not c0
     cache = model1.memo["local_certificates"]
-    from energyfn.certificate import CACHE_SIZE
+    from energyfn.verdict.certificate import CACHE_SIZE
     for k in range(CACHE_SIZE + 5):
         local_certificate(model1, replace(sep1, p=sep1.p + 1e-9 * (k + 1)))
     assert len(cache) <= CACHE_SIZE
@@ -147,8 +147,8 @@ def test_energy_plus_cross_term_is_no_lyapunov_function_of_a_lossy_machine_grid(
     omega_b and beats the damping. With the stiffness symmetrised (a lossless network) the
     same family decays at nearly 2 sigma, the best any quadratic can do (for an eigenvector
     v, v*Qv = 2 sigma_v v*Pv)."""
-    from energyfn.energy import masses
-    from energyfn.equilibria import find_sep
+    from energyfn.analysis.energy import masses
+    from energyfn.analysis.equilibria import find_sep
 
     p = tmp_path / "m39.toml"
     p.write_text(case_toml(str(MODELS / "case39.m"), gfm=[], gfl=[]))
@@ -187,7 +187,7 @@ def test_decay_rate_is_proved_where_p_is_ill_conditioned():
     bound off in the P metric (qc_error trace(P^-1)) left no rate at all."""
     from scipy.linalg import eigh
 
-    from energyfn.certificate import proved_rate
+    from energyfn.verdict.certificate import proved_rate
 
     rng = np.random.default_rng(7)
     n = 200

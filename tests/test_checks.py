@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.checks import check, compare, check_points
-from energyfn.model import split_params
+from energyfn.workflows.checks import check, compare, check_points
+from energyfn.model.model import split_params
 from helpers import write_case
 
 
@@ -56,7 +56,7 @@ def test_a_flipped_sign_is_caught(model1, sep1):
 def test_cli_check_json_and_exit_code():
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     res = CliRunner().invoke(app, ["check", "ieee9_mixed", "--points", "10", "--json"])
     assert res.exit_code == 0, res.output

@@ -15,11 +15,11 @@ import pytest
 from typer.testing import CliRunner
 
 import energyfn
-from energyfn.case import read_network
-from energyfn.cli import app
+from energyfn.data.case import read_network
+from energyfn.cli.app import app
 from energyfn.errors import CaseError, ParameterError
-from energyfn.network import build_ybus, fault_by_name
-from energyfn.screen import contingency_list
+from energyfn.network.reduction import build_ybus, fault_by_name
+from energyfn.workflows.screen import contingency_list
 from helpers import ANDES_CASES, MODELS, andes, bare_case as _bare, needs_andes
 
 KUNDUR = ANDES_CASES / "kundur" if ANDES_CASES else None
@@ -125,7 +125,7 @@ def test_toml_trip_names_its_circuit(tmp_path):
 
 
 def test_a_store_of_the_older_naming_is_not_resumed(tmp_path):
-    from energyfn.screen import NAMING, Store
+    from energyfn.workflows.screen import NAMING, Store
 
     folder = tmp_path / "s"
     meta = {"case": "x", "contingencies": "line-trips"}

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 import energyfn
-from energyfn.cli import app
+from energyfn.cli.app import app
 
 runner = CliRunner()
 
@@ -47,7 +47,7 @@ def test_errors_are_clean():
 
 
 def test_console_script_table():
-    r = subprocess.run([sys.executable, "-m", "energyfn.cli", "sep", "ieee14_mixed"],
+    r = subprocess.run([sys.executable, "-m", "energyfn.cli.app", "sep", "ieee14_mixed"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "delta_M2" in r.stdout and "small-signal stable" in r.stdout
@@ -165,7 +165,7 @@ def test_python_dash_m_and_piped_output_does_not_wrap():
                           "--faults", "ug_sag", "--tc-range", "0.05,0.2"],
                          capture_output=True, text=True, env=env, check=True).stdout
     assert "conservative" in out and "…" not in out
-    from energyfn.validate import DEFAULT_VERDICT
+    from energyfn.workflows.validate import DEFAULT_VERDICT
 
     row = [ln for ln in out.splitlines() if DEFAULT_VERDICT in ln]
     assert row and "ug_sag" in row[0]          # one whole row per line

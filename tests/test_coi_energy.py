@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.certificate import local_certificate, nonlinear_terms, terms_f
-from energyfn.critical import critical_energy
-from energyfn.energy import angle_plane_basis, energy_function
-from energyfn.grid import case_toml
-from energyfn.network import build_ybus, post_fault_fault
-from energyfn.simulate import STABLE_OUTCOMES, resolve_fault, scenario
+from energyfn.verdict.certificate import local_certificate, nonlinear_terms, terms_f
+from energyfn.analysis.critical import critical_energy
+from energyfn.analysis.energy import angle_plane_basis, energy_function
+from energyfn.network.machines import case_toml
+from energyfn.network.reduction import build_ybus, post_fault_fault
+from energyfn.simulation.simulate import STABLE_OUTCOMES, resolve_fault, scenario
 from helpers import MODELS, attack_certificate
 
 
@@ -164,7 +164,7 @@ def test_ueps_are_equilibria_of_the_model_on_the_plane(m39):
 def test_reduced_flow_keeps_the_plane_and_has_the_equilibria(m39):
     """The exit point's reduced angle flow (C23) keeps sum(J delta_M) fixed and returns to
     the SEP from near it; its zeros are the model's equilibria (the closest UEP)."""
-    from energyfn.exitpoint import _flow, _returns
+    from energyfn.verdict.exitpoint import _flow, _returns
 
     sep = energyfn.find_sep(m39)
     c = _weights(m39, sep.p)
@@ -245,7 +245,7 @@ def test_reach_on_the_plane_and_a_limited_gfm(mix39):
     lim = energyfn.build_model(mix39.case.with_params({f"gfm{k + 1}.i_max": float(1.5 * rated[k])}))
     assert lim.coi and lim.switching
     sl = energyfn.find_sep(lim)
-    from energyfn.certificate import idle_certificate
+    from energyfn.verdict.certificate import idle_certificate
 
     c_lim = idle_certificate(lim, sl, local_certificate(lim, sl))
     assert c_lim.proved and 0 < c_lim.c <= local_certificate(lim, sl).c
@@ -270,7 +270,7 @@ def test_copy_of_a_reference_against_the_rest_equilibrium_keeps_the_group(m39):
     rest turns together against it by about pi, the copy keeps the group together (C8),
     rather than splitting it into +pi and -pi parts because the reference's own zero
     diluted the coherence test (found by review: W 34.2 against 26.8 for one UEP)."""
-    from energyfn.equilibria import _reference, canonical_copy
+    from energyfn.analysis.equilibria import _reference, canonical_copy
 
     sep = energyfn.find_sep(m39)
     k = _reference(m39)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.critical import closest_uep, find_equilibria
-from energyfn.energy import energy_function
-from energyfn.equilibria import wrap
+from energyfn.analysis.critical import closest_uep, find_equilibria
+from energyfn.analysis.energy import energy_function
+from energyfn.analysis.equilibria import wrap
 
 TABLE_III_VCR = {"case1": 7.877, "case2": 9.535, "case3": 7.596}
 TABLE_II_UEP = {"case1": (-0.3388, -0.5111, -0.8277, -2.6713),
@@ -113,7 +113,7 @@ def test_sep_outside_omega_gives_no_certificate(model1):
 def test_default_search_finds_every_type1_uep_in_omega_of_a_multistart(name):
     """The default (polynomial) seeds find every type-1 UEP inside Omega that a 3,000-start
     uniform multistart over the +-pi box finds."""
-    from energyfn.equilibria import search_equilibria
+    from energyfn.analysis.equilibria import search_equilibria
 
     m = energyfn.build_model(energyfn.load_case(name))
     s = energyfn.find_sep(m)
@@ -148,7 +148,7 @@ def test_coherent_seed_reaches_a_coherent_uep():
 def test_lazy_classification_selects_the_same_uep(model1, sep1, monkeypatch):
     """Above CLASSIFY_ALL_N inverters only the equilibria the selection rule examines are
     classified; the selected UEP is the one full classification selects."""
-    import energyfn.critical as cr
+    import energyfn.analysis.critical as cr
 
     full = cr.find_equilibria(model1, sep1)
     want = cr.closest_uep(full, sep1)

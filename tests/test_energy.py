@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 
 import energyfn
-from energyfn.energy import energy_function, stability_index
+from energyfn.analysis.energy import energy_function, stability_index
 from helpers import write_case
 
 

@@ -70,7 +70,7 @@ def test_unstable_equilibrium_is_reported(model1, sep1):
 def test_batched_newton_equals_the_scalar_one(model1, sep1):
     """newton_many (all seeds in one mapped call per step, the solve inside CasADi) takes
     the same damped steps as newton() seed by seed: same convergence, same points."""
-    from energyfn.equilibria import (equilibrium_residuals, newton, newton_many,
+    from energyfn.analysis.equilibria import (equilibrium_residuals, newton, newton_many,
                                      structured_seeds)
 
     seeds = np.array(structured_seeds(model1, sep1))
@@ -95,7 +95,7 @@ def test_batched_newton_equals_the_scalar_one(model1, sep1):
 
 def test_evaluate_many_equals_pointwise_calls(model1, sep1):
     """Mapped evaluation in chunks (padded last chunk) equals one call per point."""
-    from energyfn.model import evaluate_many
+    from energyfn.model.model import evaluate_many
 
     D = sep1.delta + np.random.default_rng(1).normal(size=(23, 4))     # 16 + 4 + 3 padded
     r, J = evaluate_many(model1.memo, model1.eq_residual, D, sep1.p, sep1.iref, sep1.net)
@@ -126,8 +126,8 @@ def test_undamped_machines_are_marginal_not_refused(tmp_path):
     without a slip is 'stable by simulation', labelled apart from a proved verdict."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
-    from energyfn.equilibria import round_off
+    from energyfn.cli.app import app
+    from energyfn.analysis.equilibria import round_off
     from helpers import MODELS
 
     out = tmp_path / "d0.toml"

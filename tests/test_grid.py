@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.case import read_matpower
-from energyfn.grid import machine_generators, power_flow
-from energyfn.network import build_ybus
-from energyfn.powerflow import solve_power_flow
+from energyfn.data.case import read_matpower
+from energyfn.network.machines import machine_generators, power_flow
+from energyfn.network.reduction import build_ybus
+from energyfn.network.powerflow import solve_power_flow
 from helpers import MODELS
 
 
@@ -117,7 +117,7 @@ def test_fault_and_trip_on_machines_and_inverters_is_sound(sg39):
 def test_case_new_and_a_bare_matpower_file(tmp_path):
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     out = tmp_path / "c39.toml"
     r = CliRunner().invoke(app, ["case", "new", str(MODELS / "case39.m"), "--gfm", "30,32",
@@ -142,7 +142,7 @@ def test_case_new_and_a_bare_matpower_file(tmp_path):
     assert r.exit_code == 2 and "slack" in r.output
 
 
-@pytest.mark.parametrize("name", list(energyfn.case.BUNDLED_CASES))
+@pytest.mark.parametrize("name", list(energyfn.data.case.BUNDLED_CASES))
 def test_every_bundled_case_loads_with_a_stable_sep(name):
     c = energyfn.load_case(name)
     m = energyfn.build_model(c)
@@ -159,7 +159,7 @@ def test_stock_case300_with_inverters_has_a_stable_sep(tmp_path):
     """Stock MATPOWER case300, loads untouched: the six largest machines replaced by GFM
     inverters, the next three (700, 696, 623 MW) by GFL inverters, the other 59 generators
     classical machines."""
-    from energyfn.grid import case_toml
+    from energyfn.network.machines import case_toml
 
     p = tmp_path / "c300.toml"
     p.write_text(case_toml(str(MODELS / "case300.m"), [191, 119, 7130, 7003, 186, 187],
@@ -370,7 +370,7 @@ def test_info_lists_every_machine_as_the_data_give_it():
     H and D recomputed from the model's J and D on the system base (J = 2 H S_n / S_base)."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     r = CliRunner().invoke(app, ["info", "ieee39_mixed", "--json"])
     assert r.exit_code == 0, r.output

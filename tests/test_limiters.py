@@ -11,11 +11,11 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 import energyfn
-from energyfn.cct import cct_simulation
-from energyfn.certificate import idle_certificate, local_certificate
-from energyfn.limits import reference_margin, with_mode
-from energyfn.limits import peak_currents
-from energyfn.simulate import SimOptions, Simulator, scenario
+from energyfn.verdict.cct import cct_simulation
+from energyfn.verdict.certificate import idle_certificate, local_certificate
+from energyfn.model.limits import reference_margin, with_mode
+from energyfn.model.limits import peak_currents
+from energyfn.simulation.simulate import SimOptions, Simulator, scenario
 from helpers import (assert_non_binding, attack_idle_bound, network_solution as _network_solution,
                      write_smib)
 
@@ -154,7 +154,7 @@ def test_idle_level_is_a_bound_attacked_by_multistart(lim_model):
 
 
 def test_refusals_and_bad_input(tmp_path, case1, capsys):
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from typer.testing import CliRunner
 
     run = CliRunner().invoke
@@ -181,7 +181,7 @@ def test_refusals_and_bad_input(tmp_path, case1, capsys):
 
 
 def test_simulate_json_reports_peaks_and_limiter_intervals():
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from typer.testing import CliRunner
 
     r = CliRunner().invoke(app, ["simulate", "ieee14_mixed", "--fault", "bus4_fault", "--tc",

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.network import build_ybus
+from energyfn.network.reduction import build_ybus
 from helpers import write_case
 
 LAYOUTS = [((2, 8), (6, 3)), ((), (6, 3)), ((2, 8, 14), ()), ((2,), (6,)),
@@ -161,7 +161,7 @@ def test_property_phasor_equals_expanded(model1, sep1, angles, omegas):
 def test_numpy_reference_rhs_equals_the_casadi_model(name):
     """reference.numpy_rhs (plain NumPy, written from the paper's equations apart from the
     CasADi phasor form) gives the same f far from the SEP."""
-    from energyfn.reference import numpy_rhs
+    from energyfn.model.reference import numpy_rhs
 
     model = energyfn.build_model(energyfn.load_case(name))
     sep = energyfn.find_sep(model)

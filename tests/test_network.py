@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.network import build_ybus, derived_matrices, kron_reduce, reduce
+from energyfn.network.reduction import build_ybus, derived_matrices, kron_reduce, reduce
 from helpers import MODELS
 
 

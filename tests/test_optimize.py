@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.energy import energy_function
-from energyfn.faults import BusFault
-from energyfn.optimize import optimize
-from energyfn.sensitivity import sensitivity
+from energyfn.analysis.energy import energy_function
+from energyfn.data.faults import BusFault
+from energyfn.design.optimize import optimize
+from energyfn.design.sensitivity import sensitivity
 
 
 def _full(case, fault, tc):

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from energyfn.case import Slack, read_network
+from energyfn.data.case import Slack, read_network
 from energyfn.errors import CaseError
-from energyfn.grid import load_case, machine_generators, power_flow
-from energyfn.network import build_ybus
-from energyfn.psse import read_dyr, tokens
+from energyfn.network.machines import load_case, machine_generators, power_flow
+from energyfn.network.reduction import build_ybus
+from energyfn.data.psse import read_dyr, tokens
 from helpers import ANDES_CASES, andes, bare_case, needs_andes
 
 
@@ -177,7 +177,7 @@ def _new_case(tmp_path, raw, dyr, damping="data", name="c.toml"):
     """``case new`` of an ANDES grid; ``--damping data`` (the .dyr's D = 0) unless told."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     out = tmp_path / name
     r = CliRunner().invoke(app, ["case", "new", str(ANDES_CASES / raw), "--dyr",
@@ -199,7 +199,7 @@ def test_machines_equal_andes_readings(tmp_path, name):
             ref[(int(b), sub[g])] = (M / 2, D, x)
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     r = CliRunner().invoke(app, ["info", str(_new_case(tmp_path, raw, dyr)), "--json"])
     got = {(m["bus"], m["id"]): (m["H"], m["D"], m["xd1"]) for m in json.loads(r.output)["machines"]}
@@ -251,7 +251,7 @@ def test_ybus_and_power_flow_equal_andes(name):
 def test_case_new_from_raw_cli_writes_notes_and_refuses_bad_data(tmp_path):
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     gen = "2,'1',50.0,10.0,99,-99,1.0,0,120.0,0,0.3,0,0,1,1,100,200,0,1,1.0"
     br = ("1,2,'1',0.01,0.1,0.02,100,100,100,0,0,0,0,1,1,0,1,1.0\n"
@@ -281,7 +281,7 @@ def test_case_new_from_raw_cli_writes_notes_and_refuses_bad_data(tmp_path):
 def test_slack_machine_from_the_command_line(tmp_path):
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from helpers import MODELS
 
     out = tmp_path / "c.toml"
@@ -305,8 +305,8 @@ def test_undamped_psse_ieee14_has_a_finite_simulated_cct(tmp_path):
     """ANDES's ieee14 (.raw + .dyr, GENROU with D = 0) read directly: the SEP is marginal
     (undamped, docs/method.md C17) and the bisection by simulation still finds a CCT."""
     import energyfn
-    from energyfn.cct import cct_simulation
-    from energyfn.simulate import Simulator, scenario
+    from energyfn.verdict.cct import cct_simulation
+    from energyfn.simulation.simulate import Simulator, scenario
 
     case = load_case(_new_case(tmp_path, *FILES["ieee14"]))
     assert all(g.D == 0 for g in case.gfm)
@@ -443,7 +443,7 @@ def test_kundur_without_a_unit_has_no_constant_power_operating_point(tmp_path):
 
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     raw = unit_off_line(tmp_path, "kundur/kundur.raw", 2)
     r = CliRunner().invoke(app, ["case", "new", str(raw), "--out", str(tmp_path / "k.toml")])
@@ -510,7 +510,7 @@ def _count_models(path) -> dict:
 def test_case_new_lists_every_dyr_record_by_type_and_count(tmp_path, name):
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     raw, dyr = FILES[name]
     out = tmp_path / "c.toml"
@@ -581,7 +581,7 @@ def _damping_by_linearisation(V, xs, delta, xd1, xd2, Td2, xq1, Tq2, omega=1e-3)
 
 
 def test_damper_formula_against_a_linearised_subtransient_machine():
-    from energyfn.dampers import damper_coefficient
+    from energyfn.network.dampers import damper_coefficient
 
     for V, xs, dl in ((1.0, 0.3, 0.9), (0.87, 0.1, 1.3), (1.05, 0.6, 0.4)):
         pars = dict(xd1=0.3, xd2=0.25, Td2=0.03, xq1=0.55, Tq2=0.05)
@@ -596,7 +596,7 @@ def test_damper_damping_of_a_single_machine_by_hand(tmp_path):
     D = 2 pi f D_d, from the system base to the machine base (x 100/200)."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     buses = ["1,'A',230.0,3,1,1,1,1.0,0.0", "2,'B',230.0,2,1,1,1,1.0,5.0"]
     gen = "2,'1',50.0,0.0,99,-99,1.0,0,200.0,0,0.3,0,0,1,1,100,200,0,1,1.0"
@@ -638,7 +638,7 @@ def test_wecc_loads_and_assess_gives_a_verdict_with_basis(tmp_path):
     bus fault cleared at 0.05 s is stable, proved by the certified post-fault run."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     out = _new_case(tmp_path, "wecc/wecc.raw", "wecc/wecc_full.dyr", damping=None)
     r = CliRunner().invoke(app, ["assess", str(out), "--fault", "bus2", "--tc", "0.05"])
@@ -659,7 +659,7 @@ def test_wecc_loads_and_assess_gives_a_verdict_with_basis(tmp_path):
 def test_assumption_count_singular_and_plural(tmp_path):
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from helpers import MODELS
 
     for name, extra in (("case9.m", []), ("case9.m", ["--damping", "D=2"])):
@@ -679,7 +679,7 @@ def test_kundur_with_inverters_is_assessed_with_the_damper_damping(tmp_path):
     GFL; with the damper damping (the default) assess gives a verdict."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     raw, dyr = (str(ANDES_CASES / f) for f in FILES["kundur"])
     for damping, rc in (("data", 2), ("dampers", 0)):
@@ -699,7 +699,7 @@ def test_an_off_line_slack_unit_does_not_set_the_slack_voltage(tmp_path):
     (moved to 1.05 here)."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     src = (ANDES_CASES / "ieee14" / "ieee14.raw").read_text().splitlines()
     k = next(i for i, ln in enumerate(src) if ln.strip().startswith("1,'1 ',"))

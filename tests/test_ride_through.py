@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.cct import cct_simulation
-from energyfn.certificate import idle_certificate, local_certificate
-from energyfn.limits import with_mode
-from energyfn.simulate import Simulator, scenario
+from energyfn.verdict.cct import cct_simulation
+from energyfn.verdict.certificate import idle_certificate, local_certificate
+from energyfn.model.limits import with_mode
+from energyfn.simulation.simulate import Simulator, scenario
 from helpers import assert_non_binding, attack_idle_bound, network_solution, write_case
 
 
@@ -144,7 +144,7 @@ def test_idle_level_keeps_every_gfl_above_its_threshold_attacked(case1):
 
 
 def test_ride_through_bad_input_and_reports(tmp_path, case1):
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from typer.testing import CliRunner
 
     run = CliRunner().invoke

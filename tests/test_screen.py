@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.screen import assess_many, contingency_list, screen
+from energyfn.workflows.screen import assess_many, contingency_list, screen
 
 
 def test_assess_many_equals_per_point_assess(model1):
@@ -63,7 +63,7 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
     with pytest.raises(energyfn.ParameterError, match="resume"):
         screen(case1, "bus-faults", tmp_path / "cut", t_clear=0.07, confirm=1)
     # the resume runs in a fresh process: nothing of this one's models, memos or V_cr
-    code = ("import energyfn; from energyfn.screen import screen; "
+    code = ("import energyfn; from energyfn.workflows.screen import screen; "
             "c = energyfn.load_case('ieee14_mixed').variant('case1'); "
             f"r = screen(c, 'bus-faults', {str(tmp_path / 'cut')!r}, t_clear=0.07, confirm=1, "
             "resume=True); print(r.computed)")
@@ -92,7 +92,7 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
 
 def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
-    screen_mod = importlib.import_module("energyfn.screen")
+    screen_mod = importlib.import_module("energyfn.workflows.screen")
 
     conts, _ = contingency_list(case1, "bus-faults")
     conts = conts[:6]
@@ -104,7 +104,7 @@ def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path, monke
 
 def test_a_short_list_stays_in_process(case1, tmp_path, monkeypatch):
     """Six contingencies take well under the cluster's start-up: no processes are started."""
-    screen_mod = importlib.import_module("energyfn.screen")
+    screen_mod = importlib.import_module("energyfn.workflows.screen")
 
     def no_cluster(*a, **k):
         raise AssertionError("a LocalCluster was started for a short list")
@@ -116,7 +116,7 @@ def test_a_short_list_stays_in_process(case1, tmp_path, monkeypatch):
 
 
 def test_a_seeded_sample_of_line_trips_is_a_deterministic_subset():
-    from energyfn.screen import contingency_list
+    from energyfn.workflows.screen import contingency_list
 
     case = energyfn.load_case("ieee39_inverters")
     full, _ = contingency_list(case, "line-trips")
@@ -138,7 +138,7 @@ def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
     one that takes longer than that goes alone (results and the store do not wait)."""
     import time
 
-    screen_mod = importlib.import_module("energyfn.screen")
+    screen_mod = importlib.import_module("energyfn.workflows.screen")
     seen = []
     monkeypatch.setattr(screen_mod, "DASK_OVERHEAD", 0.0)
     monkeypatch.setattr(screen_mod, "_run_dask", lambda fn, tasks, w, s, on, chunk:
@@ -158,8 +158,8 @@ def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
 def test_an_undecided_confirmation_says_why_in_the_ranking(case1, monkeypatch):
     """Energy certified, simulation undecided: the row's reason is the confirmation's own
     message (here a horizon too short to reach the proved ellipsoid)."""
-    from energyfn import certificate
-    from energyfn.screen import screen_one
+    from energyfn.verdict import certificate
+    from energyfn.workflows.screen import screen_one
 
     cont = contingency_list(case1, "bus-faults")[0][0]
     ok = screen_one(case1, cont, 0.05, "pebs")
@@ -180,9 +180,9 @@ def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
     Kron-reduced fault-on and post-fault networks, scipy LSODA, 1 ms samples)."""
     from scipy.integrate import solve_ivp
 
-    from energyfn.network import post_fault_fault, reduce
-    from energyfn.reference import numpy_rhs
-    from energyfn.simulate import scenario
+    from energyfn.network.reduction import post_fault_fault, reduce
+    from energyfn.model.reference import numpy_rhs
+    from energyfn.simulation.simulate import scenario
 
     sim = screen(case1, "line-trips", tmp_path / "sim", t_clear=0.07, method="simulation")
     en = screen(case1, "line-trips", tmp_path / "en", t_clear=0.07)
@@ -235,7 +235,7 @@ def test_a_cct_row_with_no_exit_ranks_by_its_confirmed_cct():
     """CCT mode: a row whose fault-on trajectory never exits up to t_max ranks by the CCT its
     confirmation gave (t_max, or lower where the run at t_max was not confirmed), not as
     infinitely secure; none confirmed ranks as undecided, first for --confirm."""
-    from energyfn.screen import _margin
+    from energyfn.workflows.screen import _margin
 
     row = {"certified": True, "cct_energy": None, "exit_reason": "none"}
     assert _margin({**row, "cct_confirmed": 2.0}, None) == 2.0

@@ -7,8 +7,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 import energyfn
-from energyfn.cct import cct_simulation, critical_clearing_time
-from energyfn.simulate import Outcome, Simulator, SimOptions, scenario, simulate
+from energyfn.verdict.cct import cct_simulation, critical_clearing_time
+from energyfn.simulation.simulate import Outcome, Simulator, SimOptions, scenario, simulate
 from helpers import write_smib
 
 
@@ -109,7 +109,7 @@ def test_outcomes_and_csv(model1, tmp_path):
     # V decays back to ~0 after a stable clearing; lambda_min > 0 at the end
     assert abs(ok.V[-1]) < 1e-3 and ok.lambda_min[-1] > 0
     # the mapped evaluations along the trajectory equal point-by-point ones
-    from energyfn.energy import energy_function
+    from energyfn.analysis.energy import energy_function
 
     E = energy_function(model1, energyfn.find_sep(model1))
     for k in (0, 10, ok.i_clear, ok.i_clear + 7, len(ok.t) // 2):
@@ -154,7 +154,7 @@ def test_table_IV_trends(model1):
 
 
 def test_tolerances_follow_size_unless_given():
-    from energyfn.simulate import TIGHT_TOL_MAX_N, SimOptions, resolve_tolerances
+    from energyfn.simulation.simulate import TIGHT_TOL_MAX_N, SimOptions, resolve_tolerances
 
     small = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N)
     big = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N + 1)
@@ -168,7 +168,7 @@ def test_inlined_mx_ode_equals_the_sx_expansion(monkeypatch):
     gives the trajectory of the SX-expanded one used below."""
     import importlib
 
-    S = importlib.import_module("energyfn.simulate")   # the package re-exports simulate()
+    S = importlib.import_module("energyfn.simulation.simulate")   # the package re-exports simulate()
 
     case = energyfn.load_case("ieee14_mixed", "case1")
     runs = []
@@ -282,7 +282,7 @@ def test_cct_follows_an_unsettled_run_to_the_confirmation_horizon():
     nor slipped (1/sigma ~ 94 s), and it returns to the SEP by the 566 s horizon. The CCT
     search follows such a run instead of counting it unstable: the CCT is above 0.165 s; so
     does the simulated row of an energy screen (``--confirm N``)."""
-    from energyfn.screen import confirm_one, contingency_list
+    from energyfn.workflows.screen import confirm_one, contingency_list
 
     case = energyfn.load_case("ieee39_mixed")
     m = energyfn.build_model(case)
@@ -318,7 +318,7 @@ def test_sparse_network_dae_equals_reduced_ode_with_machines(model118, fault):
 
 
 def test_auto_formulation_takes_the_network_dae_only_at_scale(model1, model118):
-    from energyfn.simulate import default_formulation
+    from energyfn.simulation.simulate import default_formulation
 
     big = energyfn.build_model(energyfn.load_case("activsg2000_mixed"))
     assert big.case.network.n_bus < 0.03 * big.N ** 2
@@ -366,8 +366,8 @@ def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
     with the same verdicts as the reduced ODE's on the bundled case."""
     import sys
 
-    from energyfn.certificate import confirm, local_certificate
-    from energyfn.simulate import segment_simulator
+    from energyfn.verdict.certificate import confirm, local_certificate
+    from energyfn.simulation.simulate import segment_simulator
 
     sim = Simulator(model1)
     assert segment_simulator(sim) is sim              # 14 buses: the reduced ODE
@@ -377,7 +377,7 @@ def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
     for tc in (0.05, 0.12, 0.3):
         x = sim.segment(sc, "fault", sc.sep_pre.x, tc, 1)[1][-1]
         runs[tc] = confirm(sim, sc, x, cert, t_clear=tc)
-    monkeypatch.setattr(sys.modules["energyfn.simulate"], "default_formulation",
+    monkeypatch.setattr(sys.modules["energyfn.simulation.simulate"], "default_formulation",
                         lambda m: "network")
     assert segment_simulator(sim).formulation == "network"
     for tc, ref in runs.items():

@@ -13,8 +13,8 @@ from scipy.integrate import solve_ivp
 
 import energyfn
 from energyfn.errors import EnergyfnError
-from energyfn.grid import case_toml
-from energyfn.simulate import SimOptions, Simulator, scenario
+from energyfn.network.machines import case_toml
+from energyfn.simulation.simulate import SimOptions, Simulator, scenario
 from helpers import MODELS
 
 
@@ -232,7 +232,7 @@ def test_a_trip_settles_at_its_own_frequency_and_energy_steps_are_refused(case39
     reason, no traceback; simulate --plot and --out work without an energy function."""
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     model = energyfn.build_model(case39m)
     sc = scenario(model, "fault16_trip16-17")

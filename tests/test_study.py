@@ -3,7 +3,7 @@
 import json
 
 import energyfn
-from energyfn.study import all_gfl_case, paper_study
+from energyfn.present.study import all_gfl_case, paper_study
 
 
 def test_all_gfl_replacement():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.energy import RAY_NODES, energy_function
-from energyfn.grid import case_toml
-from energyfn.network import build_ybus
+from energyfn.analysis.energy import RAY_NODES, energy_function
+from energyfn.network.machines import case_toml
+from energyfn.network.reduction import build_ybus
 from helpers import MODELS, write_smib
 
 
@@ -47,7 +47,7 @@ def test_hessian_at_the_sep_above_the_symbolic_size_is_the_stiffness():
     """Above HESSIAN_MAX_N devices the tef's Hessian at the SEP comes from one Jacobian of f
     (-sym(m o dF/ddelta), C18): it equals central differences of the AD gradient of the ray
     integral, taken here."""
-    from energyfn.energy import HESSIAN_MAX_N
+    from energyfn.analysis.energy import HESSIAN_MAX_N
 
     m = energyfn.build_model(energyfn.load_case("ieee118_mixed"))
     assert m.N > HESSIAN_MAX_N
@@ -157,7 +157,7 @@ def test_v_cr_cache_is_keyed_on_the_energy_function():
     served the paper's V_cr to the new function)."""
     m = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
     sep = energyfn.find_sep(m)
-    from energyfn.critical import critical_energy
+    from energyfn.analysis.critical import critical_energy
 
     a = critical_energy(m, sep, energy=energy_function(m, sep, kind="paper"))
     b = critical_energy(m, sep, energy=energy_function(m, sep, kind="tef"))
@@ -172,7 +172,7 @@ def test_energy_option_on_the_command_line(tmp_path):
 
     from typer.testing import CliRunner
 
-    from energyfn.cli import app
+    from energyfn.cli.app import app
 
     r = CliRunner().invoke(app, ["assess", "ieee9_mixed", "--fault", "bus7_fault", "--tc",
                                  "0.05", "--energy", "tef", "--json"])
@@ -202,8 +202,8 @@ def test_api_defaults_are_the_command_line_default():
 def test_uncertified_says_why_in_one_line(machines39):
     """The paper's V on the machines-only IEEE 39: V_cr <= 0, said in plain words; the tef
     certifies the same fault."""
-    from energyfn.simulate import Simulator, scenario
-    from energyfn.verdict import analyse_fault
+    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.verdict.analysis import analyse_fault
 
     _, m = machines39
     sim = Simulator(m)

@@ -8,10 +8,10 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 import energyfn
-from energyfn.energy import energy_function
-from energyfn.simulate import Outcome, SimOptions, Simulator, classify, scenario
-from energyfn.validate import validate
-from energyfn.verdict import analyse_fault, confirm, first_exit, local_certificate
+from energyfn.analysis.energy import energy_function
+from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, classify, scenario
+from energyfn.workflows.validate import validate
+from energyfn.verdict.analysis import analyse_fault, confirm, first_exit, local_certificate
 from helpers import write_smib
 
 
@@ -128,7 +128,7 @@ def test_uncertified_criterion_does_not_abort_validate():
     per = v.counts["bus16_fault"]
     assert per["min"]["uncertified"] == 5 and v.V_cr["bus16_fault"]["min"] is None
     assert any("uncertified" in m for m in v.messages["bus16_fault"]["min"])
-    from energyfn.validate import DEFAULT_VERDICT
+    from energyfn.workflows.validate import DEFAULT_VERDICT
 
     for c in ("cuep", DEFAULT_VERDICT):
         assert per[c]["false_stable"] == 0 and per[c]["uncertified"] == 0
@@ -160,7 +160,7 @@ def test_slip_rule_keeps_a_swing_past_pi_that_returns():
 def test_fault_and_trip_post_fault_sep_satisfies_the_tripped_network(model1):
     """Fault at bus 4 cleared by tripping 4-5: at the post-fault SEP, direct phasor arithmetic
     on the unreduced tripped network gives P_M = P_ref at the GFMs and u_q = 0 at the GFLs."""
-    from energyfn.network import build_ybus
+    from energyfn.network.reduction import build_ybus
 
     f = energyfn.BusFault(4, trip=(4, 5))
     sc = scenario(model1, f)
@@ -212,7 +212,7 @@ def test_pebs_trajectory_cut_after_the_basin_gives_the_whole_trajectorys_verdict
     left the reduced flow's basin (C14). Recomputed here the long way, on the whole 2 s
     trajectory with a fresh basin test: the same exit point, V_cr and first exit, on a
     trajectory that really was cut."""
-    from energyfn.verdict import controlling_uep, fault_on, first_exit
+    from energyfn.verdict.analysis import controlling_uep, fault_on, first_exit
 
     model, sim = request.getfixturevalue(grid)
     sc = scenario(model, fault)
@@ -232,7 +232,7 @@ def test_pebs_trajectory_cut_after_the_basin_gives_the_whole_trajectorys_verdict
 def test_dV_at_equals_a_difference_of_V_along_the_fault_on_samples(inv39):
     """dV/dt is computed only where the Hermite root needs it: at every tenth sample it
     equals a central difference of the stored V (1 ms samples, O(h^2))."""
-    from energyfn.verdict import fault_on
+    from energyfn.verdict.analysis import fault_on
 
     model, sim = inv39
     sc = scenario(model, "fault15_trip15-16")
@@ -249,7 +249,7 @@ def test_V_max_covers_clearing_after_the_stored_trajectory(inv39):
     t_c = 1e6 s ran for hours); V(t_c) and max V are taken at its end, t_capped, and equal
     an independent 1 ms trajectory's there. Before the exit (t_c within the trajectory) they
     are those at t_c."""
-    from energyfn.verdict import fault_on
+    from energyfn.verdict.analysis import fault_on
 
     model, sim = inv39
     f = "fault5_trip5-6"
@@ -293,10 +293,10 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
     W / c < 1); every other outcome (a slip here) is the one the simulator's own tolerances
     give. The re-check behind each proof runs RECHECK_FACTOR tighter than the simulator's own
     tolerances, not than the looser run's."""
-    import energyfn.certificate as certificate
-    from energyfn.certificate import (CONFIRM_TOL, RECHECK_FACTOR, _confirm,
+    import energyfn.verdict.certificate as certificate
+    from energyfn.verdict.certificate import (CONFIRM_TOL, RECHECK_FACTOR, _confirm,
                                       confirm_simulator, default_horizon)
-    from energyfn.simulate import SimOptions
+    from energyfn.simulation.simulate import SimOptions
 
     sim = Simulator(model1)
     fast = confirm_simulator(sim)
@@ -355,8 +355,8 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     the model's f alone; that exit is later than Omega's and still below the simulated CCT.
     The paper's V, and the tef with a fault-independent V_cr (uep, min), keep Omega's
     exit."""
-    from energyfn.cct import cct_simulation
-    from energyfn.energy import masses
+    from energyfn.verdict.cct import cct_simulation
+    from energyfn.analysis.energy import masses
 
     model = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
     sim = Simulator(model)
@@ -416,8 +416,8 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     """first_exit at the state: a sample outside Omega whose damping could not be evaluated
     (NaN) is an exit, Omega's own rule; and lambda_min of a non-finite M is NaN, not the
     0 LAPACK may return for a NaN matrix."""
-    from energyfn.faulton import FaultOn
-    from energyfn.simulate import energy_along
+    from energyfn.verdict.faulton import FaultOn
+    from energyfn.simulation.simulate import energy_along
 
     t = np.arange(6) * 1e-3
     lam = np.array([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])

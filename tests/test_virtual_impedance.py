@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.cct import cct_simulation
-from energyfn.limits import with_mode
-from energyfn.network import build_ybus
-from energyfn.simulate import Simulator, scenario
+from energyfn.verdict.cct import cct_simulation
+from energyfn.model.limits import with_mode
+from energyfn.network.reduction import build_ybus
+from energyfn.simulation.simulate import Simulator, scenario
 from helpers import assert_non_binding, network_solution, write_case
 
 
@@ -32,7 +32,7 @@ def test_virtual_impedance_equals_a_series_branch_in_the_unreduced_network(case1
     x = sep.x.copy()
     x[:m.N] += np.array([0.3, -0.2, 0.9, -0.5])
     Ytil = np.asarray(m.network.vector())      # reduced network: Y~_kk of each GFM
-    from energyfn.network import unpack_network_vector
+    from energyfn.network.reduction import unpack_network_vector
     Yt = unpack_network_vector(Ytil, m.n, m.m)["Y_Mt"]
     u0, i0, gfl, gfm = network_solution(c, x, sep.iref, [None, None])
     r = i0[gfm]
@@ -79,7 +79,7 @@ def test_virtual_impedance_non_binding_and_binding(case1, model1):
     tr = Simulator(vi).run(sc, 0.03, 3.0, with_energy=False)
     pk = tr.extra["limiter"]["peak_current"]
     free = Simulator(model1).run(scenario(model1, "bus4_fault"), 0.03, 3.0, with_energy=False)
-    from energyfn.limits import peak_currents
+    from energyfn.model.limits import peak_currents
     pk0 = peak_currents(model1, scenario(model1, "bus4_fault"), free)
     assert pk["GFM1"] < 0.2 * pk0["GFM1"] and pk["GFM2"] < 0.2 * pk0["GFM2"]
     assert pk["GFM1"] < 0.795 and pk["GFM2"] < 1.338          # at this t_c, below i_max
@@ -89,7 +89,7 @@ def test_virtual_impedance_non_binding_and_binding(case1, model1):
 
 
 def test_virtual_impedance_bad_input(tmp_path):
-    from energyfn.cli import app
+    from energyfn.cli.app import app
     from typer.testing import CliRunner
 
     run = CliRunner().invoke

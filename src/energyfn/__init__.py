@@ -6,43 +6,43 @@ Public API (everything else is internal)::
     model = energyfn.build_model(case)
     sep   = energyfn.find_sep(model)
 
-Layers (each module imports only from layers above it in this list, deferred imports too)::
+Subpackages, the pipeline from the bottom up (each imports only from those below it,
+deferred imports too; tests/test_structure.py checks it)::
 
-    errors, conventions, faults
-    case          parse + validate TOML / MATPOWER into frozen dataclasses
-    network       Y-bus, faults, Kron reduction;   powerflow
-    grid          machines, power-flow initialisation, load_case
-    model         the CasADi system;  equilibria;  energy;  critical
-    simulate      IDAS runs, scenarios
-    faulton       fault-on trajectory, first exit (C10)
-    exitpoint     exit point / controlling UEP (C14)
-    certificate   proved ellipsoid, confirmation (C11)
-    verdict       analyse_fault: one fault, every t_c
-    cct;  assess, validate, screen, sensitivity;  optimize, study;  report, plot;  cli
+    errors, conventions, outputs, threads, version   the ground: errors, defaults, files
+    data        faults, contingency names, the case and its parameters, MATPOWER / PSS/E
+    network     Y-bus and Kron reduction, power flow, machines from the power flow
+    model       the CasADi system, current limiters, the NumPy reference
+    analysis    equilibria, energy functions, critical energies
+    simulation  IDAS runs of the reduced ODE and the network DAE, scenarios
+    verdict     fault-on trajectory, first exit, exit point, proof and confirmation, CCT
+    design      sensitivities, optimisation          workflows  validate, screen, checks
+    present     console reports, figures, the paper study
+    cli         the command line
 """
 
 from __future__ import annotations
 
-from .case import Case
-from .grid import load_case
-from .equilibria import Equilibrium, find_sep
+from .data.case import Case
+from .network.machines import load_case
+from .analysis.equilibria import Equilibrium, find_sep
 from .errors import (CaseError, ConvergenceError, EnergyfnError, NetworkError, NumericalError,
                      ParameterError, UnstableEquilibriumError)
-from .faults import BusFault, LineOutage, SlackVoltageSag
-from .model import Model, build_model
-from .energy import EnergyFunction, energy_function, stability_index
-from .critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
-from .simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
-from .verdict import (CRITERIA, DEFAULT_CRITERION, FaultAnalysis, LocalCertificate,
+from .data.faults import BusFault, LineOutage, SlackVoltageSag
+from .model.model import Model, build_model
+from .analysis.energy import EnergyFunction, energy_function, stability_index
+from .analysis.critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
+from .simulation.simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
+from .verdict.analysis import (CRITERIA, DEFAULT_CRITERION, FaultAnalysis, LocalCertificate,
                       analyse_fault, confirm, local_certificate)
-from .cct import CCTResult, critical_clearing_time
-from .assess import Assessment, assess
-from .validate import Validation, validate
-from .screen import Contingency, ResultTable, ScreenResult, assess_many, contingency_list, screen
-from .sensitivity import Sensitivity, sensitivity
-from .optimize import OptimizeResult, optimize
+from .verdict.cct import CCTResult, critical_clearing_time
+from .verdict.assess import Assessment, assess
+from .workflows.validate import Validation, validate
+from .workflows.screen import Contingency, ResultTable, ScreenResult, assess_many, contingency_list, screen
+from .design.sensitivity import Sensitivity, sensitivity
+from .design.optimize import OptimizeResult, optimize
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402
 
 __all__ = [
     "Case", "load_case", "Model", "build_model", "Equilibrium", "find_sep",

@@ -1,5 +1,5 @@
 """``python -m energyfn``: the command line."""
 
-from .cli import main
+from .cli.app import main
 
 main()

@@ -1,0 +1,1 @@
+"""Equilibria, energy functions and critical energies of a model."""

@@ -1,0 +1,1 @@
+"""Grid data: faults and contingencies, the case and its parameters, the readers."""

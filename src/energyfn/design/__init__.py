@@ -1,0 +1,1 @@
+"""Design: sensitivities and optimisation of the gains."""

@@ -1,0 +1,1 @@
+"""The CasADi model: state and parameter layout, the system, current limiters."""

@@ -1,0 +1,1 @@
+"""Presentation: console reports, figures, the paper study report."""

@@ -1,0 +1,1 @@
+"""Simulation: IDAS runs of the reduced ODE and the network DAE, scenarios."""

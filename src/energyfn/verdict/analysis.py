@@ -1,0 +1,192 @@
+"""The stability verdict of one fault for every clearing time: V_cr by the criterion and the
+first exit of the fault-on trajectory. The three concerns live one per module:
+
+* :mod:`energyfn.faulton` -- the dense fault-on trajectory and its first exit (C10);
+* :mod:`energyfn.exitpoint` -- the exit point and the controlling UEP (C14);
+* :mod:`energyfn.certificate` -- the certified neighbourhood of the post-fault SEP and the
+  confirmation by simulation (C11).
+
+:func:`analyse_fault` is the one entry point; the names of the three modules are re-exported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .certificate import Confirmation, LocalCertificate, confirm, local_certificate
+from ..conventions import CRITERIA, DEFAULT_CRITERION
+from ..analysis.critical import CriticalEnergy, critical_energy
+from ..analysis.energy import EnergyFunction
+from ..analysis.equilibria import wrap
+from ..errors import ParameterError, in_words, one_of
+from .exitpoint import BasinTest, ControllingUEP, controlling_uep
+from .faulton import Exit, FaultOn, fault_on, first_exit
+from ..simulation.simulate import T_CLEAR_MAX, Scenario, Simulator
+
+FAULT_ON_MAX = 1.5 * T_CLEAR_MAX    # the longest fault-on trajectory a verdict integrates (s):
+#                                   1.5 t_c at the longest t_c (C10)
+
+@dataclass(frozen=True)
+class FaultAnalysis:
+    """Energy analysis of one fault: V_cr by ``criterion``, the dense fault-on trajectory and
+    its first exit. ``predicted(t_c)`` is the energy verdict for every clearing time."""
+
+    fault: object
+    scenario: Scenario
+    energy: EnergyFunction
+    criterion: str
+    V_cr: float | None              # None: uncertified (see messages)
+    source: str | None              # which candidate V_cr is: "cuep", "uep" or "boundary"
+    critical: CriticalEnergy | None  # the fault-independent candidates (None: not needed,
+    #                                  the controlling UEP was found)
+    cuep: ControllingUEP | None
+    fault_on: FaultOn
+    exit: Exit | None
+    messages: tuple[str, ...] = ()
+    reason: str | None = None       # uncertified: why, in one line (None when certified)
+
+    @property
+    def certified(self) -> bool:
+        return self.V_cr is not None
+
+    @property
+    def cct_energy(self) -> float | None:
+        """The energy CCT t_exit; None when uncertified or when no exit was found."""
+        return self.exit.t if self.exit is not None else None
+
+    def predicted(self, t_clear: float) -> str:
+        if not self.certified:
+            return "uncertified"
+        if self.exit.t is None:
+            return "stable" if t_clear <= self.exit.t_end else "uncertified"
+        return "stable" if t_clear < self.exit.t else "unstable"
+
+    def V_max(self, t_clear: float) -> float:
+        """max V(x_f(t)) over the samples of [0, t_c]."""
+        return float(np.max(self.fault_on.V[self.fault_on.t <= t_clear + 1e-12]))
+
+
+def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
+                  criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
+                  critical: CriticalEnergy | None = None,
+                  search_cuep: bool = True) -> FaultAnalysis:
+    """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
+    energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
+    a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
+    the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate.
+    ``search_cuep=False`` skips the controlling UEP where the criterion does not use it
+    (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
+    reduced-flow runs and Newton solves)."""
+    if criterion not in CRITERIA:
+        raise ParameterError(f"unknown criterion {criterion!r}; use one of {one_of(CRITERIA)}")
+    if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):
+        raise ParameterError(f"the fault-on horizon t_max = {t_max:g} s must lie in (0, "
+                             f"{FAULT_ON_MAX:g}] s (1.5 times the longest clearing time, "
+                             f"{T_CLEAR_MAX:g} s)")
+    model = sim.model
+    msgs: list[str] = []
+    if critical is not None and critical.sep_x is not None and not np.array_equal(
+            critical.sep_x, sc.sep_post.x):
+        raise ParameterError("the critical energy passed was computed for another SEP than "
+                             f"the post-fault SEP of {in_words(sc.fault)} (a fault-and-trip has its own)")
+    if critical is not None and critical.energy_function not in (None, E.fns.kind):
+        raise ParameterError(f"the critical energy passed is of the energy function "
+                             f"{critical.energy_function!r}, the verdict uses {E.fns.kind!r}")
+
+    def fixed():
+        """The fault-independent candidates (dOmega only where it is used)."""
+        return critical or critical_energy(model, sc.sep_post,
+                                           "min" if criterion == "min" else "uep", energy=E,
+                                           boundary=None)
+
+    ce = cu = None
+    if criterion in ("cuep", "pebs"):
+        basin = BasinTest(model, sc.sep_post)
+        # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
+        # the first exit comes no later than the exit point, and the trajectory is not needed
+        # beyond the chunk whose end left the basin (the scan's first failure is at or
+        # before it: the same exit point as on the whole trajectory); where that does not
+        # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated
+        fo = fault_on(sim, sc, E, t_max, until=basin.left if criterion == "pebs" else None)
+        cu = controlling_uep(sim, sc, E, fo, basin=basin,
+                             search=search_cuep or criterion == "cuep")
+        v = cu.V if criterion == "cuep" else cu.V_exit
+        if v is not None and v > 0:
+            V_cr, source = v, criterion
+            ce = critical
+        else:
+            ce = fixed()
+            msgs += list(ce.messages)
+            what = "controlling UEP" if criterion == "cuep" else "exit point"
+            msgs.append(f"no {what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
+                        f"the closest-UEP candidate")
+            V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
+    else:
+        ce = fixed()
+        msgs += list(ce.messages)
+        fo = fault_on(sim, sc, E, t_max, stop_V=ce.value)
+        V_cr, source = ce.value, ce.active if criterion == "min" else (
+            "uep" if ce.V_uep is not None else "boundary")
+    why = None
+    if E.fns.kind == "tef" and E.sep_min_curvature <= 0:
+        msgs.append(f"the transient energy function has no strict minimum at the SEP "
+                    f"(smallest curvature {E.sep_min_curvature:.3g}): no certificate")
+        why = ("the transient energy function has no minimum at the post-fault operating "
+               "point (the symmetric part of its stiffness is not positive definite)")
+        V_cr = None
+    if model.n and E.lambda_min(sc.sep_post.delta) <= 0:
+        if not any("outside Omega" in m for m in msgs):
+            msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no "
+                        "certificate")
+        why = ("the post-fault operating point lies outside the damping region Omega (the "
+               "PLL damping is not positive there)")
+        V_cr = None
+    if V_cr is None and why is None:
+        cands = [c for c in (cu.V if cu else None, cu.V_exit if cu else None,
+                             ce.V_uep if ce else None, ce.V_boundary if ce else None)
+                 if c is not None]
+        if cands and max(cands) <= 0:
+            why = _negative_energy(E.fns.kind, max(cands))
+        elif not cands:
+            why = ("no critical point found: neither an exit point of the fault-on trajectory "
+                   "nor an unstable equilibrium of the post-fault grid")
+    if V_cr is not None and V_cr <= 0:
+        msgs.append(f"V_cr = {V_cr:.4g} <= 0 certifies nothing: uncertified")
+        why = _negative_energy(E.fns.kind, V_cr)
+        V_cr = None
+    if V_cr is None:
+        source = None
+        why = why or "no positive critical energy"
+        if not any("uncertified" in m or "no certificate" in m for m in msgs):
+            msgs.append("no positive V_cr: uncertified")
+    # Omega at the state where V_cr is the fault's own (pebs, cuep; C10), as the paper has
+    # it where V_cr is fault-independent (uep, min, and a pebs or cuep that fell back to the
+    # closest UEP: there Omega bounds the region the closest UEP's level is taken over; at
+    # the state, tef:uep false stable 79 -> 157 in the audit)
+    at_state = source in ("pebs", "cuep")
+    ex = first_exit(fo, V_cr, at_state=at_state) if V_cr is not None else None
+    if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - 1e-9 and \
+            (source != "pebs" or ex.reason == "none") and basin.left(fo.x[-1]):
+        fo = fault_on(sim, sc, E, t_max)
+        ex = first_exit(fo, V_cr, at_state=at_state)
+    if ex is not None and ex.reason == "none":
+        msgs.append(ex.message)
+    return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs),
+                         why if V_cr is None else None)
+
+
+def _negative_energy(kind: str, v: float) -> str:
+    """Why a V_cr <= 0 certifies nothing, for a grid engineer."""
+    if kind == "paper":
+        return (f"the energy at the critical point is {v:.3g} <= 0: the paper's V is not "
+                f"minimal at the post-fault operating point of this lossy grid (method C4; "
+                f"--energy tef is zero and stationary there)")
+    return (f"the energy at the critical point is {v:.3g} <= 0: the ray approximation of the "
+            f"network losses does not hold out to the critical point of this fault")
+
+
+__all__ = ["FaultAnalysis", "analyse_fault", "CRITERIA", "DEFAULT_CRITERION", "FaultOn",
+           "fault_on", "Exit", "first_exit", "ControllingUEP", "controlling_uep",
+           "LocalCertificate", "local_certificate", "Confirmation", "confirm", "wrap"]

@@ -1,0 +1,208 @@
+"""The dense fault-on trajectory and its first exit from the energy estimate (docs/method.md C10).
+
+The estimate of the region of attraction is the connected component of {V < V_cr} that
+contains the SEP, intersected with the SEP's component of Omega. A continuous fault-on
+trajectory is inside it at t_c only if it never left it on [0, t_c]: V(x_f(t)) < V_cr,
+lambda_min(M(delta_f(t))) > 0 and no angle has turned by pi, for every t <= t_c. So
+"predicted stable at t_c" <=> t_c < t_exit, and the energy CCT is t_exit. V(t_c) alone can
+be far below V_cr after a slip (V has linear terms). With the tef a state outside Omega
+counts as inside while the post-fault damping dissipates at it (C10).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from ..analysis.energy import EnergyFunction
+from ..errors import NumericalError
+from ..model.limits import mode_of, rhs_along
+from ..simulation.simulate import Scenario, Simulator, energy_along, segment_simulator
+
+@dataclass(frozen=True)
+class FaultOn:
+    """The fault-on trajectory sampled densely, with the post-fault energy data along it."""
+
+    t: np.ndarray
+    x: np.ndarray                   # (len(t), nx)
+    V: np.ndarray                   # post-fault V
+    lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
+    slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
+    modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
+    # the post-fault damping part of dW/dt at each sample outside Omega (tef, C18 item 2;
+    # NaN inside Omega, None for the paper's V): > 0 where the velocity-dependent terms
+    # would inject energy after clearing
+    injection: np.ndarray | None = None
+    # exact dV/dt along the fault-on flow (grad V . f_fault) at sample k, computed where it
+    # is used (the two samples around a crossing): at 393 devices grad V and f cost 48 of
+    # the 64 ms per sample of the energy data (C10)
+    _dvdt: Callable[[int], float] | None = field(default=None, repr=False, compare=False)
+
+    def dV_at(self, k: int) -> float:
+        """dV/dt = grad V . f_fault at sample ``k`` (exact, in the sample's limiter mode)."""
+        v = float(self._dvdt(k))
+        if not np.isfinite(v):
+            raise NumericalError(f"dV/dt along the fault-on trajectory is not finite at "
+                                 f"t = {self.t[k]:.4g} s")
+        return v
+
+    def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
+        """x_f(t), integrated exactly from the nearest earlier sample."""
+        k = int(np.searchsorted(self.t, t, side="right") - 1)
+        dt = t - self.t[k]
+        if dt <= 1e-15:
+            return self.x[k].copy()
+        if self.modes is None:
+            return segment_simulator(sim).segment(sc, "fault", self.x[k], dt, 1)[1][-1]
+        return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1,
+                             self.modes[k])[1][-1]
+
+
+def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
+             chunk: float = 0.1, points: int = 100, stop_slip: float = np.pi,
+             stop_V: float | None = None,
+             until: Callable[[np.ndarray], bool] | None = None) -> FaultOn:
+    """Integrate the fault-on system from the pre-fault SEP up to ``t_max`` (1 ms samples).
+
+    Stops early once an angle has turned by ``stop_slip`` and (if given) V >= ``stop_V``
+    (``stop_slip=inf``: on V alone): nothing after the first exit changes a verdict; or
+    once ``until(x)`` holds at the end of a chunk (the exit point's basin test, C14).
+    """
+    x = sc.sep_pre.x.copy()
+    ts, xs = [np.array([0.0])], [x[None, :]]
+    t0 = 0.0
+    N = sim.model.N
+    ds = sc.sep_post.delta
+    sim.mode_log = [] if sim.model.switching else None      # the limiters' modes (C20)
+    seg = segment_simulator(sim)        # the DAE at scale (sim itself with limiters)
+    while t0 < t_max - 1e-12:
+        T = min(chunk, t_max - t0)
+        tt, xx = seg.segment(sc, "fault", x, T, points)
+        ts.append(t0 + tt)
+        xs.append(xx)
+        x = xx[-1]
+        t0 += T
+        turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
+        reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
+        if (turned and reached) or (until is not None and until(x)):
+            break
+    t = np.concatenate(ts)
+    X = np.vstack(xs)
+    V, lam, _ = energy_along(E, X, with_rmax=False)
+    slip = np.max(np.abs(X[:, :N] - ds), axis=1)
+    if not np.all(np.isfinite(V)):
+        raise NumericalError("V along the fault-on trajectory is not finite")
+    if np.any(np.isnan(lam)):
+        raise NumericalError("lambda_min(M(delta)) along the fault-on trajectory is not "
+                             "finite (M of the damping region Omega, eq. 36)")
+    M = _fault_on_modes(sim, sc, X)
+    inj = None
+    if E.fns.damping is not None and sim.model.n:
+        # only outside Omega: inside, the damping dissipates at every velocity (NaN there);
+        # a non-finite value outside stays NaN and counts as an exit (first_exit)
+        inj, out = np.full(t.size, np.nan), lam <= 0
+        if np.any(out):
+            inj[out] = sim.model.many(E.fns.damping, X[out], *E._bound)[0][:, 0, 0]
+    return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
+
+
+def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray | None:
+    """The limiters' mode the integration used at each fault-on sample (None without
+    limiters)."""
+    model = sim.model
+    log, sim.mode_log = sim.mode_log, None
+    if not model.switching:
+        return None
+    first = mode_of(model, X[0], sc.p_fault, sc.sep_pre.iref, sc.net_fault)
+    return np.array([first] + list(log))
+
+
+def _dvdt(sim: Simulator, sc: Scenario, E: EnergyFunction, X: np.ndarray, M):
+    """k -> grad V(x_k) . f_fault(x_k), f in the limiters' mode of sample k."""
+    model, iref = sim.model, sc.sep_pre.iref
+
+    def at(k: int) -> float:
+        x = X[k:k + 1]
+        g = model.many(E.fns.grad_V, x, *E._bound)[0][0, :, 0]
+        f = rhs_along(model, x, sc.p_fault, iref, sc.net_fault,
+                      None if M is None else M[k:k + 1])[0]
+        return float(g @ f)
+    return at
+
+
+@dataclass(frozen=True)
+class Exit:
+    """First exit of the fault-on trajectory from the certified estimate."""
+
+    t: float | None                 # None: no exit up to the end of the trajectory
+    reason: str                     # "V_cr" | "omega" | "slip" | "none"
+    t_end: float                    # how far the trajectory was searched
+    injection: bool = False         # "omega": also where the damping injects energy (tef)
+
+    @property
+    def message(self) -> str:
+        om = "the fault-on trajectory leaves the damping region Omega" + (
+            " where the post-fault damping injects energy" if self.injection else "")
+        return {"V_cr": "V reaches V_cr on the fault-on trajectory",
+                "omega": om,
+                "slip": "an angle turns by pi during the fault",
+                "none": f"the fault-on trajectory stays inside up to {self.t_end:.3g} s"
+                }[self.reason]
+
+
+def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
+               slip: float = np.pi, at_state: bool = False) -> Exit:
+    """Earliest t where V reaches V_cr (cubic Hermite root with the exact dV/dt), or the
+    trajectory leaves the damping region / turns an angle by ``slip`` (the last sample
+    before, 1 ms). The damping region is Omega (lambda_min(M(delta)) > 0); with
+    ``at_state`` (the tef with a V_cr of the fault's own, pebs or cuep: C10) a state
+    outside Omega still counts as inside while the post-fault damping at that state
+    dissipates (``fo.injection`` <= 0): Omega asks it of every velocity, the state has
+    one."""
+    t = fo.t
+    cands = []
+    k = _first(fo.V >= V_cr)
+    if k is not None:
+        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
+    if require_omega:
+        out = fo.lambda_min <= 0
+        at_state = at_state and fo.injection is not None
+        if at_state:
+            # inside only where the damping is known to dissipate: NaN counts as outside
+            out &= ~(fo.injection <= 0)
+        k = _first(out)
+        if k is not None:
+            cands.append((t[max(k - 1, 0)], "omega"))
+    k = _first(fo.slip > slip)
+    if k is not None:
+        cands.append((t[max(k - 1, 0)], "slip"))
+    if not cands:
+        return Exit(None, "none", float(t[-1]))
+    tx, why = min(cands)
+    return Exit(float(tx), why, float(t[-1]), why == "omega" and at_state)
+
+
+def _first(mask: np.ndarray) -> int | None:
+    k = int(np.argmax(mask))
+    return k if mask[k] else None
+
+
+def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
+    h = fo.t[k] - fo.t[k - 1]
+    v0, v1 = fo.V[k - 1], fo.V[k]
+    d0, d1 = fo.dV_at(k - 1) * h, fo.dV_at(k) * h
+
+    def herm(s):
+        return ((2 * s**3 - 3 * s**2 + 1) * v0 + (s**3 - 2 * s**2 + s) * d0
+                + (-2 * s**3 + 3 * s**2) * v1 + (s**3 - s**2) * d1 - level)
+
+    if herm(0.0) * herm(1.0) > 0:
+        return float(fo.t[k - 1])
+    return float(fo.t[k - 1] + h * brentq(herm, 0.0, 1.0, xtol=1e-12))
+
+
+
+__all__ = ["FaultOn", "fault_on", "Exit", "first_exit"]

@@ -1,0 +1,1 @@
+"""Workflows over many faults: validation, screening, checks."""

@@ -1,0 +1,752 @@
+"""Batch assessment and contingency screening.
+
+* :func:`assess_many`: every t_c of every fault from one dense fault-on trajectory per fault
+  (V_cr once per post-fault network: ``critical_energy`` is memoised on the model),
+  simulations only where asked. Returns a :class:`ResultTable`.
+* :func:`contingency_list`: every bus fault, every fault-and-trip (a fault at one end of a
+  line cleared by tripping it; lines whose trip islands a bus are reported and skipped), or
+  named faults of the case.
+* :func:`screen`: every contingency assessed by energy (the verdict at t_c, each
+  energy-stable one confirmed by a short certified post-fault run; or the energy CCT and
+  its confirmed value), ranked by margin, the N least secure and every uncertified one confirmed by
+  simulation; in-process, or in parallel on Dask (a LocalCluster of K workers, or an
+  existing scheduler). Rows are written one by one to an SQLite store in the output folder,
+  so an interrupted screen resumes (``resume=True``) without recomputing or duplicating
+  anything. Each worker builds the model once; results do not depend on the number of
+  workers or the order of completion. ``method="simulation"``: every contingency simulated
+  instead (:func:`simulate_one`), in the same store, cluster and ranking.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..errors import EnergyfnError, ParameterError
+from ..data.faults import BusFault, Fault
+from ..model.model import Model
+
+
+# --------------------------------------------------------------------------------------
+# a small table
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ResultTable:
+    """Rows of plain values (one dict per row), with ``to_pandas`` and ``to_csv``."""
+
+    rows: tuple[dict, ...]
+    columns: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def column(self, name: str) -> list:
+        return [r.get(name) for r in self.rows]
+
+    def to_pandas(self):
+        try:
+            import pandas as pd
+        except ImportError as exc:   # pragma: no cover - pandas is optional
+            raise ParameterError("to_pandas needs pandas (pip install pandas)") from exc
+        return pd.DataFrame(list(self.rows), columns=list(self.columns))
+
+    def to_csv(self, path) -> None:
+        from ..outputs import write_atomic
+
+        def write(fh):
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow(["" if r.get(c) is None else
+                            (repr(r[c]) if isinstance(r[c], float) else r[c])
+                            for c in self.columns])
+
+        write_atomic(path, write)
+
+
+ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "energy_function", "V_cr", "V_cr_source",
+                  "V_tc", "V_max", "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
+                  "simulated")
+
+
+def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
+                criterion: str | None = None, confirm_mode: str = "auto",
+                simulate: bool = False, t_end: float = 30.0,
+                energy: str | None = None) -> ResultTable:
+    """``assess`` for every fault x t_c, sharing one fault-on trajectory per fault
+    (``energy``: the energy function, docs/method.md C18; None: the default)."""
+    from ..verdict.assess import assess
+    from ..analysis.energy import energy_function
+    from ..simulation.simulate import Simulator, resolve_fault, scenario
+    from ..verdict.analysis import DEFAULT_CRITERION, analyse_fault
+
+    tcs = [float(t) for t in tc_values]
+    if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
+        raise ParameterError(f"t_c values must be finite and >= 0, got "
+                             f"{', '.join(f'{t:g}' for t in tcs) or 'none'}")
+    sim = Simulator(model)
+    rows = []
+    for f in faults:
+        fault = resolve_fault(model, f)
+        name = f if isinstance(f, str) else fault.name
+        sc = scenario(model, fault)
+        E = energy_function(model, sc.sep_post, kind=energy)
+        fa = analyse_fault(sim, sc, E, criterion or DEFAULT_CRITERION,
+                           t_max=max(2.0, 1.5 * max(tcs)))
+        for tc in tcs:
+            a = assess(model, fault, tc, simulate, confirm_mode=confirm_mode, t_end=t_end,
+                       simulator=sim, analysis=fa)
+            d = a.to_dict()
+            rows.append({"fault": name, "t_clear": tc, "criterion": a.criterion,
+                         "energy_function": a.energy_function,
+                         "V_cr": a.V_cr, "V_cr_source": a.source, "V_tc": a.V_tc,
+                         "V_max": a.V_max, "mu": a.mu, "t_exit": a.t_exit,
+                         "exit_reason": a.exit_reason, "energy_verdict": a.energy_verdict,
+                         "predicted": d["predicted"], "basis": a.basis,
+                         "simulated": a.simulated})
+    return ResultTable(tuple(rows), ASSESS_COLUMNS)
+
+
+# --------------------------------------------------------------------------------------
+# contingencies
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Contingency:
+    name: str
+    fault: Fault
+
+
+def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None = None,
+                     seed: int = 0) -> tuple[list[Contingency], list[str]]:
+    """``bus-faults`` | ``line-trips`` | comma list of the case's fault names.
+
+    Faults are bolted (``z_f``), except at a bus that holds an inverter, where z_f = j0.01
+    p.u. (a bolted fault there would short the inverter's own terminal). Returns the
+    contingencies and notes (trips that island a bus are skipped, device buses noted).
+    ``sample``: that many buses (bus-faults) or lines (line-trips, each faulted at both
+    ends), drawn with ``seed`` (the same seed, the same list), in network order."""
+    from ..errors import NetworkError
+    from ..data.faults import LineOutage, branch_label, trip_label
+    from ..network.reduction import DEVICE_ZF, build_ybus, device_zf, fault_by_name
+
+    net = case.network
+    dev = {d.bus for d in (*case.gfl, *case.gfm)}
+    # an ideal GFM inverter imposes its voltage at its own bus: a fault there changes
+    # nothing in this model (no current limit yet), so it is not assessable, never ranked
+    # (a machine's bus is its internal EMF bus behind x'_d, not a network bus at all)
+    ideal = {g.bus for g in case.gfm}
+    not_assessable = [f"bus {g.bus}: not assessable (" + (
+        "a machine's internal EMF bus behind x'_d" if g.kind == "machine" else
+        "an ideal GFM voltage source holds the bus; a fault there changes nothing without a "
+        "current limit") + ")" for g in sorted(case.gfm, key=lambda g: g.bus)]
+
+    def zf(bus):
+        return device_zf(case, bus, z_f)
+
+    if sample is not None and (spec not in ("bus-faults", "line-trips") or sample < 1):
+        raise ParameterError("--sample N (N >= 1) draws from bus-faults or line-trips")
+    rng = np.random.default_rng(seed)
+    if spec == "bus-faults":
+        notes = [f"bus {b} holds a GFL inverter: fault through z_f = j{DEVICE_ZF.imag:g} p.u."
+                 for b in sorted(dev - ideal) if z_f == 0] + not_assessable
+        buses = [int(b) for b in net.bus.tolist()
+                 if not (int(b) == case.slack.bus and case.slack.infinite) and int(b) not in ideal]
+        if sample is not None and sample < len(buses):
+            buses = [buses[i] for i in np.sort(rng.choice(len(buses), sample, replace=False))]
+            notes.append(f"a sample of {sample} bus{'es' * (sample != 1)} (seed {seed})")
+        return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
+    if spec == "line-trips":
+        out, skipped = [], []
+        order = np.arange(net.f_bus.size)
+        if sample is not None:        # draw lines in a seeded order until `sample` are valid
+            order = rng.permutation(net.f_bus.size)
+        lines, ckts = [], net.circuits()
+        for k in order:               # each circuit of parallel ones is a line of its own
+            if sample is not None and len(lines) >= sample:
+                break
+            if net.status[k] <= 0:
+                continue
+            fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
+            ckt = ckts[k] if net.parallel(fb, tb) > 1 else None
+            try:                      # the island check looks at what the trip leaves
+                build_ybus(case, LineOutage(fb, tb, circuit=ckt))
+            except NetworkError as exc:
+                skipped.append(f"{branch_label(fb, tb, ckt)} skipped: {exc}")
+                continue
+            lines.append(int(k))
+            for bus in (fb, tb):
+                if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
+                    continue
+                nm = f"fault{bus}_{trip_label(fb, tb, ckt)}"
+                out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm,
+                                                             trip=(fb, tb), circuit=ckt))))
+        out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
+        if not out:
+            raise ParameterError(f"line-trips: no line trip to screen ({len(skipped)} "
+                                 f"in-service lines skipped, their trip islands a bus, and "
+                                 f"no assessable end on the others)")
+        if sample is not None:
+            skipped.append(f"a sample of {len(lines)} line{'s' * (len(lines) != 1)} (seed "
+                           f"{seed}), each faulted at "
+                           f"both ends where assessable: {len(out)} contingencies")
+        return out, skipped + ([f"no fault at GFM or machine-internal buses "
+                                f"{', '.join(str(b) for b in sorted(ideal))}: "
+                                f"not assessable (an ideal voltage source holds the bus)"]
+                               if ideal else [])
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    found = {n: case.faults.get(n) or fault_by_name(case, n) for n in names}
+    unknown = [n for n, f in found.items() if f is None]
+    if unknown or not names:
+        raise ParameterError(f"--contingencies: use bus-faults, line-trips, fault names of "
+                             f"the case ({', '.join(sorted(case.faults)) or 'none'}) or busN "
+                             f"/ faultN_tripA-B(cK); unknown: "
+                             f"{', '.join(unknown) if unknown else repr(spec)}")
+    return [Contingency(n, found[n]) for n in names], []
+
+
+# --------------------------------------------------------------------------------------
+# the work of one contingency (runs in a worker)
+# --------------------------------------------------------------------------------------
+_MODELS: dict = {}          # per-process cache: each worker builds a case's model once
+
+
+def case_key(case) -> str:
+    """A digest of everything a model of ``case`` is built from: every network array (buses,
+    branch endpoints and data, shunts, loads, generators), the base, the slack, every device
+    (bus and parameters) and the variant's parameters."""
+    import dataclasses
+    import hashlib
+
+    h = hashlib.sha256()
+    net = case.network
+    for f in dataclasses.fields(net):
+        v = getattr(net, f.name)
+        h.update(f.name.encode())
+        h.update(np.ascontiguousarray(v).tobytes() if isinstance(v, np.ndarray) else
+                 repr(v).encode())
+    for part in (case.base, case.slack, case.gfl, case.gfm, case.variant_name,
+                 sorted(case.param_values().items())):
+        h.update(repr(part).encode())
+    return h.hexdigest()
+
+
+def _model_for(case) -> Model:
+    from ..model.model import build_model
+
+    key = case_key(case)
+    if key not in _MODELS:
+        _MODELS.clear()
+        _MODELS[key] = build_model(case)
+    return _MODELS[key]
+
+
+def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
+               energy: str | None = None) -> dict:
+    """Energy assessment of one contingency: the verdict at t_clear, or the energy CCT."""
+    import time
+
+    from ..analysis.energy import energy_function
+    from ..simulation.simulate import Simulator, scenario
+    from ..threads import limit
+    from ..verdict.analysis import analyse_fault
+
+    t0 = time.perf_counter()
+    row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
+           "t_clear": t_clear, "criterion": criterion, "energy_function": energy}
+    with limit(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model)
+            sc = scenario(model, cont.fault)
+            E = energy_function(model, sc.sep_post, kind=energy)
+            fa = analyse_fault(sim, sc, E, criterion, search_cuep=False,
+                               t_max=max(2.0, 1.5 * (t_clear or 0.0)))
+            row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
+                       cct_energy=fa.cct_energy, exit_reason=fa.exit.reason if fa.exit else None,
+                       reason=fa.reason,
+                       messages="; ".join(fa.messages))
+            if t_clear is not None:
+                from ..verdict.assess import assess
+
+                # every energy-stable verdict confirmed (a short certified post-fault run)
+                a = assess(model, cont.fault, t_clear, confirm_mode="auto", simulator=sim,
+                           analysis=fa)
+                row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
+                           energy_verdict=a.energy_verdict, verdict=a.predicted, basis=a.basis,
+                           confirmation=a.confirmation.message if a.confirmation else None)
+                if a.predicted == "uncertified" and a.confirmation is not None:
+                    # the energy was certified, the simulation did not decide: say why
+                    row["reason"] = row["reason"] or f"post-fault simulation: " \
+                        f"{a.confirmation.message}"
+            elif fa.certified:
+                from ..verdict.cct import cct_confirmed
+
+                # (no exit up to t_max: confirmed there, the CCT is above it)
+                row["cct_confirmed"] = cct_confirmed(sim, fa)
+            row["error"] = None
+        except EnergyfnError as exc:
+            # the reason in words (the row is uncertified because of it); error keeps the
+            # failure's kind
+            row.update(certified=False, error=f"{type(exc).__name__}: {exc}", reason=str(exc))
+    row["seconds_energy"] = time.perf_counter() - t0
+    return row
+
+
+def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
+    """Simulation of one contingency: the outcome at t_clear of the run the simulated CCT
+    judges a clearing time by (:func:`energyfn.cct.reference_run`: a run neither settled
+    nor slipped at 30 s is followed to the confirmation horizon), or the simulated CCT."""
+    import time
+
+    from ..verdict.cct import cct_simulation, reference_run
+    from ..simulation.simulate import Simulator, scenario
+    from ..threads import limit
+
+    t0 = time.perf_counter()
+    out = {}
+    with limit(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model, "auto")
+            sc = scenario(model, cont.fault)
+            if t_clear is not None:
+                out["simulated"] = reference_run(sim, sc, t_clear).outcome.value
+            else:
+                out["cct_simulation"] = cct_simulation(sim, sc, t_max=CCT_T_MAX)[0]
+        except EnergyfnError as exc:
+            out["simulated_error"] = f"{type(exc).__name__}: {exc}"
+    out["seconds_simulation"] = time.perf_counter() - t0
+    return out
+
+
+def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
+    """A screen by simulation, one contingency: at ``t_clear`` the outcome of the run the
+    simulated CCT judges a clearing time by (:func:`energyfn.cct.reference_run`) and its
+    largest angle excursion from the post-fault SEP; without t_c the simulated CCT."""
+    import time
+
+    from ..verdict.cct import cct_simulation, reference_run
+    from ..simulation.simulate import STABLE_OUTCOMES, Outcome, Simulator, scenario
+    from ..threads import limit
+
+    t0 = time.perf_counter()
+    row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
+           "t_clear": t_clear, "basis": "simulation", "error": None}
+    with limit(1):
+        try:
+            model = _model_for(case)
+            sim = Simulator(model, "auto")
+            sc = scenario(model, cont.fault)
+            if t_clear is None:
+                c, n, msg = cct_simulation(sim, sc)
+                row.update(cct_simulation=c, simulations=n, reason=msg or None)
+            else:
+                tr = reference_run(sim, sc, t_clear)
+                dev = np.abs(tr.x[:, :model.N] - sc.sep_post.delta).max()
+                out = tr.outcome
+                row.update(simulated=out.value, max_angle_deg=float(np.degrees(dev)),
+                           verdict="stable" if out in STABLE_OUTCOMES else "unstable" if out in
+                           (Outcome.pole_slip, Outcome.other_equilibrium,
+                            Outcome.no_post_fault_sep, Outcome.post_fault_sep_unstable)
+                           else "undecided",
+                           reason=tr.message or None)
+        except EnergyfnError as exc:
+            row.update(error=f"{type(exc).__name__}: {exc}", reason=str(exc))
+    row["seconds_simulation"] = time.perf_counter() - t0
+    return row
+
+
+def _sim_margin(r: dict, t_clear) -> float:
+    """Larger is more secure; -inf when undecided or failed. With t_c, the form of TSAT's
+    transient stability index, (360 - d) / (360 + d) with d the largest angle excursion
+    from the post-fault SEP in degrees (a slip: d >= 360, margin <= 0); without t_c the
+    simulated CCT (+inf: stable at the largest t_c tried)."""
+    if r.get("error"):
+        return -np.inf
+    if t_clear is None:
+        c = r.get("cct_simulation")
+        return np.inf if c is None else float(c)
+    if r.get("verdict") == "undecided":
+        return -np.inf
+    d = float(r["max_angle_deg"])
+    m = (360.0 - d) / (360.0 + d)
+    return min(m, 0.0) if r.get("verdict") == "unstable" else m
+
+
+# --------------------------------------------------------------------------------------
+# the store
+# --------------------------------------------------------------------------------------
+NAMING = 2      # contingency naming: 2 = one name per circuit (``fault7_trip7-8c2``)
+
+
+class Store:
+    """One row per contingency in SQLite (``results.sqlite`` in the output folder); every
+    row is committed as it arrives."""
+
+    def __init__(self, folder: Path, meta: dict, resume: bool):
+        from ..outputs import writable_dir
+
+        writable_dir(folder)
+        self.path = folder / "results.sqlite"
+        if self.path.exists() and not resume:
+            raise ParameterError(f"{self.path} exists: pass --resume to continue that screen, "
+                                 f"or choose another --out")
+        try:
+            self.db = sqlite3.connect(self.path)
+            self.db.execute("CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS results (key TEXT PRIMARY KEY, row TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS confirm (key TEXT PRIMARY KEY, row TEXT)")
+            old = dict(self.db.execute("SELECT k, v FROM meta").fetchall())
+        except sqlite3.Error as exc:
+            raise self._unreadable(exc) from None
+        mj = json.dumps(meta, sort_keys=True)
+        if old and old.get("meta") != mj:
+            self._refuse_old_naming(old.get("meta"), meta)
+            raise ParameterError(f"{self.path} holds a screen with other inputs ({old.get('meta')}); "
+                                 f"choose another --out")
+        self._write("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
+
+    def _refuse_old_naming(self, stored: str | None, meta: dict) -> None:
+        """A store from before NAMING (version 1: a trip A-B took out every parallel
+        circuit, and the list had one line per bus pair) cannot be resumed: its rows are of
+        other contingencies under the same names."""
+        try:
+            was = json.loads(stored or "{}")
+        except ValueError:
+            return
+        if isinstance(was, dict) and was.get("naming", 1) != meta.get("naming"):
+            raise ParameterError(f"{self.path} holds a screen with contingency naming version "
+                                 f"{was.get('naming', 1)} (a trip took out every parallel "
+                                 f"circuit); this version names each circuit (version "
+                                 f"{meta.get('naming')}): start a new screen in another --out")
+
+    def _unreadable(self, exc) -> ParameterError:
+        return ParameterError(f"{self.path}: not a readable screen store ({exc}); remove it to "
+                              f"start over, or choose another --out")
+
+    def _write(self, sql: str, args) -> None:
+        from ..errors import OutputError
+
+        try:
+            self.db.execute(sql, args)
+            self.db.commit()
+        except (sqlite3.OperationalError, OSError) as exc:   # full disk, read-only: before
+            raise OutputError(f"cannot write: {exc}", path=str(self.path)) from None
+        except sqlite3.DatabaseError as exc:                  # its parent class (corrupt)
+            raise self._unreadable(exc) from None
+
+    def done(self, table: str = "results") -> dict:
+        try:
+            rows = self.db.execute(f"SELECT key, row FROM {table}").fetchall()
+        except sqlite3.Error as exc:
+            raise self._unreadable(exc) from None
+        out = {}
+        for k, v in rows:
+            try:
+                out[k] = json.loads(v)
+            except (TypeError, ValueError):
+                raise ParameterError(f"{self.path}: the stored row {k!r} of '{table}' is not "
+                                     f"valid JSON; remove the store to start over") from None
+        return out
+
+    def put(self, key: str, row: dict, table: str = "results") -> None:
+        self._write(f"INSERT OR IGNORE INTO {table} VALUES (?, ?)",
+                    (key, json.dumps(row, default=_jsonable)))
+
+    def close(self) -> None:
+        self.db.close()
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return str(v)
+
+
+# --------------------------------------------------------------------------------------
+# the screen
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScreenResult:
+    ranking: ResultTable
+    skipped: tuple[str, ...]
+    out: Path
+    computed: int                    # rows computed in this call (0 on a complete resume)
+    confirmed: int                   # rows with a simulated outcome or CCT (their cells)
+    messages: tuple[str, ...] = field(default_factory=tuple)
+    energy_function: str | None = "paper"      # None: a screen by simulation
+    method: str = "energy"
+    simulation_failed: int = 0       # confirmations that failed (their cells are empty)
+
+    def to_dict(self) -> dict:
+        return {"out": str(self.out), "computed": self.computed, "confirmed": self.confirmed,
+                "simulation_failed": self.simulation_failed,
+                "energy_function": self.energy_function, "method": self.method,
+                "skipped": list(self.skipped), "ranking": list(self.ranking.rows)}
+
+
+METHODS = ("energy", "simulation")
+RANK_COLUMNS = ("rank", "contingency", "margin", "margin_note", "reason", "predicted", "basis",
+                "energy_verdict", "V_cr",
+                "V_cr_source", "mu", "V_tc", "cct_energy", "cct_confirmed", "exit_reason",
+                "simulated", "max_angle_deg", "cct_simulation", "error", "seconds_energy",
+                "seconds_simulation", "fault", "simulated_error")
+
+
+def _margin(r: dict, t_clear) -> float:
+    """Larger is more secure; -inf when uncertified. With t_c: the relative time margin to
+    the first exit, (t_exit - t_c) / t_c (> 0 stable, < 0 unstable; +inf: no exit found),
+    never above 0 when the confirmation found the case unstable; without t_c: the confirmed
+    CCT (where there is no exit up to t_max, the confirmation at t_max: t_max, or lower
+    where that run does not confirm)."""
+    if r.get("error") or not r.get("certified"):
+        return -np.inf
+    t_exit = r.get("cct_energy")
+    if t_clear is None:
+        c = r.get("cct_confirmed")
+        return float(c) if c is not None else -np.inf
+    m = np.inf if t_exit is None else (
+        (float(t_exit) - t_clear) / t_clear if t_clear > 0 else np.inf)
+    if r.get("verdict") == "unstable":
+        m = min(m, 0.0)
+    elif r.get("verdict") == "uncertified":
+        m = -np.inf
+    return m
+
+
+# measured on this 2-core machine: a 2-worker LocalCluster starts in 0.7 s and each worker's
+# first task pays 0.7 s more (imports, model build); benchmarks/bench_screen.py
+DASK_OVERHEAD = 1.4         # s
+CHUNK_SECONDS = 2.0         # work per Dask task, at least one contingency
+
+
+def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
+    """Run ``fn(*task)`` for every task; ``on_result(task, result)`` in the calling process,
+    as results arrive. On a given ``scheduler`` always on Dask; with ``workers > 1`` the
+    first two tasks run in-process and the rest go to a LocalCluster only if their
+    estimated in-process time (the second task's) exceeds what the cluster would save:
+    remaining x t > DASK_OVERHEAD x workers / (workers - 1)."""
+    import time
+
+    if not tasks:
+        return
+    tasks = list(tasks)
+    if scheduler is None:
+        k = 0
+        while k < len(tasks):
+            t0 = time.perf_counter()
+            on_result(tasks[k], fn(*tasks[k]))
+            k += 1
+            rest, dt = len(tasks) - k, time.perf_counter() - t0
+            if workers > 1 and k >= 2 and rest * dt > DASK_OVERHEAD * workers / (workers - 1):
+                break
+        tasks = tasks[k:]
+        if not tasks:
+            return
+        # a chunk amortises Dask's per-task cost over about CHUNK_SECONDS of work; slow tasks
+        # go one by one, so results (and the resumable store) do not wait for a whole chunk
+        # (four ACTIVSg2000 contingencies were 10 minutes)
+        chunk = max(1, min(chunk, int(CHUNK_SECONDS / max(dt, 1e-9))))
+    _run_dask(fn, tasks, workers, scheduler, on_result, chunk)
+
+
+def _run_dask(fn, tasks, workers, scheduler, on_result, chunk):
+    import logging
+    import warnings
+
+    from dask.distributed import LocalCluster, as_completed
+
+    cluster = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # Dask's start-up notes are not ours
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        client = _client(scheduler if scheduler is not None else cluster)
+    try:
+        groups = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
+        futs = {client.submit(_run_chunk, fn, g, pure=False, retries=2): g for g in groups}
+        for fut in as_completed(futs):
+            for t, res in zip(futs[fut], fut.result()):
+                on_result(t, res)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+SCHEDULER_TIMEOUT = "10s"
+
+
+def _client(address):
+    """A Dask client; an unreachable scheduler is a ParameterError naming it, after
+    SCHEDULER_TIMEOUT rather than Dask's default."""
+    from dask.distributed import Client
+
+    if not isinstance(address, str):
+        return Client(address)
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError(f"--scheduler {address}: cannot connect within "
+                             f"{SCHEDULER_TIMEOUT} ({type(exc).__name__})") from None
+
+
+def _run_chunk(fn, group):
+    return [fn(*t) for t in group]
+
+
+def screen(case, contingencies, out, *, t_clear: float | None = None,
+           criterion: str | None = None, confirm: int = 0, workers: int = 1,
+           scheduler: str | None = None, resume: bool = False,
+           on_progress: Callable[[str, int, int], None] | None = None,
+           stop_after: int | None = None, energy: str | None = None,
+           sample: int | None = None, seed: int = 0, method: str = "energy") -> ScreenResult:
+    """Screen ``contingencies`` (a spec string for :func:`contingency_list`, or a list of
+    :class:`Contingency`) of ``case``: the energy verdict at ``t_clear`` (or the energy CCT
+    when None), ranked by margin, the ``confirm`` least secure and every uncertified one
+    simulated. ``energy``: the energy function (docs/method.md C18; None: the default).
+    ``stop_after`` interrupts after that many new rows (tests of resume). ``sample``,
+    ``seed``: a seeded sample of the list (:func:`contingency_list`). ``method="simulation"``:
+    every contingency simulated instead (:func:`simulate_one`; the baseline a user would
+    otherwise run), ranked by the angle-excursion margin at t_c or by the simulated CCT."""
+    from ..analysis.energy import PAPER_HINT, check_kind
+    from ..verdict.analysis import DEFAULT_CRITERION
+
+    if method not in METHODS:
+        raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "simulation" and confirm:
+        raise ParameterError("--confirm simulates the least secure rows of an energy screen; "
+                             "a screen by simulation simulates every row: leave it out")
+    criterion = criterion or DEFAULT_CRITERION
+    kind = check_kind(energy)
+    if method == "simulation":
+        criterion = kind = None
+    if kind == "paper":
+        case.require_infinite_bus("the paper's V (its terms are written against the infinite "
+                                  "bus)", PAPER_HINT)
+    if t_clear is not None and not (np.isfinite(t_clear) and t_clear >= 0):
+        raise ParameterError(f"--tc must be finite and >= 0, got {t_clear}")
+    if workers < 1 or confirm < 0:
+        raise ParameterError("--workers must be >= 1 and --confirm >= 0")
+    skipped: list[str] = []
+    if isinstance(contingencies, str):
+        conts, skipped = contingency_list(case, contingencies, sample=sample, seed=seed)
+        spec = contingencies + (f" (sample {sample}, seed {seed})" if sample else "")
+    else:
+        conts = list(contingencies)
+        spec = ",".join(c.name for c in conts)
+    meta = {"case": case.name, "variant": case.variant_name, "params": case.param_values(),
+            "contingencies": spec, "t_clear": t_clear, "criterion": criterion,
+            "energy_function": kind, "naming": NAMING}
+    if method != "energy":                  # (an energy screen's store reads as before)
+        meta["method"] = method
+    if scheduler is not None:               # before the store: a failed connection must
+        _client(scheduler).close()          # not leave an empty store behind
+    store = Store(Path(out), meta, resume)
+    try:
+        done = store.done()
+        if method == "simulation":
+            todo = [(case, c, t_clear) for c in conts if c.name not in done]
+        else:
+            todo = [(case, c, t_clear, criterion, kind) for c in conts if c.name not in done]
+        count = {"n": 0}
+
+        def got(task, row):
+            store.put(task[1].name, row)
+            count["n"] += 1
+            if on_progress:
+                on_progress(method, len(done) + count["n"], len(conts))
+            if stop_after is not None and count["n"] >= stop_after:
+                raise KeyboardInterrupt("stop_after")
+
+        _run(simulate_one if method == "simulation" else screen_one, todo, workers,
+             scheduler, got)
+        rows = store.done()
+        margin = _sim_margin if method == "simulation" else _margin
+        order = sorted(conts, key=lambda c: (margin(rows[c.name], t_clear), c.name))
+        if method == "simulation":
+            return _ranked(rows, {}, order, t_clear, out, skipped, count["n"], None, method)
+        # confirmation: the N least secure and every uncertified one
+        pick = [c for c in order if _margin(rows[c.name], t_clear) == -np.inf]
+        pick += [c for c in order if c not in pick][:confirm]
+        cdone = store.done("confirm")
+        ctodo = [(case, c, t_clear) for c in pick if c.name not in cdone]
+        cnt2 = {"n": 0}
+
+        def got2(task, res):
+            store.put(task[1].name, res, "confirm")
+            cnt2["n"] += 1
+            if on_progress:
+                on_progress("simulation", len(cdone) + cnt2["n"], len(pick))
+
+        _run(confirm_one, ctodo, workers, scheduler, got2)
+        cdone = store.done("confirm")
+    finally:
+        store.close()
+    return _ranked(rows, cdone, order, t_clear, out, skipped, count["n"], kind, method)
+
+
+def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method) -> ScreenResult:
+    """The ranking (least secure first) as a table, written to ranking.csv."""
+    ranking = []
+    sim = method == "simulation"
+    for k, c in enumerate(order):
+        r = dict(rows[c.name])
+        res = cdone.get(c.name, {})
+        r.update(res)
+        if t_clear is None and _was_simulated(res) and res.get("cct_simulation") is None:
+            # the run at the search's largest t_c was stable: a result, not a blank cell
+            r["simulated"] = f"stable at t_c = {CCT_T_MAX:g} s (the largest tried)"
+        m = (_sim_margin if sim else _margin)(r, t_clear)
+        bad = "undecided" if sim else "uncertified"
+        if t_clear is not None:
+            pred = bad if m == -np.inf else r.get("verdict")
+        else:
+            pred = bad if m == -np.inf else ("simulated" if sim else "certified")
+        # a margin is a finite number or null with the reason beside it (JSON has no inf)
+        top = "stable at t_max" if sim else "no exit"
+        note = top if m == np.inf else (bad if m == -np.inf else None)
+        r.update(rank=k + 1, margin=float(m) if np.isfinite(m) else None, margin_note=note,
+                 predicted=pred, reason=_reason(r, pred == bad))
+        ranking.append({col: r.get(col) for col in RANK_COLUMNS})
+    table = ResultTable(tuple(ranking), RANK_COLUMNS)
+    table.to_csv(Path(out) / "ranking.csv")
+    # simulated: the rows whose simulation gave an outcome or a CCT (the cells), not the
+    # attempts (a contingency that fails before its energy analysis fails its run too)
+    n_sim = sum(1 for c in order if _was_simulated(cdone.get(c.name, {})))
+    return ScreenResult(table, tuple(skipped), Path(out), computed, n_sim,
+                        energy_function=kind, method=method,
+                        simulation_failed=sum(1 for c in order if
+                                              cdone.get(c.name, {}).get("simulated_error")))
+
+
+CCT_T_MAX = 2.0              # the simulated CCT's largest t_c (cct_simulation's t_max)
+
+
+def _was_simulated(res: dict) -> bool:
+    """A confirmation that produced an outcome (t_c) or a simulated CCT (None: stable at
+    the largest t_c tried, still a result)."""
+    return not res.get("simulated_error") and ("simulated" in res or "cct_simulation" in res)
+
+
+def _reason(r: dict, undecided: bool) -> str | None:
+    """Why a row is uncertified (undecided), in words: its stored reason, else the error
+    that stopped it (without the exception's class name), else its failed simulation's."""
+    if r.get("reason") or not undecided:
+        return r.get("reason")
+    for k in ("error", "simulated_error"):
+        if r.get(k):
+            text = str(r[k])
+            head, sep, rest = text.partition(": ")
+            return rest if sep and head.isidentifier() and head.endswith("Error") else text
+    return None
