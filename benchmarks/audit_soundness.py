@@ -24,7 +24,7 @@ Each false stable is re-simulated at rtol 1e-10 before it is counted.
                                          [--workers 2] [--energy paper,tef]
 
 Prints the counts per case and criterion, the energy CCT / simulated CCT distribution and
-the throughput.
+the throughput. The audits run so far: docs/measurements.md (C16, C18, C20, C23).
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ not damping), and GENROU with its exciters and governors (stabilisers removed). 
 event records (Toggle) are removed in both. Loads constant impedance in both tools, the
 fault through x_f = 1e-4 p.u. from t = 1 s, a slip (an angle 2 pi from its pre-fault value,
 from the centre of inertia) within 5 s after clearing is unstable, the CCT bisected on
-[0, 1] s to 2 ms. Nothing is fitted.
+[0, 1] s to 2 ms. Nothing is fitted. Results: docs/measurements.md, C19 and C24.
 
 A fault ``B/F-T`` is a fault at bus B cleared by tripping branch F-T (ANDES: a Toggle of that
 Line at the clearing time, with the Fault's own clearing).

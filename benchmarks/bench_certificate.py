@@ -1,6 +1,6 @@
 """The proved ellipsoid's cost per post-fault network against one warm 1 s simulation of that
 network (docs/method.md C11; issue: the certificate costs at most one warm 1 s simulation and
-stays under 5 s at 393 devices).
+stays under 5 s at 393 devices; results in docs/measurements.md, C11).
 
     python benchmarks/bench_certificate.py [--grids ieee14_mixed,...] [--lines 3] [--big]
 

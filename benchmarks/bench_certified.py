@@ -1,4 +1,5 @@
-"""Certified share and tightness of each energy function (docs/method.md C18).
+"""Certified share and tightness of each energy function (docs/method.md C18; results in
+docs/measurements.md, C18).
 
     python benchmarks/bench_certified.py [--per 12] [--workers 2] [--grids a,b] [--no-confirm]
                                          [--json rows.json] [--table rows.json]

@@ -1,4 +1,5 @@
-"""CCTs with and without current limiters (GFM: docs/method.md C20; GFL ride-through: C21).
+"""CCTs with and without current limiters (GFM: docs/method.md C20; GFL ride-through: C21;
+results in docs/measurements.md, C20-C22).
 
 Each GFM inverter is rated at its operating current over 0.9 (as a machine's S_n is raised
 to |S_g| / 0.9), so ``i_max = k`` here means k times that rated current, on the system base

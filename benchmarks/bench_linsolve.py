@@ -1,5 +1,6 @@
 """IDAS's linear solver by size: CasADi's sparse QR (the default), CSparse's sparse LU and
-LAPACK's dense LU on the same runs (docs/method.md, Simulation).
+LAPACK's dense LU on the same runs (docs/method.md, Simulation; results in
+docs/measurements.md, Simulation).
 
     python benchmarks/bench_linsolve.py [--grids ieee39_mixed,ieee118_mixed,synthetic200]
                                         [--big]  (adds activsg2000_mixed: minutes per run)

@@ -1,6 +1,6 @@
 """Simulation at scale (issue: simulation of large grids near its floor): the synthetic
 ACTIVSg200, ACTIVSg500 and ACTIVSg2000 grids with machines and inverters, a bolted fault
-at a load bus cleared at 0.1 s, a 10 s run.
+at a load bus cleared at 0.1 s, a 10 s run (results in docs/measurements.md, Simulation).
 
 Per grid: every set-up step a user waits for (reading the case with its power flow, the
 model build, the SEP, the post-fault scenario), the 10 s run cold (integrator build

@@ -1,5 +1,6 @@
 """The path-dependent terms of the transient energy function: ray approximation against
-numerical integration along the fault-on trajectory (docs/method.md C18).
+numerical integration along the fault-on trajectory (docs/method.md C18; results in
+docs/measurements.md, C18).
 
     python benchmarks/bench_tef_path.py [--per 8]
 
