@@ -322,9 +322,8 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
                 xr = ref.segment(sc, "post", xr, c.t, 1)[1][-1] if c.t > 0 else xr
                 assert cert.level(xr[None, :])[0] < 0.999, (name, tc)     # W / c
             else:
-                base = _confirm(sim, sc, x, cert, tc, default_horizon(sc), 0.25, 25)[0]
-                assert (c.certified, c.t, c.message) == (base.certified, base.t,
-                                                          base.message)
+                base = _confirm(sim, sc, x, cert, tc, default_horizon(sc), 0.25, 25)
+                assert (c.result, c.t, c.message) == (base.result, base.t, base.message)
     assert seen == {True, False}        # both branches were exercised
     assert rechecks and set(rechecks) == {(sim.opt.rtol / RECHECK_FACTOR,
                                            sim.opt.atol / RECHECK_FACTOR)}

@@ -23,6 +23,7 @@ from ..analysis.equilibria import wrap
 from ..errors import ParameterError, in_words, one_of
 from .exitpoint import BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
+from .status import ExitReason, Verdict
 from ..simulation.simulate import T_CLEAR_MAX, Scenario, Simulator
 
 FAULT_ON_MAX = 1.5 * T_CLEAR_MAX    # the longest fault-on trajectory a verdict integrates (s):
@@ -56,12 +57,12 @@ class FaultAnalysis:
         """The energy CCT t_exit; None when uncertified or when no exit was found."""
         return self.exit.t if self.exit is not None else None
 
-    def predicted(self, t_clear: float) -> str:
+    def predicted(self, t_clear: float) -> Verdict:
         if not self.certified:
-            return "uncertified"
+            return Verdict.uncertified
         if self.exit.t is None:
-            return "stable" if t_clear <= self.exit.t_end else "uncertified"
-        return "stable" if t_clear < self.exit.t else "unstable"
+            return Verdict.stable if t_clear <= self.exit.t_end else Verdict.uncertified
+        return Verdict.stable if t_clear < self.exit.t else Verdict.unstable
 
     def V_max(self, t_clear: float) -> float:
         """max V(x_f(t)) over the samples of [0, t_c]."""
@@ -102,6 +103,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                                            boundary=None)
 
     ce = cu = None
+    with_ce = False                 # ce's messages are among msgs (they say why, C11)
     if criterion in ("cuep", "pebs"):
         basin = BasinTest(model, sc.sep_post)
         # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
@@ -117,32 +119,35 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
             V_cr, source = v, criterion
             ce = critical
         else:
-            ce = fixed()
+            ce, with_ce = fixed(), True
             msgs += list(ce.messages)
             what = "controlling UEP" if criterion == "cuep" else "exit point"
             msgs.append(f"no {what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
                         f"the closest-UEP candidate")
             V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
     else:
-        ce = fixed()
+        ce, with_ce = fixed(), True
         msgs += list(ce.messages)
         fo = fault_on(sim, sc, E, t_max, stop_V=ce.value)
         V_cr, source = ce.value, ce.active if criterion == "min" else (
             "uep" if ce.V_uep is not None else "boundary")
     why = None
+    # said: an uncertified V_cr is already explained among msgs (critical_energy says so
+    # whenever it gives no value; its SEP-outside-Omega message is the one below)
+    said = with_ce and ce.value is None
     if E.fns.kind == "tef" and E.sep_min_curvature <= 0:
         msgs.append(f"the transient energy function has no strict minimum at the SEP "
                     f"(smallest curvature {E.sep_min_curvature:.3g}): no certificate")
         why = ("the transient energy function has no minimum at the post-fault operating "
                "point (the symmetric part of its stiffness is not positive definite)")
-        V_cr = None
+        V_cr, said = None, True
     if model.n and E.lambda_min(sc.sep_post.delta) <= 0:
-        if not any("outside Omega" in m for m in msgs):
+        if not (with_ce and ce.sep_lambda_min is not None and ce.sep_lambda_min <= 0):
             msgs.append("the SEP lies outside Omega (lambda_min(M(delta^s)) <= 0): no "
                         "certificate")
         why = ("the post-fault operating point lies outside the damping region Omega (the "
                "PLL damping is not positive there)")
-        V_cr = None
+        V_cr, said = None, True
     if V_cr is None and why is None:
         cands = [c for c in (cu.V if cu else None, cu.V_exit if cu else None,
                              ce.V_uep if ce else None, ce.V_boundary if ce else None)
@@ -155,11 +160,11 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     if V_cr is not None and V_cr <= 0:
         msgs.append(f"V_cr = {V_cr:.4g} <= 0 certifies nothing: uncertified")
         why = _negative_energy(E.fns.kind, V_cr)
-        V_cr = None
+        V_cr, said = None, True
     if V_cr is None:
         source = None
         why = why or "no positive critical energy"
-        if not any("uncertified" in m or "no certificate" in m for m in msgs):
+        if not said:
             msgs.append("no positive V_cr: uncertified")
     # Omega at the state where V_cr is the fault's own (pebs, cuep; C10), as the paper has
     # it where V_cr is fault-independent (uep, min, and a pebs or cuep that fell back to the
@@ -168,10 +173,10 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     at_state = source in ("pebs", "cuep")
     ex = first_exit(fo, V_cr, at_state=at_state) if V_cr is not None else None
     if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - 1e-9 and \
-            (source != "pebs" or ex.reason == "none") and basin.left(fo.x[-1]):
+            (source != "pebs" or ex.reason is ExitReason.none) and basin.left(fo.x[-1]):
         fo = fault_on(sim, sc, E, t_max)
         ex = first_exit(fo, V_cr, at_state=at_state)
-    if ex is not None and ex.reason == "none":
+    if ex is not None and ex.reason is ExitReason.none:
         msgs.append(ex.message)
     return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs),
                          why if V_cr is None else None)

@@ -19,6 +19,7 @@ from ..simulation.simulate import (Simulator, Trajectory, check_t_clear, default
                        segment_simulator)
 from .analysis import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
+from .status import Basis, ExitReason, Verdict, basis_words, confirmation_verdict, outcome_verdict
 
 CONFIRM_MODES = ("auto", "always", "never")
 
@@ -29,16 +30,16 @@ class Assessment:
     V_max: float                      # max V(x_f(t)) over [0, t_c]
     V_cr: float | None
     mu: float | None                  # (V_cr - V(t_c)) / V_cr, eq. (41)
-    energy_verdict: str               # "stable" | "unstable" | "uncertified" (energy alone)
-    predicted: str                    # the verdict: energy, confirmed where asked
-    basis: str                        # "energy" | "energy + certified simulation" | ...
+    energy_verdict: Verdict           # stable | unstable | uncertified (energy alone)
+    predicted: Verdict                # the verdict: energy, confirmed where asked
+    basis: str                        # what it rests on, in words (basis_words(basis_code))
     simulated: str | None             # an Outcome value, or None without simulate
     t_clear: float
     fault: Fault
     criterion: str
     source: str | None                # which candidate V_cr is (cuep, uep, boundary)
     t_exit: float | None              # energy CCT: first exit of the fault-on trajectory
-    exit_reason: str | None
+    exit_reason: ExitReason | None
     critical: CriticalEnergy | None   # None: the fault's criterion needed no UEP search
     analysis: FaultAnalysis
     confirmation: Confirmation | None = None
@@ -47,10 +48,16 @@ class Assessment:
     # t_c past the first exit and past the fault-on trajectory the verdict follows: the time
     # V_tc and V_max are taken at instead of t_c (the verdict is decided there); None: at t_c
     t_capped: float | None = None
+    basis_code: Basis = Basis.energy  # what the verdict rests on (basis: its words)
 
     @property
     def certified(self) -> bool:
         return self.V_cr is not None
+
+    @property
+    def simulated_verdict(self) -> Verdict | None:
+        """The verdict of the full simulation (:func:`outcome_verdict`); None without it."""
+        return None if self.trajectory is None else outcome_verdict(self.trajectory.outcome)
 
     @property
     def energy_function(self) -> str:
@@ -152,15 +159,14 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
         # margin is the exit, not (V_cr - V(t_c)) / V_cr
         mu = None
     ev = fa.predicted(t_clear)
-    predicted, basis, conf = ev, "energy (heuristic: docs/method.md C11)", None
+    predicted, code, conf = ev, Basis.energy, None
     lim_msgs = []
     if model.switching:
         lim_msgs.append("current limiters (docs/method.md C20-C22): the fault-on trajectory is "
                         "the limited one; V_cr speaks of the unlimited post-fault grid, so "
                         "'stable' needs the confirmation, in a region where no limiter can act")
-        if ev == "stable" and confirm_mode == "never":
-            predicted, basis = "uncertified", "energy alone says stable, but current " \
-                "limiters may act after clearing (C20-C22): confirm to decide"
+        if ev is Verdict.stable and confirm_mode == "never":
+            predicted, code = Verdict.uncertified, Basis.energy_limited
     if t_cap is not None:
         lim_msgs.append(f"t_c = {t_clear:g} s lies past the first exit at {fa.exit.t:.4g} s, "
                         f"where the verdict is decided: the fault-on trajectory is followed "
@@ -168,17 +174,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
                         + ("; no confirmation (it would start from the capped state)"
                            if confirm_mode == "always" else ""))
     if t_cap is None and (confirm_mode == "always" or
-                          (confirm_mode == "auto" and ev != "unstable")):
+                          (confirm_mode == "auto" and ev is not Verdict.unstable)):
         conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
-        if conf.certified:
-            predicted, basis = "stable", "certified post-fault simulation"
-        elif conf.certified is False:
-            predicted, basis = "unstable", "post-fault simulation (slip)"
-        elif conf.no_slip:
-            predicted, basis = "stable", (f"simulation: no slip within {conf.t:g} s (undamped "
-                                          f"system; not a proof)")
-        else:
-            predicted, basis = "uncertified", "post-fault simulation undecided"
+        predicted, code = confirmation_verdict(conf)
     traj = None
     outcome = None
     if simulate:            # the reference run in the formulation of a plain simulation
@@ -193,9 +191,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
                     f"{fa.exit.t:.4g} s ({fa.exit.message}), before t_c")
     ex = fa.exit
     return Assessment(V_tc=V_tc, V_max=V_max, V_cr=fa.V_cr, mu=mu, energy_verdict=ev,
-                      predicted=predicted, basis=basis, simulated=outcome, t_clear=t_clear,
+                      predicted=predicted, basis=basis_words(code, conf), simulated=outcome, t_clear=t_clear,
                       fault=fault, criterion=fa.criterion, source=fa.source,
                       t_exit=None if ex is None else ex.t,
                       exit_reason=None if ex is None else ex.reason, critical=fa.critical,
                       analysis=fa, confirmation=conf, trajectory=traj, messages=tuple(msgs),
-                      t_capped=t_cap)
+                      t_capped=t_cap, basis_code=code)

@@ -15,6 +15,7 @@ from ..data.faults import Fault
 from ..model.model import Model
 from ..simulation.simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions,
                        default_formulation, resolve_fault, scenario)
+from .status import ExitReason
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,7 @@ class CCTResult:
     message: str = ""
     criterion: str = ""
     V_cr_source: str | None = None  # cuep | uep | boundary
-    exit_reason: str | None = None  # V_cr | omega | slip | none
+    exit_reason: ExitReason | None = None
     cct_confirmed: float | None = None   # largest t_c <= cct_energy confirmed by a
     #                                      post-fault simulation into the certified ellipsoid
     messages: tuple[str, ...] = ()
@@ -182,7 +183,7 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
 
     t_hi = fa.cct_energy
     if t_hi is None:
-        if not fa.certified or fa.exit is None or fa.exit.reason != "none":
+        if not fa.certified or fa.exit is None or fa.exit.reason is not ExitReason.none:
             return None
         t_hi = fa.exit.t_end + tol
     cert = local_certificate(sim.model, fa.scenario.sep_post)
@@ -263,7 +264,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
             msgs.append("current limiters (docs/method.md C20-C22): the energy CCT (first exit) "
                         "uses V_cr of the unlimited post-fault grid and is no bound here; "
                         "the confirmed CCT is")
-        if confirm and (c_en is not None or reason == "none"):
+        if confirm and (c_en is not None or reason is ExitReason.none):
             c_conf = cct_confirmed(sim, fa, tol=tol)
             if c_conf is None:
                 upto = "the energy CCT" if c_en is not None else (

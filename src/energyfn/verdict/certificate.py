@@ -34,6 +34,7 @@ from ..model.limits import idle_level
 from ..model.model import Model, lru_memo, split_params
 from ..network.reduction import unpack_network_vector
 from ..simulation.simulate import Scenario, Simulator, segment_simulator
+from .status import CertificateStatus, ConfirmationResult
 
 # angle : frequency weights of Q tried; the one with the largest proved volume is kept
 Q_RATIOS = (1.0, 1e1, 1e2, 1e3, 1e4)
@@ -52,7 +53,7 @@ class LocalCertificate:
     P: np.ndarray
     c: float
     eps: float                      # below this level the bound is not claimed (f(x_s) != 0)
-    status: str                     # "proved" | "uncertified"
+    status: CertificateStatus
     message: str
     info: dict = field(default_factory=dict)
     # no infinite bus (C23): the proof holds on the invariant hyperplane normal' x = 0 (the
@@ -61,7 +62,7 @@ class LocalCertificate:
 
     @property
     def proved(self) -> bool:
-        return self.status == "proved" and self.c > 0
+        return self.status is CertificateStatus.proved and self.c > 0
 
     def level(self, X: np.ndarray) -> np.ndarray:
         """W(x)/c per row of X (inf when nothing is proved)."""
@@ -383,7 +384,7 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
     # a real part within round-off of 0 (D = 0: an undamped, marginal SEP, C17) is no decay
     # rate: no Lyapunov ellipsoid, whatever sign the round-off has
     if not np.all(np.isfinite(A)) or not smax < -round_off(lam):
-        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
+        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, CertificateStatus.uncertified,
                                 f"the post-fault SEP is not exponentially stable (max Re "
                                 f"lambda = {smax:.3g}): no Lyapunov ellipsoid",
                                 {"sigma": -smax})
@@ -394,12 +395,12 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
         if cand is not None and (best is None or cand[0] > best[0]):
             best = cand + (r,)
     if best is None:
-        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, "uncertified",
+        return LocalCertificate(xs, np.eye(nx), 0.0, 0.0, CertificateStatus.uncertified,
                                 "the remainder bound leaves no level proved", {"sigma": -smax})
     logvol, P, eps, c, mu, r = best
     normal = None if plane is None else \
         np.concatenate([angle_weights(model, sep.p), np.zeros(model.N)])
-    return LocalCertificate(xs, P, c, eps, "proved",
+    return LocalCertificate(xs, P, c, eps, CertificateStatus.proved,
                             f"dW/dt < 0 proved on {eps:.2e} <= W <= {c:.4g}",
                             {"sigma": -smax, "mu": mu, "q_ratio": r,
                              "log_volume": logvol, "residual": float(np.max(np.abs(f0)))},
@@ -411,12 +412,22 @@ def _build_certificate(model: Model, sep: Equilibrium, ratios) -> LocalCertifica
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Confirmation:
-    certified: bool | None          # True: reached the certified ellipsoid; False: slipped;
-    #                                 None: neither within the horizon
+    result: ConfirmationResult      # how the run ended (:func:`confirmation_verdict` reads it)
     t: float                        # post-fault time when decided (or the horizon)
     message: str
-    no_slip: bool = False           # undamped (marginal) SEP: no slip within the horizon,
-    #                                 "stable by simulation", not a proof
+
+    @property
+    def certified(self) -> bool | None:
+        """True: reached the certified ellipsoid; False: slipped; None: neither."""
+        if self.result is ConfirmationResult.entered:
+            return True
+        return False if self.result is ConfirmationResult.slipped else None
+
+    @property
+    def no_slip(self) -> bool:
+        """Undamped (marginal) SEP: no slip within the horizon, "stable by simulation",
+        not a proof."""
+        return self.result is ConfirmationResult.no_slip
 
 
 ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
@@ -435,7 +446,7 @@ def idle_certificate(model: Model, sep: Equilibrium, cert: LocalCertificate) -> 
     if c >= cert.c:
         return replace(cert, message=f"{cert.message}; no current limiter can act there")
     if c <= cert.eps:
-        return replace(cert, c=0.0, status="uncertified",
+        return replace(cert, c=0.0, status=CertificateStatus.uncertified,
                        message=f"{cert.message}, but a current limiter may act anywhere in it "
                                f"(bound of C20, C21): no proved region")
     return replace(cert, c=c, message=f"{cert.message}; cut to W <= {c:.4g}, where no current "
@@ -474,15 +485,16 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     if not cert.proved:
         if sc.sep_post.marginal:
             return _undamped(sim, sc, x0, horizon)
-        return Confirmation(None, 0.0, f"no proved region: {cert.message}")
+        return Confirmation(ConfirmationResult.no_proved_region, 0.0,
+                            f"no proved region: {cert.message}")
     fast = confirm_simulator(sim)
     if fast is not sim:
         # the re-check stays RECHECK_FACTOR tighter than the simulator's own tolerances, not
         # the looser run's: the proof's integration-error estimate is the same either way
-        res, why = _confirm(fast, sc, x0, cert, t_clear, horizon, chunk, points, sim)
-        if why in ("entry", "horizon"):
+        res = _confirm(fast, sc, x0, cert, t_clear, horizon, chunk, points, sim)
+        if res.result in (ConfirmationResult.entered, ConfirmationResult.horizon):
             return res
-    return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points, sim)[0]
+    return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points, sim)
 
 
 CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced
@@ -506,9 +518,9 @@ def confirm_simulator(sim: Simulator) -> Simulator:
 def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate,
              t_clear: float | None, horizon: float, chunk: float, points: int,
              base: Simulator | None = None):
-    """The loop of :func:`confirm` on one simulator: (Confirmation, why), why one of
-    entry, slip, horizon (no re-check tried), recheck (a re-check failed), failed (the
-    integration). The re-check runs RECHECK_FACTOR tighter than ``base`` (default sim)."""
+    """The loop of :func:`confirm` on one simulator: a Confirmation whose result is entered,
+    slipped, horizon (no re-check tried), recheck_failed or integration_failed. The re-check
+    runs RECHECK_FACTOR tighter than ``base`` (default sim)."""
     N = sim.model.N
     x = np.asarray(x0, float)
     tight = None
@@ -524,25 +536,27 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
             if ok:
                 msg = (f"the post-fault trajectory reaches the proved neighbourhood of the "
                        f"SEP (sqrt(W/c) = {lv[k]:.3f}, integration error estimate {d:.1e})")
-                return Confirmation(True, float(t0 + tt[k]), msg), "entry"
+                return Confirmation(ConfirmationResult.entered, float(t0 + tt[k]), msg)
             rechecks += 1
             need = min(need, lv[k]) * 0.5       # look deeper next time
             if rechecks >= MAX_RECHECKS:
-                return Confirmation(None, float(t0 + tt[k]), "entry into the proved region "
-                                    "not confirmed by the tighter re-run"), "recheck"
+                return Confirmation(ConfirmationResult.recheck_failed, float(t0 + tt[k]),
+                                    "entry into the proved region not confirmed by the "
+                                    "tighter re-run")
         if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
-            return Confirmation(False, float(t0 + tt[-1]), "an angle slips by 2 pi after "
-                                "clearing"), "slip"
+            return Confirmation(ConfirmationResult.slipped, float(t0 + tt[-1]),
+                                "an angle slips by 2 pi after clearing")
         if t0 >= horizon - 1e-12:
-            return Confirmation(None, horizon, f"no decision within {horizon:g} s after "
-                                "clearing"), "recheck" if rechecks else "horizon"
+            return Confirmation(ConfirmationResult.recheck_failed if rechecks else
+                                ConfirmationResult.horizon, horizon,
+                                f"no decision within {horizon:g} s after clearing")
         x = xx[-1]
         T = min(chunk, horizon - t0)
         try:
             tt, xx = sim.segment(sc, "post", x, T, points)
         except NumericalError as exc:
             msg = f"post-fault integration failed: {exc}"
-            return Confirmation(None, t0, msg), "failed"
+            return Confirmation(ConfirmationResult.integration_failed, t0, msg)
         tt = tt - T
         t0 += T
         chunk = min(2 * chunk, 2.0)
@@ -558,13 +572,15 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> C
         try:
             _, xx = sim.segment(sc, "post", x, T, 25)
         except NumericalError as exc:
-            return Confirmation(None, t0, f"post-fault integration failed: {exc}")
+            return Confirmation(ConfirmationResult.integration_failed, t0,
+                                f"post-fault integration failed: {exc}")
         t0 += T
         if _slipped(xx, sc.sep_post, sim.model.N, sim.opt):
-            return Confirmation(False, t0, "an angle slips by the slip angle after clearing")
+            return Confirmation(ConfirmationResult.slipped, t0,
+                                "an angle slips by the slip angle after clearing")
         x = xx[-1]
-    return Confirmation(None, horizon, f"undamped post-fault SEP (no certificate): no angle "
-                        f"slipped within {horizon:g} s", no_slip=True)
+    return Confirmation(ConfirmationResult.no_slip, horizon, f"undamped post-fault SEP (no "
+                        f"certificate): no angle slipped within {horizon:g} s")
 
 
 def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | None):

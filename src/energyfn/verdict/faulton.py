@@ -21,6 +21,7 @@ from ..analysis.energy import EnergyFunction
 from ..errors import NumericalError
 from ..model.limits import mode_of, rhs_along
 from ..simulation.simulate import Scenario, Simulator, energy_along, segment_simulator
+from .status import ExitReason
 
 @dataclass(frozen=True)
 class FaultOn:
@@ -138,7 +139,7 @@ class Exit:
     """First exit of the fault-on trajectory from the certified estimate."""
 
     t: float | None                 # None: no exit up to the end of the trajectory
-    reason: str                     # "V_cr" | "omega" | "slip" | "none"
+    reason: ExitReason
     t_end: float                    # how far the trajectory was searched
     injection: bool = False         # "omega": also where the damping injects energy (tef)
 
@@ -146,11 +147,11 @@ class Exit:
     def message(self) -> str:
         om = "the fault-on trajectory leaves the damping region Omega" + (
             " where the post-fault damping injects energy" if self.injection else "")
-        return {"V_cr": "V reaches V_cr on the fault-on trajectory",
-                "omega": om,
-                "slip": "an angle turns by pi during the fault",
-                "none": f"the fault-on trajectory stays inside up to {self.t_end:.3g} s"
-                }[self.reason]
+        return {ExitReason.V_cr: "V reaches V_cr on the fault-on trajectory",
+                ExitReason.omega: om,
+                ExitReason.slip: "an angle turns by pi during the fault",
+                ExitReason.none: f"the fault-on trajectory stays inside up to "
+                                 f"{self.t_end:.3g} s"}[self.reason]
 
 
 def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
@@ -166,7 +167,7 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     cands = []
     k = _first(fo.V >= V_cr)
     if k is not None:
-        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, "V_cr"))
+        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, ExitReason.V_cr))
     if require_omega:
         out = fo.lambda_min <= 0
         at_state = at_state and fo.injection is not None
@@ -175,14 +176,14 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
             out &= ~(fo.injection <= 0)
         k = _first(out)
         if k is not None:
-            cands.append((t[max(k - 1, 0)], "omega"))
+            cands.append((t[max(k - 1, 0)], ExitReason.omega))
     k = _first(fo.slip > slip)
     if k is not None:
-        cands.append((t[max(k - 1, 0)], "slip"))
+        cands.append((t[max(k - 1, 0)], ExitReason.slip))
     if not cands:
-        return Exit(None, "none", float(t[-1]))
+        return Exit(None, ExitReason.none, float(t[-1]))
     tx, why = min(cands)
-    return Exit(float(tx), why, float(t[-1]), why == "omega" and at_state)
+    return Exit(float(tx), why, float(t[-1]), why is ExitReason.omega and at_state)
 
 
 def _first(mask: np.ndarray) -> int | None:

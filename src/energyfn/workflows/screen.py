@@ -31,6 +31,7 @@ import numpy as np
 from ..errors import EnergyfnError, ParameterError
 from ..data.faults import BusFault, Fault
 from ..model.model import Model
+from ..verdict.status import Verdict
 
 
 # --------------------------------------------------------------------------------------
@@ -283,7 +284,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                 row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
                            energy_verdict=a.energy_verdict, verdict=a.predicted, basis=a.basis,
                            confirmation=a.confirmation.message if a.confirmation else None)
-                if a.predicted == "uncertified" and a.confirmation is not None:
+                if a.predicted is Verdict.uncertified and a.confirmation is not None:
                     # the energy was certified, the simulation did not decide: say why
                     row["reason"] = row["reason"] or f"post-fault simulation: " \
                         f"{a.confirmation.message}"
@@ -335,12 +336,13 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
-    from ..simulation.simulate import STABLE_OUTCOMES, Outcome, Simulator, scenario
+    from ..simulation.simulate import Simulator, scenario
+    from ..verdict.status import Basis, basis_words, outcome_verdict
     from ..threads import limit
 
     t0 = time.perf_counter()
     row = {"key": cont.name, "contingency": cont.name, "fault": cont.fault.describe(),
-           "t_clear": t_clear, "basis": "simulation", "error": None}
+           "t_clear": t_clear, "basis": basis_words(Basis.simulation), "error": None}
     with limit(1):
         try:
             model = _model_for(case)
@@ -354,11 +356,7 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
                 dev = np.abs(tr.x[:, :model.N] - sc.sep_post.delta).max()
                 out = tr.outcome
                 row.update(simulated=out.value, max_angle_deg=float(np.degrees(dev)),
-                           verdict="stable" if out in STABLE_OUTCOMES else "unstable" if out in
-                           (Outcome.pole_slip, Outcome.other_equilibrium,
-                            Outcome.no_post_fault_sep, Outcome.post_fault_sep_unstable)
-                           else "undecided",
-                           reason=tr.message or None)
+                           verdict=outcome_verdict(out), reason=tr.message or None)
         except EnergyfnError as exc:
             row.update(error=f"{type(exc).__name__}: {exc}", reason=str(exc))
     row["seconds_simulation"] = time.perf_counter() - t0
@@ -375,11 +373,11 @@ def _sim_margin(r: dict, t_clear) -> float:
     if t_clear is None:
         c = r.get("cct_simulation")
         return np.inf if c is None else float(c)
-    if r.get("verdict") == "undecided":
+    if r.get("verdict") == Verdict.undecided:
         return -np.inf
     d = float(r["max_angle_deg"])
     m = (360.0 - d) / (360.0 + d)
-    return min(m, 0.0) if r.get("verdict") == "unstable" else m
+    return min(m, 0.0) if r.get("verdict") == Verdict.unstable else m
 
 
 # --------------------------------------------------------------------------------------
@@ -516,9 +514,9 @@ def _margin(r: dict, t_clear) -> float:
         return float(c) if c is not None else -np.inf
     m = np.inf if t_exit is None else (
         (float(t_exit) - t_clear) / t_clear if t_clear > 0 else np.inf)
-    if r.get("verdict") == "unstable":
+    if r.get("verdict") == Verdict.unstable:      # (a stored row's verdict is a str)
         m = min(m, 0.0)
-    elif r.get("verdict") == "uncertified":
+    elif r.get("verdict") == Verdict.uncertified:
         m = -np.inf
     return m
 
@@ -708,7 +706,7 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method) -
             # the run at the search's largest t_c was stable: a result, not a blank cell
             r["simulated"] = f"stable at t_c = {CCT_T_MAX:g} s (the largest tried)"
         m = (_sim_margin if sim else _margin)(r, t_clear)
-        bad = "undecided" if sim else "uncertified"
+        bad = Verdict.undecided if sim else Verdict.uncertified
         if t_clear is not None:
             pred = bad if m == -np.inf else r.get("verdict")
         else:

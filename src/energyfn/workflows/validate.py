@@ -18,8 +18,9 @@ from ..verdict.cct import cct_simulation, resolve_fault
 from ..analysis.energy import energy_function
 from ..errors import EnergyfnError, ParameterError
 from ..model.model import Model
-from ..simulation.simulate import STABLE_OUTCOMES, Outcome, Simulator, default_formulation, scenario
+from ..simulation.simulate import Outcome, Simulator, default_formulation, scenario
 from ..verdict.analysis import CRITERIA, DEFAULT_CRITERION, confirm, analyse_fault, local_certificate
+from ..verdict.status import Verdict, confirmation_verdict, outcome_verdict
 
 DEFAULT_VERDICT = f"{DEFAULT_CRITERION}+confirm"
 COUNT_KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
@@ -36,7 +37,7 @@ class ValidationRow:
 
     @property
     def stable(self) -> bool:
-        return self.outcome in STABLE_OUTCOMES
+        return outcome_verdict(self.outcome) is Verdict.stable
 
 
 @dataclass(frozen=True)
@@ -82,9 +83,9 @@ class Validation:
 
 
 def category(verdict: str, stable: bool) -> str:
-    if verdict == "uncertified":
+    if verdict == Verdict.uncertified:
         return "uncertified"
-    if verdict == "stable":
+    if verdict == Verdict.stable:
         return "true_stable" if stable else "false_stable"
     return "conservative" if stable else "true_unstable"
 
@@ -131,11 +132,9 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
             x_tc = tr.x_clear
             verdicts = {c: fas[c].predicted(tc) for c in crits}
             ev = fas[DEFAULT_CRITERION].predicted(tc)
-            if ev != "unstable":
+            if ev is not Verdict.unstable:   # confirmed as assess confirms (one rule)
                 cert = cert or local_certificate(model, sc.sep_post)
-                cf = confirm(sim, sc, x_tc, cert, t_clear=tc)
-                ev = "stable" if cf.certified else ("unstable" if cf.certified is False
-                                                    else "uncertified")
+                ev = confirmation_verdict(confirm(sim, sc, x_tc, cert, t_clear=tc))[0]
             verdicts[DEFAULT_VERDICT] = ev
             row = ValidationRow(name, tc, E.V(x_tc), verdicts, tr.outcome)
             rows.append(row)
