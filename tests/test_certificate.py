@@ -15,6 +15,8 @@ from energyfn.verdict.certificate import (RemainderBound, confirm, local_certifi
                                   terms_f)
 from energyfn.network.machines import case_toml
 from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.verdict.status import (Basis, CertificateStatus, ConfirmationResult, Verdict,
+                                     confirmation_verdict)
 from helpers import MODELS, attack_certificate
 
 BUNDLED = ["ieee14_mixed", "ieee9_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed"]
@@ -131,11 +133,13 @@ def test_unstable_equilibrium_gives_uncertified_not_an_error(model1, sep1):
     uncertified with the reason, and a confirmation with it decides nothing."""
     uep = energyfn.critical_energy(model1, sep1).uep.eq
     cert = local_certificate(model1, uep)
-    assert not cert.proved and cert.c == 0 and "not exponentially stable" in cert.message
+    assert cert.status is CertificateStatus.uncertified and not cert.proved and cert.c == 0
+    assert "not exponentially stable" in cert.message           # the reason, in words
     sim = Simulator(model1)
     sc = scenario(model1, model1.case.faults["ug_sag"], sep1)
     conf = confirm(sim, sc, sc.sep_pre.x, cert)
-    assert conf.certified is None and "no proved region" in conf.message
+    assert conf.result is ConfirmationResult.no_proved_region and conf.certified is None
+    assert confirmation_verdict(conf) == (Verdict.uncertified, Basis.simulation_undecided)
 
 
 def test_energy_plus_cross_term_is_no_lyapunov_function_of_a_lossy_machine_grid(tmp_path):

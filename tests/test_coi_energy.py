@@ -17,6 +17,7 @@ from energyfn.analysis.energy import angle_plane_basis, energy_function
 from energyfn.network.machines import case_toml
 from energyfn.network.reduction import build_ybus, post_fault_fault
 from energyfn.simulation.simulate import STABLE_OUTCOMES, resolve_fault, scenario
+from energyfn.verdict.status import CertificateStatus
 from helpers import MODELS, attack_certificate
 
 
@@ -262,7 +263,8 @@ def test_undamped_machine_slack_has_w_but_no_ellipsoid(m39):
     g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
     assert abs(E.V(sep.x)) < 1e-12 and np.max(np.abs(g)) < 1e-9
     cert = local_certificate(model, sep)
-    assert not cert.proved and "not exponentially stable" in cert.message
+    assert cert.status is CertificateStatus.uncertified and not cert.proved
+    assert "not exponentially stable" in cert.message           # the reason, in words
 
 
 def test_copy_of_a_reference_against_the_rest_equilibrium_keeps_the_group(m39):

@@ -7,6 +7,7 @@ import energyfn
 from energyfn.analysis.critical import closest_uep, find_equilibria
 from energyfn.analysis.energy import energy_function
 from energyfn.analysis.equilibria import wrap
+from energyfn.errors import Status
 
 TABLE_III_VCR = {"case1": 7.877, "case2": 9.535, "case3": 7.596}
 TABLE_II_UEP = {"case1": (-0.3388, -0.5111, -0.8277, -2.6713),
@@ -49,7 +50,7 @@ def test_vcr_against_table_III(variant):
     lam = np.linalg.eigvalsh(energy_function(model, sep, kind="paper").M(ce.boundary_point))
     assert abs(lam[0]) < 1e-6
     assert np.max(np.abs(ce.boundary_point - sep.delta)) <= np.pi + 1e-9
-    assert ce.boundary.certificate.startswith("IPOPT")
+    assert ce.boundary.status is Status.ok               # a certified IPOPT optimum
     ce_min = energyfn.critical_energy(model, sep, "min", equilibria=ce.equilibria, energy=energy_function(model, sep, kind="paper"))
     assert ce_min.value == pytest.approx(ce.V_boundary, rel=1e-6)
 

@@ -128,6 +128,9 @@ def test_undamped_machines_are_marginal_not_refused(tmp_path):
 
     from energyfn.cli.app import app
     from energyfn.analysis.equilibria import round_off
+    from energyfn.simulation.simulate import Outcome
+    from energyfn.verdict.status import Basis, ConfirmationResult, Verdict
+    from energyfn.workflows.validate import DEFAULT_VERDICT, validate
     from helpers import MODELS
 
     out = tmp_path / "d0.toml"
@@ -143,7 +146,20 @@ def test_undamped_machines_are_marginal_not_refused(tmp_path):
     tr = energyfn.simulate(model, "bus4", 0.1, 5.0)
     assert tr.outcome.value == "no_slip_undamped"
     a = energyfn.assess(model, "bus4", 0.1)
-    assert a.predicted == "stable" and "not a proof" in a.basis
+    assert a.predicted is Verdict.stable and a.basis_code is Basis.simulation_no_slip
+    assert "not a proof" in a.basis                              # said to the reader
+    # no angle slipped on the run (read off the states, not the classifier)
+    N = model.N
+    assert np.max(np.abs(tr.x[:, :N] - tr.x[0, :N])) < 2 * np.pi
+    # validate confirms by assess's rule (issue 38): an undamped run with no slip within the
+    # confirmation's horizon is stable by simulation, no longer uncertified; the
+    # confirmation itself decides nothing (certified None), so the old rule said uncertified
+    assert a.confirmation.result is ConfirmationResult.no_slip
+    assert a.confirmation.certified is None
+    v = validate(model, ["bus4"], [0.1], criteria=["pebs"], t_end=5.0, with_cct=False)
+    assert v.rows[0].verdict[DEFAULT_VERDICT] is Verdict.stable
+    assert v.rows[0].outcome is Outcome.no_slip_undamped
+    assert v.counts["bus4"][DEFAULT_VERDICT]["true_stable"] == 1
 
 
 def test_an_unstable_equilibrium_is_not_marginal(model1, sep1):

@@ -15,6 +15,7 @@ from energyfn.verdict.cct import cct_simulation
 from energyfn.verdict.certificate import idle_certificate, local_certificate
 from energyfn.model.limits import with_mode
 from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.verdict.status import Basis
 from helpers import assert_non_binding, attack_idle_bound, network_solution, write_case
 
 
@@ -202,4 +203,6 @@ def test_ride_through_with_gfm_limiters_in_one_run(case1):
         assert lim["peak_current"][name] <= cap + 1e-9
     assert all(lim["active"][k] for k in ("GFM1", "GFM2", "GFL1", "GFL2"))
     a = energyfn.assess(m, "bus4_fault", 0.04, simulator=sim)
-    assert a.predicted in ("stable", "unstable") and "simulation" in a.basis
+    assert a.predicted in ("stable", "unstable")
+    assert a.basis_code in (Basis.certified_simulation, Basis.simulation_slip,
+                            Basis.simulation_no_slip)         # decided by the simulation

@@ -10,6 +10,7 @@ import pytest
 
 import energyfn
 from energyfn.workflows.screen import assess_many, contingency_list, screen
+from energyfn.verdict.status import Basis, basis_words
 
 
 def test_assess_many_equals_per_point_assess(model1):
@@ -189,7 +190,8 @@ def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
     assert sim.method == "simulation" and sim.energy_function is None
     rows = {r["contingency"]: r for r in sim.ranking.rows}
     proved = [r["contingency"] for r in en.ranking.rows
-              if r["predicted"] == "stable" and "certified" in (r["basis"] or "")]
+              if r["predicted"] == "stable" and
+              r["basis"] == basis_words(Basis.certified_simulation)]
     assert len(proved) >= 10 and all(rows[c]["predicted"] == "stable" for c in proved)
     m = [r["margin"] for r in sim.ranking.rows]
     assert all(a <= b for a, b in zip(m, m[1:]))

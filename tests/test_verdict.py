@@ -12,6 +12,7 @@ from energyfn.analysis.energy import energy_function
 from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, classify, scenario
 from energyfn.workflows.validate import validate
 from energyfn.verdict.analysis import analyse_fault, confirm, first_exit, local_certificate
+from energyfn.verdict.status import ExitReason
 from helpers import write_smib
 
 
@@ -27,7 +28,7 @@ def test_first_exit_equals_independent_crossing(model1, sag):
     fault-on trajectory, V evaluated point by point."""
     sim, sc, E = sag
     fa = analyse_fault(sim, sc, E, "uep")
-    assert fa.exit.reason == "V_cr"
+    assert fa.exit.reason is ExitReason.V_cr
     p, iref, net = sc.p_fault, sc.sep_pre.iref, sc.net_fault
     sol = solve_ivp(lambda t, x: model1.eval_f(x, p, iref, net), (0, 0.12), sc.sep_pre.x,
                     method="Radau", rtol=1e-11, atol=1e-12, dense_output=True)
@@ -336,7 +337,7 @@ def test_no_exit_up_to_t_max_is_confirmed_there(case1):
     the simulated CCT is above t_max too."""
     model = energyfn.build_model(case1)
     r = energyfn.critical_clearing_time(model, "fault9_trip4-9", "both")
-    assert r.certified and r.cct_energy is None and r.exit_reason == "none"
+    assert r.certified and r.cct_energy is None and r.exit_reason is ExitReason.none
     assert r.cct_confirmed == pytest.approx(2.0, abs=1e-9)
     assert r.cct_simulation is None
     assert any("the CCT is above it" in m for m in r.messages) and r.above_t_max
@@ -363,7 +364,7 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     fa = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="tef"), "pebs")
     fo, ex, N, sep = fa.fault_on, fa.exit, model.N, sc.sep_post
     k_omega = int(np.argmax(fo.lambda_min <= 0))
-    assert fo.lambda_min[k_omega] <= 0 and ex.reason == "omega" and ex.injection
+    assert fo.lambda_min[k_omega] <= 0 and ex.reason is ExitReason.omega and ex.injection
     m = masses(sep.p, model.n, model.m)
 
     def injection(x):
@@ -384,10 +385,10 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     from dataclasses import replace
 
     ex0 = first_exit(replace(fo, injection=None), np.inf, at_state=True)
-    assert (ex0.reason, ex0.t, ex0.injection) == ("omega", fo.t[k_omega - 1], False)
+    assert (ex0.reason, ex0.t, ex0.injection) == (ExitReason.omega, fo.t[k_omega - 1], False)
     # a fault-independent V_cr (uep, min) keeps Omega itself
     fa_u = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="tef"), "uep")
-    if fa_u.exit.reason == "omega":
+    if fa_u.exit.reason is ExitReason.omega:
         assert fa_u.exit.t == fo.t[k_omega - 1] and not fa_u.exit.injection
     assert first_exit(fo, np.inf).t == fo.t[k_omega - 1]
 
@@ -405,7 +406,7 @@ def test_a_fallback_critical_energy_keeps_omega():
     fo = fa.fault_on
     k = int(np.argmax(fo.lambda_min <= 0))
     assert fo.lambda_min[k] <= 0
-    assert fa.exit.reason == "omega" and not fa.exit.injection
+    assert fa.exit.reason is ExitReason.omega and not fa.exit.injection
     assert fa.exit.t == pytest.approx(fo.t[k - 1], abs=1e-12)     # the last sample inside
     at_state = first_exit(fo, fa.V_cr, at_state=True)
     assert at_state.t > fa.exit.t + 5e-3
@@ -423,7 +424,7 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     inj = np.array([np.nan, np.nan, -2.0, np.nan, 3.0, 3.0])
     fo = FaultOn(t, np.zeros((6, 2)), np.zeros(6), lam, np.zeros(6), None, inj)
     ex = first_exit(fo, 1.0, at_state=True)
-    assert ex.reason == "omega" and ex.t == pytest.approx(t[2])
+    assert ex.reason is ExitReason.omega and ex.t == pytest.approx(t[2])
     assert first_exit(fo, 1.0).t == pytest.approx(t[1])
     model = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
     sep = energyfn.find_sep(model)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass, field, replace
-from enum import Enum
+from enum import Enum, StrEnum
 
 import casadi as ca
 import numpy as np
@@ -54,6 +54,15 @@ class Outcome(str, Enum):
 
 
 STABLE_OUTCOMES = (Outcome.returned_to_sep, Outcome.no_slip_undamped)
+
+
+class RunStatus(StrEnum):
+    """Whether a run's integration finished (``Trajectory.status``; the outcome says how)."""
+
+    success = "success"
+    failed = "failed"
+
+
 EXPAND_MAX_N = 12           # SX-expand the (inlined) ODE for IDAS up to this many inverters:
 #                             30 s run warm, SX vs MX: 18 vs 45 ms at 4, 31 vs 37 ms at 9,
 #                             316 vs 214 ms at 20, 2.1 vs 0.6 s at 50 inverters
@@ -252,7 +261,7 @@ class Trajectory:
     t_clear: float
     fault: Fault
     outcome: Outcome
-    status: str                       # "success" | "failed"
+    status: RunStatus
     message: str
     formulation: str
     V: np.ndarray | None = None       # energy along the trajectory (post-fault V)
@@ -442,7 +451,7 @@ class Simulator:
         ts = [np.array([0.0])]
         xs = [sc.sep_pre.x[None, :]]
         x = sc.sep_pre.x.copy()
-        status, msg = "success", ""
+        status, msg = RunStatus.success, ""
         self.mode_log = [np.zeros(m.n_modes, bool)] if m.switching else None
         self._last_mode = None
         try:
@@ -465,7 +474,7 @@ class Simulator:
             slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post,
                                                m.N)
         except NumericalError as exc:
-            status, msg = "failed", str(exc)
+            status, msg = RunStatus.failed, str(exc)
             i_clear = 0
             slipped = settled = False
         t = np.concatenate(ts)
@@ -574,14 +583,14 @@ def _horizon_note(sc, t, t_end, settled, slipped) -> str:
 def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy, with_energy,
             formulation, extra=None, settled_early=False, t_end=None) -> Trajectory:
     m, o = sim.model, sim.opt
-    if m.switching and status == "success":
+    if m.switching and status == RunStatus.success:
         log = sim.mode_log
         M = np.array(log) if log is not None and len(log) == t.size else None
         try:
             extra = dict(extra or {}, limiter=limiter_record(m, sc, t, X, i_clear, M))
         except NumericalError as exc:
-            status, msg = "failed", str(exc)
-    if status != "success":
+            status, msg = RunStatus.failed, str(exc)
+    if status != RunStatus.success:
         outcome = Outcome.integration_failed
     elif sc.post_sep != "stable":
         # no stable post-fault SEP to classify against: the run says what it did
@@ -592,11 +601,11 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
     else:
         outcome = classify(m, sc.sep_post, t, X, status, slipped_early, o)
     V = lam = rmax = wn = None
-    if with_energy and status == "success" and sc.post_sep == "stable":
+    if with_energy and status == RunStatus.success and sc.post_sep == "stable":
         E = energy or energy_function(m, sc.sep_post)   # (the tef without an infinite bus, C23)
         V, lam, rmax = energy_along(E, X)
         wn = np.linalg.norm(X[:, m.sl_wL], axis=1) if m.n else np.zeros(t.size)
-    note = "" if status != "success" or outcome in (
+    note = "" if status != RunStatus.success or outcome in (
         Outcome.pole_slip, Outcome.no_slip_undamped, Outcome.no_post_fault_sep,
         Outcome.post_fault_sep_unstable) else \
         _horizon_note(sc, t, t_end, settled_early, slipped_early)
@@ -672,7 +681,7 @@ def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
 
 def classify(model: Model, sep: Equilibrium, t, X, status, slipped_early, o: SimOptions) -> Outcome:
     """Outcome of a run (docs/method.md, Simulation): slip, return to the SEP, another equilibrium, or none."""
-    if status != "success":
+    if status != RunStatus.success:
         return Outcome.integration_failed
     N = model.N
     if slipped_early:
@@ -889,7 +898,7 @@ class _NetworkDAE:
             return s, z_new
 
         ts, xs = [np.array([0.0])], [x[None, :]]
-        status, msg, slipped, settled = "success", "", False, False
+        status, msg, slipped, settled = RunStatus.success, "", False, False
         i_clear = 0
         x_minus = None
         try:
@@ -935,12 +944,12 @@ class _NetworkDAE:
             slipped, settled = post_fault_loop(step, ts, xs, t_clear, t_end, o, sc.sep_post, N)
             x_minus = st.get("x_minus")
         except NumericalError as exc:
-            status, msg = "failed", str(exc)
+            status, msg = RunStatus.failed, str(exc)
         t = np.concatenate(ts)
         X = np.vstack(xs)
         return _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
                        with_energy, "network", extra={"x_clear_minus": x_minus if t_clear > 0
-                                                      and status == "success" else None},
+                                                      and status == RunStatus.success else None},
                        settled_early=settled, t_end=t_end)
 
 
