@@ -163,6 +163,7 @@ def run_scenario(args):
     from energyfn.simulation.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
     from energyfn.verdict.cct import cct_simulation
     from energyfn.verdict.analysis import analyse_fault, confirm, local_certificate
+    from energyfn.verdict.status import confirmation_verdict
 
     warnings.simplefilter("ignore")
     base = _worker_model(case_name, i_max)
@@ -211,8 +212,7 @@ def run_scenario(args):
                     continue
                 cert = cert or local_certificate(model, sc.sep_post)
                 c = confirm(sim, sc, fa.fault_on.state_at(sim, sc, tc), cert, t_clear=tc)
-                dv.append("stable" if c.certified else
-                          ("unstable" if c.certified is False else "uncertified"))
+                dv.append(confirmation_verdict(c)[0])       # the rule of assess (C17)
             out["verdicts"][label(kind, f"{crit}+confirm")] = dv
     t2 = time.perf_counter()
     # every false stable re-checked with a tighter integration before it is counted
