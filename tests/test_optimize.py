@@ -9,13 +9,14 @@ from energyfn.analysis.energy import energy_function
 from energyfn.data.faults import BusFault
 from energyfn.design.optimize import optimize
 from energyfn.design.sensitivity import sensitivity
+from energyfn.verdict.status import ExitReason
 
 
 def _full(case, fault, tc):
     """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
     m = energyfn.build_model(case)
     a = energyfn.assess(m, fault, tc, criterion="uep", confirm_mode="never", energy="paper")
-    assert a.exit_reason == "V_cr"          # the first exit is the V crossing here
+    assert a.exit_reason is ExitReason.V_cr  # the first exit is the V crossing here
     return np.array([a.mu, a.V_cr, a.V_tc, a.t_exit])
 
 
