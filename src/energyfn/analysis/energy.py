@@ -75,10 +75,11 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
     s = model.sym
     x, p, iref, net = s.x, s.p, s.iref, s.net
     # with no infinite bus (C19) ds also holds the SEP's frame frequency w_s
-    ds = ca.MX.sym("ds", N + int(model.coi))
+    ds = ca.MX.sym("ds", model.layout.n_angle)
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
-    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
-    Id, Iq = col(iref[0:n], n), col(iref[n:], n)
+    L = model.layout
+    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in L.split(p).items()}
+    Id, Iq = col(iref[L.iref("I_d")], n), col(iref[L.iref("I_q")], n)
     nt = unpack_network(net, n, m)
     xr = coi_project(x, pp, n, N) if model.coi else x     # COI-relative angles, frequencies
     dL, dM = col(xr[0:n], n), col(xr[n:N], m)
@@ -86,8 +87,10 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
     return SimpleNamespace(
         n=n, m=m, N=N, ob=model.omega_b, x=x, xr=xr, p=p, iref=iref, net=net, ds=ds,
         xdot=s.xdot, pp=pp, coi=model.coi,
-        dL=dL, dM=dM, wL=col(xr[N:N + n], n), wM=col(xr[N + n:], m),
-        dLs=col(ds[0:n], n), dMs=col(ds[n:N], m), Id=Id, Iq=Iq, ex=ex,
+        dL=dL, dM=dM, wL=col(xr[L.state("omega_L")], n),
+        wM=col(xr[L.state("omega_M")], m),
+        dLs=col(ds[L.angle("delta_L")], n), dMs=col(ds[L.angle("delta_M")], m), Id=Id,
+        Iq=Iq, ex=ex,
         R=nt["Z"][0], X=nt["Z"][1], KLMr=nt["K_LM"][0], KLMi=nt["K_LM"][1],
         KLgr=nt["K_Lg"][0], KLgi=nt["K_Lg"][1], Gm=nt["Y_Mt"][0], Bm=nt["Y_Mt"][1],
         Gmg=nt["Y_Mgt"][0], Bmg=nt["Y_Mgt"][1], U=pp["U_M"], Ug=pp["U_g"], KI=pp["KI"],
@@ -286,12 +289,13 @@ def _force(S, model: Model, mass, delta):
     bus; with none (C23) at the SEP's frame frequency w_s (every device turning with the
     frame) and relative to the centre of inertia's acceleration, so F(delta^s) = 0."""
     N = S.N
-    w0 = ca.DM.zeros(N) if not S.coi else ca.repmat(S.ds[N], N, 1)
+    w0 = ca.DM.zeros(N) if not S.coi else ca.repmat(S.ds[model.layout.angle("w_s")], N, 1)
     return mass * _relative(S, model.f(ca.vertcat(delta, w0), S.p, S.iref, S.net)[N:])
 
 
-def masses(p, n: int, m: int) -> np.ndarray:
-    """The masses of the kinetic terms (21), 1/K_I per GFL then J per GFM (C18)."""
+def masses(p, n, m: int | None = None) -> np.ndarray:
+    """The masses of the kinetic terms (21), 1/K_I per GFL then J per GFM (C18); ``n`` the
+    model's Layout (or, with no limiters, the numbers of GFL and GFM)."""
     pp = split_params(np.asarray(p, float), n, m)
     return np.concatenate([1 / pp["KI"], pp["J"]])
 
@@ -396,7 +400,7 @@ class EnergyFunction:
         if m.coi:                         # relative accelerations, on the hyperplane (C23)
             c = angle_weights(m, s.p)
             A = A - np.outer(np.ones(N), c @ A)
-        K = -masses(s.p, m.n, m.m)[:, None] * A
+        K = -masses(s.p, m.layout)[:, None] * A
         return (K + K.T) / 2
 
     def M(self, delta) -> np.ndarray:
@@ -470,7 +474,7 @@ class EnergyFunction:
         x = np.concatenate([d, np.zeros(n + m)])
         t = self.omega_terms(x)
         DL, DLM = t["D_L"], t["D_LM"]
-        Dm = self.sep.p[4 * n + 3 * m:4 * n + 4 * m]
+        Dm = self.sep.p[self.model.layout.param("gfm.D")]
         S = DL + DL.T
         P = DLM @ np.diag(1 / Dm) @ DLM.T
         import scipy.linalg as sla
@@ -492,7 +496,7 @@ def energy_function(model: Model, sep: Equilibrium, fns: EnergyFunctions | None 
         model.require_infinite_bus("the paper's V (its terms are written against the "
                                    "infinite bus)", PAPER_HINT)
     if n and m:
-        D = sep.p[4 * n + 3 * m:4 * n + 4 * m]
+        D = sep.p[model.layout.param("gfm.D")]
         if np.any(D <= 0):
             zero = ", ".join(f"{g.name} (D = {d:g})" for g, d in zip(model.case.gfm, D)
                              if d <= 0)
@@ -516,7 +520,7 @@ def energy_reference(model: Model, sep: Equilibrium) -> np.ndarray:
 
 def angle_weights(model: Model, p) -> np.ndarray:
     """c (N,): c'delta is the centre of inertia of the angles (0 on GFL, J / sum J)."""
-    J = split_params(np.asarray(p, float), model.n, model.m)["J"]
+    J = model.layout.split(np.asarray(p, float))["J"]
     return np.concatenate([np.zeros(model.n), J / J.sum()])
 
 

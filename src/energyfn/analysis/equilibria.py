@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConvergenceError, NumericalError, UnstableEquilibriumError
-from ..model.model import Model, split_params
+from ..model.model import Model
 
 MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
 SOFT_RAYS = 16              # above, along this many softest Hessian eigenvectors
@@ -179,7 +179,7 @@ def coi_basis(model: Model, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, S): T (nx x nx-1) has the invariant hyperplane sum(J delta_M) = 0 as its range,
     parametrised by every state but the angle of the largest J (the reference), which
     follows from the others; S (nx-1 x nx) drops the reference (S T = I)."""
-    J = split_params(p, model.n, model.m)["J"]
+    J = model.layout.split(p)["J"]
     c = np.zeros(model.nx)
     c[model.sl_dM] = J
     k = _reference(model, p)
@@ -211,9 +211,9 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
     """
     p = model.p0 if p is None else np.asarray(p, dtype=float)
     net = model.net0 if net is None else np.asarray(net, dtype=float)
-    n, N = model.n, model.N
-    pl = p[0:n]
-    ql = p[n:2 * n]
+    N = model.N
+    pl = p[model.layout.param("gfl.P")]
+    ql = p[model.layout.param("gfl.Q")]
     if x0 is None and model.case.init_delta is not None:
         x0 = np.asarray(model.case.init_delta)       # the power-flow operating point
     z0 = np.concatenate([np.zeros(N) if x0 is None else np.asarray(x0)[:N], pl, -ql,
@@ -234,7 +234,7 @@ def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None =
             f"(loading too high, U_g too low); try smaller P/Q references or a start x0.",
             residual=res, iterations=it)
     x = np.concatenate([z[:N], frame_frequencies(model, p, z)])
-    iref = z[N:N + 2 * n]
+    iref = z[model.layout.sep("iref")]
     eq = _analyse(model, x, iref, p, net, res, it)
     if require_stable and eq.type > 0:
         worst = eq.eigenvalues[np.argmax(eq.eigenvalues.real)]
@@ -283,7 +283,7 @@ def frame_frequencies(model: Model, p: np.ndarray, z: np.ndarray) -> np.ndarray:
     N = model.N
     if not model.coi:
         return np.zeros(N)
-    D = split_params(p, model.n, model.m)["D"]
+    D = model.layout.split(p)["D"]
     return np.full(N, z[-1] if np.sum(D) > 0 else 0.0)
 
 
@@ -387,7 +387,7 @@ def _reference(model: Model, p: np.ndarray | None = None) -> int:
     """With no infinite bus, the index of the angle the others are measured from (in the
     search's bookkeeping and the hyperplane's coordinates): the GFM or machine of largest
     J (C19, C23)."""
-    J = split_params(model.p0 if p is None else p, model.n, model.m)["J"]
+    J = model.layout.split(model.p0 if p is None else p)["J"]
     return model.n + int(np.argmax(J))
 
 
@@ -410,7 +410,7 @@ def canonical_copy(model: Model, d: np.ndarray, sep: Equilibrium) -> np.ndarray:
     # turn of the rest, whose copy must keep the group together, C8)
     th = np.zeros(d.size)
     th[rest] = nearest_copy((d - d[k])[rest], (sep.delta - sep.delta[k])[rest])
-    J = split_params(sep.p, model.n, model.m)["J"]
+    J = model.layout.split(sep.p)["J"]
     return th - float(J @ th[model.n:]) / float(J.sum())
 
 

@@ -49,7 +49,7 @@ class AssessmentGraph:
                                  "faults (a line outage changes the post-fault SEP)")
         self.model, self.fault = model, fault
         m = model
-        n, N = m.n, m.N
+        N = m.N
         self.sim = sim or Simulator(m)
         F = self.sim._reduced_integrator(1)
         self.net_pre = m.net0
@@ -59,17 +59,19 @@ class AssessmentGraph:
         self.trip = post is not None
         fns = build_energy(m, "paper")       # sensitivities differentiate the paper's V (C16)
         self.fns = fns
-        p = ca.MX.sym("p", m.p0.size)
-        zs = ca.MX.sym("zs", N + 2 * n)
+        L = m.layout
+        p = ca.MX.sym("p", L.n_p)
+        zs = ca.MX.sym("zs", L.n_z)             # infinite bus: no w_s
         dpost = ca.MX.sym("dpost", N)
         du = ca.MX.sym("du", N)
         tc = ca.MX.sym("tc")
-        ds, iref = zs[:N], zs[N:]
+        ds, iref = zs[L.sep("delta")], zs[L.sep("iref")]
         dc = dpost if self.trip else ds                  # the centre of V
         net, netp = ca.DM(self.net_pre), ca.DM(self.net_post)
-        pf = ca.vertcat(p[:-1], fault.U_fault) if isinstance(fault, SlackVoltageSag) else p
+        pf = L.with_param(p, "slack.U", fault.U_fault) if isinstance(fault, SlackVoltageSag) \
+            else p
         x0 = ca.vertcat(ds, ca.DM.zeros(N))
-        xtc = F(x0=x0, p=ca.vertcat(tc, pf, iref, ca.DM(self.net_fault)))["xf"][:, -1]
+        xtc = F(x0=x0, p=L.pack(tc, pf, iref, ca.DM(self.net_fault)))["xf"][:, -1]
         V_tc = fns.V(xtc, dc, p, iref, netp)[0]
         V_cr = fns.V_delta(du, dc, p, iref, netp)
         dVdt = ca.dot(fns.grad_V(xtc, dc, p, iref, netp), m.f(xtc, pf, iref, ca.DM(self.net_fault)))

@@ -158,7 +158,8 @@ def check_operating_point(model: Model, sep, what: str) -> None:
     riding = np.r_[np.zeros(nl, bool), np.ones(len(model.ride_through), bool)]
     dq = _grouped(model, model.limiter, sep.x, sep.p, sep.iref, sep.net, 2,
                   riding[None, :])[0, :, 0]
-    I = np.hypot(sep.iref[:model.n], sep.iref[model.n:])
+    L = model.layout
+    I = np.hypot(sep.iref[L.iref("I_d")], sep.iref[L.iref("I_q")])
     pv = np.asarray(sep.p, float)
     imax_L, vth_L = pv[model.sl_rt("i_max")], pv[model.sl_rt("v_th")]
     for j, k in enumerate(model.ride_through):
@@ -190,8 +191,7 @@ def idle_level(model: Model, sep, R: np.ndarray, c: float) -> float:
         return c
     n, m = model.n, model.m
     nt = unpack_network_vector(np.asarray(sep.net), n, m)
-    pp = np.asarray(sep.p, float)
-    U = pp[4 * n + m:4 * n + 2 * m]
+    U = np.asarray(sep.p, float)[model.layout.param("gfm.U")]
     I = np.hypot(sep.iref[:n], sep.iref[n:])
     r = np.sqrt(np.clip(np.diag(R)[:n + m], 0.0, None))
     LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])

@@ -24,9 +24,10 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from ..data.case import GFL_PARAMS, GFM_PARAMS, LIMIT_PARAMS, RIDE_THROUGH_PARAMS, Case, \
+from ..data.case import LIMIT_PARAMS, RIDE_THROUGH_PARAMS, Case, \
     parse_param_key
 from ..errors import ParameterError
+from .layout import Layout
 from ..network.reduction import ReducedNetwork, network_shapes, network_vector_size, reduce
 
 
@@ -115,6 +116,7 @@ class Model:
     limiter: ca.Function | None = None
     f_idle: ca.Function | None = None   # f with no limiter acting (the unlimited equations,
     #                                     a lighter graph): what the simulator integrates then
+    layout: Layout | None = None        # every block of x, p, iref, z and [T, p, iref, net]
 
     @property
     def N(self) -> int:
@@ -158,28 +160,28 @@ class Model:
                                  f"have i_max): the limiter switches are not differentiated "
                                  f"(docs/method.md C20, C21)")
 
-    # slices of x
+    # slices of x (:meth:`Layout.state`)
     @property
     def sl_dL(self):
-        return slice(0, self.n)
+        return self.layout.state("delta_L")
 
     @property
     def sl_dM(self):
-        return slice(self.n, self.N)
+        return self.layout.state("delta_M")
 
     @property
     def sl_wL(self):
-        return slice(self.N, self.N + self.n)
+        return self.layout.state("omega_L")
 
     @property
     def sl_wM(self):
-        return slice(self.N + self.n, self.nx)
+        return self.layout.state("omega_M")
 
     def with_params(self, overrides: dict) -> "Model":
         """The same model (same CasADi Functions, no rebuild) with other nominal parameters."""
         case = self.case.with_params(overrides)
         self._same_limiters(case)
-        return replace(self, case=case, p0=_p_from_case(case))
+        return replace(self, case=case, p0=self.layout.values(case))
 
     def _same_limiters(self, case: Case) -> None:
         if limited_gfm(case) != self.limited or \
@@ -200,11 +202,12 @@ class Model:
             return self.f_idle
 
         def build():
-            x = ca.MX.sym("x", self.nx)
-            p = ca.MX.sym("p", self.p0.size)
-            iref = ca.MX.sym("iref", 2 * self.n)
+            L = self.layout
+            x = ca.MX.sym("x", L.n_x)
+            p = ca.MX.sym("p", L.n_p)
+            iref = ca.MX.sym("iref", L.n_iref)
             net = ca.MX.sym("net", self.net0.size)
-            xd = _dynamics(self.case, x, p, iref, net, key)["xdot"]
+            xd = _dynamics(self.case, L, x, p, iref, net, key)["xdot"]
             return ca.Function("f_mode", [x, p, iref, net], [xd], ["x", "p", "iref", "net"],
                                ["xdot"])
         return lru_memo(self.memo, "f_mode", key, build, 2 ** min(self.n_modes, 8))
@@ -212,22 +215,18 @@ class Model:
     @property
     def sl_limit(self):
         """Slice of p holding the i_max of the limited GFM inverters."""
-        k = self.p0.size - self.n_modes - 3 * len(self.ride_through) - len(self.limited)
-        return slice(k, k + len(self.limited))
+        return self.layout.param("gfm.i_max")
 
     def sl_rt(self, what: str):
         """Slice of p holding the ride-through GFLs' ``i_max``, ``k_q`` or ``v_th`` (C21)."""
-        nr = len(self.ride_through)
-        k = self.p0.size - self.n_modes - 3 * nr + ("i_max", "k_q", "v_th").index(what) * nr
-        return slice(k, k + nr)
+        return self.layout.param(f"gfl.{what}")
 
     @property
     def sl_mode(self):
         """Slice of p holding the mode flags (GFM limiter: 0 voltage source, 1 current
         limited; GFL: 0 fixed references, 1 riding through); 0 in every p a model hands
         out, set only by the simulator (C20, C21)."""
-        k = self.p0.size - self.n_modes
-        return slice(k, self.p0.size)
+        return self.layout.param("mode")
 
     def with_case(self, case: Case) -> "Model":
         """The same CasADi Functions for another case of the same structure (same numbers of
@@ -240,7 +239,7 @@ class Model:
                                  f"{case.slack.kind}")
         self._same_limiters(case)
         network = reduce(case)
-        return replace(self, case=case, p0=_p_from_case(case), network=network,
+        return replace(self, case=case, p0=self.layout.values(case), network=network,
                        net0=network.vector())
 
     def param_index(self, key: str) -> list[int]:
@@ -322,36 +321,29 @@ def gfm_limiting(case: Case) -> str:
 
 def _param_names(n: int, m: int, limited: tuple[int, ...] = (),
                  rt: tuple[int, ...] = ()) -> tuple[str, ...]:
-    names = [f"gfl{i + 1}.{a}" for a in GFL_PARAMS for i in range(n)]
-    names += [f"gfm{i + 1}.{a}" for a in GFM_PARAMS for i in range(m)]
-    names += ["slack.U"] + [f"gfm{k + 1}.i_max" for k in limited]
-    names += [f"gfl{k + 1}.{a}" for a in ("i_max", "k_q", "v_th") for k in rt]
-    return tuple(names + [f"gfm{k + 1}.limiting" for k in limited]
-                 + [f"gfl{k + 1}.riding" for k in rt])
+    """The names of p's entries (:attr:`Layout.param_names`)."""
+    return Layout.build(n, m, limited, rt).param_names
 
 
 def _state_names(n: int, m: int) -> tuple[str, ...]:
-    return tuple([f"delta_L{i + 1}" for i in range(n)] + [f"delta_M{i + 1}" for i in range(m)]
-                 + [f"omega_L{i + 1}" for i in range(n)] + [f"omega_M{i + 1}" for i in range(m)])
+    return Layout.build(n, m).state_names
+
+
+def model_layout(case: Case) -> Layout:
+    """The layout of the model of ``case`` (its limiters, C20, C21; its frame, C19)."""
+    return Layout.build(case.n, case.m, limited_gfm(case), ride_through_gfl(case),
+                        not case.slack.infinite)
 
 
 def _p_from_case(case: Case) -> np.ndarray:
-    vals = case.param_values()
-    lim, rt = limited_gfm(case), ride_through_gfl(case)
-    return np.array([vals[k] for k in _param_names(case.n, case.m)]
-                    + [case.gfm[k].i_max for k in lim]
-                    + [getattr(case.gfl[k], a) for a in ("i_max", "k_q", "v_th") for k in rt]
-                    + [0.0] * (len(lim) + len(rt)), dtype=float)
+    return model_layout(case).values(case)
 
 
-def split_params(p, n: int, m: int) -> dict:
-    k = 0
-    out = {}
-    for name, cnt in (("P_L", n), ("Q_L", n), ("KP", n), ("KI", n), ("P_M", m), ("U_M", m),
-                      ("J", m), ("D", m), ("U_g", 1)):
-        out[name] = p[k:k + cnt]
-        k += cnt
-    return out
+def split_params(p, n, m: int | None = None) -> dict:
+    """The Table I blocks of p by their equation names (:meth:`Layout.split`); ``n`` a
+    Layout, or the numbers of GFL and GFM of a model with no limiters."""
+    layout = n if isinstance(n, Layout) else Layout.build(n, m)
+    return layout.split(p)
 
 
 def coi_frequency(wM, pp):
@@ -609,7 +601,7 @@ def _rt_references(v, Id0, Iq0, imax, kq, vth, qprio):
     return qprio * id_q + (1 - qprio) * id_d, qprio * iq_q + (1 - qprio) * iq_d
 
 
-def _switched_phasors(case, p, iref, base, mode):
+def _switched_phasors(case, L: Layout, p, iref, base, mode):
     """The phasor quantities with the limiters and ride-through in their modes (flags in p,
     or the fixed ``mode``): ``base(Id, Iq)`` gives the phasors for given GFL currents.
     A riding GFL's references follow v°, its terminal voltage with every GFL at its fixed
@@ -617,17 +609,16 @@ def _switched_phasors(case, p, iref, base, mode):
     then the GFM limiter (C20) with the GFL currents so set. Returns (phasors, [margins,
     |i_M|, [i_d; i_q] of every GFL, fixed-point residual], GFL currents)."""
     n, m = case.n, case.m
-    lim, rt = limited_gfm(case), ride_through_gfl(case)
+    lim, rt = L.limited, L.ride_through
     nl, nr = len(lim), len(rt)
-    k0 = p.shape[0] - 2 * nl - 4 * nr
-    imax_M = p[k0:k0 + nl]
-    rtp = [p[k0 + nl + j * nr:k0 + nl + (j + 1) * nr] for j in range(3)]
-    flags = p[p.shape[0] - nl - nr:]
+    imax_M = p[L.param("gfm.i_max")]
+    rtp = [p[L.param(f"gfl.{a}")] for a in ("i_max", "k_q", "v_th")]
+    flags = p[L.param("mode")]
     if mode is not None:            # a fixed mode: numbers, not flags (Model.f_mode)
         flags = ca.DM([float(v) for v in mode]) if len(mode) else ca.DM.zeros(0, 1)
     aM, aL = flags[:nl], flags[nl:]
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
-    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
+    Id, Iq = col(iref[L.iref("I_d")], n), col(iref[L.iref("I_q")], n)
 
     vi = gfm_limiting(case) == "virtual_impedance"
 
@@ -665,7 +656,7 @@ def _switched_phasors(case, p, iref, base, mode):
     return ph, [ca.vertcat(*margins), i_abs, ca.vertcat(Id, Iq), resid]
 
 
-def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
+def _dynamics(case: Case, L: Layout, x, p, iref, net, mode: tuple | None = None) -> dict:
     """xdot (20) and the phasor quantities from the symbolic inputs; with current limiters
     or ride-through also the idle xdot and the limiter outputs, in the mode flags of p or,
     given ``mode``, in that fixed mode (a lighter graph: :meth:`Model.f_mode`)."""
@@ -673,9 +664,10 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
     N = n + m
     ob = float(case.base.omega_b)
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731
-    dL, dM, wL, wM = col(x[0:n], n), col(x[n:N], m), col(x[N:N + n], n), col(x[N + n:2 * N], m)
-    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in split_params(p, n, m).items()}
-    Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
+    dL, dM = col(x[L.state("delta_L")], n), col(x[L.state("delta_M")], m)
+    wL, wM = col(x[L.state("omega_L")], n), col(x[L.state("omega_M")], m)
+    pp = {k: col(v, v.shape[0] * v.shape[1]) for k, v in L.split(p).items()}
+    Id, Iq = col(iref[L.iref("I_d")], n), col(iref[L.iref("I_q")], n)
     nt = unpack_network(net, n, m)
     coi = not case.slack.infinite
     w_frame = coi_frequency(wM, pp) if coi else None
@@ -690,27 +682,29 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
         out["xdot_idle"] = _xdot(ph, pp, wL, wM, w_frame, ob, coi)
         wf = 0 if w_frame is None else w_frame
         rates = ca.vertcat(ob * (wL - wf), ob * (wM - wf), ca.DM.zeros(N))
-        ph, out["lim_out"] = _switched_phasors(case, p, iref, base, mode)
+        ph, out["lim_out"] = _switched_phasors(case, L, p, iref, base, mode)
         if n:               # d/dt u_q along the angle rates, through the limiters (AD)
             ph = dict(ph, du_q=ca.jtimes(ph["u_q"], x, rates))
     out.update(ph=ph, xdot=_xdot(ph, pp, wL, wM, w_frame, ob, coi))
     return out
 
 
-def build_model(case: Case) -> Model:
-    """Build the CasADi model of ``case`` (any n >= 0 GFL and m >= 0 GFM, n + m >= 1)."""
+def build_model(case: Case, layout: Layout | None = None) -> Model:
+    """Build the CasADi model of ``case`` (any n >= 0 GFL and m >= 0 GFM, n + m >= 1);
+    ``layout``: :func:`model_layout` of the case (another, e.g. with an added block, must
+    hold the same blocks)."""
     n, m = case.n, case.m
-    N = n + m
     ob = float(case.base.omega_b)
     lim, rt = limited_gfm(case), ride_through_gfl(case)
-    x = ca.MX.sym("x", 2 * N)
-    p = ca.MX.sym("p", 4 * n + 4 * m + 1 + 2 * len(lim) + 4 * len(rt))
-    iref = ca.MX.sym("iref", 2 * n)
+    L = model_layout(case) if layout is None else layout
+    x = ca.MX.sym("x", L.n_x)
+    p = ca.MX.sym("p", L.n_p)
+    iref = ca.MX.sym("iref", L.n_iref)
     net = ca.MX.sym("net", network_vector_size(n, m))
     if not case.slack.infinite and m == 0:
         raise ParameterError("with no infinite bus the grid needs a machine or a GFM to "
                              "define the frequency")
-    d = _dynamics(case, x, p, iref, net)
+    d = _dynamics(case, L, x, p, iref, net)
     xdot, ph, pp, nt, ex_args = d["xdot"], d["ph"], d["pp"], d["nt"], d["ex_args"]
     dL, dM, Id, Iq = ex_args
     coi = not case.slack.infinite
@@ -739,45 +733,44 @@ def build_model(case: Case) -> Model:
 
     # SEP with the GFL current fixed point: z = [delta (N), I_d (n), I_q (n)]; with no
     # infinite bus also the common frequency w_s, and the angles' centre of inertia held at 0
-    z = ca.MX.sym("z", N + 2 * n + int(coi))
-    w_s = z[N + 2 * n] if coi else None
-    izr = z[N:N + 2 * n]
+    z = ca.MX.sym("z", L.n_z)
+    w_s = z[L.sep("w_s")] if coi else None
     col = lambda v, k: ca.reshape(v, k, 1)  # noqa: E731  (empty slices keep a column shape)
-    xz = ca.vertcat(z[0:N], ca.DM.zeros(N))
-    ph_z = _phasor_equations(col(xz[0:n], n), col(xz[n:N], m), col(xz[N:N + n], n),
-                             col(xz[N + n:], m), pp, col(izr[0:n], n), col(izr[n:], n), nt, ob)
+    Idz, Iqz = col(z[L.sep("I_d")], n), col(z[L.sep("I_q")], n)
+    dz = z[L.sep("delta")]
+    ph_z = _phasor_equations(col(dz[L.state("delta_L")], n), col(dz[L.state("delta_M")], m),
+                             ca.DM.zeros(n, 1), ca.DM.zeros(m, 1), pp, Idz, Iqz, nt, ob)
     uabs_z = ca.sqrt(ph_z["u_d"] ** 2 + ph_z["u_q"] ** 2)
     r_M = pp["P_M"] - ph_z["P_M"]
     if coi:
         r_M = r_M - coi_weights(pp) * w_s
-    r = ca.vertcat(ph_z["u_q"], r_M,
-                   col(izr[0:n], n) * uabs_z - pp["P_L"], col(izr[n:], n) * uabs_z + pp["Q_L"])
+    r = ca.vertcat(ph_z["u_q"], r_M, Idz * uabs_z - pp["P_L"], Iqz * uabs_z + pp["Q_L"])
     if coi:
-        r = ca.vertcat(r, ca.dot(pp["J"], col(z[n:N], m)) / ca.sum1(pp["J"]))
+        r = ca.vertcat(r, ca.dot(pp["J"], col(dz[L.state("delta_M")], m)) / ca.sum1(pp["J"]))
     sep_residual = ca.Function("sep_residual", [z, p, net], [r, ca.jacobian(r, z)],
                                ["z", "p", "net"], ["r", "drdz"])
 
     # equilibria with fixed GFL currents (UEP search): r(delta) = [u_q; P_ref - P_M]
     # (with no infinite bus: delta = [angles, w_s], and the centre of inertia held at 0)
-    dd = ca.MX.sym("delta", N + int(coi))
-    ph_d = _phasor_equations(col(dd[0:n], n), col(dd[n:N], m), ca.DM.zeros(n, 1),
-                             ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
+    dd = ca.MX.sym("delta", L.n_angle)
+    ph_d = _phasor_equations(col(dd[L.angle("delta_L")], n), col(dd[L.angle("delta_M")], m),
+                             ca.DM.zeros(n, 1), ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
     r_dM = pp["P_M"] - ph_d["P_M"]
-    r_d = ca.vertcat(ph_d["u_q"], r_dM - coi_weights(pp) * dd[N] if coi else r_dM)
+    r_d = ca.vertcat(ph_d["u_q"], r_dM - coi_weights(pp) * dd[L.angle("w_s")] if coi else r_dM)
     if coi:
-        r_d = ca.vertcat(r_d, ca.dot(pp["J"], col(dd[n:N], m)) / ca.sum1(pp["J"]))
+        r_d = ca.vertcat(r_d, ca.dot(pp["J"], col(dd[L.angle("delta_M")], m)) / ca.sum1(pp["J"]))
     eq_residual = ca.Function("eq_residual", [dd, p, iref, net], [r_d, ca.jacobian(r_d, dd)],
                               ["delta", "p", "iref", "net"], ["r", "drdd"])
 
     network = reduce(case)
     sym = Symbols(x=x, p=p, iref=iref, net=net, xdot=xdot, u_d=ph["u_d"], u_q=ph["u_q"],
                   P_M=ph["P_M"], parts=dict(nt=nt, pp=pp, expanded=ex, phasor=ph))
-    return Model(case=case, n=n, m=m, omega_b=ob, state_names=_state_names(n, m),
-                 param_names=_param_names(n, m, lim, rt), p0=_p_from_case(case), network=network,
+    return Model(case=case, n=n, m=m, omega_b=ob, state_names=L.state_names,
+                 param_names=L.param_names, p0=L.values(case), network=network,
                  net0=network.vector(), sym=sym, f=f, jac_x=jac_x, jac_p=jac_p,
                  outputs=outputs, expanded=expanded, sep_residual=sep_residual,
                  eq_residual=eq_residual, limited=lim, ride_through=rt, limiter=limiter,
-                 f_idle=f_idle)
+                 f_idle=f_idle, layout=L)
 
 
 def lru_memo(memo: dict, name: str, key, build, size: int = 64):

@@ -9,21 +9,24 @@ from __future__ import annotations
 import numpy as np
 
 from ..network.reduction import ReducedNetwork
+from .layout import Layout
 
 
-def numpy_rhs(rn: ReducedNetwork, p: np.ndarray, iref: np.ndarray, omega_b: float):
-    """Return ``f(t, x)`` for scipy's ``solve_ivp``."""
+def numpy_rhs(rn: ReducedNetwork, p: np.ndarray, iref: np.ndarray, omega_b: float,
+              layout: Layout | None = None):
+    """Return ``f(t, x)`` for scipy's ``solve_ivp`` (the unlimited equations; ``layout``
+    the model's, default that of a model with no limiters)."""
     n, m = rn.n, rn.m
-    N = n + m
-    P_L, Q_L, KP, KI = (p[k * n:(k + 1) * n] for k in range(4))
-    o = 4 * n
-    P_M, U, J, D = (p[o + k * m:o + (k + 1) * m] for k in range(4))
-    Ug = p[-1]
-    I = iref[:n] + 1j * iref[n:]
+    L = Layout.build(n, m) if layout is None else layout
+    P_L, Q_L, KP, KI, P_M, U, J, D = (p[L.param(k)] for k in ("P_L", "Q_L", "KP", "KI",
+                                                              "P_M", "U_M", "J", "D"))
+    Ug = p[L.param("U_g")][0]
+    I = iref[L.iref("I_d")] + 1j * iref[L.iref("I_q")]
+    sl = [L.state(k) for k in ("delta_L", "delta_M", "omega_L", "omega_M")]
     Z, KLM, KLg, KML, YM, YMg = rn.Z, rn.K_LM, rn.K_Lg, rn.K_ML, rn.Y_Mt, rn.Y_Mgt
 
     def f(t, x):
-        dL, dM, wL, wM = x[:n], x[n:N], x[N:N + n], x[N + n:]
+        dL, dM, wL, wM = (x[k] for k in sl)
         a = np.exp(1j * dL)
         c = np.exp(1j * dM)
         iL = I * a

@@ -348,13 +348,12 @@ class Simulator:
             idle = mode is not None and not any(mode)
             fn = m.f if mode is None else m.f_mode(mode)
             x = m.sym.x
-            npar = 1 + m.p0.size + 2 * m.n + m.net0.size
-            P = ca.MX.sym("P", npar)
-            k1, k2 = 1 + m.p0.size, 1 + m.p0.size + 2 * m.n
+            P = ca.MX.sym("P", m.layout.n_packed(m.net0.size))
+            T, p, iref, net = m.layout.unpack(P)
             # inlined, not a call node: IDAS's Jacobian is then the symbolic one (4 ms at
             # 200 inverters) instead of 400 AD sweeps through the call (250 ms); 10 s
             # simulation at 200 inverters 38 s -> see benchmarks/bench_scale.py
-            ode = P[0] * fn.call([x, P[1:k1], P[k1:k2], P[k2:]], True, False)[0]
+            ode = T * fn.call([x, p, iref, net], True, False)[0]
             grid = np.linspace(0, 1, K + 1)[1:].tolist()
             self._cache[key] = ca.integrator(
                 f"F{K}", "idas", {"x": x, "p": P, "ode": ode}, 0.0, grid,
@@ -388,7 +387,7 @@ class Simulator:
         m = self.model
         F = self._reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.switching
                                      else None)
-        pv = np.concatenate([[T], p, iref, net])
+        pv = m.layout.pack(T, p, iref, net)
         try:
             xf = np.asarray(F(x0=x0, p=pv)["xf"])
         except RuntimeError as exc:
@@ -755,23 +754,23 @@ class _NetworkDAE:
         m = self.model
         n, M, N, nb = m.n, m.m, m.N, self.nb
         nf, nz = self.free.size, self.pattern.nnz()
-        from ..model.model import split_params
 
         # SX up to EXPAND_MAX_N devices; above, MX: a few sparse matrix-vector nodes whose
         # cost is the network's nonzeros (ACTIVSg2000 residual 0.38 ms as SX)
         X = ca.SX if N <= EXPAND_MAX_N else ca.MX
         s = X.sym("s", 2 * N)
         z = X.sym("z", 2 * nf)
-        P = X.sym("P", 1 + m.p0.size + 2 * n + 2 * nz + nb)
-        T = P[0]
-        k1 = 1 + m.p0.size
-        k2 = k1 + 2 * n
-        pp = split_params(P[1:k1], n, M)
-        Id, Iq = P[k1:k1 + n], P[k1 + n:k2]
+        L = m.layout
+        # [T, p, iref, net] with net = [the pattern's values (2 nz), the grounded mask (nb)]
+        P = X.sym("P", L.n_packed(2 * nz + nb))
+        T, p, iref, net = L.unpack(P)
+        pp = L.split(p)
+        Id, Iq = iref[L.iref("I_d")], iref[L.iref("I_q")]
         Yb_sp, src, sign = self._real_pattern()
-        Yb = X(Yb_sp, ca.DM(sign) * P[(k2 + src).tolist()])  # [[G, -B], [B, G]] per bus pair
-        mask = P[k2 + 2 * nz:]
-        dL, dM, xi, wM = s[0:n], s[n:N], s[N:N + n], s[N + n:]
+        Yb = X(Yb_sp, ca.DM(sign) * net[src.tolist()])  # [[G, -B], [B, G]] per bus pair
+        mask = net[2 * nz:]
+        dL, dM, xi, wM = (s[L.state(k)] for k in ("delta_L", "delta_M", "omega_L",  # xi
+                                                  "omega_M"))           # in omega_L's place
         U = pp["U_M"]
         # bus voltages w, interleaved (Re, Im) per bus: free buses from z (same layout), GFM
         # and slack from the states; currents Y u in the same layout
@@ -860,15 +859,16 @@ class _NetworkDAE:
         Yfault = self.network_params(sc.fault)
         Ypost = self.network_params(post_fault_fault(sc.fault))
         nf = self.free.size
-        KP = sc.p_post[2 * n:3 * n]
+        KP = sc.p_post[m.layout.param("gfl.KP")]
 
         def pvec(T, p, Y):
-            return np.concatenate([[T], p, iref, Y])
+            return m.layout.pack(T, p, iref, Y)
 
         fns_fault = self._integrator(sim, o.fault_points)
         # initial state: omega_L = 0 at the SEP so xi = -K_P u_q = 0 (u_q = 0)
         x = sc.sep_pre.x
-        s = np.concatenate([x[:N], x[N:N + n], x[N + n:]])
+        s = np.array(x, dtype=float)        # xi = omega_L = 0 at the SEP
+        wl = m.layout.state("omega_L")      # xi's place in the DAE's states
         z = self._consistent_z(fns_fault, s, pvec(1.0, sc.p_post, Ypre), np.zeros(2 * nf))
 
         def u_q(sr, zr):
@@ -877,15 +877,17 @@ class _NetworkDAE:
         def to_x(sr, zr):
             """The model's state x = [delta, omega_L = xi + K_P u_q, omega_M] of DAE states."""
             KPc = KP if sr.ndim == 1 else KP[:, None]
-            return np.concatenate([sr[:N], sr[N:N + n] + KPc * u_q(sr, zr), sr[N + n:]]).T
+            out = np.array(sr, dtype=float)
+            out[wl] = sr[wl] + KPc * u_q(sr, zr)
+            return out.T
 
         def switch(s, z_old, P_new, fns):
             """At a switch: new consistent z; for the paper's PLL keep omega_L continuous."""
-            w_before = s[N:N + n] + KP * u_q(s, z_old)
+            w_before = s[wl] + KP * u_q(s, z_old)
             z_new = self._consistent_z(fns, s, P_new, z_old)
             if sim.pll == "paper" and n:
                 s = s.copy()
-                s[N:N + n] = w_before - KP * u_q(s, z_new)
+                s[wl] = w_before - KP * u_q(s, z_new)
             return s, z_new
 
         ts, xs = [np.array([0.0])], [x[None, :]]
@@ -952,17 +954,19 @@ def _dae_segment(dae: _NetworkDAE, sim: Simulator, sc: Scenario, phase: str, x0,
         raise ParameterError("Simulator.segment starts from the model state x: the paper's "
                              "PLL (10) only")
     m = dae.model
-    n, N = m.n, m.N
     fault = sc.fault if phase == "fault" else post_fault_fault(sc.fault)
     p = sc.p_fault if phase == "fault" else sc.p_post
     fns = dae._integrator(sim, K)
-    P = np.concatenate([[T], p, sc.sep_pre.iref, dae.network_params(fault)])
+    P = m.layout.pack(T, p, sc.sep_pre.iref, dae.network_params(fault))
     s = np.array(x0, dtype=float)
     z = dae._consistent_z(fns, s, P, np.zeros(2 * dae.free.size))  # z needs delta only
-    KP = p[2 * n:3 * n]
-    s[N:N + n] -= KP * _u_q(dae, s, z)
+    KP = p[m.layout.param("gfl.KP")]
+    wl = m.layout.state("omega_L")          # xi = omega_L - K_P u_q in the DAE's states
+    s[wl] -= KP * _u_q(dae, s, z)
     S, Z = _dae_call(fns[0], s, z, P)
-    X = np.concatenate([S[:N], S[N:N + n] + KP[:, None] * _u_q(dae, S, Z), S[N + n:]]).T
+    X = np.array(S, dtype=float)
+    X[wl] = S[wl] + KP[:, None] * _u_q(dae, S, Z)
+    X = X.T
     return np.linspace(0, T, K + 1)[1:], X
 
 

@@ -31,7 +31,7 @@ from ..analysis.energy import angle_weights
 from ..analysis.equilibria import Equilibrium, coi_basis, round_off
 from ..errors import NumericalError
 from ..model.limits import idle_level
-from ..model.model import Model, lru_memo, split_params
+from ..model.model import Model, lru_memo
 from ..network.reduction import unpack_network_vector
 from ..simulation.simulate import Scenario, Simulator, segment_simulator
 
@@ -113,8 +113,9 @@ def nonlinear_terms(model: Model, x: np.ndarray, p: np.ndarray, iref: np.ndarray
     the CasADi model), so the bound below is a bound of the model's own remainder."""
     n, m, N = model.n, model.m, model.N
     nt = unpack_network_vector(np.asarray(net, float), n, m)
-    pp = split_params(np.asarray(p, float), n, m)
-    I = iref[:n] + 1j * iref[n:2 * n]
+    L = model.layout
+    pp = L.split(np.asarray(p, float))
+    I = iref[L.iref("I_d")] + 1j * iref[L.iref("I_q")]
     Ug = float(pp["U_g"][0])
     CL = np.hstack([nt["Z"] * I[None, :], -nt["K_LM"] * pp["U_M"][None, :],
                     -nt["K_Lg"] * Ug]) if n else np.zeros((0, N + 1), complex)
@@ -139,8 +140,9 @@ def terms_f(model: Model, x: np.ndarray, T: dict) -> np.ndarray:
     dwL = T["KI"] * np.imag(np.sum(T["CL"] * E[:n], axis=1)) \
         + T["KP"] * ob * np.real(np.sum(T["CL"] * wL * E[:n], axis=1))
     PM = np.real(np.sum(T["CM"] * E[n:N], axis=1))
-    dwM = (T["P_M"] - PM - T["D"] * x[N + n:]) / T["J"]
-    w_frame = float(T["J"] @ x[N + n:] / T["J"].sum()) if model.coi else 0.0    # C19
+    wM = x[model.layout.state("omega_M")]
+    dwM = (T["P_M"] - PM - T["D"] * wM) / T["J"]
+    w_frame = float(T["J"] @ wM / T["J"].sum()) if model.coi else 0.0    # C19
     return np.concatenate([ob * (x[N:] - w_frame), dwL, dwM])
 
 

@@ -44,14 +44,10 @@ def _angle_flow(model: Model):
     if key not in model.memo:
         n, m, N = model.n, model.m, model.N
         d = ca.MX.sym("d", N)
-        npar = model.p0.size + 2 * n + model.net0.size
-        P = ca.MX.sym("P", npar + 1)
-        p = P[1:1 + model.p0.size]
-        iref = P[1 + model.p0.size:1 + model.p0.size + 2 * n]
-        net = P[1 + model.p0.size + 2 * n:]
-        KP = p[2 * n:3 * n]
-        J = p[4 * n + 2 * m:4 * n + 3 * m]
-        D = p[4 * n + 3 * m:4 * n + 4 * m]
+        L = model.layout
+        P = ca.MX.sym("P", L.n_packed(model.net0.size))
+        _, p, iref, net = L.unpack(P)
+        KP, J, D = (p[L.param(k)] for k in ("gfl.KP", "gfm.J", "gfm.D"))
         # 1/(D + J): the overdamped 1/D where D dominates, finite for D = 0 (any positive
         # diagonal scaling keeps the equilibria)
         sM = 1 / (D + J)
@@ -94,7 +90,7 @@ def _coi_residual(model: Model, d, p, iref, net, sM, J, D):
 
 def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
     F, rn, _ = _angle_flow(model)
-    pv = np.concatenate([[span], sep.p, sep.iref, sep.net])
+    pv = model.layout.pack(span, sep.p, sep.iref, sep.net)
     try:
         D = np.asarray(F(x0=d0, p=pv)["xf"])
     except RuntimeError:
@@ -106,7 +102,7 @@ def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) 
     """The reduced angle flow from d0 ends at the SEP itself (not a 2 pi copy)."""
     F1 = _angle_flow(model)[2]
     try:
-        end = np.asarray(F1(x0=d0, p=np.concatenate([[span], sep.p, sep.iref, sep.net]))["xf"])
+        end = np.asarray(F1(x0=d0, p=model.layout.pack(span, sep.p, sep.iref, sep.net))["xf"])
     except RuntimeError as exc:
         # neither "returns" nor "does not return": moving the exit point on a failed
         # integration would change V_cr silently

@@ -86,14 +86,13 @@ def _sympy_data(model: Model, sep: Equilibrium):
                         Gg=vec(rn.Y_Mgt, m, "real"), Bg=vec(rn.Y_Mgt, m, "imag"),
                         Id=[num(v) for v in sep.iref[:n]], Iq=[num(v) for v in sep.iref[n:]],
                         dsL=[num(v) for v in sep.delta[:n]], dsM=[num(v) for v in sep.delta[n:]])
-    S.x = sp.symbols(f"x0:{2 * N}", real=True)
-    S.p = sp.symbols(f"p0:{model.p0.size}", real=True)
-    S.dL, S.dM, S.wL, S.wM = S.x[:n], S.x[n:N], S.x[N:N + n], S.x[N + n:]
-    k = 0
-    for name, cnt in (("P_L", n), ("Q_L", n), ("KP", n), ("KI", n), ("P_M", m), ("U_M", m),
-                      ("J", m), ("D", m), ("U_g", 1)):
-        setattr(S, name, S.p[k:k + cnt])
-        k += cnt
+    L = model.layout
+    S.x = sp.symbols(f"x0:{L.n_x}", real=True)
+    S.p = sp.symbols(f"p0:{L.n_p}", real=True)
+    S.dL, S.dM, S.wL, S.wM = (S.x[L.state(k)] for k in ("delta_L", "delta_M", "omega_L",
+                                                        "omega_M"))
+    for name, v in L.split(S.p).items():
+        setattr(S, name, v)
     S.Ug = S.U_g[0]
     R, X, Id, Iq, KMLr, KMLi = S.R, S.X, S.Id, S.Iq, S.KMLr, S.KMLi
     # (15a), (15b)
@@ -271,13 +270,13 @@ def _tef_reference(model: Model, sep: Equilibrium, f, dfdx) -> dict:
     the SymPy evaluators ``f`` and ``dfdx``."""
     from ..analysis.energy import masses
 
-    n, m, N, ob = model.n, model.m, model.N, model.omega_b
+    N, ob = model.N, model.omega_b
     tq, wq = np.polynomial.legendre.leggauss(REF_RAY_NODES)
     tq, wq = (tq + 1) / 2, wq / 2
     ds = np.asarray(sep.delta, float)
 
     def parts(x, p):
-        mass = masses(p, n, m)
+        mass = masses(p, model.layout)
         e = x[:N] - ds
         U, gU = 0.0, np.zeros(N)
         for t, w in zip(tq, wq):
