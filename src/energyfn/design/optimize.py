@@ -153,8 +153,11 @@ class _NLP:
     def __init__(self):
         self.w, self.w0, self.lbw, self.ubw = [], [], [], []
         self.g, self.lbg, self.ubg = [], [], []
+        self.at: dict[str, slice] = {}      # each variable's place in the solution
 
     def var(self, sym, x0, lo, hi):
+        k = sum(w.numel() for w in self.w)
+        self.at[sym.name()] = slice(k, k + sym.numel())
         self.w.append(sym)
         self.w0.append(x0)
         self.lbw.append(lo)
@@ -224,14 +227,16 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
     ce = critical_energy(m, sep, energy=E, boundary=False)
     if ce.uep is None:
         raise ConvergenceError("no UEP satisfies the selection rule at the starting point")
+    L = m.layout                         # infinite bus: zs = [delta, iref], no w_s
     zs0 = np.concatenate([sep.delta, sep.iref])
+    zd, zi = L.sep("delta"), L.sep("iref")
     du0 = ce.uep.delta
     fault_objs = [resolve_fault(m, f) for f in faults]
     nlp = _NLP()
     q = nlp.var(ca.MX.sym("q", len(names)), q0, lb_q, ub_q)
     zs = nlp.var(ca.MX.sym("zs", zs0.size), zs0,
-                 np.concatenate([zs0[:N] - 0.5, zs0[N:] - 0.5 * np.abs(zs0[N:]) - 0.05]),
-                 np.concatenate([zs0[:N] + 0.5, zs0[N:] + 0.5 * np.abs(zs0[N:]) + 0.05]))
+                 np.concatenate([zs0[zd] - 0.5, zs0[zi] - 0.5 * np.abs(zs0[zi]) - 0.05]),
+                 np.concatenate([zs0[zd] + 0.5, zs0[zi] + 0.5 * np.abs(zs0[zi]) + 0.05]))
     du = nlp.var(ca.MX.sym("du", N), du0, du0 - 0.5, du0 + 0.5)
     S = np.zeros((m.p0.size, len(names)))
     S[idx, range(len(names))] = 1.0
@@ -240,11 +245,11 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
     p = ca.DM(base) + ca.mtimes(ca.DM(S), q)
     net = ca.DM(m.net0)
     r_sep = m.sep_residual(zs, p, net)[0]
-    r_uep = m.eq_residual(du, p, zs[N:], net)[0]
+    r_uep = m.eq_residual(du, p, zs[zi], net)[0]
     for r in (r_sep, r_uep):
         nlp.con(r, np.zeros(r.shape[0]), np.zeros(r.shape[0]))
-    ds, iref = zs[:N], zs[N:]
-    ctx = SimpleNamespace(m=m, names=names, q=q, q0=q0, zs=zs, zs0=zs0, du=du, du0=du0, p=p,
+    ds, iref = zs[zd], zs[zi]
+    ctx = SimpleNamespace(nlp_at=nlp.at, m=m, names=names, q=q, q0=q0, zs=zs, zs0=zs0, du=du, du0=du0, p=p,
                           p_start=p_start, net=net, ds=ds, iref=iref, sep=sep, fns=fns, E=E,
                           ce=ce, fault_objs=fault_objs,
                           graphs=[assessment_graph(m, f) for f in fault_objs],
@@ -424,9 +429,8 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     if verify:
         before = evaluate(m, faults, t_clear)
         after = evaluate(m.with_params(params), faults, t_clear)
-        k0 = len(names) + ctx.zs0.size
         if after.get("uep") is not None and np.max(np.abs(np.asarray(after["uep"])
-                                                          - xopt[k0:k0 + m.N])) > 1e-4:
+                                                          - xopt[ctx.nlp_at["du"]])) > 1e-4:
             msg = ("the re-solved UEP selected by the default rule differs from the UEP the "
                    "optimiser tracked: the optimum is reported, but its V_cr is not the "
                    "re-evaluated one")
