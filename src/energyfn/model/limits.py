@@ -191,7 +191,8 @@ def idle_level(model: Model, sep, R: np.ndarray, c: float) -> float:
         return c
     n, m = model.n, model.m
     nt = unpack_network_vector(np.asarray(sep.net), n, m)
-    U = np.asarray(sep.p, float)[model.layout.param("gfm.U")]
+    pp = np.asarray(sep.p, float)
+    U = pp[model.layout.param("gfm.U")]
     I = np.hypot(sep.iref[:n], sep.iref[n:])
     r = np.sqrt(np.clip(np.diag(R)[:n + m], 0.0, None))
     LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
