@@ -82,11 +82,11 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
     Id, Iq = col(iref[L.iref("I_d")], n), col(iref[L.iref("I_q")], n)
     nt = unpack_network(net, n, m)
     xr = coi_project(x, pp, n, N) if model.coi else x     # COI-relative angles, frequencies
-    dL, dM = col(xr[0:n], n), col(xr[n:N], m)
+    dL, dM = col(xr[L.state("delta_L")], n), col(xr[L.state("delta_M")], m)
     ex = expanded_terms(dL, dM, pp, Id, Iq, nt)
     return SimpleNamespace(
         n=n, m=m, N=N, ob=model.omega_b, x=x, xr=xr, p=p, iref=iref, net=net, ds=ds,
-        xdot=s.xdot, pp=pp, coi=model.coi,
+        xdot=s.xdot, pp=pp, coi=model.coi, L=L,
         dL=dL, dM=dM, wL=col(xr[L.state("omega_L")], n),
         wM=col(xr[L.state("omega_M")], m),
         dLs=col(ds[L.angle("delta_L")], n), dMs=col(ds[L.angle("delta_M")], m), Id=Id,
@@ -242,13 +242,13 @@ def _ray_potential(S, model: Model) -> tuple:
     """U(delta) = -int_0^1 F(delta^s + t e) . e dt, e = delta - delta^s, by Gauss-Legendre
     (RAY_NODES), split into the GFL rows and the GFM rows; F = mass * (the frequency rows
     of f at omega = 0), mass 1/K_I (GFL) and J (GFM), the masses of V_KL and V_KM."""
-    N, n = S.N, S.n
+    n = S.n
     mass = ca.vertcat(1 / S.KI, S.J) if n and S.m else (1 / S.KI if n else S.J)
-    e = S.xr[:N] - S.ds[:N]
+    e = S.xr[S.L.state("delta")] - S.ds[S.L.angle("delta")]
     t, w = np.polynomial.legendre.leggauss(RAY_NODES)
     U_L = U_M = ca.MX(0)
     for tk, wk in zip((t + 1) / 2, w / 2):
-        F = _force(S, model, mass, S.ds[:N] + tk * e)
+        F = _force(S, model, mass, S.ds[S.L.angle("delta")] + tk * e)
         if n:
             U_L -= wk * ca.dot(F[:n], e[:n])
         if S.m:
@@ -262,8 +262,8 @@ def _build_tef(model: Model) -> EnergyFunctions:
     S = _energy_symbols(model)
     N, ob = S.N, S.ob
     U_L, U_M, mass = _ray_potential(S, model)
-    w = S.xr[N:]
-    F0 = _force(S, model, mass, S.xr[:N])
+    w = S.xr[S.L.state("omega")]
+    F0 = _force(S, model, mass, S.xr[S.L.state("delta")])
     acc = _relative(S, S.xdot[N:])
 
     damping = ob * ca.dot(w, mass * acc - F0)               # the velocity-dependent terms

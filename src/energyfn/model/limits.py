@@ -193,7 +193,7 @@ def idle_level(model: Model, sep, R: np.ndarray, c: float) -> float:
     nt = unpack_network_vector(np.asarray(sep.net), n, m)
     pp = np.asarray(sep.p, float)
     U = pp[model.layout.param("gfm.U")]
-    I = np.hypot(sep.iref[:n], sep.iref[n:])
+    I = np.hypot(sep.iref[model.layout.iref("I_d")], sep.iref[model.layout.iref("I_q")])
     r = np.sqrt(np.clip(np.diag(R)[:n + m], 0.0, None))
     LM = np.hstack([np.abs(nt["K_ML"]) * I[None, :], np.abs(nt["Y_Mt"]) * U[None, :]])
     LL = np.hstack([np.abs(nt["Z"]) * I[None, :], np.abs(nt["K_LM"]) * U[None, :]])
@@ -219,7 +219,7 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
     segs = ((slice(0, i_clear + 1), sc.p_fault, sc.net_fault),
             (slice(i_clear, t.size), sc.p_post, sc.net_post))
     iref = sc.sep_pre.iref
-    peak_M, peak_L = np.zeros(m.m), np.hypot(iref[:m.n], iref[m.n:])
+    peak_M, peak_L = np.zeros(m.m), np.hypot(iref[m.layout.iref("I_d")], iref[m.layout.iref("I_q")])
     names = m.switch_names()
     active: dict[str, list] = {name: [] for name in names}
     for sl, p, net in segs:
@@ -261,7 +261,7 @@ def peak_currents(m: Model, sc, tr) -> dict[str, float]:
         if m.m and sl.stop - sl.start > 0:
             out = m.many(m.outputs, tr.x[sl], p, iref, net)
             peak = np.maximum(peak, np.hypot(out[4][:, :, 0], out[5][:, :, 0]).max(axis=0))
-    return _peak_dict(m, np.hypot(iref[:m.n], iref[m.n:]), peak)
+    return _peak_dict(m, np.hypot(iref[m.layout.iref("I_d")], iref[m.layout.iref("I_q")]), peak)
 
 
 def _peak_dict(m: Model, peak_L, peak_M) -> dict[str, float]:
