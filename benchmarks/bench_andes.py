@@ -183,6 +183,7 @@ def main(argv=None) -> int:
     if a.genrou:
         return genrou_main(a.grids)
     import energyfn
+    from energyfn.data.contingencies import bus_fault_name, trip_fault_name
     from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, scenario
 
     print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
@@ -196,7 +197,7 @@ def main(argv=None) -> int:
         for spec in a.faults.split(","):
             bus, _, tr_ = spec.partition("/")
             bus, trip = int(bus), (tuple(int(x) for x in tr_.split("-")) if tr_ else None)
-            name = f"fault{bus}_trip{trip[0]}-{trip[1]}" if trip else f"bus{bus}"
+            name = trip_fault_name(bus, *trip, None) if trip else bus_fault_name(bus)
             sc = scenario(model, f"{name}:z={XF}j")
             energyfn_run(model, sim, sc, 0.1, 5.0)                     # warm-up
             t0 = time.perf_counter()

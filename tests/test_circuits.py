@@ -18,7 +18,8 @@ import energyfn
 from energyfn.data.case import read_network
 from energyfn.cli.app import app
 from energyfn.errors import CaseError, ParameterError
-from energyfn.network.reduction import build_ybus, fault_by_name
+from energyfn.data.contingencies import fault_by_name
+from energyfn.network.reduction import build_ybus
 from energyfn.workflows.screen import contingency_list
 from helpers import ANDES_CASES, MODELS, andes, bare_case as _bare, needs_andes
 

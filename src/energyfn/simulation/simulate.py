@@ -35,7 +35,8 @@ from ..errors import ConvergenceError, NumericalError, ParameterError, in_words,
 from ..data.faults import BusFault, Fault, LineOutage, SlackVoltageSag
 from ..model.limits import check_operating_point, limiter_record
 from ..model.model import Model, lru_memo
-from ..network.reduction import fault_by_name, build_ybus, post_fault_fault, reduce
+from ..data.contingencies import fault_by_name
+from ..network.reduction import build_ybus, post_fault_fault, reduce
 from .switching import switched
 
 

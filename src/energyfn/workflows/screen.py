@@ -135,8 +135,10 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
     ``sample``: that many buses (bus-faults) or lines (line-trips, each faulted at both
     ends), drawn with ``seed`` (the same seed, the same list), in network order."""
     from ..errors import NetworkError
-    from ..data.faults import LineOutage, branch_label, trip_label
-    from ..network.reduction import DEVICE_ZF, build_ybus, device_zf, fault_by_name
+    from ..data.contingencies import (DEVICE_ZF, bus_fault_name, device_zf, fault_by_name,
+                                      trip_fault_name)
+    from ..data.faults import LineOutage, branch_label
+    from ..network.reduction import build_ybus
 
     net = case.network
     dev = {d.bus for d in (*case.gfl, *case.gfm)}
@@ -163,7 +165,8 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
         if sample is not None and sample < len(buses):
             buses = [buses[i] for i in np.sort(rng.choice(len(buses), sample, replace=False))]
             notes.append(f"a sample of {sample} bus{'es' * (sample != 1)} (seed {seed})")
-        return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
+        return [Contingency(bus_fault_name(b), BusFault(b, zf(b), name=bus_fault_name(b)))
+                for b in buses], notes
     if spec == "line-trips":
         out, skipped = [], []
         order = np.arange(net.f_bus.size)
@@ -186,7 +189,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
             for bus in (fb, tb):
                 if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
                     continue
-                nm = f"fault{bus}_{trip_label(fb, tb, ckt)}"
+                nm = trip_fault_name(bus, fb, tb, ckt)
                 out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm,
                                                              trip=(fb, tb), circuit=ckt))))
         out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
