@@ -86,7 +86,8 @@ def run_grid(args) -> dict:
     from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
     from energyfn.simulation.simulate import Simulator, scenario
-    from energyfn.verdict.analysis import DEFAULT_CRITERION, analyse_fault
+    from energyfn.conventions import DEFAULT_CRITERION
+    from energyfn.verdict.analysis import analyse_fault
 
     with limit(1), tempfile.TemporaryDirectory() as d:
         case = load_grid(name, Path(d))

@@ -33,8 +33,9 @@ from .model.model import Model, build_model
 from .analysis.energy import EnergyFunction, energy_function, stability_index
 from .analysis.critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
 from .simulation.simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
-from .verdict.analysis import (CRITERIA, DEFAULT_CRITERION, FaultAnalysis, LocalCertificate,
-                      analyse_fault, confirm, local_certificate)
+from .conventions import CRITERIA, DEFAULT_CRITERION
+from .verdict.analysis import (FaultAnalysis, LocalCertificate, analyse_fault, confirm,
+                              local_certificate)
 from .verdict.cct import CCTResult, critical_clearing_time
 from .verdict.assess import Assessment, assess
 from .workflows.validate import Validation, validate

@@ -1,8 +1,14 @@
 """Names shared by the verdict and the command line (no heavy imports here)."""
 
 CRITERIA = ("cuep", "pebs", "uep", "min")
-# chosen by measurement (benchmarks/audit_soundness.py, docs/method.md C16)
+# the default criterion of every verdict (assess, validate, screen, cct), chosen by
+# measurement (benchmarks/audit_soundness.py, docs/method.md C16)
 DEFAULT_CRITERION = "pebs"
+# the paper's criterion, the closest UEP inside Omega (eq. (39)), is the default of
+# critical_energy and sensitivity alone, which differentiate it: it disagrees with
+# DEFAULT_CRITERION on purpose, and the two are kept side by side here so that the
+# disagreement is visible (issue 41 will revisit the sensitivities' criterion)
+PAPER_CRITERION = "uep"
 # the energy functions (docs/method.md C18): the paper's V, eqs. (21)-(24), and the
 # transient energy function with its path-dependent part by the ray approximation
 ENERGY_KINDS = ("paper", "tef")

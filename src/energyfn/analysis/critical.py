@@ -18,6 +18,7 @@ import numpy as np
 from .energy import EnergyFunction, check_kind, energy_function, stability_index
 from .equilibria import (MAX_RAY_N, SOFT_RAYS, Equilibrium, coherent_seeds, equilibrium_at,
                          exhaustive_seeds, search_equilibria, structured_seeds, wrap)
+from ..conventions import PAPER_CRITERION
 from ..errors import ParameterError, Status
 from ..model.model import Model, lru_memo
 
@@ -337,7 +338,7 @@ class CriticalEnergy:
         }
 
 
-def critical_energy(model: Model, sep: Equilibrium, criterion: str = "uep", *,
+def critical_energy(model: Model, sep: Equilibrium, criterion: str = PAPER_CRITERION, *,
                     rule: str = "lowest_type1_in_omega", exhaustive: bool = False,
                     energy: EnergyFunction | None = None,
                     equilibria: list[EquilibriumInfo] | None = None,

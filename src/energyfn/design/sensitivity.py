@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..conventions import PAPER_ONLY
+from ..conventions import PAPER_CRITERION, PAPER_ONLY
 from ..verdict.cct import resolve_fault
 from ..analysis.critical import critical_energy
 from ..analysis.energy import build_energy, energy_function, stability_index
@@ -116,7 +116,7 @@ class Sensitivity:
     d_V_cr: dict
     d_V_tc: dict
     d_cct_energy: dict
-    criterion: str = "uep"
+    criterion: str = PAPER_CRITERION
     exit_reason: str | None = None          # how the energy CCT (the verdict's first exit) ends
     message: str = ""
 
@@ -164,7 +164,7 @@ def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.
 
 
 def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
-                criterion: str = "uep", graph: AssessmentGraph | None = None) -> Sensitivity:
+                criterion: str = PAPER_CRITERION, graph: AssessmentGraph | None = None) -> Sensitivity:
     """Exact dmu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp for each named parameter."""
     model.require_infinite_bus("sensitivity analysis", PAPER_ONLY)
     model.require_unlimited("sensitivity analysis")

@@ -17,7 +17,8 @@ from ..data.faults import Fault
 from ..model.model import Model, build_model
 from ..simulation.simulate import (Simulator, Trajectory, check_t_clear, default_formulation, scenario,
                        segment_simulator)
-from .analysis import (DEFAULT_CRITERION, Confirmation, FaultAnalysis, analyse_fault, confirm,
+from ..conventions import DEFAULT_CRITERION
+from .analysis import (Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
 
 CONFIRM_MODES = ("auto", "always", "never")

@@ -238,7 +238,8 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
     CCT uses ``sim`` when given, else the formulation of a plain simulation ("auto": the
     sparse network DAE at scale); the energy side always the reduced ODE.
     """
-    from .analysis import DEFAULT_CRITERION, analyse_fault
+    from ..conventions import DEFAULT_CRITERION
+    from .analysis import analyse_fault
 
     if method not in ("simulation", "energy", "both"):
         raise ParameterError(f"method must be simulation, energy or both, got {method!r}")

@@ -87,7 +87,8 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
     from ..verdict.assess import assess
     from ..analysis.energy import energy_function
     from ..simulation.simulate import Simulator, resolve_fault, scenario
-    from ..verdict.analysis import DEFAULT_CRITERION, analyse_fault
+    from ..conventions import DEFAULT_CRITERION
+    from ..verdict.analysis import analyse_fault
 
     tcs = [float(t) for t in tc_values]
     if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
@@ -623,7 +624,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
     every contingency simulated instead (:func:`simulate_one`; the baseline a user would
     otherwise run), ranked by the angle-excursion margin at t_c or by the simulated CCT."""
     from ..analysis.energy import PAPER_HINT, check_kind
-    from ..verdict.analysis import DEFAULT_CRITERION
+    from ..conventions import DEFAULT_CRITERION
 
     if method not in METHODS:
         raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")

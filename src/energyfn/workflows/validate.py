@@ -19,7 +19,8 @@ from ..analysis.energy import energy_function
 from ..errors import EnergyfnError, ParameterError
 from ..model.model import Model
 from ..simulation.simulate import STABLE_OUTCOMES, Outcome, Simulator, default_formulation, scenario
-from ..verdict.analysis import CRITERIA, DEFAULT_CRITERION, confirm, analyse_fault, local_certificate
+from ..conventions import CRITERIA, DEFAULT_CRITERION
+from ..verdict.analysis import confirm, analyse_fault, local_certificate
 
 DEFAULT_VERDICT = f"{DEFAULT_CRITERION}+confirm"
 COUNT_KEYS = ("true_stable", "false_stable", "conservative", "true_unstable", "uncertified")
