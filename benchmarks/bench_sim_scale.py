@@ -80,7 +80,7 @@ class Counting:
 
         def integrate(x0, T, p, iref, net, K):
             out = orig(x0, T, p, iref, net, K)
-            self.add(sim._reduced_integrator(K))
+            self.add(sim.reduced_integrator(K))
             return out
 
         sim.integrate = integrate

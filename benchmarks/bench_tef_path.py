@@ -32,7 +32,7 @@ def numerical_path(E, fo):
     """W_num along the fault-on samples fo (post-fault energy, path integral by trapezoid)."""
     m = E.model
     N = m.N
-    b = E._bound
+    b = E.bound
     X = fo.x
     X0 = np.concatenate([X[:, :N], np.zeros_like(X[:, N:])], axis=1)
     f0 = m.many(m.f, X0, *b[1:])[0][:, N:, 0]

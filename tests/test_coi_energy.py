@@ -59,7 +59,7 @@ def test_zero_stationary_convex_on_the_plane_and_invariant(which, request):
     sep = energyfn.find_sep(model)
     E = energy_function(model, sep, kind="tef")
     assert abs(E.V(sep.x)) < 1e-12
-    g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
+    g = np.asarray(E.fns.grad_V(sep.x, *E.bound)).ravel()
     assert np.max(np.abs(g)) < 1e-9
     # the Hessian on the hyperplane is positive definite; the structural zero is the common
     # turn, removed by the restriction, not a soft mode of W
@@ -259,7 +259,7 @@ def test_undamped_machine_slack_has_w_but_no_ellipsoid(m39):
     sep = energyfn.find_sep(model, require_stable=False)
     assert sep.marginal
     E = energy_function(model, sep, kind="tef")
-    g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
+    g = np.asarray(E.fns.grad_V(sep.x, *E.bound)).ravel()
     assert abs(E.V(sep.x)) < 1e-12 and np.max(np.abs(g)) < 1e-9
     cert = local_certificate(model, sep)
     assert not cert.proved and "not exponentially stable" in cert.message

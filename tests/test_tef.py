@@ -32,7 +32,7 @@ def test_zero_stationary_and_convex_at_the_sep(name):
     sep = energyfn.find_sep(m)
     E = energy_function(m, sep, kind="tef")
     assert E.V(sep.x) == 0.0
-    g = np.asarray(E.fns.grad_V(sep.x, *E._bound)).ravel()
+    g = np.asarray(E.fns.grad_V(sep.x, *E.bound)).ravel()
     assert np.max(np.abs(g)) < 1e-9
     assert np.linalg.eigvalsh(E.hess_V_delta(sep.delta))[0] > 0
     # the closed form -sym(dF/ddelta) of the curvature equals the Hessian of W
@@ -40,7 +40,7 @@ def test_zero_stationary_and_convex_at_the_sep(name):
                                                 rel=1e-8)
     # the paper's V is not stationary there (C4): the reason for this function
     P = energy_function(m, sep, kind="paper")
-    assert np.max(np.abs(np.asarray(P.fns.grad_V(sep.x, *P._bound)))) > 1e-2
+    assert np.max(np.abs(np.asarray(P.fns.grad_V(sep.x, *P.bound)))) > 1e-2
 
 
 def test_hessian_at_the_sep_above_the_symbolic_size_is_the_stiffness():
@@ -60,9 +60,9 @@ def test_hessian_at_the_sep_above_the_symbolic_size_is_the_stiffness():
         x = np.zeros(2 * N)
         x[:N] = sep.delta
         x[i] += h
-        gp = np.asarray(E.fns.grad_V(x, *E._bound)).ravel()[:N]
+        gp = np.asarray(E.fns.grad_V(x, *E.bound)).ravel()[:N]
         x[i] -= 2 * h
-        gm = np.asarray(E.fns.grad_V(x, *E._bound)).ravel()[:N]
+        gm = np.asarray(E.fns.grad_V(x, *E.bound)).ravel()[:N]
         fd[:, i] = (gp - gm) / (2 * h)
     assert np.max(np.abs(H - fd)) < 1e-6 * np.max(np.abs(fd))
     assert np.allclose(H, H.T)

@@ -327,8 +327,10 @@ class EnergyFunction:
 
     # ----- bound evaluations ------------------------------------------------------------
     @cached_property
-    def _bound(self):
-        """(ds, p, iref, net) converted to casadi.DM once (large networks: big speed-up)."""
+    def bound(self):
+        """The trailing arguments (ds, p, iref, net) every Function of ``fns`` takes after the
+        state, bound to this SEP: converted to casadi.DM once (large networks: big speed-up).
+        Call ``E.fns.V(x, *E.bound)`` or ``model.many(E.fns.V, X, *E.bound)``."""
         return tuple(ca.DM(v) for v in (self.ds, self.sep.p, self.sep.iref, self.sep.net))
 
     @cached_property
@@ -338,7 +340,7 @@ class EnergyFunction:
         return energy_reference(self.model, self.sep)
 
     def _args(self, x):
-        return (np.asarray(x, dtype=float), *self._bound)
+        return (np.asarray(x, dtype=float), *self.bound)
 
     def V(self, x) -> float:
         return float(self.fns.V(*self._args(x))[0])
@@ -348,7 +350,7 @@ class EnergyFunction:
         return {k: float(v) for k, v in zip(("V", "V_KL", "V_PL", "V_KM", "V_PM"), out)}
 
     def V_delta(self, delta) -> float:
-        return float(self.fns.V_delta(delta, *self._bound))
+        return float(self.fns.V_delta(delta, *self.bound))
 
     def Vdot(self, x) -> dict[str, float]:
         out = self.fns.Vdot(*self._args(x))
@@ -358,7 +360,7 @@ class EnergyFunction:
         """d2V/ddelta2 at omega = 0: by AD up to HESSIAN_MAX_N inverters, above by central
         differences of the exact gradient (2N points, one batched call; error ~1e-8)."""
         if self.fns.hess_V_delta is not None:
-            return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+            return np.asarray(self.fns.hess_V_delta(delta, *self.bound))
         if self.fns.kind == "tef" and not self.model.coi and \
                 np.array_equal(np.asarray(delta, float), self.sep.delta):
             # at the SEP the tef's Hessian is the symmetrised stiffness (C18), one Jacobian
@@ -371,7 +373,7 @@ class EnergyFunction:
         X[:, :N] = d
         X[:N, :N] += h * np.eye(N)
         X[N:, :N] -= h * np.eye(N)
-        G = self.model.many(self.fns.grad_V, X, *self._bound)[0][:, :N, 0]
+        G = self.model.many(self.fns.grad_V, X, *self.bound)[0][:, :N, 0]
         H = (G[:N] - G[N:]) / (2 * h)
         return (H + H.T) / 2
 
@@ -400,7 +402,7 @@ class EnergyFunction:
         return (K + K.T) / 2
 
     def M(self, delta) -> np.ndarray:
-        return np.asarray(self.fns.M_delta(delta, *self._bound))
+        return np.asarray(self.fns.M_delta(delta, *self.bound))
 
     def lambda_min(self, delta) -> float:
         """Smallest eigenvalue of M(delta); +inf when there is no GFL (Omega is everything)."""
@@ -413,7 +415,7 @@ class EnergyFunction:
 
     # ----- batched evaluations (one mapped call per chunk of points) ---------------------
     def _many(self, name: str, deltas) -> np.ndarray:
-        return self.model.many(getattr(self.fns, name), deltas, *self._bound)[0]
+        return self.model.many(getattr(self.fns, name), deltas, *self.bound)[0]
 
     def V_delta_many(self, deltas) -> np.ndarray:
         """V(delta_k, 0) for every row of ``deltas``."""

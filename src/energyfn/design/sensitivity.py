@@ -51,7 +51,7 @@ class AssessmentGraph:
         m = model
         n, N = m.n, m.N
         self.sim = sim or Simulator(m)
-        F = self.sim._reduced_integrator(1)
+        F = self.sim.reduced_integrator(1)
         self.net_pre = m.net0
         self.net_fault = reduce(m.case, fault).vector()
         post = post_fault_fault(fault)

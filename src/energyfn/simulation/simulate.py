@@ -340,9 +340,12 @@ class Simulator:
             self._dae = lru_memo(model.memo, "network_dae", key, lambda: _NetworkDAE(model), 8)
 
     # reduced ODE ------------------------------------------------------------------
-    def _reduced_integrator(self, K: int, mode: tuple | None = None):
-        """The IDAS integrator with K outputs; with limiters, of one limiter ``mode`` (the
-        unlimited equations while every limiter is idle, C20)."""
+    def reduced_integrator(self, K: int, mode: tuple | None = None):
+        """The IDAS integrator of the reduced ODE (20) with K outputs on [0, 1]; with
+        limiters, of one limiter ``mode`` (the unlimited equations while every limiter is
+        idle, C20). Its parameter is [T, p, iref, net] (the time scale T first); built once
+        per (K, mode) and shared through the model's memo. Public for the sensitivities
+        (design), which differentiate through it."""
         key = ("reduced", K, mode)
         if key not in self._cache:
             m = self.model
@@ -383,11 +386,16 @@ class Simulator:
                                  "formulation='reduced')")
         if self.model.switching:
             return switched(self, x0, T, p, iref, net, K, mode)
-        return self._integrate(x0, T, p, iref, net, K)
+        return self.integrate_mode(x0, T, p, iref, net, K)
 
-    def _integrate(self, x0, T: float, p, iref, net, K: int) -> tuple[np.ndarray, np.ndarray]:
+    def integrate_mode(self, x0, T: float, p, iref, net, K: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """One segment of length T from x0, K outputs (times, states), in the one limiter
+        mode that ``p`` carries (no switch is looked for: :func:`switching.switched` does
+        that, calling this per mode). An IDAS failure or non-finite states raise
+        NumericalError."""
         m = self.model
-        F = self._reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.switching
+        F = self.reduced_integrator(K, tuple(bool(v) for v in p[m.sl_mode]) if m.switching
                                      else None)
         pv = np.concatenate([[T], p, iref, net])
         try:
@@ -646,7 +654,7 @@ def energy_along(E: EnergyFunction, X: np.ndarray, with_rmax: bool = True):
     """V, lambda_min(M) and r_max (None unless ``with_rmax``) at every row of X, evaluated by
     mapped calls (Model.many)."""
     K = X.shape[0]
-    b = E._bound
+    b = E.bound
     m = E.model
     V = m.many(E.fns.V, X, *b)[0][:, 0, 0]
     if m.n == 0:

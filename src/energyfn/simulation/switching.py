@@ -3,7 +3,7 @@ own equations, every switch located and restarted from. IDAS/CVODES zero-crossin
 not used (broken in casadi 3.8.2): the mode is checked at the outputs, the crossing found by a
 Hermite scan and Illinois steps that re-integrate exactly from the last good sample.
 
-Works on a :class:`energyfn.simulate.Simulator` passed in (its single-mode ``_integrate``),
+Works on a :class:`energyfn.simulate.Simulator` passed in (its single-mode ``integrate_mode``),
 so it sits below the simulator.
 """
 
@@ -95,13 +95,13 @@ def _block(sim, t, x, grid, j, pm, iref, net):
         idle = not np.any(pm[sim.model.sl_mode])    # the unlimited equations: never singular
         ends = grid[j:j + (grid.size - j if idle else min(LIMIT_BLOCK, grid.size - j))]
     try:
-        return ends, sim._integrate(x, ends[-1] - t, pm, iref, net, ends.size)[1]
+        return ends, sim.integrate_mode(x, ends[-1] - t, pm, iref, net, ends.size)[1]
     except NumericalError:
         steps = np.linspace(t, ends[-1], 16 * ends.size + 1)[1:]
         ts_, xs_, xc, tc = [], [], x, t
         for tn in steps:
             try:
-                xc = sim._integrate(xc, tn - tc, pm, iref, net, 1)[1][-1]
+                xc = sim.integrate_mode(xc, tn - tc, pm, iref, net, 1)[1][-1]
             except NumericalError:
                 if not ts_:
                     raise
@@ -133,7 +133,7 @@ def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
     m = sim.model
 
     def at(t):
-        x = sim._integrate(xa, t - ta, pm, iref, net, 1)[1][-1] if t > ta else xa
+        x = sim.integrate_mode(xa, t - ta, pm, iref, net, 1)[1][-1] if t > ta else xa
         return x, float(_violation(m, x, p, iref, net, mode, off)[0])
 
     lo, hi, vlo = ta, tb, float(_violation(m, xa, p, iref, net, mode, off)[0])

@@ -98,7 +98,7 @@ def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float):
         T = min(0.1, t_clear - t)
         X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode)[1] \
             if mode is not None else segment_simulator(sim).segment(sc, "fault", x, T, 100)[1]
-        Vs.append(sim.model.many(fa.energy.fns.V, X, *fa.energy._bound)[0][:, 0, 0])
+        Vs.append(sim.model.many(fa.energy.fns.V, X, *fa.energy.bound)[0][:, 0, 0])
         x, t, mode = X[-1], t + T, None
     return x, float(np.max(np.concatenate(Vs)))
 

@@ -86,7 +86,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         x = xx[-1]
         t0 += T
         turned = (not np.isfinite(stop_slip)) or np.max(np.abs(xx[:, :N] - ds)) > stop_slip
-        reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E._bound)[0]) >= stop_V
+        reached = stop_V is None or np.max(sim.model.many(E.fns.V, xx, *E.bound)[0]) >= stop_V
         if (turned and reached) or (until is not None and until(x)):
             break
     t = np.concatenate(ts)
@@ -105,7 +105,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
         # a non-finite value outside stays NaN and counts as an exit (first_exit)
         inj, out = np.full(t.size, np.nan), lam <= 0
         if np.any(out):
-            inj[out] = sim.model.many(E.fns.damping, X[out], *E._bound)[0][:, 0, 0]
+            inj[out] = sim.model.many(E.fns.damping, X[out], *E.bound)[0][:, 0, 0]
     return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
@@ -126,7 +126,7 @@ def _dvdt(sim: Simulator, sc: Scenario, E: EnergyFunction, X: np.ndarray, M):
 
     def at(k: int) -> float:
         x = X[k:k + 1]
-        g = model.many(E.fns.grad_V, x, *E._bound)[0][0, :, 0]
+        g = model.many(E.fns.grad_V, x, *E.bound)[0][0, :, 0]
         f = rhs_along(model, x, sc.p_fault, iref, sc.net_fault,
                       None if M is None else M[k:k + 1])[0]
         return float(g @ f)

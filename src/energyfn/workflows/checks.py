@@ -304,7 +304,7 @@ def casadi_evaluators(model: Model, sep: Equilibrium, overrides: dict | None = N
     """The same quantities from the CasADi Functions (``overrides`` replaces any of them,
     e.g. a deliberately perturbed f, to test that the check catches it)."""
     E = energy_function(model, sep, kind="paper")
-    b = E._bound
+    b = E.bound
     fns = E.fns
     xs = ca.MX.sym("x", model.nx)
     hess = ca.Function("hessV", [xs], [ca.hessian(fns.V(xs, *b)[0], xs)[0]])
