@@ -96,9 +96,7 @@ class NetworkData:
         takes out (a boolean mask over the branches). The one home of the rule: ``None``
         names the only in-service circuit there; raises :class:`TripError` if there is
         none, if ``circuit`` is not in service, or if several are and none is named."""
-        on = self.status > 0
-        pair = (((self.f_bus == a) & (self.t_bus == b)) |
-                ((self.f_bus == b) & (self.t_bus == a))) & on
+        pair = self.between(a, b) & self.in_service()
         ids = [c for c, hit in zip(self.circuits(), pair) if hit]
         if not ids:
             raise TripError(f"no in-service branch {a}-{b}")
@@ -114,8 +112,16 @@ class NetworkData:
 
     def parallel(self, a: int, b: int) -> int:
         """How many circuits between buses a and b are in service."""
-        pair = ((self.f_bus == a) & (self.t_bus == b)) | ((self.f_bus == b) & (self.t_bus == a))
-        return int(np.sum(pair & (self.status > 0)))
+        return int(np.sum(self.between(a, b) & self.in_service()))
+
+    def in_service(self) -> np.ndarray:
+        """The branches in service (a boolean mask): status > 0, the one home of the rule."""
+        return self.status > 0
+
+    def between(self, a: int, b: int) -> np.ndarray:
+        """The branches joining buses a and b, either way round, in service or not (a
+        boolean mask)."""
+        return ((self.f_bus == a) & (self.t_bus == b)) | ((self.f_bus == b) & (self.t_bus == a))
 
     @property
     def n_bus(self) -> int:

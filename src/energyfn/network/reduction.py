@@ -104,7 +104,7 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
     nb = net.n_bus
     idx = {int(b): k for k, b in enumerate(net.bus)}
     scale = net.base_mva / case.base.S_base      # impedance data are on baseMVA
-    status = net.status.copy()
+    on = net.in_service()
     grounded: list[int] = []
     extra_shunt = np.zeros(nb, dtype=complex)
 
@@ -113,7 +113,7 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
             match = net.trip_mask(fault.from_bus, fault.to_bus, fault.circuit)
         except TripError as exc:
             raise NetworkError(f"line outage: {exc}") from None
-        status = np.where(match, 0, status)
+        on = on & ~match
     elif isinstance(fault, BusFault):
         if fault.bus not in idx:
             raise NetworkError(f"bus fault: unknown bus {fault.bus}")
@@ -123,7 +123,6 @@ def build_ybus(case: Case, fault: Fault | None = None, *, loads: bool = True) ->
         else:
             extra_shunt[k] += 1.0 / complex(fault.z_f)
 
-    on = status > 0
     f = np.array([idx[int(b)] for b in net.f_bus[on]], dtype=int)
     t = np.array([idx[int(b)] for b in net.t_bus[on]], dtype=int)
     ys = 1.0 / (net.r[on] + 1j * net.x[on])

@@ -173,11 +173,11 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
         order = np.arange(net.f_bus.size)
         if sample is not None:        # draw lines in a seeded order until `sample` are valid
             order = rng.permutation(net.f_bus.size)
-        lines, ckts = [], net.circuits()
+        lines, ckts, on = [], net.circuits(), net.in_service()
         for k in order:               # each circuit of parallel ones is a line of its own
             if sample is not None and len(lines) >= sample:
                 break
-            if net.status[k] <= 0:
+            if not on[k]:
                 continue
             fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
             ckt = ckts[k] if net.parallel(fb, tb) > 1 else None
