@@ -10,7 +10,7 @@ PKG = Path(__file__).resolve().parents[1] / "src" / "energyfn"
 # the layer order, from the ground up: a module may import only from its own layer or lower
 # ones (design and workflows are one layer: neither imports the other)
 LAYERS = [
-    {"errors", "threads", "version"}, {"conventions", "outputs"},
+    {"errors", "threads", "version", "tolerances"}, {"conventions", "outputs"},
     {"data"}, {"network"}, {"model"}, {"analysis"}, {"simulation"}, {"verdict"},
     {"design", "workflows"}, {"present"}, {"cli"},
 ]

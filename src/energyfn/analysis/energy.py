@@ -23,6 +23,7 @@ import numpy as np
 from ..conventions import ENERGY_KINDS, PAPER_HINT, check_kind  # noqa: F401 (re-exported)
 from .equilibria import Equilibrium, coi_basis
 from ..errors import NumericalError, ParameterError
+from ..model import coi as coi_rule
 from ..model.model import Model, expanded_terms, split_params, unpack_network
 
 HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
@@ -95,18 +96,11 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
         offL=1 - ca.DM.eye(n), upM=ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0))
 
 
-def coi_weights_all(pp, n: int):
-    """c with c'x = the centre of inertia of the angles (or frequencies) x of all N devices:
-    0 for the GFL, J / sum(J) for the GFM and machines (docs/method.md C19)."""
-    return ca.vertcat(ca.DM.zeros(n, 1), pp["J"] / ca.sum1(pp["J"]))
-
-
 def coi_project(x, pp, n: int, N: int):
-    """Pi x for both halves of the state: every angle and frequency less its centre of
-    inertia, Pi = I - 1 c' (c'1 = 1, Pi^2 = Pi). On the invariant hyperplane c'delta = 0
-    the angles are unchanged; the frequencies become omega - omega_COI (C19, C23)."""
-    c = coi_weights_all(pp, n)
-    return ca.vertcat(x[:N] - ca.dot(c, x[:N]), x[N:] - ca.dot(c, x[N:]))
+    """Pi x for both halves of the state (:func:`energyfn.model.coi.project`): on the
+    invariant hyperplane c'delta = 0 the angles are unchanged; the frequencies become
+    omega - omega_COI (C19, C23)."""
+    return coi_rule.project(x, coi_rule.weights_all(pp["J"], n), N)
 
 
 def _potential_L(S) -> ca.MX:
@@ -278,7 +272,7 @@ def _build_tef(model: Model) -> EnergyFunctions:
 def _relative(S, a):
     """Frequency derivatives relative to the centre of inertia's, a - (c'a) 1 (C23); as is
     with an infinite bus."""
-    return a - ca.dot(coi_weights_all(S.pp, S.n), a) if S.coi else a
+    return coi_rule.relative(a, coi_rule.weights_all(S.pp["J"], S.n)) if S.coi else a
 
 
 def _force(S, model: Model, mass, delta):
@@ -519,7 +513,7 @@ def energy_reference(model: Model, sep: Equilibrium) -> np.ndarray:
 def angle_weights(model: Model, p) -> np.ndarray:
     """c (N,): c'delta is the centre of inertia of the angles (0 on GFL, J / sum J)."""
     J = split_params(np.asarray(p, float), model.n, model.m)["J"]
-    return np.concatenate([np.zeros(model.n), J / J.sum()])
+    return coi_rule.angle_weights(J, model.n)
 
 
 def angle_plane_basis(model: Model, p) -> np.ndarray:

@@ -11,7 +11,9 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from ..tolerances import NEWTON_TOL, ROUND_OFF_REL
 from ..errors import ConvergenceError, NumericalError, UnstableEquilibriumError
+from ..model import coi as coi_rule
 from ..model.model import Model, split_params
 
 MAX_RAY_N = 24              # up to this N, rays of V along every coordinate and eigenvector
@@ -73,7 +75,7 @@ class Equilibrium:
 
 
 def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.ndarray, *,
-           tol: float = 1e-12, max_iter: int = 50, max_backtracks: int = 10
+           tol: float = NEWTON_TOL, max_iter: int = 50, max_backtracks: int = 10
            ) -> tuple[np.ndarray, float, int, bool]:
     """Damped Newton with backtracking on ||r||_2. Returns (z, ||r||_inf, iterations, ok).
 
@@ -113,7 +115,7 @@ def newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], z0: np.nd
 
 
 def newton_many(step: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], Z0: np.ndarray, *,
-                tol: float = 1e-12, max_iter: int = 50, max_backtracks: int = 10
+                tol: float = NEWTON_TOL, max_iter: int = 50, max_backtracks: int = 10
                 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`newton` for many starts at once. ``step`` maps a (K, N) array of points to
     their residuals r and Newton steps -J^-1 r, both (K, N), in one batched call (the
@@ -163,7 +165,8 @@ def round_off(lam: np.ndarray) -> float:
     1e-10). LAPACK's eigenvalues carry errors of ~1e-16 of it; a D = 0 machine's modes come
     out at Re ~ 1e-15 (measured: 8.9e-16 at |lambda| = 11 on case14). A growth rate below
     it has a time constant above 1e9 s / |lambda|: physically no instability."""
-    return 1e-10 * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else 1e-10
+    return ROUND_OFF_REL * max(1.0, float(np.max(np.abs(lam)))) if np.size(lam) else \
+        ROUND_OFF_REL
 
 
 def coi_restricted(model: Model, A: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -182,11 +185,7 @@ def coi_basis(model: Model, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     J = split_params(p, model.n, model.m)["J"]
     c = np.zeros(model.nx)
     c[model.sl_dM] = J
-    k = _reference(model, p)
-    keep = np.array([i for i in range(model.nx) if i != k])
-    T = np.eye(model.nx)[:, keep]
-    T[k, :] = -c[keep] / c[k]
-    return T, np.eye(model.nx)[keep]
+    return coi_rule.plane_basis(c, _reference(model, p))
 
 
 def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
@@ -202,7 +201,7 @@ def _analyse(model: Model, x, iref, p, net, residual, iters) -> Equilibrium:
 
 
 def find_sep(model: Model, p: np.ndarray | None = None, net: np.ndarray | None = None, *,
-             x0: np.ndarray | None = None, tol: float = 1e-12, max_iter: int = 50,
+             x0: np.ndarray | None = None, tol: float = NEWTON_TOL, max_iter: int = 50,
              require_stable: bool = True) -> Equilibrium:
     """Pre-fault SEP by Newton on [u_q = 0, P_M = P_ref, I_d|u_L| = P, I_q|u_L| = -Q].
 
@@ -411,7 +410,7 @@ def canonical_copy(model: Model, d: np.ndarray, sep: Equilibrium) -> np.ndarray:
     th = np.zeros(d.size)
     th[rest] = nearest_copy((d - d[k])[rest], (sep.delta - sep.delta[k])[rest])
     J = split_params(sep.p, model.n, model.m)["J"]
-    return th - float(J @ th[model.n:]) / float(J.sum())
+    return th - coi_rule.centre(J, th[model.n:])
 
 
 def equilibrium_residuals(model: Model, sep: Equilibrium):

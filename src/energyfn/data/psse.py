@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..tolerances import DATA_RTOL
 from ..errors import CaseError, read_data_file
 
 # sections in file order after the bus data; "system-wide" (rev 35) precedes the buses
@@ -603,7 +604,7 @@ def _transformers(recs, at, kv, Sb, bus, vm, va, notes):
         who = f"transformer {bus[ends[0]]}-{bus[ends[1]]}" + (f"-{bus[ends[2]]}" if three else "")
         if three:                     # (the winding voltage bases are not applied here)
             vr2 = 1.0
-            if nomv and kvi > 0 and abs(nomv - kvi) > 1e-9 * nomv and (cz != 1 or cm == 2):
+            if nomv and kvi > 0 and abs(nomv - kvi) > DATA_RTOL * nomv and (cz != 1 or cm == 2):
                 notes.append(f"{who}: winding-base data taken on the bus base kV, not NOMV1 = "
                              f"{nomv:g} kV (three-winding)")
         elif vr2 != 1.0 and (cz != 1 or cm == 2):

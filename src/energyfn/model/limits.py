@@ -18,19 +18,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..tolerances import MODE_TOL, RESIDUAL_TOL, SAME_INSTANT, SURFACE_TOL
 from ..errors import NumericalError, ParameterError
 from .model import Model
 from ..network.reduction import unpack_network_vector
 
-MODE_TOL = 1e-10            # a sample with g this far on the wrong side is in the wrong mode
-SURFACE_TOL = 1e-8          # |g| below this (p.u.): on the switching surface (mode kept)
 RELEASE_BAND = 1e-2         # a limiting GFM releases once |r| < (1 - RELEASE_BAND) i_max
 #                             (hysteresis): r jumps when another GFM's limiter switches (by
 #                             1e-6 to 1e-3 i_max on the 14-bus case), so without a band two
 #                             limiters at once can have no consistent mode
 
 
-RESIDUAL_TOL = 1e-6         # p.u.: the GFM limiters' fixed point (C20), checked after a run
 
 
 def thresholds(model: Model, p: np.ndarray) -> np.ndarray:
@@ -237,7 +235,7 @@ def limiter_record(m: Model, sc, t, X, i_clear: int, M=None) -> dict:
     for name, spans in active.items():        # one interval across t_c when it goes on
         merged: list[list[float]] = []
         for a, b in spans:
-            if merged and a <= merged[-1][1] + 1e-12:
+            if merged and a <= merged[-1][1] + SAME_INSTANT:
                 merged[-1][1] = max(merged[-1][1], b)
             else:
                 merged.append([a, b])

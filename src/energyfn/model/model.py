@@ -27,6 +27,7 @@ import numpy as np
 from ..data.case import GFL_PARAMS, GFM_PARAMS, LIMIT_PARAMS, RIDE_THROUGH_PARAMS, Case, \
     parse_param_key
 from ..errors import ParameterError
+from . import coi as coi_rule
 from ..network.reduction import ReducedNetwork, network_shapes, network_vector_size, reduce
 
 
@@ -354,20 +355,6 @@ def split_params(p, n: int, m: int) -> dict:
     return out
 
 
-def coi_frequency(wM, pp):
-    """The centre-of-inertia frequency sum(J w_M) / sum(J) of the GFM and machines (the
-    frame of the angles when there is no infinite bus, docs/method.md C19)."""
-    return ca.dot(pp["J"], wM) / ca.sum1(pp["J"])
-
-
-def coi_weights(pp):
-    """With no infinite bus, the power left over at an equilibrium, per GFM or machine: D w_s
-    (a common frequency w_s, when some D > 0), or, with every D = 0, J a (a common
-    acceleration a: a relative equilibrium, angles fixed in the centre-of-inertia frame
-    while the frequency drifts; docs/method.md C19)."""
-    return ca.if_else(ca.sum1(pp["D"]) > 0, pp["D"], pp["J"])
-
-
 def _phasor_equations(dL, dM, wL, wM, pp, Id, Iq, nt, omega_b, w_frame=None):
     """u_L, u_d, u_q, du_q/dt and the GFM current/power in phasor (matrix) form; the angles
     are measured in a frame turning at ``w_frame`` (None: nominal frequency)."""
@@ -678,7 +665,7 @@ def _dynamics(case: Case, x, p, iref, net, mode: tuple | None = None) -> dict:
     Id, Iq = col(iref[0:n], n), col(iref[n:2 * n], n)
     nt = unpack_network(net, n, m)
     coi = not case.slack.infinite
-    w_frame = coi_frequency(wM, pp) if coi else None
+    w_frame = coi_rule.frequency(pp["J"], wM) if coi else None
 
     def base(Id_, Iq_):
         return dict(_phasor_equations(dL, dM, wL, wM, pp, Id_, Iq_, nt, ob, w_frame), nt=nt,
@@ -749,7 +736,7 @@ def build_model(case: Case) -> Model:
     uabs_z = ca.sqrt(ph_z["u_d"] ** 2 + ph_z["u_q"] ** 2)
     r_M = pp["P_M"] - ph_z["P_M"]
     if coi:
-        r_M = r_M - coi_weights(pp) * w_s
+        r_M = r_M - coi_rule.equilibrium_weights(pp["J"], pp["D"]) * w_s
     r = ca.vertcat(ph_z["u_q"], r_M,
                    col(izr[0:n], n) * uabs_z - pp["P_L"], col(izr[n:], n) * uabs_z + pp["Q_L"])
     if coi:
@@ -763,7 +750,8 @@ def build_model(case: Case) -> Model:
     ph_d = _phasor_equations(col(dd[0:n], n), col(dd[n:N], m), ca.DM.zeros(n, 1),
                              ca.DM.zeros(m, 1), pp, Id, Iq, nt, ob)
     r_dM = pp["P_M"] - ph_d["P_M"]
-    r_d = ca.vertcat(ph_d["u_q"], r_dM - coi_weights(pp) * dd[N] if coi else r_dM)
+    k_eq = coi_rule.equilibrium_weights(pp["J"], pp["D"])
+    r_d = ca.vertcat(ph_d["u_q"], r_dM - k_eq * dd[N] if coi else r_dM)
     if coi:
         r_d = ca.vertcat(r_d, ca.dot(pp["J"], col(dd[n:N], m)) / ca.sum1(pp["J"]))
     eq_residual = ca.Function("eq_residual", [dd, p, iref, net], [r_d, ca.jacobian(r_d, dd)],

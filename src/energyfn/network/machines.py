@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..tolerances import DATA_RTOL
 from ..data.case import GFM, MACHINE_KEYS, MACHINE_OVERRIDE_KEYS, Case, check_keys, read_case
 from ..errors import CaseError
 
@@ -307,7 +308,7 @@ def _machine_data(net, k, Sg_mva: float, defaults, dyr, over_bus, over_id, notes
                      f"{rec['model']} gives {rec['D']:g})")
     Sn = float(net.gen_mbase[k])
     if net.revision:          # PSS/E MBASE is the machine's rating: H and X'd are on it
-        if Sg_mva > Sn * (1 + 1e-9):
+        if Sg_mva > Sn * (1 + DATA_RTOL):
             notes.append(f"{who}: dispatch |S_g| = {Sg_mva:.1f} MVA exceeds MBASE = "
                          f"{Sn:g} MVA (kept)")
     elif Sg_mva / 0.9 > Sn:        # MATPOWER's mBase is often a 100 MVA placeholder

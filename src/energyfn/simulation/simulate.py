@@ -29,15 +29,17 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import linalg as spla
 
+from ..tolerances import DAE_SEGMENT_TOL, IDAS_LOOSE, IDAS_TIGHT, REACHED_TIME, SAME_INSTANT
 from ..analysis.energy import EnergyFunction, energy_function
 from ..analysis.equilibria import Equilibrium, find_sep, solve_equilibrium
 from ..errors import ConvergenceError, NumericalError, ParameterError, in_words, one_of
 from ..data.faults import BusFault, Fault, LineOutage, SlackVoltageSag
 from ..model.limits import check_operating_point, limiter_record
+from ..model import coi as coi_rule
 from ..model.model import Model, lru_memo
 from ..data.contingencies import fault_by_name
 from ..network.reduction import build_ybus, post_fault_fault, reduce
-from .switching import switched
+from .switching import LimiterTrace, switched
 
 
 class Outcome(str, Enum):
@@ -153,8 +155,9 @@ def resolve_tolerances(o: SimOptions, N: int) -> SimOptions:
     within 1.4e-5 of each other (docs/method.md C13)."""
     tight = N <= TIGHT_TOL_MAX_N
     ls = o.linear_solver or ("csparse" if N >= SPARSE_LU_MIN_N else "qr")
-    return replace(o, rtol=o.rtol if o.rtol is not None else (1e-8 if tight else 1e-6),
-                   atol=o.atol if o.atol is not None else (1e-10 if tight else 1e-8),
+    rtol, atol = IDAS_TIGHT if tight else IDAS_LOOSE
+    return replace(o, rtol=o.rtol if o.rtol is not None else rtol,
+                   atol=o.atol if o.atol is not None else atol,
                    linear_solver=ls)
 
 
@@ -273,7 +276,7 @@ class Trajectory:
     @property
     def reached_clear(self) -> bool:
         """False when the run ended (slipped) before t_c."""
-        return bool(self.t[self.i_clear] >= self.t_clear - 1e-9)
+        return bool(self.t[self.i_clear] >= self.t_clear - REACHED_TIME)
 
     @property
     def V_clear(self) -> float | None:
@@ -321,8 +324,6 @@ class Simulator:
                                  "the reduced formulation only")
         self.model = model
         self.formulation = formulation
-        self._last_mode = None          # (state bytes, limiter mode) at the last output
-        self.mode_log: list | None = None   # when a list, every output's limiter mode
         self.pll = pll
         o = options or SimOptions()
         if formulation == "network" and o.linear_solver is None:
@@ -371,21 +372,23 @@ class Simulator:
                  "expand": m.N <= EXPAND_MAX_N})
         return self._cache[key]
 
-    def integrate(self, x0, T: float, p, iref, net, K: int, mode=None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+    def integrate(self, x0, T: float, p, iref, net, K: int, mode=None,
+                  trace: LimiterTrace | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Integrate one segment of length T from x0 with K output points (reduced ODE).
 
         With current limiters (docs/method.md C20) each limiter mode is integrated with its
         own equations, and every switch is located and restarted from: the outputs then
         hold the switching instants too (the K grid points, plus one sample per switch).
-        ``mode``: the limiters' mode at x0 (None: the one the last call ended in, if it
-        ended at x0, else found from the state)."""
+        ``mode``: the limiters' mode at x0 (None: the one ``trace``'s last segment ended
+        in, if it ended at x0, else found from the state). ``trace``
+        (:class:`switching.LimiterTrace`): the chain of segments this one continues, updated
+        with this segment's end mode (and outputs' modes when its log is a list)."""
         if self.formulation != "reduced":
             raise ParameterError("Simulator.integrate integrates the reduced ODE (20); this "
                                  "simulator is the full-network DAE's (use run, or "
                                  "formulation='reduced')")
         if self.model.switching:
-            return switched(self, x0, T, p, iref, net, K, mode)
+            return switched(self, x0, T, p, iref, net, K, mode, trace)
         return self.integrate_mode(x0, T, p, iref, net, K)
 
     def integrate_mode(self, x0, T: float, p, iref, net, K: int
@@ -406,7 +409,8 @@ class Simulator:
             raise NumericalError("IDAS returned non-finite states")
         return np.linspace(0, T, K + 1)[1:], xf.T
 
-    def _fault_on(self, sc: Scenario, t_clear: float, ts: list, xs: list):
+    def _fault_on(self, sc: Scenario, t_clear: float, ts: list, xs: list,
+                  trace: LimiterTrace):
         """The fault-on segment from the pre-fault SEP (appended to ts, xs): one call for a
         fault shorter than a post-fault chunk (as always), else in chunks that stop once an
         angle has slipped (a fault of 1e6 s is one IDAS call no more). Returns (x(t_c) or
@@ -416,7 +420,8 @@ class Simulator:
         for T in ([t_clear] if t_clear <= o.chunk else chunks(t_clear, o)):
             if T <= 0:
                 break
-            tt, xx = self.integrate(x, T, sc.p_fault, iref, sc.net_fault, o.fault_points)
+            tt, xx = self.integrate(x, T, sc.p_fault, iref, sc.net_fault, o.fault_points,
+                                    trace=trace)
             ts.append(t0 + tt)
             xs.append(xx)
             x, t0 = xx[-1], t0 + T
@@ -425,18 +430,19 @@ class Simulator:
         return x, False
 
     # whole run ---------------------------------------------------------------------
-    def segment(self, sc: Scenario, phase: str, x0, T: float, K: int
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def segment(self, sc: Scenario, phase: str, x0, T: float, K: int,
+                trace: LimiterTrace | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One segment of length T of the fault-on (``phase="fault"``) or post-fault
         (``"post"``) system of ``sc`` from the model state x0, K outputs: :meth:`integrate`
         in the reduced formulation; in the network one the full-network DAE, its network
-        voltages made consistent with x0 first (the paper's PLL: omega_L continuous)."""
+        voltages made consistent with x0 first (the paper's PLL: omega_L continuous).
+        ``trace``: the chain this segment continues (limiters, :meth:`integrate`)."""
         if phase not in ("fault", "post"):
             raise ParameterError(f"phase must be 'fault' or 'post', got {phase!r}")
         if self.formulation == "network":
             return _dae_segment(self._dae, self, sc, phase, x0, T, K)
         p, net = (sc.p_fault, sc.net_fault) if phase == "fault" else (sc.p_post, sc.net_post)
-        return self.integrate(x0, T, p, sc.sep_pre.iref, net, K)
+        return self.integrate(x0, T, p, sc.sep_pre.iref, net, K, trace=trace)
 
     def run(self, sc: Scenario, t_clear: float, t_end: float = 30.0,
             energy: EnergyFunction | None = None, with_energy: bool = True) -> Trajectory:
@@ -452,22 +458,21 @@ class Simulator:
         xs = [sc.sep_pre.x[None, :]]
         x = sc.sep_pre.x.copy()
         status, msg = "success", ""
-        self.mode_log = [np.zeros(m.n_modes, bool)] if m.switching else None
-        self._last_mode = None
+        trace = LimiterTrace(log=[np.zeros(m.n_modes, bool)] if m.switching else None)
         try:
-            x, slip_on = self._fault_on(sc, t_clear, ts, xs)
+            x, slip_on = self._fault_on(sc, t_clear, ts, xs, trace)
             i_clear = sum(a.size for a in ts) - 1
             if slip_on:
                 return _finish(self, sc, np.concatenate(ts), np.vstack(xs), t_clear, i_clear,
                                status, "an angle slipped by more than the slip angle during "
                                f"the fault, before t_c = {t_clear:g} s", True, energy,
-                               with_energy, "reduced")
+                               with_energy, "reduced", modes=trace.log)
             state = {"x": x}
-            self._last_mode = None      # at clearing the limiters' mode is found afresh (C20)
+            trace.last = None           # at clearing the limiters' mode is found afresh (C20)
 
             def step(T):
                 tt, xx = self.integrate(state["x"], T, sc.p_post, iref, sc.net_post,
-                                        o.points_per_chunk)
+                                        o.points_per_chunk, trace=trace)
                 state["x"] = xx[-1]
                 return tt, xx
 
@@ -480,13 +485,10 @@ class Simulator:
         t = np.concatenate(ts)
         X = np.vstack(xs)
         return _finish(self, sc, t, X, t_clear, i_clear, status, msg, slipped, energy,
-                       with_energy, "reduced", settled_early=settled, t_end=t_end)
+                       with_energy, "reduced", settled_early=settled, t_end=t_end,
+                       modes=trace.log)
 
 
-DAE_SEGMENT_TOL = (1e-7, 1e-9)  # the verdict's DAE segments at most this loose (rtol, atol):
-#                               ACTIVSg2000, a confirmation entering at 88 s: the tight
-#                               re-run's error estimate in sqrt(W/c) 0.088 at the size default
-#                               1e-6 / 1e-8 (the reduced ODE's 0.034), 0.006 at 1e-7 / 1e-9
 
 
 def segment_simulator(sim: Simulator) -> Simulator:
@@ -526,7 +528,7 @@ def post_fault_loop(step, ts: list, xs: list, t_clear: float, t_end: float, o: S
         if slipped or settled:
             return slipped, settled
     slipped = settled = False
-    while not (slipped or settled) and t0 < o.extend * t_end - 1e-9 and \
+    while not (slipped or settled) and t0 < o.extend * t_end - REACHED_TIME and \
             _decaying(np.concatenate(ts), np.vstack(xs), N, t_clear, sep.x[N:]):
         slipped, settled = advance(min(o.max_chunk, o.extend * t_end - t0))
     return slipped, settled
@@ -536,7 +538,7 @@ def chunks(total: float, o: SimOptions):
     """Post-fault chunk lengths: o.chunk twice, then growing geometrically to o.max_chunk
     (a generator: a horizon of 1e9 s costs nothing until it is integrated)."""
     T, done, k = o.chunk, 0.0, 0
-    while done < total - 1e-12:
+    while done < total - SAME_INSTANT:
         step = min(T, total - done)
         yield step
         done += step
@@ -575,16 +577,19 @@ def _horizon_note(sc, t, t_end, settled, slipped) -> str:
     sigma = -float(np.max(sc.sep_post.eigenvalues.real))
     why = f"slowest mode of the post-fault SEP sigma = {sigma:.3g} 1/s (1/sigma = " \
           f"{1 / sigma:.3g} s)" if sigma > 0 else "no decaying mode"
-    if t[-1] > t_end + 1e-9:
+    if t[-1] > t_end + REACHED_TIME:
         return f"extended to {t[-1]:.3g} s: still decaying at t_end = {t_end:g} s; {why}"
     return f"still decaying at t_end = {t_end:g} s ({why}): a longer horizon shows it settle"
 
 
 def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy, with_energy,
-            formulation, extra=None, settled_early=False, t_end=None) -> Trajectory:
+            formulation, extra=None, settled_early=False, t_end=None,
+            modes: list | None = None) -> Trajectory:
+    """The Trajectory of a run: its outcome, message and energy data; ``modes``: the
+    limiters' mode at every output (the run's LimiterTrace log)."""
     m, o = sim.model, sim.opt
     if m.switching and status == "success":
-        log = sim.mode_log
+        log = modes
         M = np.array(log) if log is not None and len(log) == t.size else None
         try:
             extra = dict(extra or {}, limiter=limiter_record(m, sc, t, X, i_clear, M))
@@ -625,7 +630,6 @@ def _finish(sim, sc, t, X, t_clear, i_clear, status, msg, slipped_early, energy,
                Outcome.post_fault_sep_unstable: "the post-fault equilibrium is not "
                "small-signal stable"}[outcome]
     msg = f"{msg}; {note}" if note else msg
-    sim.mode_log = None
     return Trajectory(t=t, x=X, state_names=m.state_names, t_clear=t_clear, fault=sc.fault,
                       outcome=outcome, status=status, message=msg, formulation=formulation,
                       V=V, lambda_min=lam, r_max=rmax, omega_L_norm=wn, i_clear=i_clear,
@@ -807,7 +811,7 @@ class _NetworkDAE:
         ob = m.omega_b
         # angles from the centre of inertia with no infinite bus (C19): the network is
         # the same in any frame, only the angles' rates change
-        wc = ca.dot(pp["J"], wM) / ca.sum1(pp["J"]) if m.coi else 0
+        wc = coi_rule.frequency(pp["J"], wM) if m.coi else 0
         ode = T * ca.vertcat(ob * (wL - wc), ob * (wM - wc), pp["KI"] * u_q,
                              (pp["P_M"] - P_M - pp["D"] * wM) / pp["J"])
         grid = np.linspace(0, 1, K + 1)[1:].tolist()
@@ -914,7 +918,7 @@ class _NetworkDAE:
                     ts.append(t0 + np.linspace(0, T, o.fault_points + 1)[1:])
                     xs.append(to_x(S, Z))
                     s, z, t0 = S[:, -1], Z[:, -1], t0 + T
-                    if o.stop_on_slip and t0 < t_clear - 1e-12 and \
+                    if o.stop_on_slip and t0 < t_clear - SAME_INSTANT and \
                             _slipped(xs[-1], sc.sep_post, N, o):
                         return _finish(sim, sc, np.concatenate(ts), np.vstack(xs), t_clear,
                                        sum(a.size for a in ts) - 1, status, "an angle slipped "

@@ -9,23 +9,38 @@ so it sits below the simulator.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ..tolerances import LOCATE_CURRENT, LOCATE_TOL, SAME_INSTANT
 from ..errors import NumericalError
 from ..model.limits import (MODE_TOL, RELEASE_BAND, check_residual, mode_of, scales, with_mode,
                      wrong_side)
 
 MAX_SWITCHES = 400          # limiter switches within one integrate call (else: chattering)
-LOCATE_TOL = 1e-10          # s: width of the bracket of a located switching instant
-LOCATE_CURRENT = 1e-9       # p.u.: or a point this close past the switching surface
 LIMIT_CHECK_STEP = 0.005    # s: with limiters, the mode is checked at least this often (more
 #                             output points than asked for: two switches closer than this
 #                             may be missed, the first of one found by the Hermite scan)
 
 
-def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
+@dataclass
+class LimiterTrace:
+    """The limiters' state that one chain of segments carries from call to call (C20): the
+    mode the last segment ended in, with the bytes of its end state (so that it is used only
+    by a segment that continues from exactly there), and, when ``log`` is a list, every
+    output's mode. Each chain (a run, a fault-on trajectory, a confirmation) passes its own
+    trace; a Simulator holds none, so it is re-entrant."""
+
+    last: tuple | None = None       # (end state bytes, limiter mode) of the last segment
+    log: list | None = None         # when a list, every output's limiter mode is appended
+
+
+def switched(sim, x0, T: float, p, iref, net, K: int, hint=None,
+             trace: LimiterTrace | None = None):
     """:meth:`Simulator.integrate` with current limiters: the segment in the mode of its
-    start (``hint``, or the mode the last call ended in at x0, else found from the state),
+    start (``hint``, or the mode ``trace``'s last segment ended in at x0, else found from
+    the state),
     in blocks (:func:`_block`) checked at every output; at the first sample in the wrong
     mode the switch is located (:func:`_locate`), the mode flipped there and the rest
     integrated from it. Outputs: the grid refined to LIMIT_CHECK_STEP (it contains the K
@@ -34,7 +49,7 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
     K *= max(1, int(np.ceil(T / (K * LIMIT_CHECK_STEP))))   # checked every <= 5 ms
     grid = T * np.arange(1, K + 1) / K
     t, x = 0.0, np.asarray(x0, float)
-    last = sim._last_mode
+    last = trace.last if trace is not None else None
     if hint is None and last is not None and last[0] == x.tobytes():
         hint = last[1]
     mode = mode_of(m, x, p, iref, net, hint)
@@ -51,9 +66,9 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
         out_m.extend([mode] * q)
         if not bad.size:
             t, x = float(tt[-1]), xx[-1]
-            j = int(np.searchsorted(grid, t + 1e-12))
+            j = int(np.searchsorted(grid, t + SAME_INSTANT))
             continue
-        j = int(np.searchsorted(grid, float(tt[q - 1]) + 1e-12)) if q else j
+        j = int(np.searchsorted(grid, float(tt[q - 1]) + SAME_INSTANT)) if q else j
         ta, xa = (float(tt[q - 1]), xx[q - 1]) if q > 0 else (t, x)
         t, x, flip = _locate(sim, ta, xa, float(tt[q]), xx[q], pm, p, iref, net, mode, off)
         mode = mode_of(m, x, p, iref, net, mode ^ flip)     # consistent after the switch
@@ -62,7 +77,7 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
         if switches > MAX_SWITCHES:
             raise NumericalError(f"more than {MAX_SWITCHES} current-limiter switches in "
                                  f"{T:g} s: the limiter chatters (docs/method.md C20-C22)")
-        if t >= grid[j] - 1e-12:           # the switch falls on the grid point itself
+        if t >= grid[j] - SAME_INSTANT:           # the switch falls on the grid point itself
             t = float(grid[j])
             j += 1
         out_t.append(t)
@@ -71,9 +86,10 @@ def switched(sim, x0, T: float, p, iref, net, K: int, hint=None):
     X = np.vstack(out_x)
     if m.limited:                   # the GFM limiters' fixed point, at every output kept
         check_residual(m, X, p, iref, net, np.array(out_m))
-    sim._last_mode = (X[-1].tobytes(), out_m[-1])
-    if sim.mode_log is not None:
-        sim.mode_log.extend(out_m)
+    if trace is not None:
+        trace.last = (X[-1].tobytes(), out_m[-1])
+        if trace.log is not None:
+            trace.log.extend(out_m)
     return np.asarray(out_t), X
 
 
@@ -89,7 +105,7 @@ def _block(sim, t, x, grid, j, pm, iref, net):
     steps of 1/16 of the grid spacing instead, up to the first failing step, so the check
     finds where the mode went wrong."""
     h = grid[0]
-    if j and abs(t - grid[j - 1]) > 1e-12 or (j == 0 and t > 0):
+    if j and abs(t - grid[j - 1]) > SAME_INSTANT or (j == 0 and t > 0):
         ends = grid[j:j + 1]
     else:
         idle = not np.any(pm[sim.model.sl_mode])    # the unlimited equations: never singular
@@ -160,7 +176,7 @@ def _locate(sim, ta, xa, tb, xb, pm, p, iref, net, mode, off):
             lo, vlo = tm, vm
             vhi = vhi * 0.5 if side == 1 else vhi
             side = 1
-    flip = wrong_side(m, xhi, p, iref, net, mode)[0] - off > -1e-9
+    flip = wrong_side(m, xhi, p, iref, net, mode)[0] - off > -LOCATE_CURRENT
     return hi, xhi, flip
 
 
@@ -181,4 +197,4 @@ def _hermite_guess(m, ta, xa, tb, xb, pm, p, iref, net, mode, off) -> float | No
     return float(ta + h * (s[k - 1, 0] + w * (s[k, 0] - s[k - 1, 0])))
 
 
-__all__ = ["switched"]
+__all__ = ["LimiterTrace", "switched"]

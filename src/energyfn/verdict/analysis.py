@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..tolerances import REACHED_TIME, SAME_INSTANT
 from .certificate import Confirmation, LocalCertificate, confirm, local_certificate
 from ..conventions import CRITERIA, DEFAULT_CRITERION
 from ..analysis.critical import CriticalEnergy, critical_energy
@@ -65,7 +66,7 @@ class FaultAnalysis:
 
     def V_max(self, t_clear: float) -> float:
         """max V(x_f(t)) over the samples of [0, t_c]."""
-        return float(np.max(self.fault_on.V[self.fault_on.t <= t_clear + 1e-12]))
+        return float(np.max(self.fault_on.V[self.fault_on.t <= t_clear + SAME_INSTANT]))
 
 
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
@@ -167,7 +168,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     # the state, tef:uep false stable 79 -> 157 in the audit)
     at_state = source in ("pebs", "cuep")
     ex = first_exit(fo, V_cr, at_state=at_state) if V_cr is not None else None
-    if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - 1e-9 and \
+    if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - REACHED_TIME and \
             (source != "pebs" or ex.reason == "none") and basin.left(fo.x[-1]):
         fo = fault_on(sim, sc, E, t_max)
         ex = first_exit(fo, V_cr, at_state=at_state)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..tolerances import SAME_INSTANT
 from ..data.case import Case
 from .cct import resolve_fault
 from ..analysis.critical import CriticalEnergy
@@ -17,6 +18,7 @@ from ..data.faults import Fault
 from ..model.model import Model, build_model
 from ..simulation.simulate import (Simulator, Trajectory, check_t_clear, default_formulation, scenario,
                        segment_simulator)
+from ..simulation.switching import LimiterTrace
 from ..conventions import DEFAULT_CRITERION
 from .analysis import (Confirmation, FaultAnalysis, analyse_fault, confirm,
                       local_certificate)
@@ -86,18 +88,20 @@ def _capped(fa: FaultAnalysis, t_clear: float) -> float | None:
     return float(fo.t[-1])
 
 
-def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float):
+def _state_at_clearing(sim: Simulator, fa: FaultAnalysis, t_clear: float,
+                       trace: LimiterTrace):
     """x_f(t_c), and max V over the part of [0, t_c] beyond the stored fault-on trajectory
     (1 ms samples; -inf when t_c lies on it: the verdict stops the pebs trajectory once it
-    has left the basin, C14)."""
+    has left the basin, C14). ``trace`` receives the limiters' mode at x_f(t_c)."""
     fo, sc = fa.fault_on, fa.scenario
     if t_clear <= fo.t[-1]:
-        return fo.state_at(sim, sc, t_clear), -np.inf
+        return fo.state_at(sim, sc, t_clear, trace), -np.inf
     x, t, mode, Vs = fo.x[-1], float(fo.t[-1]), None if fo.modes is None else fo.modes[-1], []
-    while t < t_clear - 1e-12:          # chunks of at most 0.1 s, 100 samples each
+    while t < t_clear - SAME_INSTANT:          # chunks of at most 0.1 s, 100 samples each
         T = min(0.1, t_clear - t)
-        X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode)[1] \
-            if mode is not None else segment_simulator(sim).segment(sc, "fault", x, T, 100)[1]
+        X = sim.integrate(x, T, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 100, mode,
+                          trace)[1] if mode is not None else \
+            segment_simulator(sim).segment(sc, "fault", x, T, 100, trace)[1]
         Vs.append(sim.model.many(fa.energy.fns.V, X, *fa.energy.bound)[0][:, 0, 0])
         x, t, mode = X[-1], t + T, None
     return x, float(np.max(np.concatenate(Vs)))
@@ -140,8 +144,9 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
                                  critical=critical)
     sc, E, fa = analysis.scenario, analysis.energy, analysis
     t_cap = _capped(fa, t_clear)
+    trace = LimiterTrace()          # the limiters' mode at x(t_c), for the confirmation
     x_tc, V_gap = (fa.fault_on.x[-1], -np.inf) if t_cap is not None else \
-        _state_at_clearing(sim, fa, t_clear)
+        _state_at_clearing(sim, fa, t_clear, trace)
     V_tc = E.V(x_tc)
     if not np.isfinite(V_tc):
         raise NumericalError(f"V(t_c) is not finite ({V_tc})")
@@ -170,7 +175,8 @@ def assess(case_or_model: Case | Model, fault: Fault | str, t_clear: float,
                            if confirm_mode == "always" else ""))
     if t_cap is None and (confirm_mode == "always" or
                           (confirm_mode == "auto" and ev != "unstable")):
-        conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear)
+        conf = confirm(sim, sc, x_tc, local_certificate(model, sc.sep_post), t_clear=t_clear,
+                       trace=trace)
         if conf.certified:
             predicted, basis = "stable", "certified post-fault simulation"
         elif conf.certified is False:

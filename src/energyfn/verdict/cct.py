@@ -8,6 +8,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..tolerances import GRID_GUARD, REACHED_TIME
 from ..analysis.critical import CriticalEnergy
 from ..analysis.energy import EnergyFunction, energy_function
 from ..errors import ParameterError
@@ -15,6 +16,7 @@ from ..data.faults import Fault
 from ..model.model import Model
 from ..simulation.simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions,
                        default_formulation, resolve_fault, scenario)
+from ..simulation.switching import LimiterTrace
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,7 @@ def _verify_below(stable, seen: dict, top: float, bottom: float, tol: float) -> 
     reusing the runs already made (``seen``) and spacing new ones evenly across each gap to
     the next known run: the first unstable t_c met, or None. Each stable run saved counts
     (ACTIVSg2000: 22 s each)."""
-    eps = tol * 1e-9
+    eps = tol * GRID_GUARD
     cur = top
     while cur > bottom + tol + eps:
         near = [t for t in seen if cur - tol - eps <= t < cur]
@@ -150,8 +152,8 @@ def _verify_below(stable, seen: dict, top: float, bottom: float, tol: float) -> 
             cur = min(near)
             continue
         nxt = max(t for t in seen if t < cur)        # t_c = 0 is always known
-        n_gap = int(np.ceil((cur - nxt) / tol - 1e-9)) - 1       # runs to bridge to nxt
-        n_end = int(np.ceil((cur - bottom - tol) / tol - 1e-9))   # runs to end near bottom
+        n_gap = int(np.ceil((cur - nxt) / tol - GRID_GUARD)) - 1       # runs to bridge to nxt
+        n_end = int(np.ceil((cur - bottom - tol) / tol - GRID_GUARD))   # runs to end near bottom
         cur -= (cur - nxt) / (n_gap + 1) if n_gap <= n_end else tol
         if not stable(cur):
             return cur
@@ -188,8 +190,9 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3) -> float | None:
     cert = local_certificate(sim.model, fa.scenario.sep_post)
 
     def verdict(tc):
-        return confirm(sim, fa.scenario, fa.fault_on.state_at(sim, fa.scenario, tc), cert,
-                       t_clear=tc).certified
+        trace = LimiterTrace()      # the limiters' mode at x(t_c), for the confirmation
+        x_tc = fa.fault_on.state_at(sim, fa.scenario, tc, trace)
+        return confirm(sim, fa.scenario, x_tc, cert, t_clear=tc, trace=trace).certified
 
     def ok(tc):
         return bool(verdict(tc))
@@ -272,7 +275,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
                     f"there)")
                 msgs.append(f"no clearing time up to {upto} is confirmed by a certified "
                             f"post-fault simulation")
-            elif c_en is None and c_conf >= fa.exit.t_end - 1e-9:
+            elif c_en is None and c_conf >= fa.exit.t_end - REACHED_TIME:
                 above = True
                 msgs.append(f"no exit of the fault-on trajectory up to "
                             f"{fa.exit.t_end:g} s (t_max), and t_c = {c_conf:g} s is "

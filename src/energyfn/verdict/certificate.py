@@ -27,18 +27,20 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..tolerances import BOUND_INFLATION, CONFIRM_TOL, K_ROUND, PLANE_TOL, SAME_INSTANT
 from ..analysis.energy import angle_weights
 from ..analysis.equilibria import Equilibrium, coi_basis, round_off
 from ..errors import NumericalError
 from ..model.limits import idle_level
+from ..model import coi as coi_rule
 from ..model.model import Model, lru_memo, split_params
 from ..network.reduction import unpack_network_vector
 from ..simulation.simulate import Scenario, Simulator, segment_simulator
+from ..simulation.switching import LimiterTrace
 
 # angle : frequency weights of Q tried; the one with the largest proved volume is kept
 Q_RATIOS = (1.0, 1e1, 1e2, 1e3, 1e4)
 CACHE_SIZE = 64             # certificates kept per model (least recently used dropped)
-PLANE_TOL = 1e-9            # |sum(J delta_M)| / sum(J) allowed (the integrators keep it ~1e-15)
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,7 @@ class LocalCertificate:
             return np.linalg.inv(self.P)
         k = int(np.argmax(self.normal))            # the reference angle (largest J)
         keep = np.flatnonzero(np.arange(self.P.shape[0]) != k)
-        T = np.eye(self.P.shape[0])[:, keep]
-        T[k, :] = -self.normal[keep] / self.normal[k]
+        T = coi_rule.plane_basis(self.normal, k)[0]
         return T @ np.linalg.inv(self.P[np.ix_(keep, keep)]) @ T.T
 
     def contains(self, X: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -140,7 +141,7 @@ def terms_f(model: Model, x: np.ndarray, T: dict) -> np.ndarray:
         + T["KP"] * ob * np.real(np.sum(T["CL"] * wL * E[:n], axis=1))
     PM = np.real(np.sum(T["CM"] * E[n:N], axis=1))
     dwM = (T["P_M"] - PM - T["D"] * x[N + n:]) / T["J"]
-    w_frame = float(T["J"] @ x[N + n:] / T["J"].sum()) if model.coi else 0.0    # C19
+    w_frame = coi_rule.centre(T["J"], x[N + n:]) if model.coi else 0.0    # C19
     return np.concatenate([ob * (x[N:] - w_frame), dwL, dwM])
 
 
@@ -215,8 +216,6 @@ def _positive_definite(M: np.ndarray, extra: float = 0.0) -> bool:
         return False
 
 
-K_ROUND = 1e-12             # relative margin on K(s): its entries are sums of a few rounded
-#                             non-negative terms (relative error ~1e-15)
 
 
 def qc_rounding(A: np.ndarray, P: np.ndarray) -> float:
@@ -227,7 +226,7 @@ def qc_rounding(A: np.ndarray, P: np.ndarray) -> float:
     u = np.finfo(float).eps / 2
     gamma = (n + 1) * u / (1 - (n + 1) * u)
     E = np.abs(A.T) @ np.abs(P)
-    return float(gamma * 2 * np.linalg.norm(E, "fro")) * (1 + 1e-6)
+    return float(gamma * 2 * np.linalg.norm(E, "fro")) * (1 + BOUND_INFLATION)
 
 
 def proved_level(Qc: np.ndarray, bound: RemainderBound, s_hi: float, *, steps: int = 40,
@@ -350,7 +349,7 @@ def _candidate(model: Model, sep: Equilibrium, A: np.ndarray, f0: np.ndarray, ra
         return None
     mu = proved_rate(Qc - 2 * s * (1 + K_ROUND) * Kz.K(s), P, Li, qe)
     fP = float(np.sqrt(max(f0 @ Pf @ f0, 0.0)))
-    eps = (2.0 * fP / mu * (1 + 1e-6)) ** 2 if mu > 0 else np.inf
+    eps = (2.0 * fP / mu * (1 + BOUND_INFLATION)) ** 2 if mu > 0 else np.inf
     c = s * s
     if not eps < c:
         return None
@@ -453,7 +452,8 @@ def default_horizon(sc: Scenario) -> float:
 
 def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate, *,
             t_clear: float | None = None, horizon: float | None = None,
-            chunk: float = 0.25, points: int = 25) -> Confirmation:
+            chunk: float = 0.25, points: int = 25,
+            trace: LimiterTrace | None = None) -> Confirmation:
     """Post-fault simulation from ``x0`` until it enters the proved ellipsoid (stable, a
     proof), an angle slips by 2 pi (unstable), or ``horizon`` passes (undecided; default
     :func:`default_horizon`).
@@ -467,29 +467,27 @@ def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate
     On the reduced ODE the run is first made at CONFIRM_TOL (its re-check still
     RECHECK_FACTOR times tighter than the simulator's own tolerances); anything but a proved
     entry, or a horizon passed with no re-check tried (undecided), is decided again at the
-    simulator's own tolerances, so that no proof or slip rests on the looser run alone."""
+    simulator's own tolerances, so that no proof or slip rests on the looser run alone.
+
+    ``trace``: with current limiters, the chain x0 ends (its mode at x0 starts the run)."""
+    trace = LimiterTrace() if trace is None else trace
     horizon = default_horizon(sc) if horizon is None else horizon
     sim = segment_simulator(sim)
     cert = idle_certificate(sim.model, sc.sep_post, cert)
     if not cert.proved:
         if sc.sep_post.marginal:
-            return _undamped(sim, sc, x0, horizon)
+            return _undamped(sim, sc, x0, horizon, trace)
         return Confirmation(None, 0.0, f"no proved region: {cert.message}")
     fast = confirm_simulator(sim)
     if fast is not sim:
         # the re-check stays RECHECK_FACTOR tighter than the simulator's own tolerances, not
         # the looser run's: the proof's integration-error estimate is the same either way
-        res, why = _confirm(fast, sc, x0, cert, t_clear, horizon, chunk, points, sim)
+        res, why = _confirm(fast, sc, x0, cert, t_clear, horizon, chunk, points, sim, trace)
         if why in ("entry", "horizon"):
             return res
-    return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points, sim)[0]
+    return _confirm(sim, sc, x0, cert, t_clear, horizon, chunk, points, sim, trace)[0]
 
 
-CONFIRM_TOL = (1e-6, 1e-8)  # the confirming run at most this tight (rtol, atol), reduced
-#                             ODE: the 30 line trips of ieee14_mixed at t_c = 0.07 s,
-#                             1.0-1.3 -> 0.55-0.65 s (ieee39_inverters 4.8 -> 2.7 s), the
-#                             same verdicts and entry times, error estimates <= 1e-4 in
-#                             sqrt(W/c) against the margin 0.05
 
 
 def confirm_simulator(sim: Simulator) -> Simulator:
@@ -505,7 +503,7 @@ def confirm_simulator(sim: Simulator) -> Simulator:
 
 def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate,
              t_clear: float | None, horizon: float, chunk: float, points: int,
-             base: Simulator | None = None):
+             base: Simulator | None = None, trace: LimiterTrace | None = None):
     """The loop of :func:`confirm` on one simulator: (Confirmation, why), why one of
     entry, slip, horizon (no re-check tried), recheck (a re-check failed), failed (the
     integration). The re-check runs RECHECK_FACTOR tighter than ``base`` (default sim)."""
@@ -533,13 +531,13 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
         if np.any(np.abs(xx[:, :N] - sc.sep_post.delta) > 2 * np.pi):
             return Confirmation(False, float(t0 + tt[-1]), "an angle slips by 2 pi after "
                                 "clearing"), "slip"
-        if t0 >= horizon - 1e-12:
+        if t0 >= horizon - SAME_INSTANT:
             return Confirmation(None, horizon, f"no decision within {horizon:g} s after "
                                 "clearing"), "recheck" if rechecks else "horizon"
         x = xx[-1]
         T = min(chunk, horizon - t0)
         try:
-            tt, xx = sim.segment(sc, "post", x, T, points)
+            tt, xx = sim.segment(sc, "post", x, T, points, trace)
         except NumericalError as exc:
             msg = f"post-fault integration failed: {exc}"
             return Confirmation(None, t0, msg), "failed"
@@ -548,7 +546,8 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
         chunk = min(2 * chunk, 2.0)
 
 
-def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> Confirmation:
+def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float,
+              trace: LimiterTrace | None = None) -> Confirmation:
     """An undamped (marginal) post-fault SEP has no Lyapunov ellipsoid and a run never
     settles: simulate the horizon; a slip is unstable, none is 'stable by simulation'."""
     from ..simulation.simulate import _slipped, chunks
@@ -556,7 +555,7 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float) -> C
     x, t0 = np.asarray(x0, float), 0.0
     for T in chunks(horizon, sim.opt):
         try:
-            _, xx = sim.segment(sc, "post", x, T, 25)
+            _, xx = sim.segment(sc, "post", x, T, 25, trace)
         except NumericalError as exc:
             return Confirmation(None, t0, f"post-fault integration failed: {exc}")
         t0 += T
@@ -573,10 +572,10 @@ def _tight_rerun(sim: Simulator, sc: Scenario, x0: np.ndarray, t_clear: float | 
     o = sim.opt
     ts = Simulator(sim.model, sim.formulation, options=replace(
         o, rtol=o.rtol / RECHECK_FACTOR, atol=o.atol / RECHECK_FACTOR))
-    x = np.asarray(x0, float)
+    x, trace = np.asarray(x0, float), LimiterTrace()
     if t_clear is not None and t_clear > 0:
-        x = ts.segment(sc, "fault", sc.sep_pre.x, t_clear, 1)[1][-1]
-    return {"sim": ts, "sc": sc, "x": x, "t": 0.0}
+        x = ts.segment(sc, "fault", sc.sep_pre.x, t_clear, 1, trace)[1][-1]
+    return {"sim": ts, "sc": sc, "x": x, "t": 0.0, "trace": trace}
 
 
 def _recheck(tight: dict, cert: LocalCertificate, t: float, x_loose: np.ndarray):
@@ -584,7 +583,8 @@ def _recheck(tight: dict, cert: LocalCertificate, t: float, x_loose: np.ndarray)
     sim = tight["sim"]
     if t > tight["t"]:
         try:
-            tight["x"] = sim.segment(tight["sc"], "post", tight["x"], t - tight["t"], 1)[1][-1]
+            tight["x"] = sim.segment(tight["sc"], "post", tight["x"], t - tight["t"], 1,
+                                     tight["trace"])[1][-1]
         except NumericalError:
             return False, np.inf
         tight["t"] = t

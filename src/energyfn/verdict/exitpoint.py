@@ -12,10 +12,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..tolerances import ANGLE_FLOW_TOL, BASIN_FLOW_TOL
 from ..analysis.energy import EnergyFunction
 from ..analysis.equilibria import Equilibrium, solve_equilibrium
 from ..errors import Status
 from .faulton import FaultOn
+from ..model import coi as coi_rule
 from ..model.model import Model
 from ..simulation.simulate import EXPAND_MAX_N, Scenario, Simulator
 
@@ -68,12 +70,14 @@ def _angle_flow(model: Model):
         # test 1.27 -> 0.42 s, the same end point to 1e-13; bench_linsolve.py --basin)
         ls = {} if small else {"linear_solver": "lapacklu"}
         F = ca.integrator("angle_flow", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0, grid,
-                          {"abstol": 1e-9, "reltol": 1e-7, "max_num_steps": 20000,
+                          {"abstol": ANGLE_FLOW_TOL[1], "reltol": ANGLE_FLOW_TOL[0],
+                           "max_num_steps": 20000,
                            "expand": small, **ls})
         rn = ca.Function("rnorm", [d, P], [ca.norm_2(r)]).map(FLOW_POINTS)
         # the basin test needs only the end point (one output, looser tolerances)
         F1 = ca.integrator("angle_flow_end", "cvodes", {"x": d, "p": P, "ode": ode}, 0.0,
-                           [1.0], {"abstol": 1e-7, "reltol": 1e-5, "max_num_steps": 20000,
+                           [1.0], {"abstol": BASIN_FLOW_TOL[1], "reltol": BASIN_FLOW_TOL[0],
+                                  "max_num_steps": 20000,
                                   "expand": small, **ls})
         model.memo[key] = (F, rn, F1)
     return model.memo[key]
@@ -82,12 +86,13 @@ def _angle_flow(model: Model):
 def _coi_residual(model: Model, d, p, iref, net, sM, J, D):
     """With no infinite bus (C23): the residual [u_q; P_ref - P_M - k w] with the frame
     unknown w(delta) chosen so that the flow keeps sum(J delta_M) fixed, k = D (J when
-    every D = 0, ``coi_weights``). Its zeros on the hyperplane are the equilibria, each
-    with its own w; it is the overdamped limit of the centre-of-inertia dynamics (for
-    scale 1/D: delta_M' = omega_b ((P_ref - P_M) / D - omega_COI))."""
+    every D = 0, :func:`energyfn.model.coi.equilibrium_weights`). Its zeros on the
+    hyperplane are the equilibria, each with its own w; it is the overdamped limit of the
+    centre-of-inertia dynamics (for scale 1/D: delta_M' = omega_b ((P_ref - P_M) / D -
+    omega_COI))."""
     n, N = model.n, model.N
     r0 = model.eq_residual.call([ca.vertcat(d, 0), p, iref, net], True, False)[0][:N]
-    k = ca.if_else(ca.sum1(D) > 0, D, J)
+    k = coi_rule.equilibrium_weights(J, D)
     w = ca.dot(J * sM, r0[n:]) / ca.dot(J * sM, k)
     return ca.vertcat(r0[:n], r0[n:] - k * w)
 

@@ -17,10 +17,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
+from ..tolerances import SAME_INSTANT, SAME_SAMPLE
 from ..analysis.energy import EnergyFunction
 from ..errors import NumericalError
 from ..model.limits import mode_of, rhs_along
 from ..simulation.simulate import Scenario, Simulator, energy_along, segment_simulator
+from ..simulation.switching import LimiterTrace
 
 @dataclass(frozen=True)
 class FaultOn:
@@ -49,16 +51,18 @@ class FaultOn:
                                  f"t = {self.t[k]:.4g} s")
         return v
 
-    def state_at(self, sim: Simulator, sc: Scenario, t: float) -> np.ndarray:
-        """x_f(t), integrated exactly from the nearest earlier sample."""
+    def state_at(self, sim: Simulator, sc: Scenario, t: float,
+                 trace: LimiterTrace | None = None) -> np.ndarray:
+        """x_f(t), integrated exactly from the nearest earlier sample (in its limiter mode);
+        ``trace`` receives the limiters' mode at x_f(t), for a run that continues from it."""
         k = int(np.searchsorted(self.t, t, side="right") - 1)
         dt = t - self.t[k]
-        if dt <= 1e-15:
+        if dt <= SAME_SAMPLE:
             return self.x[k].copy()
         if self.modes is None:
-            return segment_simulator(sim).segment(sc, "fault", self.x[k], dt, 1)[1][-1]
+            return segment_simulator(sim).segment(sc, "fault", self.x[k], dt, 1, trace)[1][-1]
         return sim.integrate(self.x[k], dt, sc.p_fault, sc.sep_pre.iref, sc.net_fault, 1,
-                             self.modes[k])[1][-1]
+                             self.modes[k], trace)[1][-1]
 
 
 def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
@@ -76,11 +80,11 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     t0 = 0.0
     N = sim.model.N
     ds = sc.sep_post.delta
-    sim.mode_log = [] if sim.model.switching else None      # the limiters' modes (C20)
+    trace = LimiterTrace(log=[] if sim.model.switching else None)  # limiters' modes (C20)
     seg = segment_simulator(sim)        # the DAE at scale (sim itself with limiters)
-    while t0 < t_max - 1e-12:
+    while t0 < t_max - SAME_INSTANT:
         T = min(chunk, t_max - t0)
-        tt, xx = seg.segment(sc, "fault", x, T, points)
+        tt, xx = seg.segment(sc, "fault", x, T, points, trace)
         ts.append(t0 + tt)
         xs.append(xx)
         x = xx[-1]
@@ -98,7 +102,7 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     if np.any(np.isnan(lam)):
         raise NumericalError("lambda_min(M(delta)) along the fault-on trajectory is not "
                              "finite (M of the damping region Omega, eq. 36)")
-    M = _fault_on_modes(sim, sc, X)
+    M = _fault_on_modes(sim, sc, X, trace.log)
     inj = None
     if E.fns.damping is not None and sim.model.n:
         # only outside Omega: inside, the damping dissipates at every velocity (NaN there);
@@ -109,11 +113,11 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
-def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray) -> np.ndarray | None:
-    """The limiters' mode the integration used at each fault-on sample (None without
-    limiters)."""
+def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray, log: list | None
+                    ) -> np.ndarray | None:
+    """The limiters' mode the integration used at each fault-on sample, from the run's
+    ``log`` of the modes at every output after the first (None without limiters)."""
     model = sim.model
-    log, sim.mode_log = sim.mode_log, None
     if not model.switching:
         return None
     first = mode_of(model, X[0], sc.p_fault, sc.sep_pre.iref, sc.net_fault)

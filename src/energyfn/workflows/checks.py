@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..tolerances import CHECK_TOL, CHECK_TOL_TEF
 from ..analysis.energy import energy_function
 from ..analysis.equilibria import Equilibrium
 from ..model.model import Model
@@ -32,8 +33,8 @@ from ..model.model import Model
 QUANTITIES = ("f", "df/dx", "df/dp", "V", "grad V", "hess V", "Vdot exact", "Vdot paper",
               "Vdot exact - paper", "M(delta)", "V tef", "grad V tef", "Vdot tef")
 REF_RAY_NODES = 40          # the SymPy side's quadrature of the ray integral (C18)
-TOL_TEF = 1e-8              # the tef quantities: RAY_NODES' quadrature error, not round-off
-TOL = 1e-10
+TOL_TEF = CHECK_TOL_TEF
+TOL = CHECK_TOL
 
 
 @dataclass(frozen=True)
