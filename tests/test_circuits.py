@@ -166,3 +166,18 @@ mpc.branch = [
     assert r.exit_code == 2 and "no line trip to screen (2 in-service lines skipped" in \
         r.output, r.output
     assert not (tmp_path / "s" / "results.sqlite").exists()
+
+
+def test_contingency_names_built_are_parsed_back_to_the_same_fault():
+    """The names screen builds (data/contingencies) are the names every command parses: the
+    strings written out here, and each parsed back to its bus, trip and circuit."""
+    from energyfn.data.contingencies import bus_fault_name, trip_fault_name
+
+    assert bus_fault_name(7) == "bus7"
+    assert trip_fault_name(42, 42, 49, "2") == "fault42_trip42-49c2"
+    assert trip_fault_name(49, 42, 49, None) == "fault49_trip42-49"
+    case = _bare(read_network(MODELS / "case118.m"), 69)
+    f = fault_by_name(case, trip_fault_name(49, 42, 49, "1"))
+    assert (f.bus, f.trip, f.circuit) == (49, (42, 49), "1")
+    g = fault_by_name(case, bus_fault_name(42))
+    assert (g.bus, g.trip) == (42, None)

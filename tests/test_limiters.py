@@ -208,3 +208,34 @@ def test_fixed_mode_equations_equal_the_flagged_ones(lim_model):
             assert np.allclose(a, b, rtol=0, atol=1e-11)
     assert m.f_mode((True, False)).expand().n_instructions() < \
         m.f.expand().n_instructions() / 4
+
+
+def test_simulator_is_reentrant_with_limiters(lim_model):
+    """Two chains of segments on one Simulator, interleaved, give the states each gives
+    alone: the limiters' mode is carried by each chain's own LimiterTrace, not stashed on
+    the Simulator (which holds no mode state at all)."""
+    from energyfn.simulation.switching import LimiterTrace
+
+    sim = Simulator(lim_model)
+    assert not hasattr(sim, "mode_log") and not hasattr(sim, "_last_mode")
+    scs = [scenario(lim_model, "bus4_fault"), scenario(lim_model, "ug_sag")]
+    logs = []
+
+    def steps(sc):
+        tr, x = LimiterTrace(log=[]), sc.sep_pre.x
+        logs.append(tr.log)
+        for phase, T in (("fault", 0.04), ("fault", 0.03), ("post", 0.2), ("post", 0.2)):
+            x = sim.segment(sc, phase, x, T, 20, tr)[1][-1]
+            yield x.copy(), len(tr.log)
+
+    alone = [list(steps(sc)) for sc in scs]
+    # the limiters act in these runs (else the test says nothing about modes)
+    assert any(np.any(m) for m in logs[0])
+    mixed = [[], []]
+    for a, b in zip(*(steps(sc) for sc in scs)):
+        mixed[0].append(a)
+        mixed[1].append(b)
+    for one, two in zip(alone, mixed):
+        assert len(one) == len(two) == 4
+        for (xa, na), (xb, nb) in zip(one, two):
+            assert na == nb and np.array_equal(xa, xb)
