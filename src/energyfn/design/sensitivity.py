@@ -164,7 +164,8 @@ def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.
 
 
 def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
-                criterion: str = PAPER_CRITERION, graph: AssessmentGraph | None = None) -> Sensitivity:
+                criterion: str = PAPER_CRITERION, graph: AssessmentGraph | None = None
+                ) -> Sensitivity:
     """Exact dmu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp for each named parameter."""
     model.require_infinite_bus("sensitivity analysis", PAPER_ONLY)
     model.require_unlimited("sensitivity analysis")
