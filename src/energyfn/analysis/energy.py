@@ -23,6 +23,7 @@ import numpy as np
 from ..conventions import ENERGY_KINDS, PAPER_HINT, check_kind  # noqa: F401 (re-exported)
 from .equilibria import Equilibrium, coi_basis
 from ..errors import NumericalError, ParameterError
+from ..model import coi as coi_rule
 from ..model.model import Model, expanded_terms, split_params, unpack_network
 
 HESSIAN_MAX_N = 24          # symbolic Hessian of V(delta, 0) up to this many inverters
@@ -98,18 +99,11 @@ def _energy_symbols(model: Model) -> SimpleNamespace:
         offL=1 - ca.DM.eye(n), upM=ca.DM(np.triu(np.ones((m, m)), 1)) if m else ca.DM(0, 0))
 
 
-def coi_weights_all(pp, n: int):
-    """c with c'x = the centre of inertia of the angles (or frequencies) x of all N devices:
-    0 for the GFL, J / sum(J) for the GFM and machines (docs/method.md C19)."""
-    return ca.vertcat(ca.DM.zeros(n, 1), pp["J"] / ca.sum1(pp["J"]))
-
-
 def coi_project(x, pp, n: int, N: int):
-    """Pi x for both halves of the state: every angle and frequency less its centre of
-    inertia, Pi = I - 1 c' (c'1 = 1, Pi^2 = Pi). On the invariant hyperplane c'delta = 0
-    the angles are unchanged; the frequencies become omega - omega_COI (C19, C23)."""
-    c = coi_weights_all(pp, n)
-    return ca.vertcat(x[:N] - ca.dot(c, x[:N]), x[N:] - ca.dot(c, x[N:]))
+    """Pi x for both halves of the state (:func:`energyfn.model.coi.project`): on the
+    invariant hyperplane c'delta = 0 the angles are unchanged; the frequencies become
+    omega - omega_COI (C19, C23)."""
+    return coi_rule.project(x, coi_rule.weights_all(pp["J"], n), N)
 
 
 def _potential_L(S) -> ca.MX:
@@ -281,7 +275,7 @@ def _build_tef(model: Model) -> EnergyFunctions:
 def _relative(S, a):
     """Frequency derivatives relative to the centre of inertia's, a - (c'a) 1 (C23); as is
     with an infinite bus."""
-    return a - ca.dot(coi_weights_all(S.pp, S.n), a) if S.coi else a
+    return coi_rule.relative(a, coi_rule.weights_all(S.pp["J"], S.n)) if S.coi else a
 
 
 def _force(S, model: Model, mass, delta):
@@ -331,8 +325,10 @@ class EnergyFunction:
 
     # ----- bound evaluations ------------------------------------------------------------
     @cached_property
-    def _bound(self):
-        """(ds, p, iref, net) converted to casadi.DM once (large networks: big speed-up)."""
+    def bound(self):
+        """The trailing arguments (ds, p, iref, net) every Function of ``fns`` takes after the
+        state, bound to this SEP: converted to casadi.DM once (large networks: big speed-up).
+        Call ``E.fns.V(x, *E.bound)`` or ``model.many(E.fns.V, X, *E.bound)``."""
         return tuple(ca.DM(v) for v in (self.ds, self.sep.p, self.sep.iref, self.sep.net))
 
     @cached_property
@@ -342,7 +338,7 @@ class EnergyFunction:
         return energy_reference(self.model, self.sep)
 
     def _args(self, x):
-        return (np.asarray(x, dtype=float), *self._bound)
+        return (np.asarray(x, dtype=float), *self.bound)
 
     def V(self, x) -> float:
         return float(self.fns.V(*self._args(x))[0])
@@ -352,7 +348,7 @@ class EnergyFunction:
         return {k: float(v) for k, v in zip(("V", "V_KL", "V_PL", "V_KM", "V_PM"), out)}
 
     def V_delta(self, delta) -> float:
-        return float(self.fns.V_delta(delta, *self._bound))
+        return float(self.fns.V_delta(delta, *self.bound))
 
     def Vdot(self, x) -> dict[str, float]:
         out = self.fns.Vdot(*self._args(x))
@@ -362,7 +358,7 @@ class EnergyFunction:
         """d2V/ddelta2 at omega = 0: by AD up to HESSIAN_MAX_N inverters, above by central
         differences of the exact gradient (2N points, one batched call; error ~1e-8)."""
         if self.fns.hess_V_delta is not None:
-            return np.asarray(self.fns.hess_V_delta(delta, *self._bound))
+            return np.asarray(self.fns.hess_V_delta(delta, *self.bound))
         if self.fns.kind == "tef" and not self.model.coi and \
                 np.array_equal(np.asarray(delta, float), self.sep.delta):
             # at the SEP the tef's Hessian is the symmetrised stiffness (C18), one Jacobian
@@ -375,7 +371,7 @@ class EnergyFunction:
         X[:, :N] = d
         X[:N, :N] += h * np.eye(N)
         X[N:, :N] -= h * np.eye(N)
-        G = self.model.many(self.fns.grad_V, X, *self._bound)[0][:, :N, 0]
+        G = self.model.many(self.fns.grad_V, X, *self.bound)[0][:, :N, 0]
         H = (G[:N] - G[N:]) / (2 * h)
         return (H + H.T) / 2
 
@@ -404,7 +400,7 @@ class EnergyFunction:
         return (K + K.T) / 2
 
     def M(self, delta) -> np.ndarray:
-        return np.asarray(self.fns.M_delta(delta, *self._bound))
+        return np.asarray(self.fns.M_delta(delta, *self.bound))
 
     def lambda_min(self, delta) -> float:
         """Smallest eigenvalue of M(delta); +inf when there is no GFL (Omega is everything)."""
@@ -417,7 +413,7 @@ class EnergyFunction:
 
     # ----- batched evaluations (one mapped call per chunk of points) ---------------------
     def _many(self, name: str, deltas) -> np.ndarray:
-        return self.model.many(getattr(self.fns, name), deltas, *self._bound)[0]
+        return self.model.many(getattr(self.fns, name), deltas, *self.bound)[0]
 
     def V_delta_many(self, deltas) -> np.ndarray:
         """V(delta_k, 0) for every row of ``deltas``."""
@@ -521,7 +517,7 @@ def energy_reference(model: Model, sep: Equilibrium) -> np.ndarray:
 def angle_weights(model: Model, p) -> np.ndarray:
     """c (N,): c'delta is the centre of inertia of the angles (0 on GFL, J / sum J)."""
     J = model.layout.split(np.asarray(p, float))["J"]
-    return np.concatenate([np.zeros(model.n), J / J.sum()])
+    return coi_rule.angle_weights(J, model.n)
 
 
 def angle_plane_basis(model: Model, p) -> np.ndarray:

@@ -88,7 +88,8 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
     from ..verdict.assess import assess
     from ..analysis.energy import energy_function
     from ..simulation.simulate import Simulator, resolve_fault, scenario
-    from ..verdict.analysis import DEFAULT_CRITERION, analyse_fault
+    from ..conventions import DEFAULT_CRITERION
+    from ..verdict.analysis import analyse_fault
 
     tcs = [float(t) for t in tc_values]
     if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
@@ -136,8 +137,10 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
     ``sample``: that many buses (bus-faults) or lines (line-trips, each faulted at both
     ends), drawn with ``seed`` (the same seed, the same list), in network order."""
     from ..errors import NetworkError
-    from ..data.faults import LineOutage, branch_label, trip_label
-    from ..network.reduction import DEVICE_ZF, build_ybus, device_zf, fault_by_name
+    from ..data.contingencies import (DEVICE_ZF, bus_fault_name, device_zf, fault_by_name,
+                                      trip_fault_name)
+    from ..data.faults import LineOutage, branch_label
+    from ..network.reduction import build_ybus
 
     net = case.network
     dev = {d.bus for d in (*case.gfl, *case.gfm)}
@@ -164,17 +167,18 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
         if sample is not None and sample < len(buses):
             buses = [buses[i] for i in np.sort(rng.choice(len(buses), sample, replace=False))]
             notes.append(f"a sample of {sample} bus{'es' * (sample != 1)} (seed {seed})")
-        return [Contingency(f"bus{b}", BusFault(b, zf(b), name=f"bus{b}")) for b in buses], notes
+        return [Contingency(bus_fault_name(b), BusFault(b, zf(b), name=bus_fault_name(b)))
+                for b in buses], notes
     if spec == "line-trips":
         out, skipped = [], []
         order = np.arange(net.f_bus.size)
         if sample is not None:        # draw lines in a seeded order until `sample` are valid
             order = rng.permutation(net.f_bus.size)
-        lines, ckts = [], net.circuits()
+        lines, ckts, on = [], net.circuits(), net.in_service()
         for k in order:               # each circuit of parallel ones is a line of its own
             if sample is not None and len(lines) >= sample:
                 break
-            if net.status[k] <= 0:
+            if not on[k]:
                 continue
             fb, tb = int(net.f_bus[k]), int(net.t_bus[k])
             ckt = ckts[k] if net.parallel(fb, tb) > 1 else None
@@ -187,7 +191,7 @@ def contingency_list(case, spec: str, *, z_f: complex = 0j, sample: int | None =
             for bus in (fb, tb):
                 if (bus == case.slack.bus and case.slack.infinite) or bus in ideal:
                     continue
-                nm = f"fault{bus}_{trip_label(fb, tb, ckt)}"
+                nm = trip_fault_name(bus, fb, tb, ckt)
                 out.append((int(k), Contingency(nm, BusFault(bus, zf(bus), name=nm,
                                                              trip=(fb, tb), circuit=ckt))))
         out = [c for _, c in sorted(out, key=lambda kc: kc[0])]        # network order
@@ -618,7 +622,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
     every contingency simulated instead (:func:`simulate_one`; the baseline a user would
     otherwise run), ranked by the angle-excursion margin at t_c or by the simulated CCT."""
     from ..analysis.energy import PAPER_HINT, check_kind
-    from ..verdict.analysis import DEFAULT_CRITERION
+    from ..conventions import DEFAULT_CRITERION
 
     if method not in METHODS:
         raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")

@@ -18,8 +18,9 @@ from ..verdict.cct import cct_simulation, resolve_fault
 from ..analysis.energy import energy_function
 from ..errors import EnergyfnError, ParameterError
 from ..model.model import Model
+from ..conventions import CRITERIA, DEFAULT_CRITERION
 from ..simulation.simulate import Outcome, Simulator, default_formulation, scenario
-from ..verdict.analysis import CRITERIA, DEFAULT_CRITERION, confirm, analyse_fault, local_certificate
+from ..verdict.analysis import confirm, analyse_fault, local_certificate
 from ..verdict.status import Verdict, confirmation_verdict, outcome_verdict
 
 DEFAULT_VERDICT = f"{DEFAULT_CRITERION}+confirm"
