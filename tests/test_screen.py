@@ -173,34 +173,16 @@ def test_an_undecided_confirmation_says_why_in_the_ranking(case1, monkeypatch):
     assert row["reason"] == "post-fault simulation: no decision within 0.01 s after clearing"
 
 
-def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
-    """`method="simulation"`: every contingency simulated. Where the energy screen proved a
-    contingency stable (a certified post-fault run), the simulation calls it stable too; the
-    ranking is by (360 - d)/(360 + d), d the largest angle excursion from the post-fault
-    SEP, slips at or below 0; d equals an independent run (the NumPy right-hand side of the
-    Kron-reduced fault-on and post-fault networks, scipy LSODA, 1 ms samples)."""
+def _independent_excursion(case1, name, t_clear, t_end=5.0):
+    """Largest angle excursion (degrees) from the post-fault SEP of an independent run: the
+    NumPy right-hand side of the Kron-reduced fault-on and post-fault networks, scipy LSODA,
+    1 ms samples."""
     from scipy.integrate import solve_ivp
 
-    from energyfn.network.reduction import post_fault_fault, reduce
     from energyfn.model.reference import numpy_rhs
+    from energyfn.network.reduction import post_fault_fault, reduce
     from energyfn.simulation.simulate import scenario
 
-    sim = screen(case1, "line-trips", tmp_path / "sim", t_clear=0.07, method="simulation")
-    en = screen(case1, "line-trips", tmp_path / "en", t_clear=0.07)
-    assert sim.method == "simulation" and sim.energy_function is None
-    rows = {r["contingency"]: r for r in sim.ranking.rows}
-    proved = [r["contingency"] for r in en.ranking.rows
-              if r["predicted"] == "stable" and
-              r["basis"] == basis_words(Basis.certified_simulation)]
-    assert len(proved) >= 10 and all(rows[c]["predicted"] == "stable" for c in proved)
-    m = [r["margin"] for r in sim.ranking.rows]
-    assert all(a <= b for a, b in zip(m, m[1:]))
-    for r in sim.ranking.rows:
-        d = r["max_angle_deg"]
-        assert np.isclose(r["margin"], min((360 - d) / (360 + d), 0.0) if r["predicted"]
-                          == "unstable" else (360 - d) / (360 + d))
-        assert (r["predicted"] == "unstable") == (r["simulated"] == "pole_slip")
-    name = proved[0]
     model = energyfn.build_model(case1)
     fault = next(c for c in contingency_list(case1, "line-trips")[0] if c.name == name).fault
     sc = scenario(model, fault)
@@ -208,10 +190,43 @@ def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
     f_on = numpy_rhs(reduce(case1, fault), sc.p_fault, iref, ob)
     f_post = numpy_rhs(reduce(case1, post_fault_fault(fault)), sc.p_post, iref, ob)
     kw = dict(method="LSODA", rtol=1e-10, atol=1e-12)
-    a = solve_ivp(f_on, (0, 0.07), sc.sep_pre.x, **kw)
-    b = solve_ivp(f_post, (0.07, 5.0), a.y[:, -1], t_eval=np.arange(0.07, 5.0, 1e-3), **kw)
-    d_ref = np.degrees(np.abs(b.y[:N].T - sc.sep_post.delta).max())
-    assert abs(rows[name]["max_angle_deg"] - d_ref) < 0.05, (rows[name], d_ref)   # degrees
+    a = solve_ivp(f_on, (0, t_clear), sc.sep_pre.x, **kw)
+    b = solve_ivp(f_post, (t_clear, t_end), a.y[:, -1],
+                  t_eval=np.arange(t_clear, t_end, 1e-3), **kw)
+    return np.degrees(np.abs(b.y[:N].T - sc.sep_post.delta).max())
+
+
+def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
+    """`method="simulation"`: every contingency simulated. Where the energy screen proved a
+    contingency stable (a certified post-fault run), the simulation calls it stable too.
+    The ranking is checked by its properties, not by the margin's formula: every slipped
+    contingency ranks below every stable one, and of two stable ones the one with the larger
+    angle excursion never ranks as more secure. The excursions it ranks by are those of
+    independent runs (`_independent_excursion`): of a proved contingency and of the least
+    secure stable one to 0.05 degrees, and the most secure slipped one slips there too."""
+    sim = screen(case1, "line-trips", tmp_path / "sim", t_clear=0.07, method="simulation")
+    en = screen(case1, "line-trips", tmp_path / "en", t_clear=0.07)
+    assert sim.method == "simulation" and sim.energy_function is None
+    ranked = sim.ranking.rows                                   # least secure first
+    rows = {r["contingency"]: r for r in ranked}
+    proved = [r["contingency"] for r in en.ranking.rows
+              if r["predicted"] == "stable" and
+              r["basis"] == basis_words(Basis.certified_simulation)]
+    assert len(proved) >= 10 and all(rows[c]["predicted"] == "stable" for c in proved)
+    for r in ranked:
+        assert (r["predicted"] == "unstable") == (r["simulated"] == "pole_slip")
+    slipped = [k for k, r in enumerate(ranked) if r["predicted"] == "unstable"]
+    stable = [k for k, r in enumerate(ranked) if r["predicted"] == "stable"]
+    assert slipped and stable and len(slipped) + len(stable) == len(ranked)
+    assert max(slipped) < min(stable)                   # a slip ranks below every stable one
+    d = [ranked[k]["max_angle_deg"] for k in stable]
+    assert all(x >= y for x, y in zip(d, d[1:]))        # larger excursion: never more secure
+    assert all(ranked[k]["margin"] <= 0 for k in slipped)
+    assert all(ranked[k]["margin"] > 0 for k in stable)
+    for name in (proved[0], ranked[min(stable)]["contingency"]):
+        d_ref = _independent_excursion(case1, name, 0.07)
+        assert abs(rows[name]["max_angle_deg"] - d_ref) < 0.05, (rows[name], d_ref)  # degrees
+    assert _independent_excursion(case1, ranked[max(slipped)]["contingency"], 0.07) > 360
 
 
 def test_a_screen_by_simulation_is_its_own_store(case1, tmp_path):
