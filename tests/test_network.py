@@ -58,17 +58,45 @@ def test_kron_matches_full_network_solve(case1):
         assert np.allclose(Yn @ ua, i_full[a], atol=1e-10)
 
 
-def test_derived_matrices_eq11(case1):
-    """u_L = Z i_L - K_LM u_M - K_Lg u_g and i_M = K_ML i_L + Y_M~ u_M + Y_Mg~ u_g (eq. 10-11)."""
+def _solve_full_network(full, iL, uM, ug):
+    """The whole network by dense linear algebra: current injections i_L at the GFL buses,
+    none at the other buses, voltages u_M at the GFM buses, u_g at the slack, zero at a
+    bolted fault. Returns (u_L, i_M), the GFL voltages and the GFM currents it implies."""
+    Y = full.Y.toarray()
+    nb, n, m = Y.shape[0], full.n, full.m
+    L, M, g = full.alpha[:n], full.alpha[n:n + m], full.alpha[n + m]
+    known = np.zeros(nb, bool)
+    known[M], known[g], known[full.grounded] = True, True, True
+    u = np.zeros(nb, complex)
+    u[M], u[g] = uM, ug
+    i = np.zeros(nb, complex)
+    i[L] = iL
+    free = ~known                       # the GFL buses and every bus without a source
+    u[free] = np.linalg.solve(Y[np.ix_(free, free)], i[free] - Y[np.ix_(free, known)] @ u[known])
+    i_all = Y @ u
+    assert np.allclose(i_all[free], i[free], atol=1e-10)
+    return u[L], i_all[M]
+
+
+@pytest.mark.parametrize("fault", [None, energyfn.BusFault(bus=4, z_f=0.05j),
+                                   energyfn.BusFault(bus=4, z_f=0)])
+def test_derived_matrices_eq11(case1, fault):
+    """u_L = Z i_L - K_LM u_M - K_Lg u_g and i_M = K_ML i_L + Y_M~ u_M + Y_Mg~ u_g (eq. 10-11):
+    the GFL inverters are current sources and the GFM inverters and the slack voltage
+    sources, so the matrices must give the GFL voltages and GFM currents that the full
+    Y-bus gives for random sources, solved as one dense system without any reduction."""
     rng = np.random.default_rng(1)
-    rn = reduce(case1)
+    rn = reduce(case1, fault)
+    full = build_ybus(case1, fault)
     n, m = rn.n, rn.m
-    u = _random_alpha_voltages(n + m + 1, rng)
-    i = rn.Y_new @ u
-    uL, uM, ug = u[:n], u[n:n + m], u[n + m]
-    iL, iM = i[:n], i[n:n + m]
-    assert np.allclose(rn.Z @ iL - rn.K_LM @ uM - rn.K_Lg * ug, uL, atol=1e-12)
-    assert np.allclose(rn.K_ML @ iL + rn.Y_Mt @ uM + rn.Y_Mgt * ug, iM, atol=1e-12)
+    assert n and m
+    for _ in range(3):
+        iL = rng.uniform(0.2, 1.0, n) * np.exp(1j * rng.uniform(-np.pi, np.pi, n))
+        uM = _random_alpha_voltages(m, rng)
+        ug = _random_alpha_voltages(1, rng)[0]
+        uL, iM = _solve_full_network(full, iL, uM, ug)
+        assert np.allclose(rn.Z @ iL - rn.K_LM @ uM - rn.K_Lg * ug, uL, atol=1e-10)
+        assert np.allclose(rn.K_ML @ iL + rn.Y_Mt @ uM + rn.Y_Mgt * ug, iM, atol=1e-10)
 
 
 def test_bolted_fault_is_limit_of_small_impedance(case1):
