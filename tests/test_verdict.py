@@ -292,11 +292,12 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
     proved entry must hold on an independent run 10^4 times tighter (1e-12) through the
     fault: the state at the entry time lies inside the proved ellipsoid there too (level
     W / c < 1); every other outcome (a slip here) is the one the simulator's own tolerances
-    give. The re-check behind each proof runs RECHECK_FACTOR tighter than the simulator's own
-    tolerances, not than the looser run's."""
+    give. The re-check behind each proof runs tighter than the simulator's own tolerances,
+    not only than the looser run's: a spy reads the options of the Simulator it runs on
+    (its integrators are built from them) and compares them with the simulator's."""
     import energyfn.verdict.certificate as certificate
-    from energyfn.verdict.certificate import (CONFIRM_TOL, RECHECK_FACTOR, _confirm,
-                                      confirm_simulator, default_horizon)
+    from energyfn.verdict.certificate import (CONFIRM_TOL, _confirm, confirm_simulator,
+                                      default_horizon)
     from energyfn.simulation.simulate import SimOptions
 
     sim = Simulator(model1)
@@ -326,8 +327,7 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
                 base = _confirm(sim, sc, x, cert, tc, default_horizon(sc), 0.25, 25)
                 assert (c.result, c.t, c.message) == (base.result, base.t, base.message)
     assert seen == {True, False}        # both branches were exercised
-    assert rechecks and set(rechecks) == {(sim.opt.rtol / RECHECK_FACTOR,
-                                           sim.opt.atol / RECHECK_FACTOR)}
+    assert rechecks and all(r < sim.opt.rtol and a < sim.opt.atol for r, a in rechecks)
 
 
 def test_no_exit_up_to_t_max_is_confirmed_there(case1):
