@@ -258,9 +258,9 @@ T_POST = 5.0          # s after clearing: a slip within it is unstable, in both 
 
 
 def _dyr_subset(src: Path, dest: Path, drop) -> Path:
-    """``src`` without the records whose kind (energyfn.psse's table) is in ``drop``
+    """``src`` without the records whose kind (energyfn.data.io.psse's table) is in ``drop``
     ({"exciter", "governor", "stabiliser", "event", ...})."""
-    from energyfn.data.psse import _IGNORED, _dyr_records
+    from energyfn.data.io.psse import _IGNORED, _dyr_records
 
     text = src.read_text()
     lines = text.splitlines()

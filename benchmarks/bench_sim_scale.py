@@ -43,7 +43,8 @@ def clock(fn):
 def case_path(size: int) -> Path:
     if size == 2000:
         return ROOT / "models" / "activsg2000_mixed.toml"
-    from energyfn.data.case import generator_dispatch, read_matpower
+    from energyfn.data.io.matpower import read_matpower
+    from energyfn.data.io.toml import generator_dispatch
     from energyfn.network.machines import case_toml
 
     m = ROOT / "models" / f"case_ACTIVSg{size}.m"

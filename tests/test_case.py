@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.data.case import read_matpower
+from energyfn.data.io.matpower import read_matpower
 from energyfn.errors import CaseError, EnergyfnError, NetworkError
 from helpers import MODELS, write_case
 

@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 import energyfn
-from energyfn.data.case import read_network
+from energyfn.data.io.matpower import read_network
 from energyfn.cli.app import app
 from energyfn.errors import CaseError, ParameterError
 from energyfn.data.contingencies import fault_by_name

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.data.case import read_matpower
+from energyfn.data.io.matpower import read_matpower
 from energyfn.network.machines import machine_generators, power_flow
 from energyfn.network.reduction import build_ybus
 from energyfn.network.powerflow import solve_power_flow
@@ -142,7 +142,7 @@ def test_case_new_and_a_bare_matpower_file(tmp_path):
     assert r.exit_code == 2 and "slack" in r.output
 
 
-@pytest.mark.parametrize("name", list(energyfn.data.case.BUNDLED_CASES))
+@pytest.mark.parametrize("name", list(energyfn.data.io.toml.BUNDLED_CASES))
 def test_every_bundled_case_loads_with_a_stable_sep(name):
     c = energyfn.load_case(name)
     m = energyfn.build_model(c)

@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from energyfn.data.case import Slack, read_network
+from energyfn.data.case import Slack
+from energyfn.data.io.matpower import read_network
 from energyfn.errors import CaseError
 from energyfn.network.machines import load_case, machine_generators, power_flow
 from energyfn.network.reduction import build_ybus
-from energyfn.data.psse import read_dyr, tokens
+from energyfn.data.io.psse import read_dyr, tokens
 from helpers import ANDES_CASES, andes, bare_case, needs_andes
 
 

@@ -109,3 +109,13 @@ def test_functions_fit_a_screen():
                 if n > (250 if isinstance(node, ast.ClassDef) else 120):
                     long.append(f"{p.relative_to(PKG)}:{node.name} ({n} lines)")
     assert not long, long
+
+
+def test_data_readers_point_one_way():
+    """data/io (the readers) builds on data/case (the dataclasses), never the reverse: the
+    case and its overrides must not depend on a file format."""
+    mods = _modules()
+    core = [m for m in mods if m.startswith("data.") and not m.startswith("data.io")]
+    back = [f"{m} -> {t}" for m in core for t in _imports(m, mods[m]) if t.startswith("data.io")]
+    assert not back, back
+    assert "data.case" in _imports("data.io.toml", mods["data.io.toml"])

@@ -251,7 +251,7 @@ def _damping_choice(opt: str | None, dyr: str | None, no_machines: bool):
     if opt is None:
         if dyr is None:
             return "data", None
-        from ..data.psse import read_dyr
+        from ..data.io.psse import read_dyr
 
         recs = read_dyr(dyr).values()
         return ("dampers" if any("xd_pp" in r and r["D"] == 0 for r in recs) else "data"), None
@@ -327,7 +327,7 @@ def _emit_json(obj) -> None:
 @app.command()
 def cases(json_out: bool = JsonOpt) -> None:
     """List the bundled cases: devices, buses, faults and variants."""
-    from ..data.case import BUNDLED_CASES
+    from ..data.io.toml import BUNDLED_CASES
     from ..network.machines import load_case
 
     rows = []

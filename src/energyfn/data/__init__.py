@@ -1,1 +1,1 @@
-"""Grid data: faults and contingencies, the case and its parameters, the readers."""
+"""Grid data: the case and its parameters, faults and contingencies, and the readers (io/)."""

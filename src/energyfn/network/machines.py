@@ -20,7 +20,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..tolerances import DATA_RTOL
-from ..data.case import GFM, MACHINE_KEYS, MACHINE_OVERRIDE_KEYS, Case, check_keys, read_case
+from ..data.case import GFM, Case
+from ..data.io.toml import MACHINE_KEYS, MACHINE_OVERRIDE_KEYS, check_keys, read_case
 from ..errors import CaseError
 
 MACHINE_DEFAULTS = {"H": 4.0, "D": 1.0, "xd_p": 0.25}   # H s and D, x'_d p.u. on S_n
@@ -259,7 +260,7 @@ def _dyr_records(spec: dict, file: str, notes: list | None = None) -> dict | Non
         return None
     from pathlib import Path
 
-    from ..data.psse import read_dyr
+    from ..data.io.psse import read_dyr
 
     path = Path(file).parent / str(spec["dyr"])
     if not path.is_file():
@@ -319,9 +320,9 @@ def _machine_data(net, k, Sg_mva: float, defaults, dyr, over_bus, over_id, notes
 
 
 def _pos(v, file, fieldname, allow_zero=False) -> float:
-    from ..data.case import _as_float
+    from ..data.case import as_float
 
-    x = _as_float(v, file, fieldname)
+    x = as_float(v, file, fieldname)
     if x < 0 or (x == 0 and not allow_zero):
         raise CaseError("must be positive", file=file, field=fieldname, value=v)
     return x
@@ -340,7 +341,8 @@ def case_toml(network: str, gfm=(), gfl=(), *, name: str | None = None,
     faults left to the user (a slack-voltage sag is included)."""
     from pathlib import Path
 
-    from ..data.case import generator_dispatch, inverter_tables, read_network
+    from ..data.io.matpower import read_network
+    from ..data.io.toml import generator_dispatch, inverter_tables
 
     net = read_network(network)
     if dyr is not None and not machines:

@@ -1,6 +1,6 @@
 """PSS/E data: the power-flow ``.raw`` (revisions 32-35) and the dynamic ``.dyr`` file.
 
-``read_raw`` turns a ``.raw`` into the same :class:`~energyfn.case.NetworkData` a MATPOWER
+``read_raw`` turns a ``.raw`` into the same :class:`~energyfn.data.case.NetworkData` a MATPOWER
 file gives (docs/case-format.md, "PSS/E data"):
 
 - buses, loads, fixed and switched shunts (at BINIT), generators, branches with their line
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..tolerances import DATA_RTOL
-from ..errors import CaseError, read_data_file
+from ...tolerances import DATA_RTOL
+from ...errors import CaseError, read_data_file
 
 # sections in file order after the bus data; "system-wide" (rev 35) precedes the buses
 _SECTIONS_33 = ("bus", "load", "fixed_shunt", "generator", "branch", "transformer", "area",
@@ -257,8 +257,8 @@ def _branch_cols(rev: int) -> dict[str, int]:
 
 
 def read_raw(path: str | Path) -> dict:
-    """A PSS/E ``.raw`` file as the fields of :class:`~energyfn.case.NetworkData` (see the
-    module text; :func:`energyfn.case.read_network` makes the object)."""
+    """A PSS/E ``.raw`` file as the fields of :class:`~energyfn.data.case.NetworkData` (see the
+    module text; :func:`energyfn.data.io.matpower.read_network` makes the object)."""
     file = str(path)
     rev, Sb, f_base, recs = _records(file, read_data_file(path, "PSS/E .raw file"))
     notes: list[str] = []

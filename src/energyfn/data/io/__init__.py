@@ -1,0 +1,1 @@
+"""Readers: MATPOWER (matpower), PSS/E (psse) and the TOML case files (toml)."""
