@@ -126,7 +126,7 @@ def test_toml_trip_names_its_circuit(tmp_path):
 
 
 def test_a_store_of_the_older_naming_is_not_resumed(tmp_path):
-    from energyfn.workflows.screen import NAMING, Store
+    from energyfn.workflows.store import NAMING, Store
 
     folder = tmp_path / "s"
     meta = {"case": "x", "contingencies": "line-trips"}

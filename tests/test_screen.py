@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.workflows.screen import assess_many, contingency_list, screen
+from energyfn.workflows.batch import assess_many
+from energyfn.workflows.screen import contingency_list, screen
 from energyfn.verdict.status import Basis, basis_words
 
 
@@ -93,24 +94,35 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
 
 def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
-    screen_mod = importlib.import_module("energyfn.workflows.screen")
+    runner = importlib.import_module("energyfn.workflows.runner")   # where run looks them up
+    real, calls = runner.run_dask, []
+
+    def counted(*args):
+        calls.append(len(args[1]))
+        return real(*args)
 
     conts, _ = contingency_list(case1, "bus-faults")
     conts = conts[:6]
     a = screen(case1, conts, tmp_path / "w1", t_clear=0.07)
-    monkeypatch.setattr(screen_mod, "DASK_OVERHEAD", 0.0)     # force the cluster
+    monkeypatch.setattr(runner, "DASK_OVERHEAD", 0.0)     # force the cluster
+    monkeypatch.setattr(runner, "run_dask", counted)
     b = screen(case1, conts, tmp_path / "w2", t_clear=0.07, workers=2)
+    assert calls == [4]        # the patches took effect: two in process, four on the cluster
     assert _strip(a.ranking.rows) == _strip(b.ranking.rows)
 
 
 def test_a_short_list_stays_in_process(case1, tmp_path, monkeypatch):
     """Six contingencies take well under the cluster's start-up: no processes are started."""
-    screen_mod = importlib.import_module("energyfn.workflows.screen")
+    runner = importlib.import_module("energyfn.workflows.runner")   # where run looks it up
 
     def no_cluster(*a, **k):
         raise AssertionError("a LocalCluster was started for a short list")
 
-    monkeypatch.setattr(screen_mod, "_run_dask", no_cluster)
+    monkeypatch.setattr(runner, "run_dask", no_cluster)
+    with monkeypatch.context() as m:      # the patch is the object run calls: with no
+        m.setattr(runner, "DASK_OVERHEAD", 0.0)           # overhead the cluster is asked for
+        with pytest.raises(AssertionError, match="LocalCluster"):
+            runner.run(lambda: 0, [()] * 4, 2, None, lambda t, r: None)
     conts, _ = contingency_list(case1, "bus-faults")
     r = screen(case1, conts[:6], tmp_path / "w", t_clear=0.07, workers=2)
     assert len(r.ranking) == 6
@@ -139,20 +151,20 @@ def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
     one that takes longer than that goes alone (results and the store do not wait)."""
     import time
 
-    screen_mod = importlib.import_module("energyfn.workflows.screen")
+    runner = importlib.import_module("energyfn.workflows.runner")   # where run looks them up
     seen = []
-    monkeypatch.setattr(screen_mod, "DASK_OVERHEAD", 0.0)
-    monkeypatch.setattr(screen_mod, "_run_dask", lambda fn, tasks, w, s, on, chunk:
+    monkeypatch.setattr(runner, "DASK_OVERHEAD", 0.0)
+    monkeypatch.setattr(runner, "run_dask", lambda fn, tasks, w, s, on, chunk:
                         seen.append((len(tasks), chunk)))
 
     def task(dt):
         time.sleep(dt)
         return dt
 
-    screen_mod._run(task, [(0.0,)] * 10, 2, None, lambda t, r: None)
-    screen_mod._run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
-    monkeypatch.setattr(screen_mod, "CHUNK_SECONDS", 0.06)
-    screen_mod._run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
+    runner.run(task, [(0.0,)] * 10, 2, None, lambda t, r: None)
+    runner.run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
+    monkeypatch.setattr(runner, "CHUNK_SECONDS", 0.06)
+    runner.run(task, [(0.05,)] * 10, 2, None, lambda t, r: None)
     assert seen == [(8, 4), (8, 4), (8, 1)]
 
 

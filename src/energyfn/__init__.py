@@ -39,7 +39,9 @@ from .verdict.analysis import (FaultAnalysis, LocalCertificate, analyse_fault, c
 from .verdict.cct import CCTResult, critical_clearing_time
 from .verdict.assess import Assessment, assess
 from .workflows.validate import Validation, validate
-from .workflows.screen import Contingency, ResultTable, ScreenResult, assess_many, contingency_list, screen
+from .workflows.batch import assess_many
+from .workflows.screen import Contingency, ScreenResult, contingency_list, screen
+from .workflows.table import ResultTable
 from .design.sensitivity import Sensitivity, sensitivity
 from .design.optimize import OptimizeResult, optimize
 

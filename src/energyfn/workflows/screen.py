@@ -1,30 +1,27 @@
-"""Batch assessment and contingency screening.
+"""Contingency screening.
 
-* :func:`assess_many`: every t_c of every fault from one dense fault-on trajectory per fault
-  (V_cr once per post-fault network: ``critical_energy`` is memoised on the model),
-  simulations only where asked. Returns a :class:`ResultTable`.
 * :func:`contingency_list`: every bus fault, every fault-and-trip (a fault at one end of a
   line cleared by tripping it; lines whose trip islands a bus are reported and skipped), or
   named faults of the case.
 * :func:`screen`: every contingency assessed by energy (the verdict at t_c, each
   energy-stable one confirmed by a short certified post-fault run; or the energy CCT and
   its confirmed value), ranked by margin, the N least secure and every uncertified one confirmed by
-  simulation; in-process, or in parallel on Dask (a LocalCluster of K workers, or an
-  existing scheduler). Rows are written one by one to an SQLite store in the output folder,
-  so an interrupted screen resumes (``resume=True``) without recomputing or duplicating
-  anything. Each worker builds the model once; results do not depend on the number of
-  workers or the order of completion. ``method="simulation"``: every contingency simulated
-  instead (:func:`simulate_one`), in the same store, cluster and ranking.
+  simulation; in-process, or in parallel on Dask (:mod:`.runner`). Rows are written one by
+  one to an SQLite store in the output folder (:mod:`.store`), so an interrupted screen
+  resumes (``resume=True``) without recomputing or duplicating anything. Each worker builds
+  the model once; results do not depend on the number of workers or the order of
+  completion. ``method="simulation"``: every contingency simulated instead
+  (:func:`simulate_one`), in the same store, cluster and ranking.
+
+The batch assessment (:func:`~.batch.assess_many`) is in :mod:`.batch`, the table in
+:mod:`.table`.
 """
 
 from __future__ import annotations
 
-import csv
-import json
-import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 import numpy as np
 
@@ -32,93 +29,11 @@ from ..errors import EnergyfnError, ParameterError
 from ..data.faults import BusFault, Fault
 from ..model.model import Model
 from ..verdict.status import Verdict
+from .runner import connect, run
+from .store import NAMING, Store
+from .table import ResultTable
 
 
-# --------------------------------------------------------------------------------------
-# a small table
-# --------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ResultTable:
-    """Rows of plain values (one dict per row), with ``to_pandas`` and ``to_csv``."""
-
-    rows: tuple[dict, ...]
-    columns: tuple[str, ...]
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    def __iter__(self):
-        return iter(self.rows)
-
-    def column(self, name: str) -> list:
-        return [r.get(name) for r in self.rows]
-
-    def to_pandas(self):
-        try:
-            import pandas as pd
-        except ImportError as exc:   # pragma: no cover - pandas is optional
-            raise ParameterError("to_pandas needs pandas (pip install pandas)") from exc
-        return pd.DataFrame(list(self.rows), columns=list(self.columns))
-
-    def to_csv(self, path) -> None:
-        from ..outputs import write_atomic
-
-        def write(fh):
-            w = csv.writer(fh)
-            w.writerow(self.columns)
-            for r in self.rows:
-                w.writerow(["" if r.get(c) is None else
-                            (repr(r[c]) if isinstance(r[c], float) else r[c])
-                            for c in self.columns])
-
-        write_atomic(path, write)
-
-
-ASSESS_COLUMNS = ("fault", "t_clear", "criterion", "energy_function", "V_cr", "V_cr_source",
-                  "V_tc", "V_max", "mu", "t_exit", "exit_reason", "energy_verdict", "predicted", "basis",
-                  "simulated")
-
-
-def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
-                criterion: str | None = None, confirm_mode: str = "auto",
-                simulate: bool = False, t_end: float = 30.0,
-                energy: str | None = None) -> ResultTable:
-    """``assess`` for every fault x t_c, sharing one fault-on trajectory per fault
-    (``energy``: the energy function, docs/method.md C18; None: the default)."""
-    from ..verdict.assess import assess
-    from ..analysis.energy import energy_function
-    from ..simulation.simulate import Simulator, resolve_fault, scenario
-    from ..conventions import DEFAULT_CRITERION
-    from ..verdict.analysis import analyse_fault
-
-    tcs = [float(t) for t in tc_values]
-    if not tcs or not all(np.isfinite(t) and t >= 0 for t in tcs):
-        raise ParameterError(f"t_c values must be finite and >= 0, got "
-                             f"{', '.join(f'{t:g}' for t in tcs) or 'none'}")
-    sim = Simulator(model)
-    rows = []
-    for f in faults:
-        fault = resolve_fault(model, f)
-        name = f if isinstance(f, str) else fault.name
-        sc = scenario(model, fault)
-        E = energy_function(model, sc.sep_post, kind=energy)
-        fa = analyse_fault(sim, sc, E, criterion or DEFAULT_CRITERION,
-                           t_max=max(2.0, 1.5 * max(tcs)))
-        for tc in tcs:
-            a = assess(model, fault, tc, simulate, confirm_mode=confirm_mode, t_end=t_end,
-                       simulator=sim, analysis=fa)
-            d = a.to_dict()
-            rows.append({"fault": name, "t_clear": tc, "criterion": a.criterion,
-                         "energy_function": a.energy_function,
-                         "V_cr": a.V_cr, "V_cr_source": a.source, "V_tc": a.V_tc,
-                         "V_max": a.V_max, "mu": a.mu, "t_exit": a.t_exit,
-                         "exit_reason": a.exit_reason, "energy_verdict": a.energy_verdict,
-                         "predicted": d["predicted"], "basis": a.basis,
-                         "simulated": a.simulated})
-    return ResultTable(tuple(rows), ASSESS_COLUMNS)
-
-
-# --------------------------------------------------------------------------------------
 # contingencies
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -384,97 +299,6 @@ def _sim_margin(r: dict, t_clear) -> float:
     return min(m, 0.0) if r.get("verdict") == Verdict.unstable else m
 
 
-# --------------------------------------------------------------------------------------
-# the store
-# --------------------------------------------------------------------------------------
-NAMING = 2      # contingency naming: 2 = one name per circuit (``fault7_trip7-8c2``)
-
-
-class Store:
-    """One row per contingency in SQLite (``results.sqlite`` in the output folder); every
-    row is committed as it arrives."""
-
-    def __init__(self, folder: Path, meta: dict, resume: bool):
-        from ..outputs import writable_dir
-
-        writable_dir(folder)
-        self.path = folder / "results.sqlite"
-        if self.path.exists() and not resume:
-            raise ParameterError(f"{self.path} exists: pass --resume to continue that screen, "
-                                 f"or choose another --out")
-        try:
-            self.db = sqlite3.connect(self.path)
-            self.db.execute("CREATE TABLE IF NOT EXISTS meta (k TEXT PRIMARY KEY, v TEXT)")
-            self.db.execute("CREATE TABLE IF NOT EXISTS results (key TEXT PRIMARY KEY, row TEXT)")
-            self.db.execute("CREATE TABLE IF NOT EXISTS confirm (key TEXT PRIMARY KEY, row TEXT)")
-            old = dict(self.db.execute("SELECT k, v FROM meta").fetchall())
-        except sqlite3.Error as exc:
-            raise self._unreadable(exc) from None
-        mj = json.dumps(meta, sort_keys=True)
-        if old and old.get("meta") != mj:
-            self._refuse_old_naming(old.get("meta"), meta)
-            raise ParameterError(f"{self.path} holds a screen with other inputs ({old.get('meta')}); "
-                                 f"choose another --out")
-        self._write("INSERT OR IGNORE INTO meta VALUES ('meta', ?)", (mj,))
-
-    def _refuse_old_naming(self, stored: str | None, meta: dict) -> None:
-        """A store from before NAMING (version 1: a trip A-B took out every parallel
-        circuit, and the list had one line per bus pair) cannot be resumed: its rows are of
-        other contingencies under the same names."""
-        try:
-            was = json.loads(stored or "{}")
-        except ValueError:
-            return
-        if isinstance(was, dict) and was.get("naming", 1) != meta.get("naming"):
-            raise ParameterError(f"{self.path} holds a screen with contingency naming version "
-                                 f"{was.get('naming', 1)} (a trip took out every parallel "
-                                 f"circuit); this version names each circuit (version "
-                                 f"{meta.get('naming')}): start a new screen in another --out")
-
-    def _unreadable(self, exc) -> ParameterError:
-        return ParameterError(f"{self.path}: not a readable screen store ({exc}); remove it to "
-                              f"start over, or choose another --out")
-
-    def _write(self, sql: str, args) -> None:
-        from ..errors import OutputError
-
-        try:
-            self.db.execute(sql, args)
-            self.db.commit()
-        except (sqlite3.OperationalError, OSError) as exc:   # full disk, read-only: before
-            raise OutputError(f"cannot write: {exc}", path=str(self.path)) from None
-        except sqlite3.DatabaseError as exc:                  # its parent class (corrupt)
-            raise self._unreadable(exc) from None
-
-    def done(self, table: str = "results") -> dict:
-        try:
-            rows = self.db.execute(f"SELECT key, row FROM {table}").fetchall()
-        except sqlite3.Error as exc:
-            raise self._unreadable(exc) from None
-        out = {}
-        for k, v in rows:
-            try:
-                out[k] = json.loads(v)
-            except (TypeError, ValueError):
-                raise ParameterError(f"{self.path}: the stored row {k!r} of '{table}' is not "
-                                     f"valid JSON; remove the store to start over") from None
-        return out
-
-    def put(self, key: str, row: dict, table: str = "results") -> None:
-        self._write(f"INSERT OR IGNORE INTO {table} VALUES (?, ?)",
-                    (key, json.dumps(row, default=_jsonable)))
-
-    def close(self) -> None:
-        self.db.close()
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    return str(v)
-
-
-# --------------------------------------------------------------------------------------
 # the screen
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -525,88 +349,6 @@ def _margin(r: dict, t_clear) -> float:
     return m
 
 
-# measured on this 2-core machine: a 2-worker LocalCluster starts in 0.7 s and each worker's
-# first task pays 0.7 s more (imports, model build); benchmarks/bench_screen.py
-DASK_OVERHEAD = 1.4         # s
-CHUNK_SECONDS = 2.0         # work per Dask task, at least one contingency
-
-
-def _run(fn, tasks, workers: int, scheduler: str | None, on_result, chunk: int = 4):
-    """Run ``fn(*task)`` for every task; ``on_result(task, result)`` in the calling process,
-    as results arrive. On a given ``scheduler`` always on Dask; with ``workers > 1`` the
-    first two tasks run in-process and the rest go to a LocalCluster only if their
-    estimated in-process time (the second task's) exceeds what the cluster would save:
-    remaining x t > DASK_OVERHEAD x workers / (workers - 1)."""
-    import time
-
-    if not tasks:
-        return
-    tasks = list(tasks)
-    if scheduler is None:
-        k = 0
-        while k < len(tasks):
-            t0 = time.perf_counter()
-            on_result(tasks[k], fn(*tasks[k]))
-            k += 1
-            rest, dt = len(tasks) - k, time.perf_counter() - t0
-            if workers > 1 and k >= 2 and rest * dt > DASK_OVERHEAD * workers / (workers - 1):
-                break
-        tasks = tasks[k:]
-        if not tasks:
-            return
-        # a chunk amortises Dask's per-task cost over about CHUNK_SECONDS of work; slow tasks
-        # go one by one, so results (and the resumable store) do not wait for a whole chunk
-        # (four ACTIVSg2000 contingencies were 10 minutes)
-        chunk = max(1, min(chunk, int(CHUNK_SECONDS / max(dt, 1e-9))))
-    _run_dask(fn, tasks, workers, scheduler, on_result, chunk)
-
-
-def _run_dask(fn, tasks, workers, scheduler, on_result, chunk):
-    import logging
-    import warnings
-
-    from dask.distributed import LocalCluster, as_completed
-
-    cluster = None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")          # Dask's start-up notes are not ours
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-        client = _client(scheduler if scheduler is not None else cluster)
-    try:
-        groups = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
-        futs = {client.submit(_run_chunk, fn, g, pure=False, retries=2): g for g in groups}
-        for fut in as_completed(futs):
-            for t, res in zip(futs[fut], fut.result()):
-                on_result(t, res)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-SCHEDULER_TIMEOUT = "10s"
-
-
-def _client(address):
-    """A Dask client; an unreachable scheduler is a ParameterError naming it, after
-    SCHEDULER_TIMEOUT rather than Dask's default."""
-    from dask.distributed import Client
-
-    if not isinstance(address, str):
-        return Client(address)
-    try:
-        return Client(address, timeout=SCHEDULER_TIMEOUT)
-    except (OSError, TimeoutError) as exc:
-        raise ParameterError(f"--scheduler {address}: cannot connect within "
-                             f"{SCHEDULER_TIMEOUT} ({type(exc).__name__})") from None
-
-
-def _run_chunk(fn, group):
-    return [fn(*t) for t in group]
-
-
 def screen(case, contingencies, out, *, t_clear: float | None = None,
            criterion: str | None = None, confirm: int = 0, workers: int = 1,
            scheduler: str | None = None, resume: bool = False,
@@ -653,7 +395,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
     if method != "energy":                  # (an energy screen's store reads as before)
         meta["method"] = method
     if scheduler is not None:               # before the store: a failed connection must
-        _client(scheduler).close()          # not leave an empty store behind
+        connect(scheduler).close()          # not leave an empty store behind
     store = Store(Path(out), meta, resume)
     try:
         done = store.done()
@@ -671,7 +413,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
             if stop_after is not None and count["n"] >= stop_after:
                 raise KeyboardInterrupt("stop_after")
 
-        _run(simulate_one if method == "simulation" else screen_one, todo, workers,
+        run(simulate_one if method == "simulation" else screen_one, todo, workers,
              scheduler, got)
         rows = store.done()
         margin = _sim_margin if method == "simulation" else _margin
@@ -691,7 +433,7 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
             if on_progress:
                 on_progress("simulation", len(cdone) + cnt2["n"], len(pick))
 
-        _run(confirm_one, ctodo, workers, scheduler, got2)
+        run(confirm_one, ctodo, workers, scheduler, got2)
         cdone = store.done("confirm")
     finally:
         store.close()
