@@ -223,8 +223,9 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
 
 def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     """Simulation of one contingency: the outcome at t_clear of the run the simulated CCT
-    judges a clearing time by (:func:`energyfn.cct.reference_run`: a run neither settled
-    nor slipped at 30 s is followed to the confirmation horizon), or the simulated CCT."""
+    judges a clearing time by (:func:`energyfn.verdict.cct.reference_run`: a run neither
+    settled nor slipped at 30 s is followed to the confirmation horizon), or the simulated
+    CCT."""
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
@@ -250,8 +251,8 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
 
 def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
     """A screen by simulation, one contingency: at ``t_clear`` the outcome of the run the
-    simulated CCT judges a clearing time by (:func:`energyfn.cct.reference_run`) and its
-    largest angle excursion from the post-fault SEP; without t_c the simulated CCT."""
+    simulated CCT judges a clearing time by (:func:`energyfn.verdict.cct.reference_run`) and
+    its largest angle excursion from the post-fault SEP; without t_c the simulated CCT."""
     import time
 
     from ..verdict.cct import cct_simulation, reference_run

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Callable
 
 from ...errors import CaseError
-from ..case import GFL, GFM, Base, Case, NetworkData, SLACK_KINDS, Slack, TripError, Variant, \
-    as_float, validate_devices
+from ..case import GFL, GFM, SLACK_KINDS, Base, Case, NetworkData, Slack, TripError, \
+    Variant, as_float, validate_devices
 from ..faults import BusFault, Fault, LineOutage, SlackVoltageSag
 from .matpower import read_network
 
@@ -112,7 +112,7 @@ def read_case(path_or_name: str | Path, variant: str | None = None, *,
     Without ``variant`` the file's ``default_variant`` (if any) is *not* applied: the
     parameters are those written in the device tables. A ``[machines]`` table is handed to
     ``machines(case, spec)`` (the power flow lives above this module:
-    :func:`energyfn.grid.load_case` passes it), so parsing never imports upward.
+    :func:`energyfn.network.machines.load_case` passes it), so parsing never imports upward.
     """
     path = resolve_case_path(path_or_name)
     file = str(path)
