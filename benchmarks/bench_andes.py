@@ -309,18 +309,16 @@ def genrou_andes_unstable(raw: Path, dyr: Path, bus: int, t_c: float):
 
 def genrou_energyfn(raw: Path, dyr: Path, damping: str, d: Path):
     import energyfn
-    from energyfn.network.machines import case_toml, load_case
+    from energyfn.network.machines import (case_toml, damping_choice, damping_overrides,
+                                           load_case)
 
-    sys.path.insert(0, str(ROOT / "src"))
-    from energyfn.cli import app as cli
-
-    mode, value = cli._damping_choice(damping, str(dyr), False)
+    mode, value = damping_choice(damping, str(dyr), False)
     args = dict(machines=True, dyr=str(dyr), slack_kind="machine")
     p = d / f"{raw.stem}_{damping}.toml"
     p.write_text(case_toml(str(raw), damping="dampers" if mode == "dampers" else None, **args))
     if mode == "dampers":
         c = load_case(p)
-        p.write_text(case_toml(str(raw), overrides=cli._damping_overrides(c, mode, value),
+        p.write_text(case_toml(str(raw), overrides=damping_overrides(c, mode, value),
                                **args))
     case = load_case(p)
     return case, energyfn.build_model(case)

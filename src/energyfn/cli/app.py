@@ -182,13 +182,13 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
     from ..errors import EnergyfnError, ParameterError
 
     try:
-        from ..network.machines import case_toml
+        from ..network.machines import case_toml, damping_choice, damping_overrides
         from ..outputs import writable_file, write_text
 
         args = dict(network=network, gfm=_buses(gfm), gfl=_buses(gfl),
                     machines=not no_machines, dyr=dyr, slack_kind=slack)
         text = case_toml(**args)            # (checks the options against the data)
-        mode, value = _damping_choice(damping, dyr, no_machines)
+        mode, value = damping_choice(damping, dyr, no_machines)
         dest = writable_file(out)
         if dest.exists() and not force:
             raise ParameterError(f"--out {out} exists; pass --force to overwrite it")
@@ -198,7 +198,7 @@ def case_new(network: str = typer.Argument(..., metavar="NETWORK",
         c = _trial_load(text, dest, out)
         extra = []
         if mode in ("dampers", "value"):
-            over = _damping_overrides(c, mode, value)
+            over = damping_overrides(c, mode, value)
             text = case_toml(**args, overrides=over)
             c = _trial_load(text, dest, out)
         if mode != "none" and (dyr is not None or damping is not None):
@@ -236,56 +236,6 @@ def _trial_load(text: str, dest, out: str):
         except EnergyfnError as exc:
             msg = str(exc).replace(str(trial), out).replace(d, str(Path(out).parent))
             raise CaseError(f"{msg} (in the case file case new would write)") from None
-
-
-def _damping_choice(opt: str | None, dyr: str | None, no_machines: bool):
-    """(mode, value) of --damping: mode 'none' (no machines), 'data', 'dampers' or
-    'value'; the default is 'dampers' where a detailed .dyr record has D = 0."""
-    from ..errors import ParameterError
-
-    if no_machines:
-        if opt is not None:
-            raise ParameterError("--damping sets the machines' D, and --no-machines drops "
-                                 "the machines")
-        return "none", None
-    if opt is None:
-        if dyr is None:
-            return "data", None
-        from ..data.io.psse import read_dyr
-
-        recs = read_dyr(dyr).values()
-        return ("dampers" if any("xd_pp" in r and r["D"] == 0 for r in recs) else "data"), None
-    if opt in ("data", "dampers"):
-        if opt == "dampers" and dyr is None:
-            raise ParameterError("--damping dampers needs the damper data of a --dyr file")
-        return opt, None
-    v = opt[2:].strip() if opt.upper().startswith("D=") else None
-    try:
-        x = float(v) if v else math.nan
-    except ValueError:
-        x = math.nan
-    if not (math.isfinite(x) and x >= 0):
-        raise ParameterError(f"--damping expects data, dampers or D=value with a value >= 0 "
-                             f"(got {opt})")
-    return "value", x
-
-
-def _damping_overrides(c, mode: str, value) -> list[dict]:
-    """One [[machines.override]] per machine with its D (machine base) and how it was
-    obtained: the damper estimate of the trial case's notes, or the --damping value."""
-    out = []
-    for g in c.gfm:
-        if g.kind != "machine":
-            continue
-        D = value if mode == "value" else g.D * c.base.S_base / g.mbase
-        how = f"--damping D={value:g}" if mode == "value" else ""
-        if mode == "dampers":
-            how = next((n.split(": ", 1)[1] for n in c.notes
-                        if n.startswith(f"{g.name} (") and "damper windings" in n), None)
-            if how is None:           # GENCLS or no .dyr record: D as in the data
-                continue
-        out.append({"bus": g.terminal, "id": g.machine_id, "D": float(D), "how": how})
-    return out
 
 
 def _damping_note(mode: str, value, default: bool, c) -> str:

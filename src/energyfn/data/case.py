@@ -205,6 +205,8 @@ class GFM:
     mbase_data: float = 0.0     # machines: the data's MBASE (S_n is raised above a MATPOWER
     #                             mBase when the dispatch needs more: |S_g| / 0.9)
     machine_id: str = ""        # machines: the generator's id at its bus (PSS/E ID)
+    D_source: str = ""          # machines: how D was obtained where not from the data
+    #                             (the damper-winding estimate, docs/method.md C24)
     i_max: float = math.inf     # inverters: current limit (p.u. on S_base; inf: unlimited,
     #                             docs/method.md C20)
     limiting: str = "saturation"   # how i_max is kept: current saturation (C20) or a

@@ -245,12 +245,63 @@ def _with_damper_damping(case: Case, parts, spec, file, notes) -> Case:
                                 rec["xd_pp"] * s, rec["Td0pp"], rec["xq_p"] * s,
                                 rec["xq_pp"] * s, rec["Tq0pp"])
         D_mach = wb * Dd * s                  # per p.u. speed, on the machine base
-        notes.append(f"{who}: D = {g.D * s:.4g} (data) + {D_mach:.4g} (damper windings, C24: "
-                     f"x_s = {z.imag / s:.4g} p.u. on MBASE, V_s = {abs(Vth):.4f}, delta = "
-                     f"{np.degrees(delta):.1f} deg)")
-        new[g.name] = g.D + wb * Dd
-    gfm = tuple(replace(g, D=float(new[g.name])) if g.name in new else g for g in case.gfm)
+        how = (f"D = {g.D * s:.4g} (data) + {D_mach:.4g} (damper windings, C24: x_s = "
+               f"{z.imag / s:.4g} p.u. on MBASE, V_s = {abs(Vth):.4f}, delta = "
+               f"{np.degrees(delta):.1f} deg)")
+        notes.append(f"{who}: {how}")
+        new[g.name] = (g.D + wb * Dd, how)
+    gfm = tuple(replace(g, D=float(new[g.name][0]), D_source=new[g.name][1])
+                if g.name in new else g for g in case.gfm)
     return replace(case, gfm=gfm)
+
+
+def damping_choice(opt: str | None, dyr: str | None, no_machines: bool):
+    """(mode, value) of ``case new --damping``: mode 'none' (no machines), 'data',
+    'dampers' or 'value'; the default is 'dampers' where a detailed .dyr record has D = 0."""
+    import math
+
+    from ..errors import ParameterError
+
+    if no_machines:
+        if opt is not None:
+            raise ParameterError("--damping sets the machines' D, and --no-machines drops "
+                                 "the machines")
+        return "none", None
+    if opt is None:
+        if dyr is None:
+            return "data", None
+        from ..data.io.psse import read_dyr
+
+        recs = read_dyr(dyr).values()
+        return ("dampers" if any("xd_pp" in r and r["D"] == 0 for r in recs) else "data"), None
+    if opt in ("data", "dampers"):
+        if opt == "dampers" and dyr is None:
+            raise ParameterError("--damping dampers needs the damper data of a --dyr file")
+        return opt, None
+    v = opt[2:].strip() if opt.upper().startswith("D=") else None
+    try:
+        x = float(v) if v else math.nan
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x >= 0):
+        raise ParameterError(f"--damping expects data, dampers or D=value with a value >= 0 "
+                             f"(got {opt})")
+    return "value", x
+
+
+def damping_overrides(c: Case, mode: str, value) -> list[dict]:
+    """One [[machines.override]] per machine with its D (machine base) and how it was
+    obtained: the damper estimate of the trial case (``GFM.D_source``), or the value."""
+    out = []
+    for g in c.gfm:
+        if g.kind != "machine":
+            continue
+        D = value if mode == "value" else g.D * c.base.S_base / g.mbase
+        how = f"--damping D={value:g}" if mode == "value" else g.D_source
+        if mode == "dampers" and not how:      # GENCLS or no .dyr record: D as in the data
+            continue
+        out.append({"bus": g.terminal, "id": g.machine_id, "D": float(D), "how": how})
+    return out
 
 
 def _dyr_records(spec: dict, file: str, notes: list | None = None) -> dict | None:
