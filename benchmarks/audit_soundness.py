@@ -254,7 +254,7 @@ def reference_stable(sim, sc, tc) -> bool:
 
 
 def default_horizon(sc):
-    from energyfn.verdict.certificate import default_horizon as h
+    from energyfn.verdict.confirm import default_horizon as h
 
     return h(sc)
 

@@ -6,7 +6,7 @@ stays under 5 s at 393 devices; results in docs/measurements.md, C11).
 
 ``--big`` adds ``activsg2000_mixed`` (393 devices, 786 states: about 2 minutes). For the
 first ``--lines`` line trips of each grid (faulted at the from bus, cleared at 0.1 s): the
-certificate built from scratch (``certificate._build_certificate``, no cache), median of 3
+certificate built from scratch (``analysis.certificate._build_certificate``, no cache), median of 3
 (1 above 100 devices), its status, Q ratio, level c and proved rate mu, and a warm 1 s
 post-fault run of the same network from the state at clearing, the confirmation's first
 second (the verdict's own ``segment_simulator``: the full-network DAE at scale), median of
@@ -35,7 +35,7 @@ def _median_time(fn, k: int) -> tuple[float, object]:
 
 
 def main(argv=None):
-    from energyfn.verdict.certificate import Q_RATIOS, _build_certificate
+    from energyfn.analysis.certificate import Q_RATIOS, _build_certificate
     from energyfn.workflows.screen import contingency_list
     from energyfn.simulation.simulate import Simulator, scenario, segment_simulator
 

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.verdict.certificate import (RemainderBound, confirm, local_certificate, nonlinear_terms,
-                                  terms_f)
+from energyfn.analysis.certificate import (RemainderBound, local_certificate, nonlinear_terms,
+                                           terms_f)
+from energyfn.verdict.confirm import confirm
 from energyfn.network.machines import case_toml
 from energyfn.simulation.simulate import Simulator, scenario
 from energyfn.verdict.status import (Basis, CertificateStatus, ConfirmationResult, Verdict,
@@ -101,7 +102,7 @@ def test_attack_finds_no_increase(name, fault, alt39):
 
 
 def test_certificate_is_deterministic_across_processes(model1, sep1):
-    code = ("import energyfn, hashlib; from energyfn.verdict.certificate import local_certificate;"
+    code = ("import energyfn, hashlib; from energyfn.analysis.certificate import local_certificate;"
             "m = energyfn.build_model(energyfn.load_case('ieee14_mixed').variant('case1'));"
             "c = local_certificate(m, energyfn.find_sep(m));"
             "print(c.c.hex(), hashlib.sha256(c.P.tobytes()).hexdigest())")
@@ -122,7 +123,7 @@ def test_certificate_cache_is_keyed_on_its_inputs(model1, sep1):
     sep2 = replace(sep1, iref=sep1.iref * 1.01)
     assert local_certificate(model1, sep2) is not c0
     cache = model1.memo["local_certificates"]
-    from energyfn.verdict.certificate import CACHE_SIZE
+    from energyfn.analysis.certificate import CACHE_SIZE
     for k in range(CACHE_SIZE + 5):
         local_certificate(model1, replace(sep1, p=sep1.p + 1e-9 * (k + 1)))
     assert len(cache) <= CACHE_SIZE
@@ -191,7 +192,7 @@ def test_decay_rate_is_proved_where_p_is_ill_conditioned():
     bound off in the P metric (qc_error trace(P^-1)) left no rate at all."""
     from scipy.linalg import eigh
 
-    from energyfn.verdict.certificate import proved_rate
+    from energyfn.analysis.certificate import proved_rate
 
     rng = np.random.default_rng(7)
     n = 200

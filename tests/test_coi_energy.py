@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.verdict.certificate import local_certificate, nonlinear_terms, terms_f
+from energyfn.analysis.certificate import local_certificate, nonlinear_terms, terms_f
 from energyfn.analysis.critical import critical_energy
 from energyfn.analysis.energy import angle_plane_basis, energy_function
 from energyfn.network.machines import case_toml
@@ -246,7 +246,7 @@ def test_reach_on_the_plane_and_a_limited_gfm(mix39):
     lim = energyfn.build_model(mix39.case.with_params({f"gfm{k + 1}.i_max": float(1.5 * rated[k])}))
     assert lim.coi and lim.switching
     sl = energyfn.find_sep(lim)
-    from energyfn.verdict.certificate import idle_certificate
+    from energyfn.analysis.certificate import idle_certificate
 
     c_lim = idle_certificate(lim, sl, local_certificate(lim, sl))
     assert c_lim.proved and 0 < c_lim.c <= local_certificate(lim, sl).c

@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 import energyfn
 from energyfn.verdict.cct import cct_simulation
-from energyfn.verdict.certificate import idle_certificate, local_certificate
+from energyfn.analysis.certificate import idle_certificate, local_certificate
 from energyfn.model.limits import reference_margin, with_mode
 from energyfn.model.limits import peak_currents
 from energyfn.simulation.simulate import SimOptions, Simulator, scenario

@@ -12,7 +12,7 @@ import pytest
 
 import energyfn
 from energyfn.verdict.cct import cct_simulation
-from energyfn.verdict.certificate import idle_certificate, local_certificate
+from energyfn.analysis.certificate import idle_certificate, local_certificate
 from energyfn.model.limits import with_mode
 from energyfn.simulation.simulate import Simulator, scenario
 from energyfn.verdict.status import Basis

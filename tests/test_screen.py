@@ -159,14 +159,14 @@ def test_slow_tasks_go_to_the_cluster_one_by_one(monkeypatch):
 def test_an_undecided_confirmation_says_why_in_the_ranking(case1, monkeypatch):
     """Energy certified, simulation undecided: the row's reason is the confirmation's own
     message (here a horizon too short to reach the proved ellipsoid)."""
-    from energyfn.verdict import certificate
+    import energyfn.verdict.confirm as confirmation
     from energyfn.workflows.screen import screen_one
 
     cont = contingency_list(case1, "bus-faults")[0][0]
     ok = screen_one(case1, cont, 0.05, "pebs")
     assert ok["verdict"] == "stable" and ok["reason"] is None
     assert "proved neighbourhood" in ok["confirmation"]
-    monkeypatch.setattr(certificate, "default_horizon", lambda sc: 0.01)
+    monkeypatch.setattr(confirmation, "default_horizon", lambda sc: 0.01)
     row = screen_one(case1, cont, 0.05, "pebs")
     assert row["certified"] and row["energy_verdict"] == "stable"
     assert row["verdict"] == "uncertified"

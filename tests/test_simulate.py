@@ -366,7 +366,8 @@ def test_confirmation_at_scale_runs_on_the_network_dae(model1, monkeypatch):
     with the same verdicts as the reduced ODE's on the bundled case."""
     import sys
 
-    from energyfn.verdict.certificate import confirm, local_certificate
+    from energyfn.analysis.certificate import local_certificate
+    from energyfn.verdict.confirm import confirm
     from energyfn.simulation.simulate import segment_simulator
 
     sim = Simulator(model1)

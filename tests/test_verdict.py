@@ -294,21 +294,21 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
     W / c < 1); every other outcome (a slip here) is the one the simulator's own tolerances
     give. The re-check behind each proof runs RECHECK_FACTOR tighter than the simulator's own
     tolerances, not than the looser run's."""
-    import energyfn.verdict.certificate as certificate
-    from energyfn.verdict.certificate import (CONFIRM_TOL, RECHECK_FACTOR, _confirm,
-                                      confirm_simulator, default_horizon)
+    import energyfn.verdict.confirm as confirmation
+    from energyfn.tolerances import CONFIRM_TOL
+    from energyfn.verdict.confirm import RECHECK_FACTOR, _confirm, confirm_simulator, default_horizon
     from energyfn.simulation.simulate import SimOptions
 
     sim = Simulator(model1)
     fast = confirm_simulator(sim)
     assert sim.opt.rtol < CONFIRM_TOL[0] and fast.opt.rtol == CONFIRM_TOL[0]
-    rechecks, tight_rerun = [], certificate._tight_rerun
+    rechecks, tight_rerun = [], confirmation._tight_rerun
 
     def spy(s, *a):
         out = tight_rerun(s, *a)
         rechecks.append((out["sim"].opt.rtol, out["sim"].opt.atol))
         return out
-    monkeypatch.setattr(certificate, "_tight_rerun", spy)
+    monkeypatch.setattr(confirmation, "_tight_rerun", spy)
     ref = Simulator(model1, options=SimOptions(rtol=1e-12, atol=1e-14))
     seen = set()
     for name in ("bus4_fault", "bus7", "fault13_trip6-13"):

@@ -13,9 +13,9 @@ deferred imports too; tests/test_structure.py checks it)::
     data        faults, contingency names, the case and its parameters, MATPOWER / PSS/E
     network     Y-bus and Kron reduction, power flow, machines from the power flow
     model       the CasADi system, current limiters, the NumPy reference
-    analysis    equilibria, energy functions, critical energies
+    analysis    equilibria, energy functions, critical energies, the local certificate
     simulation  IDAS runs of the reduced ODE and the network DAE, scenarios
-    verdict     fault-on trajectory, first exit, exit point, proof and confirmation, CCT
+    verdict     fault-on trajectory, first exit, exit point, confirmation, CCT
     design      sensitivities, optimisation          workflows  validate, screen, checks
     present     console reports, figures, the paper study
     cli         the command line

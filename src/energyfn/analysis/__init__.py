@@ -1,1 +1,1 @@
-"""Equilibria, energy functions and critical energies of a model."""
+"""Equilibria, energy functions, critical energies and the local certificate of a model."""

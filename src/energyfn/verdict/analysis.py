@@ -1,12 +1,12 @@
 """The stability verdict of one fault for every clearing time: V_cr by the criterion and the
 first exit of the fault-on trajectory. The three concerns live one per module:
 
-* :mod:`energyfn.faulton` -- the dense fault-on trajectory and its first exit (C10);
-* :mod:`energyfn.exitpoint` -- the exit point and the controlling UEP (C14);
-* :mod:`energyfn.certificate` -- the certified neighbourhood of the post-fault SEP and the
-  confirmation by simulation (C11).
+* :mod:`energyfn.verdict.faulton` -- the dense fault-on trajectory and its first exit (C10);
+* :mod:`energyfn.verdict.exitpoint` -- the exit point and the controlling UEP (C14);
+* :mod:`energyfn.analysis.certificate` -- the certified neighbourhood of the post-fault SEP
+  (C11), and :mod:`energyfn.verdict.confirm` -- the confirmation by simulation (C11, C17).
 
-:func:`analyse_fault` is the one entry point; the names of the three modules are re-exported.
+:func:`analyse_fault` is the one entry point; the names of those modules are re-exported.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..tolerances import REACHED_TIME, SAME_INSTANT
-from .certificate import Confirmation, LocalCertificate, confirm, local_certificate
+from ..analysis.certificate import LocalCertificate, local_certificate
+from .confirm import Confirmation, confirm
 from ..conventions import CRITERIA, DEFAULT_CRITERION
 from ..analysis.critical import CriticalEnergy, critical_energy
 from ..analysis.energy import EnergyFunction

@@ -68,7 +68,7 @@ def reference_run(sim: Simulator, sc: Scenario, t_clear: float, t_end: float = 3
     settled nor slipped then (``sustained_oscillation``, lightly damped machines) is run
     again to the confirmation's horizon (six time constants of the slowest post-fault mode,
     at most 600 s) before it counts as unstable."""
-    from .certificate import default_horizon
+    from .confirm import default_horizon
 
     tr = sim.run(sc, t_clear, t_end, with_energy=False)
     if tr.outcome is Outcome.sustained_oscillation and \

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from ..analysis.certificate import CertificateStatus
 from ..simulation.simulate import STABLE_OUTCOMES, Outcome
 
 
@@ -34,13 +35,6 @@ class ExitReason(StrEnum):
     omega = "omega"                  # leaves the damping region Omega
     slip = "slip"                    # an angle turns by pi during the fault
     none = "none"                    # no exit up to the end of the trajectory
-
-
-class CertificateStatus(StrEnum):
-    """Whether a neighbourhood of the post-fault SEP is proved (C11)."""
-
-    proved = "proved"
-    uncertified = "uncertified"
 
 
 class ConfirmationResult(StrEnum):
