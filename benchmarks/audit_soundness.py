@@ -160,7 +160,9 @@ def run_scenario(args):
     case_name, k, seed, kinds, i_max = args
     from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulation.simulate import STABLE_OUTCOMES, SimOptions, Simulator, scenario
+    from energyfn.simulation.options import STABLE_OUTCOMES, SimOptions
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
     from energyfn.verdict.cct import cct_simulation
     from energyfn.verdict.analysis import analyse_fault, confirm, local_certificate
     from energyfn.verdict.status import confirmation_verdict
@@ -248,7 +250,7 @@ def reference_stable(sim, sc, tc) -> bool:
     slipped by then, lightly damped machines with 1/sigma up to 100 s, goes on to the
     confirmation horizon, six time constants, at most 600 s, before it counts as unstable)."""
     from energyfn.verdict.cct import reference_run
-    from energyfn.simulation.simulate import STABLE_OUTCOMES
+    from energyfn.simulation.options import STABLE_OUTCOMES
 
     return reference_run(sim, sc, tc).outcome in STABLE_OUTCOMES
 
@@ -264,7 +266,8 @@ def independent_check(model, sc, tcs, verdicts, cct, fault):
     (the full-network DAE: network equations kept, no Kron reduction; the verdict and its
     confirmation use the reduced ODE). A disagreement within 1 % of the CCT is re-run at
     rtol 1e-10 before it counts."""
-    from energyfn.simulation.simulate import STABLE_OUTCOMES, Outcome, SimOptions, Simulator
+    from energyfn.simulation.options import STABLE_OUTCOMES, Outcome, SimOptions
+    from energyfn.simulation.simulate import Simulator
 
     # with current limiters or no infinite bus there is no DAE (C20, C19): a run 100x
     # tighter instead

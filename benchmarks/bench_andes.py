@@ -184,7 +184,9 @@ def main(argv=None) -> int:
         return genrou_main(a.grids)
     import energyfn
     from energyfn.data.contingencies import bus_fault_name, trip_fault_name
-    from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, scenario
+    from energyfn.simulation.options import Outcome, SimOptions
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     print("| slack | fault | max angle difference (deg), 5 s, t_c 0.1 | energyfn 5 s run (s, warm) "
           "| ANDES 5 s run (s) | CCT energyfn (s) | CCT ANDES (s) | difference (ms) "
@@ -329,7 +331,9 @@ def genrou_energyfn(raw: Path, dyr: Path, damping: str, d: Path):
 def genrou_main(grids: str) -> int:
     import andes
 
-    from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, scenario
+    from energyfn.simulation.options import Outcome, SimOptions
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     cases = Path(andes.__file__).parent / "cases"
     d = Path(tempfile.mkdtemp())

@@ -37,7 +37,8 @@ def _median_time(fn, k: int) -> tuple[float, object]:
 def main(argv=None):
     from energyfn.analysis.certificate import Q_RATIOS, _build_certificate
     from energyfn.workflows.screen import contingency_list
-    from energyfn.simulation.simulate import Simulator, scenario, segment_simulator
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator, segment_simulator
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee14_mixed,ieee9_mixed,ieee39_inverters,"

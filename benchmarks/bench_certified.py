@@ -86,7 +86,8 @@ def run_grid(args) -> dict:
     from energyfn.verdict.cct import cct_confirmed, cct_simulation
     from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
     from energyfn.conventions import DEFAULT_CRITERION
     from energyfn.verdict.analysis import analyse_fault
 

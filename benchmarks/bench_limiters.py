@@ -29,7 +29,8 @@ import energyfn
 from energyfn.verdict.cct import critical_clearing_time
 from energyfn.analysis.equilibria import find_sep
 from energyfn.model.limits import peak_currents
-from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 
 FAULTS = {"ieee14_mixed": ("bus4_fault", "ug_sag", "fault4_trip4-5"),
           "ieee39_mixed": ("bus16_fault", "ug_sag", "bus26_trip_26_29")}

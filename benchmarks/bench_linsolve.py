@@ -34,7 +34,9 @@ SOLVERS = ("qr", "csparse", "lapacklu")
 
 def main(argv=None):
     from energyfn.workflows.screen import contingency_list
-    from energyfn.simulation.simulate import SimOptions, Simulator, scenario
+    from energyfn.simulation.options import SimOptions
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="ieee39_mixed,ieee118_mixed,synthetic50,synthetic200")
@@ -90,7 +92,8 @@ def basin(grids):
     from energyfn.verdict.exitpoint import _angle_flow
     from energyfn.verdict.faulton import fault_on
     from energyfn.workflows.screen import contingency_list
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     _header("grid", "angles", "solver", "s per basin test", "steps",
             "max end-point difference to qr")

@@ -28,7 +28,8 @@ import energyfn  # noqa: E402
 from energyfn.verdict.cct import cct_confirmed, cct_simulation  # noqa: E402
 from energyfn.analysis.critical import boundary_minimum, find_equilibria  # noqa: E402
 from energyfn.analysis.energy import energy_function  # noqa: E402
-from energyfn.simulation.simulate import Simulator, scenario  # noqa: E402
+from energyfn.simulation.scenario import scenario  # noqa: E402
+from energyfn.simulation.simulate import Simulator  # noqa: E402
 from energyfn.conventions import DEFAULT_CRITERION  # noqa: E402
 from energyfn.verdict.analysis import analyse_fault  # noqa: E402
 from synthetic import write_synthetic  # noqa: E402

@@ -20,7 +20,8 @@ from pathlib import Path
 import energyfn
 from energyfn.verdict.cct import cct_simulation
 from energyfn.workflows.screen import _MODELS, contingency_list, screen
-from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 
 
 def sim_screen(case, conts, t_clear):

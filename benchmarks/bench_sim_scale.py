@@ -125,7 +125,9 @@ def row(size: int, formulation: str) -> dict:
     from energyfn.threads import limit
 
     import energyfn
-    from energyfn.simulation.simulate import SimOptions, Simulator, scenario
+    from energyfn.simulation.options import SimOptions
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     r = {"grid": f"ACTIVSg{size}"}
     with limit(1):

@@ -15,7 +15,10 @@ from energyfn.analysis.critical import critical_energy
 from energyfn.analysis.energy import energy_function
 from energyfn.network.reduction import reduce
 from energyfn.model.reference import numpy_rhs
-from energyfn.simulation.simulate import SimOptions, Simulator, classify, scenario
+from energyfn.simulation.classify import classify
+from energyfn.simulation.options import SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 
 RTOL, ATOL = 1e-8, 1e-10
 

@@ -58,7 +58,8 @@ def main(argv=None):
     from energyfn.verdict.cct import cct_simulation
     from energyfn.analysis.energy import energy_function
     from energyfn.errors import EnergyfnError
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
     from energyfn.verdict.analysis import analyse_fault
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

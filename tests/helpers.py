@@ -169,7 +169,8 @@ def assert_non_binding(free, quiet, fault: str = "bus4_fault", t_clear: float = 
     import pytest
 
     import energyfn
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     runs = []
     for m in (free, quiet):

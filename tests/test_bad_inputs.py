@@ -141,7 +141,7 @@ def test_absurd_times_end_cleanly():
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["outcome"] == "pole_slip" and d["V_tc"] is None and "IDA" not in d["message"]
-    from energyfn.simulation.simulate import SimOptions, chunks
+    from energyfn.simulation.options import SimOptions, chunks
 
     g = chunks(1e9, SimOptions())
     assert next(g) == 0.5 and not isinstance(g, list)
@@ -150,7 +150,7 @@ def test_absurd_times_end_cleanly():
 def test_any_bus_fault_by_name_in_every_command():
     """The names screen gives contingencies work in every command; bad ones are named."""
     from energyfn.data.faults import BusFault
-    from energyfn.simulation.simulate import resolve_fault
+    from energyfn.simulation.scenario import resolve_fault
 
     import energyfn
 
@@ -282,7 +282,7 @@ def test_simulate_runs_a_trip_without_a_stable_post_fault_sep(P, status, outcome
     post-fault equilibrium (an unstable one). simulate runs it anyway from the pre-fault
     SEP and names the outcome; the angle excursion it reports is the CSV's, measured here
     from the pre-fault SEP of `sep`; the verdict commands never call it stable."""
-    from energyfn.simulation.simulate import STABLE_OUTCOMES, Outcome
+    from energyfn.simulation.options import STABLE_OUTCOMES, Outcome
 
     base = ["ieee9_mixed", "--set", f"gfm.P={P}"]
     csv_path = tmp_path / "run.csv"

@@ -10,7 +10,9 @@ import energyfn
 from energyfn.analysis.critical import CACHE_SIZE, critical_energy
 from energyfn.workflows.screen import case_key
 from energyfn.design.sensitivity import assessment_graph
-from energyfn.simulation.simulate import SimOptions, Simulator, scenario
+from energyfn.simulation.options import SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 
 
 def _heavier(case, k=1.1):

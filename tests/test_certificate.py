@@ -15,7 +15,8 @@ from energyfn.analysis.certificate import (RemainderBound, local_certificate, no
                                            terms_f)
 from energyfn.verdict.confirm import confirm
 from energyfn.network.machines import case_toml
-from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from energyfn.verdict.status import (Basis, CertificateStatus, ConfirmationResult, Verdict,
                                      confirmation_verdict)
 from helpers import MODELS, attack_certificate

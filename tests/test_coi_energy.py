@@ -16,7 +16,8 @@ from energyfn.analysis.critical import critical_energy
 from energyfn.analysis.energy import angle_plane_basis, energy_function
 from energyfn.network.machines import case_toml
 from energyfn.network.reduction import build_ybus, post_fault_fault
-from energyfn.simulation.simulate import STABLE_OUTCOMES, resolve_fault, scenario
+from energyfn.simulation.options import STABLE_OUTCOMES
+from energyfn.simulation.scenario import resolve_fault, scenario
 from energyfn.verdict.status import CertificateStatus
 from helpers import MODELS, attack_certificate
 

@@ -128,7 +128,7 @@ def test_undamped_machines_are_marginal_not_refused(tmp_path):
 
     from energyfn.cli.app import app
     from energyfn.analysis.equilibria import round_off
-    from energyfn.simulation.simulate import Outcome
+    from energyfn.simulation.options import Outcome
     from energyfn.verdict.status import Basis, ConfirmationResult, Verdict
     from energyfn.workflows.validate import DEFAULT_VERDICT, validate
     from helpers import MODELS

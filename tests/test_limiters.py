@@ -15,7 +15,9 @@ from energyfn.verdict.cct import cct_simulation
 from energyfn.analysis.certificate import idle_certificate, local_certificate
 from energyfn.model.limits import reference_margin, with_mode
 from energyfn.model.limits import peak_currents
-from energyfn.simulation.simulate import SimOptions, Simulator, scenario
+from energyfn.simulation.options import SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from helpers import (assert_non_binding, attack_idle_bound, network_solution as _network_solution,
                      write_smib)
 

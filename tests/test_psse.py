@@ -306,7 +306,8 @@ def test_undamped_psse_ieee14_has_a_finite_simulated_cct(tmp_path):
     (undamped, docs/method.md C17) and the bisection by simulation still finds a CCT."""
     import energyfn
     from energyfn.verdict.cct import cct_simulation
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
 
     case = load_case(_new_case(tmp_path, *FILES["ieee14"]))
     assert all(g.D == 0 for g in case.gfm)

@@ -14,7 +14,8 @@ import energyfn
 from energyfn.verdict.cct import cct_simulation
 from energyfn.analysis.certificate import idle_certificate, local_certificate
 from energyfn.model.limits import with_mode
-from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from energyfn.verdict.status import Basis
 from helpers import assert_non_binding, attack_idle_bound, network_solution, write_case
 

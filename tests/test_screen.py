@@ -183,7 +183,7 @@ def test_a_screen_by_simulation_ranks_by_angle_excursion(case1, tmp_path):
 
     from energyfn.network.reduction import post_fault_fault, reduce
     from energyfn.model.reference import numpy_rhs
-    from energyfn.simulation.simulate import scenario
+    from energyfn.simulation.scenario import scenario
 
     sim = screen(case1, "line-trips", tmp_path / "sim", t_clear=0.07, method="simulation")
     en = screen(case1, "line-trips", tmp_path / "en", t_clear=0.07)

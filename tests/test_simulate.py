@@ -8,7 +8,9 @@ from scipy.optimize import brentq
 
 import energyfn
 from energyfn.verdict.cct import cct_simulation, critical_clearing_time
-from energyfn.simulation.simulate import Outcome, Simulator, SimOptions, scenario, simulate
+from energyfn.simulation.options import Outcome, SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator, simulate
 from helpers import write_smib
 
 
@@ -154,7 +156,7 @@ def test_table_IV_trends(model1):
 
 
 def test_tolerances_follow_size_unless_given():
-    from energyfn.simulation.simulate import TIGHT_TOL_MAX_N, SimOptions, resolve_tolerances
+    from energyfn.simulation.options import TIGHT_TOL_MAX_N, SimOptions, resolve_tolerances
 
     small = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N)
     big = resolve_tolerances(SimOptions(), TIGHT_TOL_MAX_N + 1)
@@ -165,18 +167,24 @@ def test_tolerances_follow_size_unless_given():
 
 def test_inlined_mx_ode_equals_the_sx_expansion(monkeypatch):
     """The MX integrator used above EXPAND_MAX_N inverters (ODE inlined, symbolic Jacobian)
-    gives the trajectory of the SX-expanded one used below."""
+    gives the trajectory of the SX-expanded one used below. EXPAND_MAX_N is patched in the
+    module whose Simulator.reduced_integrator reads it (the patch shows in the integrator's
+    DAE class: SX expanded, else MX)."""
     import importlib
 
     S = importlib.import_module("energyfn.simulation.simulate")   # the package re-exports simulate()
 
     case = energyfn.load_case("ieee14_mixed", "case1")
-    runs = []
+    runs, kinds = [], []
     for limit in (100, 0):
         monkeypatch.setattr(S, "EXPAND_MAX_N", limit)
         m = energyfn.build_model(case)
-        sc = S.scenario(m, energyfn.SlackVoltageSag(0.0))
-        runs.append(S.Simulator(m).run(sc, 0.07, 5.0, with_energy=False))
+        sc = scenario(m, energyfn.SlackVoltageSag(0.0))
+        sim = S.Simulator(m)
+        runs.append(sim.run(sc, 0.07, 5.0, with_energy=False))
+        kinds.append(sim.reduced_integrator(energyfn.SimOptions().points_per_chunk)
+                     .get_function("dae").class_name())
+    assert kinds == ["SXFunction", "MXFunction"]
     a, b = runs
     assert a.t.shape == b.t.shape and np.max(np.abs(a.x - b.x)) < 1e-6
 

@@ -14,7 +14,9 @@ from scipy.integrate import solve_ivp
 import energyfn
 from energyfn.errors import EnergyfnError
 from energyfn.network.machines import case_toml
-from energyfn.simulation.simulate import SimOptions, Simulator, scenario
+from energyfn.simulation.options import SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from helpers import MODELS
 
 

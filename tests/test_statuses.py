@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from energyfn.simulation.simulate import Outcome, RunStatus
+from energyfn.simulation.options import Outcome, RunStatus
 from energyfn.verdict.status import (Basis, CertificateStatus, ConfirmationResult, ExitReason,
                                      Verdict, basis_words, confirmation_verdict,
                                      outcome_verdict)

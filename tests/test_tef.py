@@ -202,7 +202,8 @@ def test_api_defaults_are_the_command_line_default():
 def test_uncertified_says_why_in_one_line(machines39):
     """The paper's V on the machines-only IEEE 39: V_cr <= 0, said in plain words; the tef
     certifies the same fault."""
-    from energyfn.simulation.simulate import Simulator, scenario
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
     from energyfn.verdict.analysis import analyse_fault
 
     _, m = machines39

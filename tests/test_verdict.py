@@ -9,7 +9,10 @@ from scipy.optimize import brentq
 
 import energyfn
 from energyfn.analysis.energy import energy_function
-from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, classify, scenario
+from energyfn.simulation.classify import classify
+from energyfn.simulation.options import Outcome, SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from energyfn.workflows.validate import validate
 from energyfn.verdict.analysis import analyse_fault, confirm, first_exit, local_certificate
 from energyfn.verdict.status import ExitReason
@@ -297,7 +300,7 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
     import energyfn.verdict.confirm as confirmation
     from energyfn.tolerances import CONFIRM_TOL
     from energyfn.verdict.confirm import RECHECK_FACTOR, _confirm, confirm_simulator, default_horizon
-    from energyfn.simulation.simulate import SimOptions
+    from energyfn.simulation.options import SimOptions
 
     sim = Simulator(model1)
     fast = confirm_simulator(sim)
@@ -417,7 +420,7 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     (NaN) is an exit, Omega's own rule; and lambda_min of a non-finite M is NaN, not the
     0 LAPACK may return for a NaN matrix."""
     from energyfn.verdict.faulton import FaultOn
-    from energyfn.simulation.simulate import energy_along
+    from energyfn.simulation.annotate import energy_along
 
     t = np.arange(6) * 1e-3
     lam = np.array([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])

@@ -12,7 +12,8 @@ import energyfn
 from energyfn.verdict.cct import cct_simulation
 from energyfn.model.limits import with_mode
 from energyfn.network.reduction import build_ybus
-from energyfn.simulation.simulate import Simulator, scenario
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from helpers import assert_non_binding, network_solution, write_case
 
 

@@ -32,7 +32,9 @@ from .data.faults import BusFault, LineOutage, SlackVoltageSag
 from .model.model import Model, build_model
 from .analysis.energy import EnergyFunction, energy_function, stability_index
 from .analysis.critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
-from .simulation.simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
+from .simulation.options import Outcome, SimOptions
+from .simulation.simulate import Simulator, simulate
+from .simulation.trajectory import Trajectory
 from .conventions import CRITERIA, DEFAULT_CRITERION
 from .verdict.analysis import (FaultAnalysis, LocalCertificate, analyse_fault, confirm,
                               local_certificate)

@@ -463,7 +463,8 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         from ..analysis.energy import energy_function
         from ..analysis.equilibria import find_sep
         from ..model.model import build_model
-        from ..simulation.simulate import Simulator, scenario
+        from ..simulation.scenario import scenario
+        from ..simulation.simulate import Simulator
         from ..verdict.analysis import analyse_fault
 
         kind = check_kind(energy)
@@ -636,11 +637,12 @@ def simulate_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         from ..verdict.cct import resolve_fault
         from ..analysis.critical import critical_energy
         from ..model.model import build_model
-        from ..simulation.simulate import Simulator, scenario
+        from ..simulation.scenario import scenario
+        from ..simulation.simulate import Simulator
 
         from ..errors import ParameterError
         from ..outputs import writable_file
-        from ..simulation.simulate import SimOptions, check_t_clear
+        from ..simulation.options import SimOptions, check_t_clear
 
         kind = check_kind(energy)
         check_t_clear(tc, "--tc")
@@ -751,7 +753,7 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         tcs = parse_range(tc_range)
-        from ..simulation.simulate import check_t_clear
+        from ..simulation.options import check_t_clear
 
         for t in tcs:                   # before any fault-on run (bounded: T_CLEAR_MAX)
             check_t_clear(t, "--tc-range: t_c")
@@ -830,7 +832,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
         if (tc is None) == (not cct_mode):
             raise ParameterError("give exactly one of --tc T or --cct")
         if tc is not None:
-            from ..simulation.simulate import check_t_clear
+            from ..simulation.options import check_t_clear
 
             check_t_clear(tc, "--tc")
         if not scheduler:               # (a given scheduler's workers are its own)
@@ -952,7 +954,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         from ..model.model import build_model
         from ..design.sensitivity import sensitivity
 
-        from ..simulation.simulate import check_t_clear
+        from ..simulation.options import check_t_clear
 
         check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
@@ -994,7 +996,7 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     try:
         from ..model.model import build_model
         from ..design.optimize import optimize, parse_bounds_text
-        from ..simulation.simulate import check_t_clear
+        from ..simulation.options import check_t_clear
 
         if tc is not None:
             check_t_clear(tc, "--tc")

@@ -39,7 +39,8 @@ from ..errors import ConvergenceError, ParameterError, in_words, one_of
 from ..model.model import Model, build_model
 from ..network.reduction import post_fault_fault
 from .sensitivity import AssessmentGraph, assessment_graph, expand_params
-from ..simulation.simulate import Simulator, scenario
+from ..simulation.scenario import scenario
+from ..simulation.simulate import Simulator
 
 OBJECTIVES = ("max-mu", "max-cct", "min-damping", "max-margin")
 

@@ -28,7 +28,8 @@ from ..errors import ConvergenceError, ParameterError
 from ..data.faults import Fault, LineOutage, SlackVoltageSag
 from ..model.model import Model, lru_memo
 from ..network.reduction import post_fault_fault, reduce
-from ..simulation.simulate import Simulator, scenario
+from ..simulation.scenario import scenario
+from ..simulation.simulate import Simulator
 from ..verdict.analysis import analyse_fault
 
 

@@ -22,7 +22,9 @@ from ..analysis.equilibria import find_sep
 from ..errors import EnergyfnError
 from ..model.model import build_model
 from .report import md_table as _table
-from ..simulation.simulate import Simulator, SimOptions, scenario
+from ..simulation.options import SimOptions
+from ..simulation.scenario import scenario
+from ..simulation.simulate import Simulator
 from ..workflows.validate import validate
 
 # --- the paper's published numbers (Tables II-IV); '*' marks table errata (docs/method.md) ---------------

@@ -3,7 +3,7 @@ own equations, every switch located and restarted from. IDAS/CVODES zero-crossin
 not used (broken in casadi 3.8.2): the mode is checked at the outputs, the crossing found by a
 Hermite scan and Illinois steps that re-integrate exactly from the last good sample.
 
-Works on a :class:`energyfn.simulate.Simulator` passed in (its single-mode ``integrate_mode``),
+Works on a :class:`energyfn.simulation.simulate.Simulator` passed in (its single-mode ``integrate_mode``),
 so it sits below the simulator.
 """
 

@@ -26,7 +26,9 @@ from ..errors import ParameterError, in_words, one_of
 from .exitpoint import BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .status import ExitReason, Verdict
-from ..simulation.simulate import T_CLEAR_MAX, Scenario, Simulator
+from ..simulation.options import T_CLEAR_MAX
+from ..simulation.scenario import Scenario
+from ..simulation.simulate import Simulator
 
 FAULT_ON_MAX = 1.5 * T_CLEAR_MAX    # the longest fault-on trajectory a verdict integrates (s):
 #                                   1.5 t_c at the longest t_c (C10)

@@ -16,8 +16,10 @@ from ..analysis.energy import check_kind, energy_function, stability_index
 from ..errors import NumericalError, ParameterError, one_of
 from ..data.faults import Fault
 from ..model.model import Model, build_model
-from ..simulation.simulate import (Simulator, Trajectory, check_t_clear, default_formulation, scenario,
-                       segment_simulator)
+from ..simulation.options import check_t_clear
+from ..simulation.scenario import scenario
+from ..simulation.simulate import Simulator, default_formulation, segment_simulator
+from ..simulation.trajectory import Trajectory
 from ..simulation.switching import LimiterTrace
 from ..conventions import DEFAULT_CRITERION
 from .analysis import (Confirmation, FaultAnalysis, analyse_fault, confirm,

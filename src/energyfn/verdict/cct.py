@@ -14,8 +14,9 @@ from ..analysis.energy import EnergyFunction, energy_function
 from ..errors import ParameterError
 from ..data.faults import Fault
 from ..model.model import Model
-from ..simulation.simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions,
-                       default_formulation, resolve_fault, scenario)
+from ..simulation.options import STABLE_OUTCOMES, Outcome, SimOptions
+from ..simulation.scenario import Scenario, resolve_fault, scenario
+from ..simulation.simulate import Simulator, default_formulation
 from .status import ExitReason
 from ..simulation.switching import LimiterTrace
 

@@ -15,7 +15,8 @@ import numpy as np
 from ..tolerances import CONFIRM_TOL, SAME_INSTANT
 from ..analysis.certificate import LocalCertificate, idle_certificate
 from ..errors import NumericalError
-from ..simulation.simulate import Scenario, Simulator, segment_simulator
+from ..simulation.scenario import Scenario
+from ..simulation.simulate import Simulator, segment_simulator
 from ..simulation.switching import LimiterTrace
 from .status import ConfirmationResult
 
@@ -157,7 +158,8 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float,
               trace: LimiterTrace | None = None) -> Confirmation:
     """An undamped (marginal) post-fault SEP has no Lyapunov ellipsoid and a run never
     settles: simulate the horizon; a slip is unstable, none is 'stable by simulation'."""
-    from ..simulation.simulate import _slipped, chunks
+    from ..simulation.classify import has_slipped
+    from ..simulation.options import chunks
 
     x, t0 = np.asarray(x0, float), 0.0
     for T in chunks(horizon, sim.opt):
@@ -167,7 +169,7 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float,
             return Confirmation(ConfirmationResult.integration_failed, t0,
                                 f"post-fault integration failed: {exc}")
         t0 += T
-        if _slipped(xx, sc.sep_post, sim.model.N, sim.opt):
+        if has_slipped(xx, sc.sep_post, sim.model.N, sim.opt):
             return Confirmation(ConfirmationResult.slipped, t0,
                                 "an angle slips by the slip angle after clearing")
         x = xx[-1]

@@ -19,7 +19,9 @@ from ..errors import Status
 from .faulton import FaultOn
 from ..model import coi as coi_rule
 from ..model.model import Model
-from ..simulation.simulate import EXPAND_MAX_N, Scenario, Simulator
+from ..simulation.options import EXPAND_MAX_N
+from ..simulation.scenario import Scenario
+from ..simulation.simulate import Simulator
 
 @dataclass(frozen=True)
 class ControllingUEP:

@@ -21,7 +21,9 @@ from ..tolerances import SAME_INSTANT, SAME_SAMPLE
 from ..analysis.energy import EnergyFunction
 from ..errors import NumericalError
 from ..model.limits import mode_of, rhs_along
-from ..simulation.simulate import Scenario, Simulator, energy_along, segment_simulator
+from ..simulation.annotate import energy_along
+from ..simulation.scenario import Scenario
+from ..simulation.simulate import Simulator, segment_simulator
 from .status import ExitReason
 from ..simulation.switching import LimiterTrace
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 from enum import StrEnum
 
 from ..analysis.certificate import CertificateStatus
-from ..simulation.simulate import STABLE_OUTCOMES, Outcome
+from ..simulation.options import STABLE_OUTCOMES, Outcome
 
 
 class Verdict(StrEnum):

@@ -87,7 +87,8 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
     (``energy``: the energy function, docs/method.md C18; None: the default)."""
     from ..verdict.assess import assess
     from ..analysis.energy import energy_function
-    from ..simulation.simulate import Simulator, resolve_fault, scenario
+    from ..simulation.scenario import resolve_fault, scenario
+    from ..simulation.simulate import Simulator
     from ..conventions import DEFAULT_CRITERION
     from ..verdict.analysis import analyse_fault
 
@@ -260,7 +261,8 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
     import time
 
     from ..analysis.energy import energy_function
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..threads import limit
     from ..verdict.analysis import analyse_fault
 
@@ -313,7 +315,8 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..threads import limit
 
     t0 = time.perf_counter()
@@ -340,7 +343,8 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..verdict.status import Basis, basis_words, outcome_verdict
     from ..threads import limit
 

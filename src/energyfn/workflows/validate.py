@@ -19,7 +19,9 @@ from ..analysis.energy import energy_function
 from ..errors import EnergyfnError, ParameterError
 from ..model.model import Model
 from ..conventions import CRITERIA, DEFAULT_CRITERION
-from ..simulation.simulate import Outcome, Simulator, default_formulation, scenario
+from ..simulation.options import Outcome
+from ..simulation.scenario import scenario
+from ..simulation.simulate import Simulator, default_formulation
 from ..verdict.analysis import confirm, analyse_fault, local_certificate
 from ..verdict.status import Verdict, confirmation_verdict, outcome_verdict
 
