@@ -21,7 +21,6 @@ fault's segments), ``classify`` (the outcome of a run), ``annotate`` (the energy
 ``switching`` (current limiters).
 """
 
-
 from __future__ import annotations
 
 from dataclasses import replace
