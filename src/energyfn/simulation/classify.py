@@ -13,6 +13,7 @@ from .options import Outcome, RunStatus, SimOptions
 
 
 def has_slipped(xx, sep, N, o) -> bool:
+    """Some sample's angle is off the SEP's by more than the slip angle (``o.slip_angle``)."""
     return bool(np.any(np.abs(xx[:, :N] - sep.delta) > o.slip_angle))
 
 

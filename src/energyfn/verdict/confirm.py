@@ -15,6 +15,8 @@ import numpy as np
 from ..tolerances import CONFIRM_TOL, SAME_INSTANT
 from ..analysis.certificate import LocalCertificate, idle_certificate
 from ..errors import NumericalError
+from ..simulation.classify import has_slipped
+from ..simulation.options import chunks
 from ..simulation.scenario import Scenario
 from ..simulation.simulate import Simulator, segment_simulator
 from ..simulation.switching import LimiterTrace
@@ -158,9 +160,6 @@ def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float,
               trace: LimiterTrace | None = None) -> Confirmation:
     """An undamped (marginal) post-fault SEP has no Lyapunov ellipsoid and a run never
     settles: simulate the horizon; a slip is unstable, none is 'stable by simulation'."""
-    from ..simulation.classify import has_slipped
-    from ..simulation.options import chunks
-
     x, t0 = np.asarray(x0, float), 0.0
     for T in chunks(horizon, sim.opt):
         try:
