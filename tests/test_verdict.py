@@ -9,7 +9,10 @@ from scipy.optimize import brentq
 
 import energyfn
 from energyfn.analysis.energy import energy_function
-from energyfn.simulation.simulate import Outcome, SimOptions, Simulator, classify, scenario
+from energyfn.simulation.classify import classify
+from energyfn.simulation.options import Outcome, SimOptions
+from energyfn.simulation.scenario import scenario
+from energyfn.simulation.simulate import Simulator
 from energyfn.workflows.validate import validate
 from energyfn.verdict.analysis import analyse_fault, confirm, first_exit, local_certificate
 from energyfn.verdict.status import ExitReason
@@ -295,21 +298,21 @@ def test_a_proof_from_the_looser_confirming_run_holds_at_tight_tolerances(model1
     give. The re-check behind each proof runs tighter than the simulator's own tolerances,
     not only than the looser run's: a spy reads the options of the Simulator it runs on
     (its integrators are built from them) and compares them with the simulator's."""
-    import energyfn.verdict.certificate as certificate
-    from energyfn.verdict.certificate import (CONFIRM_TOL, _confirm, confirm_simulator,
-                                      default_horizon)
-    from energyfn.simulation.simulate import SimOptions
+    import energyfn.verdict.confirm as confirmation
+    from energyfn.tolerances import CONFIRM_TOL
+    from energyfn.verdict.confirm import _confirm, confirm_simulator, default_horizon
+    from energyfn.simulation.options import SimOptions
 
     sim = Simulator(model1)
     fast = confirm_simulator(sim)
     assert sim.opt.rtol < CONFIRM_TOL[0] and fast.opt.rtol == CONFIRM_TOL[0]
-    rechecks, tight_rerun = [], certificate._tight_rerun
+    rechecks, tight_rerun = [], confirmation._tight_rerun
 
     def spy(s, *a):
         out = tight_rerun(s, *a)
         rechecks.append((out["sim"].opt.rtol, out["sim"].opt.atol))
         return out
-    monkeypatch.setattr(certificate, "_tight_rerun", spy)
+    monkeypatch.setattr(confirmation, "_tight_rerun", spy)
     ref = Simulator(model1, options=SimOptions(rtol=1e-12, atol=1e-14))
     seen = set()
     for name in ("bus4_fault", "bus7", "fault13_trip6-13"):
@@ -417,7 +420,7 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     (NaN) is an exit, Omega's own rule; and lambda_min of a non-finite M is NaN, not the
     0 LAPACK may return for a NaN matrix."""
     from energyfn.verdict.faulton import FaultOn
-    from energyfn.simulation.simulate import energy_along
+    from energyfn.simulation.annotate import energy_along
 
     t = np.arange(6) * 1e-3
     lam = np.array([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])

@@ -13,9 +13,9 @@ deferred imports too; tests/test_structure.py checks it)::
     data        faults, contingency names, the case and its parameters, MATPOWER / PSS/E
     network     Y-bus and Kron reduction, power flow, machines from the power flow
     model       the CasADi system, current limiters, the NumPy reference
-    analysis    equilibria, energy functions, critical energies
+    analysis    equilibria, energy functions, critical energies, the local certificate
     simulation  IDAS runs of the reduced ODE and the network DAE, scenarios
-    verdict     fault-on trajectory, first exit, exit point, proof and confirmation, CCT
+    verdict     fault-on trajectory, first exit, exit point, confirmation, CCT
     design      sensitivities, optimisation          workflows  validate, screen, checks
     present     console reports, figures, the paper study
     cli         the command line
@@ -32,7 +32,9 @@ from .data.faults import BusFault, LineOutage, SlackVoltageSag
 from .model.model import Model, build_model
 from .analysis.energy import EnergyFunction, energy_function, stability_index
 from .analysis.critical import CriticalEnergy, closest_uep, critical_energy, find_equilibria
-from .simulation.simulate import Outcome, Simulator, SimOptions, Trajectory, simulate
+from .simulation.options import Outcome, SimOptions
+from .simulation.simulate import Simulator, simulate
+from .simulation.trajectory import Trajectory
 from .conventions import CRITERIA, DEFAULT_CRITERION
 from .verdict.analysis import (FaultAnalysis, LocalCertificate, analyse_fault, confirm,
                               local_certificate)

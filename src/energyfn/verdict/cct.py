@@ -14,8 +14,9 @@ from ..analysis.energy import EnergyFunction, energy_function
 from ..errors import ParameterError
 from ..data.faults import Fault
 from ..model.model import Model
-from ..simulation.simulate import (STABLE_OUTCOMES, Outcome, Scenario, Simulator, SimOptions,
-                       default_formulation, resolve_fault, scenario)
+from ..simulation.options import STABLE_OUTCOMES, Outcome, SimOptions
+from ..simulation.scenario import Scenario, resolve_fault, scenario
+from ..simulation.simulate import Simulator, default_formulation
 from .status import ExitReason
 from ..simulation.switching import LimiterTrace
 
@@ -68,7 +69,7 @@ def reference_run(sim: Simulator, sc: Scenario, t_clear: float, t_end: float = 3
     settled nor slipped then (``sustained_oscillation``, lightly damped machines) is run
     again to the confirmation's horizon (six time constants of the slowest post-fault mode,
     at most 600 s) before it counts as unstable."""
-    from .certificate import default_horizon
+    from .confirm import default_horizon
 
     tr = sim.run(sc, t_clear, t_end, with_energy=False)
     if tr.outcome is Outcome.sustained_oscillation and \

@@ -26,7 +26,8 @@ def assess_many(model: Model, faults: Iterable, tc_values: Iterable[float], *,
     (``energy``: the energy function, docs/method.md C18; None: the default)."""
     from ..verdict.assess import assess
     from ..analysis.energy import energy_function
-    from ..simulation.simulate import Simulator, resolve_fault, scenario
+    from ..simulation.scenario import resolve_fault, scenario
+    from ..simulation.simulate import Simulator
     from ..conventions import DEFAULT_CRITERION
     from ..verdict.analysis import analyse_fault
 

@@ -175,7 +175,8 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
     import time
 
     from ..analysis.energy import energy_function
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..threads import limit
     from ..verdict.analysis import analyse_fault
 
@@ -229,7 +230,8 @@ def confirm_one(case, cont: Contingency, t_clear: float | None) -> dict:
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..threads import limit
 
     t0 = time.perf_counter()
@@ -256,7 +258,8 @@ def simulate_one(case, cont: Contingency, t_clear: float | None) -> dict:
     import time
 
     from ..verdict.cct import cct_simulation, reference_run
-    from ..simulation.simulate import Simulator, scenario
+    from ..simulation.scenario import scenario
+    from ..simulation.simulate import Simulator
     from ..verdict.status import Basis, basis_words, outcome_verdict
     from ..threads import limit
 
