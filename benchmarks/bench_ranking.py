@@ -22,6 +22,8 @@ below every real one (all uncertified tie there); they are counted in the table.
 Printed per grid:
 - Spearman: the rank correlation of the capped energy CCT and the capped simulated CCT,
   ties (the 2 s cap, the uncertified) by average ranks (scipy.stats.spearmanr);
+- the same over the contingencies with both CCTs below 2 s alone (and their number): the
+  ties at the cap, where both methods agree, lift the first;
 - capture k: of the k contingencies with the smallest simulated CCT (ties broken by name),
   how many are among the energy ranking's 2k least secure; a contingency counts as among
   them when fewer than 2k contingencies have a strictly smaller energy CCT (a tie at the
@@ -118,11 +120,14 @@ def summarise(res: dict, k: int) -> dict:
     s = np.array([p[1] for p in pairs])
     n = len(rows)
     rho = float(spearmanr(e, s).statistic) if n >= 3 else None
+    fin = (e > UNCERTIFIED) & (e < T_MAX) & (s < T_MAX)
+    rho_fin = float(spearmanr(e[fin], s[fin]).statistic) if fin.sum() >= 3 else None
     worst_sim = sorted(range(n), key=lambda i: (s[i], rows[i]["name"]))[:k]
     captured = sum(1 for i in worst_sim if np.sum(e < e[i]) < 2 * k)
     e_cap = int(np.sum(e >= T_MAX))
     s_cap = int(np.sum(s >= T_MAX))
-    return {"n": n, "k": min(k, n), "spearman": rho, "captured": captured,
+    return {"n": n, "k": min(k, n), "spearman": rho, "spearman_finite": rho_fin,
+            "n_finite": int(fin.sum()), "captured": captured,
             "uncertified": int(np.sum(e == UNCERTIFIED)),
             "energy_capped": e_cap, "sim_capped": s_cap,
             "either_capped": int(np.sum((e >= T_MAX) | (s >= T_MAX))),
@@ -136,15 +141,16 @@ def _f(v, fmt="{:.2f}"):
     return "n/a" if v is None else fmt.format(v)
 
 
-HEADER = ("| grid | N | Spearman | capture (k of k in energy's 2k) | uncertified | capped: "
+HEADER = ("| grid | N | Spearman | Spearman (both < 2 s) | capture (k of k in energy's 2k) | uncertified | capped: "
           "energy / sim / either / both | not assessable | errors | s/contingency: energy + "
-          "sim = total |\n|---|---|---|---|---|---|---|---|---|")
+          "sim = total |\n|---|---|---|---|---|---|---|---|---|---|")
 
 
 def show(res: dict, k: int) -> None:
     s = summarise(res, k)
     tot = None if s["s_energy"] is None else s["s_energy"] + s["s_sim"]
-    print(f"| {res['grid']} | {s['n']} | {_f(s['spearman'])} | {s['captured']} of "
+    print(f"| {res['grid']} | {s['n']} | {_f(s['spearman'])} | "
+          f"{_f(s['spearman_finite'])} ({s['n_finite']}) | {s['captured']} of "
           f"{s['k']} (in {2 * s['k']}) | {s['uncertified']} | {s['energy_capped']} / "
           f"{s['sim_capped']} / {s['either_capped']} / {s['both_capped']} | "
           f"{res['not_assessable']} | {s['errors']} | {_f(s['s_energy'])} + "
