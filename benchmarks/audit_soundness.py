@@ -54,10 +54,10 @@ CASE_IDS = {"ieee14_mixed": 14, "ieee9_mixed": 9, "ieee39_inverters": 39, "ieee3
 GENERATED = {"case39_machines": dict(gfm=[], gfl=[]),
              "case39_coi": dict(slack_kind="machine"),
              "case39_coi_mixed": dict(gfm=[32, 35, 38], gfl=[33, 36, 37], slack_kind="machine")}
-CRITS = ("cuep", "pebs", "uep", "min")
+CRITS = ("cuep", "pebs", "uep", "min", "pebs-cuep")
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
-VERDICTS = ("cuep", "pebs", "uep", "min", "cuep+confirm", "pebs+confirm")
+VERDICTS = ("cuep", "pebs", "uep", "min", "pebs-cuep", "cuep+confirm", "pebs+confirm")
 
 
 def label(kind: str, v: str) -> str:

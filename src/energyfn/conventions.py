@@ -1,6 +1,11 @@
 """Names shared by the verdict and the command line (no heavy imports here)."""
 
-CRITERIA = ("cuep", "pebs", "uep", "min")
+CRITERIA = ("cuep", "pebs", "uep", "min", "pebs-cuep")
+# pebs-cuep: min(exit-point energy, controlling-UEP energy) where both exist (issue 39;
+# not the default until the full audit chooses, docs/method.md C14)
+# the criteria validate compares unless told (pebs-cuep only on request, so that adding it
+# changed neither validate's default table nor its cost)
+VALIDATE_CRITERIA = ("cuep", "pebs", "uep", "min")
 # the default criterion of every verdict (assess, validate, screen, cct), chosen by
 # measurement (benchmarks/audit_soundness.py, docs/method.md C16)
 DEFAULT_CRITERION = "pebs"

@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from ..conventions import CRITERIA, DEFAULT_CRITERION, ENERGY_FUNCTION, ENERGY_KINDS, check_kind
+from ..conventions import CRITERIA, DEFAULT_CRITERION, VALIDATE_CRITERIA, ENERGY_FUNCTION, ENERGY_KINDS, check_kind
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   context_settings={"help_option_names": ["-h", "--help"]},
@@ -393,9 +393,10 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         criterion: str = typer.Option("uep", "--criterion",
                                       help="uep (closest-UEP candidate, the paper's tables), "
                                            "min (eq. 39 literally: the lower candidate), "
-                                           "cuep (the controlling UEP of --fault) or pebs "
+                                           "cuep (the controlling UEP of --fault), pebs "
                                            "(the potential energy at the exit point of "
-                                           "--fault)."),
+                                           "--fault) or pebs-cuep (the smaller of those "
+                                           "two)."),
         fault: Optional[str] = typer.Option(None, "--fault", "-f",
                                             help="A fault of the case: adds its controlling "
                                                  "UEP (criterion cuep)."),
@@ -421,7 +422,7 @@ def vcr(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         c = load(case, variant, set_, gfm, gfl)
         model = build_model(c)
         fa = None
-        if criterion in ("cuep", "pebs") or fault:
+        if criterion in ("cuep", "pebs", "pebs-cuep") or fault:
             if not fault:
                 raise ParameterError(f"criterion {criterion} needs --fault (it depends on "
                                      f"the fault)")
@@ -482,7 +483,8 @@ def assess(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
                                          help="cuep (the fault's controlling UEP), pebs (the "
                                               "potential energy at its exit point), uep "
-                                              "(closest UEP inside Omega) or min (eq. 39)."),
+                                              "(closest UEP inside Omega), min (eq. 39) or "
+                                              "pebs-cuep (the smaller of pebs and cuep)."),
            confirm: str = typer.Option("auto", "--confirm",
                                        help="auto (confirm energy-stable verdicts by a "
                                             "certified post-fault simulation), always, never."),
@@ -522,7 +524,7 @@ def cct(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path or 
         method: str = typer.Option("both", "--method", help="simulation, energy or both."),
         tol: float = typer.Option(1e-3, "--tol", help="Bisection tolerance on t_c (s)."),
         criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
-                                      help="cuep, pebs, uep or min (energy CCT)."),
+                                      help="cuep, pebs, uep, min or pebs-cuep (energy CCT)."),
         confirm: bool = typer.Option(True, "--confirm/--no-confirm",
                                      help="Also the largest t_c below the energy CCT confirmed "
                                           "by a certified post-fault simulation."),
@@ -686,8 +688,9 @@ def validate(case: str = typer.Argument(..., metavar="CASE", help="Case TOML pat
              faults: str = typer.Option(..., "--faults", help="Comma list of fault names."),
              tc_range: str = typer.Option("0.02:0.14:0.005", "--tc-range",
                                           help="a:b:step or a comma list of t_c (s)."),
-             criteria: str = typer.Option(",".join(CRITERIA), "--criteria",
-                                          help="Comma list of criteria (cuep, pebs, uep, min)."),
+             criteria: str = typer.Option(",".join(VALIDATE_CRITERIA), "--criteria",
+                                          help="Comma list of criteria (cuep, pebs, uep, min; "
+                                               "also pebs-cuep)."),
              energy: Optional[str] = EnergyOpt,
              variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
@@ -764,7 +767,7 @@ def screen(case: str = typer.Argument(..., metavar="CASE", help="Case TOML path 
                                                      "each faulted at both ends)."),
            seed: int = typer.Option(0, "--seed", help="Seed of --sample."),
            criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
-                                         help="cuep, pebs, uep or min."),
+                                         help="cuep, pebs, uep, min or pebs-cuep."),
            energy: Optional[str] = EnergyOpt,
            method: str = typer.Option("energy", "--method", metavar="energy|simulation",
                                       help="energy (margins by the energy function, "

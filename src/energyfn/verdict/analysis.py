@@ -43,7 +43,8 @@ class FaultAnalysis:
     energy: EnergyFunction
     criterion: str
     V_cr: float | None              # None: uncertified (see messages)
-    source: str | None              # which candidate V_cr is: "cuep", "uep" or "boundary"
+    source: str | None              # which candidate V_cr is: "cuep", "pebs", "uep" or
+    #                                 "boundary" (pebs-cuep: the smaller of its own two)
     critical: CriticalEnergy | None  # the fault-independent candidates (None: not needed,
     #                                  the controlling UEP was found)
     cuep: ControllingUEP | None
@@ -79,7 +80,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                   search_cuep: bool = True) -> FaultAnalysis:
     """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
     energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
-    a message; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
+    a message; "pebs-cuep": the smaller of those two where both exist, the one that exists
+    otherwise (said in the messages), the closest UEP where neither does; "uep": the closest UEP inside Omega; "min": eq. (39) literally), and
     the first exit of the fault-on trajectory (up to ``t_max``) from the certified estimate.
     ``search_cuep=False`` skips the controlling UEP where the criterion does not use it
     (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
@@ -108,7 +110,31 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
 
     ce = cu = None
     with_ce = False                 # ce's messages are among msgs (they say why, C11)
-    if criterion in ("cuep", "pebs"):
+    if criterion == "pebs-cuep":
+        # V_cr = min(V_exit, V_cuep) <= V_exit: the first exit still comes no later than
+        # the exit point, so the fault-on trajectory is cut as for pebs (below)
+        basin = BasinTest(model, sc.sep_post)
+        fo = fault_on(sim, sc, E, t_max, until=basin.left)
+        cu = controlling_uep(sim, sc, E, fo, basin=basin, search=True)
+        own = {k: v for k, v in (("pebs", cu.V_exit), ("cuep", cu.V))
+               if v is not None and v > 0}
+        if own:
+            source = min(own, key=own.get)      # a tie: the exit point ("pebs")
+            V_cr = own[source]
+            ce = critical
+            if len(own) == 1:
+                miss = "controlling UEP" if source == "pebs" else "exit point"
+                have = "the exit point's" if source == "pebs" else "the controlling UEP's"
+                msgs.append(f"no {miss} ({cu.message or 'V <= 0 there'}): V_cr is {have} "
+                            f"energy alone")
+        else:
+            ce, with_ce = fixed(), True
+            msgs += list(ce.messages)
+            msgs.append(f"neither an exit point nor a controlling UEP "
+                        f"({cu.message or 'V <= 0 there'}): V_cr falls back to the "
+                        f"closest-UEP candidate")
+            V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
+    elif criterion in ("cuep", "pebs"):
         basin = BasinTest(model, sc.sep_post)
         # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
         # the first exit comes no later than the exit point, and the trajectory is not needed
@@ -170,14 +196,16 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         why = why or "no positive critical energy"
         if not said:
             msgs.append("no positive V_cr: uncertified")
-    # Omega at the state where V_cr is the fault's own (pebs, cuep; C10), as the paper has
+    # Omega at the state where V_cr is the fault's own (pebs, cuep, and pebs-cuep, whose
+    # source is then "pebs" or "cuep"; C10), as the paper has
     # it where V_cr is fault-independent (uep, min, and a pebs or cuep that fell back to the
     # closest UEP: there Omega bounds the region the closest UEP's level is taken over; at
     # the state, tef:uep false stable 79 -> 157 in the audit)
     at_state = source in ("pebs", "cuep")
     ex = first_exit(fo, V_cr, at_state=at_state) if V_cr is not None else None
-    if ex is not None and criterion == "pebs" and fo.t[-1] < t_max - REACHED_TIME and \
-            (source != "pebs" or ex.reason is ExitReason.none) and basin.left(fo.x[-1]):
+    if ex is not None and criterion in ("pebs", "pebs-cuep") and \
+            fo.t[-1] < t_max - REACHED_TIME and \
+            (not at_state or ex.reason is ExitReason.none) and basin.left(fo.x[-1]):
         fo = fault_on(sim, sc, E, t_max)
         ex = first_exit(fo, V_cr, at_state=at_state)
     if ex is not None and ex.reason is ExitReason.none:

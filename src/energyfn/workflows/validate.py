@@ -18,7 +18,7 @@ from ..verdict.cct import cct_simulation, resolve_fault
 from ..analysis.energy import energy_function
 from ..errors import EnergyfnError, ParameterError
 from ..model.model import Model
-from ..conventions import CRITERIA, DEFAULT_CRITERION
+from ..conventions import CRITERIA, DEFAULT_CRITERION, VALIDATE_CRITERIA
 from ..simulation.options import Outcome
 from ..simulation.scenario import scenario
 from ..simulation.simulate import Simulator, default_formulation
@@ -103,7 +103,7 @@ def validate(model: Model, faults, tc_values, *, criteria=None, t_end: float = 3
     from ..analysis.energy import check_kind
 
     kind = check_kind(energy)
-    crits = list(criteria or CRITERIA)
+    crits = list(criteria or VALIDATE_CRITERIA)
     for c in crits:
         if c not in CRITERIA:
             raise ParameterError(f"unknown criterion {c!r}; use any of {', '.join(CRITERIA)}")
