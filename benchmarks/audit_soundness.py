@@ -16,7 +16,7 @@ to the confirmation horizon, six time constants of the slowest mode up to 600 s)
 reference. Every energy criterion gives its
 verdict by first exit, once per energy function (``--energy paper,tef``: the paper's V and
 the transient energy function of docs/method.md C18; labels ``pebs`` and ``tef:pebs``); the
-confirmed verdicts (criterion cuep or pebs, confirm=auto) confirm each energy-stable verdict
+confirmed verdicts (criterion cuep, pebs or pebs-cuep, confirm=auto) confirm each energy-stable verdict
 by a post-fault simulation that must reach the certified ellipsoid.
 Each false stable is re-simulated at rtol 1e-10 before it is counted.
 
@@ -57,7 +57,8 @@ GENERATED = {"case39_machines": dict(gfm=[], gfl=[]),
 CRITS = ("cuep", "pebs", "uep", "min", "pebs-cuep")
 MULTS = (0.5, 0.8, 0.9, 0.97, 1.03, 1.1, 1.5, 2.5, 4.0)
 ABS_TC = (0.05, 0.2, 0.5, 1.0)
-VERDICTS = ("cuep", "pebs", "uep", "min", "pebs-cuep", "cuep+confirm", "pebs+confirm")
+VERDICTS = ("cuep", "pebs", "uep", "min", "pebs-cuep", "cuep+confirm", "pebs+confirm",
+            "pebs-cuep+confirm")
 
 
 def label(kind: str, v: str) -> str:
@@ -206,7 +207,8 @@ def run_scenario(args):
             continue
         out["verdicts"][lab] = [fa.predicted(tc) for tc in tcs]
         out["cct_energy"][lab] = fa.cct_energy if fa.certified else None
-        if crit in ("cuep", "pebs"):
+        out.setdefault("source", {})[lab] = fa.source
+        if crit in ("cuep", "pebs", "pebs-cuep"):
             dv = []
             for tc, ev in zip(tcs, out["verdicts"][lab]):
                 if ev == "unstable":            # as assess(confirm_mode="auto")
@@ -420,6 +422,17 @@ def report(results, wall, a):
         bad = [r for r in done if r["cct"] and r["cct_energy"].get(crit) is not None
                and r["cct_energy"][crit] > r["cct"] + 1e-3]
         print(f"  {crit}: {len(bad)} of {sum(bool(r['cct']) for r in done)}")
+    print("\nenergy-only false stables by the source of V_cr (pebs: exit point, cuep: "
+          "controlling UEP, uep/boundary: the closest-UEP fallback):")
+    for crit in crits:
+        by = {}
+        for r in done:
+            n = sum(v == "stable" and not st
+                    for v, st in zip(r["verdicts"].get(crit, []), r["ref"]))
+            if n:
+                src = str(r.get("source", {}).get(crit))
+                by[src] = by.get(src, 0) + n
+        print(f"  {crit}: " + (", ".join(f"{k} {v}" for k, v in sorted(by.items())) or "none"))
     ind = [r["independent"] for r in done if "independent" in r]
     dis = [d for i in ind for d in i["disagree"]]
     which = sorted({i.get("verdict", "pebs+confirm") for i in ind})
