@@ -254,7 +254,7 @@ def test_messages_name_faults_in_words_not_reprs():
     assert "BusFault(" not in line and "z_f=" not in line
     for argv, needle in (
             (["assess", "ieee9_mixed", "--fault", "bus7_fault", "--tc", "0.05",
-              "--criterion", "xx"], "cuep, pebs, uep or min"),
+              "--criterion", "xx"], "cuep, pebs, uep, min or pebs-cuep"),
             (["assess", "ieee9_mixed", "--fault", "nope", "--tc", "0.05"],
              "defines bus7_fault, bus9_fault, ug_sag,"),
             (["validate", "ieee9_mixed", "--faults", ",", "--tc-range", "0.1"],

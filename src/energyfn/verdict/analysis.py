@@ -110,49 +110,31 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
 
     ce = cu = None
     with_ce = False                 # ce's messages are among msgs (they say why, C11)
-    if criterion == "pebs-cuep":
-        # V_cr = min(V_exit, V_cuep) <= V_exit: the first exit still comes no later than
-        # the exit point, so the fault-on trajectory is cut as for pebs (below)
-        basin = BasinTest(model, sc.sep_post)
-        fo = fault_on(sim, sc, E, t_max, until=basin.left)
-        cu = controlling_uep(sim, sc, E, fo, basin=basin, search=True)
-        own = {k: v for k, v in (("pebs", cu.V_exit), ("cuep", cu.V))
-               if v is not None and v > 0}
-        if own:
-            source = min(own, key=own.get)      # a tie: the exit point ("pebs")
-            V_cr = own[source]
-            ce = critical
-            if len(own) == 1:
-                miss = "controlling UEP" if source == "pebs" else "exit point"
-                have = "the exit point's" if source == "pebs" else "the controlling UEP's"
-                msgs.append(f"no {miss} ({cu.message or 'V <= 0 there'}): V_cr is {have} "
-                            f"energy alone")
-        else:
-            ce, with_ce = fixed(), True
-            msgs += list(ce.messages)
-            msgs.append(f"neither an exit point nor a controlling UEP "
-                        f"({cu.message or 'V <= 0 there'}): V_cr falls back to the "
-                        f"closest-UEP candidate")
-            V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
-    elif criterion in ("cuep", "pebs"):
+    if criterion in ("cuep", "pebs", "pebs-cuep"):
         basin = BasinTest(model, sc.sep_post)
         # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
         # the first exit comes no later than the exit point, and the trajectory is not needed
         # beyond the chunk whose end left the basin (the scan's first failure is at or
         # before it: the same exit point as on the whole trajectory); where that does not
-        # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated
-        fo = fault_on(sim, sc, E, t_max, until=basin.left if criterion == "pebs" else None)
+        # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated;
+        # pebs-cuep's V_cr is <= V(delta_exit, 0) too: cut as for pebs
+        fo = fault_on(sim, sc, E, t_max, until=None if criterion == "cuep" else basin.left)
         cu = controlling_uep(sim, sc, E, fo, basin=basin,
-                             search=search_cuep or criterion == "cuep")
-        v = cu.V if criterion == "cuep" else cu.V_exit
+                             search=search_cuep or criterion != "pebs")
+        if criterion == "pebs-cuep":
+            v, own, note = _smaller_own(cu)
+        else:
+            v, own, note = (cu.V if criterion == "cuep" else cu.V_exit), criterion, []
         if v is not None and v > 0:
-            V_cr, source = v, criterion
+            V_cr, source = v, own
             ce = critical
+            msgs += note
         else:
             ce, with_ce = fixed(), True
             msgs += list(ce.messages)
-            what = "controlling UEP" if criterion == "cuep" else "exit point"
-            msgs.append(f"no {what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
+            what = {"cuep": "no controlling UEP", "pebs": "no exit point"}.get(
+                criterion, "neither an exit point nor a controlling UEP")
+            msgs.append(f"{what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
                         f"the closest-UEP candidate")
             V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
     else:
@@ -212,6 +194,22 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         msgs.append(ex.message)
     return FaultAnalysis(sc.fault, sc, E, criterion, V_cr, source, ce, cu, fo, ex, tuple(msgs),
                          why if V_cr is None else None)
+
+
+def _smaller_own(cu: ControllingUEP) -> tuple[float | None, str | None, list[str]]:
+    """pebs-cuep's V_cr from the fault's own candidates (C14): the smaller of the exit
+    point's and the controlling UEP's energies (those > 0) and its source ("pebs" on a tie),
+    the one that exists with a message saying so, or None where neither does."""
+    own = {k: v for k, v in (("pebs", cu.V_exit), ("cuep", cu.V)) if v is not None and v > 0}
+    if not own:
+        return None, None, []
+    source = min(own, key=own.get)
+    if len(own) == 2:
+        return own[source], source, []
+    miss, have = (("controlling UEP", "the exit point's") if source == "pebs" else
+                  ("exit point", "the controlling UEP's"))
+    return own[source], source, [f"no {miss} ({cu.message or 'V <= 0 there'}): V_cr is "
+                                 f"{have} energy alone"]
 
 
 def _negative_energy(kind: str, v: float) -> str:
