@@ -32,6 +32,7 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -78,25 +79,32 @@ def sample(case, per: int, seed: int):
     return out, notes
 
 
-def run_grid(args) -> dict:
-    name, per, seed, confirm = args
-    from energyfn.threads import limit
-
+@contextmanager
+def open_grid(name: str, per: int, seed: int):
+    """One thread, the grid's model, its simulator, the reference simulator (the network
+    DAE at scale) and the seeded sample: (model, sim, ref, contingencies, notes)."""
     import energyfn
-    from energyfn.verdict.cct import cct_confirmed, cct_simulation
-    from energyfn.analysis.energy import energy_function
-    from energyfn.errors import EnergyfnError
-    from energyfn.simulation.scenario import scenario
     from energyfn.simulation.simulate import Simulator
-    from energyfn.conventions import DEFAULT_CRITERION
-    from energyfn.verdict.analysis import analyse_fault
+    from energyfn.threads import limit
 
     with limit(1), tempfile.TemporaryDirectory() as d:
         case = load_grid(name, Path(d))
         model = energyfn.build_model(case)
-        sim = Simulator(model)
-        ref = Simulator(model, "auto")      # the reference: the network DAE at scale
         conts, notes = sample(case, per, seed)
+        yield model, Simulator(model), Simulator(model, "auto"), conts, notes
+
+
+def run_grid(args) -> dict:
+    name, per, seed, confirm = args
+
+    from energyfn.verdict.cct import cct_confirmed, cct_simulation
+    from energyfn.analysis.energy import energy_function
+    from energyfn.errors import EnergyfnError
+    from energyfn.simulation.scenario import scenario
+    from energyfn.conventions import DEFAULT_CRITERION
+    from energyfn.verdict.analysis import analyse_fault
+
+    with open_grid(name, per, seed) as (model, sim, ref, conts, notes):
         rows = []
         for c in conts:
             try:

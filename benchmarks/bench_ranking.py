@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -46,7 +45,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_certified import T_MAX, capped, load_grid, sample  # noqa: E402
+from bench_certified import T_MAX, capped, open_grid  # noqa: E402
 
 GRIDS = ("ieee9_mixed", "ieee14_mixed", "ieee39_inverters", "ieee39_mixed", "ieee118_mixed")
 UNCERTIFIED = -1.0   # the energy CCT an uncertified contingency ranks by (least secure)
@@ -54,24 +53,16 @@ UNCERTIFIED = -1.0   # the energy CCT an uncertified contingency ranks by (least
 
 def run_grid(args) -> dict:
     name, per, seed = args
-    from energyfn.threads import limit
 
-    import energyfn
     from energyfn.analysis.energy import energy_function
     from energyfn.conventions import DEFAULT_CRITERION
     from energyfn.errors import EnergyfnError
     from energyfn.simulation.scenario import scenario
-    from energyfn.simulation.simulate import Simulator
     from energyfn.verdict.analysis import analyse_fault
     from energyfn.verdict.cct import cct_simulation
 
     t_grid = time.perf_counter()
-    with limit(1), tempfile.TemporaryDirectory() as d:
-        case = load_grid(name, Path(d))
-        model = energyfn.build_model(case)
-        sim = Simulator(model)
-        ref = Simulator(model, "auto")      # the reference: the network DAE at scale
-        conts, notes = sample(case, per, seed)
+    with open_grid(name, per, seed) as (model, sim, ref, conts, notes):
         rows = []
         for c in conts:
             row = {"name": c.name}
