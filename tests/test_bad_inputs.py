@@ -554,3 +554,18 @@ def test_notes_keep_their_square_brackets(tmp_path):
     assert notes
     shown = runner.invoke(app, ["info", str(out)]).output
     assert all(n in shown for n in notes), shown
+
+
+def test_every_screen_row_shows_its_basis(tmp_path):
+    """The printed ranking names what each verdict rests on, as the stored row does."""
+    out = tmp_path / "s"
+    r = runner.invoke(app, ["screen", "ieee14_mixed", "--contingencies", "bus4_fault,bus7",
+                            "--tc", "0.07", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    import csv
+
+    rows = list(csv.DictReader(open(out / "ranking.csv")))
+    assert rows and all(x["basis"] for x in rows)
+    for x in rows:
+        line = next(ln for ln in r.output.splitlines() if f" {x['contingency']} " in ln)
+        assert x["basis"] in line, (x["basis"], line)

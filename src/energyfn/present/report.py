@@ -377,8 +377,8 @@ def print_screen(case, r, tc) -> None:
         _print_sim_screen(con, case, r, tc)
         return
     key = "(t_exit - t_c)/t_c" if tc is not None else "confirmed CCT (s)"
-    t = Table("rank", "contingency", key, "mu", "verdict", "V_cr", "exit", "simulated",
-              "note",
+    t = Table("rank", "contingency", key, "mu", "verdict", "basis", "V_cr", "exit",
+              "simulated", "note",
               title=f"{case.name}/{case.variant_name}: contingencies, least secure first")
     for row in r.ranking.rows:
         m = row["margin"]
@@ -386,7 +386,9 @@ def print_screen(case, r, tc) -> None:
                                    if row.get("cct_simulation") else "")
         ms = row.get("margin_note") or "n/a" if m is None else f"{m:.4f}"
         t.add_row(str(row["rank"]), row["contingency"], ms,
-                  "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]), "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
+                  "n/a" if row.get("mu") is None else f"{row['mu']:.4f}", str(row["predicted"]),
+                  _esc(row.get("basis") or ""),
+                  "n/a" if row["V_cr"] is None else f"{row['V_cr']:.4f}",
                   str(row["exit_reason"] or ""), sim,
                   row.get("reason") or row["error"] or "")
     con.print(t)
