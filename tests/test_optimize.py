@@ -142,3 +142,18 @@ def test_max_mu_over_a_trip_is_verified_on_the_post_fault_system(model1):
     assert mu == pytest.approx(r.objective, rel=1e-5)
     assert r.after["mu"] == pytest.approx(mu, rel=1e-9)
     assert r.after["mu"] >= r.before["mu"] - 1e-9
+
+
+def test_optimize_refuses_a_paper_V_that_certifies_nothing():
+    """ieee39_mixed (machines, lossy): the paper's V has no positive V_cr at the closest UEP
+    (C4), so there is no energy CCT to maximise. The refusal names the reason; before, the
+    energy CCT search compared V with None (a TypeError traceback)."""
+    from energyfn.analysis.critical import critical_energy
+
+    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    sep = energyfn.find_sep(m)
+    ce = critical_energy(m, sep, energy=energy_function(m, sep, kind="paper"), boundary=False)
+    assert ce.V_uep is not None and ce.V_uep <= 0           # independent of optimize
+    with pytest.raises(energyfn.ConvergenceError, match="certifies nothing"):
+        optimize(m, "max-cct", vary=("gfm.D",), bounds={"gfm.D": (0.1, 20.0)},
+                 faults=["bus16"], verify=False)

@@ -389,7 +389,10 @@ def test_tef_exit_from_omega_waits_for_energy_injection():
     assert fa_p.fault_on.injection is None           # the paper's V: Omega alone
     from dataclasses import replace
 
-    ex0 = first_exit(replace(fo, injection=None), np.inf, at_state=True)
+    from energyfn.verdict.faulton import AlongSamples
+
+    ex0 = first_exit(replace(fo, energy=AlongSamples.known(fo.V, fo.lambda_min, None)),
+                     np.inf, at_state=True)
     assert (ex0.reason, ex0.t, ex0.injection) == (ExitReason.omega, fo.t[k_omega - 1], False)
     # a fault-independent V_cr (uep, min) keeps Omega itself
     fa_u = analyse_fault(sim, sc, energy_function(model, sc.sep_post, kind="tef"), "uep")
@@ -421,13 +424,13 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     """first_exit at the state: a sample outside Omega whose damping could not be evaluated
     (NaN) is an exit, Omega's own rule; and lambda_min of a non-finite M is NaN, not the
     0 LAPACK may return for a NaN matrix."""
-    from energyfn.verdict.faulton import FaultOn
+    from energyfn.verdict.faulton import AlongSamples, FaultOn
     from energyfn.simulation.annotate import energy_along
 
     t = np.arange(6) * 1e-3
     lam = np.array([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
     inj = np.array([np.nan, np.nan, -2.0, np.nan, 3.0, 3.0])
-    fo = FaultOn(t, np.zeros((6, 2)), np.zeros(6), lam, np.zeros(6), None, inj)
+    fo = FaultOn(t, np.zeros((6, 2)), AlongSamples.known(np.zeros(6), lam, inj), np.zeros(6))
     ex = first_exit(fo, 1.0, at_state=True)
     assert ex.reason is ExitReason.omega and ex.t == pytest.approx(t[2])
     assert first_exit(fo, 1.0).t == pytest.approx(t[1])

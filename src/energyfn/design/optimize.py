@@ -228,6 +228,7 @@ def _base_problem(m: Model, names, idx, q0, lb_q, ub_q, faults):
     ce = critical_energy(m, sep, energy=E, boundary=False)
     if ce.uep is None:
         raise ConvergenceError("no UEP satisfies the selection rule at the starting point")
+    _require_certificate(ce, "the pre-fault grid")
     L = m.layout                         # infinite bus: zs = [delta, iref], no w_s
     zs0 = np.concatenate([sep.delta, sep.iref])
     zd, zi = L.sep("delta"), L.sep("iref")
@@ -275,6 +276,7 @@ def _post_fault(ctx, nlp: _NLP, Gr: AssessmentGraph) -> SimpleNamespace:
     if ce.uep is None:
         raise ConvergenceError(f"no UEP of the post-fault network of {in_words(Gr.fault)} satisfies the "
                                "selection rule at the starting point")
+    _require_certificate(ce, f"the post-fault grid of {in_words(Gr.fault)}")
     d0, u0 = sc.sep_post.delta, ce.uep.delta
     dpost = nlp.var(ca.MX.sym("dpost", N), d0, d0 - 0.5, d0 + 0.5)
     du = nlp.var(ca.MX.sym("du_post", N), u0, u0 - 0.5, u0 + 0.5)
@@ -284,6 +286,20 @@ def _post_fault(ctx, nlp: _NLP, Gr: AssessmentGraph) -> SimpleNamespace:
         nlp.con(r, np.zeros(r.shape[0]), np.zeros(r.shape[0]))
     return SimpleNamespace(dpost=dpost, dpost0=d0, du=du, du0=u0, E=E, ce=ce, sc=sc,
                            V_cr=ctx.fns.V_delta(du, dpost, ctx.p, ctx.iref, netp))
+
+
+def _require_certificate(ce, where: str) -> None:
+    """The optimisation differentiates the paper's V at the closest UEP (C16): refuse, with
+    the reason, where that V_cr certifies nothing (V_cr <= 0, e.g. a lossy grid with
+    machines, on which the paper's V has no minimum at the SEP)."""
+    v = ce.V_uep
+    if ce.value is None or not ce.value > 0:
+        shown = "none" if v is None else f"{v:.4g}"
+        raise ConvergenceError(
+            f"parameter optimisation differentiates the paper's V at the closest UEP "
+            f"(docs/method.md C16), and on {where} that V_cr = {shown} certifies nothing "
+            f"(it must be > 0) at the starting point: no energy CCT or margin to optimise "
+            f"(assess and cct use the transient energy function there)")
 
 
 def _mu_of(ctx, k: int, tc):

@@ -89,7 +89,9 @@ class FaultAnalysis:
 
     def V_max(self, t_clear: float) -> float:
         """max V(x_f(t)) over the samples of [0, t_c]."""
-        return float(np.max(self.fault_on.V[self.fault_on.t <= t_clear + SAME_INSTANT]))
+        fo = self.fault_on
+        k = int(np.searchsorted(fo.t, t_clear + SAME_INSTANT, side="right"))
+        return float(np.max(fo.energy.upto(k)[0]))
 
 
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,

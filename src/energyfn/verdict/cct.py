@@ -171,6 +171,9 @@ def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
     dV/dt; None if V stays below V_cr up to ``t_max``."""
     from .analysis import fault_on, first_exit
 
+    if V_cr is None or not (np.isfinite(V_cr) and V_cr > 0):
+        raise ParameterError(f"the energy CCT needs a finite V_cr > 0, got {V_cr!r}: no "
+                             f"certificate")
     fo = fault_on(sim, sc, E, t_max, stop_slip=np.inf, stop_V=V_cr)
     return first_exit(fo, V_cr, require_omega=False, slip=np.inf).t
 
@@ -180,8 +183,8 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3,
     """The largest t_c <= the widest exit (the energy CCT; for pebs-cuep where the CUEP's
     level was taken, the exit at the exit point's: ``fa.widest_exit``, C14) whose post-fault
     run reaches the certified ellipsoid, to ``tol``: down from there in doubling steps while
-    the failures are slips, then bisection (same result as a bisection from 0 where the confirmations are
-    monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
+    the failures are slips, then a bracketed search probing at SPLIT of the bracket (same
+    result, to ``tol``, as a bisection from 0 where the confirmations are monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
     Where the certified fault-on trajectory never exits (up to ``fa.exit.t_end``, t_max)
     the search starts there: confirmed at t_max, the CCT is above it, as the simulated CCT's
     search says when its run at t_max is stable. ``counts``, if given, receives how many
@@ -231,8 +234,10 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3,
         lo = 0.0
         if not ok(lo):
             return None
+    # probing high in the bracket, as cct_simulation does: a confirmation that slips is
+    # cheap, one that enters the ellipsoid follows the run until it settles
     while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
+        mid = lo + SPLIT * (hi - lo)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return lo
 

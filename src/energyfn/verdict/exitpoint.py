@@ -38,6 +38,8 @@ class _BasinTestFailed(Exception):
 
 
 FLOW_POINTS = 200
+COARSE = 100        # the exit point's coarse scan: every 100 samples (fault_on's chunks)
+FINE = 5            # then the bracket of 5 samples (5 ms) that the bisection starts from
 
 
 def _angle_flow(model: Model):
@@ -180,8 +182,11 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
     model = sim.model
     N = model.N
     sep = sc.sep_post
-    # coarse pass every 50 samples (50 ms), then the samples in between, every 5
-    coarse = list(range(0, fo.t.size, 50)) + [fo.t.size - 1]
+    # coarse pass at the ends of fault_on's chunks (every COARSE samples: the tests its
+    # ``until`` already made, memoised), then bisection on every FINE-th sample in between
+    # and on the trajectory itself: about 11 new tests where a scan every 50 and then
+    # every 5 samples took about 27 at 1.2 s of fault-on (ACTIVSg2000: 0.15 s a test)
+    coarse = list(range(0, fo.t.size, COARSE)) + [fo.t.size - 1]
     prev = None
     for k in coarse:
         if not basin.returns(fo.x[k, :N]):
@@ -195,11 +200,17 @@ def _controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultO
         return ControllingUEP(None, None, 0.0, "the pre-fault state is outside the basin of "
                               "the post-fault reduced angle flow",
                               status=Status.no_exit_point)
-    for j in range(prev + 5, k, 5):
-        if not basin.returns(fo.x[j, :N]):
-            k = j
-            break
-        prev = j
+    # bisection over every FINE-th sample between them (the bracket a scan every FINE
+    # samples finds where the basin is left once in the chunk)
+    grid = list(range(prev + FINE, k, FINE))
+    lo, hi = -1, len(grid)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if basin.returns(fo.x[grid[mid], :N]):
+            lo = mid
+        else:
+            hi = mid
+    prev, k = (grid[lo] if lo >= 0 else prev), (grid[hi] if hi < len(grid) else k)
     # bisection on the fault-on trajectory between the samples prev (inside) and k (outside)
     ta, tb = fo.t[prev], fo.t[k]
     da, db = fo.x[prev, :N], fo.x[k, :N]

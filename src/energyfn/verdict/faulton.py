@@ -27,24 +27,84 @@ from ..simulation.simulate import Simulator, segment_simulator
 from .status import ExitReason
 from ..simulation.switching import LimiterTrace
 
+EXIT_STRIDE = 10       # the first exit's coarse pass: every 10th sample (10 ms), then the
+#                        samples since the last coarse one inside (C10)
+EXIT_BATCH = 16        # coarse samples evaluated together (the map size at scale)
+
+
+class AlongSamples:
+    """V (post-fault), lambda_min(M(delta)) and the damping part of dW/dt at the samples of a
+    trajectory, evaluated where first asked for and kept: the first exit needs them every
+    10th sample up to itself and at the samples just before it (at 393 devices V and M cost
+    about 7 ms per sample; the fault-on trajectory is integrated to the exit point, about
+    twice as far as the first exit on ACTIVSg2000). ``evaluate(idx)`` gives the three at the
+    sample indices ``idx`` (the third None without a damping part: the paper's V)."""
+
+    def __init__(self, evaluate: Callable[[np.ndarray], tuple], size: int):
+        self._evaluate, self.size = evaluate, size
+        self._known = np.zeros(size, dtype=bool)
+        self._V, self._lam = np.full(size, np.nan), np.full(size, np.nan)
+        self._inj: np.ndarray | None = None
+
+    @classmethod
+    def known(cls, V: np.ndarray, lam: np.ndarray, injection: np.ndarray | None
+              ) -> "AlongSamples":
+        """Arrays already evaluated at every sample."""
+        return cls(lambda idx: (V[idx], lam[idx], None if injection is None else
+                                injection[idx]), len(V))
+
+    def at(self, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(V, lambda_min, injection) at the sample indices ``idx``."""
+        idx = np.asarray(idx, dtype=int)
+        new = np.unique(idx[~self._known[idx]])
+        if new.size:
+            V, lam, inj = self._evaluate(new)
+            self._V[new], self._lam[new] = V, lam
+            if inj is not None:
+                if self._inj is None:
+                    self._inj = np.full(self.size, np.nan)
+                self._inj[new] = inj
+            self._known[new] = True
+        return self._V[idx], self._lam[idx], None if self._inj is None else self._inj[idx]
+
+    def upto(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(V, lambda_min, injection) at samples 0..k-1 (k is clipped to the samples)."""
+        return self.at(np.arange(min(k, self.size)))
+
+
 @dataclass(frozen=True)
 class FaultOn:
-    """The fault-on trajectory sampled densely, with the post-fault energy data along it."""
+    """The fault-on trajectory sampled densely, with the post-fault energy data along it
+    (``energy``: evaluated where first needed; ``V``, ``lambda_min``, ``injection`` give
+    them at every sample)."""
 
     t: np.ndarray
     x: np.ndarray                   # (len(t), nx)
-    V: np.ndarray                   # post-fault V
-    lambda_min: np.ndarray          # lambda_min(M(delta)) (+inf without GFL)
+    energy: AlongSamples            # post-fault V, lambda_min(M(delta)) (+inf without GFL)
+    #                                 and the damping part below
     slip: np.ndarray                # max_i |delta_i - delta_i^s| (post-fault SEP)
     modes: np.ndarray | None = None     # current-limiter mode per sample (C20)
-    # the post-fault damping part of dW/dt at each sample outside Omega (tef, C18 item 2;
-    # NaN inside Omega, None for the paper's V): > 0 where the velocity-dependent terms
-    # would inject energy after clearing
-    injection: np.ndarray | None = None
     # exact dV/dt along the fault-on flow (grad V . f_fault) at sample k, computed where it
     # is used (the two samples around a crossing): at 393 devices grad V and f cost 48 of
     # the 64 ms per sample of the energy data (C10)
     _dvdt: Callable[[int], float] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def V(self) -> np.ndarray:
+        """Post-fault V at every sample."""
+        return self.energy.upto(self.t.size)[0]
+
+    @property
+    def lambda_min(self) -> np.ndarray:
+        """lambda_min(M(delta)) at every sample (+inf without GFL)."""
+        return self.energy.upto(self.t.size)[1]
+
+    @property
+    def injection(self) -> np.ndarray | None:
+        """The post-fault damping part of dW/dt at each sample outside Omega (tef, C18 item
+        2; NaN inside Omega, None for the paper's V): > 0 where the velocity-dependent
+        terms would inject energy after clearing."""
+        return self.energy.upto(self.t.size)[2]
 
     def dV_at(self, k: int) -> float:
         """dV/dt = grad V . f_fault at sample ``k`` (exact, in the sample's limiter mode)."""
@@ -98,22 +158,35 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
             break
     t = np.concatenate(ts)
     X = np.vstack(xs)
-    V, lam, _ = energy_along(E, X, with_rmax=False)
     slip = np.max(np.abs(X[:, :N] - ds), axis=1)
-    if not np.all(np.isfinite(V)):
-        raise NumericalError("V along the fault-on trajectory is not finite")
-    if np.any(np.isnan(lam)):
-        raise NumericalError("lambda_min(M(delta)) along the fault-on trajectory is not "
-                             "finite (M of the damping region Omega, eq. 36)")
     M = _fault_on_modes(sim, sc, X, trace.log)
-    inj = None
-    if E.fns.damping is not None and sim.model.n:
-        # only outside Omega: inside, the damping dissipates at every velocity (NaN there);
-        # a non-finite value outside stays NaN and counts as an exit (first_exit)
-        inj, out = np.full(t.size, np.nan), lam <= 0
-        if np.any(out):
-            inj[out] = sim.model.many(E.fns.damping, X[out], *E.bound)[0][:, 0, 0]
-    return FaultOn(t, X, V, lam, slip, M, inj, _dvdt=_dvdt(sim, sc, E, X, M))
+    return FaultOn(t, X, AlongSamples(_energy_data(sim, E, X), t.size), slip, M,
+                   _dvdt=_dvdt(sim, sc, E, X, M))
+
+
+def _energy_data(sim: Simulator, E: EnergyFunction, X: np.ndarray):
+    """idx -> V, lambda_min(M) and the damping part (only outside Omega: inside, the
+    damping dissipates at every velocity, NaN there; a non-finite value outside stays NaN
+    and counts as an exit, first_exit) at the samples idx; never a silent NaN in V or
+    lambda_min."""
+    model = sim.model
+    tef = E.fns.damping is not None and model.n
+
+    def evaluate(idx: np.ndarray):
+        Xb = X[idx]
+        V, lam, _ = energy_along(E, Xb, with_rmax=False)
+        if not np.all(np.isfinite(V)):
+            raise NumericalError("V along the fault-on trajectory is not finite")
+        if np.any(np.isnan(lam)):
+            raise NumericalError("lambda_min(M(delta)) along the fault-on trajectory is "
+                                 "not finite (M of the damping region Omega, eq. 36)")
+        inj = None
+        if tef:
+            inj, out = np.full(idx.size, np.nan), lam <= 0
+            if np.any(out):
+                inj[out] = model.many(E.fns.damping, Xb[out], *E.bound)[0][:, 0, 0]
+        return V, lam, inj
+    return evaluate
 
 
 def _fault_on_modes(sim: Simulator, sc: Scenario, X: np.ndarray, log: list | None
@@ -168,38 +241,65 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     ``at_state`` (the tef with a V_cr of the fault's own, pebs or cuep: C10) a state
     outside Omega still counts as inside while the post-fault damping at that state
     dissipates (``fo.injection`` <= 0): Omega asks it of every velocity, the state has
-    one."""
-    t = fo.t
-    cands = []
-    k = _first(fo.V >= V_cr)
-    if k is not None:
-        cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, ExitReason.V_cr))
-    if require_omega:
-        out = fo.lambda_min <= 0
-        at_state = at_state and fo.injection is not None
-        if at_state:
-            # inside only where the damping is known to dissipate: NaN counts as outside
-            out &= ~(fo.injection <= 0)
-        k = _first(out)
+    one. V and the damping region are looked at every EXIT_STRIDE samples up to the first
+    that is out, then at every sample since the last coarse one (an excursion out and back
+    in between two coarse samples, 10 ms, is not seen; on the bundled grids the exits are
+    those of every sample)."""
+    t, K = fo.t, fo.t.size
+    ks = _first(fo.slip > slip)                     # dense: the slip costs nothing
+    state = at_state and require_omega and fo.energy.at([0])[2] is not None
+
+    def hits(idx):
+        """V at or above V_cr, outside the damping region: masks at the samples idx."""
+        V, lam, inj = fo.energy.at(idx)
+        out = lam <= 0 if require_omega else np.zeros(idx.size, dtype=bool)
+        if state:   # inside only where the damping is known to dissipate: NaN is outside
+            out &= ~(inj <= 0)
+        return V >= V_cr, out
+
+    # coarse pass every EXIT_STRIDE samples, up to the first that is out (or past a slip)
+    coarse = np.unique(np.r_[np.arange(0, K, EXIT_STRIDE), K - 1])
+    c = None
+    for j in range(0, coarse.size, EXIT_BATCH):
+        idx = coarse[j:j + EXIT_BATCH]
+        if ks is not None and idx[0] > ks:
+            break
+        hv, ho = hits(idx)
+        q = _first(hv | ho)
+        if q is not None:
+            c = int(idx[q])
+            break
+    cands = [] if ks is None else [(t[max(ks - 1, 0)], ExitReason.slip)]
+    if c is None or (ks is not None and ks < c):
+        c = ks          # an exit before the slip lies between the last coarse sample and it
+    if c is not None:
+        # the samples since the last coarse one inside: the first that is out is the exit
+        lo = int(coarse[np.searchsorted(coarse, c) - 1]) + 1 if c > 0 else 0
+        idx = np.arange(lo, c + 1)
+        hv, ho = hits(idx)
+        k = _first(hv)
         if k is not None:
-            cands.append((t[max(k - 1, 0)], ExitReason.omega))
-    k = _first(fo.slip > slip)
-    if k is not None:
-        cands.append((t[max(k - 1, 0)], ExitReason.slip))
+            k = int(idx[k])
+            cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, ExitReason.V_cr))
+        k = _first(ho)
+        if k is not None:
+            cands.append((t[max(int(idx[k]) - 1, 0)], ExitReason.omega))
     if not cands:
         return Exit(None, ExitReason.none, float(t[-1]))
     tx, why = min(cands)
-    return Exit(float(tx), why, float(t[-1]), why is ExitReason.omega and at_state)
+    return Exit(float(tx), why, float(t[-1]), why is ExitReason.omega and state)
 
 
 def _first(mask: np.ndarray) -> int | None:
+    if mask.size == 0:
+        return None
     k = int(np.argmax(mask))
     return k if mask[k] else None
 
 
 def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
     h = fo.t[k] - fo.t[k - 1]
-    v0, v1 = fo.V[k - 1], fo.V[k]
+    v0, v1 = fo.energy.at([k - 1, k])[0]
     d0, d1 = fo.dV_at(k - 1) * h, fo.dV_at(k) * h
 
     def herm(s):
@@ -212,4 +312,4 @@ def _hermite_root(fo: FaultOn, k: int, level: float) -> float:
 
 
 
-__all__ = ["FaultOn", "fault_on", "Exit", "first_exit"]
+__all__ = ["AlongSamples", "FaultOn", "fault_on", "Exit", "first_exit"]
