@@ -18,6 +18,10 @@ both tables and the medians side by side: before and after on one machine, in on
 
     python benchmarks/bench_analysis_scale.py [--grid activsg2000_mixed] [--n 6]
                                               [--against /path/to/old/src] [--json F]
+
+``--basin FAULT`` instead follows the basin test's reduced angle flow from stored fault-on
+states of FAULT (a sample every ~0.17 s up to 2 s) over spans of 1, 4, 16 and 64 and prints
+its distance to the SEP after each (C14: within 0.1 rad is "returns").
 """
 
 from __future__ import annotations
@@ -86,6 +90,40 @@ def worker(grid: str, n: int, seed: int) -> list[dict]:
     return rows
 
 
+def basin_probe(grid: str, fault: str, t_max: float = 2.0) -> None:
+    """The reduced flow's distance to the SEP after spans 1, 4, 16, 64 from fault-on states."""
+    import warnings
+
+    import numpy as np
+
+    import energyfn
+    from energyfn.analysis.energy import energy_function
+    from energyfn.simulation.scenario import scenario
+    from energyfn.threads import limit
+    from energyfn.verdict.exitpoint import _angle_flow
+    from energyfn.verdict.faulton import fault_on
+
+    warnings.simplefilter("ignore")
+    with limit(1):
+        c = energyfn.load_case(grid)
+        model = energyfn.build_model(c.variant(c.default_variant) if c.default_variant else c)
+        sc = scenario(model, fault)
+        fo = fault_on(energyfn.Simulator(model), sc, energy_function(model, sc.sep_post),
+                      t_max)
+        F1, sep = _angle_flow(model)[2], sc.sep_post
+        spans = (1.0, 4.0, 16.0, 64.0)
+        print(f"| t (s) | " + " | ".join(f"span {s:g}" for s in spans) + " |")
+        print("|---|" + "---|" * len(spans))
+        K = fo.t.size
+        for k in list(range(0, K, max(K // 12, 1))) + [K - 1]:
+            out = []
+            for span in spans:
+                pv = model.layout.pack(span, sep.p, sep.iref, sep.net)
+                end = np.asarray(F1(x0=fo.x[k, :model.N], p=pv)["xf"])[:, -1]
+                out.append(f"{np.max(np.abs(end - sep.delta)):.3g}")
+            print(f"| {fo.t[k]:.3f} | " + " | ".join(out) + " |")
+
+
 def table(label: str, rows: list[dict]) -> None:
     import numpy as np
 
@@ -112,8 +150,13 @@ def main(argv=None) -> int:
     ap.add_argument("--against", default=None,
                     help="another checkout's src directory: the same sample with it, after")
     ap.add_argument("--json", default=None, help="write the rows here")
+    ap.add_argument("--basin", default=None, metavar="FAULT",
+                    help="follow the basin test's flow from FAULT's fault-on states")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.basin:
+        basin_probe(a.grid, a.basin)
+        return 0
     if a.worker:
         json.dump(worker(a.grid, a.n, a.seed), sys.stdout)
         return 0

@@ -441,3 +441,43 @@ def test_a_damping_that_is_not_finite_counts_as_an_exit():
     X[1, 0] = np.nan
     lam2 = energy_along(E, X, with_rmax=False)[1]
     assert lam2[0] == pytest.approx(E.lambda_min(sep.delta)) and np.isnan(lam2[1])
+
+
+def test_the_basin_test_is_a_return_within_one_span():
+    """The exit point's test (C14) asks that the reduced angle flow be back within 0.1 rad
+    of the SEP after one span; a slower flow counts as outside, by definition. With every
+    GFM's D and J 400 times larger, the flow from a state 0.6 rad off is still more than
+    0.1 rad away after one span, and the test says "left", although an independent
+    integration (SciPy's LSODA on omega_b diag(K_P, 1/(D+J)) r(delta)) shows that the flow
+    does return given time. Following such flows to the SEP was measured and not kept
+    (docs/measurements.md: 4 false stables above kappa on the fresh-seed audit). A 2 pi
+    copy of the SEP is not the SEP itself."""
+    from scipy.integrate import solve_ivp
+    from energyfn.verdict.exitpoint import BasinTest, _angle_flow
+
+    m0 = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
+    big = {k: 400 * float(m0.p0[m0.param_names.index(k)]) for k in m0.param_names
+           if k.startswith("gfm") and k.endswith((".D", ".J"))}
+    model = m0.with_params(big)
+    sep = energyfn.find_sep(model)
+    d0 = sep.delta + 0.6
+    F1 = _angle_flow(model)[2]
+    one = np.asarray(F1(x0=d0, p=model.layout.pack(1.0, sep.p, sep.iref, sep.net))["xf"])
+    assert np.max(np.abs(one[:, -1] - sep.delta)) > 0.1          # not back after one span
+    L = model.layout
+    KP = sep.p[L.param("gfl.KP")]
+    DJ = sep.p[L.param("gfm.D")] + sep.p[L.param("gfm.J")]
+    scale = np.concatenate([KP, 1 / DJ])
+
+    def flow(s, d):
+        r = np.asarray(model.eq_residual(d, sep.p, sep.iref, sep.net)[0]).ravel()
+        return model.omega_b * scale * r
+
+    ref = solve_ivp(flow, (0.0, 64.0), d0, method="LSODA", rtol=1e-8, atol=1e-10)
+    assert ref.success and np.max(np.abs(ref.y[:, -1] - sep.delta)) < 1e-3   # it returns
+    basin = BasinTest(model, sep)
+    assert basin.left(np.concatenate([d0, np.zeros(model.N)]))      # ... too slowly
+    assert basin.returns(sep.delta + 0.01)
+    copy = sep.delta.copy()
+    copy[0] += 2 * np.pi
+    assert not basin.returns(copy)
