@@ -157,3 +157,16 @@ def test_optimize_refuses_a_paper_V_that_certifies_nothing():
     with pytest.raises(energyfn.ConvergenceError, match="certifies nothing"):
         optimize(m, "max-cct", vary=("gfm.D",), bounds={"gfm.D": (0.1, 20.0)},
                  faults=["bus16"], verify=False)
+
+
+def test_max_cct_refuses_an_energy_cct_that_the_v_crossing_does_not_set():
+    """ieee39_inverters, bolted fault at bus 16: the energy CCT (paper's V, uep) is the exit
+    from the damping region Omega, before V reaches V_cr; max-cct moves the V crossing only,
+    so the run would walk D to its bounds with the reported CCT unchanged. It is refused
+    with the reason, and the exits are those of the verdict (cct, independently)."""
+    m = energyfn.build_model(energyfn.load_case("ieee39_inverters"))
+    r = energyfn.critical_clearing_time(m, "bus16_fault", "energy", criterion="uep",
+                                        energy="paper", confirm=False)
+    assert r.exit_reason is ExitReason.omega
+    with pytest.raises(energyfn.ConvergenceError, match="flat in the varied parameters"):
+        optimize(m, "max-cct", vary=("gfm.D",), faults=["bus16_fault"], verify=False)

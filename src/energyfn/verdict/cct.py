@@ -184,7 +184,8 @@ def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3,
     level was taken, the exit at the exit point's: ``fa.widest_exit``, C14) whose post-fault
     run reaches the certified ellipsoid, to ``tol``: down from there in doubling steps while
     the failures are slips, then a bracketed search probing at SPLIT of the bracket (same
-    result, to ``tol``, as a bisection from 0 where the confirmations are monotone in t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
+    result, to ``tol``, as a bisection from 0 where the confirmations are monotone in
+    t_c; ieee14_mixed ug_sag: 0.13 -> 0.055 s, benchmarks/bench_scale.py).
     Where the certified fault-on trajectory never exits (up to ``fa.exit.t_end``, t_max)
     the search starts there: confirmed at t_max, the CCT is above it, as the simulated CCT's
     search says when its run at t_max is stable. ``counts``, if given, receives how many
@@ -262,7 +263,7 @@ def critical_clearing_time(model: Model, fault: Fault | str, method: str = "both
     """CCT by ``"simulation"``, ``"energy"`` or ``"both"`` (with their ratio).
 
     The energy CCT is the first exit of the fault-on trajectory (docs/method.md C10) with
-    V_cr by ``criterion`` (default: ``pebs``, docs/method.md C16); with ``confirm`` the
+    V_cr by ``criterion`` (default: ``pebs-cuep``, docs/method.md C14, C16); with ``confirm`` the
     largest t_c below it that a certified post-fault simulation confirms is reported too.
     ``energy``: the energy function (docs/method.md C18; None: the default). The simulated
     CCT uses ``sim`` when given, else the formulation of a plain simulation ("auto": the
