@@ -68,7 +68,7 @@ def reference_run(sim: Simulator, sc: Scenario, t_clear: float, t_end: float = 3
     """The run a clearing time is judged by (the simulated CCT's, the audit's and a screen
     by simulation): ``t_end`` s, followed while decaying (up to 4 x t_end); one neither
     settled nor slipped then (``sustained_oscillation``, lightly damped machines) is run
-    again to the confirmation's horizon (six time constants of the slowest post-fault mode,
+    again to the confirmation's horizon (twelve time constants of the slowest post-fault mode,
     at most 600 s) before it counts as unstable."""
     from .confirm import default_horizon
 
@@ -94,7 +94,7 @@ def cct_simulation(sim: Simulator, sc: Scenario, *, tol: float = 1e-3, t_end: fl
     A run is stable when its outcome is in ``stable_outcomes`` (default: returned_to_sep;
     for an undamped test system pass sustained_oscillation too). A run neither settled nor
     slipped at ``t_end`` (lightly damped machines: 1/sigma up to 100 s) is followed to the
-    confirmation's horizon (six time constants of the slowest mode, at most 600 s) before it
+    confirmation's horizon (twelve time constants of the slowest mode, at most 600 s) before it
     counts as unstable: a "sustained oscillation" at 30 s that settles later is no loss of
     synchronism (docs/method.md, Simulation). Returns (CCT, runs, message); the CCT is None
     when the run at ``t_max`` is stable.

@@ -48,13 +48,21 @@ RECHECK_FACTOR = 10.0       # the re-check runs at tolerances this much tighter
 MAX_RECHECKS = 4
 
 
+HORIZON_TIME_CONSTANTS = 12.0   # the horizon: this many time constants of the slowest mode
+#                                 (ACTIVSg2000 fault1010_trip: runs cleared at 0.25-0.275 s
+#                                 enter the certified ellipsoid at 102-105 s, past 6 of them,
+#                                 96 s; the confirmed CCT stopped at 0.187 s there)
+
+
 def default_horizon(sc: Scenario) -> float:
-    """Six time constants of the slowest mode of the post-fault SEP, clipped to 20-600 s;
-    20 s for an undamped (marginal) SEP, whose sigma is round-off of either sign."""
+    """HORIZON_TIME_CONSTANTS time constants of the slowest mode of the post-fault SEP,
+    clipped to 20-600 s; 20 s for an undamped (marginal) SEP, whose sigma is round-off of
+    either sign."""
     if sc.sep_post.marginal:
         return 20.0
     sigma = -float(np.max(sc.sep_post.eigenvalues.real))
-    return float(np.clip(6.0 / sigma, 20.0, 600.0)) if sigma > 0 else 20.0
+    return float(np.clip(HORIZON_TIME_CONSTANTS / sigma, 20.0, 600.0)) if sigma > 0 \
+        else 20.0
 
 
 def confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificate, *,

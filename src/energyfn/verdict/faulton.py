@@ -242,9 +242,10 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     outside Omega still counts as inside while the post-fault damping at that state
     dissipates (``fo.injection`` <= 0): Omega asks it of every velocity, the state has
     one. V and the damping region are looked at every EXIT_STRIDE samples up to the first
-    that is out, then at every sample since the last coarse one (an excursion out and back
-    in between two coarse samples, 10 ms, is not seen; on the bundled grids the exits are
-    those of every sample)."""
+    that is out, then at every sample of the windows between coarse samples that come
+    near the level or Omega's edge (NEAR) and of the last one: an excursion out and back
+    within 10 ms that starts and ends far from both is not seen (on the bundled grids the
+    exits are those of every sample)."""
     t, K = fo.t, fo.t.size
     ks = _first(fo.slip > slip)                     # dense: the slip costs nothing
     state = at_state and require_omega and fo.energy.at([0])[2] is not None
@@ -273,21 +274,49 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     if c is None or (ks is not None and ks < c):
         c = ks          # an exit before the slip lies between the last coarse sample and it
     if c is not None:
-        # the samples since the last coarse one inside: the first that is out is the exit
-        lo = int(coarse[np.searchsorted(coarse, c) - 1]) + 1 if c > 0 else 0
-        idx = np.arange(lo, c + 1)
-        hv, ho = hits(idx)
-        k = _first(hv)
-        if k is not None:
-            k = int(idx[k])
-            cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0, ExitReason.V_cr))
-        k = _first(ho)
-        if k is not None:
-            cands.append((t[max(int(idx[k]) - 1, 0)], ExitReason.omega))
+        # every sample of the windows between coarse samples that come near the level
+        # (or near the edge of Omega), then of the window that ends at c: the first window
+        # with a sample out holds the exit
+        for lo, hi in _windows(fo, coarse, c, V_cr, require_omega):
+            idx = np.arange(lo, hi + 1)
+            hv, ho = hits(idx)
+            if not (hv.any() or ho.any()):
+                continue
+            k = _first(hv)
+            if k is not None:
+                k = int(idx[k])
+                cands.append((_hermite_root(fo, k, V_cr) if k > 0 else 0.0,
+                              ExitReason.V_cr))
+            k = _first(ho)
+            if k is not None:
+                cands.append((t[max(int(idx[k]) - 1, 0)], ExitReason.omega))
+            break
     if not cands:
         return Exit(None, ExitReason.none, float(t[-1]))
     tx, why = min(cands)
     return Exit(float(tx), why, float(t[-1]), why is ExitReason.omega and state)
+
+
+NEAR = 0.9     # a coarse window is searched sample by sample where V at one of its ends
+#               reaches NEAR V_cr, or lambda_min(M) falls below (1 - NEAR) of its value at
+#               the first sample: an excursion out and back needs a fast change there
+
+
+def _windows(fo: FaultOn, coarse: np.ndarray, c: int, V_cr: float, omega: bool):
+    """(first, last) sample of each window between coarse samples, in order up to the one
+    that ends at sample c: those near the level or Omega's edge, and the last one."""
+    j = int(np.searchsorted(coarse, c))
+    ends = coarse[:j + 1] if j < coarse.size and coarse[j] == c else np.r_[coarse[:j], c]
+    V, lam, _ = fo.energy.at(ends)
+    lam0 = lam[0]
+    near = V >= NEAR * V_cr
+    if omega and np.isfinite(lam0) and lam0 > 0:
+        near |= lam <= (1 - NEAR) * lam0
+    for i in range(1, ends.size):
+        if near[i - 1] or near[i] or i == ends.size - 1:
+            yield int(ends[i - 1]) + 1, int(ends[i])
+    if ends.size == 1:
+        yield 0, int(ends[0])
 
 
 def _first(mask: np.ndarray) -> int | None:
