@@ -30,8 +30,7 @@ import casadi as ca
 import numpy as np
 
 from ..verdict.assess import assess
-from ..verdict.cct import cct_energy, critical_clearing_time, resolve_fault
-from ..verdict.faulton import fault_on, first_exit
+from ..verdict.cct import critical_clearing_time, energy_exits, resolve_fault
 from ..verdict.status import ExitReason
 from ..analysis.critical import critical_energy
 from ..analysis.energy import build_energy, energy_function
@@ -304,12 +303,12 @@ def _require_certificate(ce, where: str) -> None:
             f"(assess and cct use the transient energy function there)")
 
 
-def _require_v_crossing(m: Model, Gr: AssessmentGraph, fault, po, t_v: float) -> None:
-    """max-cct maximises the time at which V reaches V_cr (C16); refuse where the energy
-    CCT reported before and after is another exit (the damping region Omega, or an angle
-    turning by pi, located on 1 ms samples): moving the V crossing would not move it, and
-    the run would walk the parameters to their bounds for nothing."""
-    ex = first_exit(fault_on(Gr.sim, po.sc, po.E, t_v + 0.005), po.ce.value)
+def _require_v_crossing(fault, ex, t_v: float) -> None:
+    """max-cct maximises the time t_v at which V reaches V_cr (C16); refuse where the
+    energy CCT reported before and after, the first exit ``ex``, is another exit (the
+    damping region Omega, or an angle turning by pi, located on 1 ms samples): moving the V
+    crossing would not move it, and the run would walk the parameters to their bounds for
+    nothing."""
     if ex.reason is not ExitReason.V_cr:
         raise ConvergenceError(
             f"the energy CCT of {in_words(fault)} is where {ex.message} ({ex.t:.4g} s, "
@@ -357,11 +356,11 @@ def _objective(ctx, nlp: _NLP, objective, t_clear, weights) -> tuple:
     if objective == "max-cct":
         t_stars = []
         for Gr, fo, po in zip(graphs, ctx.fault_objs, ctx.post):
-            ts0 = cct_energy(Gr.sim, po.sc, po.E, po.ce.value)
+            ts0, ex = energy_exits(Gr.sim, po.sc, po.E, po.ce.value)
             if ts0 is None:
                 raise ConvergenceError(f"V never reaches V_cr on the fault-on trajectory of "
                                        f"{in_words(fo)}: no energy CCT to maximise")
-            _require_v_crossing(ctx.m, Gr, fo, po, ts0)
+            _require_v_crossing(fo, ex, ts0)
             t_stars.append(ts0)
         tsv = nlp.var(ca.MX.sym("tstar", len(graphs)), t_stars, np.zeros(len(graphs)),
                       np.full(len(graphs), 5.0))

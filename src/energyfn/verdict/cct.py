@@ -169,13 +169,20 @@ def cct_energy(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
     quantity the sensitivities differentiate; the verdict's first exit also watches Omega
     and the angles, docs/method.md C10). Dense output, cubic Hermite root with the exact
     dV/dt; None if V stays below V_cr up to ``t_max``."""
+    return energy_exits(sim, sc, E, V_cr, t_max=t_max)[0]
+
+
+def energy_exits(sim: Simulator, sc: Scenario, E: EnergyFunction, V_cr: float, *,
+                 t_max: float = 5.0):
+    """(:func:`cct_energy`, the verdict's first exit at the same V_cr: Omega as the paper
+    has it and the angles too, C10) from one fault-on run, which reaches the V crossing."""
     from .analysis import fault_on, first_exit
 
     if V_cr is None or not (np.isfinite(V_cr) and V_cr > 0):
         raise ParameterError(f"the energy CCT needs a finite V_cr > 0, got {V_cr!r}: no "
                              f"certificate")
     fo = fault_on(sim, sc, E, t_max, stop_slip=np.inf, stop_V=V_cr)
-    return first_exit(fo, V_cr, require_omega=False, slip=np.inf).t
+    return first_exit(fo, V_cr, require_omega=False, slip=np.inf).t, first_exit(fo, V_cr)
 
 
 def cct_confirmed(sim: Simulator, fa, *, tol: float = 1e-3,

@@ -27,21 +27,26 @@ from ..simulation.simulate import Simulator, segment_simulator
 from .status import ExitReason
 from ..simulation.switching import LimiterTrace
 
-EXIT_STRIDE = 10       # the first exit's coarse pass: every 10th sample (10 ms), then the
-#                        samples since the last coarse one inside (C10)
+EXIT_STRIDE = 10       # the first exit's coarse pass: every 10th sample (10 ms), then every
+#                        sample of the windows near the level and of the last one (C10)
 EXIT_BATCH = 16        # coarse samples evaluated together (the map size at scale)
+NEAR = 0.9             # a coarse window is searched sample by sample where V at one of its
+#                        ends reaches NEAR V_cr, or lambda_min(M) falls below (1 - NEAR) of
+#                        its value at the first sample: an excursion out and back needs a
+#                        fast change there
 
 
 class AlongSamples:
     """V (post-fault), lambda_min(M(delta)) and the damping part of dW/dt at the samples of a
     trajectory, evaluated where first asked for and kept: the first exit needs them every
-    10th sample up to itself and at the samples just before it (at 393 devices V and M cost
+    10th sample up to itself and at every sample only near it (at 393 devices V and M cost
     about 7 ms per sample; the fault-on trajectory is integrated to the exit point, about
     twice as far as the first exit on ACTIVSg2000). ``evaluate(idx)`` gives the three at the
-    sample indices ``idx`` (the third None without a damping part: the paper's V)."""
+    sample indices ``idx``; ``damping``: whether the third is there (None without a damping
+    part: the paper's V)."""
 
-    def __init__(self, evaluate: Callable[[np.ndarray], tuple], size: int):
-        self._evaluate, self.size = evaluate, size
+    def __init__(self, evaluate: Callable[[np.ndarray], tuple], size: int, damping: bool):
+        self._evaluate, self.size, self.damping = evaluate, size, damping
         self._known = np.zeros(size, dtype=bool)
         self._V, self._lam = np.full(size, np.nan), np.full(size, np.nan)
         self._inj: np.ndarray | None = None
@@ -51,7 +56,7 @@ class AlongSamples:
               ) -> "AlongSamples":
         """Arrays already evaluated at every sample."""
         return cls(lambda idx: (V[idx], lam[idx], None if injection is None else
-                                injection[idx]), len(V))
+                                injection[idx]), len(V), injection is not None)
 
     def at(self, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """(V, lambda_min, injection) at the sample indices ``idx``."""
@@ -160,17 +165,17 @@ def fault_on(sim: Simulator, sc: Scenario, E: EnergyFunction, t_max: float, *,
     X = np.vstack(xs)
     slip = np.max(np.abs(X[:, :N] - ds), axis=1)
     M = _fault_on_modes(sim, sc, X, trace.log)
-    return FaultOn(t, X, AlongSamples(_energy_data(sim, E, X), t.size), slip, M,
-                   _dvdt=_dvdt(sim, sc, E, X, M))
+    damping = bool(E.fns.damping is not None and sim.model.n)
+    return FaultOn(t, X, AlongSamples(_energy_data(sim, E, X, damping), t.size, damping),
+                   slip, M, _dvdt=_dvdt(sim, sc, E, X, M))
 
 
-def _energy_data(sim: Simulator, E: EnergyFunction, X: np.ndarray):
+def _energy_data(sim: Simulator, E: EnergyFunction, X: np.ndarray, damping: bool):
     """idx -> V, lambda_min(M) and the damping part (only outside Omega: inside, the
     damping dissipates at every velocity, NaN there; a non-finite value outside stays NaN
     and counts as an exit, first_exit) at the samples idx; never a silent NaN in V or
     lambda_min."""
     model = sim.model
-    tef = E.fns.damping is not None and model.n
 
     def evaluate(idx: np.ndarray):
         Xb = X[idx]
@@ -181,7 +186,7 @@ def _energy_data(sim: Simulator, E: EnergyFunction, X: np.ndarray):
             raise NumericalError("lambda_min(M(delta)) along the fault-on trajectory is "
                                  "not finite (M of the damping region Omega, eq. 36)")
         inj = None
-        if tef:
+        if damping:
             inj, out = np.full(idx.size, np.nan), lam <= 0
             if np.any(out):
                 inj[out] = model.many(E.fns.damping, Xb[out], *E.bound)[0][:, 0, 0]
@@ -248,7 +253,7 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
     exits are those of every sample)."""
     t, K = fo.t, fo.t.size
     ks = _first(fo.slip > slip)                     # dense: the slip costs nothing
-    state = at_state and require_omega and fo.energy.at([0])[2] is not None
+    state = at_state and require_omega and fo.energy.damping
 
     def hits(idx):
         """V at or above V_cr, outside the damping region: masks at the samples idx."""
@@ -295,11 +300,6 @@ def first_exit(fo: FaultOn, V_cr: float, *, require_omega: bool = True,
         return Exit(None, ExitReason.none, float(t[-1]))
     tx, why = min(cands)
     return Exit(float(tx), why, float(t[-1]), why is ExitReason.omega and state)
-
-
-NEAR = 0.9     # a coarse window is searched sample by sample where V at one of its ends
-#               reaches NEAR V_cr, or lambda_min(M) falls below (1 - NEAR) of its value at
-#               the first sample: an excursion out and back needs a fast change there
 
 
 def _windows(fo: FaultOn, coarse: np.ndarray, c: int, V_cr: float, omega: bool):
