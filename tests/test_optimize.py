@@ -11,6 +11,8 @@ from energyfn.design.optimize import optimize
 from energyfn.design.sensitivity import sensitivity
 from energyfn.verdict.status import ExitReason
 
+PAPER = {"criterion": "uep", "energy": "paper"}     # what optimize differentiates
+
 
 def _full(case, fault, tc):
     """mu, V_cr, V_tc and the energy CCT from scratch (new build, new SEP, new UEP)."""
@@ -24,7 +26,7 @@ def _full(case, fault, tc):
 def test_sensitivities_match_central_differences(case1, fault):
     m = energyfn.build_model(case1)
     keys = ["gfm.D", "gfl.KP", "gfl.KI", "gfm.P", "gfl.Q", "gfm.J"]
-    s = sensitivity(m, fault, 0.07, keys)
+    s = sensitivity(m, fault, 0.07, keys, **PAPER)
     assert len(s.params) == 12
     vals = case1.param_values()
     for k in s.params:
@@ -47,7 +49,7 @@ def test_max_cct_over_damping_is_kkt_and_never_worse_in_simulation(model1):
     # first-order conditions checked independently: at the upper bounds the exact
     # gradient of the energy CCT points outward (increasing D would still help)
     opt_case = model1.case.with_params(r.params)
-    s = sensitivity(energyfn.build_model(opt_case), "ug_sag", 0.07, ["gfm.D"])
+    s = sensitivity(energyfn.build_model(opt_case), "ug_sag", 0.07, ["gfm.D"], **PAPER)
     assert s.d_cct_energy["gfm1.D"] > 0 and s.d_cct_energy["gfm2.D"] > 0
     # IPOPT's bound multipliers (CasADi sign: > 0 at an active upper bound) equal the exact
     # gradient of the scaled objective: lam = d(CCT)/dD / scale
@@ -80,7 +82,7 @@ def test_one_parameter_min_damping_matches_brute_force(model1):
     assert D_brute - 0.01 <= D_opt <= D_brute + 1e-9
     # the constraint is active at the optimum, with a positive multiplier (KKT)
     s = sensitivity(energyfn.build_model(model1.case.with_params(r.params)), "ug_sag", 0.07,
-                    ["gfm2.D"])
+                    ["gfm2.D"], **PAPER)
     assert s.mu == pytest.approx(mu_min, abs=1e-7)
     assert s.d_mu["gfm2.D"] > 0
 
@@ -117,7 +119,7 @@ def test_trip_sensitivity_is_that_of_the_post_fault_system(model1):
     """Fault at bus 4 cleared by tripping 4-5: V, V_cr and mu of the post-fault network and
     SEP, equal to a fresh assess(criterion="uep"); d mu/dp equals a central difference of
     that assessment (recomputed from scratch: SEPs, post-fault SEP, UEP, trajectory)."""
-    s = sensitivity(model1, TRIP, 0.05, ["gfm.D", "gfl.KP", "gfm.P"])
+    s = sensitivity(model1, TRIP, 0.05, ["gfm.D", "gfl.KP", "gfm.P"], **PAPER)
     a = energyfn.assess(model1, TRIP, 0.05, criterion="uep", confirm_mode="never", energy="paper")
     assert s.V_cr == pytest.approx(a.V_cr, rel=1e-8)
     assert s.mu == pytest.approx(a.mu, rel=1e-6)

@@ -240,7 +240,7 @@ def test_a_trip_settles_at_its_own_frequency_and_energy_steps_are_refused(case39
     sc = scenario(model, "fault16_trip16-17")
     tr = Simulator(model).run(sc, 0.1, 30.0, with_energy=False)
     assert tr.outcome.value == "returned_to_sep" and tr.t[-1] < 120.0 - 1e-9, tr.message
-    for call in (lambda: energyfn.sensitivity(model, "bus16", 0.1),
+    for call in (lambda: energyfn.sensitivity(model, "bus16", 0.1, energy="paper"),
                  lambda: energyfn.screen(case39m, "line-trips", tmp_path / "s", t_clear=0.1,
                                          energy="paper")):
         with pytest.raises(EnergyfnError, match="no infinite bus"):

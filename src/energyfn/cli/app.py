@@ -904,10 +904,16 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
                     tc: float = typer.Option(..., "--tc", help="Fault clearing time t_c (s)."),
                     params: str = typer.Option("gfm.D,gfl.KP", "--params",
                                                help="Comma list of parameter keys."),
+                    criterion: str = typer.Option(DEFAULT_CRITERION, "--criterion",
+                                                  help="pebs-cuep, pebs, cuep or uep: the "
+                                                       "criterion of the verdict "
+                                                       "differentiated (as assess)."),
+                    energy: Optional[str] = EnergyOpt,
                     variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
                     json_out: bool = JsonOpt) -> None:
-    """Exact d mu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp (IFT + IDAS sensitivities)."""
+    """Exact d mu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp of assess's energy verdict
+    (IFT + IDAS/CVODES sensitivities; docs/method.md C16)."""
     from ..errors import EnergyfnError
 
     try:
@@ -918,13 +924,13 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
 
         check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
-        s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")])
+        s = sensitivity(build_model(c), fault, tc, [p.strip() for p in params.split(",")],
+                        criterion=criterion, energy=energy)
     except EnergyfnError as exc:
         _fail(exc)
         return
     if json_out:
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": "paper",
                     "fault": fault, "t_clear": tc, "params": params, **s.to_dict()})
         return
     from ..present.report import print_sensitivity

@@ -189,11 +189,19 @@ def print_sensitivity(case, fault_name, tc, s) -> None:
     for k in s.params:
         t.add_row(k, f(s.d_mu[k]), f(s.d_V_cr[k]), f(s.d_V_tc[k]), f(s.d_cct_energy[k]))
     con.print(t)
-    con.print(f"criterion {s.criterion} (the closest UEP inside Omega, energy alone: the "
-              f"differentiable one); energy CCT = the first exit"
+    con.print(f"energy function {s.energy_function}, criterion {s.criterion}: V_cr is the "
+              f"{SOURCE_WORDS.get(s.source, s.source)}; energy CCT = the first exit"
               + (f" ({s.exit_reason})" if s.exit_reason else ""))
+    for why in dict.fromkeys(s.not_differentiable.values()):
+        keys = ", ".join(k for k, w in s.not_differentiable.items() if w == why)
+        con.print(f"not differentiable ({_esc(keys)}): {_esc(why)}", soft_wrap=True)
     if s.message:
-        con.print(f"note: {_esc(s.message)}")
+        con.print(f"note: {_esc(s.message)}", soft_wrap=True)
+
+
+SOURCE_WORDS = {"pebs": "potential at the fault-on trajectory's exit point",
+                "cuep": "energy of the controlling UEP", "uep": "energy of the closest UEP",
+                "boundary": "minimum of V over the edge of Omega"}
 
 
 def print_optimize(case, objective, r) -> None:

@@ -23,7 +23,7 @@ from ..analysis.critical import CriticalEnergy, critical_energy
 from ..analysis.energy import EnergyFunction
 from ..analysis.equilibria import wrap
 from ..errors import ParameterError, in_words, one_of
-from .exitpoint import BasinTest, ControllingUEP, controlling_uep
+from .exitpoint import EXIT_TOL, BasinTest, ControllingUEP, controlling_uep
 from .faulton import Exit, FaultOn, fault_on, first_exit
 from .status import ExitReason, Verdict
 from ..simulation.options import T_CLEAR_MAX
@@ -97,7 +97,7 @@ class FaultAnalysis:
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                   criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
                   critical: CriticalEnergy | None = None,
-                  search_cuep: bool = True) -> FaultAnalysis:
+                  search_cuep: bool = True, exit_tol: float = EXIT_TOL) -> FaultAnalysis:
     """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
     energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
     a message; "pebs-cuep": the smaller of those two where both exist, the one that exists
@@ -106,7 +106,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     ``t_max``) from the certified estimate.
     ``search_cuep=False`` skips the controlling UEP where the criterion does not use it
     (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
-    reduced-flow runs and Newton solves)."""
+    reduced-flow runs and Newton solves). ``exit_tol``: the exit point's time is bisected
+    to it (s; C14)."""
     if criterion not in CRITERIA:
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {one_of(CRITERIA)}")
     if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):
@@ -134,7 +135,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         # settle it (a fallback V_cr, no exit found), the whole trajectory is integrated;
         # pebs-cuep's V_cr is <= V(delta_exit, 0) too: cut as for pebs
         fo = fault_on(sim, sc, E, t_max, until=None if criterion == "cuep" else basin.left)
-        cu = controlling_uep(sim, sc, E, fo, basin=basin,
+        cu = controlling_uep(sim, sc, E, fo, basin=basin, tol=exit_tol,
                              search=search_cuep or criterion != "pebs")
         if criterion == "pebs-cuep":
             v, own, note = _smaller_own(cu)

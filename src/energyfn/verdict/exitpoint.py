@@ -40,6 +40,9 @@ class _BasinTestFailed(Exception):
 FLOW_POINTS = 200
 COARSE = 100        # the exit point's coarse scan: every 100 samples (fault_on's chunks)
 FINE = 5            # then the bracket of 5 samples (5 ms) that the bisection starts from
+BASIN_SPAN = 1.0    # the basin test: the reduced flow over one span (its time scale P[0])
+BASIN_RADIUS = 0.1  # ends within 0.1 rad of the SEP in every angle (C14)
+EXIT_TOL = 1e-4     # the exit point's time, bisected to 0.1 ms
 
 
 def _angle_flow(model: Model):
@@ -111,7 +114,22 @@ def _flow(model: Model, sep: Equilibrium, d0: np.ndarray, span: float):
     return D, np.asarray(rn(D, pv)).ravel()
 
 
-def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) -> bool:
+def angle_flow_end(model: Model) -> ca.Function:
+    """The basin test's integrator: the reduced angle flow's end point after the span P[0]
+    (parameters packed as the model's layout packs them); the sensitivities differentiate
+    through it (the exit point's smooth condition, C14)."""
+    return _angle_flow(model)[2]
+
+
+def angle_flow_samples(model: Model, sep: Equilibrium, d0: np.ndarray, span: float
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The reduced angle flow from d0 at FLOW_POINTS instants of (0, span] (columns) and
+    the mismatch ||r|| at each; (None, None) where it fails to integrate."""
+    return _flow(model, sep, d0, span)
+
+
+def _returns(model: Model, sep: Equilibrium, d0: np.ndarray,
+             span: float = BASIN_SPAN) -> bool:
     """The reduced angle flow from d0 ends at the SEP itself (not a 2 pi copy)."""
     F1 = _angle_flow(model)[2]
     try:
@@ -120,7 +138,7 @@ def _returns(model: Model, sep: Equilibrium, d0: np.ndarray, span: float = 1.0) 
         # neither "returns" nor "does not return": moving the exit point on a failed
         # integration would change V_cr silently
         raise _BasinTestFailed(str(exc).splitlines()[-1]) from None
-    return bool(np.max(np.abs(end[:, -1] - sep.delta)) < 0.1)
+    return bool(np.max(np.abs(end[:, -1] - sep.delta)) < BASIN_RADIUS)
 
 
 class BasinTest:
@@ -150,7 +168,7 @@ class BasinTest:
 
 
 def controlling_uep(sim: Simulator, sc: Scenario, E: EnergyFunction, fo: FaultOn, *,
-                    tol: float = 1e-4, span: float = 0.5,
+                    tol: float = EXIT_TOL, span: float = 0.5,
                     basin: BasinTest | None = None, search: bool = True) -> ControllingUEP:
     """The UEP whose stable manifold the fault-on trajectory crosses (docs/method.md C14);
     a basin test that fails to integrate gives ``status=integration_failed``, no V_cr.
@@ -253,4 +271,5 @@ def _starts(model: Model, sep: Equilibrium, db: np.ndarray, da: np.ndarray, span
     yield da
 
 
-__all__ = ["BasinTest", "ControllingUEP", "controlling_uep"]
+__all__ = ["BasinTest", "ControllingUEP", "controlling_uep", "angle_flow_end", "BASIN_SPAN",
+           "BASIN_RADIUS", "EXIT_TOL", "FLOW_POINTS", "angle_flow_samples"]
