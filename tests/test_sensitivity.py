@@ -10,6 +10,7 @@ import pytest
 
 import energyfn
 from energyfn.analysis.energy import energy_function
+from energyfn.design.params import design_params
 from energyfn.design.sensitivity import sensitivity
 from energyfn.network.machines import case_toml
 from energyfn.simulation.scenario import scenario
@@ -36,10 +37,11 @@ def _assessed(case, fault, tc, exit_tol):
 def _check(case, fault, tc, keys, *, step=1e-2, exit_tol=EXIT_TOL, source):
     """Every derivative within 2 % (or 1e-6) of the central difference at relative step
     ``step``, the source of V_cr unchanged at both ends; returns the sensitivity."""
-    s = sensitivity(energyfn.build_model(case), fault, tc, keys)
+    m = energyfn.build_model(case)
+    s = sensitivity(m, fault, tc, keys)
     assert (s.energy_function, s.criterion, s.source) == ("tef", "pebs-cuep", source)
     assert not s.not_differentiable, s.not_differentiable
-    vals = case.param_values()
+    vals = {d.name: d.value(m.p0) for d in design_params(m, s.params)}
     exact = {"V_cr": s.d_V_cr, "V_tc": s.d_V_tc, "t_exit": s.d_cct_energy, "mu": s.d_mu}
     checked = 0
     for k in s.params:

@@ -41,6 +41,7 @@ from ..verdict.analysis import analyse_fault
 from ..verdict.exitpoint import BASIN_RADIUS, BASIN_SPAN, EXIT_TOL, FLOW_POINTS, angle_flow_end, \
     angle_flow_samples
 from ..verdict.status import ExitReason
+from .params import design_params
 
 
 class AssessmentGraph:
@@ -198,16 +199,15 @@ class Sensitivity:
 
 
 def expand_params(model: Model, params) -> list[str]:
-    """``["gfm.D", "gfl1.KP"]`` -> ``["gfm1.D", "gfm2.D", "gfl1.KP"]`` (inverter-level names)."""
-    out = []
-    for key in params:
-        for i in model.param_index(key):
-            name = model.param_names[i]
-            if name not in out:
-                out.append(name)
-    if not out:
-        raise ParameterError("no parameters to differentiate")
-    return out
+    """``["gfm.D", "gfl1.KP"]`` -> ``["gfm1.D", "gfm2.D", "gfl1.KP"]``: the model's names of
+    the inverter parameters (:func:`design_params`; machines, ``sg.*``, are refused here:
+    the paper-V optimiser varies inverters)."""
+    dps = design_params(model, params)
+    odd = [d.name for d in dps if d.scale != 1.0]
+    if odd:
+        raise ParameterError(f"the paper-V optimisation varies inverter parameters, not the "
+                             f"machines' {', '.join(odd)} (use --energy tef)")
+    return [d.name for d in dps]
 
 
 def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.ndarray]:
@@ -391,8 +391,8 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
                              f"minimum over dOmega is an NLP's optimum, not differentiated)")
     kind = graph.kind if graph is not None else check_kind(energy)
     fault = resolve_fault(model, fault)
-    names = expand_params(model, params)
-    idx = [model.param_names.index(k) for k in names]
+    dps = design_params(model, params)
+    names = [d.name for d in dps]
     G = graph or assessment_graph(model, fault, kind)
     sc = scenario(model, fault)
     fa = analyse_fault(G.sim, sc, energy_function(model, sc.sep_post, G.fns), criterion,
@@ -405,7 +405,7 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     if dVcr is None:
         nd_v, nd_t = {k: why for k in names}, {}
     else:
-        nd_v, nd_t = _probe(model, G, fa, criterion, t_clear, names, idx, dxu)
+        nd_v, nd_t = _probe(model, G, fa, criterion, t_clear, dps, dxu)
     ex, t_star = fa.exit, fa.cct_energy
     # V(t_c) where assess takes it: at t_c, or at the end of the stored fault-on run where
     # t_c lies past the first exit and that run (assess's t_capped)
@@ -421,8 +421,9 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
         msgs.append(f"mu is not a margin here: the fault-on trajectory left the estimate at "
                     f"{t_star:.4g} s, before t_c")
 
-    def pick(v, skip):
-        return {k: None if v is None or k in skip else float(v[i]) for k, i in zip(names, idx)}
+    def pick(v, skip):      # d/d(value) = d/dp[index] * scale (a machine's own rating)
+        return {d.name: None if v is None or d.name in skip else float(v[d.index] * d.scale)
+                for d in dps}
 
     return Sensitivity(params=tuple(names), mu=mu, V_cr=fa.V_cr, V_tc=V_tc,
                        cct_energy=t_star, d_mu=pick(dmu, nd_v), d_V_cr=pick(dVcr, nd_v),
@@ -462,8 +463,8 @@ def _d_cct(b: SimpleNamespace, ex, dVcr) -> tuple[np.ndarray | None, list[str]]:
     return None, []
 
 
-def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float, names,
-           idx, dxu) -> tuple[dict[str, str], dict[str, str]]:
+def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float, dps,
+           dxu) -> tuple[dict[str, str], dict[str, str]]:
     """The verdict re-analysed at p +- SWITCH_STEP |p_k| for each parameter: where V_cr's
     source changes, or its UEP is another one (not the one the implicit function theorem
     continues), V_cr has a kink or a jump within that step; where the exit's reason
@@ -471,10 +472,11 @@ def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float,
     p, fault = fa.scenario.sep_pre.p, fa.fault
     eq0 = _uep_of(fa)
     nd_v, nd_t = {}, {}
-    for k, i in zip(names, idx):
-        h = SWITCH_STEP * max(abs(p[i]), 1e-3)
+    for d in dps:
+        k, v = d.name, d.value(p)
+        h = SWITCH_STEP * max(abs(v), 1e-3)
         for sg in (1.0, -1.0):
-            m2 = model.with_params({k: p[i] + sg * h})
+            m2 = model.with_params({k: v + sg * h})
             sc2 = scenario(m2, fault)
             fa2 = analyse_fault(Simulator(m2), sc2, energy_function(m2, sc2.sep_post, G.fns),
                                 criterion, t_max=_horizon(t_clear))
@@ -482,7 +484,8 @@ def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float,
             if fa2.source != fa.source:
                 nd_v[k] = (f"{change} switches V_cr from the {fa.source} to the "
                            f"{fa2.source} candidate")
-            elif eq0 is not None and not _continues(eq0, _uep_of(fa2), sg * h * dxu[:, i]):
+            elif eq0 is not None and not _continues(eq0, _uep_of(fa2),
+                                                    sg * h * d.scale * dxu[:, d.index]):
                 nd_v[k] = f"{change} makes V_cr another UEP's energy (the {fa.source} jumps)"
             r0 = fa.exit.reason if fa.exit else None
             r2 = fa2.exit.reason if fa2.exit else None
