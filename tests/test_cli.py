@@ -131,14 +131,27 @@ def test_sensitivity_and_optimize_json():
         assert k in d
     assert list(d["d_mu"]) == ["gfm1.D", "gfm2.D", "gfl1.KP", "gfl2.KP"]
     r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct", "--fault",
-                            "ug_sag", "--vary", "gfm.D", "--bounds", "gfm.D=0.5:10", "--json"])
+                            "ug_sag", "--vary", "gfm.D", "--bounds", "gfm.D=0.5:10", "--json",
+                            "--energy", "paper"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     for k in ("status", "objective", "params", "before", "after"):
         assert k in d
+    assert (d["solver"], d["energy_function"], d["criterion"]) == ("ipopt", "paper", "uep")
     for k in ("mu", "V_cr", "cct_energy", "cct_simulation"):
         assert k in d["before"] and k in d["after"]
     assert d["after"]["cct_simulation"] >= d["before"]["cct_simulation"]
+    # the default: the max-min on the verdict assess gives, checked by simulation per fault
+    r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct", "--fault",
+                            "ug_sag", "--fault", "bus4_fault", "--vary", "gfm.D",
+                            "--bounds", "gfm.D=0.5:10", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert (d["solver"], d["energy_function"], d["criterion"]) == ("slp", "tef", "pebs-cuep")
+    rows = d["verification"]["rows"]
+    assert [x["fault"] for x in rows] == ["ug_sag", "bus4_fault"]
+    assert d["objective"] == pytest.approx(min(x["value_after"] for x in rows))
+    assert d["after"]["cct_simulation"] == min(x["simulated_after"] for x in rows)
     r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct",
                             "--bounds", "gfm.D=3"])
     assert r.exit_code == 2 and "bounds" in r.output
@@ -279,3 +292,31 @@ def test_screen_by_simulation_refuses_confirm(tmp_path):
     r = runner.invoke(app, ["screen", "ieee9_mixed", "--contingencies", "bus7_fault", "--tc",
                             "0.05", "--method", "simulated", "--out", str(tmp_path / "t")])
     assert r.exit_code == 2 and "simulated" in r.output and not (tmp_path / "t").exists()
+
+
+def test_optimize_from_a_stored_screen(tmp_path):
+    """The worst row of a screen by simulation is the fault optimised; the optimised grid is
+    re-screened the same way and its least secure row named, marked in the set or not; a
+    screen of another case, or faults given twice, are refused."""
+    out = tmp_path / "scr"
+    r = runner.invoke(app, ["screen", "ieee14_mixed", "--contingencies",
+                            "fault4_trip4-5,fault2_trip2-3", "--cct", "--method", "simulation",
+                            "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    with (out / "ranking.csv").open() as fh:
+        first = fh.read().splitlines()[1].split(",")[1]
+    r = runner.invoke(app, ["optimize", "ieee14_mixed", "--objective", "max-cct",
+                            "--from-screen", str(out), "--worst", "1", "--vary", "gfm.D",
+                            "--bounds", "gfm.D=0.5:10", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["faults"] == [first]
+    assert [x["fault"] for x in d["verification"]["rows"]] == [first]
+    re = d["rescreen"]
+    assert re["method"] == "simulation" and len(re["rows"]) == 1
+    assert re["rows"][0]["in_set"] == (re["rows"][0]["contingency"] == first)
+    for argv in (["ieee9_mixed", "--from-screen", str(out)],
+                 ["ieee14_mixed", "--from-screen", str(out), "--fault", "ug_sag"],
+                 ["ieee14_mixed", "--from-screen", str(tmp_path / "none")]):
+        r = runner.invoke(app, ["optimize", *argv[:1], "--objective", "max-cct", *argv[1:]])
+        assert r.exit_code == 2 and "Traceback" not in r.output, r.output

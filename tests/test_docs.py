@@ -76,7 +76,7 @@ def test_github_anchor_rules():
 
 def test_every_convention_is_stated_once_in_method_md():
     labels = _labels(METHOD.read_text())
-    assert sorted(labels) == list(range(1, 27)), "C1-C26, each stated once"
+    assert sorted(labels) == list(range(1, 28)), "C1-C27, each stated once"
 
 
 def test_cited_conventions_and_sections_exist():

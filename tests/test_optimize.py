@@ -42,7 +42,7 @@ def test_sensitivities_match_central_differences(case1, fault):
 
 def test_max_cct_over_damping_is_kkt_and_never_worse_in_simulation(model1):
     r = optimize(model1, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
-                 faults=["ug_sag"], t_clear=0.07)
+                 faults=["ug_sag"], t_clear=0.07, energy="paper")
     assert r.success and r.status == "Solve_Succeeded"
     assert set(r.kkt["active_bounds"]) == {"gfm1.D", "gfm2.D"}
     assert r.params["gfm1.D"] == pytest.approx(20.0, abs=1e-5)
@@ -66,7 +66,8 @@ def test_max_cct_over_damping_is_kkt_and_never_worse_in_simulation(model1):
 def test_one_parameter_min_damping_matches_brute_force(model1):
     mu_min = 0.3
     r = optimize(model1, "min-damping", vary=["gfm2.D"], bounds={"gfm2.D": (0.5, 20.0)},
-                 faults=["ug_sag"], t_clear=0.07, mu_min=mu_min, verify=False)
+                 faults=["ug_sag"], t_clear=0.07, mu_min=mu_min, verify=False,
+                 energy="paper")
     assert r.success
     D_opt = r.params["gfm2.D"]
     def mu_at(D):                                         # from scratch, no sensitivities
@@ -89,7 +90,7 @@ def test_one_parameter_min_damping_matches_brute_force(model1):
 
 def test_margin_and_pll_bound(model1):
     r = optimize(model1, "max-margin", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
-                 verify=False)
+                 verify=False, energy="paper")
     assert r.success
     m = energyfn.build_model(model1.case.with_params(r.params))
     sep = energyfn.find_sep(m)
@@ -97,7 +98,7 @@ def test_margin_and_pll_bound(model1):
     assert r.objective == pytest.approx(lam, rel=1e-6)
     # with K_P free up to a large value, the pll-bound constraint keeps the SEP inside Omega
     r2 = optimize(model1, "max-cct", vary=["gfl.KP"], bounds={"gfl.KP": (0.01, 30.0)},
-                  faults=["ug_sag"], constraints=["pll-bound"], verify=False)
+                  faults=["ug_sag"], constraints=["pll-bound"], verify=False, energy="paper")
     m2 = energyfn.build_model(model1.case.with_params(r2.params))
     sep2 = energyfn.find_sep(m2)
     assert energy_function(m2, sep2, kind="paper").lambda_min(sep2.delta) >= 1e-3 - 1e-7
@@ -137,7 +138,7 @@ def test_max_mu_over_a_trip_is_verified_on_the_post_fault_system(model1):
     with the optimal parameters, assess on its own post-fault network), is the value the
     optimiser reports and no worse than the start."""
     r = optimize(model1, "max-mu", vary=["gfm2.D"], bounds={"gfm2.D": (0.5, 20.0)},
-                 faults=[TRIP], t_clear=0.05)
+                 faults=[TRIP], t_clear=0.05, energy="paper")
     assert r.success
     fresh = energyfn.build_model(model1.case.with_params(r.params))
     mu = energyfn.assess(fresh, TRIP, 0.05, criterion="uep", confirm_mode="never", energy="paper").mu
@@ -158,7 +159,7 @@ def test_optimize_refuses_a_paper_V_that_certifies_nothing():
     assert ce.V_uep is not None and ce.V_uep <= 0           # independent of optimize
     with pytest.raises(energyfn.ConvergenceError, match="certifies nothing"):
         optimize(m, "max-cct", vary=("gfm.D",), bounds={"gfm.D": (0.1, 20.0)},
-                 faults=["bus16"], verify=False)
+                 faults=["bus16"], verify=False, energy="paper")
 
 
 def test_max_cct_refuses_an_energy_cct_that_the_v_crossing_does_not_set():
@@ -171,4 +172,63 @@ def test_max_cct_refuses_an_energy_cct_that_the_v_crossing_does_not_set():
                                         energy="paper", confirm=False)
     assert r.exit_reason is ExitReason.omega
     with pytest.raises(energyfn.ConvergenceError, match="flat in the varied parameters"):
-        optimize(m, "max-cct", vary=("gfm.D",), faults=["bus16_fault"], verify=False)
+        optimize(m, "max-cct", vary=("gfm.D",), faults=["bus16_fault"], verify=False,
+                 energy="paper")
+
+
+# ---- the worst case on the energy verdict (the default: tef, pebs-cuep; C27) ----------
+WORST39 = ["fault16_trip16-17", "fault17_trip16-17"]
+
+
+@pytest.fixture(scope="module")
+def worst39():
+    m = energyfn.build_model(energyfn.load_case("ieee39_mixed"))
+    return m, optimize(m, "max-cct", vary=["gfm.D", "gfl.KP", "gfl.KI"], faults=WORST39)
+
+
+def test_the_worst_simulated_cct_of_a_grid_with_machines_rises(worst39):
+    """ieee39_mixed (five machines): raising the worst energy CCT over two line trips by the
+    inverters' D and PLL gains raises the worst simulated CCT (bisection by simulation,
+    before and after, independent of the energy method) by more than 2 ms; gfm.D moves the
+    two inverters only; the reported optimum is the energy CCT a fresh build computes."""
+    m, r = worst39
+    assert (r.solver, r.energy_function, r.criterion) == ("slp", "tef", "pebs-cuep")
+    assert set(r.params) == {"gfm1.D", "gfm2.D", "gfl1.KP", "gfl2.KP", "gfl1.KI", "gfl2.KI"}
+    ver = r.verification
+    assert ver["simulated_min_after"] >= ver["simulated_min_before"] + 2e-3, ver
+    for row in ver["rows"]:
+        assert row["simulated_after"] >= row["simulated_before"], row
+    fresh = energyfn.build_model(m.case.with_params(r.params))
+    worst = min(energyfn.critical_clearing_time(fresh, f, "energy", confirm=False).cct_energy
+                for f in WORST39)
+    assert r.objective == pytest.approx(worst, rel=1e-9)
+    assert r.objective > r.before["objective"]
+    assert r.before["objective"] == pytest.approx(min(
+        energyfn.critical_clearing_time(m, f, "energy", confirm=False).cct_energy
+        for f in WORST39), rel=1e-9)
+
+
+def test_a_flat_worst_case_is_reported_and_not_walked_to_the_bounds(model1):
+    """ieee14_mixed fault at 9, trip 9-10: no exit within the 2 s horizon, so the energy
+    CCT is capped there whatever D is: reported as flat, the parameters stay."""
+    r = optimize(model1, "max-cct", vary=["gfm.D"], faults=["fault9_trip9-10"], verify=False)
+    assert r.status == "flat" and not r.success and r.iterations == 0
+    assert "zero gradient" in r.message
+    vals = model1.case.param_values()
+    assert all(r.params[k] == pytest.approx(vals[k]) for k in r.params)
+
+
+def test_a_worst_case_without_a_derivative_is_refused():
+    """ieee9_mixed bolted fault at bus 7: the default verdict's first exit is where the
+    trajectory leaves Omega (a 1 ms sample, no derivative): refused with the reason;
+    machines' keys are refused where the case has none; constraints belong to --energy
+    paper."""
+    m = energyfn.build_model(energyfn.load_case("ieee9_mixed"))
+    r = energyfn.critical_clearing_time(m, "bus7_fault", "energy", confirm=False)
+    assert r.exit_reason is ExitReason.omega
+    with pytest.raises(energyfn.ConvergenceError, match="not differentiable"):
+        optimize(m, "max-cct", vary=["gfm.D"], faults=["bus7_fault"], verify=False)
+    with pytest.raises(energyfn.ParameterError, match="no synchronous machines"):
+        optimize(m, "max-cct", vary=["sg.D"], faults=["ug_sag"], verify=False)
+    with pytest.raises(energyfn.ParameterError, match="--energy paper"):
+        optimize(m, "max-cct", vary=["gfm.D"], faults=["ug_sag"], constraints=["pll-bound"])

@@ -944,19 +944,35 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                                                help="max-mu, max-cct, min-damping or max-margin."),
                  fault: Optional[List[str]] = typer.Option(None, "--fault", "-f",
                                                            help="Fault name (repeatable)."),
+                 from_screen: Optional[str] = typer.Option(
+                     None, "--from-screen", metavar="DIR",
+                     help="The --worst least secure rows of the screen stored in DIR as the "
+                          "faults; the optimised grid is re-screened the same way."),
+                 worst: int = typer.Option(5, "--worst", min=1,
+                                           help="With --from-screen: how many rows."),
                  tc: Optional[float] = typer.Option(None, "--tc", help="t_c for mu (s)."),
-                 vary: str = typer.Option("gfm.D", "--vary", help="Comma list of parameter keys."),
+                 vary: str = typer.Option("gfm.D", "--vary",
+                                          help="Comma list of parameter keys (gfm.*, gfl.* "
+                                               "the inverters; sg.H, sg.D the machines)."),
                  bounds: Optional[List[str]] = typer.Option(None, "--bounds",
                                                             help="key=lo:hi, repeatable."),
                  constraint: Optional[List[str]] = typer.Option(
-                     None, "--constraint", help="pll-bound or mu>=X, repeatable."),
+                     None, "--constraint", help="pll-bound or mu>=X, repeatable (--energy "
+                                                "paper)."),
                  mu_min: float = typer.Option(0.1, "--mu-min", help="For min-damping."),
+                 criterion: Optional[str] = typer.Option(
+                     None, "--criterion", help="The verdict's criterion (default: as "
+                                               "assess; --energy paper: uep)."),
+                 energy: Optional[str] = EnergyOpt,
+                 workers: int = typer.Option(1, "--workers", min=1,
+                                             help="Workers of the re-screen."),
                  no_verify: bool = typer.Option(False, "--no-verify",
                                                 help="Skip the before/after simulations."),
                  variant: Optional[str] = VariantOpt, set_: Optional[List[str]] = SetOpt,
         gfm: str = GfmOpt, gfl: str = GflOpt,
                  json_out: bool = JsonOpt) -> None:
-    """Optimise GFM damping / PLL gains with IPOPT; verified by simulation before/after."""
+    """Tune GFM damping, PLL gains (and machines' H, D) for the worst energy CCT or mu over a
+    set of faults; verified by simulation before and after (docs/optimization.md)."""
     from ..errors import EnergyfnError
 
     try:
@@ -967,13 +983,17 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
         if tc is not None:
             check_t_clear(tc, "--tc")
         c = load(case, variant, set_, gfm, gfl)
+        stored = _stored_screen(from_screen, c, fault)
+        faults = stored.worst(worst) if stored else (fault or ["ug_sag"])
         prog = _progress()
         with prog:
-            task = prog.add_task("IPOPT + verification", total=None, info="")
+            task = prog.add_task("optimisation + verification", total=None, info="")
             r = optimize(build_model(c), objective, vary=[v.strip() for v in vary.split(",")],
-                         bounds=parse_bounds_text(bounds), faults=fault or ["ug_sag"],
+                         bounds=parse_bounds_text(bounds), faults=faults,
                          t_clear=tc, constraints=constraint or (), mu_min=mu_min,
-                         verify=not no_verify)
+                         verify=not no_verify, energy=energy, criterion=criterion)
+            again = _rescreen(c, r, stored, faults, workers) if stored and not no_verify \
+                else None
             prog.update(task, info="done")
     except EnergyfnError as exc:
         _fail(exc)
@@ -981,16 +1001,54 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
     if json_out:
         d = r.to_dict()
         _emit_json({"case": c.name, "variant": c.variant_name, "overrides": parse_sets(set_),
-                    "energy_function": "paper",
-                    "objective_name": objective, "vary": vary, "faults": fault or ["ug_sag"],
+                    "energy_function": r.energy_function,
+                    "objective_name": objective, "vary": vary, "faults": faults,
                     "t_clear": tc, "constraints": list(constraint or ()),
-                    "criterion": "uep (energy alone, as it is differentiated)",
+                    "criterion": r.criterion, "solver": r.solver,
                     **{k: d[k] for k in ("status", "objective", "params", "before", "after",
-                                         "iterations", "history", "kkt", "message")}})
+                                         "iterations", "history", "kkt", "message",
+                                         "verification")}, "rescreen": again})
         return
     from ..present.report import print_optimize
 
-    print_optimize(c, objective, r)
+    print_optimize(c, objective, r, again)
+
+
+def _stored_screen(folder: str | None, c, fault):
+    """The screen in ``folder`` (``--from-screen``), checked against the case; None without."""
+    if folder is None:
+        return None
+    from ..errors import ParameterError
+    from ..workflows.screen import read_screen
+
+    if fault:
+        raise ParameterError("give the faults by --fault or by --from-screen, not both")
+    st = read_screen(folder)
+    if st.case != c.name or (st.variant or None) != (c.variant_name or None):
+        raise ParameterError(f"{folder}: a screen of {st.case}/{st.variant}, not of "
+                             f"{c.name}/{c.variant_name}")
+    return st
+
+
+def _rescreen(c, r, stored, faults, workers: int) -> dict:
+    """The optimised grid screened as the stored screen was (same list, method, t_c): its
+    least secure rows, each marked whether it was among the optimised faults."""
+    import tempfile
+    from pathlib import Path
+
+    from ..workflows.screen import screen
+
+    after = c.with_params(r.params)
+    with tempfile.TemporaryDirectory() as tmp:
+        res = screen(after, stored.contingencies, Path(tmp) / "rescreen",
+                     t_clear=stored.t_clear, method=stored.method, sample=stored.sample,
+                     seed=stored.seed, workers=workers)
+        rows = [dict(x) for x in res.ranking.rows[:len(faults)]]
+    return {"contingencies": stored.contingencies, "method": stored.method,
+            "rows": [{"contingency": x["contingency"], "margin": x.get("margin"),
+                      "cct_simulation": x.get("cct_simulation"),
+                      "cct_confirmed": x.get("cct_confirmed"),
+                      "in_set": x["contingency"] in set(faults)} for x in rows]}
 
 
 def main() -> None:

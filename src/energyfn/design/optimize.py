@@ -33,13 +33,14 @@ from ..verdict.assess import assess
 from ..verdict.cct import critical_clearing_time, energy_exits, resolve_fault
 from ..verdict.status import ExitReason
 from ..analysis.critical import critical_energy
-from ..analysis.energy import build_energy, energy_function
+from ..analysis.energy import build_energy, check_kind, energy_function
 from ..analysis.equilibria import find_sep
 from ..conventions import PAPER_ONLY
 from ..errors import ConvergenceError, ParameterError, in_words, one_of
 from ..model.model import Model, build_model
 from ..network.reduction import post_fault_fault
 from .sensitivity import AssessmentGraph, assessment_graph, expand_params
+from .worstcase import WORST_OBJECTIVES, optimize_worst, verify_worst
 from ..simulation.scenario import scenario
 from ..simulation.simulate import Simulator
 
@@ -58,11 +59,19 @@ class OptimizeResult:
     iterations: int = 0
     kkt: dict = field(default_factory=dict)
     message: str = ""
+    energy_function: str = "paper"  # the energy function and criterion optimised
+    criterion: str = "uep"
+    solver: str = "ipopt"           # ipopt (simultaneous, paper V) | slp (nested max-min)
+    # the nested max-min's check: per contingency the energy and simulated CCTs before and
+    # after, the confirmed CCT of the worst (:func:`worstcase.verify_worst`); {} otherwise
+    verification: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"status": self.status, "objective": self.objective, "params": self.params,
                 "before": self.before, "after": self.after, "iterations": self.iterations,
-                "history": self.history, "kkt": self.kkt, "message": self.message}
+                "history": self.history, "kkt": self.kkt, "message": self.message,
+                "energy_function": self.energy_function, "criterion": self.criterion,
+                "solver": self.solver, "verification": self.verification}
 
 
 def _parse_bounds(model: Model, names: list[str], bounds: dict | None) -> tuple[np.ndarray, np.ndarray]:
@@ -418,8 +427,15 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
              faults=("ug_sag",), t_clear: float | None = None, constraints=(), *,
              weights: dict | None = None, mu_min: float = 0.1, margin_eps: float = 1e-3,
              verify: bool = True, max_iter: int = 100, tol: float = 1e-8,
-             hessian: str = "exact") -> OptimizeResult:
+             hessian: str = "exact", energy: str | None = None,
+             criterion: str | None = None) -> OptimizeResult:
     """Optimise the parameters ``vary`` for ``objective``; see the module docstring.
+
+    ``energy`` (default: the transient energy function, as ``assess``) and ``criterion``
+    (default: as ``assess``): ``max-cct`` and ``max-mu`` on the energy verdict users get are
+    the nested max-min of :mod:`energyfn.design.worstcase` (any grid: machines, a machine
+    slack, fault-and-trips); ``--energy paper`` (criterion ``uep``) is the simultaneous
+    IPOPT problem below, as are ``min-damping`` and ``max-margin`` (which need it).
 
     * ``max-mu``: maximise min over faults of mu at ``t_clear``;
     * ``max-cct``: maximise min over faults of the energy CCT;
@@ -432,10 +448,24 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
     M(delta^s) >= margin_eps I, which for a common ratio lambda = K_P/K_I is the bound (49))
     and ``"mu>=X"`` (mu_f >= X at t_clear for every fault).
     """
-    model.require_infinite_bus("parameter optimisation", PAPER_ONLY)
-    model.require_unlimited("parameter optimisation")
     if objective not in OBJECTIVES:
         raise ParameterError(f"unknown objective {objective!r}; use one of {one_of(OBJECTIVES)}")
+    kind = check_kind(energy)
+    if objective in WORST_OBJECTIVES and kind == "tef":
+        if constraints:
+            raise ParameterError(f"--constraint applies to the paper-V optimiser (--energy "
+                                 f"paper); the max-min on the transient energy function takes "
+                                 f"bounds only, got {list(constraints)}")
+        return _worst_case(model, objective, vary, bounds, faults, t_clear, criterion,
+                           verify, max_iter)
+    if kind == "tef" and objective == "min-damping":
+        raise ParameterError("min-damping constrains mu of the paper's V at its closest UEP "
+                             "(docs/method.md C16): run it with --energy paper")
+    if criterion not in (None, "uep"):
+        raise ParameterError(f"the paper-V optimiser differentiates criterion uep (the "
+                             f"closest UEP), not {criterion!r}")
+    model.require_infinite_bus("parameter optimisation", PAPER_ONLY)
+    model.require_unlimited("parameter optimisation")
     faults = list(faults or [])
     if objective in ("max-mu", "min-damping") and t_clear is None:
         raise ParameterError(f"objective {objective} needs t_clear (--tc)")
@@ -474,6 +504,47 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
                           before=before, after=after, history=history,
                           iterations=int(st.get("iter_count", len(history))),
                           kkt=_kkt(nlp, sol, G_all, names, lb_q, ub_q, scale), message=msg)
+
+
+def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, verify,
+                max_iter) -> OptimizeResult:
+    """max-cct / max-mu on the energy verdict (:func:`worstcase.optimize_worst`), checked
+    by simulation (:func:`worstcase.verify_worst`)."""
+    from ..conventions import DEFAULT_CRITERION
+
+    criterion = criterion or DEFAULT_CRITERION
+    params, start, opt, info = optimize_worst(model, objective, vary, list(faults or []),
+                                              bounds=bounds, t_clear=t_clear,
+                                              criterion=criterion, max_iter=max_iter)
+    ver = verify_worst(model, model.with_params(params), faults, start, opt) if verify \
+        else {}
+    msgs = [info["message"]] if info["message"] else []
+    if ver and ver["simulated_min_after"] < ver["simulated_min_before"] - 1e-3:
+        msgs.append(f"the smallest simulated CCT fell ({1e3 * ver['simulated_min_before']:.1f}"
+                    f" -> {1e3 * ver['simulated_min_after']:.1f} ms) while the energy "
+                    f"objective rose: here the energy verdict does not track the simulated "
+                    f"one; keep the starting parameters")
+    def summary(pt, key):
+        """The worst over the set: the objective, and by simulation where verified."""
+        k = int(np.argmin(pt.value))
+        return {"objective": float(pt.value[k]), "worst": in_words_short(faults, k),
+                "cct_simulation": ver.get("simulated_min_" + key),
+                "cct_confirmed": ver.get("confirmed_" + key)}
+
+    return OptimizeResult(status=info["status"], success=info["success"],
+                          objective=float(np.min(opt.value)), params=params,
+                          before=summary(start, "before"), after=summary(opt, "after"),
+                          history=info["history"], iterations=info["iterations"],
+                          kkt={"active_bounds": info["active"],
+                               "evaluations": info.get("evaluations", 1)},
+                          message="; ".join(msgs), energy_function="tef",
+                          criterion=criterion, solver="slp", verification=ver)
+
+
+def in_words_short(faults, k: int) -> str:
+    """The name of fault k of ``faults`` (names or fault objects)."""
+    f = list(faults)[k]
+    return f if isinstance(f, str) else f.name
 
 
 def _tril(A) -> ca.MX:

@@ -376,7 +376,7 @@ SWITCH_STEP = 1e-2      # a relative change of p that switches pebs-cuep's candi
 
 def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D",), *,
                 criterion: str = DEFAULT_CRITERION, energy: str | None = None,
-                graph: AssessmentGraph | None = None) -> Sensitivity:
+                graph: AssessmentGraph | None = None, probe: bool = True) -> Sensitivity:
     """Exact dmu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp for each named parameter, of
     the verdict :func:`energyfn.assess` gives with the same ``criterion`` and ``energy``
     (defaults: the same as assess; docs/method.md C26). V_cr is differentiated as its
@@ -384,7 +384,9 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     f(x_u) = 0; the exit point (pebs) by the smooth condition the basin test locates,
     through IDAS sensitivities of the fault-on run and CVODES sensitivities of the reduced
     flow; the boundary candidate not at all. A parameter whose SWITCH_STEP change switches
-    V_cr's source or UEP, or the exit's reason, is reported not differentiable, why said."""
+    V_cr's source or UEP, or the exit's reason, is reported not differentiable, why said
+    (``probe=False``: not looked for, two analyses per parameter saved; the optimiser's
+    iterates)."""
     if criterion not in SENSITIVITY_CRITERIA:
         raise ParameterError(f"sensitivities are defined for the criteria "
                              f"{one_of(SENSITIVITY_CRITERIA)}, not {criterion!r} (eq. (39)'s "
@@ -396,7 +398,7 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     G = graph or assessment_graph(model, fault, kind)
     sc = scenario(model, fault)
     fa = analyse_fault(G.sim, sc, energy_function(model, sc.sep_post, G.fns), criterion,
-                       t_max=_horizon(t_clear))
+                       t_max=fault_on_horizon(t_clear))
     if not fa.certified:
         raise ConvergenceError(f"no certificate to differentiate for {in_words(fault)}: "
                                f"{fa.reason}")
@@ -404,8 +406,10 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     dVcr, dxu, why = _d_critical(b, fa, fa.source)
     if dVcr is None:
         nd_v, nd_t = {k: why for k in names}, {}
-    else:
+    elif probe:
         nd_v, nd_t = _probe(model, G, fa, criterion, t_clear, dps, dxu)
+    else:
+        nd_v, nd_t = {}, {}
     ex, t_star = fa.exit, fa.cct_energy
     # V(t_c) where assess takes it: at t_c, or at the end of the stored fault-on run where
     # t_c lies past the first exit and that run (assess's t_capped)
@@ -434,7 +438,7 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
                        not_differentiable={**nd_t, **nd_v})
 
 
-def _horizon(t_clear: float) -> float:
+def fault_on_horizon(t_clear: float) -> float:
     """The fault-on horizon assess gives the verdict (:func:`energyfn.assess`)."""
     return max(2.0, 1.5 * t_clear)
 
@@ -479,7 +483,7 @@ def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float,
             m2 = model.with_params({k: v + sg * h})
             sc2 = scenario(m2, fault)
             fa2 = analyse_fault(Simulator(m2), sc2, energy_function(m2, sc2.sep_post, G.fns),
-                                criterion, t_max=_horizon(t_clear))
+                                criterion, t_max=fault_on_horizon(t_clear))
             change = f"a {SWITCH_STEP:.0%} change of {k}"
             if fa2.source != fa.source:
                 nd_v[k] = (f"{change} switches V_cr from the {fa.source} to the "

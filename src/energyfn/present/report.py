@@ -204,7 +204,9 @@ SOURCE_WORDS = {"pebs": "potential at the fault-on trajectory's exit point",
                 "boundary": "minimum of V over the edge of Omega"}
 
 
-def print_optimize(case, objective, r) -> None:
+def print_optimize(case, objective, r, rescreen: dict | None = None) -> None:
+    if r.solver != "ipopt":
+        return _print_worst(case, objective, r, rescreen)
     from rich.table import Table
 
     con = _console()
@@ -228,6 +230,58 @@ def print_optimize(case, objective, r) -> None:
         con.print(t)
     if r.message:
         con.print(f"[yellow]note:[/yellow] {_esc(r.message)}")
+
+
+def _ms(v) -> str:
+    return "n/a" if v is None else f"{1e3 * v:.1f}"
+
+
+def _print_worst(case, objective, r, rescreen) -> None:
+    """The max-min on the energy verdict: parameters, per-fault CCTs before/after."""
+    from rich.table import Table
+
+    con = _console()
+    color = "green" if r.success else "yellow"
+    what = "worst energy CCT" if objective == "max-cct" else "worst mu"
+    con.print(f"[bold]{case.name}[/bold]/{case.variant_name}: {objective} "
+              f"({r.energy_function}, {r.criterion}): [{color}]{_esc(r.status)}[/{color}] "
+              f"after {r.iterations} steps ({r.kkt.get('evaluations', 0)} verdicts), "
+              f"{what} {r.before['objective']:.4g} -> {r.objective:.4g}")
+    t = Table("parameter", "optimum", title="optimal parameters" + (
+        f" (at a bound: {', '.join(r.kkt['active_bounds'])})" if r.kkt.get("active_bounds")
+        else ""))
+    for k, v in r.params.items():
+        t.add_row(k, f"{v:.6g}")
+    con.print(t)
+    ver = r.verification
+    if ver:
+        cct = objective == "max-cct"
+        t = Table("contingency", "energy CCT before (ms)" if cct else "mu before", "after",
+                  "simulated CCT before (ms)", "after", "change (ms)",
+                  title="verification: the simulated CCT of every contingency "
+                        "(cct_simulation), before and after")
+        val = _ms if cct else (lambda v: "n/a" if v is None else f"{v:.4f}")
+        for row in ver["rows"]:
+            sb, sa = row["simulated_before"], row["simulated_after"]
+            ch = "n/a" if sb is None or sa is None else f"{1e3 * (sa - sb):+.1f}"
+            t.add_row(row["fault"], val(row["value_before"]), val(row["value_after"]),
+                      _ms(sb), _ms(sa), ch)
+        con.print(t)
+        lo_b, lo_a = ver["simulated_min_before"], ver["simulated_min_after"]
+        con.print(f"smallest simulated CCT over the set: {_ms(lo_b)} -> {_ms(lo_a)} ms "
+                  f"({1e3 * (lo_a - lo_b):+.1f} ms); confirmed CCT of the worst "
+                  f"({ver['worst']}): {_ms(ver['confirmed_before'])} -> "
+                  f"{_ms(ver['confirmed_after'])} ms")
+    if rescreen:
+        new = [x["contingency"] for x in rescreen["rows"] if not x["in_set"]]
+        con.print(f"re-screen of the optimised grid ({rescreen['contingencies']}, by "
+                  f"{rescreen['method']}): least secure "
+                  + ", ".join(f"{x['contingency']} ({_ms(x.get('cct_simulation') or x.get('cct_confirmed'))} ms)"
+                              for x in rescreen["rows"])
+                  + (f"; [yellow]new among the worst: {', '.join(new)}[/yellow]" if new
+                     else "; the same contingencies"), soft_wrap=True)
+    if r.message:
+        con.print(f"[yellow]note:[/yellow] {_esc(r.message)}", soft_wrap=True)
 
 
 def print_check(case, r) -> None:

@@ -19,6 +19,7 @@ The batch assessment (:func:`~.batch.assess_many`) is in :mod:`.batch`, the tabl
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -570,3 +571,55 @@ def _reason(r: dict, undecided: bool) -> str | None:
             head, sep, rest = text.partition(": ")
             return rest if sep and head.isidentifier() and head.endswith("Error") else text
     return None
+
+
+@dataclass(frozen=True)
+class StoredScreen:
+    """What a finished screen's folder says: its inputs and its ranking's contingencies
+    (least secure first), for a design run on its worst rows (``optimize --from-screen``)."""
+
+    folder: Path
+    case: str
+    variant: str | None
+    contingencies: str          # the list spec (``line-trips``, or names)
+    sample: int | None
+    seed: int
+    t_clear: float | None
+    method: str
+    ranked: tuple[str, ...]
+
+    def worst(self, n: int) -> list[str]:
+        if n < 1:
+            raise ParameterError(f"--worst must be >= 1, got {n}")
+        return list(self.ranked[:n])
+
+
+_SAMPLED = re.compile(r"^(.*) \(sample (\d+), seed (-?\d+)\)$")
+
+
+def read_screen(folder) -> StoredScreen:
+    """The inputs and ranking of the screen stored in ``folder`` (results.sqlite and
+    ranking.csv, as :func:`screen` writes them); a folder without them is refused."""
+    import csv
+    import json
+    import sqlite3
+
+    folder = Path(folder)
+    db, rk = folder / "results.sqlite", folder / "ranking.csv"
+    if not db.is_file() or not rk.is_file():
+        raise ParameterError(f"{folder}: not a finished screen (results.sqlite and "
+                             f"ranking.csv expected; run energyfn screen --out {folder})")
+    try:
+        con = sqlite3.connect(db)
+        meta = json.loads(dict(con.execute("SELECT k, v FROM meta").fetchall())["meta"])
+        con.close()
+        with rk.open(newline="") as fh:
+            ranked = tuple(r["contingency"] for r in csv.DictReader(fh))
+    except (sqlite3.Error, KeyError, ValueError) as exc:
+        raise ParameterError(f"{folder}: unreadable screen ({exc})") from None
+    spec, sample, seed = meta["contingencies"], None, 0
+    mt = _SAMPLED.match(spec)
+    if mt:
+        spec, sample, seed = mt.group(1), int(mt.group(2)), int(mt.group(3))
+    return StoredScreen(folder, meta["case"], meta.get("variant"), spec, sample, seed,
+                        meta.get("t_clear"), meta.get("method", "energy"), ranked)
