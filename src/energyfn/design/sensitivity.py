@@ -392,6 +392,8 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
                              f"{one_of(SENSITIVITY_CRITERIA)}, not {criterion!r} (eq. (39)'s "
                              f"minimum over dOmega is an NLP's optimum, not differentiated)")
     kind = graph.kind if graph is not None else check_kind(energy)
+    if kind == "paper":
+        model.require_infinite_bus("sensitivities of the paper's V", PAPER_ONLY)
     fault = resolve_fault(model, fault)
     dps = design_params(model, params)
     names = [d.name for d in dps]

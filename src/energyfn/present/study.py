@@ -390,7 +390,7 @@ def _optimisation_section(out) -> list[str]:
            "dynamics.", ""]
     # one optimisation
     res = optimize(model, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (0.5, 20.0)},
-                   faults=["ug_sag"], t_clear=0.07)
+                   faults=["ug_sag"], t_clear=0.07, energy="paper")   # the paper's V
     b, a = res.before, res.after
     md += ["### Optimisation: maximise the energy CCT of the U_g sag over (D1, D2) ∈ [0.5, 20]²",
            "", f"IPOPT status `{res.status}` after {res.iterations} iterations; optimum "
