@@ -26,6 +26,7 @@ parameter is not differentiable (said by the sensitivity) are counted apart.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,15 +34,12 @@ from pathlib import Path
 import numpy as np
 
 import energyfn
-from energyfn.analysis.energy import energy_function
 from energyfn.design.sensitivity import sensitivity
 from energyfn.network.machines import case_toml
-from energyfn.simulation.scenario import scenario
-from energyfn.simulation.simulate import Simulator
 from energyfn.threads import limit
-from energyfn.verdict.analysis import analyse_fault
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers import MODELS, assessed_from_scratch  # noqa: E402  (the tests' own)
 ROWS = [("ieee14_mixed", "ug_sag", 0.05, "gfm.D,gfl.KP,gfm.P"),
         ("ieee14_mixed", "bus4_fault", 0.05, "gfm.D,gfl.KP,gfm.P"),
         ("ieee9_mixed", "ug_sag", 0.05, "gfm.D,gfl.KP"),
@@ -64,15 +62,6 @@ def load(name: str, tmp: Path):
         return energyfn.load_case(p)
     c = energyfn.load_case(name)
     return c.variant(c.default_variant) if c.default_variant else c
-
-
-def assessed(case, fault, tc, exit_tol):
-    m = energyfn.build_model(case)
-    sim, sc = Simulator(m), scenario(m, fault)
-    fa = analyse_fault(sim, sc, energy_function(m, sc.sep_post), t_max=max(2.0, 1.5 * tc),
-                       exit_tol=exit_tol)
-    a = energyfn.assess(m, fault, tc, confirm_mode="never", analysis=fa, simulator=sim)
-    return {"V_cr": a.V_cr, "V_tc": a.V_tc, "t_exit": a.t_exit, "mu": a.mu}, a.source
 
 
 def row(case, fault, tc, keys):
@@ -112,7 +101,7 @@ def _difference(case, fault, tc, k, v, label, source):
     h = 1e-2 * abs(v)
     rel = np.array([1.0, -1.0]) if label == "central" else np.linspace(-1.0, 1.0, 9)
     tol = 1e-4 if label == "central" else 1e-9
-    pts = [assessed(case.with_params({k: v + r * h}), fault, tc, tol) for r in rel]
+    pts = [assessed_from_scratch(case.with_params({k: v + r * h}), fault, tc, tol) for r in rel]
     if any(src != source for _, src in pts):
         return {}, False
     fd = {}

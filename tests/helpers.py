@@ -186,3 +186,22 @@ def assert_non_binding(free, quiet, fault: str = "bus4_fault", t_clear: float = 
     assert (a1.predicted, a1.basis) == (a0.predicted, a0.basis)
     assert a1.V_tc == pytest.approx(a0.V_tc, abs=1e-9)
     return t1
+
+
+def assessed_from_scratch(case, fault, tc, exit_tol):
+    """assess's V_cr, V(t_c), energy CCT and mu (energy alone) from a new build of ``case``,
+    the exit point bisected to ``exit_tol`` s, and V_cr's source: what a finite difference
+    of the sensitivities compares with (the verdict's 0.1 ms moves a pebs V_cr by up to
+    dV/dt * 1e-4, more than a small step's change)."""
+    import energyfn
+    from energyfn.analysis.energy import energy_function
+    from energyfn.simulation.scenario import scenario
+    from energyfn.simulation.simulate import Simulator
+    from energyfn.verdict.analysis import analyse_fault
+
+    m = energyfn.build_model(case)
+    sim, sc = Simulator(m), scenario(m, fault)
+    fa = analyse_fault(sim, sc, energy_function(m, sc.sep_post), t_max=max(2.0, 1.5 * tc),
+                       exit_tol=exit_tol)
+    a = energyfn.assess(m, fault, tc, confirm_mode="never", analysis=fa, simulator=sim)
+    return {"V_cr": a.V_cr, "V_tc": a.V_tc, "t_exit": a.t_exit, "mu": a.mu}, a.source

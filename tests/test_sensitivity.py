@@ -9,29 +9,13 @@ import numpy as np
 import pytest
 
 import energyfn
-from energyfn.analysis.energy import energy_function
 from energyfn.design.params import design_params
 from energyfn.design.sensitivity import sensitivity
 from energyfn.network.machines import case_toml
-from energyfn.simulation.scenario import scenario
-from energyfn.simulation.simulate import Simulator
-from energyfn.verdict.analysis import analyse_fault
 from energyfn.verdict.exitpoint import EXIT_TOL
-from helpers import MODELS
+from helpers import MODELS, assessed_from_scratch
 
 QUANTITIES = ("V_cr", "V_tc", "t_exit", "mu")
-
-
-def _assessed(case, fault, tc, exit_tol):
-    """assess's V_cr, V(t_c), energy CCT and mu from scratch; the exit point bisected to
-    ``exit_tol`` (the verdict's 0.1 ms moves a pebs V_cr by up to dV/dt * 1e-4, more than
-    a small step's change: the finite difference needs the exit point more finely)."""
-    m = energyfn.build_model(case)
-    sim, sc = Simulator(m), scenario(m, fault)
-    fa = analyse_fault(sim, sc, energy_function(m, sc.sep_post), t_max=max(2.0, 1.5 * tc),
-                       exit_tol=exit_tol)
-    a = energyfn.assess(m, fault, tc, confirm_mode="never", analysis=fa, simulator=sim)
-    return {"V_cr": a.V_cr, "V_tc": a.V_tc, "t_exit": a.t_exit, "mu": a.mu}, a.source
 
 
 def _check(case, fault, tc, keys, *, step=1e-2, exit_tol=EXIT_TOL, source):
@@ -46,7 +30,7 @@ def _check(case, fault, tc, keys, *, step=1e-2, exit_tol=EXIT_TOL, source):
     checked = 0
     for k in s.params:
         h = step * abs(vals[k])
-        (up, su), (dn, sd) = (_assessed(case.with_params({k: vals[k] + sg * h}), fault, tc,
+        (up, su), (dn, sd) = (assessed_from_scratch(case.with_params({k: vals[k] + sg * h}), fault, tc,
                                         exit_tol) for sg in (1, -1))
         assert su == sd == source, (k, su, sd)
         for q in QUANTITIES:

@@ -247,16 +247,18 @@ LINEAR = 1e-4          # rad: flows from either side of the exit point still thi
 
 
 def _exit_point(b: SimpleNamespace, fa) -> tuple[np.ndarray | None, str | None]:
-    """dV_exit/dp, V_exit = V(delta_f(t_e), 0) at the exit point (pebs, C14), or None and
-    why not. The exit point is where the fault-on trajectory crosses the stability
-    boundary of the reduced angle flow, the stable manifold of the saddle the flow from it
-    passes (the controlling UEP, found or not). The flow map phi_s from the exit point to
-    its minimum-gradient point (near that saddle) stretches one direction only, the one
-    across the boundary: its Jacobian has a dominant singular value sigma_1 with left
-    vector u. So near the exit point the boundary is {c = 0}, c(x; p) = u'(phi_s(x; p) -
-    phi_s(x_e; p_0)) to first order, and t_e(p) solves c(delta_f(t_e; p); p) = 0:
-    dt_e/dp = -(u' dphi_s/dp) / (u' dphi_s/dt_e), with delta_f by IDAS and phi_s by CVODES
-    sensitivities, through both SEPs by the implicit function theorem."""
+    """dV_exit/dp, V_exit = V(delta_f(t_e), 0) at the exit point (pebs, C14, C26), or None
+    and why not. t_e(p) is where the fault-on trajectory crosses the boundary the basin
+    test locates, c(delta_f(t_e; p); p) = 0 for a local condition c, so
+    dt_e/dp = -(dc/dp) / (dc/dt_e), delta_f by IDAS and the reduced flow phi by CVODES
+    sensitivities, through both SEPs by the implicit function theorem. The flows from
+    either side of t_e tell which c:
+
+    * they part (a fast flow passing a saddle): the boundary is the saddle's stable
+      manifold; phi_s up to the last instant the two are within LINEAR stretches the one
+      direction across it (sigma_1 > DOMINANCE sigma_2, left vector u): c = u'phi_s;
+    * they stay together (a slow flow): the boundary is the basin test's own radius,
+      c = +-(phi_span - delta^s)_i - BASIN_RADIUS for the angle i that reaches it."""
     G, model = b.G, b.G.model
     N, sc = model.N, fa.scenario
     if fa.cuep is None or fa.cuep.t_exit_point is None:
