@@ -188,7 +188,7 @@ def assert_non_binding(free, quiet, fault: str = "bus4_fault", t_clear: float = 
     return t1
 
 
-def assessed_from_scratch(case, fault, tc, exit_tol):
+def assessed_from_scratch(case, fault, tc, exit_tol, energy=None, criterion=None):
     """assess's V_cr, V(t_c), energy CCT and mu (energy alone) from a new build of ``case``,
     the exit point bisected to ``exit_tol`` s, and V_cr's source: what a finite difference
     of the sensitivities compares with (the verdict's 0.1 ms moves a pebs V_cr by up to
@@ -201,7 +201,10 @@ def assessed_from_scratch(case, fault, tc, exit_tol):
 
     m = energyfn.build_model(case)
     sim, sc = Simulator(m), scenario(m, fault)
-    fa = analyse_fault(sim, sc, energy_function(m, sc.sep_post), t_max=max(2.0, 1.5 * tc),
+    from energyfn.conventions import DEFAULT_CRITERION
+
+    fa = analyse_fault(sim, sc, energy_function(m, sc.sep_post, kind=energy),
+                       criterion or DEFAULT_CRITERION, t_max=max(2.0, 1.5 * tc),
                        exit_tol=exit_tol)
     a = energyfn.assess(m, fault, tc, confirm_mode="never", analysis=fa, simulator=sim)
     return {"V_cr": a.V_cr, "V_tc": a.V_tc, "t_exit": a.t_exit, "mu": a.mu}, a.source

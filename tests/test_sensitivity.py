@@ -18,20 +18,23 @@ from helpers import MODELS, assessed_from_scratch
 QUANTITIES = ("V_cr", "V_tc", "t_exit", "mu")
 
 
-def _check(case, fault, tc, keys, *, step=1e-2, exit_tol=EXIT_TOL, source):
+def _check(case, fault, tc, keys, *, step=1e-2, exit_tol=EXIT_TOL, source,
+           energy="tef", criterion="pebs-cuep"):
     """Every derivative within 2 % (or 1e-6) of the central difference at relative step
     ``step``, the source of V_cr unchanged at both ends; returns the sensitivity."""
     m = energyfn.build_model(case)
-    s = sensitivity(m, fault, tc, keys)
-    assert (s.energy_function, s.criterion, s.source) == ("tef", "pebs-cuep", source)
+    s = sensitivity(m, fault, tc, keys) if (energy, criterion) == ("tef", "pebs-cuep") else \
+        sensitivity(m, fault, tc, keys, energy=energy, criterion=criterion)
+    assert (s.energy_function, s.criterion, s.source) == (energy, criterion, source)
     assert not s.not_differentiable, s.not_differentiable
     vals = {d.name: d.value(m.p0) for d in design_params(m, s.params)}
     exact = {"V_cr": s.d_V_cr, "V_tc": s.d_V_tc, "t_exit": s.d_cct_energy, "mu": s.d_mu}
     checked = 0
     for k in s.params:
         h = step * abs(vals[k])
-        (up, su), (dn, sd) = (assessed_from_scratch(case.with_params({k: vals[k] + sg * h}), fault, tc,
-                                        exit_tol) for sg in (1, -1))
+        (up, su), (dn, sd) = (assessed_from_scratch(case.with_params({k: vals[k] + sg * h}),
+                                                    fault, tc, exit_tol, energy, criterion)
+                              for sg in (1, -1))
         assert su == sd == source, (k, su, sd)
         for q in QUANTITIES:
             if up[q] is None:               # mu after an exit before t_c: none either way
@@ -60,6 +63,9 @@ def test_the_exit_point_where_the_reduced_flow_is_fast():
     is curved in p at 1e-2 here) and the exit point to 1e-9 s."""
     _check(energyfn.load_case("ieee14_mixed"), "bus4_fault", 0.05,
            ["gfm.D", "gfl.KP", "gfm.P"], step=1e-3, exit_tol=1e-9, source="pebs")
+    # the same exit point on the paper's V (criterion pebs)
+    _check(energyfn.load_case("ieee14_mixed"), "bus4_fault", 0.05, ["gfm2.D", "gfl1.KP"],
+           step=1e-3, exit_tol=1e-9, source="pebs", energy="paper", criterion="pebs")
 
 
 @pytest.fixture(scope="module")
