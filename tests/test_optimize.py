@@ -232,3 +232,8 @@ def test_a_worst_case_without_a_derivative_is_refused():
         optimize(m, "max-cct", vary=["sg.D"], faults=["ug_sag"], verify=False)
     with pytest.raises(energyfn.ParameterError, match="--energy paper"):
         optimize(m, "max-cct", vary=["gfm.D"], faults=["ug_sag"], constraints=["pll-bound"])
+    # a parameter with no range to vary in (a set-point at 0 has no default one): refused,
+    # not a NaN step
+    with pytest.raises(energyfn.ParameterError, match="no range"):
+        optimize(m, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (3.0, 3.0)},
+                 faults=["ug_sag"], verify=False)

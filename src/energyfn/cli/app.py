@@ -913,7 +913,7 @@ def sensitivity_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case T
         gfm: str = GfmOpt, gfl: str = GflOpt,
                     json_out: bool = JsonOpt) -> None:
     """Exact d mu/dp, dV_cr/dp, dV(t_c)/dp and d(energy CCT)/dp of assess's energy verdict
-    (IFT + IDAS/CVODES sensitivities; docs/method.md C16)."""
+    (IFT + IDAS/CVODES sensitivities; docs/method.md C26)."""
     from ..errors import EnergyfnError
 
     try:
@@ -1027,6 +1027,11 @@ def _stored_screen(folder: str | None, c, fault):
     if st.case != c.name or (st.variant or None) != (c.variant_name or None):
         raise ParameterError(f"{folder}: a screen of {st.case}/{st.variant}, not of "
                              f"{c.name}/{c.variant_name}")
+    if st.params is not None and st.params != c.param_values():
+        odd = sorted(k for k in set(st.params) | set(c.param_values())
+                     if st.params.get(k) != c.param_values().get(k))
+        raise ParameterError(f"{folder}: a screen of other parameter values ({', '.join(odd[:4])}"
+                             f"{', ...' if len(odd) > 4 else ''}): give the same --set")
     return st
 
 
@@ -1042,12 +1047,14 @@ def _rescreen(c, r, stored, faults, workers: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         res = screen(after, stored.contingencies, Path(tmp) / "rescreen",
                      t_clear=stored.t_clear, method=stored.method, sample=stored.sample,
-                     seed=stored.seed, workers=workers)
+                     seed=stored.seed, workers=workers, criterion=stored.criterion,
+                     energy=stored.energy)
         rows = [dict(x) for x in res.ranking.rows[:len(faults)]]
     return {"contingencies": stored.contingencies, "method": stored.method,
             "rows": [{"contingency": x["contingency"], "margin": x.get("margin"),
                       "cct_simulation": x.get("cct_simulation"),
                       "cct_confirmed": x.get("cct_confirmed"),
+                      "cct_energy": x.get("cct_energy"),
                       "in_set": x["contingency"] in set(faults)} for x in rows]}
 
 

@@ -458,6 +458,10 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
                                  f"bounds only, got {list(constraints)}")
         return _worst_case(model, objective, vary, bounds, faults, t_clear, criterion,
                            verify, max_iter)
+    margin_note = ("max-margin is lambda_min(M(delta^s)) of (36), the same for both energy "
+                   "functions; it is solved on the paper-V problem (which needs the paper's "
+                   "V_cr > 0 at the start)") if objective == "max-margin" and kind == "tef" \
+        else ""
     if kind == "tef" and objective == "min-damping":
         raise ParameterError("min-damping constrains mu of the paper's V at its closest UEP "
                              "(docs/method.md C16): run it with --energy paper")
@@ -498,7 +502,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
             msg = ("the re-solved UEP selected by the default rule differs from the UEP the "
                    "optimiser tracked: the optimum is reported, but its V_cr is not the "
                    "re-evaluated one")
-    msg = "; ".join([*ctx.notes, msg] if msg else ctx.notes)
+    msg = "; ".join(m for m in [*ctx.notes, msg, margin_note] if m)
     return OptimizeResult(status=st["return_status"], success=bool(st["success"]),
                           objective=obj_sign * scale * float(sol["f"]), params=params,
                           before=before, after=after, history=history,
@@ -516,8 +520,10 @@ def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, veri
     params, start, opt, info = optimize_worst(model, objective, vary, list(faults or []),
                                               bounds=bounds, t_clear=t_clear,
                                               criterion=criterion, max_iter=max_iter)
-    ver = verify_worst(model, model.with_params(params), faults, start, opt) if verify \
-        else {}
+    # before: the start the optimiser used (the nominal clipped into the bounds)
+    first = model.with_params({k: float(v) for k, v in zip(params, start.q)})
+    ver = verify_worst(first, model.with_params(params), faults, start, opt,
+                       criterion=criterion) if verify else {}
     msgs = [info["message"]] if info["message"] else []
     if ver and ver["simulated_min_after"] < ver["simulated_min_before"] - 1e-3:
         msgs.append(f"the smallest simulated CCT fell ({1e3 * ver['simulated_min_before']:.1f}"

@@ -63,7 +63,8 @@ def _inverter(model: Model, key: str) -> list[DesignParam]:
         out.append(DesignParam(name, i))
     if not out:
         raise ParameterError(f"{key!r} reaches no inverter of this case (its GFM devices are "
-                             f"machines: vary sg.H, sg.D)")
+                             f"machines: vary sg.H, sg.D)" if key.startswith("gfm") else
+                             f"{key!r} reaches no inverter of this case")
     return out
 
 

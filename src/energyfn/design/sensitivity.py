@@ -31,7 +31,8 @@ import numpy as np
 from ..conventions import DEFAULT_CRITERION, PAPER_CRITERION, PAPER_ONLY
 from ..analysis.energy import build_energy, check_kind, energy_function, energy_reference, \
     stability_index
-from ..errors import ConvergenceError, ParameterError, in_words, one_of
+from ..errors import ConvergenceError, EnergyfnError, NumericalError, ParameterError, \
+    in_words, one_of
 from ..data.faults import Fault, LineOutage, SlackVoltageSag
 from ..model.model import Model, lru_memo
 from ..network.reduction import post_fault_fault, reduce
@@ -275,7 +276,9 @@ def _exit_point(b: SimpleNamespace, fa) -> tuple[np.ndarray | None, str | None]:
         # where it first ends BASIN_RADIUS from the SEP in one angle (C14's one-span test)
         g = _basin_offset(b, sep, tb)
         i = int(np.argmax(np.abs(g)))
-        return _crossing(b, te, BASIN_SPAN, np.eye(N)[i] * np.sign(g[i]))
+        # c = s (phi - delta^s)_i - BASIN_RADIUS: delta^s (the post-fault SEP) moves too
+        dsep = b.dq[:N] if b.G.trip else b.dz[model.layout.sep("delta")]
+        return _crossing(b, te, BASIN_SPAN, np.eye(N)[i] * np.sign(g[i]), dsep)
     # the flows from either side part at the saddle: the boundary is its stable manifold,
     # and the flow map up to the last instant the two are within LINEAR stretches the one
     # direction across it
@@ -303,9 +306,12 @@ def _basin_offset(b: SimpleNamespace, sep, t: float) -> np.ndarray:
     return vals[1:] - sep.delta
 
 
-def _crossing(b: SimpleNamespace, te: float, s: float, u: np.ndarray
+def _crossing(b: SimpleNamespace, te: float, s: float, u: np.ndarray, dref=None
               ) -> tuple[np.ndarray | None, str | None]:
-    """dV_exit/dp where t_e(p) solves u'phi_s(delta_f(t_e; p); p) = const."""
+    """dV_exit/dp where t_e(p) solves u'(phi_s(delta_f(t_e; p); p) - ref(p)) = const, ref
+    moving by ``dref`` (N x n_p; None: fixed). In the stretching case the reference (the
+    saddle) is not needed: its O(1) motion is negligible against u'dphi_s/dp, which grows
+    with the stretching sigma_1."""
     vals, J = (np.asarray(v, dtype=float) for v in b.G.exit_point(b.p, b.zs, b.dpost, te, s))
     npar, nz, na = b.p.size, b.zs.size, b.dpost.size
     k = npar + nz
@@ -313,7 +319,8 @@ def _crossing(b: SimpleNamespace, te: float, s: float, u: np.ndarray
     c_t = float(u @ J[1:, -1])
     if not abs(c_t) > 1e-9 * np.linalg.norm(J[1:, -1]):
         return None, "the fault-on trajectory crosses the stability boundary tangentially"
-    dte = -(u @ tot[1:]) / c_t
+    dphi = tot[1:] if dref is None else tot[1:] - dref
+    dte = -(u @ dphi) / c_t
     return tot[0] + J[0, -1] * dte, None
 
 
@@ -389,6 +396,15 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
     V_cr's source or UEP, or the exit's reason, is reported not differentiable, why said
     (``probe=False``: not looked for, two analyses per parameter saved; the optimiser's
     iterates)."""
+    try:
+        return _sensitivity(model, fault, t_clear, params, criterion, energy, graph, probe)
+    except (RuntimeError, np.linalg.LinAlgError) as exc:     # an integrator, a singular IFT
+        raise NumericalError(f"the sensitivities of {fault if isinstance(fault, str) else in_words(fault)} "
+                             f"failed: {str(exc).splitlines()[-1] if str(exc) else exc!r}") from None
+
+
+def _sensitivity(model, fault, t_clear, params, criterion, energy, graph, probe):
+    """:func:`sensitivity` (its numerical failures become NumericalError there)."""
     if criterion not in SENSITIVITY_CRITERIA:
         raise ParameterError(f"sensitivities are defined for the criteria "
                              f"{one_of(SENSITIVITY_CRITERIA)}, not {criterion!r} (eq. (39)'s "
@@ -428,6 +444,11 @@ def sensitivity(model: Model, fault: Fault | str, t_clear: float, params=("gfm.D
         mu, dmu = None, None
         msgs.append(f"mu is not a margin here: the fault-on trajectory left the estimate at "
                     f"{t_star:.4g} s, before t_c")
+
+    for v, skip in ((dVcr, nd_v), (dcct, nd_t)):
+        for d in dps:
+            if v is not None and not np.isfinite(v[d.index]) and d.name not in nd_v:
+                skip[d.name] = "the derivative is not finite here"
 
     def pick(v, skip):      # d/d(value) = d/dp[index] * scale (a machine's own rating)
         return {d.name: None if v is None or d.name in skip else float(v[d.index] * d.scale)
@@ -484,12 +505,19 @@ def _probe(model: Model, G: AssessmentGraph, fa, criterion: str, t_clear: float,
         k, v = d.name, d.value(p)
         h = SWITCH_STEP * max(abs(v), 1e-3)
         for sg in (1.0, -1.0):
-            m2 = model.with_params({k: v + sg * h})
-            sc2 = scenario(m2, fault)
-            fa2 = analyse_fault(Simulator(m2), sc2, energy_function(m2, sc2.sep_post, G.fns),
-                                criterion, t_max=fault_on_horizon(t_clear))
             change = f"a {SWITCH_STEP:.0%} change of {k}"
-            if fa2.source != fa.source:
+            try:
+                m2 = model.with_params({k: v + sg * h})
+                sc2 = scenario(m2, fault)
+                fa2 = analyse_fault(Simulator(m2), sc2,
+                                    energy_function(m2, sc2.sep_post, G.fns), criterion,
+                                    t_max=fault_on_horizon(t_clear))
+            except EnergyfnError as exc:
+                nd_v[k] = f"the verdict after {change} could not be computed ({exc})"
+                break
+            if not fa2.certified:
+                nd_v[k] = f"{change} leaves V_cr uncertified ({fa2.reason})"
+            elif fa2.source != fa.source:
                 nd_v[k] = (f"{change} switches V_cr from the {fa.source} to the "
                            f"{fa2.source} candidate")
             elif eq0 is not None and not _continues(eq0, _uep_of(fa2),

@@ -65,6 +65,9 @@ def default_bounds(dps: list[DesignParam], p0, bounds: dict | None
             (v - 0.5 * abs(v), v + 0.5 * abs(v))
         lo[k] = a if np.isnan(lo[k]) else lo[k]
         hi[k] = b if np.isnan(hi[k]) else hi[k]
+        if not lo[k] < hi[k]:
+            raise ParameterError(f"{d.name} has no range to vary in ({lo[k]:g} to {hi[k]:g}: "
+                                 f"its nominal value is {v:g}); give --bounds {d.name}=lo:hi")
     return lo, hi
 
 
@@ -102,14 +105,14 @@ class _Verdicts:
             v, d = (s.cct_energy, s.d_cct_energy) if self.objective == "max-cct" else \
                 (s.mu, s.d_mu)
             reason = ""
-            g = np.array([np.nan if d[k] is None else d[k] for k in s.params])
+            g = np.array([np.nan if d[k] is None else d[k] for k in s.params], float)
             if v is None:
                 if self.objective == "max-cct":   # no exit within the horizon: capped there,
                     v, g = fault_on_horizon(tc), np.zeros(len(s.params))    # flat
                 else:
                     raise ConvergenceError(f"mu of {in_words(f)} is no margin at t_c = "
                                            f"{tc:g} s: {s.message}")
-            if np.isnan(g).any():
+            if not np.isfinite(g).all():
                 reason = s.message or "; ".join(s.not_differentiable.values()) or \
                     "its derivative is not defined"
             vals.append(v)
@@ -196,8 +199,8 @@ def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective
         try:
             new = ev.at(lo + (u + d) * w)
             why = next((y for y in new.why if y), "")
-        except EnergyfnError as exc:
-            new, why = None, str(exc)
+        except (EnergyfnError, RuntimeError, np.linalg.LinAlgError) as exc:
+            new, why = None, str(exc).splitlines()[-1] if str(exc) else repr(exc)
         gain = -np.inf if new is None or why else (np.min(new.value) - np.min(cur.value)) / scale
         if why:
             refused.append(why)
@@ -230,7 +233,8 @@ def _require_gradients(p: _Point, faults) -> None:
 __all__ = ["WORST_OBJECTIVES", "optimize_worst", "default_bounds"]
 
 
-def verify_worst(before: Model, after: Model, faults, start: _Point, opt: _Point) -> dict:
+def verify_worst(before: Model, after: Model, faults, start: _Point, opt: _Point, *,
+                 criterion: str | None = None) -> dict:
     """The independent check of a max-min result: per contingency the simulated CCT before
     and after (cct_simulation's bisection, a fresh simulator on each model) beside the
     objective (``value_*``: the energy CCT, or mu), and the confirmed CCT of the worst
@@ -249,8 +253,8 @@ def verify_worst(before: Model, after: Model, faults, start: _Point, opt: _Point
                      "simulated_after": sa})
     capped = lambda v: CCT_T_MAX if v is None else v  # noqa: E731 (stable at the cap)
     k = int(np.argmin([capped(r["simulated_before"]) for r in rows]))
-    conf = [critical_clearing_time(m, faults[k], "energy", confirm=True).cct_confirmed
-            for m in (before, after)]
+    conf = [critical_clearing_time(m, faults[k], "energy", confirm=True,
+                                   criterion=criterion).cct_confirmed for m in (before, after)]
     out = {"rows": rows, "worst": faults[k].name, "confirmed_before": conf[0],
            "confirmed_after": conf[1],
            "simulated_min_before": min(capped(r["simulated_before"]) for r in rows),

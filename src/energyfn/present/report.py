@@ -236,6 +236,15 @@ def _ms(v) -> str:
     return "n/a" if v is None else f"{1e3 * v:.1f}"
 
 
+def _rescreen_cell(x: dict) -> str:
+    """A re-screened row's measure: its simulated, confirmed or energy CCT, else margin."""
+    for key, what in (("cct_simulation", "simulated CCT"), ("cct_confirmed", "confirmed CCT"),
+                      ("cct_energy", "energy CCT")):
+        if x.get(key) is not None:
+            return f"{what} {_ms(x[key])} ms"
+    return "margin n/a" if x.get("margin") is None else f"margin {x['margin']:.3g}"
+
+
 def _print_worst(case, objective, r, rescreen) -> None:
     """The max-min on the energy verdict: parameters, per-fault CCTs before/after."""
     from rich.table import Table
@@ -276,7 +285,7 @@ def _print_worst(case, objective, r, rescreen) -> None:
         new = [x["contingency"] for x in rescreen["rows"] if not x["in_set"]]
         con.print(f"re-screen of the optimised grid ({rescreen['contingencies']}, by "
                   f"{rescreen['method']}): least secure "
-                  + ", ".join(f"{x['contingency']} ({_ms(x.get('cct_simulation') or x.get('cct_confirmed'))} ms)"
+                  + ", ".join(f"{x['contingency']} ({_rescreen_cell(x)})"
                               for x in rescreen["rows"])
                   + (f"; [yellow]new among the worst: {', '.join(new)}[/yellow]" if new
                      else "; the same contingencies"), soft_wrap=True)

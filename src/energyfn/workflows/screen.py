@@ -587,6 +587,9 @@ class StoredScreen:
     t_clear: float | None
     method: str
     ranked: tuple[str, ...]
+    criterion: str | None = None        # the energy screen's (None: by simulation)
+    energy: str | None = None
+    params: dict | None = None          # the case's parameter values it screened
 
     def worst(self, n: int) -> list[str]:
         if n < 1:
@@ -615,11 +618,14 @@ def read_screen(folder) -> StoredScreen:
         con.close()
         with rk.open(newline="") as fh:
             ranked = tuple(r["contingency"] for r in csv.DictReader(fh))
-    except (sqlite3.Error, KeyError, ValueError) as exc:
-        raise ParameterError(f"{folder}: unreadable screen ({exc})") from None
-    spec, sample, seed = meta["contingencies"], None, 0
+        spec, case = meta["contingencies"], meta["case"]
+    except (sqlite3.Error, KeyError, ValueError, TypeError) as exc:
+        raise ParameterError(f"{folder}: unreadable screen ({exc!r})") from None
+    sample, seed = None, 0
     mt = _SAMPLED.match(spec)
     if mt:
         spec, sample, seed = mt.group(1), int(mt.group(2)), int(mt.group(3))
-    return StoredScreen(folder, meta["case"], meta.get("variant"), spec, sample, seed,
-                        meta.get("t_clear"), meta.get("method", "energy"), ranked)
+    return StoredScreen(folder, case, meta.get("variant"), spec, sample, seed,
+                        meta.get("t_clear"), meta.get("method", "energy"), ranked,
+                        meta.get("criterion"), meta.get("energy_function"),
+                        meta.get("params"))
