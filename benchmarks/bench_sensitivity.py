@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import energyfn
+from energyfn.design.params import design_params
 from energyfn.design.sensitivity import sensitivity
 from energyfn.network.machines import case_toml
 from energyfn.threads import limit
@@ -44,10 +45,10 @@ ROWS = [("ieee14_mixed", "ug_sag", 0.05, "gfm.D,gfl.KP,gfm.P"),
         ("ieee14_mixed", "bus4_fault", 0.05, "gfm.D,gfl.KP,gfm.P"),
         ("ieee9_mixed", "ug_sag", 0.05, "gfm.D,gfl.KP"),
         ("ieee39_inverters", "bus16_fault", 0.02, "gfm1.D,gfm2.D,gfl1.KP,gfl2.KP"),
-        ("ieee39_mixed", "bus16", 0.1, "gfm.D,gfl.KP"),
-        ("ieee39_mixed", "ug_sag", 0.1, "gfm.D,gfl.KP"),
+        ("ieee39_mixed", "bus16", 0.1, "gfm.D,gfl.KP,sg.D,sg2.H"),
+        ("ieee39_mixed", "ug_sag", 0.1, "gfm.D,gfl.KP,sg.D"),
         ("ieee39_mixed", "bus26_trip_26_29", 0.1, "gfm1.D,gfm2.D,gfl.KP"),
-        ("case39_machine_slack", "bus16", 0.1, "gfm.D,gfl.KP"),
+        ("case39_machine_slack", "bus16", 0.1, "gfm.D,gfl.KP,sg.D"),
         ("case39_machine_slack", "fault4_trip4-5", 0.1, "gfm1.D,gfm2.D,gfl.KP,gfm1.P"),
         ("ieee118_mixed", "ug_sag", 0.1, "gfm1.D,gfm2.D,gfl1.KP,gfl2.KP")]
 QUANTITIES = ("V_cr", "V_tc", "t_exit", "mu")
@@ -75,7 +76,7 @@ def row(case, fault, tc, keys):
     s = sensitivity(m, fault, tc, keys.split(","))
     t_sens = time.perf_counter() - t0
     exact = {"V_cr": s.d_V_cr, "V_tc": s.d_V_tc, "t_exit": s.d_cct_energy, "mu": s.d_mu}
-    vals = case.param_values()
+    vals = {d.name: d.value(m.p0) for d in design_params(m, s.params)}
     out = {}
     for label in ("central", "slopes"):
         errs, within, n, switched = [], 0, 0, 0
