@@ -230,10 +230,26 @@ def test_a_worst_case_without_a_derivative_is_refused():
         optimize(m, "max-cct", vary=["gfm.D"], faults=["bus7_fault"], verify=False)
     with pytest.raises(energyfn.ParameterError, match="no synchronous machines"):
         optimize(m, "max-cct", vary=["sg.D"], faults=["ug_sag"], verify=False)
-    with pytest.raises(energyfn.ParameterError, match="--energy paper"):
-        optimize(m, "max-cct", vary=["gfm.D"], faults=["ug_sag"], constraints=["pll-bound"])
+    with pytest.raises(energyfn.ConvergenceError, match="violates the constraints"):
+        optimize(m, "max-cct", vary=["gfm.D"], faults=["ug_sag"], t_clear=0.05,
+                 constraints=["mu>=0.999"], verify=False)
     # a parameter with no range to vary in (a set-point at 0 has no default one): refused,
     # not a NaN step
     with pytest.raises(energyfn.ParameterError, match="no range"):
         optimize(m, "max-cct", vary=["gfm.D"], bounds={"gfm.D": (3.0, 3.0)},
                  faults=["ug_sag"], verify=False)
+
+
+def test_the_worst_case_keeps_its_constraints(model1):
+    """max-cct over two faults subject to mu >= 0.5 at t_c = 0.05 s for both and the PLL
+    bound (M(delta^s) >= 1e-3 I, C27): at the optimum, recomputed from a fresh build, both
+    hold, and the worst energy CCT did not fall."""
+    r = optimize(model1, "max-cct", vary=["gfm.D", "gfl.KP"], faults=["ug_sag", "bus4_fault"],
+                 t_clear=0.05, constraints=["mu>=0.5", "pll-bound"], verify=False)
+    fresh = energyfn.build_model(model1.case.with_params(r.params))
+    for f in ("ug_sag", "bus4_fault"):
+        a = energyfn.assess(fresh, f, 0.05, confirm_mode="never")
+        assert a.mu >= 0.5 - 1e-9, (f, a.mu)
+    sep = energyfn.find_sep(fresh)
+    assert energy_function(fresh, sep).lambda_min(sep.delta) >= 1e-3 - 1e-9
+    assert r.objective >= r.before["objective"]

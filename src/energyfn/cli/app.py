@@ -957,8 +957,8 @@ def optimize_cmd(case: str = typer.Argument(..., metavar="CASE", help="Case TOML
                  bounds: Optional[List[str]] = typer.Option(None, "--bounds",
                                                             help="key=lo:hi, repeatable."),
                  constraint: Optional[List[str]] = typer.Option(
-                     None, "--constraint", help="pll-bound or mu>=X, repeatable (--energy "
-                                                "paper)."),
+                     None, "--constraint", help="pll-bound or mu>=X (at --tc, every "
+                                                "fault), repeatable."),
                  mu_min: float = typer.Option(0.1, "--mu-min", help="For min-damping."),
                  criterion: Optional[str] = typer.Option(
                      None, "--criterion", help="The verdict's criterion (default: as "

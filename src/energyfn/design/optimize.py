@@ -452,12 +452,10 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
         raise ParameterError(f"unknown objective {objective!r}; use one of {one_of(OBJECTIVES)}")
     kind = check_kind(energy)
     if objective in WORST_OBJECTIVES and kind == "tef":
-        if constraints:
-            raise ParameterError(f"--constraint applies to the paper-V optimiser (--energy "
-                                 f"paper); the max-min on the transient energy function takes "
-                                 f"bounds only, got {list(constraints)}")
+        cons_mu, want_pll = _parse_constraints(objective, constraints, t_clear, mu_min,
+                                               model.n)
         return _worst_case(model, objective, vary, bounds, faults, t_clear, criterion,
-                           verify, max_iter)
+                           verify, max_iter, cons_mu, margin_eps if want_pll else None)
     margin_note = ("max-margin is lambda_min(M(delta^s)) of (36), the same for both energy "
                    "functions; it is solved on the paper-V problem (which needs the paper's "
                    "V_cr > 0 at the start)") if objective == "max-margin" and kind == "tef" \
@@ -511,7 +509,7 @@ def optimize(model: Model, objective: str, vary=("gfm.D",), bounds: dict | None 
 
 
 def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, verify,
-                max_iter) -> OptimizeResult:
+                max_iter, mu_min=(), pll=None) -> OptimizeResult:
     """max-cct / max-mu on the energy verdict (:func:`worstcase.optimize_worst`), checked
     by simulation (:func:`worstcase.verify_worst`)."""
     from ..conventions import DEFAULT_CRITERION
@@ -519,7 +517,8 @@ def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, veri
     criterion = criterion or DEFAULT_CRITERION
     params, start, opt, info = optimize_worst(model, objective, vary, list(faults or []),
                                               bounds=bounds, t_clear=t_clear,
-                                              criterion=criterion, max_iter=max_iter)
+                                              criterion=criterion, max_iter=max_iter,
+                                              mu_min=mu_min, pll=pll)
     # before: the start the optimiser used (the nominal clipped into the bounds)
     first = model.with_params({k: float(v) for k, v in zip(params, start.q)})
     ver = verify_worst(first, model.with_params(params), faults, start, opt,

@@ -21,7 +21,7 @@ derivative is refused with the reason.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from .sensitivity import fault_on_horizon, sensitivity
 WORST_OBJECTIVES = ("max-cct", "max-mu")
 _WHAT = {"max-cct": "energy CCT", "max-mu": "mu"}
 FLAT = 1e-6             # a worst-case gradient below this (objective units over the box): flat
+CONS_TOL = 1e-9         # a constraint c >= 0 holds at c >= -CONS_TOL
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,9 @@ class _Point:
     value: np.ndarray           # (n_faults,)
     grad: np.ndarray            # (n_faults, n_q); NaN where not differentiable
     why: tuple[str, ...]        # per contingency: why there is no gradient ("" if there is)
+    cons: np.ndarray = field(default_factory=lambda: np.zeros(0))   # constraints, >= 0 holds
+    cgrad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    cnames: tuple[str, ...] = ()
 
 
 def default_bounds(dps: list[DesignParam], p0, bounds: dict | None
@@ -81,10 +85,12 @@ def _matches(key: str, name: str) -> bool:
 class _Verdicts:
     """The objective of every contingency at q, with gradients, memoised on q."""
 
-    def __init__(self, model: Model, dps, faults, objective, t_clear, criterion, energy):
+    def __init__(self, model: Model, dps, faults, objective, t_clear, criterion, energy,
+                 mu_min=(), pll: float | None = None):
         self.model, self.dps, self.faults = model, dps, faults
         self.objective, self.t_clear = objective, t_clear
         self.criterion, self.energy = criterion, energy
+        self.mu_min, self.pll = tuple(mu_min), pll       # constraints: mu_f >= X, Omega
         self._memo: dict[bytes, _Point] = {}
         self.calls = 0
 
@@ -98,6 +104,7 @@ class _Verdicts:
         self.calls += 1
         m = self.model.with_params({d.name: float(v) for d, v in zip(self.dps, q)})
         vals, grads, why = [], [], []
+        cons, cgrad, cnames = [], [], []
         tc = self.t_clear if self.t_clear is not None else 0.0
         for f in self.faults:
             s = sensitivity(m, f, tc, [d.name for d in self.dps], criterion=self.criterion,
@@ -118,16 +125,62 @@ class _Verdicts:
             vals.append(v)
             grads.append(g)
             why.append(reason)
-        return _Point(q, np.array(vals, float), np.array(grads), tuple(why))
+            for x in self.mu_min:           # mu_f >= x at t_c (no margin: violated)
+                dm = np.array([np.nan if s.d_mu[k] is None else s.d_mu[k]
+                               for k in s.params], float)
+                cons.append(-np.inf if s.mu is None else s.mu - x)
+                cgrad.append(dm)
+                cnames.append(f"mu >= {x:g} for {f.name}")
+        if self.pll is not None:            # M(delta^s) >= eps I: lambda_min - eps >= 0
+            lam, dlam = omega_margin(m, self.dps)
+            cons.append(lam - self.pll)
+            cgrad.append(dlam)
+            cnames.append(f"lambda_min(M(delta^s)) >= {self.pll:g}")
+        n = len(self.dps)
+        return _Point(q, np.array(vals, float), np.array(grads), tuple(why),
+                      np.array(cons, float), np.array(cgrad, float).reshape(-1, n),
+                      tuple(cnames))
+
+
+def omega_margin(model: Model, dps) -> tuple[float, np.ndarray]:
+    """lambda_min(M(delta^s)) of (36) at the pre-fault SEP and its exact gradient in the
+    design parameters: v'(dM)v for the eigenvector v of the smallest eigenvalue, through
+    the SEP by the implicit function theorem (the same M for both energy functions)."""
+    import casadi as ca
+
+    from ..analysis.energy import build_energy, energy_reference
+    from ..analysis.equilibria import find_sep
+
+    sep = find_sep(model)
+    if model.n == 0:
+        raise ParameterError("the pll-bound constraint needs at least one GFL inverter")
+    fns, L = build_energy(model, "tef"), model.layout
+    M0 = np.asarray(fns.M_delta(sep.delta, energy_reference(model, sep), sep.p, sep.iref,
+                                sep.net))
+    w, V = np.linalg.eigh((M0 + M0.T) / 2)
+    v = ca.DM(V[:, 0])
+    z, p, net = ca.MX.sym("z", L.n_z), ca.MX.sym("p", L.n_p), ca.DM(sep.net)
+    d, iref = z[L.sep("delta")], z[L.sep("iref")]
+    lam = ca.mtimes([v.T, fns.M_delta(d, ca.vertcat(d, z[L.sep("w_s")]), p, iref, net), v])
+    r = model.sep_residual(z, p, net)[0]
+    F = ca.Function("omega_margin", [z, p], [ca.jacobian(lam, ca.vertcat(z, p)),
+                                              ca.jacobian(r, z), ca.jacobian(r, p)])
+    z0 = np.concatenate([sep.delta, sep.iref] + ([[sep.x[model.N]]] if model.coi else []))
+    J, Rz, Rp = (np.asarray(a) for a in F(z0, sep.p))
+    tot = J[0, :L.n_z] @ -np.linalg.solve(Rz, Rp) + J[0, L.n_z:]
+    return float(w[0]), np.array([tot[dp.index] * dp.scale for dp in dps])
 
 
 def optimize_worst(model: Model, objective: str, vary, faults, *, bounds: dict | None = None,
                    t_clear: float | None = None, criterion: str | None = None,
-                   energy: str | None = None, max_iter: int = 30, tol: float = 1e-4):
+                   energy: str | None = None, max_iter: int = 30, tol: float = 1e-4,
+                   mu_min=(), pll: float | None = None):
     """Maximise the worst energy CCT (``max-cct``) or mu at ``t_clear`` (``max-mu``) over
-    ``faults`` by the parameters ``vary``; returns (params, start, optimum, info) with the
-    designer's parameter values, the verdicts at the start and the optimum, and the
-    solver's account (status, iterations, history, active bounds, message)."""
+    ``faults`` by the parameters ``vary``, subject to mu_f >= x at ``t_clear`` for each x
+    of ``mu_min`` and every fault, and lambda_min(M(delta^s)) >= ``pll`` (the constraints
+    of the paper-V optimiser); returns (params, start, optimum, info) with the designer's
+    parameter values, the verdicts at the start and the optimum, and the solver's account
+    (status, iterations, history, active bounds, message)."""
     from ..conventions import DEFAULT_CRITERION
 
     if objective not in WORST_OBJECTIVES:
@@ -141,10 +194,16 @@ def optimize_worst(model: Model, objective: str, vary, faults, *, bounds: dict |
     dps = design_params(model, vary)
     lo, hi = default_bounds(dps, model.p0, bounds)
     q0 = np.clip(values(dps, model.p0), lo, hi)
+    if mu_min and t_clear is None:
+        raise ParameterError("mu constraints need t_clear (--tc)")
     ev = _Verdicts(model, dps, faults, objective, t_clear, criterion or DEFAULT_CRITERION,
-                   energy)
+                   energy, mu_min, pll)
     start = ev.at(q0)
     _require_gradients(start, faults)
+    bad = [f"{nm} ({c:.4g} short)" for nm, c in zip(start.cnames, -start.cons) if not c <= 0]
+    if bad:
+        raise ConvergenceError(f"the starting point violates the constraints: "
+                               f"{'; '.join(bad)}")
     scale = max(float(np.min(start.value)), 1e-3)
     worst0 = int(np.argmin(start.value))
     names = [d.name for d in dps]
@@ -186,9 +245,12 @@ def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective
     for it in range(max_iter):
         n = u.size
         A = np.hstack([-(cur.grad * w) / scale, np.ones((len(faults), 1))])
+        b = cur.value / scale
+        if cur.cons.size:                   # linearised constraints: c + g'W d >= 0
+            A = np.vstack([A, np.hstack([-(cur.cgrad * w), np.zeros((cur.cons.size, 1))])])
+            b = np.r_[b, cur.cons]
         bnd = [(max(-r, -ui), min(r, 1 - ui)) for ui in u] + [(None, None)]
-        lp = linprog(np.r_[np.zeros(n), -1.0], A_ub=A, b_ub=cur.value / scale, bounds=bnd,
-                     method="highs")
+        lp = linprog(np.r_[np.zeros(n), -1.0], A_ub=A, b_ub=b, bounds=bnd, method="highs")
         if not lp.success:
             status = f"the step's linear programme failed ({lp.message})"
             break
@@ -198,7 +260,9 @@ def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective
             break
         try:
             new = ev.at(lo + (u + d) * w)
-            why = next((y for y in new.why if y), "")
+            why = next((y for y in new.why if y), "") or next(
+                (f"it violates {nm}" for nm, c in zip(new.cnames, new.cons)
+                 if not c >= -CONS_TOL), "")
         except (EnergyfnError, RuntimeError, np.linalg.LinAlgError) as exc:
             new, why = None, str(exc).splitlines()[-1] if str(exc) else repr(exc)
         gain = -np.inf if new is None or why else (np.min(new.value) - np.min(cur.value)) / scale
