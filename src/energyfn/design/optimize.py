@@ -532,7 +532,7 @@ def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, veri
     def summary(pt, key):
         """The worst over the set: the objective, and by simulation where verified."""
         k = int(np.argmin(pt.value))
-        return {"objective": float(pt.value[k]), "worst": in_words_short(faults, k),
+        return {"objective": float(pt.value[k]), "worst": info["faults"][k],
                 "cct_simulation": ver.get("simulated_min_" + key),
                 "cct_confirmed": ver.get("confirmed_" + key)}
 
@@ -544,12 +544,6 @@ def _worst_case(model, objective, vary, bounds, faults, t_clear, criterion, veri
                                "evaluations": info.get("evaluations", 1)},
                           message="; ".join(msgs), energy_function="tef",
                           criterion=criterion, solver="slp", verification=ver)
-
-
-def in_words_short(faults, k: int) -> str:
-    """The name of fault k of ``faults`` (names or fault objects)."""
-    f = list(faults)[k]
-    return f if isinstance(f, str) else f.name
 
 
 def _tril(A) -> ca.MX:

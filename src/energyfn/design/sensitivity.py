@@ -130,19 +130,41 @@ class AssessmentGraph:
                            ["p", "zs", "dpost", "t"], ["V", "dVdt", "J"])
 
     @cached_property
-    def exit_point(self) -> ca.Function:
-        """(p, zs, dpost, te, s) -> [V(delta_f(te), 0); phi_s(delta_f(te))] and its Jacobian
-        in (p, zs, dpost, te): the potential at the fault-on angles at te and the reduced
-        angle flow from them over the time s (C14). Built on first use (pebs)."""
+    def uep_level(self) -> ca.Function:
+        """(p, zs, dpost, du) -> V_cr = V(delta_u, 0), its Jacobian in (p, zs, dpost, du),
+        and the UEP residual's in (p, zs, du): the UEP's part of the chain, no integrator."""
+        S = self.sym
+        p, zs, dpost, du = S["p"], S["zs"], S["dpost"], S["du"]
+        return ca.Function("uep_level", [p, zs, dpost, du],
+                           [S["V_cr"], ca.jacobian(S["V_cr"], ca.vertcat(p, zs, dpost, du)),
+                            ca.jacobian(S["r_uep"], ca.vertcat(p, zs, du))],
+                           ["p", "zs", "dpost", "du"], ["V_cr", "J", "dRuep"])
+
+    @cached_property
+    def _exit_expr(self):
+        """The inputs (p, zs, dpost, te, s) and [V(delta_f(te), 0); phi_s(delta_f(te))]."""
         p, zs, dpost, te, xte, _, _, dc, iref, netp = self._sym_at
         N, L = self.model.N, self.model.layout
         s = ca.MX.sym("s")
         end = angle_flow_end(self.model)(x0=xte[:N], p=L.pack(s, p, iref, netp))["xf"][:, -1]
-        outs = ca.vertcat(self.fns.V_delta(xte[:N], dc, p, iref, netp), end)
-        return ca.Function("exit_point", [p, zs, dpost, te, s],
-                           [outs, ca.jacobian(outs, ca.vertcat(p, zs, dpost, te))],
+        return [p, zs, dpost, te, s], ca.vertcat(self.fns.V_delta(xte[:N], dc, p, iref, netp),
+                                                 end)
+
+    @cached_property
+    def exit_point(self) -> ca.Function:
+        """(p, zs, dpost, te, s) -> [V(delta_f(te), 0); phi_s(delta_f(te))] and its Jacobian
+        in (p, zs, dpost, te): the potential at the fault-on angles at te and the reduced
+        angle flow from them over the time s (C14). Built on first use (pebs)."""
+        ins, outs = self._exit_expr
+        return ca.Function("exit_point", ins, [outs, ca.jacobian(outs, ca.vertcat(*ins[:4]))],
                            ["p", "zs", "dpost", "te", "s"], ["values", "J"])
 
+    @cached_property
+    def exit_values(self) -> ca.Function:
+        """:attr:`exit_point`'s values alone (no Jacobian)."""
+        ins, outs = self._exit_expr
+        return ca.Function("exit_values", ins, [outs], ["p", "zs", "dpost", "te", "s"],
+                           ["values"])
 
     @cached_property
     def flow_jacobian(self) -> ca.Function:
@@ -185,9 +207,10 @@ class Sensitivity:
     message: str = ""
     energy_function: str = "paper"
     source: str | None = None               # which candidate V_cr is (as assess's)
-    # parameters whose derivative of V_cr (and so of mu and the energy CCT) is not defined,
-    # with the reason: a 1 % change switches pebs-cuep's active candidate, or V_cr is the
-    # boundary candidate (an NLP's optimum, not differentiated)
+    # parameters whose derivative of V_cr (and so of mu and the energy CCT), or of the
+    # energy CCT alone, is not defined, with the reason: a 1 % change switches V_cr's source
+    # or UEP, leaves it uncertified or changes the exit's reason, or V_cr is the boundary
+    # candidate (an NLP's optimum, not differentiated)
     not_differentiable: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -209,26 +232,6 @@ def expand_params(model: Model, params) -> list[str]:
         raise ParameterError(f"the paper-V optimisation varies inverter parameters, not the "
                              f"machines' {', '.join(odd)} (use --energy tef)")
     return [d.name for d in dps]
-
-
-def total_derivatives(G: AssessmentGraph, p, zs, dpost, du, tc) -> dict[str, np.ndarray]:
-    """dV_cr/dp, dV(t_c)/dp (total, through the pre-fault SEP, the post-fault SEP and the
-    UEP by the implicit function theorem), dV/dt at t_c, values."""
-    m = G.model
-    npar = m.p0.size
-    nz, na = zs.size, m.layout.n_angle
-    Rsep, Rpost, Ruep = (np.asarray(a) for a in G.res_jac(p, zs, dpost, du, tc))
-    dz, dq = _implicit_seps(G, Rsep, Rpost, npar, nz)
-    Ru_p, Ru_z, Ru_d = Ruep[:, :npar], Ruep[:, npar:npar + nz], Ruep[:, npar + nz:]
-    dd = -np.linalg.solve(Ru_d, Ru_p + Ru_z @ dz)              # ddelta_u/dp
-    J = np.asarray(G.jac(p, zs, dpost, du, tc))               # 2 x (npar + nz + 2 na + 1)
-    k = npar + nz
-    Jp, Jz, Jq, Jd, Jt = (J[:, :npar], J[:, npar:k], J[:, k:k + na], J[:, k + na:k + 2 * na],
-                          J[:, -1])
-    tot = Jp + Jz @ dz + Jq @ dq + Jd @ dd
-    vals = [np.asarray(v, dtype=float) for v in G.values(p, zs, dpost, du, tc)]
-    return {"dV_cr": tot[0], "dV_tc": tot[1], "dVdt_tc": vals[2].item(), "V_cr": vals[0].item(),
-            "V_tc": vals[1].item(), "dz": dz, "dq": dq, "dd": dd, "dV_tc_dt": float(Jt[1])}
 
 
 def _implicit_seps(G: AssessmentGraph, Rsep, Rpost, npar: int, nz: int):
@@ -268,7 +271,7 @@ def _exit_point(b: SimpleNamespace, fa) -> tuple[np.ndarray | None, str | None]:
     br = _exit_bracket(b, fa, sep)
     if br is None:
         return None, "the reduced flow does not bracket the exit point again"
-    (ta, Da), (tb, Db) = br
+    (ta, Da, da), (tb, Db) = br
     te = 0.5 * (ta + tb)
     apart = np.linalg.norm(Da - Db, axis=0)
     if apart[-1] < LINEAR:
@@ -284,8 +287,7 @@ def _exit_point(b: SimpleNamespace, fa) -> tuple[np.ndarray | None, str | None]:
     # direction across it
     j = int(np.flatnonzero(apart < LINEAR)[-1]) if apart[0] < LINEAR else 0
     s = (j + 1) / FLOW_POINTS * BASIN_SPAN
-    Phi = np.asarray(G.flow_jacobian(_angles_at(b, ta),
-                                     model.layout.pack(s, sep.p, sep.iref, sep.net)))
+    Phi = np.asarray(G.flow_jacobian(da, model.layout.pack(s, sep.p, sep.iref, sep.net)))
     U, S, _ = np.linalg.svd(Phi)
     if S.size > 1 and not S[0] > DOMINANCE * S[1]:
         return None, (f"the reduced flow from the exit point stretches no single direction "
@@ -302,7 +304,7 @@ def _angles_at(b: SimpleNamespace, t: float) -> np.ndarray:
 
 def _basin_offset(b: SimpleNamespace, sep, t: float) -> np.ndarray:
     """phi(delta_f(t)) - delta^s over the basin test's span."""
-    vals = np.asarray(b.G.exit_point(b.p, b.zs, b.dpost, t, BASIN_SPAN)[0]).ravel()
+    vals = np.asarray(b.G.exit_values(b.p, b.zs, b.dpost, t, BASIN_SPAN)).ravel()
     return vals[1:] - sep.delta
 
 
@@ -326,17 +328,18 @@ def _crossing(b: SimpleNamespace, te: float, s: float, u: np.ndarray, dref=None
 
 def _exit_bracket(b: SimpleNamespace, fa, sep):
     """The exit point's bracket, bisected to EXIT_REFINE from the verdict's: ((t_in,
-    flow from t_in), (t_out, flow from t_out)), the flows sampled (FLOW_POINTS) over the
+    flow from t_in, angles at t_in), (t_out, flow from t_out)), the flows sampled (FLOW_POINTS) over the
     basin test's span from the graph's own fault-on angles; None if not bracketed. Inside
     and outside by the sampled flow's end (tighter tolerances than the basin test's: near
     the boundary the two integrations may differ, and this one is differentiated)."""
     model = b.G.model
 
     def flow(t):
-        D, _ = angle_flow_samples(model, sep, _angles_at(b, t), BASIN_SPAN)
+        d0 = _angles_at(b, t)
+        D, _ = angle_flow_samples(model, sep, d0, BASIN_SPAN)
         if D is None:
             raise ConvergenceError("the reduced flow near the exit point failed")
-        return t, D, bool(np.max(np.abs(D[:, -1] - sep.delta)) < BASIN_RADIUS)
+        return t, D, bool(np.max(np.abs(D[:, -1] - sep.delta)) < BASIN_RADIUS), d0
 
     ta = fa.cuep.t_exit_point
     try:
@@ -348,7 +351,7 @@ def _exit_bracket(b: SimpleNamespace, fa, sep):
             lo, hi = (mid, hi) if mid[2] else (lo, mid)
     except ConvergenceError:
         return None
-    return (lo[0], lo[1]), (hi[0], hi[1])
+    return (lo[0], lo[1], lo[3]), (hi[0], hi[1])
 
 
 def _uep_angles(model: Model, eq) -> np.ndarray:
@@ -561,13 +564,22 @@ def _energy_at(b: SimpleNamespace, t: float) -> tuple[float, float, np.ndarray]:
     return V.item(), vdot.item(), tot
 
 
+def _uep_level(b: SimpleNamespace, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dV_cr/dp and ddelta_u/dp for V_cr = V(delta_u, 0), delta_u by the implicit function
+    theorem on the post-fault equilibrium residual, through both SEPs."""
+    _, J, Ru = (np.asarray(a) for a in b.G.uep_level(b.p, b.zs, b.dpost, du))
+    npar, nz, na = b.p.size, b.zs.size, b.dpost.size
+    dd = -np.linalg.solve(Ru[:, npar + nz:], Ru[:, :npar] + Ru[:, npar:npar + nz] @ b.dz)
+    J = J.ravel()
+    k = npar + nz
+    return J[:npar] + J[npar:k] @ b.dz + J[k:k + na] @ b.dq + J[k + na:] @ dd, dd
+
+
 def _d_critical(b: SimpleNamespace, fa, source: str | None):
     """(dV_cr/dp, dx_u/dp or None, None) for V_cr's ``source``, or (None, None, why) where
     it is not differentiable."""
     if source in ("uep", "cuep"):
-        d = total_derivatives(b.G, b.p, b.zs, b.dpost, _uep_angles(b.G.model, _uep_of(fa)),
-                              0.0)
-        return d["dV_cr"], d["dd"], None
+        return (*_uep_level(b, _uep_angles(b.G.model, _uep_of(fa))), None)
     if source == "pebs":
         d, why = _exit_point(b, fa)
         return d, None, why

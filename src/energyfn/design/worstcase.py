@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceError, EnergyfnError, ParameterError, in_words
-from ..model.model import Model
+from ..model.model import Model, lru_memo
 from ..simulation.scenario import resolve_fault
 from .params import DesignParam, design_params, values
 from .sensitivity import fault_on_horizon, sensitivity
@@ -146,29 +146,37 @@ def omega_margin(model: Model, dps) -> tuple[float, np.ndarray]:
     """lambda_min(M(delta^s)) of (36) at the pre-fault SEP and its exact gradient in the
     design parameters: v'(dM)v for the eigenvector v of the smallest eigenvalue, through
     the SEP by the implicit function theorem (the same M for both energy functions)."""
-    import casadi as ca
-
     from ..analysis.energy import build_energy, energy_reference
     from ..analysis.equilibria import find_sep
 
-    sep = find_sep(model)
     if model.n == 0:
         raise ParameterError("the pll-bound constraint needs at least one GFL inverter")
+    sep = find_sep(model)
     fns, L = build_energy(model, "tef"), model.layout
     M0 = np.asarray(fns.M_delta(sep.delta, energy_reference(model, sep), sep.p, sep.iref,
                                 sep.net))
     w, V = np.linalg.eigh((M0 + M0.T) / 2)
-    v = ca.DM(V[:, 0])
-    z, p, net = ca.MX.sym("z", L.n_z), ca.MX.sym("p", L.n_p), ca.DM(sep.net)
+    z0 = np.concatenate([sep.delta, sep.iref] + ([[sep.x[model.N]]] if model.coi else []))
+    F = lru_memo(model.memo, "omega_margin", model.net0.tobytes(),
+                 lambda: _omega_margin_function(model, fns), 4)
+    J, Rz, Rp = (np.asarray(a) for a in F(z0, sep.p, V[:, 0]))
+    tot = J[0, :L.n_z] @ -np.linalg.solve(Rz, Rp) + J[0, L.n_z:]
+    return float(w[0]), np.array([tot[dp.index] * dp.scale for dp in dps])
+
+
+def _omega_margin_function(model: Model, fns):
+    """(z_s, p, v) -> d(v'M(delta^s)v)/d(z_s, p) and the SEP residual's Jacobians; built
+    once per model and network."""
+    import casadi as ca
+
+    L = model.layout
+    z, p, v = ca.MX.sym("z", L.n_z), ca.MX.sym("p", L.n_p), ca.MX.sym("v", model.n)
+    net = ca.DM(model.net0)
     d, iref = z[L.sep("delta")], z[L.sep("iref")]
     lam = ca.mtimes([v.T, fns.M_delta(d, ca.vertcat(d, z[L.sep("w_s")]), p, iref, net), v])
     r = model.sep_residual(z, p, net)[0]
-    F = ca.Function("omega_margin", [z, p], [ca.jacobian(lam, ca.vertcat(z, p)),
-                                              ca.jacobian(r, z), ca.jacobian(r, p)])
-    z0 = np.concatenate([sep.delta, sep.iref] + ([[sep.x[model.N]]] if model.coi else []))
-    J, Rz, Rp = (np.asarray(a) for a in F(z0, sep.p))
-    tot = J[0, :L.n_z] @ -np.linalg.solve(Rz, Rp) + J[0, L.n_z:]
-    return float(w[0]), np.array([tot[dp.index] * dp.scale for dp in dps])
+    return ca.Function("omega_margin", [z, p, v], [ca.jacobian(lam, ca.vertcat(z, p)),
+                                                    ca.jacobian(r, z), ca.jacobian(r, p)])
 
 
 def optimize_worst(model: Model, objective: str, vary, faults, *, bounds: dict | None = None,
@@ -210,14 +218,14 @@ def optimize_worst(model: Model, objective: str, vary, faults, *, bounds: dict |
     if np.max(np.abs(start.grad[worst0] * (hi - lo))) < FLAT * scale:
         return (dict(zip(names, map(float, q0))), start, start,
                 dict(status="flat", success=False, iterations=0, history=[float(scale)],
-                     active=[], evaluations=ev.calls,
+                     active=[], evaluations=ev.calls, faults=[f.name for f in faults],
                      message=_flat(objective, faults[worst0], start.value[worst0],
                                    t_clear)))
     opt, info = _trust_region(ev, start, lo, hi, scale, faults, objective, max_iter, tol)
     active = [nm for nm, v, a, b in zip(names, opt.q, lo, hi)
               if np.isclose(v, a, rtol=1e-6) or np.isclose(v, b, rtol=1e-6)]
     return (dict(zip(names, map(float, opt.q))), start, opt,
-            dict(info, active=active, evaluations=ev.calls))
+            dict(info, active=active, evaluations=ev.calls, faults=[f.name for f in faults]))
 
 
 def _flat(objective: str, fault, value: float, t_clear) -> str:
