@@ -221,7 +221,7 @@ def optimize_worst(model: Model, objective: str, vary, faults, *, bounds: dict |
                      active=[], evaluations=ev.calls, faults=[f.name for f in faults],
                      message=_flat(objective, faults[worst0], start.value[worst0],
                                    t_clear)))
-    opt, info = _trust_region(ev, start, lo, hi, scale, faults, objective, max_iter, tol)
+    opt, info = _trust_region(ev, start, lo, hi, scale, faults, max_iter, tol)
     active = [nm for nm, v, a, b in zip(names, opt.q, lo, hi)
               if np.isclose(v, a, rtol=1e-6) or np.isclose(v, b, rtol=1e-6)]
     return (dict(zip(names, map(float, opt.q))), start, opt,
@@ -238,8 +238,19 @@ def _flat(objective: str, fault, value: float, t_clear) -> str:
             + "): nothing to optimise")
 
 
-def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective,
-                  max_iter: int, tol: float):
+def _try(ev: _Verdicts, q) -> tuple[_Point | None, str]:
+    """The verdicts at a trial q, and why the step there is refused ("" if it is not): a
+    contingency without a derivative or a certificate, or a violated constraint."""
+    try:
+        new = ev.at(q)
+    except (EnergyfnError, RuntimeError, np.linalg.LinAlgError) as exc:
+        return None, str(exc).splitlines()[-1] if str(exc) else repr(exc)
+    return new, next((y for y in new.why if y), "") or next(
+        (f"it violates {nm}" for nm, c in zip(new.cnames, new.cons) if not c >= -CONS_TOL), "")
+
+
+def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, max_iter: int,
+                  tol: float):
     """Sequential linear programming with a trust region on the max-min: at u (q scaled to
     [0, 1]) the step d maximises t s.t. v_f + g_f' W d >= t for every contingency, within
     the box and |d| <= r; a step is taken where the worst value rises by at least a tenth
@@ -250,7 +261,7 @@ def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective
     w = hi - lo
     u, cur, r = (start.q - lo) / w, start, 0.25
     history, refused, status = [float(np.min(start.value))], [], "max_iter"
-    for it in range(max_iter):
+    for _ in range(max_iter):
         n = u.size
         A = np.hstack([-(cur.grad * w) / scale, np.ones((len(faults), 1))])
         b = cur.value / scale
@@ -266,14 +277,8 @@ def _trust_region(ev: _Verdicts, start: _Point, lo, hi, scale, faults, objective
         if pred < tol:
             status = "converged (no ascent direction within the trust region)"
             break
-        try:
-            new = ev.at(lo + (u + d) * w)
-            why = next((y for y in new.why if y), "") or next(
-                (f"it violates {nm}" for nm, c in zip(new.cnames, new.cons)
-                 if not c >= -CONS_TOL), "")
-        except (EnergyfnError, RuntimeError, np.linalg.LinAlgError) as exc:
-            new, why = None, str(exc).splitlines()[-1] if str(exc) else repr(exc)
-        gain = -np.inf if new is None or why else (np.min(new.value) - np.min(cur.value)) / scale
+        new, why = _try(ev, lo + (u + d) * w)
+        gain = -np.inf if why else (np.min(new.value) - np.min(cur.value)) / scale
         if why:
             refused.append(why)
         if gain >= 0.1 * pred:
