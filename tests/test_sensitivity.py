@@ -93,8 +93,11 @@ def test_a_machine_slack_with_a_controlling_uep(case39_machine_slack):
 
 
 def test_limiters_that_do_not_act_and_one_that_does(case1):
-    """i_max far above the fault current: the same derivatives as without limiters; a
-    limiter that acts during the fault is refused by name."""
+    """i_max far above the fault current: the same derivatives as without limiters (those
+    are checked against finite differences of assess on this case and fault in
+    test_the_exit_point_where_the_reduced_flow_is_fast), through the limited model's own
+    parameters and idle-mode integrator; a limiter that acts during the fault is refused
+    by name."""
     keys = ["gfm.D", "gfl.KP"]
     free = sensitivity(energyfn.build_model(case1), "bus4_fault", 0.05, keys)
     loose = sensitivity(energyfn.build_model(case1.with_params({"gfm.i_max": [50.0, 50.0]})),

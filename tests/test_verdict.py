@@ -453,7 +453,7 @@ def test_the_basin_test_is_a_return_within_one_span():
     (docs/measurements.md: 4 false stables above kappa on the fresh-seed audit). A 2 pi
     copy of the SEP is not the SEP itself."""
     from scipy.integrate import solve_ivp
-    from energyfn.verdict.exitpoint import BasinTest, _angle_flow
+    from energyfn.verdict.exitpoint import BASIN_SPAN, BasinTest, angle_flow_end
 
     m0 = energyfn.build_model(energyfn.load_case("ieee14_mixed"))
     big = {k: 400 * float(m0.p0[m0.param_names.index(k)]) for k in m0.param_names
@@ -461,8 +461,8 @@ def test_the_basin_test_is_a_return_within_one_span():
     model = m0.with_params(big)
     sep = energyfn.find_sep(model)
     d0 = sep.delta + 0.6
-    F1 = _angle_flow(model)[2]
-    one = np.asarray(F1(x0=d0, p=model.layout.pack(1.0, sep.p, sep.iref, sep.net))["xf"])
+    one = np.asarray(angle_flow_end(model)(x0=d0, p=model.layout.pack(
+        BASIN_SPAN, sep.p, sep.iref, sep.net))["xf"])
     assert np.max(np.abs(one[:, -1] - sep.delta)) > 0.1          # not back after one span
     L = model.layout
     KP = sep.p[L.param("gfl.KP")]
