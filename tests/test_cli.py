@@ -265,14 +265,19 @@ def test_json_keys_are_the_documented_ones(argv, command, tmp_path):
 
 
 def test_screen_json_with_no_exit_contingencies(tmp_path):
-    """The README's screen example: contingencies that never exit give margin null with
-    the reason, valid JSON, exit 0; the CSV has the basis column; faults read as text."""
+    """The README's screen example: contingencies with no level of their own (they never
+    leave the basin: no exit point, no controlling UEP) give margin null with the reason
+    and the verdict of their reference run, valid JSON, exit 0; the CSV has the basis
+    column; faults read as text."""
     r = runner.invoke(app, ["screen", "ieee14_mixed", "--contingencies", "bus-faults",
                             "--tc", "0.07", "--out", str(tmp_path / "s"), "--json"])
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     rows = d["ranking"]
-    assert any(x["margin"] is None and x["margin_note"] == "no exit" for x in rows)
+    none = [x for x in rows if x["margin"] is None]
+    assert none and all(x["margin_note"] == "uncertified" and "closest-UEP" in x["reason"]
+                        and x["predicted"] == "stable" and x["basis_code"] == "simulation"
+                        for x in none)
     assert all(x["margin"] is None or np.isfinite(x["margin"]) for x in rows)
     assert all(x["basis"] for x in rows
                if x["predicted"] in ("stable", "unstable", "not_proved_stable"))

@@ -82,11 +82,21 @@ def test_interrupted_screen_resumes_to_the_same_result(case1, tmp_path):
     n = sqlite3.connect(tmp_path / "cut" / "results.sqlite").execute(
         "SELECT COUNT(*) FROM results").fetchone()[0]
     assert n == 11                                              # no duplicate rows
-    # the ranking is by margin, least secure first; the unstable ones were simulated
+    # least secure first: the rows not stable, then the stable ones, each by margin (an
+    # uncertified row, no margin, stable by its reference run heads the stable ones); the
+    # unstable ones were simulated
     inf = {"no exit": np.inf, "uncertified": -np.inf}
-    m = [r["margin"] if r["margin"] is not None else inf[r["margin_note"]]
-         for r in ref.ranking.rows]
-    assert all(a <= b for a, b in zip(m, m[1:]))
+    rows = ref.ranking.rows
+    stable = [r["predicted"] == "stable" for r in rows]
+    assert stable == sorted(stable) and 0 < sum(stable) < len(rows)
+    for group in (False, True):
+        m = [r["margin"] if r["margin"] is not None else inf[r["margin_note"]]
+             for r, s in zip(rows, stable) if s == group]
+        assert all(a <= b for a, b in zip(m, m[1:]))
+    for r in rows:
+        if r["margin_note"] == "uncertified" and r["simulated"]:
+            assert r["predicted"] == ("stable" if r["simulated"] == "returned_to_sep"
+                                      else "unstable") and r["basis_code"] == "simulation"
     first = ref.ranking.rows[0]
     assert first["predicted"] == "unstable" and first["simulated"] == "pole_slip"
     assert (tmp_path / "ref" / "ranking.csv").read_text().count("\n") == 12
@@ -107,7 +117,10 @@ def test_one_and_two_dask_workers_give_identical_rankings(case1, tmp_path, monke
     monkeypatch.setattr(runner, "DASK_OVERHEAD", 0.0)     # force the cluster
     monkeypatch.setattr(runner, "run_dask", counted)
     b = screen(case1, conts, tmp_path / "w2", t_clear=0.07, workers=2)
-    assert calls == [4]        # the patches took effect: two in process, four on the cluster
+    # the patches took effect: of each pass two run in process, the rest on the cluster
+    # (the energy pass; then the reference runs of the rows the kappa rule did not decide)
+    sims = sum(1 for r in a.ranking.rows if r["basis_code"] == "simulation")
+    assert calls == [4] + ([sims - 2] if sims > 2 else [])
     assert _strip(a.ranking.rows) == _strip(b.ranking.rows)
 
 

@@ -97,7 +97,8 @@ class FaultAnalysis:
 def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                   criterion: str = DEFAULT_CRITERION, *, t_max: float = 2.0,
                   critical: CriticalEnergy | None = None,
-                  search_cuep: bool = True, exit_tol: float = EXIT_TOL) -> FaultAnalysis:
+                  search_cuep: bool = True, exit_tol: float = EXIT_TOL,
+                  fallback: bool = True) -> FaultAnalysis:
     """V_cr by ``criterion`` ("cuep": the fault's controlling UEP, "pebs": the potential
     energy at the fault-on trajectory's exit point, both falling back to the closest UEP with
     a message; "pebs-cuep": the smaller of those two where both exist, the one that exists
@@ -107,7 +108,10 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     ``search_cuep=False`` skips the controlling UEP where the criterion does not use it
     (pebs: then ``cuep.eq`` and ``cuep.V`` are None; a screen at scale saves its two
     reduced-flow runs and Newton solves). ``exit_tol``: the exit point's time is bisected
-    to it (s; C14)."""
+    to it (s; C14). ``fallback=False``: where pebs, cuep or pebs-cuep find no level of
+    their own and ``critical`` is not given, the closest UEP (C8) is not searched and the
+    analysis is uncertified, with the reason (the screen's kappa rule, C25: at scale that search costs several reference
+    runs)."""
     if criterion not in CRITERIA:
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {one_of(CRITERIA)}")
     if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):
@@ -126,6 +130,7 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
 
     ce = cu = None
     with_ce = False                 # ce's messages are among msgs (they say why, C11)
+    skipped = None                  # fallback=False and no level of the criterion's own
     if criterion in ("cuep", "pebs", "pebs-cuep"):
         basin = BasinTest(model, sc.sep_post)
         # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
@@ -141,15 +146,20 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
             v, own, note = _smaller_own(cu)
         else:
             v, own, note = (cu.V if criterion == "cuep" else cu.V_exit), criterion, []
+        what = {"cuep": "no controlling UEP", "pebs": "no exit point"}.get(
+            criterion, "neither an exit point nor a controlling UEP")
         if v is not None and v > 0:
             V_cr, source = v, own
             ce = critical
             msgs += note
+        elif not fallback and critical is None:
+            skipped = (f"{what} ({cu.message or 'V <= 0 there'}), and the closest-UEP "
+                       f"level (C8) is not searched here: uncertified")
+            V_cr = source = None
+            msgs.append(skipped)
         else:
             ce, with_ce = fixed(), True
             msgs += list(ce.messages)
-            what = {"cuep": "no controlling UEP", "pebs": "no exit point"}.get(
-                criterion, "neither an exit point nor a controlling UEP")
             msgs.append(f"{what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
                         f"the closest-UEP candidate")
             V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
@@ -159,10 +169,10 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         fo = fault_on(sim, sc, E, t_max, stop_V=ce.value)
         V_cr, source = ce.value, ce.active if criterion == "min" else (
             "uep" if ce.V_uep is not None else "boundary")
-    why = None
+    why = skipped
     # said: an uncertified V_cr is already explained among msgs (critical_energy says so
     # whenever it gives no value; its SEP-outside-Omega message is the one below)
-    said = with_ce and ce.value is None
+    said = (with_ce and ce.value is None) or skipped is not None
     if E.fns.kind == "tef" and E.sep_min_curvature <= 0:
         msgs.append(f"the transient energy function has no strict minimum at the SEP "
                     f"(smallest curvature {E.sep_min_curvature:.3g}): no certificate")

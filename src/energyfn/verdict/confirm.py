@@ -46,6 +46,7 @@ class Confirmation:
 ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
 RECHECK_FACTOR = 10.0       # the re-check runs at tolerances this much tighter
 MAX_RECHECKS = 4
+MAX_CHUNK = 2.0           # the confirming run's segments grow to this length (s)
 
 
 HORIZON_TIME_CONSTANTS = 12.0   # the horizon: this many time constants of the slowest mode
@@ -161,7 +162,7 @@ def _confirm(sim: Simulator, sc: Scenario, x0: np.ndarray, cert: LocalCertificat
             return Confirmation(ConfirmationResult.integration_failed, t0, msg)
         tt = tt - T
         t0 += T
-        chunk = min(2 * chunk, 2.0)
+        chunk = min(2 * chunk, MAX_CHUNK)
 
 
 def _undamped(sim: Simulator, sc: Scenario, x0: np.ndarray, horizon: float,

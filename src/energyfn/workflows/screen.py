@@ -201,8 +201,12 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
             sim = Simulator(model)
             sc = scenario(model, cont.fault)
             E = energy_function(model, sc.sep_post, kind=energy)
+            # the kappa rule (limiters: not calibrated, proved as before); under it a row
+            # with no level of the criterion's own is simulated, not given the closest
+            # UEP's (C25: at 393 devices that search costs 60-90 s, a reference run 11 s)
+            rule = t_clear is not None and kappa is not None and not model.switching
             fa = analyse_fault(sim, sc, E, criterion, search_cuep=False,
-                               t_max=max(2.0, 1.5 * (t_clear or 0.0)))
+                               t_max=max(2.0, 1.5 * (t_clear or 0.0)), fallback=not rule)
             row.update(V_cr=fa.V_cr, V_cr_source=fa.source, certified=fa.certified,
                        cct_energy=fa.cct_energy, exit_reason=fa.exit.reason if fa.exit else None,
                        reason=fa.reason,
@@ -211,8 +215,7 @@ def screen_one(case, cont: Contingency, t_clear: float | None, criterion: str,
                 from ..verdict.assess import assess
 
                 # --prove: every energy-stable verdict confirmed (a certified post-fault
-                # run); the kappa rule: none (limiters: not calibrated, proved as before)
-                rule = kappa is not None and not model.switching
+                # run); the kappa rule: none
                 a = assess(model, cont.fault, t_clear, confirm_mode="never" if rule else "auto",
                            simulator=sim, analysis=fa)
                 row.update(V_tc=a.V_tc, V_max=a.V_max, mu=a.mu,
@@ -511,13 +514,17 @@ def screen(case, contingencies, out, *, t_clear: float | None = None,
 
 def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method,
             kappa=None) -> ScreenResult:
-    """The ranking (least secure first) as a table, written to ranking.csv."""
+    """The ranking (least secure first) as a table, written to ranking.csv. At t_c the
+    rows not stable come first, then the stable ones, each group in ``order`` (by margin):
+    an uncertified row stable by its reference run has no energy margin and heads the
+    stable ones, below every row that is not stable."""
     ranking = []
     sim = method == "simulation"
-    for k, c in enumerate(order):
+    for c in order:
         r = dict(rows[c.name])
         res = cdone.get(c.name, {})
         r.update(res)
+        decided = False             # a reference run gave this row its verdict
         if t_clear is not None and not sim and res.get("simulated") and r.get("verdict"):
             v, b = with_reference_run(
                 Verdict(r["verdict"]),
@@ -525,21 +532,28 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method,
                 Outcome(res["simulated"]))
             if b is not None:
                 r.update(verdict=v, basis=basis_words(b), basis_code=b)
+                decided = True
         if t_clear is None and _was_simulated(res) and res.get("cct_simulation") is None:
             # the run at the search's largest t_c was stable: a result, not a blank cell
             r["simulated"] = f"stable at t_c = {CCT_T_MAX:g} s (the largest tried)"
         m = (_sim_margin if sim else _margin)(r, t_clear)
         bad = Verdict.undecided if sim else Verdict.uncertified
         if t_clear is not None:
-            pred = bad if m == -np.inf else r.get("verdict")
+            # an uncertified row keeps its rank (least secure by energy) but takes the
+            # verdict of its reference run
+            pred = r.get("verdict") if decided or m != -np.inf else bad
         else:
             pred = bad if m == -np.inf else ("simulated" if sim else "certified")
         # a margin is a finite number or null with the reason beside it (JSON has no inf)
         top = "stable at t_max" if sim else "no exit"
         note = top if m == np.inf else (bad if m == -np.inf else None)
-        r.update(rank=k + 1, margin=float(m) if np.isfinite(m) else None, margin_note=note,
+        r.update(margin=float(m) if np.isfinite(m) else None, margin_note=note,
                  predicted=pred, reason=_reason(r, pred == bad))
         ranking.append({col: r.get(col) for col in RANK_COLUMNS})
+    if t_clear is not None and not sim:
+        ranking.sort(key=lambda row: row["predicted"] == Verdict.stable)   # (stable sort)
+    for k, row in enumerate(ranking):
+        row["rank"] = k + 1
     table = ResultTable(tuple(ranking), RANK_COLUMNS)
     table.to_csv(Path(out) / "ranking.csv")
     # simulated: the rows whose simulation gave an outcome or a CCT (the cells), not the
