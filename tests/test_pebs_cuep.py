@@ -137,3 +137,30 @@ def test_assess_confirms_between_the_two_exits():
     n = energyfn.assess(model, "bus16_fault", tc, simulator=sim, analysis=pc,
                         confirm_mode="never")
     assert n.predicted == "not_proved_stable" and n.confirmation is None
+
+
+def test_without_the_fallback_a_fault_with_no_level_of_its_own_is_uncertified(grids):
+    """The screen's kappa rule (C25) skips the closest-UEP search: where neither an exit
+    point nor a controlling UEP exists (ieee14 bus10: the sustained fault never leaves the
+    reduced flow's basin), ``fallback=False`` leaves the analysis uncertified with the
+    reason, on the same fault-on trajectory; the fallback itself gives the closest UEP's
+    level, as ``critical_energy`` finds it on its own; a given CriticalEnergy is used."""
+    from energyfn.analysis.critical import critical_energy
+
+    model, sim = grids["ieee14_mixed"]
+    sc = scenario(model, "bus10")
+    E = energy_function(model, sc.sep_post, kind="tef")
+    full = analyse_fault(sim, sc, E, "pebs-cuep")
+    cut = analyse_fault(sim, sc, E, "pebs-cuep", fallback=False)
+    ce = critical_energy(model, sc.sep_post, "uep", energy=E)
+    assert full.source == "uep" and full.V_cr == pytest.approx(ce.value, rel=1e-12)
+    assert cut.V_cr is None and not cut.certified and cut.critical is None
+    assert "closest-UEP" in cut.reason and "no exit point" in cut.reason
+    assert cut.fault_on.t[-1] == pytest.approx(full.fault_on.t[-1])
+    given = analyse_fault(sim, sc, E, "pebs-cuep", fallback=False, critical=ce)
+    assert given.V_cr == full.V_cr and given.source == "uep"
+    # a fault with a level of its own is untouched by the switch
+    sc2 = scenario(model, "bus4_fault")
+    E2 = energy_function(model, sc2.sep_post, kind="tef")
+    a, b = (analyse_fault(sim, sc2, E2, "pebs-cuep", fallback=f) for f in (True, False))
+    assert (a.V_cr, a.source, a.cct_energy) == (b.V_cr, b.source, b.cct_energy)
