@@ -182,10 +182,18 @@ def test_energy_option_on_the_command_line(tmp_path):
     r = CliRunner().invoke(app, ["cct", "ieee9_mixed", "--fault", "bus7_fault", "--energy",
                                  "pabs"])
     assert r.exit_code == 2 and "unknown energy function 'pabs'" in r.output
-    res = energyfn.screen(energyfn.load_case("ieee9_mixed"), "bus5,bus7", tmp_path / "s",
-                          t_clear=0.05, energy="tef")
+    case = energyfn.load_case("ieee9_mixed")
+    res = energyfn.screen(case, "bus5,bus7", tmp_path / "s", t_clear=0.05, energy="tef",
+                          prove=True)
     assert res.energy_function == "tef"
     assert all(row["V_cr"] is not None and row["reason"] is None for row in res.ranking.rows)
+    # the kappa rule: a row with no level of its own (bus5) is simulated, not given the
+    # closest UEP's level (C25)
+    res = energyfn.screen(case, "bus5,bus7", tmp_path / "k", t_clear=0.05, energy="tef")
+    assert res.energy_function == "tef"
+    assert all(row["V_cr"] is not None or ("closest-UEP" in row["reason"] and
+                                           row["basis_code"] == "simulation")
+               for row in res.ranking.rows)
 
 
 def test_api_defaults_are_the_command_line_default():

@@ -128,9 +128,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
                                            "min" if criterion == "min" else "uep", energy=E,
                                            boundary=None)
 
-    ce = cu = None
+    ce = cu = skipped = None        # skipped: fallback=False and no level of its own
     with_ce = False                 # ce's messages are among msgs (they say why, C11)
-    skipped = None                  # fallback=False and no level of the criterion's own
     if criterion in ("cuep", "pebs", "pebs-cuep"):
         basin = BasinTest(model, sc.sep_post)
         # pebs: V_cr = V(delta_exit, 0) <= V(x_f(t_exit)) (the kinetic terms are >= 0), so
@@ -142,26 +141,19 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
         fo = fault_on(sim, sc, E, t_max, until=None if criterion == "cuep" else basin.left)
         cu = controlling_uep(sim, sc, E, fo, basin=basin, tol=exit_tol,
                              search=search_cuep or criterion != "pebs")
-        if criterion == "pebs-cuep":
-            v, own, note = _smaller_own(cu)
-        else:
-            v, own, note = (cu.V if criterion == "cuep" else cu.V_exit), criterion, []
-        what = {"cuep": "no controlling UEP", "pebs": "no exit point"}.get(
-            criterion, "neither an exit point nor a controlling UEP")
+        v, own, note, missing = _own_level(criterion, cu)
         if v is not None and v > 0:
             V_cr, source = v, own
             ce = critical
             msgs += note
         elif not fallback and critical is None:
-            skipped = (f"{what} ({cu.message or 'V <= 0 there'}), and the closest-UEP "
-                       f"level (C8) is not searched here: uncertified")
+            skipped = f"{missing}, and the closest-UEP level (C8) is not searched: uncertified"
             V_cr = source = None
             msgs.append(skipped)
         else:
             ce, with_ce = fixed(), True
-            msgs += list(ce.messages)
-            msgs.append(f"{what} ({cu.message or 'V <= 0 there'}): V_cr falls back to "
-                        f"the closest-UEP candidate")
+            msgs += list(ce.messages) + [f"{missing}: V_cr falls back to the closest-UEP "
+                                         f"candidate"]
             V_cr, source = ce.value, "uep" if ce.V_uep is not None else "boundary"
     else:
         ce, with_ce = fixed(), True
@@ -245,6 +237,19 @@ def _proof_exit(fo: FaultOn, ex: Exit | None, criterion: str, source: str | None
             cu.V_exit is None or not cu.V_exit > V_cr:
         return None
     return first_exit(fo, cu.V_exit, at_state=True)
+
+
+def _own_level(criterion: str, cu: ControllingUEP
+               ) -> tuple[float | None, str, list[str], str]:
+    """(V_cr, source, notes) of the criterion's own candidates (cuep, pebs, pebs-cuep),
+    and what is missing where there is none, in words."""
+    if criterion == "pebs-cuep":
+        v, own, note = _smaller_own(cu)
+    else:
+        v, own, note = (cu.V if criterion == "cuep" else cu.V_exit), criterion, []
+    what = {"cuep": "no controlling UEP", "pebs": "no exit point"}.get(
+        criterion, "neither an exit point nor a controlling UEP")
+    return v, own, note, f"{what} ({cu.message or 'V <= 0 there'})"
 
 
 def _smaller_own(cu: ControllingUEP) -> tuple[float | None, str | None, list[str]]:
