@@ -276,8 +276,10 @@ def test_screen_json_with_no_exit_contingencies(tmp_path):
     rows = d["ranking"]
     none = [x for x in rows if x["margin"] is None]
     assert none and all(x["margin_note"] == "uncertified" and "closest-UEP" in x["reason"]
-                        and x["predicted"] == "stable" and x["basis_code"] == "simulation"
-                        for x in none)
+                        and x["basis_code"] == "simulation" for x in none)
+    # their verdict is their reference run's outcome
+    assert all(x["predicted"] == ("stable" if x["simulated"] == "returned_to_sep" else
+                                  "unstable") for x in none)
     assert all(x["margin"] is None or np.isfinite(x["margin"]) for x in rows)
     assert all(x["basis"] for x in rows
                if x["predicted"] in ("stable", "unstable", "not_proved_stable"))

@@ -110,8 +110,8 @@ def analyse_fault(sim: Simulator, sc: Scenario, E: EnergyFunction,
     reduced-flow runs and Newton solves). ``exit_tol``: the exit point's time is bisected
     to it (s; C14). ``fallback=False``: where pebs, cuep or pebs-cuep find no level of
     their own and ``critical`` is not given, the closest UEP (C8) is not searched and the
-    analysis is uncertified, with the reason (the screen's kappa rule, C25: at scale that search costs several reference
-    runs)."""
+    analysis is uncertified, with the reason (the screen's kappa rule, C25: at scale that
+    search costs several reference runs)."""
     if criterion not in CRITERIA:
         raise ParameterError(f"unknown criterion {criterion!r}; use one of {one_of(CRITERIA)}")
     if not (np.isfinite(t_max) and 0 < t_max <= FAULT_ON_MAX):

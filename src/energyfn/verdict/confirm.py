@@ -46,7 +46,7 @@ class Confirmation:
 ENTRY_MARGIN = 0.05         # entry needs sqrt(W/c) <= 1 - ENTRY_MARGIN on the run itself
 RECHECK_FACTOR = 10.0       # the re-check runs at tolerances this much tighter
 MAX_RECHECKS = 4
-MAX_CHUNK = 16.0          # the confirming run's segments grow to this length (s)
+MAX_CHUNK = 16.0            # the confirming run's segments grow to this length (s)
 
 
 HORIZON_TIME_CONSTANTS = 12.0   # the horizon: this many time constants of the slowest mode

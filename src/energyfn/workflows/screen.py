@@ -524,7 +524,7 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method,
         r = dict(rows[c.name])
         res = cdone.get(c.name, {})
         r.update(res)
-        decided = False             # a reference run gave this row its verdict
+        decided = False             # its reference run gave this row its verdict
         if t_clear is not None and not sim and res.get("simulated") and r.get("verdict"):
             v, b = with_reference_run(
                 Verdict(r["verdict"]),
@@ -539,8 +539,7 @@ def _ranked(rows, cdone, order, t_clear, out, skipped, computed, kind, method,
         m = (_sim_margin if sim else _margin)(r, t_clear)
         bad = Verdict.undecided if sim else Verdict.uncertified
         if t_clear is not None:
-            # an uncertified row keeps its rank (least secure by energy) but takes the
-            # verdict of its reference run
+            # an uncertified row (no margin) takes the verdict of its reference run
             pred = r.get("verdict") if decided or m != -np.inf else bad
         else:
             pred = bad if m == -np.inf else ("simulated" if sim else "certified")
